@@ -1,0 +1,23 @@
+//! halc: a real-time hybrid adaptive and learning controller for robot arms.
+//!
+//! The module map follows the data flow of one control cycle:
+//!
+//! - [`model`]: arm dynamics (`M`, `C`, `G`, the regressor `Y`) and the RK4 integrator.
+//! - [`trajectory`]: per-joint periodic desired trajectories.
+//! - [`control`]: the control law (hybrid and comparison variants); pure, allocation-free.
+//! - [`config`]: the TOML schema and its validation.
+//! - [`sim`]: the in-process closed loop (`halc sim`).
+//! - [`summary`]: per-period metrics, the same code for runs and for logs.
+//! - [`rt`]: clocks, the absolute-deadline periodic loop, RT set-up, timing statistics.
+//! - [`contract`]: the iceoryx2 message types and service settings shared by controller and drive.
+//! - [`record`]: the wait-free recording tap, the MCAP writer thread and the log reader.
+
+pub mod config;
+pub mod contract;
+pub mod control;
+pub mod model;
+pub mod record;
+pub mod rt;
+pub mod sim;
+pub mod summary;
+pub mod trajectory;

@@ -1,0 +1,2 @@
+//! The `halc` binary: a thin CLI edge over the library.
+fn main() {}
