@@ -183,7 +183,9 @@ impl std::fmt::Debug for FakeClock {
     }
 }
 
-fn unpoison<'a, T>(r: Result<MutexGuard<'a, T>, PoisonError<MutexGuard<'a, T>>>) -> MutexGuard<'a, T> {
+fn unpoison<'a, T>(
+    r: Result<MutexGuard<'a, T>, PoisonError<MutexGuard<'a, T>>>,
+) -> MutexGuard<'a, T> {
     r.unwrap_or_else(PoisonError::into_inner)
 }
 

@@ -419,7 +419,10 @@ mod tests {
             lp.complete(&tick, clock.now_ns()).unwrap();
         }
         let st = lp.stats();
-        assert_eq!((st.cycles(), st.skipped(), st.deadline_misses()), (1_000_000, 0, 0));
+        assert_eq!(
+            (st.cycles(), st.skipped(), st.deadline_misses()),
+            (1_000_000, 0, 0)
+        );
     }
 
     #[test]
@@ -437,7 +440,11 @@ mod tests {
         assert_eq!(tick3.skipped_before, 2);
         assert_eq!(tick3.slot_start_ns, t0 + 3 * P);
         assert_eq!(tick3.lateness_ns, P / 2);
-        assert_eq!(clock.wakes(), 1, "a late slot is run at once, without sleeping");
+        assert_eq!(
+            clock.wakes(),
+            1,
+            "a late slot is run at once, without sleeping"
+        );
         clock.advance_ns(P / 10);
         let t3 = lp.complete(&tick3, clock.now_ns()).unwrap();
         assert!(t3.deadline_met);
@@ -464,7 +471,10 @@ mod tests {
         let t = lp.next_tick();
         clock.advance_ns(deadline); // publish exactly at the deadline: met
         let c = lp.complete(&t, clock.now_ns()).unwrap();
-        assert_eq!((c.lateness_ns, c.compute_ns, c.deadline_met), (0, deadline, true));
+        assert_eq!(
+            (c.lateness_ns, c.compute_ns, c.deadline_met),
+            (0, deadline, true)
+        );
 
         let t = lp.next_tick();
         assert_eq!(t.lateness_ns, 150_000);
@@ -507,10 +517,16 @@ mod tests {
         assert_eq!(fault.consecutive, u64::from(max));
         assert_eq!(fault.max_consecutive_misses, max);
         assert_eq!(fault.k, 14);
-        assert_eq!((fault.cycles, fault.deadline_misses, fault.skipped), (15, 13, 0));
+        assert_eq!(
+            (fault.cycles, fault.deadline_misses, fault.skipped),
+            (15, 13, 0)
+        );
         assert!(!fault.timing.deadline_met);
         let msg = fault.to_string();
-        assert!(msg.contains("5 consecutive") && msg.contains("slot 14"), "{msg}");
+        assert!(
+            msg.contains("5 consecutive") && msg.contains("slot 14"),
+            "{msg}"
+        );
     }
 
     #[test]
@@ -609,7 +625,10 @@ mod tests {
         let ok = LoopSettings::for_rate_hz(1000.0).unwrap();
         assert_eq!((ok.period_ns, ok.deadline_ns, ok.spin_tail_ns), (P, P, 0));
         assert_eq!(ok.rate_hz(), 1000.0);
-        assert_eq!(LoopSettings::for_rate_hz(3000.0).unwrap().period_ns, 333_333);
+        assert_eq!(
+            LoopSettings::for_rate_hz(3000.0).unwrap().period_ns,
+            333_333
+        );
         assert!(matches!(
             LoopSettings::for_rate_hz(0.0),
             Err(LoopSettingsError::InvalidRate { .. })

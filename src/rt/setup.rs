@@ -214,7 +214,8 @@ impl RtObtained {
         let mut policy = 0;
         let mut param = libc::sched_param { sched_priority: 0 };
         // SAFETY: pthread_self() is valid; both out-pointers point to live locals.
-        let rc = unsafe { libc::pthread_getschedparam(libc::pthread_self(), &mut policy, &mut param) };
+        let rc =
+            unsafe { libc::pthread_getschedparam(libc::pthread_self(), &mut policy, &mut param) };
         let (policy, priority) = match (rc, policy) {
             (0, libc::SCHED_FIFO) => (SchedPolicy::Fifo, param.sched_priority),
             (0, _) => (SchedPolicy::Other, param.sched_priority),

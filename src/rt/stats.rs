@@ -313,7 +313,10 @@ mod tests {
             st.record_cycle(&cycle(5_000_000, 1_000, false));
         }
         let l = st.lateness_us();
-        assert!((l.p50 - 10.0).abs() < 0.01 && (l.p99 - 10.0).abs() < 0.01, "{l:?}");
+        assert!(
+            (l.p50 - 10.0).abs() < 0.01 && (l.p99 - 10.0).abs() < 0.01,
+            "{l:?}"
+        );
         assert!((l.p999 - 10.0).abs() < 0.01, "{l:?}");
         assert_eq!(l.max, 5000.0);
         assert_eq!(st.deadline_misses(), 10);
@@ -326,7 +329,11 @@ mod tests {
         st.record_cycle(&cycle(0, 20_000_000_000, false));
         st.record_cycle(&cycle(0, 0, true));
         assert_eq!(st.lateness_histogram().len(), 2);
-        assert_eq!(st.compute_us().max, 20_000_000.0, "the exact maximum is kept");
+        assert_eq!(
+            st.compute_us().max,
+            20_000_000.0,
+            "the exact maximum is kept"
+        );
         assert!(st.compute_us().p99 <= 10_000_000.0 * 1.001);
     }
 

@@ -90,7 +90,8 @@ impl StatusCounters {
         c.skipped.store(stats.skipped(), Ordering::Relaxed);
         c.misses.store(stats.deadline_misses(), Ordering::Relaxed);
         c.stale.store(stats.stale(), Ordering::Relaxed);
-        c.last_lateness_ns.store(last.lateness_ns, Ordering::Relaxed);
+        c.last_lateness_ns
+            .store(last.lateness_ns, Ordering::Relaxed);
         c.max_lateness_ns
             .store(stats.max_lateness_ns(), Ordering::Relaxed);
         c.cycles.store(stats.cycles(), Ordering::Release);
@@ -98,7 +99,9 @@ impl StatusCounters {
 
     /// Publishes the user figure, e.g. the current max tracking error (RT-safe).
     pub fn set_user(&self, value: f64) {
-        self.inner.user_bits.store(value.to_bits(), Ordering::Release);
+        self.inner
+            .user_bits
+            .store(value.to_bits(), Ordering::Release);
     }
 
     /// Reads the figures (from any thread).
@@ -200,8 +203,8 @@ mod tests {
     #[test]
     fn published_figures_are_read_back_by_a_snapshot() {
         let clock = FakeClock::new(0);
-        let mut lp = PeriodicLoop::new(clock.clone(), LoopSettings::for_rate_hz(1000.0).unwrap())
-            .unwrap();
+        let mut lp =
+            PeriodicLoop::new(clock.clone(), LoopSettings::for_rate_hz(1000.0).unwrap()).unwrap();
         let counters = StatusCounters::with_user_label("max_error_rad");
         assert!(counters.snapshot().user.is_nan());
         for _ in 0..2 {
@@ -226,7 +229,10 @@ mod tests {
         std::thread::sleep(Duration::from_millis(110));
         let t = std::time::Instant::now();
         let lines = r.stop();
-        assert!(t.elapsed() < Duration::from_millis(500), "stop must not wait an interval");
+        assert!(
+            t.elapsed() < Duration::from_millis(500),
+            "stop must not wait an interval"
+        );
         assert!(lines >= 2, "only {lines} status lines in 110 ms at 20 ms");
     }
 
