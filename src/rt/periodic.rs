@@ -463,6 +463,20 @@ mod tests {
     }
 
     #[test]
+    fn a_wake_later_than_a_whole_period_skips_the_passed_slots_and_runs_the_newest() {
+        let (clock, mut lp) = fake_loop(settings(P, P, 10), P);
+        clock.push_wake_delays(&[0, 5 * P / 2]);
+        let t = lp.next_tick();
+        lp.complete(&t, clock.now_ns()).unwrap();
+        let t = lp.next_tick(); // due at 2P, woken at 4.5P
+        assert_eq!((t.k, t.skipped_before, t.lateness_ns), (3, 2, P / 2));
+        assert_eq!(t.wake_ns, P + 3 * P + P / 2);
+        lp.complete(&t, clock.now_ns()).unwrap();
+        let t = lp.next_tick();
+        assert_eq!((t.k, t.skipped_before, t.wake_ns), (4, 0, 5 * P));
+    }
+
+    #[test]
     fn lateness_and_the_deadline_flag_follow_wake_and_publish_times() {
         let deadline = 600_000;
         let (clock, mut lp) = fake_loop(settings(P, deadline, 10), P);
