@@ -1,2 +1,21 @@
 //! The `halc` binary: a thin CLI edge over the library.
-fn main() {}
+//!
+//! Parse the arguments, load the config, call the library, map the outcome to an exit code:
+//! 0 success, 1 runtime failure or fault, 2 usage or config error (clap's usage errors exit 2 on
+//! their own). Everything testable lives in the library; `src/cli/` only wires it.
+
+mod cli;
+
+use std::process::ExitCode;
+
+fn main() -> ExitCode {
+    cli::init_tracing();
+    match cli::run() {
+        Ok(code) => code,
+        Err(err) => {
+            // `{:#}` keeps anyhow's context chain on one line.
+            eprintln!("error: {err:#}");
+            cli::exit_code_for(&err)
+        }
+    }
+}

@@ -1,0 +1,155 @@
+//! The command line: clap definitions, config discovery and overrides, exit codes.
+//!
+//! Each subcommand has its own module with a `run` function; this module only parses, picks the
+//! config and dispatches.
+
+mod check_config;
+pub mod sim;
+
+use std::io::IsTerminal as _;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Context as _;
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use halc::config::{Config, ConfigError};
+use halc::control::ControllerKind;
+
+/// Exit code of a run that failed or faulted at run time.
+pub const EXIT_FAILURE: u8 = 1;
+/// Exit code of a usage or config error (clap uses the same for its usage errors).
+pub const EXIT_USAGE: u8 = 2;
+
+/// The config used when `--config` is not given, relative to the current directory.
+pub const DEFAULT_CONFIG_PATH: &str = "config/paper.toml";
+
+const AFTER_HELP: &str = "\
+Config: --config FILE selects a TOML config. Without it, halc reads config/paper.toml \
+relative to the current directory if that file exists, and otherwise uses the built-in \
+paper default (the same values). `halc check-config` prints the resolved config.
+
+Exit codes: 0 success, 1 runtime failure or fault, 2 usage or config error.
+Logging: RUST_LOG (default `info`) filters the log lines written to stderr.";
+
+/// halc: a real-time hybrid adaptive and learning controller for robot arms.
+#[derive(Debug, Parser)]
+#[command(name = "halc", version, about, after_help = AFTER_HELP)]
+pub struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Run the closed loop in one process (law + simulated arm), no IPC, no sleeping.
+    #[command(after_help = AFTER_HELP)]
+    Sim(sim::SimArgs),
+    /// Validate a config and print it resolved (every key explicit) as TOML on stdout.
+    #[command(after_help = AFTER_HELP)]
+    CheckConfig(ConfigArg),
+}
+
+/// The `--config` option shared by the subcommands.
+#[derive(Debug, Clone, Args)]
+pub struct ConfigArg {
+    /// TOML config file [default: config/paper.toml if it exists, else the built-in paper default]
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+}
+
+/// A controller name on the command line (the config's `controller.kind` values).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ControllerArg {
+    /// U_pd only.
+    Pd,
+    /// U_a + U_pd.
+    Adaptive,
+    /// U_l + U_pd.
+    Learning,
+    /// U_a + U_l + U_pd (the paper's).
+    Hybrid,
+}
+
+impl From<ControllerArg> for ControllerKind {
+    fn from(arg: ControllerArg) -> Self {
+        match arg {
+            ControllerArg::Pd => ControllerKind::Pd,
+            ControllerArg::Adaptive => ControllerKind::Adaptive,
+            ControllerArg::Learning => ControllerKind::Learning,
+            ControllerArg::Hybrid => ControllerKind::Hybrid,
+        }
+    }
+}
+
+/// A loaded config and where it came from.
+#[derive(Debug, Clone)]
+pub struct LoadedConfig {
+    /// The validated config.
+    pub config: Config,
+    /// The file read, or `None` for the built-in default.
+    pub path: Option<PathBuf>,
+}
+
+impl LoadedConfig {
+    /// The origin for messages: the path, or that the built-in default is used.
+    pub fn origin(&self) -> String {
+        match &self.path {
+            Some(path) => path.display().to_string(),
+            None => halc::config::BUILT_IN_ORIGIN.to_owned(),
+        }
+    }
+}
+
+impl ConfigArg {
+    /// Loads `--config`, else `config/paper.toml` in the current directory, else the built-in
+    /// paper default.
+    pub fn load(&self) -> Result<LoadedConfig, ConfigError> {
+        let path = match &self.config {
+            Some(path) => Some(path.clone()),
+            None => Some(PathBuf::from(DEFAULT_CONFIG_PATH)).filter(|path| path.is_file()),
+        };
+        let config = match &path {
+            Some(path) => Config::load(path)?,
+            None => Config::paper_default(),
+        };
+        let loaded = LoadedConfig { config, path };
+        tracing::debug!(origin = %loaded.origin(), "config loaded");
+        Ok(loaded)
+    }
+}
+
+/// Installs the stderr log subscriber, filtered by `RUST_LOG` (default `info`).
+pub fn init_tracing() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::stderr().is_terminal())
+        .init();
+}
+
+/// Parses the command line (usage errors exit 2 inside clap) and runs the subcommand.
+pub fn run() -> anyhow::Result<ExitCode> {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Sim(args) => {
+            let loaded = args.config.load()?;
+            let config = loaded.config.with_overrides(&args.overrides())?;
+            sim::run(&config, &args)
+        }
+        Command::CheckConfig(arg) => {
+            let loaded = arg.load()?;
+            check_config::run(&loaded).context("cannot print the resolved config")
+        }
+    }
+}
+
+/// The exit code for an error that ended the run: 2 for config errors, 1 for everything else.
+pub fn exit_code_for(err: &anyhow::Error) -> ExitCode {
+    if err.chain().any(|cause| cause.is::<ConfigError>()) {
+        ExitCode::from(EXIT_USAGE)
+    } else {
+        ExitCode::from(EXIT_FAILURE)
+    }
+}

@@ -1,0 +1,539 @@
+//! Validation: `TryFrom<RawConfig> for Config`, stopping at the first error.
+//!
+//! Checks run in file order (robot, run, loop, rt, controller, safety, trajectory, plant, record)
+//! so the first error reported is the first one a reader of the file meets; the trajectory needs
+//! the loop's period, which is checked before it.
+
+use std::collections::HashSet;
+use std::path::PathBuf;
+
+use super::raw::{RawConfig, RawJoint, RawRt, RawSegment, RawShape};
+use super::{
+    ConfigError, ControllerConfig, JointTrajectory, LoopConfig, PlantConfig, RecordConfig,
+    RobotConfig, RtConfig, RunConfig, SafetyConfig, TrajectoryConfig, DOF, PARAMS,
+};
+use crate::config::Config;
+use crate::trajectory::{SegmentSpec, ShapeSpec};
+
+/// What a per-joint vector's entries are, for length errors.
+const PER_JOINT: &str = "one per joint of the two-link arm";
+/// What a per-parameter vector's entries are, for length errors.
+const PER_PARAM: &str = "one per parameter of the two-link regressor";
+/// A start or period is "a whole number of control periods" within this many periods (absorbs
+/// decimal rounding such as 0.1 * 3 without admitting a real half-sample).
+const WHOLE_PERIODS_TOLERANCE: f64 = 1e-6;
+/// Longest robot name (it prefixes every iceoryx2 service name).
+const MAX_ROBOT_NAME: usize = 32;
+
+/// The error constructors and elementary checks, all bound to one origin.
+struct Check<'a> {
+    origin: &'a str,
+}
+
+impl Check<'_> {
+    fn invalid(&self, key: impl Into<String>, reason: impl Into<String>) -> ConfigError {
+        ConfigError::Invalid {
+            origin: self.origin.to_owned(),
+            key: key.into(),
+            reason: reason.into(),
+        }
+    }
+
+    fn out_of_range(&self, key: &str, range: &str, value: impl ToString) -> ConfigError {
+        ConfigError::OutOfRange {
+            origin: self.origin.to_owned(),
+            key: key.to_owned(),
+            range: range.to_owned(),
+            value: value.to_string(),
+        }
+    }
+
+    fn not_positive(&self, key: &str, value: impl ToString) -> ConfigError {
+        ConfigError::NotPositive {
+            origin: self.origin.to_owned(),
+            key: key.to_owned(),
+            value: value.to_string(),
+        }
+    }
+
+    fn finite(&self, key: &str, value: f64) -> Result<f64, ConfigError> {
+        if value.is_finite() {
+            Ok(value)
+        } else {
+            Err(ConfigError::NotFinite {
+                origin: self.origin.to_owned(),
+                key: key.to_owned(),
+                value,
+            })
+        }
+    }
+
+    fn positive(&self, key: &str, value: f64) -> Result<f64, ConfigError> {
+        if self.finite(key, value)? > 0.0 {
+            Ok(value)
+        } else {
+            Err(self.not_positive(key, value))
+        }
+    }
+
+    fn non_negative(&self, key: &str, value: f64) -> Result<f64, ConfigError> {
+        if self.finite(key, value)? >= 0.0 {
+            Ok(value)
+        } else {
+            Err(self.out_of_range(key, ">= 0", value))
+        }
+    }
+
+    fn at_least_one<T: Copy + PartialOrd + From<u8> + ToString>(
+        &self,
+        key: &str,
+        value: T,
+    ) -> Result<T, ConfigError> {
+        if value >= T::from(1) {
+            Ok(value)
+        } else {
+            Err(self.out_of_range(key, ">= 1", value))
+        }
+    }
+
+    fn array<const L: usize>(
+        &self,
+        key: &str,
+        values: &[f64],
+        per: &'static str,
+    ) -> Result<[f64; L], ConfigError> {
+        values.try_into().map_err(|_| ConfigError::WrongLength {
+            origin: self.origin.to_owned(),
+            key: key.to_owned(),
+            expected: L,
+            per,
+            got: values.len(),
+        })
+    }
+
+    /// A vector of length `L` whose entries each pass `check`.
+    fn vector<const L: usize>(
+        &self,
+        key: &str,
+        values: &[f64],
+        per: &'static str,
+        check: fn(&Self, &str, f64) -> Result<f64, ConfigError>,
+    ) -> Result<[f64; L], ConfigError> {
+        let array = self.array::<L>(key, values, per)?;
+        for (i, &value) in array.iter().enumerate() {
+            check(self, &format!("{key}[{i}]"), value)?;
+        }
+        Ok(array)
+    }
+
+    fn joints_positive(&self, key: &str, values: &[f64]) -> Result<[f64; DOF], ConfigError> {
+        self.vector(key, values, PER_JOINT, Self::positive)
+    }
+
+    fn joints_finite(&self, key: &str, values: &[f64]) -> Result<[f64; DOF], ConfigError> {
+        self.vector(key, values, PER_JOINT, Self::finite)
+    }
+
+    /// `value` [s] as a whole number of control periods `dt` [s], or why it is not one.
+    fn whole_periods(
+        &self,
+        key: &str,
+        value_s: f64,
+        control: &LoopConfig,
+    ) -> Result<u64, ConfigError> {
+        let periods = value_s / control.period_s();
+        let whole = periods.round();
+        if (periods - whole).abs() > WHOLE_PERIODS_TOLERANCE {
+            return Err(self.invalid(
+                key,
+                format!(
+                    "must be a whole number of control periods ({} s at loop.rate_hz = {}), \
+                     got {value_s} s = {periods} periods",
+                    control.period_s(),
+                    control.rate_hz
+                ),
+            ));
+        }
+        Ok(whole as u64)
+    }
+}
+
+impl TryFrom<RawConfig> for Config {
+    type Error = ConfigError;
+
+    fn try_from(raw: RawConfig) -> Result<Self, ConfigError> {
+        let check = Check {
+            origin: &raw.origin,
+        };
+        let robot = robot(&check, &raw)?;
+        let run = RunConfig {
+            duration_s: check.positive("run.duration_s", raw.run.duration_s)?,
+        };
+        let control_loop = control_loop(&check, &raw)?;
+        let rt = rt(&check, "rt", &raw.rt, 80)?;
+        let controller = controller(&check, &raw, &robot_joint_names(&raw))?;
+        let safety = safety(&check, &raw)?;
+        let trajectory = trajectory(&check, &raw.trajectory.joint, &control_loop)?;
+        let plant = plant(&check, &raw)?;
+        let record = record(&check, &raw)?;
+        Ok(Config {
+            robot,
+            run,
+            control_loop,
+            rt,
+            controller,
+            safety,
+            trajectory,
+            plant,
+            record,
+        })
+    }
+}
+
+fn robot(check: &Check, raw: &RawConfig) -> Result<RobotConfig, ConfigError> {
+    let name = &raw.robot.name;
+    let allowed = |c: char| c.is_ascii_alphanumeric() || c == '_' || c == '-';
+    if name.is_empty() || name.len() > MAX_ROBOT_NAME || !name.chars().all(allowed) {
+        return Err(check.invalid(
+            "robot.name",
+            format!(
+                "must be 1 to {MAX_ROBOT_NAME} characters of [A-Za-z0-9_-] (it prefixes the \
+                 iceoryx2 services halc/<name>/...), got {name:?}"
+            ),
+        ));
+    }
+    Ok(RobotConfig {
+        name: name.clone(),
+        model: raw.robot.model,
+    })
+}
+
+fn control_loop(check: &Check, raw: &RawConfig) -> Result<LoopConfig, ConfigError> {
+    let l = &raw.control_loop;
+    let rate_hz = check.positive("loop.rate_hz", l.rate_hz)?;
+    let period_ns_exact = 1e9 / rate_hz;
+    let period_ns = period_ns_exact.round();
+    if period_ns < 1.0 || (period_ns_exact - period_ns).abs() > 1e-6 {
+        return Err(check.invalid(
+            "loop.rate_hz",
+            format!(
+                "must give a period of a whole number of nanoseconds (1e9 / rate_hz), got \
+                 {rate_hz} Hz = {period_ns_exact} ns"
+            ),
+        ));
+    }
+    let period_ns = period_ns as u64;
+    let period_us = period_ns as f64 / 1e3;
+    let within_period = |key: &str, value_us: u64| {
+        if value_us.saturating_mul(1_000) < period_ns {
+            Ok(value_us)
+        } else {
+            Err(check.invalid(
+                key,
+                format!(
+                    "must be below the control period ({period_us} us at loop.rate_hz = \
+                     {rate_hz}), got {value_us}"
+                ),
+            ))
+        }
+    };
+    let deadline_us = within_period("loop.deadline_us", l.deadline_us)?;
+    if deadline_us == 0 {
+        return Err(check.not_positive("loop.deadline_us", deadline_us));
+    }
+    Ok(LoopConfig {
+        rate_hz,
+        period_ns,
+        deadline_us,
+        max_consecutive_misses: check
+            .at_least_one("loop.max_consecutive_misses", l.max_consecutive_misses)?,
+        spin_tail_us: within_period("loop.spin_tail_us", l.spin_tail_us)?,
+        state_timeout_cycles: check
+            .at_least_one("loop.state_timeout_cycles", l.state_timeout_cycles)?,
+        status_interval_s: check.positive("loop.status_interval_s", l.status_interval_s)?,
+    })
+}
+
+fn rt(
+    check: &Check,
+    table: &str,
+    raw: &RawRt,
+    default_priority: u8,
+) -> Result<RtConfig, ConfigError> {
+    let priority = match raw.priority {
+        None => default_priority,
+        Some(p @ 1..=99) => p as u8,
+        Some(p) => return Err(check.out_of_range(&format!("{table}.priority"), "in [1, 99]", p)),
+    };
+    Ok(RtConfig {
+        scheduler: raw.scheduler,
+        priority,
+        require_scheduler: raw.require_scheduler,
+        lock_memory: raw.lock_memory,
+        require_lock_memory: raw.require_lock_memory,
+        cpu: raw.cpu,
+        require_cpu: raw.require_cpu,
+        timer_slack_ns: (raw.timer_slack_ns != 0).then_some(raw.timer_slack_ns),
+    })
+}
+
+/// The joint names for messages about per-joint gains (validated later, with the trajectory).
+fn robot_joint_names(raw: &RawConfig) -> Vec<String> {
+    (0..DOF)
+        .map(|i| match raw.trajectory.joint.get(i) {
+            Some(joint) => format!("{} ({})", i, joint.name),
+            None => i.to_string(),
+        })
+        .collect()
+}
+
+fn controller(
+    check: &Check,
+    raw: &RawConfig,
+    joint_names: &[String],
+) -> Result<ControllerConfig, ConfigError> {
+    let c = &raw.controller;
+    let alpha = check.joints_positive("controller.alpha", &c.alpha)?;
+    let k = check.joints_positive("controller.k", &c.k)?;
+    let k_l = check.joints_positive("controller.k_l", &c.k_l)?;
+    let k_a = check.vector::<PARAMS>("controller.k_a", &c.k_a, PER_PARAM, Check::positive)?;
+    let beta = check.finite("controller.beta", c.beta)?;
+    if !(beta > 0.0 && beta < 1.0) {
+        return Err(check.out_of_range("controller.beta", "in (0, 1)", beta));
+    }
+    // Condition (26) bounds the learning term; it says nothing about controllers without one.
+    if c.kind.uses_learning() && !c.allow_unproven_gains {
+        for i in 0..DOF {
+            let margin = k[i] - k_l[i] / (2.0 * beta);
+            if margin <= 0.0 {
+                return Err(ConfigError::UnprovenGains {
+                    origin: check.origin.to_owned(),
+                    key: format!("controller.k_l[{i}]"),
+                    joint: joint_names[i].clone(),
+                    k: k[i],
+                    k_l: k_l[i],
+                    beta,
+                    margin,
+                });
+            }
+        }
+    }
+    Ok(ControllerConfig {
+        kind: c.kind,
+        alpha,
+        k,
+        k_l,
+        k_a,
+        beta,
+        learning_filter: c.learning_filter,
+        allow_unproven_gains: c.allow_unproven_gains,
+        torque_limit_nm: check.joints_positive("controller.torque_limit_nm", &c.torque_limit_nm)?,
+        error_limit_rad: check.joints_positive("controller.error_limit_rad", &c.error_limit_rad)?,
+        theta_hat0: check.vector::<PARAMS>(
+            "controller.theta_hat0",
+            &c.theta_hat0,
+            PER_PARAM,
+            Check::finite,
+        )?,
+        l1_m: check.positive("controller.l1_m", c.l1_m)?,
+        gravity_m_s2: check.non_negative("controller.gravity_m_s2", c.gravity_m_s2)?,
+    })
+}
+
+fn safety(check: &Check, raw: &RawConfig) -> Result<SafetyConfig, ConfigError> {
+    let s = &raw.safety;
+    Ok(SafetyConfig {
+        q_limit_rad: check.joints_positive("safety.q_limit_rad", &s.q_limit_rad)?,
+        qd_limit_rad_s: check.joints_positive("safety.qd_limit_rad_s", &s.qd_limit_rad_s)?,
+        startup: s.startup,
+        start_tolerance_rad: check.positive("safety.start_tolerance_rad", s.start_tolerance_rad)?,
+        move_time_s: check.positive("safety.move_time_s", s.move_time_s)?,
+    })
+}
+
+fn trajectory(
+    check: &Check,
+    joints: &[RawJoint],
+    control: &LoopConfig,
+) -> Result<TrajectoryConfig, ConfigError> {
+    if joints.len() != DOF {
+        return Err(ConfigError::WrongLength {
+            origin: check.origin.to_owned(),
+            key: "trajectory.joint".to_owned(),
+            expected: DOF,
+            per: PER_JOINT,
+            got: joints.len(),
+        });
+    }
+    let mut names = HashSet::new();
+    let mut validated = Vec::with_capacity(DOF);
+    for (j, joint) in joints.iter().enumerate() {
+        let key = format!("trajectory.joint[{j}]");
+        if joint.name.trim().is_empty() {
+            return Err(check.invalid(format!("{key}.name"), "must not be empty"));
+        }
+        if !names.insert(joint.name.as_str()) {
+            return Err(check.invalid(
+                format!("{key}.name"),
+                format!("must be unique, got {:?} twice", joint.name),
+            ));
+        }
+        if joint.segment.is_empty() {
+            return Err(check.invalid(
+                format!("{key}.segment"),
+                format!("joint {:?} needs at least one segment", joint.name),
+            ));
+        }
+        let mut segments = Vec::with_capacity(joint.segment.len());
+        for (s, raw) in joint.segment.iter().enumerate() {
+            let key = format!("{key}.segment[{s}]");
+            let previous_start = segments.last().map(|seg: &SegmentSpec| seg.start_s);
+            segments.push(segment(check, &key, raw, previous_start, control)?);
+        }
+        validated.push(JointTrajectory {
+            name: joint.name.clone(),
+            segments,
+        });
+    }
+    let joints = validated
+        .try_into()
+        .map_err(|joints: Vec<_>| ConfigError::WrongLength {
+            origin: check.origin.to_owned(),
+            key: "trajectory.joint".to_owned(),
+            expected: DOF,
+            per: PER_JOINT,
+            got: joints.len(),
+        })?;
+    Ok(TrajectoryConfig { joints })
+}
+
+fn segment(
+    check: &Check,
+    key: &str,
+    raw: &RawSegment,
+    previous_start_s: Option<f64>,
+    control: &LoopConfig,
+) -> Result<SegmentSpec, ConfigError> {
+    let start_key = format!("{key}.start_s");
+    let start_s = check.finite(&start_key, raw.start_s)?;
+    match previous_start_s {
+        None if start_s != 0.0 => {
+            return Err(check.invalid(
+                &start_key,
+                format!("the first segment must start at 0, got {start_s}"),
+            ))
+        }
+        Some(previous) if start_s <= previous => {
+            return Err(check.invalid(
+                &start_key,
+                format!("segment starts must strictly increase, got {start_s} after {previous}"),
+            ))
+        }
+        _ => {}
+    }
+    check.whole_periods(&start_key, start_s, control)?;
+    let period_key = format!("{key}.period_s");
+    let period_s = check.positive(&period_key, raw.period_s)?;
+    check.whole_periods(&period_key, period_s, control)?;
+
+    let natural_period_s = match raw.shape {
+        RawShape::PaperQ1 | RawShape::PaperQ3 => Some(4.0),
+        RawShape::PaperQ2 => Some(3.0),
+        RawShape::Fourier => None,
+    };
+    if let Some(natural) = natural_period_s {
+        for (name, present) in [
+            ("offset", raw.offset.is_some()),
+            ("cos", raw.cos.is_some()),
+            ("sin", raw.sin.is_some()),
+        ] {
+            if present {
+                return Err(check.invalid(
+                    format!("{key}.{name}"),
+                    "is a Fourier coefficient; it only belongs to shape = \"fourier\"",
+                ));
+            }
+        }
+        if period_s != natural {
+            return Err(check.invalid(
+                &period_key,
+                format!("the paper's shape has a fixed period of {natural} s, got {period_s}"),
+            ));
+        }
+    }
+    let shape = match raw.shape {
+        RawShape::PaperQ1 => ShapeSpec::PaperQ1,
+        RawShape::PaperQ2 => ShapeSpec::PaperQ2,
+        RawShape::PaperQ3 => ShapeSpec::PaperQ3,
+        RawShape::Fourier => {
+            let offset = check.finite(&format!("{key}.offset"), raw.offset.unwrap_or(0.0))?;
+            let coefficients = |name: &str, values: &Option<Vec<f64>>| {
+                let values = values.clone().unwrap_or_default();
+                for (i, &value) in values.iter().enumerate() {
+                    check.finite(&format!("{key}.{name}[{i}]"), value)?;
+                }
+                Ok::<_, ConfigError>(values)
+            };
+            ShapeSpec::Fourier {
+                offset,
+                cos: coefficients("cos", &raw.cos)?,
+                sin: coefficients("sin", &raw.sin)?,
+            }
+        }
+    };
+    Ok(SegmentSpec {
+        start_s,
+        period_s,
+        shape,
+    })
+}
+
+fn plant(check: &Check, raw: &RawConfig) -> Result<PlantConfig, ConfigError> {
+    let p = &raw.plant;
+    let m_kg = check.joints_positive("plant.m_kg", &p.m_kg)?;
+    let l_m = check.joints_positive("plant.l_m", &p.l_m)?;
+    let lc_m = check.joints_positive("plant.lc_m", &p.lc_m)?;
+    let inertia_kgm2 = match &p.inertia_kgm2 {
+        Some(given) => check.joints_positive("plant.inertia_kgm2", given)?,
+        // Thin rods about their centres of mass (the paper does not give I1, I2).
+        None => std::array::from_fn(|i| m_kg[i] * l_m[i] * l_m[i] / 12.0),
+    };
+    Ok(PlantConfig {
+        m_kg,
+        l_m,
+        lc_m,
+        inertia_kgm2,
+        gravity_m_s2: check.non_negative("plant.gravity_m_s2", p.gravity_m_s2)?,
+        substeps: check.at_least_one("plant.substeps", p.substeps)?,
+        clock: p.clock,
+        q0_rad: check.joints_finite("plant.q0_rad", &p.q0_rad)?,
+        qd0_rad_s: check.joints_finite("plant.qd0_rad_s", &p.qd0_rad_s)?,
+        watchdog_ms: check.at_least_one("plant.watchdog_ms", p.watchdog_ms)?,
+        torque_limit_nm: check.joints_positive("plant.torque_limit_nm", &p.torque_limit_nm)?,
+        rt: rt(check, "plant.rt", &p.rt, 79)?,
+    })
+}
+
+fn record(check: &Check, raw: &RawConfig) -> Result<RecordConfig, ConfigError> {
+    let r = &raw.record;
+    if r.dir.trim().is_empty() {
+        return Err(check.invalid("record.dir", "must not be empty"));
+    }
+    let rotate_s = match r.rotate_s {
+        Some(value) => Some(check.positive("record.rotate_s", value)?),
+        None => None,
+    };
+    let rotate_mb = match r.rotate_mb {
+        Some(value) => Some(check.at_least_one("record.rotate_mb", value)?),
+        None => None,
+    };
+    Ok(RecordConfig {
+        enabled: r.enabled,
+        dir: PathBuf::from(&r.dir),
+        chunk_ms: check.at_least_one("record.chunk_ms", r.chunk_ms)?,
+        sync_interval_s: check.positive("record.sync_interval_s", r.sync_interval_s)?,
+        ring_capacity: check.at_least_one("record.ring_capacity", r.ring_capacity)?,
+        rotate_s,
+        rotate_mb,
+    })
+}
