@@ -11,7 +11,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::Context as _;
-use clap::{Args, Parser, Subcommand, ValueEnum};
+use clap::{Args, CommandFactory as _, Parser, Subcommand, ValueEnum};
 use halc::config::{Config, ConfigError};
 use halc::control::ControllerKind;
 
@@ -129,9 +129,41 @@ pub fn init_tracing() {
         .init();
 }
 
-/// Parses the command line (usage errors exit 2 inside clap) and runs the subcommand.
+/// Parses the command line, or prints the error with the usage and returns exit code 2 (help and
+/// version requests print and exit 0 inside clap).
+fn parse() -> Result<Cli, ExitCode> {
+    let err = match Cli::try_parse() {
+        Ok(cli) => return Ok(cli),
+        Err(err) if !err.use_stderr() => err.exit(),
+        Err(err) => err,
+    };
+    let message = err.render().to_string();
+    eprint!("{message}");
+    // clap shows the usage for unknown and missing arguments but not for a bad value; the
+    // usage of the subcommand being used is the useful one.
+    if !message.contains("Usage:") {
+        let mut command = Cli::command();
+        command.build();
+        let subcommand = std::env::args().skip(1).find_map(|arg| {
+            command
+                .find_subcommand(&arg)
+                .map(|sub| sub.get_name().to_owned())
+        });
+        let usage = match subcommand.and_then(|name| command.find_subcommand_mut(name)) {
+            Some(sub) => sub.render_usage(),
+            None => command.render_usage(),
+        };
+        eprintln!("\n{usage}");
+    }
+    Err(ExitCode::from(EXIT_USAGE))
+}
+
+/// Parses the command line (usage errors exit 2) and runs the subcommand.
 pub fn run() -> anyhow::Result<ExitCode> {
-    let cli = Cli::parse();
+    let cli = match parse() {
+        Ok(cli) => cli,
+        Err(code) => return Ok(code),
+    };
     match cli.command {
         Command::Sim(args) => {
             let loaded = args.config.load()?;

@@ -228,8 +228,8 @@ fn backticked(rest: &str) -> Option<(&str, &str)> {
 
 /// Maps a deserialisation error (with the key path serde_path_to_error tracked) to its kind.
 ///
-/// serde reports unknown and missing fields at the enclosing table, so their key is the table's
-/// path plus the field name taken from serde's message.
+/// serde reports a missing field at the enclosing table, so its key is the table's path plus the
+/// field name taken from serde's message; an unknown key is already the last path segment.
 pub(super) fn from_deserialize_error(
     origin: &str,
     text: &str,
@@ -253,10 +253,16 @@ pub(super) fn from_deserialize_error(
         path.clone()
     };
     if let Some((field, expected)) = message.strip_prefix("unknown field `").and_then(backticked) {
+        // The tracked path already ends with the unknown key (it was read before it failed).
+        let key = if path.ends_with(field) {
+            path.clone()
+        } else {
+            child(field)
+        };
         return ConfigError::UnknownKey {
             origin,
             line,
-            key: child(field),
+            key,
             expected: expected.to_owned(),
         };
     }
