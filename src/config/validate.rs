@@ -9,10 +9,9 @@ use std::path::PathBuf;
 
 use super::raw::{RawConfig, RawJoint, RawRt, RawSegment, RawShape};
 use super::{
-    ConfigError, ControllerConfig, JointTrajectory, LoopConfig, PlantConfig, RecordConfig,
+    Config, ConfigError, ControllerConfig, JointTrajectory, LoopConfig, PlantConfig, RecordConfig,
     RobotConfig, RtConfig, RunConfig, SafetyConfig, TrajectoryConfig, DOF, PARAMS,
 };
-use crate::config::Config;
 use crate::trajectory::{SegmentSpec, ShapeSpec};
 
 /// What a per-joint vector's entries are, for length errors.
@@ -171,7 +170,7 @@ impl TryFrom<RawConfig> for Config {
         };
         let control_loop = control_loop(&check, &raw)?;
         let rt = rt(&check, "rt", &raw.rt, 80)?;
-        let controller = controller(&check, &raw, &robot_joint_names(&raw))?;
+        let controller = controller(&check, &raw, &joint_labels(&raw))?;
         let safety = safety(&check, &raw)?;
         let trajectory = trajectory(&check, &raw.trajectory.joint, &control_loop)?;
         let plant = plant(&check, &raw)?;
@@ -277,8 +276,9 @@ fn rt(
     })
 }
 
-/// The joint names for messages about per-joint gains (validated later, with the trajectory).
-fn robot_joint_names(raw: &RawConfig) -> Vec<String> {
+/// `index (name)` of each joint for messages about per-joint gains (the names are validated
+/// later, with the trajectory).
+fn joint_labels(raw: &RawConfig) -> Vec<String> {
     (0..DOF)
         .map(|i| match raw.trajectory.joint.get(i) {
             Some(joint) => format!("{} ({})", i, joint.name),
