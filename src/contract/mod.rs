@@ -1,1 +1,60 @@
-//! TODO
+//! The iceoryx2 contract between a drive (plant-sim or a real drive bridge) and the controller:
+//! message types, service names and settings, and one endpoint per side.
+//!
+//! Only this module knows iceoryx2 message layouts. Both processes derive their service names
+//! from the robot name with [`service_names`] and request the settings of [`pubsub_settings`] /
+//! [`event_settings`]; opening verifies the existing service against them and fails with a typed
+//! [`ContractOpenError`]. The full contract (layouts, timing, handshake, fault bits) is written
+//! down in `docs/contract.md`.
+//!
+//! - [`DriveEndpoint`]: plant side, publishes [`JointState`], receives [`TorqueCommand`].
+//! - [`ControllerEndpoint`]: controller side, receives [`JointState`], publishes
+//!   [`TorqueCommand`].
+
+mod controller_endpoint;
+mod drive_endpoint;
+mod error;
+mod messages;
+mod services;
+
+use core::time::Duration;
+
+pub use controller_endpoint::{ControllerEndpoint, ControllerEndpointBuilder};
+pub use drive_endpoint::{
+    DriveEndpoint, DriveEndpointBuilder, DEFAULT_OPEN_ATTEMPTS, DEFAULT_RETRY_DELAY,
+};
+pub use error::{ContractOpenError, ContractReceiveError, ContractSendError, ContractWaitError};
+pub use messages::{
+    mode, status, JointState, MessageError, TorqueCommand, CONTRACT_VERSION, MAX_DOF,
+};
+pub use services::{
+    cleanup_dead_nodes, event_settings, open_event, open_or_create_event, open_or_create_pubsub,
+    open_pubsub, pubsub_settings, service_names, CleanupReport, EventService, EventSettings,
+    PubSubService, PubSubSettings, ServiceNames, EVENT_ID_MAX, EVENT_PEER_DEAD, EVENT_SAMPLE_READY,
+    MAX_ROBOT_NAME_LEN,
+};
+
+/// How an endpoint waits for the peer's next sample.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum WaitStrategy {
+    /// Sleep in the iceoryx2 event listener until the peer notifies (default; no busy-spin).
+    #[default]
+    Events,
+    /// Check for a sample, then sleep `interval`; for comparison and for peers that do not
+    /// notify.
+    Poll {
+        /// Sleep between checks.
+        interval: Duration,
+    },
+}
+
+/// Current `CLOCK_MONOTONIC` time [ns], the time base of every `*_ns` field.
+pub fn monotonic_now_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec; CLOCK_MONOTONIC is always available on Linux.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}

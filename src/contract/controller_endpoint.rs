@@ -1,0 +1,327 @@
+//! The controller-side endpoint: receives the newest fresh [`JointState`] (waiting for state
+//! events with a timeout), publishes [`TorqueCommand`]s plus a wake-up event.
+//!
+//! The controller only opens services: the drive creates them. [`ControllerEndpointBuilder::
+//! wait_for_drive`] retries the open for a bounded time so the controller may start first.
+//! States whose `seq` is not newer than the last one returned are dropped and counted as stale
+//! (the drive repeats state 0 during the start-up handshake).
+
+use core::time::Duration;
+use std::time::Instant;
+
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+
+use super::error::{ContractOpenError, ContractReceiveError, ContractSendError, ContractWaitError};
+use super::messages::{JointState, TorqueCommand};
+use super::services::{
+    cleanup_dead_nodes, open_event, open_pubsub, publisher_owner, service_names, EventService,
+    OwnerState, PubSubService, ServiceNames, EVENT_PEER_DEAD, EVENT_SAMPLE_READY,
+};
+use super::WaitStrategy;
+
+/// How often `wait_for_drive` retries the open.
+const DRIVE_POLL_INTERVAL: Duration = Duration::from_millis(10);
+
+/// Attempts when a dead controller still holds the command publisher slot.
+const OPEN_ATTEMPTS: u32 = 10;
+
+/// Delay between those attempts.
+const RETRY_DELAY: Duration = Duration::from_millis(50);
+
+/// Builder of a [`ControllerEndpoint`].
+#[derive(Debug, Clone)]
+pub struct ControllerEndpointBuilder {
+    robot: String,
+    wait: WaitStrategy,
+}
+
+impl ControllerEndpointBuilder {
+    /// How [`ControllerEndpoint::wait_for_state`] waits (default [`WaitStrategy::Events`]).
+    pub fn wait_strategy(mut self, wait: WaitStrategy) -> Self {
+        self.wait = wait;
+        self
+    }
+
+    /// Opens the drive's services once; [`ContractOpenError::ServiceNotFound`] if the drive is
+    /// not (yet) there.
+    pub fn open(&self) -> Result<ControllerEndpoint, ContractOpenError> {
+        let names = service_names(&self.robot)?;
+        cleanup_dead_nodes()?;
+        let node_name =
+            NodeName::new(&format!("halc-controller-{}", self.robot)).map_err(|_| {
+                ContractOpenError::InvalidRobotName {
+                    robot: self.robot.clone(),
+                    reason: "iceoryx2 rejects the derived node name",
+                }
+            })?;
+        let node = NodeBuilder::new()
+            .name(&node_name)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .map_err(|source| ContractOpenError::NodeCreation { source })?;
+        let state_service = open_pubsub::<JointState>(&node, &names.joint_state)?;
+        let state_ready = open_event(&node, &names.joint_state_ready)?;
+        let command_ready = open_event(&node, &names.torque_command_ready)?;
+
+        let mut attempt = 0;
+        let (command_service, command_publisher) = loop {
+            attempt += 1;
+            let command_service = open_pubsub::<TorqueCommand>(&node, &names.torque_command)?;
+            match command_service.publisher_builder().create() {
+                Ok(p) => break (command_service, p),
+                Err(PublisherCreateError::ExceedsMaxSupportedPublishers) => {
+                    match publisher_owner(&node, &command_service) {
+                        OwnerState::Alive(pid) => {
+                            return Err(ContractOpenError::ControllerAlreadyRunning {
+                                robot: names.robot.clone(),
+                                pid,
+                            })
+                        }
+                        OwnerState::Inaccessible => {
+                            return Err(ContractOpenError::ControllerAlreadyRunning {
+                                robot: names.robot.clone(),
+                                pid: None,
+                            })
+                        }
+                        OwnerState::Dead => {
+                            if attempt >= OPEN_ATTEMPTS {
+                                return Err(ContractOpenError::DeadPeerNotCleanedUp {
+                                    service: names.torque_command.to_string(),
+                                    attempts: attempt,
+                                });
+                            }
+                            drop(command_service);
+                            node.try_cleanup_dead_nodes();
+                            std::thread::sleep(RETRY_DELAY);
+                        }
+                    }
+                }
+                Err(e) => {
+                    return Err(port_error(&names.torque_command, "publisher", e));
+                }
+            }
+        };
+
+        let state_subscriber = state_service
+            .subscriber_builder()
+            .create()
+            .map_err(|e| port_error(&names.joint_state, "subscriber", e))?;
+        let state_listener = state_ready
+            .listener_builder()
+            .create()
+            .map_err(|e| port_error(&names.joint_state_ready, "listener", e))?;
+        let command_notifier = command_ready
+            .notifier_builder()
+            .default_event_id(EventId::new(EVENT_SAMPLE_READY))
+            .create()
+            .map_err(|e| port_error(&names.torque_command_ready, "notifier", e))?;
+        Ok(ControllerEndpoint {
+            state_subscriber,
+            state_listener,
+            command_publisher,
+            command_notifier,
+            state_service,
+            _command_service: command_service,
+            _state_ready: state_ready,
+            _command_ready: command_ready,
+            names,
+            wait: self.wait,
+            last_seq: None,
+            stale_states: 0,
+            peer_dead_events: 0,
+            node,
+        })
+    }
+
+    /// Retries [`Self::open`] while the drive's services do not exist, for at most `timeout`;
+    /// then fails with [`ContractOpenError::DriveNotFound`]. Other errors return at once.
+    pub fn wait_for_drive(
+        &self,
+        timeout: Duration,
+    ) -> Result<ControllerEndpoint, ContractOpenError> {
+        let start = Instant::now();
+        loop {
+            match self.open() {
+                Err(ContractOpenError::ServiceNotFound { .. }) => {
+                    if start.elapsed() >= timeout {
+                        return Err(ContractOpenError::DriveNotFound {
+                            robot: self.robot.clone(),
+                            waited_ms: start.elapsed().as_millis() as u64,
+                        });
+                    }
+                    std::thread::sleep(DRIVE_POLL_INTERVAL);
+                }
+                other => return other,
+            }
+        }
+    }
+}
+
+fn port_error(
+    service: &ServiceName,
+    port: &'static str,
+    e: impl core::fmt::Debug,
+) -> ContractOpenError {
+    ContractOpenError::PortCreation {
+        service: service.to_string(),
+        port,
+        reason: format!("{e:?}"),
+    }
+}
+
+/// The controller side of the contract. Not `Send`: create it on the thread that uses it.
+pub struct ControllerEndpoint {
+    state_subscriber: Subscriber<ipc::Service, JointState, ()>,
+    state_listener: Listener<ipc::Service>,
+    command_publisher: Publisher<ipc::Service, TorqueCommand, ()>,
+    command_notifier: Notifier<ipc::Service>,
+    state_service: PubSubService<JointState>,
+    _command_service: PubSubService<TorqueCommand>,
+    _state_ready: EventService,
+    _command_ready: EventService,
+    names: ServiceNames,
+    wait: WaitStrategy,
+    last_seq: Option<u64>,
+    stale_states: u64,
+    peer_dead_events: u64,
+    node: Node<ipc::Service>,
+}
+
+impl core::fmt::Debug for ControllerEndpoint {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("ControllerEndpoint")
+            .field("robot", &self.names.robot)
+            .field("wait", &self.wait)
+            .field("last_seq", &self.last_seq)
+            .field("stale_states", &self.stale_states)
+            .finish_non_exhaustive()
+    }
+}
+
+impl ControllerEndpoint {
+    /// Starts building the endpoint of `robot`.
+    pub fn builder(robot: &str) -> ControllerEndpointBuilder {
+        ControllerEndpointBuilder {
+            robot: robot.to_string(),
+            wait: WaitStrategy::Events,
+        }
+    }
+
+    /// Shorthand for `builder(robot).open()`.
+    pub fn open(robot: &str) -> Result<Self, ContractOpenError> {
+        Self::builder(robot).open()
+    }
+
+    /// Shorthand for `builder(robot).wait_for_drive(timeout)`.
+    pub fn wait_for_drive(robot: &str, timeout: Duration) -> Result<Self, ContractOpenError> {
+        Self::builder(robot).wait_for_drive(timeout)
+    }
+
+    /// The service names in use.
+    pub fn names(&self) -> &ServiceNames {
+        &self.names
+    }
+
+    /// The iceoryx2 node (for dead-node checks off the real-time path).
+    pub fn node(&self) -> &Node<ipc::Service> {
+        &self.node
+    }
+
+    /// The newest state with a `seq` greater than the last one returned (any `seq` the first
+    /// time), or `None`. Older or repeated states are dropped and counted in
+    /// [`Self::stale_states`]. Allocation-free.
+    pub fn receive_state(&mut self) -> Result<Option<JointState>, ContractReceiveError> {
+        let mut newest = None;
+        while let Some(sample) = self
+            .state_subscriber
+            .receive()
+            .map_err(ContractReceiveError::Receive)?
+        {
+            let state: JointState = *sample;
+            match self.last_seq {
+                Some(last) if state.seq <= last => self.stale_states += 1,
+                _ => {
+                    self.last_seq = Some(state.seq);
+                    newest = Some(state);
+                }
+            }
+        }
+        Ok(newest)
+    }
+
+    /// Waits up to `timeout` for a fresh state (see [`Self::receive_state`]); `Ok(None)` on
+    /// timeout. With [`WaitStrategy::Events`] the thread sleeps in the event listener.
+    pub fn wait_for_state(
+        &mut self,
+        timeout: Duration,
+    ) -> Result<Option<JointState>, ContractWaitError> {
+        if let Some(state) = self.receive_state()? {
+            return Ok(Some(state));
+        }
+        let deadline = Instant::now() + timeout;
+        loop {
+            let now = Instant::now();
+            if now >= deadline {
+                return Ok(None);
+            }
+            let left = deadline - now;
+            match self.wait {
+                WaitStrategy::Events => {
+                    let mut dead = 0;
+                    self.state_listener.timed_wait(
+                        |event| {
+                            if event.id.as_value() == EVENT_PEER_DEAD {
+                                dead += 1;
+                            }
+                        },
+                        left,
+                    )?;
+                    self.peer_dead_events += dead;
+                }
+                WaitStrategy::Poll { interval } => std::thread::sleep(interval.min(left)),
+            }
+            if let Some(state) = self.receive_state()? {
+                return Ok(Some(state));
+            }
+        }
+    }
+
+    /// Publishes `command` and wakes the drive. Allocation-free.
+    pub fn publish_command(&self, command: &TorqueCommand) -> Result<(), ContractSendError> {
+        self.command_publisher
+            .send_copy(*command)
+            .map_err(ContractSendError::Publish)?;
+        self.command_notifier
+            .notify()
+            .map_err(ContractSendError::Notify)?;
+        Ok(())
+    }
+
+    /// `seq` of the last state returned, if any.
+    pub fn last_seq(&self) -> Option<u64> {
+        self.last_seq
+    }
+
+    /// States dropped because their `seq` was not newer than the last one.
+    pub fn stale_states(&self) -> u64 {
+        self.stale_states
+    }
+
+    /// "Notifier dead" events seen: iceoryx2 cleaned up a dead drive's notifier.
+    pub fn peer_dead_events(&self) -> u64 {
+        self.peer_dead_events
+    }
+
+    /// True while a live process holds the `joint_state` publisher. Lists nodes and allocates:
+    /// call it off the real-time thread (e.g. once per second or after a state timeout).
+    pub fn drive_alive(&self) -> bool {
+        matches!(
+            publisher_owner(&self.node, &self.state_service),
+            OwnerState::Alive(_) | OwnerState::Inaccessible
+        ) && self.state_service.dynamic_config().number_of_publishers() > 0
+    }
+}

@@ -1,0 +1,187 @@
+//! The typed errors of the contract: one flat enum per operation (open, send, receive, wait).
+//!
+//! Open errors carry the service or robot name (they happen once, off the real-time path, and
+//! must name what failed). The per-cycle errors carry only `Copy` iceoryx2 error values so that
+//! returning them never allocates.
+
+use iceoryx2::node::{NodeCreationFailure, NodeListFailure};
+use iceoryx2::port::listener::ListenerWaitError;
+use iceoryx2::port::notifier::NotifierNotifyError;
+use iceoryx2::port::{ReceiveError, SendError};
+use iceoryx2::service::builder::event::EventOpenOrCreateError;
+use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenOrCreateError;
+
+use super::messages::MessageError;
+
+/// Why an endpoint (or one of its services) could not be opened or created.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ContractOpenError {
+    /// The robot name cannot be used in a service name.
+    #[error("invalid robot name {robot:?}: {reason}")]
+    InvalidRobotName {
+        /// The name as given.
+        robot: String,
+        /// What is wrong with it.
+        reason: &'static str,
+    },
+    /// The iceoryx2 node could not be created.
+    #[error("cannot create the iceoryx2 node: {source}")]
+    NodeCreation {
+        /// The iceoryx2 failure.
+        source: NodeCreationFailure,
+    },
+    /// The node list could not be read while cleaning up dead nodes.
+    #[error("cannot list iceoryx2 nodes: {source}")]
+    NodeList {
+        /// The iceoryx2 failure.
+        source: NodeListFailure,
+    },
+    /// The service does not exist (the drive is not running yet).
+    #[error("service '{service}' not found: is the drive for this robot running?")]
+    ServiceNotFound {
+        /// Service name.
+        service: String,
+    },
+    /// `wait_for_drive` gave up.
+    #[error("no drive for robot '{robot}' appeared within {waited_ms} ms (start plant-sim or the drive bridge first)")]
+    DriveNotFound {
+        /// Robot name.
+        robot: String,
+        /// How long it waited [ms].
+        waited_ms: u64,
+    },
+    /// The existing service carries another message type, size or alignment: the peer was built
+    /// against another contract version.
+    #[error("service '{service}' exists with another message type than '{expected_type}': the peer uses another contract version")]
+    ContractMismatch {
+        /// Service name.
+        service: String,
+        /// The type name this side requires.
+        expected_type: &'static str,
+    },
+    /// The existing service was created with other settings than [`super::pubsub_settings`] or
+    /// [`super::event_settings`] give.
+    #[error("service '{service}' has incompatible settings: {reason}")]
+    IncompatibleSettings {
+        /// Service name.
+        service: String,
+        /// Which setting differs.
+        reason: String,
+    },
+    /// The service's files belong to another user or are not accessible.
+    #[error("insufficient permissions to open service '{service}' (it belongs to another user?)")]
+    InsufficientPermissions {
+        /// Service name.
+        service: String,
+    },
+    /// A live drive already publishes joint states for this robot.
+    #[error("another drive is already running for robot '{robot}'{}", pid_suffix(*pid))]
+    DriveAlreadyRunning {
+        /// Robot name.
+        robot: String,
+        /// Process id of the other drive, if readable.
+        pid: Option<i32>,
+    },
+    /// A live controller already publishes torque commands for this robot.
+    #[error("another controller is already running for robot '{robot}'{}", pid_suffix(*pid))]
+    ControllerAlreadyRunning {
+        /// Robot name.
+        robot: String,
+        /// Process id of the other controller, if readable.
+        pid: Option<i32>,
+    },
+    /// A dead peer still holds the publisher slot and could not be cleaned up in time.
+    #[error("a dead process still holds the publisher of '{service}' after {attempts} clean-up attempts")]
+    DeadPeerNotCleanedUp {
+        /// Service name.
+        service: String,
+        /// Number of open attempts made.
+        attempts: u32,
+    },
+    /// Any other iceoryx2 failure while opening or creating a publish-subscribe service.
+    #[error("cannot open or create publish-subscribe service '{service}': {source}")]
+    PublishSubscribe {
+        /// Service name.
+        service: String,
+        /// The iceoryx2 failure.
+        source: PublishSubscribeOpenOrCreateError,
+    },
+    /// Any other iceoryx2 failure while opening or creating an event service.
+    #[error("cannot open or create event service '{service}': {source}")]
+    Event {
+        /// Service name.
+        service: String,
+        /// The iceoryx2 failure.
+        source: EventOpenOrCreateError,
+    },
+    /// A port (publisher, subscriber, notifier, listener) could not be created.
+    #[error("cannot create the {port} port of '{service}': {reason}")]
+    PortCreation {
+        /// Service name.
+        service: String,
+        /// Port kind.
+        port: &'static str,
+        /// The iceoryx2 failure.
+        reason: String,
+    },
+}
+
+fn pid_suffix(pid: Option<i32>) -> String {
+    match pid {
+        Some(pid) => format!(" (pid {pid})"),
+        None => String::new(),
+    }
+}
+
+/// Why a message could not be sent.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum ContractSendError {
+    /// The message is invalid (checked before sending).
+    #[error("invalid message: {0}")]
+    InvalidMessage(MessageError),
+    /// iceoryx2 could not deliver the sample.
+    #[error("publish failed: {0}")]
+    Publish(SendError),
+    /// The wake-up event could not be sent.
+    #[error("notify failed: {0}")]
+    Notify(NotifierNotifyError),
+}
+
+/// Why the newest sample could not be received.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum ContractReceiveError {
+    /// iceoryx2 failed to receive.
+    #[error("receive failed: {0}")]
+    Receive(ReceiveError),
+}
+
+/// Why waiting for a sample failed (a timeout is not an error: the wait returns `None`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum ContractWaitError {
+    /// iceoryx2 failed to receive.
+    #[error("receive failed: {0}")]
+    Receive(ReceiveError),
+    /// The event listener failed.
+    #[error("event wait failed: {0}")]
+    Listener(ListenerWaitError),
+    /// A signal (SIGINT/SIGTERM) interrupted the wait; the caller should check its stop flag.
+    #[error("wait interrupted by a signal")]
+    Interrupted,
+}
+
+impl From<ContractReceiveError> for ContractWaitError {
+    fn from(value: ContractReceiveError) -> Self {
+        match value {
+            ContractReceiveError::Receive(e) => ContractWaitError::Receive(e),
+        }
+    }
+}
+
+impl From<ListenerWaitError> for ContractWaitError {
+    fn from(value: ListenerWaitError) -> Self {
+        match value {
+            ListenerWaitError::InterruptSignal => ContractWaitError::Interrupted,
+            e => ContractWaitError::Listener(e),
+        }
+    }
+}
