@@ -10,11 +10,13 @@
 //! - [`summary`]: per-period metrics, the same code for runs and for logs.
 //! - [`rt`]: clocks, the absolute-deadline periodic loop, RT set-up, timing statistics.
 //! - [`contract`]: the iceoryx2 message types and service settings shared by controller and drive.
+//! - [`drive`]: the `Drive` trait and the generic drive server (handshake, watchdog, validation).
 //! - [`record`]: the wait-free recording tap, the MCAP writer thread and the log reader.
 
 pub mod config;
 pub mod contract;
 pub mod control;
+pub mod drive;
 pub mod model;
 pub mod record;
 pub mod rt;

@@ -30,8 +30,11 @@ pub enum ContractOpenError {
         /// The iceoryx2 failure.
         source: NodeCreationFailure,
     },
-    /// The node list could not be read while cleaning up dead nodes.
-    #[error("cannot list iceoryx2 nodes: {source}")]
+    /// The node list could not be read while cleaning up dead nodes (typically: the iceoryx2
+    /// directory `/tmp/iceoryx2` belongs to another user).
+    #[error(
+        "cannot list iceoryx2 nodes (is the iceoryx2 directory owned by another user?): {source}"
+    )]
     NodeList {
         /// The iceoryx2 failure.
         source: NodeListFailure,
