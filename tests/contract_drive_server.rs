@@ -47,9 +47,9 @@ impl DoubleIntegrator {
     }
 
     fn step(q: &mut [f64], qd: &mut [f64], tau: &[f64], dt: f64) {
-        for j in 0..q.len() {
-            q[j] += qd[j] * dt + 0.5 * tau[j] * dt * dt;
-            qd[j] += tau[j] * dt;
+        for ((q, qd), tau) in q.iter_mut().zip(qd.iter_mut()).zip(tau) {
+            *q += *qd * dt + 0.5 * tau * dt * dt;
+            *qd += tau * dt;
         }
     }
 }

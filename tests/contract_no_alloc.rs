@@ -88,9 +88,9 @@ impl Drive for Integrator {
     }
     fn apply_torque(&mut self, tau: &[f64], period_ns: u64) {
         let dt = period_ns as f64 * 1e-9;
-        for j in 0..2 {
-            self.q[j] += self.qd[j] * dt;
-            self.qd[j] += tau[j] * dt;
+        for ((q, qd), tau) in self.q.iter_mut().zip(self.qd.iter_mut()).zip(tau) {
+            *q += *qd * dt;
+            *qd += tau * dt;
         }
     }
 }

@@ -398,7 +398,7 @@ pub(crate) fn publisher_owner<T: Debug + ZeroCopySend>(
         Ok(Some(NodeState::Alive(view))) => OwnerState::Alive(
             view.details()
                 .as_ref()
-                .map(|d| d.process_id().value() as i32),
+                .map(|d| d.process_id().value()),
         ),
         Ok(Some(NodeState::Dead(_))) | Ok(None) => OwnerState::Dead,
         Ok(Some(NodeState::Inaccessible(_))) | Ok(Some(NodeState::Undefined(_))) | Err(_) => {
