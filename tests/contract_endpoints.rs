@@ -47,3 +47,39 @@ fn a_state_and_a_command_cross_between_the_endpoints() {
         .unwrap();
     assert_eq!(got, c);
 }
+
+#[test]
+fn a_service_created_with_other_settings_is_refused_with_incompatible_settings() {
+    use halc::contract::{open_pubsub, service_names};
+    use iceoryx2::prelude::*;
+    let r = robot("settings");
+    let names = service_names(&r).unwrap();
+    let node = NodeBuilder::new().create::<ipc::Service>().unwrap();
+    // A peer that asks for a deeper buffer and more publishers than the contract allows.
+    let _foreign = node
+        .service_builder(&names.joint_state)
+        .publish_subscribe::<JointState>()
+        .subscriber_max_buffer_size(5)
+        .max_publishers(3)
+        .create()
+        .unwrap();
+    let err = open_pubsub::<JointState>(&node, &names.joint_state).unwrap_err();
+    assert!(
+        matches!(err, ContractOpenError::IncompatibleSettings { .. }),
+        "{err}"
+    );
+    let err = DriveEndpoint::create(&r).unwrap_err();
+    assert!(
+        matches!(err, ContractOpenError::IncompatibleSettings { .. }),
+        "{err}"
+    );
+    assert!(err.to_string().contains("halc/"), "{err}");
+}
+
+#[test]
+fn cleanup_of_dead_nodes_reports_this_process_as_alive() {
+    let r = robot("cleanup");
+    let _drive = DriveEndpoint::create(&r).unwrap();
+    let report = halc::contract::cleanup_dead_nodes().unwrap();
+    assert!(report.alive >= 1, "{report:?}");
+}

@@ -42,9 +42,12 @@ fn measure(tag: &str, wait: WaitStrategy, round_trips: u64) -> Vec<Duration> {
             .wait_strategy(wait)
             .create()
             .unwrap();
-        let mut server =
-            DriveServer::new(Still, endpoint, DriveServerConfig::new(1_000_000, 5_000, 10.0))
-                .unwrap();
+        let mut server = DriveServer::new(
+            Still,
+            endpoint,
+            DriveServerConfig::new(1_000_000, 5_000, 10.0),
+        )
+        .unwrap();
         ready_tx.send(()).unwrap();
         server.serve_lockstep(&flag).unwrap()
     });

@@ -322,6 +322,6 @@ impl ControllerEndpoint {
         matches!(
             publisher_owner(&self.node, &self.state_service),
             OwnerState::Alive(_) | OwnerState::Inaccessible
-        ) && self.state_service.dynamic_config().number_of_publishers() > 0
+        )
     }
 }

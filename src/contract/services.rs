@@ -395,11 +395,9 @@ pub(crate) fn publisher_owner<T: Debug + ZeroCopySend>(
         return OwnerState::Dead;
     };
     match Node::<ipc::Service>::state_of(node.config(), owner) {
-        Ok(Some(NodeState::Alive(view))) => OwnerState::Alive(
-            view.details()
-                .as_ref()
-                .map(|d| d.process_id().value()),
-        ),
+        Ok(Some(NodeState::Alive(view))) => {
+            OwnerState::Alive(view.details().as_ref().map(|d| d.process_id().value()))
+        }
         Ok(Some(NodeState::Dead(_))) | Ok(None) => OwnerState::Dead,
         Ok(Some(NodeState::Inaccessible(_))) | Ok(Some(NodeState::Undefined(_))) | Err(_) => {
             OwnerState::Inaccessible
