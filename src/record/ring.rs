@@ -1,0 +1,147 @@
+//! The real-time side of recording: [`Recorder`] copies a fixed-size record into a bounded
+//! wait-free SPSC ring (`rtrb`). It never blocks, locks, allocates or does I/O; when the ring is
+//! full the record is dropped and counted in a shared atomic counter that the writer writes to
+//! the log and the summary reports.
+
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Arc;
+
+use super::records::EventRecord;
+
+/// What travels through the ring: a per-cycle record or an event, in push order.
+pub(crate) enum Entry<R> {
+    Cycle(R),
+    Event(EventRecord),
+}
+
+/// Counters shared between the recorder, the writer thread and the handle.
+#[derive(Debug, Default)]
+pub(crate) struct Shared {
+    pub(crate) dropped_cycles: AtomicU64,
+    pub(crate) dropped_events: AtomicU64,
+    /// Set by the writer thread when it stops on an error (the ring is no longer drained).
+    pub(crate) writer_failed: AtomicBool,
+}
+
+/// Records dropped because the ring was full.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct DropCounts {
+    /// Per-cycle records dropped.
+    pub cycles: u64,
+    /// Event records dropped.
+    pub events: u64,
+}
+
+impl DropCounts {
+    /// Cycles plus events.
+    pub fn total(&self) -> u64 {
+        self.cycles + self.events
+    }
+}
+
+/// A cheap, cloneable read-only view of the drop counters (for a status thread).
+#[derive(Clone, Debug)]
+pub struct DropCounter {
+    shared: Arc<Shared>,
+}
+
+impl DropCounter {
+    pub(crate) fn new(shared: Arc<Shared>) -> Self {
+        Self { shared }
+    }
+
+    /// The counts so far.
+    pub fn get(&self) -> DropCounts {
+        DropCounts {
+            cycles: self.shared.dropped_cycles.load(Ordering::Relaxed),
+            events: self.shared.dropped_events.load(Ordering::Relaxed),
+        }
+    }
+
+    /// The writer thread stopped on an error; records are no longer written.
+    pub fn writer_failed(&self) -> bool {
+        self.shared.writer_failed.load(Ordering::Relaxed)
+    }
+}
+
+/// The producer end of the recording ring, owned by the real-time thread.
+pub struct Recorder<R> {
+    producer: rtrb::Producer<Entry<R>>,
+    shared: Arc<Shared>,
+}
+
+impl<R: Copy + Send + 'static> Recorder<R> {
+    pub(crate) fn new(producer: rtrb::Producer<Entry<R>>, shared: Arc<Shared>) -> Self {
+        Self { producer, shared }
+    }
+
+    /// Hands one cycle record to the writer. Wait-free: returns `false` (and counts a drop)
+    /// if the ring is full. Never blocks or allocates.
+    #[inline]
+    pub fn push(&mut self, rec: R) -> bool {
+        match self.producer.push(Entry::Cycle(rec)) {
+            Ok(()) => true,
+            Err(_) => {
+                self.shared.dropped_cycles.fetch_add(1, Ordering::Relaxed);
+                false
+            }
+        }
+    }
+
+    /// Hands one event to the writer, with the same guarantees as [`Recorder::push`].
+    #[inline]
+    pub fn push_event(&mut self, ev: EventRecord) -> bool {
+        match self.producer.push(Entry::Event(ev)) {
+            Ok(()) => true,
+            Err(_) => {
+                self.shared.dropped_events.fetch_add(1, Ordering::Relaxed);
+                false
+            }
+        }
+    }
+
+    /// Free slots in the ring right now.
+    pub fn free_slots(&self) -> usize {
+        self.producer.slots()
+    }
+
+    /// Drops so far.
+    pub fn dropped(&self) -> DropCounts {
+        DropCounts {
+            cycles: self.shared.dropped_cycles.load(Ordering::Relaxed),
+            events: self.shared.dropped_events.load(Ordering::Relaxed),
+        }
+    }
+
+    /// A read-only view of the drop counters for another thread (clones an `Arc`: call it at
+    /// set-up, not in the loop).
+    pub fn drop_counter(&self) -> DropCounter {
+        DropCounter::new(self.shared.clone())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_full_ring_drops_and_counts_instead_of_blocking() {
+        let shared = Arc::new(Shared::default());
+        let (p, mut c) = rtrb::RingBuffer::<Entry<u32>>::new(2);
+        let mut rec = Recorder::new(p, shared);
+        assert!(rec.push(1));
+        assert!(rec.push(2));
+        assert!(!rec.push(3));
+        assert!(!rec.push_event(EventRecord::new(0, 0, 0, 0, "x")));
+        assert_eq!(
+            rec.dropped(),
+            DropCounts {
+                cycles: 1,
+                events: 1
+            }
+        );
+        assert!(matches!(c.pop(), Ok(Entry::Cycle(1))));
+        assert!(rec.push(4));
+        assert_eq!(rec.free_slots(), 0);
+    }
+}
