@@ -81,5 +81,6 @@ pub use schema::{
 };
 pub use writer::{
     segment_path, RecordStats, RecordWriteError, RecordWriter, RecorderOptions, Rotation,
-    RunMetadata, WriterHandle, CONFIG_ATTACHMENT_NAME, FINAL_METADATA_NAME, RUN_METADATA_NAME,
+    RunMetadata, WriterHandle, CONFIG_ATTACHMENT_NAME, FINAL_METADATA_NAME, MAX_CHUNK_BYTES,
+    RUN_METADATA_NAME,
 };

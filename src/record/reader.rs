@@ -26,7 +26,7 @@ use super::schema::{
 use super::writer::{FINAL_METADATA_NAME, RUN_METADATA_NAME};
 
 /// Largest record (or decompressed chunk) the reader accepts [bytes].
-pub const RECORD_LENGTH_LIMIT: usize = 256 << 20;
+pub const RECORD_LENGTH_LIMIT: usize = 64 << 20;
 /// Warnings beyond this many are counted, not stored.
 const MAX_WARNINGS: usize = 64;
 
@@ -195,21 +195,33 @@ impl LogReader {
             return Err(RecordReadError::NotMcap { path });
         }
         let mut scan = Scan::new(path.clone(), bytes.len() as u64);
-        match read_summary(bytes) {
-            Ok(Some(summary)) if !summary.chunk_indexes.is_empty() => {
+        scan.read_header(bytes);
+        let finalised =
+            bytes.len() >= 2 * MAGIC.len() + FOOTER_RECORD_LEN && bytes.ends_with(MAGIC);
+        let summary = if !finalised {
+            Err(
+                "the file has no footer: the writer did not finish (crash, kill or still running)"
+                    .to_string(),
+            )
+        } else {
+            match check_summary_crc(bytes)
+                .and_then(|()| read_summary(bytes).map_err(|e| e.to_string()))
+            {
+                Ok(Some(summary)) if !summary.chunk_indexes.is_empty() => Ok(summary),
+                Ok(_) => Err("the file has no summary section".to_string()),
+                Err(e) => Err(format!("the summary section is unreadable ({e})")),
+            }
+        };
+        match summary {
+            Ok(summary) => {
                 scan.report.complete = true;
+                if let Err(w) = check_data_crc(bytes) {
+                    scan.report.warn(w);
+                }
                 scan.read_indexed(bytes, &summary);
             }
-            Ok(Some(_)) | Ok(None) => {
-                scan.report.warn(
-                    "file has no summary section (unfinished or crashed writer); read linearly"
-                        .into(),
-                );
-                scan.read_linear(bytes);
-            }
-            Err(e) => {
-                scan.report
-                    .warn(format!("summary section unreadable ({e}); read linearly"));
+            Err(why) => {
+                scan.report.warn(format!("{why}; read linearly"));
                 scan.read_linear(bytes);
             }
         }
@@ -316,6 +328,71 @@ fn read_summary(bytes: &[u8]) -> mcap::McapResult<Option<mcap::Summary>> {
         }
     }
     Ok(reader.finish())
+}
+
+/// Footer record: opcode, length, summary_start, summary_offset_start, summary_crc.
+const FOOTER_RECORD_LEN: usize = 1 + 8 + 8 + 8 + 4;
+
+fn u64_at(bytes: &[u8], at: usize) -> Option<u64> {
+    Some(u64::from_le_bytes(bytes.get(at..at + 8)?.try_into().ok()?))
+}
+
+fn u32_at(bytes: &[u8], at: usize) -> Option<u32> {
+    Some(u32::from_le_bytes(bytes.get(at..at + 4)?.try_into().ok()?))
+}
+
+/// Checks the footer's summary CRC (the mcap crate's summary reader does not): a damaged
+/// summary must not be trusted for channel definitions and indexes.
+fn check_summary_crc(bytes: &[u8]) -> Result<(), String> {
+    let footer = bytes.len() - MAGIC.len() - FOOTER_RECORD_LEN;
+    if bytes[footer] != op::FOOTER {
+        return Err("no footer record before the end magic".into());
+    }
+    let summary_start = u64_at(bytes, footer + 9).ok_or("short footer")?;
+    let saved = u32_at(bytes, footer + 25).ok_or("short footer")?;
+    if summary_start == 0 || saved == 0 {
+        return Ok(()); // no summary, or no CRC written
+    }
+    let start = usize::try_from(summary_start)
+        .ok()
+        .filter(|&s| s >= MAGIC.len() && s <= footer)
+        .ok_or("summary start outside the file")?;
+    let calculated = crc32fast::hash(&bytes[start..footer + 25]);
+    if calculated != saved {
+        return Err(format!(
+            "summary CRC mismatch (saved {saved:08x}, calculated {calculated:08x})"
+        ));
+    }
+    Ok(())
+}
+
+/// Checks the data-section CRC of the DataEnd record. Chunks carry their own CRCs; this also
+/// covers the metadata records, which have none.
+fn check_data_crc(bytes: &[u8]) -> Result<(), String> {
+    let footer = bytes.len() - MAGIC.len() - FOOTER_RECORD_LEN;
+    let summary_start = u64_at(bytes, footer + 9).unwrap_or(0) as usize;
+    let data_end_start = if summary_start == 0 {
+        footer
+    } else {
+        summary_start
+    };
+    let Some(at) = data_end_start.checked_sub(1 + 8 + 4) else {
+        return Err("no data end record".into());
+    };
+    if bytes.get(at) != Some(&op::DATA_END) || u64_at(bytes, at + 1) != Some(4) {
+        return Err("no data end record before the summary".into());
+    }
+    let saved = u32_at(bytes, at + 9).unwrap_or(0);
+    if saved == 0 {
+        return Ok(());
+    }
+    let calculated = crc32fast::hash(&bytes[..at]);
+    if calculated != saved {
+        return Err(format!(
+            "data section CRC mismatch (saved {saved:08x}, calculated {calculated:08x}): the file was modified or damaged; chunks were checked one by one, metadata may be wrong"
+        ));
+    }
+    Ok(())
 }
 
 /// A halc channel found in the file.
@@ -488,7 +565,7 @@ struct Scan {
     assembly: Option<AnyAssembly>,
     run: Option<RunInfo>,
     final_info: Option<FinalInfo>,
-    halc_header: bool,
+    header_library: Option<String>,
 }
 
 impl Scan {
@@ -508,7 +585,27 @@ impl Scan {
             assembly: None,
             run: None,
             final_info: None,
-            halc_header: false,
+            header_library: None,
+        }
+    }
+
+    /// Reads the header record right after the start magic (who wrote the file).
+    fn read_header(&mut self, bytes: &[u8]) {
+        let at = MAGIC.len();
+        if bytes.get(at) != Some(&op::HEADER) {
+            return;
+        }
+        let Some(len) = u64_at(bytes, at + 1).and_then(|l| usize::try_from(l).ok()) else {
+            return;
+        };
+        let Some(body) = (at + 9)
+            .checked_add(len)
+            .and_then(|end| bytes.get(at + 9..end))
+        else {
+            return;
+        };
+        if let Ok(Record::Header(h)) = mcap::parse_record(op::HEADER, body) {
+            self.header_library = Some(h.library);
         }
     }
 
@@ -614,6 +711,13 @@ impl Scan {
 
     /// CRC-checks and reads one chunk record (`record` includes opcode and length).
     fn read_chunk(&mut self, record: &[u8], offset: u64) {
+        if record.first() != Some(&op::CHUNK) {
+            self.report.chunks_skipped += 1;
+            self.report.warn(format!(
+                "no chunk record at byte {offset} (damaged); skipped"
+            ));
+            return;
+        }
         let mut reader = LinearReader::new_with_options(
             LinearReaderOptions::default()
                 .with_skip_start_magic(true)
@@ -668,7 +772,9 @@ impl Scan {
 
     fn handle_record(&mut self, rec: Record<'_>) {
         match rec {
-            Record::Header(h) => self.halc_header |= h.library.starts_with("halc"),
+            Record::Header(h) => {
+                self.header_library.get_or_insert(h.library);
+            }
             Record::Schema { header, data } => {
                 self.schemas.entry(header.id).or_insert((
                     header.name,
@@ -825,9 +931,13 @@ impl Scan {
             });
         }
         let Some(assembly) = self.assembly.take() else {
-            if self.halc_header || self.run.is_some() {
+            let maybe_halc = match &self.header_library {
+                Some(lib) => lib.starts_with("halc"),
+                None => true, // header unreadable: cannot tell, assume damage
+            };
+            if self.run.is_some() || (self.foreign_channels.is_empty() && maybe_halc) {
                 let mut reason = "no channel definitions could be read".to_string();
-                if let Some(w) = self.report.warnings.iter().find(|w| !w.contains("summary")) {
+                if let Some(w) = self.report.warnings.last() {
                     reason = format!("{reason} ({w})");
                 }
                 return Err(RecordReadError::Unreadable {
@@ -837,14 +947,14 @@ impl Scan {
             }
             let mut topics: Vec<_> = self.foreign_channels.values().cloned().collect();
             topics.sort();
-            let reason = if topics.is_empty() {
-                "it has no readable channels".to_string()
-            } else {
-                format!("no halc channels (topics: {})", topics.join(", "))
-            };
+            topics.dedup();
+            let library = self.header_library.unwrap_or_default();
             return Err(RecordReadError::Foreign {
                 path: self.path,
-                reason,
+                reason: format!(
+                    "no halc channels (written by `{library}`; topics: {})",
+                    topics.join(", ")
+                ),
             });
         };
         if self.unknown_channel_messages > 0 {

@@ -32,6 +32,10 @@ pub const FINAL_METADATA_NAME: &str = "halc.final";
 /// Name of the attachment holding the resolved config.
 pub const CONFIG_ATTACHMENT_NAME: &str = "config.toml";
 
+/// Largest `chunk_bytes` accepted (the reader accepts chunks up to
+/// [`super::RECORD_LENGTH_LIMIT`]) [bytes].
+pub const MAX_CHUNK_BYTES: u64 = 16 << 20;
+
 /// When to start a new file during a long run.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Rotation {
@@ -264,8 +268,10 @@ fn validate_options(o: &RecorderOptions) -> Result<(), RecordWriteError> {
     if o.chunk_ms == 0 {
         return Err(RecordWriteError::InvalidOptions("chunk_ms must be > 0"));
     }
-    if o.chunk_bytes == 0 {
-        return Err(RecordWriteError::InvalidOptions("chunk_bytes must be > 0"));
+    if o.chunk_bytes == 0 || o.chunk_bytes > MAX_CHUNK_BYTES {
+        return Err(RecordWriteError::InvalidOptions(
+            "chunk_bytes must be in 1..=16 MiB",
+        ));
     }
     if !(o.sync_interval_s.is_finite() && o.sync_interval_s > 0.0) {
         return Err(RecordWriteError::InvalidOptions(
