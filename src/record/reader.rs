@@ -547,7 +547,7 @@ fn expected_schema(role: Role, index: Option<usize>, layout: LogLayout) -> Strin
 fn checked_range(bytes: &[u8], offset: u64, length: u64) -> Option<std::ops::Range<usize>> {
     let end = offset.checked_add(length)?;
     (end <= bytes.len() as u64 && offset >= MAGIC.len() as u64)
-        .then(|| offset as usize..end as usize)
+        .then_some(offset as usize..end as usize)
 }
 
 type SchemaEntry = (String, String, Vec<u8>);
