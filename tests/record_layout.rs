@@ -61,6 +61,9 @@ fn every_foxglove_plot_path_names_a_recorded_field() {
     assert_eq!(checked, 10);
     let panels = layout["layout"].to_string();
     for id in layout["configById"].as_object().unwrap().keys() {
-        assert!(panels.contains(id.as_str()), "panel {id} not placed in the layout");
+        assert!(
+            panels.contains(id.as_str()),
+            "panel {id} not placed in the layout"
+        );
     }
 }

@@ -6,7 +6,6 @@ mod record_support;
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
-use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
 use halc::record::{
@@ -16,17 +15,21 @@ use record_support::*;
 
 struct Counting;
 
-static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
-
 thread_local! {
     static COUNTING: Cell<bool> = const { Cell::new(false) };
+    // Per thread, so tests running in parallel do not count each other's allocations.
+    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
 }
 
 fn note() {
-    // `try_with`: the slot may already be gone while the thread exits.
+    // `try_with`: the slots may already be gone while the thread exits.
     if COUNTING.try_with(Cell::get).unwrap_or(false) {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        let _ = ALLOCATIONS.try_with(|a| a.set(a.get() + 1));
     }
+}
+
+fn allocations() -> u64 {
+    ALLOCATIONS.with(Cell::get)
 }
 
 // SAFETY: forwards to the system allocator; the counting has no effect on the memory.
@@ -65,6 +68,7 @@ fn pushing_records_and_events_does_not_allocate_even_when_the_ring_is_full() {
         .collect();
 
     let mut accepted = 0u64;
+    let before = allocations();
     COUNTING.with(|c| c.set(true));
     for (k, r) in records.iter().enumerate() {
         accepted += u64::from(rec.push(*r));
@@ -81,7 +85,7 @@ fn pushing_records_and_events_does_not_allocate_even_when_the_ring_is_full() {
         let _ = rec.dropped();
     }
     COUNTING.with(|c| c.set(false));
-    let allocations = ALLOCATIONS.load(Ordering::Relaxed);
+    let allocations = allocations() - before;
 
     let dropped = rec.dropped().cycles;
     let stats = handle.finish(None).unwrap();
@@ -94,10 +98,10 @@ fn pushing_records_and_events_does_not_allocate_even_when_the_ring_is_full() {
 #[test]
 fn the_counting_allocator_does_see_allocations_on_this_thread() {
     COUNTING.with(|c| c.set(true));
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    let before = allocations();
     let v = std::hint::black_box(vec![1u8; 100]);
     drop(v);
-    let after = ALLOCATIONS.load(Ordering::Relaxed);
+    let after = allocations();
     COUNTING.with(|c| c.set(false));
     assert!(after >= before + 2);
 }

@@ -716,6 +716,11 @@ impl<R: CycleRecord> WriterThread<R> {
     fn finish(&mut self, summary_json: Option<String>) -> Result<RecordStats, RecordWriteError> {
         while let Ok(entry) = self.consumer.pop() {
             self.write_entry(&entry)?;
+            if self.unflushed_bytes >= self.options.chunk_bytes {
+                let seg = self.segment();
+                seg.mcap.flush().map_err(|e| seg.mcap_err(e))?;
+                self.unflushed_bytes = 0;
+            }
         }
         let final_meta = self.final_metadata(summary_json, true, None);
         let seg = self.segment.take().expect("segment open");
