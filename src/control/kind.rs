@@ -60,7 +60,9 @@ impl FromStr for ControllerKind {
         ControllerKind::ALL
             .into_iter()
             .find(|k| k.as_str() == s)
-            .ok_or_else(|| format!("unknown controller `{s}` (expected pd, adaptive, learning or hybrid)"))
+            .ok_or_else(|| {
+                format!("unknown controller `{s}` (expected pd, adaptive, learning or hybrid)")
+            })
     }
 }
 

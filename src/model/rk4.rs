@@ -88,7 +88,10 @@ mod tests {
     fn a_held_torque_balancing_gravity_keeps_the_arm_still() {
         let arm = TwoLinkArm::new(TwoLinkParams::paper());
         let q = Vector2::new(0.4, -0.3);
-        let mut s = ArmState { q, qd: Vector2::zeros() };
+        let mut s = ArmState {
+            q,
+            qd: Vector2::zeros(),
+        };
         let tau = arm.gravity(&q);
         for _ in 0..1000 {
             Rk4::step(&arm, &mut s, &tau, 1e-3, NonZeroU32::MIN);

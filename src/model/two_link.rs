@@ -133,7 +133,8 @@ impl ArmModel<2, 5> for TwoLinkArm {
         let c12 = (q[0] + q[1]).cos();
         let (a1, a2) = (qdd_r[0], qdd_r[1]);
         let (v1, v2) = (qd_r[0], qd_r[1]);
-        let y14 = l1 * c2 * (2.0 * a1 + a2) - l1 * s2 * (qd[1] * v1 + (qd[0] + qd[1]) * v2) + g * c12;
+        let y14 =
+            l1 * c2 * (2.0 * a1 + a2) - l1 * s2 * (qd[1] * v1 + (qd[0] + qd[1]) * v2) + g * c12;
         let y24 = l1 * c2 * a1 + l1 * s2 * qd[0] * v1 + g * c12;
         #[rustfmt::skip]
         let y = SMatrix::<f64, 2, 5>::new(
@@ -195,7 +196,8 @@ mod tests {
         for _ in 0..200 {
             let q = random_vec(&mut rng, 4.0);
             let qd = random_vec(&mut rng, 5.0);
-            let mdot = (arm.mass_matrix(&(q + qd * h)) - arm.mass_matrix(&(q - qd * h))) / (2.0 * h);
+            let mdot =
+                (arm.mass_matrix(&(q + qd * h)) - arm.mass_matrix(&(q - qd * h))) / (2.0 * h);
             let n = mdot - 2.0 * arm.coriolis(&q, &qd);
             assert!((n + n.transpose()).amax() < 1e-8, "{n}");
             // And it is not trivially zero: the check has something to test.
