@@ -1,7 +1,12 @@
 //! The control law: the paper's adaptive-dominant hybrid controller and its comparison variants.
 //!
 //! Pure functions of their inputs: no clock, no IPC, no files, no allocation in a step.
+//! [`HybridLaw`] is generic over the arm model ([`crate::model::ArmModel`]); [`ControllerKind`]
+//! selects which of its parts (`U_a`, `U_l`, `U_pd`) are active.
 
 mod kind;
+mod law;
+mod memory;
 
 pub use kind::{ControllerKind, LearningFilter};
+pub use law::{ControlFault, ControlOutput, HybridLaw, LawConfig, LawConfigError};
