@@ -43,7 +43,9 @@ pub struct SimSetup<Pl, M, const N: usize, const P: usize> {
 #[derive(Debug, Clone, PartialEq, Error)]
 pub enum SimSetupError {
     /// The setup's, the law's and the trajectory's control periods differ.
-    #[error("control periods differ: setup {setup_s} s, law {law_s} s, trajectory {trajectory_s} s")]
+    #[error(
+        "control periods differ: setup {setup_s} s, law {law_s} s, trajectory {trajectory_s} s"
+    )]
     DtMismatch {
         /// The setup's period [s].
         setup_s: f64,
@@ -293,7 +295,7 @@ mod tests {
         assert_eq!(out.cycles, fault.k);
         let f = out.summary.fault.unwrap();
         assert_eq!((f.kind.as_str(), f.t_s), ("tracking_error", fault.t_s));
-        assert!(f.message.contains("joint 0"), "{}", f.message);
+        assert!(f.message.contains("joint index 0"), "{}", f.message);
     }
 
     #[test]

@@ -214,7 +214,12 @@ impl SummaryBuilder {
         duration_s: f64,
     ) -> Self {
         let joints = (0..N)
-            .map(|j| (joint_names[j].clone(), trajectory.period_windows(j, duration_s)))
+            .map(|j| {
+                (
+                    joint_names[j].clone(),
+                    trajectory.period_windows(j, duration_s),
+                )
+            })
             .collect();
         Self::new(controller, trajectory.dt_s(), duration_s, joints)
     }
@@ -338,7 +343,10 @@ mod tests {
             3.0,
             vec![
                 ("joint1".into(), windows(&[(0.0, 1.5), (1.5, 3.0)])),
-                ("joint2".into(), windows(&[(0.0, 1.0), (1.0, 2.0), (2.0, 3.0)])),
+                (
+                    "joint2".into(),
+                    windows(&[(0.0, 1.0), (1.0, 2.0), (2.0, 3.0)]),
+                ),
             ],
         )
     }
@@ -386,7 +394,13 @@ mod tests {
         let v: serde_json::Value = serde_json::to_value(&s).unwrap();
         let keys: Vec<&str> = v.as_object().unwrap().keys().map(String::as_str).collect();
         let mut expected = [
-            "controller", "period_s", "duration_s", "cycles", "fault", "joints", "theta_hat",
+            "controller",
+            "period_s",
+            "duration_s",
+            "cycles",
+            "fault",
+            "joints",
+            "theta_hat",
             "theta_true",
         ];
         expected.sort_unstable();
@@ -402,7 +416,12 @@ mod tests {
         assert_eq!(
             pkeys,
             [
-                "end_s", "max_abs_error", "rms_error", "rms_u_adaptive", "rms_u_learning", "rms_u_pd",
+                "end_s",
+                "max_abs_error",
+                "rms_error",
+                "rms_u_adaptive",
+                "rms_u_learning",
+                "rms_u_pd",
                 "start_s"
             ]
         );
@@ -430,8 +449,14 @@ mod tests {
     fn bad_samples_are_refused_without_changing_the_summary() {
         let mut b = builder();
         push(&mut b, 3, [0.1, 0.1]).unwrap();
-        assert_eq!(push(&mut b, 1, [0.1, 0.1]), Err(SummaryError::OutOfOrder { joint: 0, k: 1 }));
-        assert_eq!(push(&mut b, 6, [0.1, 0.1]), Err(SummaryError::PastEnd { joint: 0, k: 6 }));
+        assert_eq!(
+            push(&mut b, 1, [0.1, 0.1]),
+            Err(SummaryError::OutOfOrder { joint: 0, k: 1 })
+        );
+        assert_eq!(
+            push(&mut b, 6, [0.1, 0.1]),
+            Err(SummaryError::PastEnd { joint: 0, k: 6 })
+        );
         let err = b.push(&CycleSample {
             k: 4,
             t_s: 2.0,
@@ -440,7 +465,14 @@ mod tests {
             u_l: &[0.0, 0.0],
             u_pd: &[0.0, 0.0],
         });
-        assert_eq!(err, Err(SummaryError::JointCount { what: "error", expected: 2, got: 1 }));
+        assert_eq!(
+            err,
+            Err(SummaryError::JointCount {
+                what: "error",
+                expected: 2,
+                got: 1
+            })
+        );
         assert_eq!(b.cycles(), 1);
     }
 }

@@ -170,13 +170,13 @@ pub enum TrajectoryError {
         dt_s: f64,
     },
     /// A joint has no segments.
-    #[error("joint {joint}: no trajectory segments")]
+    #[error("joint index {joint}: no trajectory segments")]
     EmptyJoint {
         /// Joint index.
         joint: usize,
     },
     /// The first segment of a joint does not start at 0 s.
-    #[error("joint {joint} segment 0: start_s = {start_s} s, the first segment must start at 0")]
+    #[error("joint index {joint} segment index 0: start_s = {start_s} s, the first segment must start at 0")]
     FirstNotAtZero {
         /// Joint index.
         joint: usize,
@@ -185,7 +185,7 @@ pub enum TrajectoryError {
     },
     /// A segment's start is not finite or not after the previous segment's start.
     #[error(
-        "joint {joint} segment {segment}: start_s = {start_s} s must be finite and after the previous start {previous_s} s"
+        "joint index {joint} segment index {segment}: start_s = {start_s} s must be finite and after the previous start {previous_s} s"
     )]
     StartNotIncreasing {
         /// Joint index.
@@ -199,7 +199,7 @@ pub enum TrajectoryError {
     },
     /// A segment's period is not positive and finite.
     #[error(
-        "joint {joint} segment {segment}: period_s = {period_s} s must be positive and finite"
+        "joint index {joint} segment index {segment}: period_s = {period_s} s must be positive and finite"
     )]
     InvalidPeriod {
         /// Joint index.
@@ -211,7 +211,7 @@ pub enum TrajectoryError {
     },
     /// A segment's period is not a whole number of control periods.
     #[error(
-        "joint {joint} segment {segment}: period_s = {period_s} s is not a whole number of control periods (dt = {dt_s} s)"
+        "joint index {joint} segment index {segment}: period_s = {period_s} s is not a whole number of control periods (dt = {dt_s} s)"
     )]
     PeriodNotMultipleOfDt {
         /// Joint index.
@@ -225,7 +225,7 @@ pub enum TrajectoryError {
     },
     /// A paper shape was given a period that is not a whole multiple of its own period.
     #[error(
-        "joint {joint} segment {segment}: shape {shape} repeats every {natural_s} s, period_s = {period_s} s is not a multiple of it"
+        "joint index {joint} segment index {segment}: shape {shape} repeats every {natural_s} s, period_s = {period_s} s is not a multiple of it"
     )]
     PeriodNotMultipleOfShape {
         /// Joint index.
@@ -240,7 +240,9 @@ pub enum TrajectoryError {
         period_s: f64,
     },
     /// A Fourier coefficient is NaN or infinite.
-    #[error("joint {joint} segment {segment}: Fourier coefficient `{which}` is not finite")]
+    #[error(
+        "joint index {joint} segment index {segment}: Fourier coefficient `{which}` is not finite"
+    )]
     NonFiniteCoefficient {
         /// Joint index.
         joint: usize,

@@ -65,7 +65,7 @@ pub enum LawConfigError {
         what: &'static str,
     },
     /// A torque or error limit is not positive (NaN included).
-    #[error("`{what}` of joint {joint} is {value}, it must be positive")]
+    #[error("`{what}` of joint index {joint} is {value}, it must be positive")]
     InvalidLimit {
         /// Which field.
         what: &'static str,
@@ -87,7 +87,9 @@ pub enum LawConfigError {
 #[derive(Debug, Clone, Copy, PartialEq, Error)]
 pub enum ControlFault {
     /// `|q - q_d|` of a joint exceeded its limit.
-    #[error("joint {joint}: tracking error {error_rad:.6} rad exceeds the limit {limit_rad} rad")]
+    #[error(
+        "joint index {joint}: tracking error {error_rad:.6} rad exceeds the limit {limit_rad} rad"
+    )]
     TrackingError {
         /// Joint index (0-based).
         joint: usize,
@@ -103,7 +105,7 @@ pub enum ControlFault {
         what: &'static str,
     },
     /// A joint's trajectory period is not positive and finite.
-    #[error("joint {joint}: trajectory period {period_s} s is not positive and finite")]
+    #[error("joint index {joint}: trajectory period {period_s} s is not positive and finite")]
     InvalidPeriod {
         /// Joint index (0-based).
         joint: usize,
@@ -111,7 +113,9 @@ pub enum ControlFault {
         period_s: f64,
     },
     /// A joint's period needs more learning memory than was preallocated.
-    #[error("joint {joint}: period needs {needed} learning samples, the memory holds {capacity}")]
+    #[error(
+        "joint index {joint}: period needs {needed} learning samples, the memory holds {capacity}"
+    )]
     MemoryCapacity {
         /// Joint index (0-based).
         joint: usize,
@@ -194,7 +198,11 @@ impl<M: ArmModel<N, P>, const N: usize, const P: usize> HybridLaw<M, N, P> {
             ("torque_limit_nm", &cfg.torque_limit_nm),
             ("error_limit_rad", &cfg.error_limit_rad),
         ] {
-            if let Some((joint, &value)) = limits.iter().enumerate().find(|(_, v)| !(**v > 0.0)) {
+            if let Some((joint, &value)) = limits
+                .iter()
+                .enumerate()
+                .find(|(_, v)| v.is_nan() || **v <= 0.0)
+            {
                 return Err(LawConfigError::InvalidLimit { what, joint, value });
             }
         }
@@ -374,7 +382,10 @@ mod tests {
 
     fn state(k: usize) -> (Vector2<f64>, Vector2<f64>) {
         let x = k as f64;
-        (Vector2::new(0.05 * (0.3 * x).sin(), -0.04), Vector2::new(0.3, 0.2 * (0.1 * x).cos()))
+        (
+            Vector2::new(0.05 * (0.3 * x).sin(), -0.04),
+            Vector2::new(0.3, 0.2 * (0.1 * x).cos()),
+        )
     }
 
     #[test]
@@ -467,9 +478,15 @@ mod tests {
     fn a_large_tracking_error_faults_instead_of_producing_torque() {
         let mut l = law(ControllerKind::Hybrid);
         let d = desired(0, PERIOD);
-        let err = l.step(&(d.q + Vector2::new(0.0, -1.6)), &d.qd, &d).unwrap_err();
+        let err = l
+            .step(&(d.q + Vector2::new(0.0, -1.6)), &d.qd, &d)
+            .unwrap_err();
         match err {
-            ControlFault::TrackingError { joint, error_rad, limit_rad } => {
+            ControlFault::TrackingError {
+                joint,
+                error_rad,
+                limit_rad,
+            } => {
                 assert_eq!((joint, limit_rad), (1, 1.5));
                 assert!((error_rad + 1.6).abs() < 1e-12);
             }
@@ -484,12 +501,17 @@ mod tests {
         let mut l = law(ControllerKind::Hybrid);
         let d = desired(0, PERIOD);
         let nan = Vector2::new(f64::NAN, 0.0);
-        assert_eq!(l.step(&nan, &d.qd, &d), Err(ControlFault::NonFinite { what: "q" }));
+        assert_eq!(
+            l.step(&nan, &d.qd, &d),
+            Err(ControlFault::NonFinite { what: "q" })
+        );
         let mut bad = d;
         bad.qdd[1] = f64::INFINITY;
         assert_eq!(
             l.step(&d.q, &d.qd, &bad),
-            Err(ControlFault::NonFinite { what: "desired qdd" })
+            Err(ControlFault::NonFinite {
+                what: "desired qdd"
+            })
         );
     }
 
@@ -499,7 +521,11 @@ mod tests {
         let d = desired(0, [0.01, 0.011]);
         assert_eq!(
             l.step(&d.q, &d.qd, &d),
-            Err(ControlFault::MemoryCapacity { joint: 1, needed: 11, capacity: 10 })
+            Err(ControlFault::MemoryCapacity {
+                joint: 1,
+                needed: 11,
+                capacity: 10
+            })
         );
     }
 
@@ -529,7 +555,10 @@ mod tests {
             [w(3, 0), w(4, 0), w(5, 0), w(6, 0), w(7, 0), 0.0, 0.0, w8[0]]
         );
         // Joint 2 shrank to 4: the surplus (samples of cycles 6 and 7) is dropped.
-        assert_eq!(l.memory[1].in_time_order(), [w(3, 1), w(4, 1), w(5, 1), w8[1]]);
+        assert_eq!(
+            l.memory[1].in_time_order(),
+            [w(3, 1), w(4, 1), w(5, 1), w8[1]]
+        );
     }
 
     #[test]
@@ -574,7 +603,11 @@ mod tests {
         c.error_limit_rad[1] = f64::NAN;
         assert!(matches!(
             HybridLaw::new(arm, c).unwrap_err(),
-            LawConfigError::InvalidLimit { what: "error_limit_rad", joint: 1, .. }
+            LawConfigError::InvalidLimit {
+                what: "error_limit_rad",
+                joint: 1,
+                ..
+            }
         ));
     }
 }

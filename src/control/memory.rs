@@ -43,6 +43,7 @@ impl LearningMemory {
     }
 
     /// The preallocated capacity [samples].
+    #[cfg(test)]
     pub(crate) fn capacity(&self) -> usize {
         self.buf.capacity()
     }
@@ -125,7 +126,11 @@ impl LearningMemory {
         }
         self.cursor = ((self.cursor as u64 + n) % len) as usize;
         // The slot before the cursor was not overwritten, so it still holds the previous period's value.
-        let before = if self.cursor == 0 { self.buf.len() - 1 } else { self.cursor - 1 };
+        let before = if self.cursor == 0 {
+            self.buf.len() - 1
+        } else {
+            self.cursor - 1
+        };
         self.prev_old = self.buf[before];
     }
 
@@ -160,7 +165,10 @@ mod tests {
         let ptr = m.buf.as_ptr();
         m.ensure_period(9).unwrap();
         assert_eq!(m.len(), 9);
-        assert_eq!(m.in_time_order(), [2.0, 3.0, 4.0, 5.0, 0.0, 1.0, 0.0, 0.0, 0.0]);
+        assert_eq!(
+            m.in_time_order(),
+            [2.0, 3.0, 4.0, 5.0, 0.0, 1.0, 0.0, 0.0, 0.0]
+        );
         assert_eq!(m.cursor, 0);
         assert_eq!(m.buf.as_ptr(), ptr, "resizing must not reallocate");
     }
@@ -193,7 +201,9 @@ mod tests {
 
     #[test]
     fn the_zero_phase_filter_removes_the_alternating_mode() {
-        let alt: Vec<f64> = (0..8).map(|i| if i % 2 == 0 { 1.0 } else { -1.0 }).collect();
+        let alt: Vec<f64> = (0..8)
+            .map(|i| if i % 2 == 0 { 1.0 } else { -1.0 })
+            .collect();
         let mut m = filled(&alt, 8);
         for i in 0..16 {
             assert_eq!(m.output(LearningFilter::ZeroPhase3), 0.0, "slot {i}");
@@ -207,14 +217,23 @@ mod tests {
     fn the_zero_phase_filter_uses_the_previous_periods_neighbours() {
         let mut m = filled(&[1.0, 2.0, 3.0, 4.0], 4);
         // Slot 0: neighbours are the old slot 3 (4.0, kept in prev_old) and slot 1 (2.0).
-        assert_eq!(m.output(LearningFilter::ZeroPhase3), 0.25 * 4.0 + 0.5 * 1.0 + 0.25 * 2.0);
+        assert_eq!(
+            m.output(LearningFilter::ZeroPhase3),
+            0.25 * 4.0 + 0.5 * 1.0 + 0.25 * 2.0
+        );
         m.commit(100.0);
         // Slot 1: the k-1 neighbour is the old value of slot 0, not the 100 just written.
-        assert_eq!(m.output(LearningFilter::ZeroPhase3), 0.25 * 1.0 + 0.5 * 2.0 + 0.25 * 3.0);
+        assert_eq!(
+            m.output(LearningFilter::ZeroPhase3),
+            0.25 * 1.0 + 0.5 * 2.0 + 0.25 * 3.0
+        );
         m.commit(0.0);
         m.commit(0.0);
         // Slot 3: its k+1 neighbour is slot 0 (circular), written one period minus one sample ago.
-        assert_eq!(m.output(LearningFilter::ZeroPhase3), 0.25 * 3.0 + 0.5 * 4.0 + 0.25 * 100.0);
+        assert_eq!(
+            m.output(LearningFilter::ZeroPhase3),
+            0.25 * 3.0 + 0.5 * 4.0 + 0.25 * 100.0
+        );
     }
 
     #[test]
