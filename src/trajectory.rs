@@ -70,8 +70,10 @@ impl ShapeSpec {
 #[serde(from = "RawSegment", into = "RawSegment")]
 pub struct SegmentSpec {
     /// When the segment starts [s]; it runs until the next segment's start (the last one forever).
+    /// The first segment starts at 0; starts are increasing whole numbers of control periods.
     pub start_s: f64,
-    /// The segment's period [s]; must be a whole number of control periods.
+    /// The segment's period [s]; must be a whole number of control periods (and, for the paper
+    /// shapes, a whole multiple of the shape's own period).
     pub period_s: f64,
     /// The shape.
     pub shape: ShapeSpec,
@@ -196,6 +198,20 @@ pub enum TrajectoryError {
         start_s: f64,
         /// The previous segment's start [s].
         previous_s: f64,
+    },
+    /// A segment's start is not a whole number of control periods.
+    #[error(
+        "joint index {joint} segment index {segment}: start_s = {start_s} s is not a whole number of control periods (dt = {dt_s} s)"
+    )]
+    StartNotMultipleOfDt {
+        /// Joint index.
+        joint: usize,
+        /// Segment index.
+        segment: usize,
+        /// The offending start [s].
+        start_s: f64,
+        /// The control period [s].
+        dt_s: f64,
     },
     /// A segment's period is not positive and finite.
     #[error(
@@ -409,6 +425,14 @@ impl<const N: usize> Trajectory<N> {
                     previous_s,
                 });
             }
+            if whole_count(spec.start_s / dt_s).is_none() {
+                return Err(TrajectoryError::StartNotMultipleOfDt {
+                    joint,
+                    segment,
+                    start_s: spec.start_s,
+                    dt_s,
+                });
+            }
         }
         let period_s = spec.period_s;
         if !(period_s.is_finite() && period_s > 0.0) {
@@ -545,23 +569,32 @@ impl<const N: usize> Trajectory<N> {
     /// # Panics
     /// If `joint >= N`.
     pub fn period_windows(&self, joint: usize, duration_s: f64) -> Vec<PeriodWindow> {
+        // Decisions are taken on cycle indices (robust to rounding); the reported bounds are
+        // `start + j T` so that whole-second windows print as whole seconds.
         let dt = self.dt_s;
-        let end_k = (duration_s / dt).round().max(0.0) as u64;
+        let to_k = |t: f64| (t / dt).round().max(0.0) as u64;
+        let run_end_k = to_k(duration_s);
         let segs = &self.joints[joint];
         let mut out = Vec::new();
         for (i, seg) in segs.iter().enumerate() {
-            let seg_start_k = (seg.start_s / dt).round() as u64;
-            let seg_end_k = segs
-                .get(i + 1)
-                .map_or(end_k, |n| ((n.start_s / dt).round() as u64).min(end_k));
-            let mut k = seg_start_k;
-            while k < seg_end_k {
-                let next = (k + seg.period_samples as u64).min(seg_end_k);
-                out.push(PeriodWindow {
-                    start_s: k as f64 * dt,
-                    end_s: next as f64 * dt,
-                });
-                k = next;
+            let (seg_end_s, seg_end_k) = match segs.get(i + 1) {
+                Some(next) if to_k(next.start_s) < run_end_k => (next.start_s, to_k(next.start_s)),
+                _ => (duration_s, run_end_k),
+            };
+            let mut j = 0u64;
+            loop {
+                let start_s = seg.start_s + j as f64 * seg.period_s;
+                if to_k(start_s) >= seg_end_k {
+                    break;
+                }
+                let full_end_s = start_s + seg.period_s;
+                let end_s = if to_k(full_end_s) >= seg_end_k {
+                    seg_end_s
+                } else {
+                    full_end_s
+                };
+                out.push(PeriodWindow { start_s, end_s });
+                j += 1;
             }
         }
         out
@@ -682,8 +715,10 @@ mod tests {
             let expected = if i < 20 { 3.0 } else { 4.0 };
             assert!((len - expected).abs() < 1e-9, "window {i}: {win:?}");
         }
-        assert!((w[20].start_s - 60.0).abs() < 1e-9);
-        assert!((w[34].end_s - 120.0).abs() < 1e-9);
+        assert_eq!(
+            (w[19].end_s, w[20].start_s, w[34].end_s),
+            (60.0, 60.0, 120.0)
+        );
         assert_eq!(traj.period_windows(0, 120.0).len(), 30);
     }
 
@@ -692,8 +727,20 @@ mod tests {
         let traj = paper();
         let w = traj.period_windows(0, 10.0);
         assert_eq!(w.len(), 3);
-        assert!((w[2].start_s - 8.0).abs() < 1e-9 && (w[2].end_s - 10.0).abs() < 1e-9);
+        assert_eq!((w[2].start_s, w[2].end_s), (8.0, 10.0));
         assert_eq!(traj.period_windows(0, 8.0).len(), 2);
+        // A segment that starts inside a period cuts the previous window there.
+        let cut = Trajectory::<1>::new(
+            &[vec![
+                SegmentSpec::new(0.0, 3.0, ShapeSpec::PaperQ2),
+                SegmentSpec::new(4.5, 4.0, ShapeSpec::PaperQ1),
+            ]],
+            1e-3,
+        )
+        .unwrap();
+        let w = cut.period_windows(0, 10.0);
+        let bounds: Vec<(f64, f64)> = w.iter().map(|w| (w.start_s, w.end_s)).collect();
+        assert_eq!(bounds, [(0.0, 3.0), (3.0, 4.5), (4.5, 8.5), (8.5, 10.0)]);
     }
 
     #[test]
@@ -731,6 +778,14 @@ mod tests {
         assert!(matches!(
             check(vec![at(0.0, 4.0), at(f64::NAN, 4.0)], 1e-3),
             TrajectoryError::StartNotIncreasing {
+                joint: 1,
+                segment: 1,
+                ..
+            }
+        ));
+        assert!(matches!(
+            check(vec![at(0.0, 4.0), at(8.0005, 4.0)], 1e-3),
+            TrajectoryError::StartNotMultipleOfDt {
                 joint: 1,
                 segment: 1,
                 ..

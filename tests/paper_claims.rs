@@ -33,6 +33,7 @@ fn run(kind: ControllerKind, filter: LearningFilter) -> &'static Run {
         let setup = paper_setup(kind, filter).expect("the paper set-up is valid");
         let mut max_error_10_14 = [0.0f64; 2];
         let mut any_non_finite = false;
+        let started = std::time::Instant::now();
         let outcome = run_sim(setup, &mut |c: &SimCycle<2, 5>| {
             any_non_finite |= !c.output.u.iter().all(|x| x.is_finite());
             if (10.0..14.0).contains(&c.t_s) {
@@ -42,6 +43,11 @@ fn run(kind: ControllerKind, filter: LearningFilter) -> &'static Run {
             }
         })
         .expect("the paper set-up runs");
+        eprintln!(
+            "{kind} / {filter}: {} cycles in {:?}",
+            outcome.cycles,
+            started.elapsed()
+        );
         Run {
             outcome,
             max_error_10_14,
