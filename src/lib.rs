@@ -17,6 +17,7 @@ pub mod config;
 pub mod contract;
 pub mod control;
 pub mod drive;
+pub mod experiment;
 pub mod model;
 pub mod record;
 pub mod rt;

@@ -1,0 +1,228 @@
+//! Builds the runnable pieces of an experiment from a validated [`Config`].
+//!
+//! This is the one place that maps config sections onto the library's objects: the control law,
+//! the trajectory, the true (plant) arm, the loop, RT and recorder settings. The in-process sim,
+//! the controller daemon, plant-sim, replay and compare all build through it, so they cannot
+//! disagree about what a config means.
+
+use std::num::NonZeroU32;
+use std::time::Duration;
+
+use nalgebra::SVector;
+use thiserror::Error;
+
+use crate::config::{Config, PlantConfig, RecordConfig, RtConfig, Scheduler};
+use crate::control::{HybridLaw, LawConfig, LawConfigError};
+use crate::model::{ArmState, TwoLinkArm, TwoLinkParams};
+use crate::record::{RecorderOptions, Rotation};
+use crate::rt::{LoopSettings, LoopSettingsError, RtSettings, SchedPolicy};
+use crate::sim::SimSetup;
+use crate::trajectory::{Trajectory, TrajectoryError};
+
+/// Joints of the arm models halc ships (the two-link arm).
+pub const DOF: usize = crate::config::DOF;
+/// Parameters of the two-link arm's regressor.
+pub const PARAMS: usize = crate::config::PARAMS;
+
+/// The control law for the shipped arm.
+pub type ArmLaw = HybridLaw<TwoLinkArm, DOF, PARAMS>;
+
+/// Why a validated config could not be turned into runnable objects.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum ExperimentError {
+    /// The trajectory was refused by the trajectory module.
+    #[error("trajectory: {0}")]
+    Trajectory(#[from] TrajectoryError),
+    /// The law configuration was refused by the control module.
+    #[error("controller: {0}")]
+    Law(#[from] LawConfigError),
+    /// The loop settings were refused by the rt module.
+    #[error("loop: {0}")]
+    Loop(#[from] LoopSettingsError),
+}
+
+/// Everything a run needs, built once from a config.
+#[derive(Debug, Clone)]
+pub struct Experiment {
+    /// The validated config it was built from.
+    pub config: Config,
+    /// The desired trajectory, sampled at the loop period.
+    pub trajectory: Trajectory<DOF>,
+    /// The law's configuration (kind, gains, limits, memory sizes).
+    pub law_config: LawConfig<DOF, PARAMS>,
+}
+
+impl Experiment {
+    /// Builds the experiment of `config`.
+    pub fn new(config: &Config) -> Result<Self, ExperimentError> {
+        let dt_s = config.control_loop.period_s();
+        let trajectory = Trajectory::new(&config.trajectory.segments(), dt_s)?;
+        let c = &config.controller;
+        let law_config = LawConfig {
+            kind: c.kind,
+            dt_s,
+            alpha: SVector::from(c.alpha),
+            k: SVector::from(c.k),
+            k_l: SVector::from(c.k_l),
+            k_a: SVector::from(c.k_a),
+            beta: c.beta,
+            filter: c.learning_filter,
+            torque_limit_nm: SVector::from(c.torque_limit_nm),
+            error_limit_rad: SVector::from(c.error_limit_rad),
+            theta_hat0: SVector::from(c.theta_hat0),
+            memory_capacity: trajectory.memory_capacity(),
+        };
+        let experiment = Self {
+            config: config.clone(),
+            trajectory,
+            law_config,
+        };
+        // Build once so that every error surfaces here, not in the middle of a run.
+        experiment.law()?;
+        experiment.loop_settings()?;
+        Ok(experiment)
+    }
+
+    /// Loop period [s].
+    pub fn dt_s(&self) -> f64 {
+        self.config.control_loop.period_s()
+    }
+
+    /// Cycles in the configured run length.
+    pub fn cycles(&self) -> u64 {
+        (self.config.run.duration_s / self.dt_s()).round() as u64
+    }
+
+    /// Joint names, in joint order.
+    pub fn joint_names(&self) -> [String; DOF] {
+        self.config.trajectory.joint_names().map(str::to_owned)
+    }
+
+    /// The controller's model of the arm. Its regressor uses only the known link-1 length and
+    /// gravity; the dynamic parameters are what the law estimates.
+    pub fn controller_model(&self) -> TwoLinkArm {
+        let c = &self.config.controller;
+        let mut params = TwoLinkParams::paper();
+        params.l_m[0] = c.l1_m;
+        params.gravity_m_s2 = c.gravity_m_s2;
+        TwoLinkArm::new(params)
+    }
+
+    /// A fresh control law (zero learning memory, `theta_hat(0)` from config).
+    pub fn law(&self) -> Result<ArmLaw, LawConfigError> {
+        HybridLaw::new(self.controller_model(), self.law_config.clone())
+    }
+
+    /// The simulated arm with the plant's true parameters.
+    pub fn plant_arm(&self) -> TwoLinkArm {
+        plant_arm(&self.config.plant)
+    }
+
+    /// The plant's state at `t = 0`.
+    pub fn plant_initial_state(&self) -> ArmState<DOF> {
+        let p = &self.config.plant;
+        ArmState {
+            q: SVector::from(p.q0_rad),
+            qd: SVector::from(p.qd0_rad_s),
+        }
+    }
+
+    /// RK4 sub-steps per period.
+    pub fn substeps(&self) -> NonZeroU32 {
+        NonZeroU32::new(self.config.plant.substeps).unwrap_or(NonZeroU32::MIN)
+    }
+
+    /// The in-process closed loop of this experiment (`halc sim`).
+    pub fn sim_setup(
+        &self,
+    ) -> Result<SimSetup<TwoLinkArm, TwoLinkArm, DOF, PARAMS>, ExperimentError> {
+        Ok(SimSetup {
+            plant: self.plant_arm(),
+            initial: self.plant_initial_state(),
+            substeps: self.substeps(),
+            law: self.law()?,
+            trajectory: self.trajectory.clone(),
+            dt_s: self.dt_s(),
+            duration_s: self.config.run.duration_s,
+            joint_names: self.joint_names(),
+        })
+    }
+
+    /// The controller's periodic-loop settings.
+    pub fn loop_settings(&self) -> Result<LoopSettings, LoopSettingsError> {
+        let l = &self.config.control_loop;
+        let settings = LoopSettings {
+            period_ns: l.period_ns,
+            deadline_ns: l.deadline_ns(),
+            max_consecutive_misses: l.max_consecutive_misses,
+            spin_tail_ns: l.spin_tail_us * 1_000,
+        };
+        settings.validate()?;
+        Ok(settings)
+    }
+}
+
+/// The simulated arm with the true parameters of `plant`.
+pub fn plant_arm(plant: &PlantConfig) -> TwoLinkArm {
+    TwoLinkArm::new(TwoLinkParams {
+        m_kg: plant.m_kg,
+        l_m: plant.l_m,
+        lc_m: plant.lc_m,
+        inertia_kgm2: plant.inertia_kgm2,
+        gravity_m_s2: plant.gravity_m_s2,
+    })
+}
+
+/// The rt module's settings for a config `[rt]` (or `[plant.rt]`) table.
+pub fn rt_settings(rt: &RtConfig) -> RtSettings {
+    RtSettings {
+        scheduler: match rt.scheduler {
+            Scheduler::Fifo => SchedPolicy::Fifo,
+            Scheduler::Other => SchedPolicy::Other,
+        },
+        priority: i32::from(rt.priority),
+        require_scheduler: rt.require_scheduler,
+        lock_memory: rt.lock_memory,
+        require_lock_memory: rt.require_lock_memory,
+        cpu: rt.cpu,
+        require_cpu: rt.require_cpu,
+        timer_slack_ns: rt.timer_slack_ns,
+    }
+}
+
+/// The recorder's options for a config `[record]` table.
+pub fn recorder_options(record: &RecordConfig) -> RecorderOptions {
+    let rotate = match (record.rotate_s, record.rotate_mb) {
+        (Some(s), _) => Some(Rotation::Every(Duration::from_secs_f64(s))),
+        (None, Some(mb)) => Some(Rotation::AtBytes(mb * 1_000_000)),
+        (None, None) => None,
+    };
+    RecorderOptions {
+        chunk_ms: record.chunk_ms,
+        sync_interval_s: record.sync_interval_s,
+        ring_capacity: record.ring_capacity,
+        rotate,
+        ..RecorderOptions::default()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::control::{ControllerKind, LearningFilter};
+    use crate::sim::paper_setup;
+
+    #[test]
+    fn the_paper_config_builds_the_same_setup_as_the_built_in_paper_experiment() {
+        let experiment = Experiment::new(&Config::paper_default()).unwrap();
+        let built = experiment.sim_setup().unwrap();
+        let paper = paper_setup(ControllerKind::Hybrid, LearningFilter::ZeroPhase3).unwrap();
+        assert_eq!(built.plant, paper.plant);
+        assert_eq!(built.initial, paper.initial);
+        assert_eq!(built.dt_s, paper.dt_s);
+        assert_eq!(built.duration_s, paper.duration_s);
+        assert_eq!(built.law.config(), paper.law.config());
+        assert_eq!(built.joint_names, paper.joint_names);
+        assert_eq!(experiment.cycles(), 120_000);
+    }
+}
