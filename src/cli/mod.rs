@@ -4,6 +4,8 @@
 //! config and dispatches.
 
 mod check_config;
+pub mod launch;
+pub mod signals;
 pub mod sim;
 
 use std::io::IsTerminal as _;
@@ -47,6 +49,12 @@ enum Command {
     /// Validate a config and print it resolved (every key explicit) as TOML on stdout.
     #[command(after_help = AFTER_HELP)]
     CheckConfig(ConfigArg),
+    /// Run the controller daemon against a drive that is already running (plant-sim or real).
+    #[command(after_help = AFTER_HELP)]
+    Run(launch::RunArgs),
+    /// Start plant-sim as a child process and run the controller against it (the main job).
+    #[command(after_help = AFTER_HELP)]
+    Launch(launch::RunArgs),
 }
 
 /// The `--config` option shared by the subcommands.
@@ -174,6 +182,8 @@ pub fn run() -> anyhow::Result<ExitCode> {
             let loaded = arg.load()?;
             check_config::run(&loaded).context("cannot print the resolved config")
         }
+        Command::Run(args) => launch::run(&args),
+        Command::Launch(args) => launch::launch_cmd(&args),
     }
 }
 

@@ -1,0 +1,195 @@
+//! `halc run` (the controller daemon alone) and `halc launch` (plant-sim + controller).
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use anyhow::Context as _;
+use clap::Args;
+use halc::config::{Config, Overrides, PlantClock};
+use halc::experiment::Experiment;
+use halc::launch::{default_stem, find_plant_sim, launch, LaunchOptions};
+use halc::node::{controller_log_path, run_controller, ControllerOptions, ControllerReport};
+
+use super::{signals, ConfigArg, ControllerArg, LoadedConfig, EXIT_FAILURE};
+
+/// Options shared by `halc run` and `halc launch`.
+#[derive(Debug, Clone, Args)]
+pub struct RunArgs {
+    #[command(flatten)]
+    pub config: ConfigArg,
+    /// Controller to run, replacing the config's controller.kind
+    #[arg(long, value_enum)]
+    pub controller: Option<ControllerArg>,
+    /// Run length [s] of trajectory time, replacing the config's run.duration_s
+    #[arg(long, value_name = "S")]
+    pub duration: Option<f64>,
+    /// Do not sleep between cycles: the lockstep plant sets the pace (faster than real time)
+    #[arg(long)]
+    pub fast: bool,
+    /// Directory of the logs and the resolved config [default: the config's record.dir]
+    #[arg(long, value_name = "DIR")]
+    pub out_dir: Option<PathBuf>,
+    /// File stem of this run's files [default: run-<unix seconds>-<pid>]
+    #[arg(long, value_name = "STEM")]
+    pub log_name: Option<String>,
+    /// Do not record MCAP logs
+    #[arg(long)]
+    pub no_record: bool,
+    /// Print one JSON object (the `halc sim` summary plus "timing") on stdout
+    #[arg(long)]
+    pub json: bool,
+    /// How long to wait for the drive's services and first state [s]
+    #[arg(long, value_name = "S", default_value_t = 10.0)]
+    pub drive_timeout: f64,
+}
+
+impl RunArgs {
+    fn prepare(
+        &self,
+    ) -> anyhow::Result<(LoadedConfig, Config, ControllerOptions, PathBuf, String)> {
+        let loaded = self.config.load()?;
+        let config = loaded.config.clone().with_overrides(&Overrides {
+            controller: self.controller.map(Into::into),
+            duration_s: self.duration,
+        })?;
+        let experiment = Experiment::new(&config).context("cannot build the experiment")?;
+        let config_toml = config
+            .to_toml_string()
+            .context("cannot serialise the resolved config")?;
+        if !(self.drive_timeout.is_finite() && self.drive_timeout > 0.0) {
+            anyhow::bail!(
+                "--drive-timeout must be a positive number of seconds, got {}",
+                self.drive_timeout
+            );
+        }
+        let out_dir = self
+            .out_dir
+            .clone()
+            .unwrap_or_else(|| config.record.dir.clone());
+        let stem = self.log_name.clone().unwrap_or_else(default_stem);
+        let record = config.record.enabled && !self.no_record;
+        let options = ControllerOptions {
+            experiment,
+            config_toml,
+            log_path: record.then(|| controller_log_path(&out_dir, &stem)),
+            fast: self.fast,
+            drive_timeout: Duration::from_secs_f64(self.drive_timeout),
+            status_line: !self.fast,
+        };
+        Ok((loaded, config, options, out_dir, stem))
+    }
+}
+
+/// `halc run`: the controller daemon against an already running drive.
+pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
+    let (loaded, _config, options, out_dir, _stem) = args.prepare()?;
+    if options.log_path.is_some() {
+        std::fs::create_dir_all(&out_dir)
+            .with_context(|| format!("cannot create {}", out_dir.display()))?;
+    }
+    tracing::info!(config = %loaded.origin(), "halc run");
+    let stop = signals::stop_flag();
+    let report = run_controller(&options, stop)?;
+    print_report(&report, args.json, &serde_json::to_value(&report)?)
+}
+
+/// `halc launch`: plant-sim as a child process, then the controller.
+pub fn launch_cmd(args: &RunArgs) -> anyhow::Result<ExitCode> {
+    let (loaded, config, options, out_dir, stem) = args.prepare()?;
+    let plant_exe = find_plant_sim()?;
+    let plant_clock = if args.fast {
+        PlantClock::Lockstep
+    } else {
+        config.plant.clock
+    };
+    tracing::info!(config = %loaded.origin(), plant = %plant_exe.display(), "halc launch");
+    let stop = signals::stop_flag();
+    let record = options.log_path.is_some();
+    let report = launch(
+        &LaunchOptions {
+            controller: options,
+            out_dir,
+            stem,
+            record,
+            plant_exe,
+            plant_clock,
+        },
+        stop,
+    )?;
+    let code = print_report(
+        &report.controller,
+        args.json,
+        &serde_json::to_value(&report)?,
+    )?;
+    match report.plant_exit_code {
+        Some(0) => Ok(code),
+        other => {
+            eprintln!("error: plant-sim exited with {other:?}");
+            Ok(ExitCode::from(EXIT_FAILURE))
+        }
+    }
+}
+
+fn print_report(
+    report: &ControllerReport,
+    json: bool,
+    value: &serde_json::Value,
+) -> anyhow::Result<ExitCode> {
+    if json {
+        println!("{}", serde_json::to_string(value)?);
+    } else {
+        print_human(report);
+    }
+    if report.stop.is_success() {
+        Ok(ExitCode::SUCCESS)
+    } else {
+        eprintln!("error: {}", report.stop.describe());
+        Ok(ExitCode::from(EXIT_FAILURE))
+    }
+}
+
+fn print_human(report: &ControllerReport) {
+    let s = &report.summary;
+    println!(
+        "controller {} | {} cycles of {} s | stop: {}",
+        s.controller,
+        s.cycles,
+        s.period_s,
+        report.stop.describe()
+    );
+    for joint in &s.joints {
+        if let (Some(first), Some(last)) = (joint.periods.first(), joint.periods.last()) {
+            println!(
+                "  {}: max |e| first period [{:.0}, {:.0}) s = {:.2} mrad, last period [{:.0}, {:.0}) s = {:.3} mrad",
+                joint.name,
+                first.start_s,
+                first.end_s,
+                first.max_abs_error * 1e3,
+                last.start_s,
+                last.end_s,
+                last.max_abs_error * 1e3
+            );
+        }
+    }
+    let t = &report.timing;
+    println!(
+        "timing: {} cycles, {} skipped, {} deadline misses, {} stale | lateness us p50 {:.1} p99 {:.1} p99.9 {:.1} max {:.1} | compute us p50 {:.1} p99 {:.1} max {:.1}",
+        t.cycles,
+        t.skipped,
+        t.deadline_misses,
+        t.stale,
+        t.lateness_us.p50,
+        t.lateness_us.p99,
+        t.lateness_us.p999,
+        t.lateness_us.max,
+        t.compute_us.p50,
+        t.compute_us.p99,
+        t.compute_us.max
+    );
+    println!("rt: {}", serde_json::to_string(&t.rt).unwrap_or_default());
+    println!("record drops: {}", report.record_drops);
+    if let Some(path) = &report.log_path {
+        println!("controller log: {}", path.display());
+    }
+}

@@ -1,0 +1,271 @@
+//! `halc launch`: starts plant-sim as a child process, runs the controller, stops both in order.
+//!
+//! Order of a run: write the resolved config next to the logs (both processes read that one
+//! file), spawn plant-sim in its own process group (so a terminal Ctrl-C reaches only us and
+//! the controller can command torque-off before the plant stops), wait for its services, run the
+//! controller, then SIGTERM plant-sim and wait for it to finalise its log.
+
+use std::fs;
+use std::os::unix::process::CommandExt as _;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::atomic::AtomicBool;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use serde::Serialize;
+use thiserror::Error;
+
+use crate::config::PlantClock;
+use crate::contract::{ContractOpenError, ControllerEndpoint};
+use crate::node::{
+    controller_log_path, run_controller, ControllerError, ControllerOptions, ControllerReport,
+};
+
+/// Environment variable naming the plant-sim executable (default: next to `halc`).
+pub const PLANT_SIM_ENV: &str = "HALC_PLANT_SIM";
+
+/// How long plant-sim gets to finalise its log after SIGTERM before it is killed.
+pub const PLANT_STOP_TIMEOUT: Duration = Duration::from_secs(10);
+
+/// What `halc launch` needs.
+#[derive(Debug, Clone)]
+pub struct LaunchOptions {
+    /// The controller's options (its `log_path` is set by [`launch`]).
+    pub controller: ControllerOptions,
+    /// Directory of the resolved config and both logs.
+    pub out_dir: PathBuf,
+    /// File stem of this run (`<stem>.toml`, `<stem>-controller.mcap`, `<stem>-plant.mcap`).
+    pub stem: String,
+    /// Whether both processes record.
+    pub record: bool,
+    /// The plant-sim executable.
+    pub plant_exe: PathBuf,
+    /// The plant's clock for this run (`--fast` forces lockstep).
+    pub plant_clock: PlantClock,
+}
+
+/// The outcome of a launched run.
+#[derive(Debug, Clone, Serialize)]
+pub struct LaunchReport {
+    /// The controller's report (summary, timing, stop cause).
+    #[serde(flatten)]
+    pub controller: ControllerReport,
+    /// Files this run wrote.
+    pub files: LaunchFiles,
+    /// plant-sim's exit code (`None` if it was killed by a signal).
+    pub plant_exit_code: Option<i32>,
+}
+
+/// Files a launched run wrote.
+#[derive(Debug, Clone, Serialize)]
+pub struct LaunchFiles {
+    /// The resolved config both processes read.
+    pub config: PathBuf,
+    /// The controller's log.
+    pub controller_log: Option<PathBuf>,
+    /// The plant's log.
+    pub plant_log: Option<PathBuf>,
+}
+
+/// Why a launch failed.
+#[derive(Debug, Error)]
+pub enum LaunchError {
+    /// plant-sim is not where it should be.
+    #[error(
+        "plant-sim not found at {path}: build it with `cargo build --workspace --bins` (or \
+         `cargo build --release -p plant-sim` for a release `halc`), or point {PLANT_SIM_ENV} at it"
+    )]
+    PlantSimMissing {
+        /// Where it was looked for.
+        path: PathBuf,
+    },
+    /// The output directory or the config file could not be written.
+    #[error("cannot write {path}: {source}")]
+    Write {
+        /// The path.
+        path: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// plant-sim could not be started.
+    #[error("cannot start {path}: {source}")]
+    Spawn {
+        /// The executable.
+        path: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// plant-sim exited before the controller could connect.
+    #[error("plant-sim exited with {status} before its services came up (its error is above)")]
+    PlantExitedEarly {
+        /// Its exit status.
+        status: ExitStatus,
+    },
+    /// plant-sim's services did not appear in time.
+    #[error("plant-sim did not open its services within {waited_ms} ms")]
+    PlantNotReady {
+        /// How long we waited [ms].
+        waited_ms: u128,
+    },
+    /// Opening the contract failed for another reason.
+    #[error("{0}")]
+    Contract(#[from] ContractOpenError),
+    /// The controller failed to start or to finalise its log.
+    #[error("{0}")]
+    Controller(#[from] ControllerError),
+}
+
+/// The plant-sim executable: `$HALC_PLANT_SIM`, else `plant-sim` next to the running executable.
+pub fn find_plant_sim() -> Result<PathBuf, LaunchError> {
+    let path = match std::env::var_os(PLANT_SIM_ENV) {
+        Some(path) => PathBuf::from(path),
+        None => {
+            let exe = std::env::current_exe().unwrap_or_else(|_| PathBuf::from("halc"));
+            let dir = exe.parent().map(Path::to_path_buf).unwrap_or_default();
+            // Test binaries live in target/<profile>/deps; the binaries one level up.
+            let beside = dir.join("plant-sim");
+            if beside.is_file() || dir.file_name().is_none_or(|n| n != "deps") {
+                beside
+            } else {
+                dir.parent().unwrap_or(&dir).join("plant-sim")
+            }
+        }
+    };
+    if path.is_file() {
+        Ok(path)
+    } else {
+        Err(LaunchError::PlantSimMissing { path })
+    }
+}
+
+/// A run stem from the wall clock: `run-<unix seconds>-<pid>`.
+pub fn default_stem() -> String {
+    let secs = SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    format!("run-{secs}-{}", std::process::id())
+}
+
+/// Runs plant-sim + the controller; see the module docs for the order.
+pub fn launch(opts: &LaunchOptions, stop: &AtomicBool) -> Result<LaunchReport, LaunchError> {
+    fs::create_dir_all(&opts.out_dir).map_err(|source| LaunchError::Write {
+        path: opts.out_dir.clone(),
+        source,
+    })?;
+    let config_path = opts.out_dir.join(format!("{}.toml", opts.stem));
+    fs::write(&config_path, &opts.controller.config_toml).map_err(|source| LaunchError::Write {
+        path: config_path.clone(),
+        source,
+    })?;
+    let plant_log = opts
+        .record
+        .then(|| opts.out_dir.join(format!("{}-plant.mcap", opts.stem)));
+    let controller_log = opts
+        .record
+        .then(|| controller_log_path(&opts.out_dir, &opts.stem));
+
+    let mut command = Command::new(&opts.plant_exe);
+    command
+        .arg("--config")
+        .arg(&config_path)
+        .arg("--clock")
+        .arg(match opts.plant_clock {
+            PlantClock::Lockstep => "lockstep",
+            PlantClock::Realtime => "realtime",
+        })
+        .arg("--out-dir")
+        .arg(&opts.out_dir)
+        .arg("--log-name")
+        .arg(&opts.stem)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .process_group(0);
+    if !opts.record {
+        command.arg("--no-record");
+    }
+    let mut child = command.spawn().map_err(|source| LaunchError::Spawn {
+        path: opts.plant_exe.clone(),
+        source,
+    })?;
+    let mut plant = PlantChild {
+        child: Some(&mut child),
+    };
+    plant.wait_ready(
+        &opts.controller.experiment.config.robot.name,
+        opts.controller.drive_timeout,
+    )?;
+
+    let mut controller_opts = opts.controller.clone();
+    controller_opts.log_path = controller_log.clone();
+    let result = run_controller(&controller_opts, stop);
+    let status = plant.stop();
+    let controller = result?;
+    Ok(LaunchReport {
+        controller,
+        files: LaunchFiles {
+            config: config_path,
+            controller_log,
+            plant_log,
+        },
+        plant_exit_code: status.and_then(|s| s.code()),
+    })
+}
+
+/// plant-sim as a supervised child: stopped (SIGTERM, then SIGKILL) on every way out.
+struct PlantChild<'a> {
+    child: Option<&'a mut Child>,
+}
+
+impl PlantChild<'_> {
+    /// Waits until the plant's services exist, failing fast if the process exits.
+    fn wait_ready(&mut self, robot: &str, timeout: Duration) -> Result<(), LaunchError> {
+        let start = Instant::now();
+        loop {
+            if let Some(child) = self.child.as_mut() {
+                if let Ok(Some(status)) = child.try_wait() {
+                    self.child = None;
+                    return Err(LaunchError::PlantExitedEarly { status });
+                }
+            }
+            match ControllerEndpoint::open(robot) {
+                Ok(_) => return Ok(()),
+                Err(ContractOpenError::ServiceNotFound { .. }) => {}
+                Err(e) => return Err(e.into()),
+            }
+            if start.elapsed() > timeout {
+                return Err(LaunchError::PlantNotReady {
+                    waited_ms: start.elapsed().as_millis(),
+                });
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    /// SIGTERM, wait for it to finalise, SIGKILL after [`PLANT_STOP_TIMEOUT`].
+    fn stop(&mut self) -> Option<ExitStatus> {
+        let child = self.child.take()?;
+        if let Ok(Some(status)) = child.try_wait() {
+            return Some(status);
+        }
+        // SAFETY: plain kill(2) on our own child's pid.
+        unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) };
+        let start = Instant::now();
+        while start.elapsed() < PLANT_STOP_TIMEOUT {
+            if let Ok(Some(status)) = child.try_wait() {
+                return Some(status);
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        tracing::error!(
+            "plant-sim did not stop within {PLANT_STOP_TIMEOUT:?} of SIGTERM; killing it"
+        );
+        let _ = child.kill();
+        child.wait().ok()
+    }
+}
+
+impl Drop for PlantChild<'_> {
+    fn drop(&mut self) {
+        self.stop();
+    }
+}

@@ -1,0 +1,416 @@
+//! One controller cycle as a pure function of its inputs: joint state in, torque command and
+//! cycle record out.
+//!
+//! The live daemon and `halc replay` both drive a [`ControlCycle`], so a replay of a log runs
+//! exactly the arithmetic the daemon ran. It knows no clock, no IPC and no files; the caller
+//! passes the cycle index, the state (or the fact that none arrived) and stamps the timing.
+//!
+//! Phases: when the arm starts away from `q_d(0)` and the config allows it, the cycle first
+//! moves it there along a quintic under PD (`approach`); only then do tracking, learning and
+//! adaptation start, with trajectory time 0 at the first tracking cycle. The paper's experiment
+//! starts at `q_d(0)` and has no approach.
+
+use nalgebra::SVector;
+use thiserror::Error;
+
+use crate::config::StartupPolicy;
+use crate::contract::{mode, status, JointState, TorqueCommand};
+use crate::control::{ControlFault, ControlOutput};
+use crate::experiment::{ArmLaw, Experiment, DOF, PARAMS};
+use crate::record::{cycle_flags, ControllerCycleRecord};
+use crate::summary::CycleSample;
+use crate::trajectory::{Desired, Trajectory};
+
+/// Why the controller must stop: each of these ends the run with torque off.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum CycleStop {
+    /// The control law refused the cycle (tracking-error limit, non-finite values).
+    #[error("control fault at cycle {k}: {fault}")]
+    Control {
+        /// The cycle.
+        k: u64,
+        /// What the law reported.
+        fault: ControlFault,
+    },
+    /// The drive reported a fault bit.
+    #[error("the drive reported fault bits {status:#06x} in state {seq} (cycle {k})")]
+    DriveFault {
+        /// The cycle.
+        k: u64,
+        /// The state's sequence number.
+        seq: u64,
+        /// The state's status word.
+        status: u32,
+    },
+    /// A joint state with a wrong dof or a non-finite value.
+    #[error("invalid joint state {seq} at cycle {k}: {reason}")]
+    InvalidState {
+        /// The cycle.
+        k: u64,
+        /// The state's sequence number.
+        seq: u64,
+        /// What is wrong.
+        reason: String,
+    },
+    /// A joint position or velocity beyond the configured safety limits.
+    #[error(
+        "joint {joint} {what} = {value:.4} is beyond the safety limit {limit} at cycle {k} \
+         (state {seq})"
+    )]
+    StateOutOfRange {
+        /// The cycle.
+        k: u64,
+        /// The state's sequence number.
+        seq: u64,
+        /// Joint index.
+        joint: usize,
+        /// `q` [rad] or `qd` [rad/s].
+        what: &'static str,
+        /// The measured value.
+        value: f64,
+        /// The limit.
+        limit: f64,
+    },
+    /// The arm is away from the trajectory's start and the config says to refuse.
+    #[error(
+        "the arm is not at the trajectory's start: joint {joint} is at {q:.4} rad, q_d(0) = \
+         {q_d:.4} rad (tolerance {tolerance} rad; set safety.startup = \"move-to-start\" to \
+         move there first)"
+    )]
+    NotAtStart {
+        /// Joint index.
+        joint: usize,
+        /// Measured position [rad].
+        q: f64,
+        /// Desired start [rad].
+        q_d: f64,
+        /// `safety.start_tolerance_rad`.
+        tolerance: f64,
+    },
+}
+
+impl CycleStop {
+    /// A short machine-readable name (`fault.kind` in summaries).
+    pub fn kind(&self) -> &'static str {
+        match self {
+            CycleStop::Control { fault, .. } => fault.kind_str(),
+            CycleStop::DriveFault { .. } => "drive_fault",
+            CycleStop::InvalidState { .. } => "invalid_state",
+            CycleStop::StateOutOfRange { .. } => "state_out_of_range",
+            CycleStop::NotAtStart { .. } => "not_at_start",
+        }
+    }
+}
+
+/// The result of one cycle.
+#[derive(Debug, Clone, Copy)]
+pub struct CycleOutput {
+    /// The command to publish (stamp it just before publishing).
+    pub command: TorqueCommand,
+    /// The cycle record, complete but for the loop-timing fields.
+    pub record: ControllerCycleRecord,
+    /// Whether the cycle is part of the tracking run (fed to the summary), as opposed to the
+    /// approach to the start.
+    pub tracking: bool,
+}
+
+impl CycleOutput {
+    /// The summary sample of a tracking cycle (`t` is trajectory time).
+    pub fn summary_sample(&self, dt_s: f64, k_tracking: u64) -> CycleSample<'_> {
+        let r = &self.record;
+        CycleSample {
+            k: k_tracking,
+            t_s: k_tracking as f64 * dt_s,
+            error: &r.error[..DOF],
+            u_a: &r.u_a[..DOF],
+            u_l: &r.u_l[..DOF],
+            u_pd: &r.u_pd[..DOF],
+        }
+    }
+}
+
+/// A move from the measured start to `q_d(0)` along a quintic (zero velocity and acceleration at
+/// both ends).
+#[derive(Debug, Clone, Copy)]
+struct Approach {
+    from: SVector<f64, DOF>,
+    to: SVector<f64, DOF>,
+    cycles: u64,
+}
+
+impl Approach {
+    /// Reference position and velocity at approach cycle `i`.
+    fn reference(&self, i: u64, dt_s: f64) -> (SVector<f64, DOF>, SVector<f64, DOF>) {
+        let duration = self.cycles as f64 * dt_s;
+        let x = (i as f64 / self.cycles as f64).clamp(0.0, 1.0);
+        let shape = x * x * x * (10.0 - 15.0 * x + 6.0 * x * x);
+        let rate = 30.0 * x * x * (1.0 - x) * (1.0 - x) / duration;
+        let delta = self.to - self.from;
+        (self.from + delta * shape, delta * rate)
+    }
+}
+
+/// The controller's per-cycle computation.
+#[derive(Debug, Clone)]
+pub struct ControlCycle {
+    law: ArmLaw,
+    trajectory: Trajectory<DOF>,
+    dt_s: f64,
+    q_limit: [f64; DOF],
+    qd_limit: [f64; DOF],
+    startup: StartupPolicy,
+    start_tolerance_rad: f64,
+    move_cycles: u64,
+    approach: Option<Approach>,
+    /// Cycles run before tracking started (the approach length), once known.
+    tracking_start: Option<u64>,
+    next_command_seq: u64,
+    last_tau: [f64; DOF],
+}
+
+impl ControlCycle {
+    /// A fresh cycle (zero learning memory, initial estimate) for `experiment`.
+    pub fn new(experiment: &Experiment) -> Result<Self, crate::control::LawConfigError> {
+        let safety = &experiment.config.safety;
+        let dt_s = experiment.dt_s();
+        Ok(Self {
+            law: experiment.law()?,
+            trajectory: experiment.trajectory.clone(),
+            dt_s,
+            q_limit: safety.q_limit_rad,
+            qd_limit: safety.qd_limit_rad_s,
+            startup: safety.startup,
+            start_tolerance_rad: safety.start_tolerance_rad,
+            move_cycles: ((safety.move_time_s / dt_s).round() as u64).max(1),
+            approach: None,
+            tracking_start: None,
+            next_command_seq: 1,
+            last_tau: [0.0; DOF],
+        })
+    }
+
+    /// Loop period [s].
+    pub fn dt_s(&self) -> f64 {
+        self.dt_s
+    }
+
+    /// The current parameter estimate.
+    pub fn theta_hat(&self) -> SVector<f64, PARAMS> {
+        self.law.theta_hat()
+    }
+
+    /// The cycle at which tracking started, once the start-up decision is made.
+    pub fn tracking_start(&self) -> Option<u64> {
+        self.tracking_start
+    }
+
+    /// Decides the start-up from the first state: track at once, approach first, or refuse.
+    /// Called by [`Self::step`] on the first cycle; public so a daemon can refuse before it
+    /// enables the drive.
+    pub fn plan_start(&mut self, state: &JointState) -> Result<(), CycleStop> {
+        if self.tracking_start.is_some() || self.approach.is_some() {
+            return Ok(());
+        }
+        let start = self.trajectory.sample(0.0);
+        let q = state.q();
+        let mut worst: Option<(usize, f64)> = None;
+        for (j, (qj, q_dj)) in q.iter().zip(start.q.iter()).enumerate() {
+            let off = (qj - q_dj).abs();
+            if off > self.start_tolerance_rad && worst.is_none_or(|(_, w)| off > w) {
+                worst = Some((j, off));
+            }
+        }
+        match (worst, self.startup) {
+            (None, _) => self.tracking_start = Some(0),
+            (Some((joint, _)), StartupPolicy::Refuse) => {
+                return Err(CycleStop::NotAtStart {
+                    joint,
+                    q: q[joint],
+                    q_d: start.q[joint],
+                    tolerance: self.start_tolerance_rad,
+                })
+            }
+            (Some(_), StartupPolicy::MoveToStart) => {
+                self.approach = Some(Approach {
+                    from: SVector::from_fn(|j, _| q[j]),
+                    to: start.q,
+                    cycles: self.move_cycles,
+                })
+            }
+        }
+        Ok(())
+    }
+
+    /// A cycle in which no fresh state arrived: nothing is computed and no command is sent
+    /// (the drive holds the last torque); the learning memory advances one slot so it stays in
+    /// phase with trajectory time.
+    pub fn stale(&mut self, k: u64, last_state: &JointState) -> ControllerCycleRecord {
+        if self.tracking_start.is_some() {
+            self.law.skip_slots(1);
+        }
+        let mut record = self.base_record(k, last_state);
+        record.tau[..DOF].copy_from_slice(&self.last_tau);
+        record.mode = mode::ENABLED as u8;
+        record.flags |= cycle_flags::STALE;
+        record
+    }
+
+    /// Slots the loop skipped before cycle `k` (a stall): the learning memory advances with
+    /// them so it stays in phase with trajectory time.
+    pub fn skipped(&mut self, slots: u64) {
+        if slots > 0 && self.tracking_start.is_some() {
+            self.law.skip_slots(slots);
+        }
+    }
+
+    /// Runs cycle `k` (the loop's slot index) on a fresh `state`.
+    pub fn step(&mut self, k: u64, state: &JointState) -> Result<CycleOutput, CycleStop> {
+        self.check_state(k, state)?;
+        self.plan_start(state)?;
+        let q = SVector::<f64, DOF>::from_fn(|j, _| state.q[j]);
+        let qd = SVector::<f64, DOF>::from_fn(|j, _| state.qd[j]);
+        let mut record = self.base_record(k, state);
+
+        let (u, tracking) = if let Some(k0) = self.tracking_start {
+            let t_s = k.saturating_sub(k0) as f64 * self.dt_s;
+            let desired = self.trajectory.sample(t_s);
+            let out = self
+                .law
+                .step(&q, &qd, &desired)
+                .map_err(|fault| CycleStop::Control { k, fault })?;
+            fill_tracking(&mut record, &desired, &out);
+            (out.u, true)
+        } else {
+            let approach = self.approach.expect("plan_start set an approach");
+            let i = k;
+            let (q_ref, qd_ref) = approach.reference(i, self.dt_s);
+            let cfg = self.law.config();
+            let error = q - q_ref;
+            let s = (qd - qd_ref) + cfg.alpha.component_mul(&error);
+            let u_pd = -cfg.k.component_mul(&s);
+            let mut u = u_pd;
+            for j in 0..DOF {
+                let lim = cfg.torque_limit_nm[j];
+                if u[j].abs() > lim {
+                    u[j] = u[j].clamp(-lim, lim);
+                    record.saturated_mask |= 1 << j;
+                }
+            }
+            record.q_d[..DOF].copy_from_slice(q_ref.as_slice());
+            record.qd_d[..DOF].copy_from_slice(qd_ref.as_slice());
+            record.error[..DOF].copy_from_slice(error.as_slice());
+            record.s[..DOF].copy_from_slice(s.as_slice());
+            record.u_pd[..DOF].copy_from_slice(u_pd.as_slice());
+            record.theta_hat[..PARAMS].copy_from_slice(self.law.theta_hat().as_slice());
+            record.flags |= cycle_flags::APPROACH;
+            if i + 1 >= approach.cycles {
+                self.tracking_start = Some(k + 1);
+            }
+            (u, false)
+        };
+        if record.saturated_mask != 0 {
+            record.flags |= cycle_flags::SATURATED;
+        }
+        let mut command = TorqueCommand::enabled(u.as_slice()).map_err(|e| {
+            // Cannot happen for DOF <= MAX_DOF; reported as a state problem for completeness.
+            CycleStop::InvalidState {
+                k,
+                seq: state.seq,
+                reason: e.to_string(),
+            }
+        })?;
+        command.seq = self.next_command_seq;
+        command.answers_seq = state.seq;
+        self.next_command_seq += 1;
+        self.last_tau.copy_from_slice(u.as_slice());
+        record.command_seq = command.seq;
+        record.answers_seq = command.answers_seq;
+        record.mode = command.mode as u8;
+        record.tau[..DOF].copy_from_slice(u.as_slice());
+        Ok(CycleOutput {
+            command,
+            record,
+            tracking,
+        })
+    }
+
+    /// The torque-off command that ends every run (answering the last state seen).
+    pub fn torque_off(&mut self, answers_seq: u64) -> TorqueCommand {
+        let mut command = TorqueCommand::zero(DOF, mode::TORQUE_OFF)
+            .expect("DOF is within the contract's capacity");
+        command.seq = self.next_command_seq;
+        command.answers_seq = answers_seq;
+        self.next_command_seq += 1;
+        command
+    }
+
+    fn check_state(&self, k: u64, state: &JointState) -> Result<(), CycleStop> {
+        if state.status & status::FAULT_MASK != 0 {
+            return Err(CycleStop::DriveFault {
+                k,
+                seq: state.seq,
+                status: state.status,
+            });
+        }
+        if let Err(e) = state.validate(DOF) {
+            return Err(CycleStop::InvalidState {
+                k,
+                seq: state.seq,
+                reason: e.to_string(),
+            });
+        }
+        for j in 0..DOF {
+            for (what, value, limit) in [
+                ("q [rad]", state.q[j], self.q_limit[j]),
+                ("qd [rad/s]", state.qd[j], self.qd_limit[j]),
+            ] {
+                if !value.is_finite() {
+                    return Err(CycleStop::InvalidState {
+                        k,
+                        seq: state.seq,
+                        reason: format!("joint {j} {what} is {value}"),
+                    });
+                }
+                if value.abs() > limit {
+                    return Err(CycleStop::StateOutOfRange {
+                        k,
+                        seq: state.seq,
+                        joint: j,
+                        what,
+                        value,
+                        limit,
+                    });
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn base_record(&self, k: u64, state: &JointState) -> ControllerCycleRecord {
+        let mut r = ControllerCycleRecord::zeroed(DOF, PARAMS);
+        r.cycle = k;
+        r.state_seq = state.seq;
+        r.state_stamp_ns = state.stamp_ns;
+        r.q[..DOF].copy_from_slice(&state.q[..DOF]);
+        r.qd[..DOF].copy_from_slice(&state.qd[..DOF]);
+        r.state_status = state.status;
+        r
+    }
+}
+
+fn fill_tracking(
+    record: &mut ControllerCycleRecord,
+    desired: &Desired<DOF>,
+    out: &ControlOutput<DOF, PARAMS>,
+) {
+    record.q_d[..DOF].copy_from_slice(desired.q.as_slice());
+    record.qd_d[..DOF].copy_from_slice(desired.qd.as_slice());
+    record.qdd_d[..DOF].copy_from_slice(desired.qdd.as_slice());
+    record.error[..DOF].copy_from_slice(out.error.as_slice());
+    record.s[..DOF].copy_from_slice(out.s.as_slice());
+    record.u_a[..DOF].copy_from_slice(out.u_a.as_slice());
+    record.u_l[..DOF].copy_from_slice(out.u_l.as_slice());
+    record.u_pd[..DOF].copy_from_slice(out.u_pd.as_slice());
+    record.theta_hat[..PARAMS].copy_from_slice(out.theta_hat.as_slice());
+    record.saturated_mask = out.saturated_mask;
+}

@@ -1,0 +1,596 @@
+//! The controller process: contract + periodic loop + control cycle + recorder, wired together.
+//!
+//! Set-up (allocating, logging) happens before the loop; the loop itself only receives, steps,
+//! publishes, hands a fixed-size record to the recorder ring and updates counters. Every way out
+//! of the loop publishes `TORQUE_OFF` before anything else, then finalises the log.
+//!
+//! Two pacing modes:
+//! - real time: the loop sleeps to absolute 1 kHz deadlines ([`MonotonicClock`]); a state that has
+//!   not arrived by the slot is a stale cycle (counted, nothing recomputed, no command sent);
+//! - fast (`halc launch --fast`): no sleeping ([`NoSleepClock`]); each cycle waits (event wake-up,
+//!   bounded) for the drive's answer to the previous command, so a lockstep plant sets the pace.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+use super::cycle::{ControlCycle, CycleStop};
+use crate::contract::{
+    cleanup_dead_nodes, ContractOpenError, ContractSendError, ContractWaitError,
+    ControllerEndpoint, JointState,
+};
+use crate::control::LawConfigError;
+use crate::experiment::{recorder_options, rt_settings, Experiment, DOF, PARAMS};
+use crate::record::{
+    cycle_flags, event_code, severity, ControllerCycleRecord, EventRecord, LogLayout, RecordStats,
+    RecordWriteError, RecordWriter, Recorder, RunMetadata,
+};
+use crate::rt::{
+    apply_rt_settings, prefault_stack, spawn_status_reporter, Clock, CycleTiming, LoopSettings,
+    LoopSettingsError, MissFault, MonotonicClock, NoSleepClock, PeriodicLoop, RtObtained,
+    RtSetupError, StatusCounters, TimingSummary, DEFAULT_PREFAULT_STACK_BYTES,
+};
+use crate::summary::{RunSummary, SummaryBuilder};
+
+/// How a controller run is set up.
+#[derive(Debug, Clone)]
+pub struct ControllerOptions {
+    /// The experiment (validated config and the objects built from it).
+    pub experiment: Experiment,
+    /// The resolved config as TOML, stored in the log.
+    pub config_toml: String,
+    /// Where to write the controller's MCAP log (`None`: no recording).
+    pub log_path: Option<PathBuf>,
+    /// Fast mode: no sleeping, the lockstep drive sets the pace.
+    pub fast: bool,
+    /// How long to wait for the drive's services and its first state.
+    pub drive_timeout: Duration,
+    /// Whether to log a status line about once per `status_interval_s`.
+    pub status_line: bool,
+}
+
+/// Why a run ended.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum StopCause {
+    /// All configured cycles ran.
+    Completed,
+    /// SIGINT / SIGTERM (or the caller's stop flag): an orderly stop.
+    Interrupted {
+        /// The cycle at which the stop was seen.
+        k: u64,
+    },
+    /// The cycle refused to go on (control fault, drive fault bit, bad state, not at start).
+    Fault {
+        /// The cycle.
+        k: u64,
+        /// `CycleStop::kind`.
+        fault: String,
+        /// The full message.
+        message: String,
+    },
+    /// Too many consecutive deadline misses.
+    Misses {
+        /// The cycle.
+        k: u64,
+        /// The full message naming the figures.
+        message: String,
+    },
+    /// No fresh state for `state_timeout_cycles` cycles.
+    StateTimeout {
+        /// The cycle.
+        k: u64,
+        /// Consecutive cycles without a fresh state.
+        cycles: u64,
+        /// Whether the drive's node was still alive.
+        drive_alive: bool,
+    },
+    /// Publishing or waiting failed in the IPC layer.
+    Ipc {
+        /// The cycle.
+        k: u64,
+        /// The error.
+        message: String,
+    },
+}
+
+impl StopCause {
+    /// Whether the run ended as intended (exit code 0).
+    pub fn is_success(&self) -> bool {
+        matches!(self, StopCause::Completed | StopCause::Interrupted { .. })
+    }
+
+    /// One line for the operator.
+    pub fn describe(&self) -> String {
+        match self {
+            StopCause::Completed => "completed".into(),
+            StopCause::Interrupted { k } => format!("stopped by signal at cycle {k}"),
+            StopCause::Fault { message, .. } => message.clone(),
+            StopCause::Misses { message, .. } => message.clone(),
+            StopCause::StateTimeout {
+                k,
+                cycles,
+                drive_alive,
+            } => format!(
+                "no fresh joint state for {cycles} cycles at cycle {k}; the drive is {}",
+                if *drive_alive {
+                    "alive but silent"
+                } else {
+                    "gone (its node is dead or closed)"
+                }
+            ),
+            StopCause::Ipc { k, message } => format!("IPC failure at cycle {k}: {message}"),
+        }
+    }
+}
+
+/// What a controller run produced: the `halc sim` summary plus the loop's timing figures.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ControllerReport {
+    /// The per-period summary (same computation as `halc sim`).
+    #[serde(flatten)]
+    pub summary: RunSummary,
+    /// The loop's timing figures.
+    pub timing: TimingSummary,
+    /// Why the run ended.
+    pub stop: StopCause,
+    /// Records the recorder ring had to drop (0 in a healthy run).
+    pub record_drops: u64,
+    /// The controller log, if one was written.
+    pub log_path: Option<PathBuf>,
+}
+
+/// Why a controller run could not start or finish.
+#[derive(Debug, Error)]
+pub enum ControllerError {
+    /// The law could not be built from the config.
+    #[error("controller: {0}")]
+    Law(#[from] LawConfigError),
+    /// The loop settings were refused.
+    #[error("loop: {0}")]
+    Loop(#[from] LoopSettingsError),
+    /// The drive's services could not be opened (or were never created).
+    #[error("{0}")]
+    Contract(#[from] ContractOpenError),
+    /// The drive never announced its first state.
+    #[error(
+        "the drive of robot `{robot}` opened its services but sent no joint state within {waited_ms} ms"
+    )]
+    NoFirstState {
+        /// Robot name.
+        robot: String,
+        /// How long we waited [ms].
+        waited_ms: u128,
+    },
+    /// The first state has the wrong number of joints.
+    #[error("the drive of robot `{robot}` has {got} joints; the config's arm has {expected}")]
+    DofMismatch {
+        /// Robot name.
+        robot: String,
+        /// Joints the drive reports.
+        got: usize,
+        /// Joints the config's model has.
+        expected: usize,
+    },
+    /// Waiting for the first state failed.
+    #[error("waiting for the drive's first state: {0}")]
+    Wait(#[from] ContractWaitError),
+    /// Publishing the final torque-off failed.
+    #[error("publishing torque-off: {0}")]
+    Send(#[from] ContractSendError),
+    /// A required RT setting was refused.
+    #[error("{0}")]
+    Rt(#[from] RtSetupError),
+    /// The log could not be created or finalised.
+    #[error("controller log: {0}")]
+    Record(#[from] RecordWriteError),
+}
+
+/// Runs the controller until the configured duration is done, `stop` is set, or a fault.
+///
+/// Returns the report for every run that reached the loop (its `stop` says how it ended);
+/// `Err` only for set-up failures and for a log that could not be finalised.
+pub fn run_controller(
+    opts: &ControllerOptions,
+    stop: &AtomicBool,
+) -> Result<ControllerReport, ControllerError> {
+    let experiment = &opts.experiment;
+    let config = &experiment.config;
+    let robot = config.robot.name.as_str();
+    let settings = experiment.loop_settings()?;
+    let mut cycle = ControlCycle::new(experiment)?;
+
+    // Set-up that allocates, spawns and logs: all before the loop.
+    match cleanup_dead_nodes() {
+        Ok(report) => tracing::debug!(?report, "iceoryx2 dead-node clean-up"),
+        Err(e) => tracing::warn!("iceoryx2 dead-node clean-up failed: {e}"),
+    }
+    let (mut recorder, writer) = match &opts.log_path {
+        Some(path) => {
+            let (rec, handle) = spawn_recorder(path, opts)?;
+            (Some(rec), Some(handle))
+        }
+        None => (None, None),
+    };
+    tracing::info!(
+        robot,
+        "waiting up to {:?} for the drive",
+        opts.drive_timeout
+    );
+    let mut endpoint = ControllerEndpoint::wait_for_drive(robot, opts.drive_timeout)?;
+    let first = endpoint
+        .wait_for_state(opts.drive_timeout)?
+        .ok_or_else(|| ControllerError::NoFirstState {
+            robot: robot.to_owned(),
+            waited_ms: opts.drive_timeout.as_millis(),
+        })?;
+    if first.dof() != DOF {
+        let torque_off = cycle.torque_off(first.seq);
+        let _ = endpoint.publish_command(&torque_off);
+        return Err(ControllerError::DofMismatch {
+            robot: robot.to_owned(),
+            got: first.dof(),
+            expected: DOF,
+        });
+    }
+    tracing::info!(
+        robot,
+        seq = first.seq,
+        status = format_args!("{:#06x}", first.status),
+        "drive announced its first state"
+    );
+
+    let rt = apply_rt_settings(&rt_settings(&config.rt))?;
+    prefault_stack(DEFAULT_PREFAULT_STACK_BYTES);
+
+    let counters = StatusCounters::with_user_label("max_abs_error_rad");
+    let reporter = if opts.status_line {
+        let interval = Duration::from_secs_f64(config.control_loop.status_interval_s);
+        spawn_status_reporter(counters.clone(), interval, "controller").ok()
+    } else {
+        None
+    };
+    let mut summary = SummaryBuilder::for_trajectory(
+        &experiment.trajectory,
+        &experiment.joint_names(),
+        config.controller.kind,
+        config.run.duration_s,
+    );
+    let run = LoopRun {
+        cycles: experiment.cycles(),
+        state_timeout: u64::from(config.control_loop.state_timeout_cycles),
+        dt_s: experiment.dt_s(),
+        fast: opts.fast,
+        counters: &counters,
+        stop,
+    };
+    let (outcome, timing) = if opts.fast {
+        let mut lp = PeriodicLoop::new(NoSleepClock, settings)?;
+        let outcome = run.drive(
+            &mut lp,
+            &mut cycle,
+            &mut endpoint,
+            &mut recorder,
+            &mut summary,
+            first,
+        );
+        (outcome, lp.summary(rt))
+    } else {
+        let clock = MonotonicClock::with_spin_tail_ns(settings.spin_tail_ns);
+        let mut lp = PeriodicLoop::new(clock, settings)?;
+        let outcome = run.drive(
+            &mut lp,
+            &mut cycle,
+            &mut endpoint,
+            &mut recorder,
+            &mut summary,
+            first,
+        );
+        (outcome, lp.summary(rt))
+    };
+    // The safe command first, before any logging or file work.
+    let torque_off = cycle.torque_off(outcome.last_seq);
+    let sent = endpoint.publish_command(&torque_off);
+    if let Some(reporter) = reporter {
+        reporter.stop();
+    }
+    let stop_cause = outcome.cause;
+    if let StopCause::Fault { k, message, .. } | StopCause::Misses { k, message } = &stop_cause {
+        if let Some(rec) = recorder.as_mut() {
+            rec.push_event(EventRecord::new(
+                crate::rt::monotonic_now_ns(),
+                *k,
+                event_code::CONTROL_FAULT,
+                severity::FAULT,
+                message,
+            ));
+        }
+    }
+    if let StopCause::Fault { k, .. }
+    | StopCause::Misses { k, .. }
+    | StopCause::StateTimeout { k, .. }
+    | StopCause::Ipc { k, .. } = &stop_cause
+    {
+        tracing::error!(cycle = k, "controller stopping: {}", stop_cause.describe());
+    }
+    if let Some(k) = outcome.fault_t_cycle {
+        summary.set_fault(
+            fault_kind(&stop_cause),
+            k as f64 * experiment.dt_s(),
+            stop_cause.describe(),
+        );
+    }
+    let theta_true = experiment.plant_arm();
+    let run_summary = summary.finish(
+        cycle.theta_hat().as_slice(),
+        crate::model::ArmModel::theta(&theta_true).as_slice(),
+    );
+    let record_drops = recorder.as_ref().map_or(0, |r| r.dropped().total());
+    let mut report = ControllerReport {
+        summary: run_summary,
+        timing,
+        stop: stop_cause,
+        record_drops,
+        log_path: opts.log_path.clone(),
+    };
+    drop(recorder);
+    if let Some(writer) = writer {
+        let json = serde_json::to_string(&report).ok();
+        let stats: RecordStats = writer.finish(json)?;
+        report.record_drops = stats.dropped.total();
+    }
+    sent?;
+    Ok(report)
+}
+
+fn fault_kind(cause: &StopCause) -> &str {
+    match cause {
+        StopCause::Fault { fault, .. } => fault,
+        StopCause::Misses { .. } => "deadline_misses",
+        StopCause::StateTimeout { .. } => "state_timeout",
+        StopCause::Ipc { .. } => "ipc",
+        StopCause::Completed | StopCause::Interrupted { .. } => "none",
+    }
+}
+
+fn spawn_recorder(
+    path: &Path,
+    opts: &ControllerOptions,
+) -> Result<(Recorder<ControllerCycleRecord>, crate::record::WriterHandle), ControllerError> {
+    let layout = LogLayout::new(DOF, PARAMS).expect("the shipped arm fits the record capacities");
+    let mut meta = RunMetadata::new(opts.config_toml.clone(), layout);
+    meta.extra.insert(
+        "mode".into(),
+        if opts.fast { "fast" } else { "realtime" }.into(),
+    );
+    let options = recorder_options(&opts.experiment.config.record);
+    Ok(RecordWriter::spawn::<ControllerCycleRecord>(
+        path, options, meta,
+    )?)
+}
+
+/// How the loop ended, as seen from inside it.
+struct LoopOutcome {
+    cause: StopCause,
+    /// Sequence number of the last state seen (the torque-off answers it).
+    last_seq: u64,
+    /// Tracking cycle at which a fault stopped the run (for the summary's fault time).
+    fault_t_cycle: Option<u64>,
+}
+
+/// The loop's fixed inputs.
+struct LoopRun<'a> {
+    cycles: u64,
+    state_timeout: u64,
+    dt_s: f64,
+    fast: bool,
+    counters: &'a StatusCounters,
+    stop: &'a AtomicBool,
+}
+
+impl LoopRun<'_> {
+    /// The real-time loop. Nothing here allocates, locks or logs.
+    fn drive<C: Clock>(
+        &self,
+        lp: &mut PeriodicLoop<C>,
+        cycle: &mut ControlCycle,
+        endpoint: &mut ControllerEndpoint,
+        recorder: &mut Option<Recorder<ControllerCycleRecord>>,
+        summary: &mut SummaryBuilder,
+        first: JointState,
+    ) -> LoopOutcome {
+        let mut pending: Option<JointState> = Some(first);
+        let mut last_state = first;
+        let mut stale_run: u64 = 0;
+        let mut tracking_cycles: u64 = 0;
+        let mut max_abs_error: f64 = 0.0;
+        let wait = Duration::from_nanos(lp.settings().period_ns * self.state_timeout.max(1))
+            .max(Duration::from_millis(500));
+        let outcome = |cause, last_seq, fault_t_cycle| LoopOutcome {
+            cause,
+            last_seq,
+            fault_t_cycle,
+        };
+        loop {
+            if self.stop.load(Ordering::Relaxed) {
+                return outcome(
+                    StopCause::Interrupted { k: lp.next_k() },
+                    last_state.seq,
+                    None,
+                );
+            }
+            if tracking_cycles >= self.cycles {
+                return outcome(StopCause::Completed, last_state.seq, None);
+            }
+            // Fast mode waits for the drive before the slot starts, so waiting is not compute.
+            if self.fast && pending.is_none() {
+                match endpoint.wait_for_state(wait) {
+                    Ok(state) => pending = state,
+                    Err(e) => {
+                        return outcome(
+                            StopCause::Ipc {
+                                k: lp.next_k(),
+                                message: e.to_string(),
+                            },
+                            last_state.seq,
+                            None,
+                        )
+                    }
+                }
+            }
+            let tick = lp.next_tick();
+            cycle.skipped(tick.skipped_before);
+            if !self.fast && pending.is_none() {
+                match endpoint.receive_state() {
+                    Ok(state) => pending = state,
+                    Err(e) => {
+                        return outcome(
+                            StopCause::Ipc {
+                                k: tick.k,
+                                message: e.to_string(),
+                            },
+                            last_state.seq,
+                            None,
+                        )
+                    }
+                }
+            }
+            let (mut record, published) = match pending.take() {
+                Some(state) => {
+                    stale_run = 0;
+                    last_state = state;
+                    match cycle.step(tick.k, &state) {
+                        Ok(out) => {
+                            let mut command = out.command;
+                            command.stamp_ns = lp.now_ns();
+                            if let Err(e) = endpoint.publish_command(&command) {
+                                return outcome(
+                                    StopCause::Ipc {
+                                        k: tick.k,
+                                        message: e.to_string(),
+                                    },
+                                    state.seq,
+                                    None,
+                                );
+                            }
+                            let mut record = out.record;
+                            record.command_stamp_ns = command.stamp_ns;
+                            if out.tracking {
+                                let k_track = tick.k - cycle.tracking_start().unwrap_or(0);
+                                // Samples come in order inside the configured duration.
+                                let _ = summary.push(&out.summary_sample(self.dt_s, k_track));
+                                tracking_cycles = k_track + 1;
+                                for e in &record.error[..DOF] {
+                                    max_abs_error = max_abs_error.max(e.abs());
+                                }
+                            }
+                            (record, true)
+                        }
+                        Err(stop) => {
+                            let k_track =
+                                cycle.tracking_start().map(|k0| tick.k.saturating_sub(k0));
+                            return outcome(
+                                StopCause::Fault {
+                                    k: tick.k,
+                                    fault: stop.kind().to_owned(),
+                                    message: stop_message(&stop),
+                                },
+                                state.seq,
+                                k_track.or(Some(0)),
+                            );
+                        }
+                    }
+                }
+                None => {
+                    stale_run += 1;
+                    lp.note_stale();
+                    (cycle.stale(tick.k, &last_state), false)
+                }
+            };
+            let publish_ns = lp.now_ns();
+            let timing = lp.complete(&tick, publish_ns);
+            let t = match &timing {
+                Ok(t) => *t,
+                Err(fault) => fault.timing,
+            };
+            fill_timing(&mut record, &t, published);
+            if let Some(rec) = recorder.as_mut() {
+                rec.push(record);
+            }
+            self.counters.publish(lp.stats(), &t);
+            self.counters.set_user(max_abs_error);
+            if let Err(fault) = timing {
+                return outcome(
+                    StopCause::Misses {
+                        k: tick.k,
+                        message: miss_message(&fault),
+                    },
+                    last_state.seq,
+                    Some(tracking_cycles),
+                );
+            }
+            if stale_run >= self.state_timeout {
+                // Off the fast path: the run is over either way.
+                let drive_alive = endpoint.drive_alive();
+                return outcome(
+                    StopCause::StateTimeout {
+                        k: tick.k,
+                        cycles: stale_run,
+                        drive_alive,
+                    },
+                    last_state.seq,
+                    Some(tracking_cycles),
+                );
+            }
+        }
+    }
+}
+
+fn fill_timing(record: &mut ControllerCycleRecord, t: &CycleTiming, published: bool) {
+    record.slot_start_ns = t.slot_start_ns;
+    record.wake_ns = t.wake_ns;
+    record.publish_ns = t.publish_ns;
+    record.lateness_ns = t.lateness_ns as i64;
+    record.compute_ns = t.compute_ns;
+    record.skipped_before = t.skipped_before.min(u64::from(u32::MAX)) as u32;
+    if !t.deadline_met {
+        record.flags |= cycle_flags::DEADLINE_MISS | cycle_flags::LATE;
+    }
+    if t.stale {
+        record.flags |= cycle_flags::STALE;
+    }
+    if t.skipped_before > 0 {
+        record.flags |= cycle_flags::SKIPPED;
+    }
+    if !published {
+        record.publish_ns = t.publish_ns;
+    }
+}
+
+// Formatting happens only on the way out of the loop, after the last cycle.
+fn stop_message(stop: &CycleStop) -> String {
+    stop.to_string()
+}
+
+fn miss_message(fault: &MissFault) -> String {
+    fault.to_string()
+}
+
+/// The default log file of a controller run in `dir` with file stem `stem`.
+pub fn controller_log_path(dir: &Path, stem: &str) -> PathBuf {
+    dir.join(format!("{stem}-controller.mcap"))
+}
+
+/// The settings a run will use, for display before it starts.
+pub fn describe_settings(settings: &LoopSettings, rt: &RtObtained) -> String {
+    format!(
+        "{} Hz, deadline {} us, max {} consecutive misses, rt {:?}",
+        settings.rate_hz(),
+        settings.deadline_ns / 1_000,
+        settings.max_consecutive_misses,
+        rt
+    )
+}
