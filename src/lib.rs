@@ -22,6 +22,7 @@ pub mod launch;
 pub mod model;
 pub mod node;
 pub mod record;
+pub mod replay;
 pub mod rt;
 pub mod sim;
 pub mod summary;

@@ -76,6 +76,7 @@ impl RunArgs {
             fast: self.fast,
             drive_timeout: Duration::from_secs_f64(self.drive_timeout),
             status_line: !self.fast,
+            cycle_hook: None,
         };
         Ok((loaded, config, options, out_dir, stem))
     }

@@ -5,6 +5,7 @@
 
 mod check_config;
 pub mod launch;
+pub mod replay;
 pub mod signals;
 pub mod sim;
 
@@ -55,6 +56,8 @@ enum Command {
     /// Start plant-sim as a child process and run the controller against it (the main job).
     #[command(after_help = AFTER_HELP)]
     Launch(launch::RunArgs),
+    /// Replay a controller log through the same control cycle and compare bit for bit.
+    Replay(replay::ReplayArgs),
 }
 
 /// The `--config` option shared by the subcommands.
@@ -184,6 +187,7 @@ pub fn run() -> anyhow::Result<ExitCode> {
         }
         Command::Run(args) => launch::run(&args),
         Command::Launch(args) => launch::launch_cmd(&args),
+        Command::Replay(args) => replay::run(&args),
     }
 }
 

@@ -50,6 +50,9 @@ pub struct ControllerOptions {
     pub drive_timeout: Duration,
     /// Whether to log a status line about once per `status_interval_s`.
     pub status_line: bool,
+    /// Called on the loop thread after every cycle with its record (monitoring and tests, e.g.
+    /// counting allocations between two cycles). Must not block or allocate.
+    pub cycle_hook: Option<fn(&ControllerCycleRecord)>,
 }
 
 /// Why a run ended.
@@ -266,6 +269,7 @@ pub fn run_controller(
         fast: opts.fast,
         counters: &counters,
         stop,
+        hook: opts.cycle_hook,
     };
     let (outcome, timing) = if opts.fast {
         let mut lp = PeriodicLoop::new(NoSleepClock, settings)?;
@@ -389,6 +393,7 @@ struct LoopRun<'a> {
     fast: bool,
     counters: &'a StatusCounters,
     stop: &'a AtomicBool,
+    hook: Option<fn(&ControllerCycleRecord)>,
 }
 
 impl LoopRun<'_> {
@@ -517,6 +522,9 @@ impl LoopRun<'_> {
                 Err(fault) => fault.timing,
             };
             fill_timing(&mut record, &t, published);
+            if let Some(hook) = self.hook {
+                hook(&record);
+            }
             if let Some(rec) = recorder.as_mut() {
                 rec.push(record);
             }

@@ -1,0 +1,270 @@
+//! `halc replay`: feeds a controller log's recorded joint states back through the same control
+//! cycle the daemon ran, and compares what it computes with what was recorded, bit for bit.
+//!
+//! The recorded stale and skipped-slot flags are replayed too, since they advance the learning
+//! memory. With another config (`--config`), the same states go through other gains or another
+//! controller: a what-if on recorded data, not a new experiment, because the plant is not
+//! re-simulated (the recorded states stay the ones the original torques produced).
+
+use std::path::{Path, PathBuf};
+
+use serde::Serialize;
+use thiserror::Error;
+
+use crate::config::{Config, ConfigError};
+use crate::contract::{JointState, MAX_DOF};
+use crate::experiment::{Experiment, ExperimentError, DOF, PARAMS};
+use crate::node::{ControlCycle, CycleStop};
+use crate::record::LogReader;
+use crate::record::{
+    cycle_flags, first_difference, ControllerCycleRecord, FieldDifference, LogLayout,
+    RecordReadError, RecordWriteError, RecordWriter, RecorderOptions, Role, RunMetadata,
+};
+
+/// Flags set by the loop (timing), as opposed to the control cycle; replay copies them.
+const LOOP_FLAGS: u32 = cycle_flags::LATE | cycle_flags::DEADLINE_MISS | cycle_flags::SKIPPED;
+
+/// Why a log cannot be replayed.
+#[derive(Debug, Error)]
+pub enum ReplayError {
+    /// The file could not be read as a halc log.
+    #[error("{0}")]
+    Read(#[from] RecordReadError),
+    /// The log is a plant log (or another role).
+    #[error("{path}: a {role} log; replay needs a controller log")]
+    NotAControllerLog {
+        /// The file.
+        path: PathBuf,
+        /// Its role.
+        role: String,
+    },
+    /// The log holds no config.
+    #[error("{path}: the log has no stored config (halc.run metadata is missing)")]
+    NoConfig {
+        /// The file.
+        path: PathBuf,
+    },
+    /// The stored (or given) config is invalid.
+    #[error("{0}")]
+    Config(#[from] ConfigError),
+    /// The config could not build an experiment.
+    #[error("{0}")]
+    Experiment(#[from] ExperimentError),
+    /// The log's arrays do not fit this build's arm.
+    #[error("{path}: the log has {dof} joints and {n_params} parameters; this arm has {DOF} and {PARAMS}")]
+    Layout {
+        /// The file.
+        path: PathBuf,
+        /// Joints in the log.
+        dof: usize,
+        /// Parameters in the log.
+        n_params: usize,
+    },
+    /// The what-if output could not be written.
+    #[error("{0}")]
+    Write(#[from] RecordWriteError),
+}
+
+/// The first cycle whose recomputation differs from the log.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ReplayMismatch {
+    /// Cycle index.
+    pub cycle: u64,
+    /// `topic.field[index]` of the first differing value.
+    pub field: String,
+    /// The recorded value, read as a float.
+    pub recorded: f64,
+    /// The replayed value, read as a float.
+    pub replayed: f64,
+    /// The recorded value's bits (integers and flags are compared as bits too).
+    pub recorded_bits: u64,
+    /// The replayed value's bits.
+    pub replayed_bits: u64,
+    /// Cycles after this one that differ too.
+    pub following_differing: u64,
+}
+
+/// The outcome of a replay.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ReplayReport {
+    /// Cycles replayed.
+    pub cycles: u64,
+    /// Cycles identical to the log.
+    pub identical: u64,
+    /// The first mismatch, if any (only meaningful without a config override).
+    pub first_mismatch: Option<ReplayMismatch>,
+    /// Where the replay stopped early with a fault the recorded run did not have.
+    pub fault: Option<String>,
+    /// Warnings from reading the log (truncation, skipped chunks).
+    pub warnings: Vec<String>,
+    /// Whether another config was used (a what-if: the plant is not re-simulated).
+    pub what_if: bool,
+    /// The what-if output log, if written.
+    pub out: Option<PathBuf>,
+}
+
+impl ReplayReport {
+    /// Whether every cycle was identical.
+    pub fn is_identical(&self) -> bool {
+        self.first_mismatch.is_none() && self.fault.is_none() && self.identical == self.cycles
+    }
+}
+
+/// Options of a replay.
+#[derive(Debug, Clone, Default)]
+pub struct ReplayOptions {
+    /// Replace the stored config (what-if).
+    pub config: Option<Config>,
+    /// Write the recomputed cycles to this MCAP file.
+    pub out: Option<PathBuf>,
+}
+
+/// Replays the controller log at `path`.
+pub fn replay_log(path: &Path, opts: &ReplayOptions) -> Result<ReplayReport, ReplayError> {
+    let log = LogReader::open(path)?;
+    if log.role() != Role::Controller {
+        return Err(ReplayError::NotAControllerLog {
+            path: path.to_path_buf(),
+            role: format!("{:?}", log.role()).to_lowercase(),
+        });
+    }
+    let layout = log.layout();
+    if layout.dof != DOF || layout.n_params != PARAMS {
+        return Err(ReplayError::Layout {
+            path: path.to_path_buf(),
+            dof: layout.dof,
+            n_params: layout.n_params,
+        });
+    }
+    let stored_toml = log.config_toml().ok_or_else(|| ReplayError::NoConfig {
+        path: path.to_path_buf(),
+    })?;
+    let origin = format!("{} (stored config)", path.display());
+    let stored = Config::from_toml_str(stored_toml, &origin)?;
+    let what_if = opts.config.is_some();
+    let config = opts.config.clone().unwrap_or(stored);
+    let experiment = Experiment::new(&config)?;
+    let mut cycle = ControlCycle::new(&experiment).map_err(ExperimentError::from)?;
+    let records = log.controller_cycles()?;
+
+    let mut writer = match &opts.out {
+        Some(out) => {
+            let meta = RunMetadata::new(
+                config.to_toml_string().unwrap_or_default(),
+                LogLayout::new(DOF, PARAMS).expect("the shipped arm fits"),
+            );
+            let mut meta = meta;
+            meta.extra
+                .insert("replay_of".into(), path.display().to_string());
+            meta.extra.insert("what_if".into(), what_if.to_string());
+            Some(RecordWriter::spawn::<ControllerCycleRecord>(
+                out,
+                RecorderOptions::default(),
+                meta,
+            )?)
+        }
+        None => None,
+    };
+
+    let mut report = ReplayReport {
+        cycles: 0,
+        identical: 0,
+        first_mismatch: None,
+        fault: None,
+        warnings: log.report().warnings.clone(),
+        what_if,
+        out: opts.out.clone(),
+    };
+    let mut last_state: Option<JointState> = None;
+    for recorded in records {
+        report.cycles += 1;
+        cycle.skipped(u64::from(recorded.skipped_before));
+        let replayed = if recorded.flags & cycle_flags::STALE != 0 {
+            let state = last_state.unwrap_or_else(|| state_of(recorded));
+            let mut r = cycle.stale(recorded.cycle, &state);
+            // A stale record carries the state last received, like the live one.
+            copy_state(&mut r, recorded);
+            Ok(r)
+        } else {
+            let state = state_of(recorded);
+            last_state = Some(state);
+            cycle.step(recorded.cycle, &state).map(|out| out.record)
+        };
+        let mut replayed = match replayed {
+            Ok(r) => r,
+            Err(stop) => {
+                report.fault = Some(describe_stop(recorded.cycle, &stop));
+                break;
+            }
+        };
+        copy_loop_fields(&mut replayed, recorded);
+        if let Some((rec, _)) = writer.as_mut() {
+            // The writer thread drains as we go; a full ring would drop, so wait for room.
+            while rec.free_slots() == 0 {
+                std::thread::yield_now();
+            }
+            rec.push(replayed);
+        }
+        match first_difference(recorded, &replayed) {
+            None => report.identical += 1,
+            Some(diff) => match &mut report.first_mismatch {
+                None => {
+                    report.first_mismatch = Some(mismatch(recorded.cycle, &diff));
+                }
+                Some(first) => first.following_differing += 1,
+            },
+        }
+    }
+    if let Some((rec, handle)) = writer {
+        drop(rec);
+        handle.finish(serde_json::to_string(&report).ok())?;
+    }
+    Ok(report)
+}
+
+/// The joint state a record says was received.
+fn state_of(r: &ControllerCycleRecord) -> JointState {
+    let mut state = JointState::zeroed(DOF).expect("DOF fits the contract");
+    state.seq = r.state_seq;
+    state.stamp_ns = r.state_stamp_ns;
+    state.status = r.state_status;
+    state.q[..MAX_DOF].copy_from_slice(&r.q);
+    state.qd[..MAX_DOF].copy_from_slice(&r.qd);
+    state
+}
+
+fn copy_state(into: &mut ControllerCycleRecord, from: &ControllerCycleRecord) {
+    into.state_seq = from.state_seq;
+    into.state_stamp_ns = from.state_stamp_ns;
+    into.q = from.q;
+    into.qd = from.qd;
+    into.state_status = from.state_status;
+}
+
+/// Fields the loop (not the control cycle) fills: timing and the command stamp.
+fn copy_loop_fields(into: &mut ControllerCycleRecord, from: &ControllerCycleRecord) {
+    into.slot_start_ns = from.slot_start_ns;
+    into.wake_ns = from.wake_ns;
+    into.publish_ns = from.publish_ns;
+    into.lateness_ns = from.lateness_ns;
+    into.compute_ns = from.compute_ns;
+    into.skipped_before = from.skipped_before;
+    into.command_stamp_ns = from.command_stamp_ns;
+    into.flags = (into.flags & !LOOP_FLAGS) | (from.flags & LOOP_FLAGS);
+}
+
+fn mismatch(cycle: u64, diff: &FieldDifference) -> ReplayMismatch {
+    ReplayMismatch {
+        cycle,
+        field: format!("{}.{}[{}]", diff.topic, diff.field, diff.index),
+        recorded: f64::from_bits(diff.left_bits),
+        replayed: f64::from_bits(diff.right_bits),
+        recorded_bits: diff.left_bits,
+        replayed_bits: diff.right_bits,
+        following_differing: 0,
+    }
+}
+
+fn describe_stop(k: u64, stop: &CycleStop) -> String {
+    format!("replay stopped at cycle {k}: {stop}")
+}
