@@ -7,11 +7,13 @@
 //! applies a torque for one period. See `docs/contract.md` for the protocol.
 
 mod server;
+pub mod sim_arm;
 
 pub use server::{
     DriveServer, DriveServerConfig, DriveServerError, DriveServerStats, LockstepOutcome,
     DEFAULT_HANDSHAKE_INTERVAL_MS,
 };
+pub use sim_arm::{SimArm, SIM_FAULT_NON_FINITE_STATE};
 
 /// A drive-internal fault (hardware, encoder, over-temperature, ...), by drive-specific code.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -1,0 +1,267 @@
+//! The simulated arm behind plant-sim: any [`ArmModel`] (the two-link arm with the config's true
+//! parameters) integrated with classical RK4 under zero-order-hold torque, as a [`Drive`].
+//!
+//! One [`Drive::apply_torque`] call advances the arm by exactly one period with
+//! [`Rk4::step`]`(model, state, tau, period_ns / 1e9, substeps)`: the same call, with the same
+//! `dt` expression and sub-steps, as the in-process closed loop ([`crate::sim::run_sim`]), so the
+//! states are bit-identical to `halc sim` for the same torques.
+//!
+//! While disabled (before the first `ENABLED` command, after torque-off, a fault or the watchdog)
+//! the arm is *braked* by default: it holds its position with zero velocity, as a real arm's
+//! holding brakes would; [`SimArm::with_brake`]`(false)` lets it move freely under zero torque
+//! instead. A non-finite state (the dynamics blew up) is reported as
+//! [`SIM_FAULT_NON_FINITE_STATE`] and cannot be reset.
+
+use std::num::NonZeroU32;
+
+use nalgebra::SVector;
+
+use super::{Drive, DriveFault};
+use crate::config::PlantConfig;
+use crate::model::{ArmModel, ArmState, Rk4, TwoLinkArm};
+
+/// [`DriveFault::code`] of a simulated arm whose state is no longer finite.
+pub const SIM_FAULT_NON_FINITE_STATE: u32 = 1;
+
+/// A simulated `N`-joint arm as a [`Drive`]; `SimArm` alone is the two-link arm.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimArm<M = TwoLinkArm, const N: usize = 2, const P: usize = 5> {
+    model: M,
+    state: ArmState<N>,
+    substeps: NonZeroU32,
+    brake: bool,
+    braked: bool,
+}
+
+impl SimArm {
+    /// The two-link arm of `[plant]`: true parameters, initial state `q0_rad` / `qd0_rad_s`,
+    /// `substeps` RK4 steps per period; braked while disabled.
+    pub fn from_config(plant: &PlantConfig) -> Self {
+        let initial = ArmState {
+            q: SVector::from(plant.q0_rad),
+            qd: SVector::from(plant.qd0_rad_s),
+        };
+        let substeps = NonZeroU32::new(plant.substeps).unwrap_or(NonZeroU32::MIN);
+        Self::new(crate::experiment::plant_arm(plant), initial, substeps)
+    }
+}
+
+impl<M: ArmModel<N, P>, const N: usize, const P: usize> SimArm<M, N, P> {
+    /// `model` starting at `initial`, integrated with `substeps` RK4 steps per period; braked
+    /// while disabled.
+    pub fn new(model: M, initial: ArmState<N>, substeps: NonZeroU32) -> Self {
+        Self {
+            model,
+            state: initial,
+            substeps,
+            brake: true,
+            braked: true,
+        }
+    }
+
+    /// Whether the arm holds still while disabled (`true`, the default) or moves freely under
+    /// zero torque (`false`).
+    pub fn with_brake(mut self, brake: bool) -> Self {
+        self.brake = brake;
+        self
+    }
+
+    /// The current true state.
+    pub fn state(&self) -> ArmState<N> {
+        self.state
+    }
+
+    /// The simulated model.
+    pub fn model(&self) -> &M {
+        &self.model
+    }
+
+    /// RK4 sub-steps per period.
+    pub fn substeps(&self) -> NonZeroU32 {
+        self.substeps
+    }
+
+    /// True while the brake holds the arm (disabled with the brake configured).
+    pub fn is_braked(&self) -> bool {
+        self.brake && self.braked
+    }
+
+    fn state_is_finite(&self) -> bool {
+        self.state.q.iter().chain(self.state.qd.iter()).all(|v| v.is_finite())
+    }
+}
+
+impl<M: ArmModel<N, P>, const N: usize, const P: usize> Drive for SimArm<M, N, P> {
+    fn name(&self) -> &str {
+        "sim-arm"
+    }
+
+    fn dof(&self) -> usize {
+        N
+    }
+
+    fn read_state(&mut self, q: &mut [f64], qd: &mut [f64]) {
+        q.copy_from_slice(self.state.q.as_slice());
+        qd.copy_from_slice(self.state.qd.as_slice());
+    }
+
+    fn apply_torque(&mut self, tau: &[f64], period_ns: u64) {
+        if self.is_braked() {
+            self.state.qd = SVector::zeros();
+            return;
+        }
+        // The same `dt` expression as `LoopConfig::period_s`, which the in-process sim uses.
+        let dt_s = period_ns as f64 / 1e9;
+        let tau = SVector::<f64, N>::from_column_slice(tau);
+        Rk4::step(&self.model, &mut self.state, &tau, dt_s, self.substeps);
+    }
+
+    fn enable(&mut self) -> Result<(), DriveFault> {
+        if !self.state_is_finite() {
+            return Err(DriveFault {
+                code: SIM_FAULT_NON_FINITE_STATE,
+            });
+        }
+        self.braked = false;
+        Ok(())
+    }
+
+    fn disable(&mut self) {
+        self.braked = true;
+    }
+
+    fn fault_reset(&mut self) -> Result<(), DriveFault> {
+        match self.fault() {
+            Some(fault) => Err(fault),
+            None => Ok(()),
+        }
+    }
+
+    fn fault(&self) -> Option<DriveFault> {
+        (!self.state_is_finite()).then_some(DriveFault {
+            code: SIM_FAULT_NON_FINITE_STATE,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Config;
+    use crate::experiment::Experiment;
+    use crate::sim::{run_sim, SimCycle};
+
+    /// Runs the paper's closed loop in process for `seconds` and returns every cycle's measured
+    /// state and torque, plus the final state.
+    fn in_process(seconds: f64) -> (Vec<(ArmState<2>, [f64; 2])>, ArmState<2>) {
+        let mut config = Config::paper_default();
+        config.run.duration_s = seconds;
+        let setup = Experiment::new(&config).unwrap().sim_setup().unwrap();
+        let mut cycles = Vec::new();
+        let out = run_sim(setup, &mut |c: &SimCycle<2, 5>| {
+            cycles.push((c.state, [c.output.u[0], c.output.u[1]]));
+        })
+        .unwrap();
+        (cycles, out.final_state)
+    }
+
+    fn assert_bits(a: &ArmState<2>, b: &ArmState<2>, k: usize) {
+        for j in 0..2 {
+            assert_eq!(a.q[j].to_bits(), b.q[j].to_bits(), "q[{j}] at cycle {k}");
+            assert_eq!(a.qd[j].to_bits(), b.qd[j].to_bits(), "qd[{j}] at cycle {k}");
+        }
+    }
+
+    #[test]
+    fn fed_the_in_process_torques_it_reproduces_run_sim_bit_for_bit() {
+        let (cycles, final_state) = in_process(5.0);
+        assert_eq!(cycles.len(), 5000);
+        let config = Config::paper_default();
+        let mut arm = SimArm::from_config(&config.plant);
+        arm.enable().unwrap();
+        let period_ns = config.control_loop.period_ns;
+        for (k, (state, tau)) in cycles.iter().enumerate() {
+            assert_bits(&arm.state(), state, k);
+            arm.apply_torque(tau, period_ns);
+        }
+        assert_bits(&arm.state(), &final_state, cycles.len());
+        // The run moved the arm: the comparison is not of two resting states.
+        assert!(final_state.q.amax() > 0.1);
+    }
+
+    #[test]
+    fn with_several_substeps_it_still_matches_run_sim_with_the_same_substeps() {
+        let mut config = Config::paper_default();
+        config.run.duration_s = 1.0;
+        config.plant.substeps = 4;
+        let setup = Experiment::new(&config).unwrap().sim_setup().unwrap();
+        assert_eq!(setup.substeps.get(), 4);
+        let mut taus = Vec::new();
+        let out = run_sim(setup, &mut |c: &SimCycle<2, 5>| {
+            taus.push([c.output.u[0], c.output.u[1]]);
+        })
+        .unwrap();
+        let mut arm = SimArm::from_config(&config.plant);
+        assert_eq!(arm.substeps().get(), 4);
+        arm.enable().unwrap();
+        for tau in &taus {
+            arm.apply_torque(tau, config.control_loop.period_ns);
+        }
+        assert_bits(&arm.state(), &out.final_state, taus.len());
+    }
+
+    #[test]
+    fn the_initial_state_comes_from_the_config() {
+        let mut config = Config::paper_default();
+        config.plant.q0_rad = [0.25, -0.5];
+        config.plant.qd0_rad_s = [0.125, 1.0];
+        let mut arm = SimArm::from_config(&config.plant);
+        let (mut q, mut qd) = ([0.0; 2], [0.0; 2]);
+        arm.read_state(&mut q, &mut qd);
+        assert_eq!((q, qd), ([0.25, -0.5], [0.125, 1.0]));
+        assert_eq!(arm.dof(), 2);
+    }
+
+    #[test]
+    fn a_disabled_arm_is_braked_and_a_free_one_falls_under_gravity() {
+        let config = Config::paper_default();
+        let mut start = config.plant.clone();
+        start.q0_rad = [0.3, 0.2];
+        let mut braked = SimArm::from_config(&start);
+        let mut free = SimArm::from_config(&start).with_brake(false);
+        for _ in 0..100 {
+            braked.apply_torque(&[0.0, 0.0], 1_000_000);
+            free.apply_torque(&[0.0, 0.0], 1_000_000);
+        }
+        assert!(braked.is_braked());
+        assert_eq!(braked.state().q.as_slice(), &[0.3, 0.2]);
+        assert_eq!(braked.state().qd.as_slice(), &[0.0, 0.0]);
+        assert!(free.state().q[0] < 0.3 - 1e-3, "{:?}", free.state());
+
+        // Enabling releases the brake; disabling engages it again and stops the arm.
+        braked.enable().unwrap();
+        braked.apply_torque(&[0.0, 0.0], 1_000_000);
+        assert!(braked.state().q[0] < 0.3);
+        braked.disable();
+        let held = braked.state().q;
+        braked.apply_torque(&[1.0, 1.0], 1_000_000);
+        assert_eq!(braked.state().q, held);
+        assert_eq!(braked.state().qd.amax(), 0.0);
+    }
+
+    #[test]
+    fn a_non_finite_state_is_a_fault_that_cannot_be_reset_or_enabled() {
+        let mut plant = Config::paper_default().plant;
+        plant.q0_rad = [f64::NAN, 0.0];
+        let mut arm = SimArm::from_config(&plant);
+        let fault = Some(DriveFault {
+            code: SIM_FAULT_NON_FINITE_STATE,
+        });
+        assert_eq!(arm.fault(), fault);
+        assert_eq!(arm.fault_reset().err(), fault);
+        assert_eq!(arm.enable().err(), fault);
+        assert!(SimArm::from_config(&Config::paper_default().plant)
+            .fault()
+            .is_none());
+    }
+}
