@@ -11,6 +11,7 @@
 //! - [`rt`]: clocks, the absolute-deadline periodic loop, RT set-up, timing statistics.
 //! - [`contract`]: the iceoryx2 message types and service settings shared by controller and drive.
 //! - [`drive`]: the `Drive` trait and the generic drive server (handshake, watchdog, validation).
+//! - [`plant`]: the plant-sim process (simulated arm behind the drive server, recorded).
 //! - [`record`]: the wait-free recording tap, the MCAP writer thread and the log reader.
 
 pub mod config;
@@ -19,6 +20,7 @@ pub mod control;
 pub mod drive;
 pub mod experiment;
 pub mod model;
+pub mod plant;
 pub mod record;
 pub mod rt;
 pub mod sim;

@@ -1,1 +1,163 @@
-fn main() {}
+//! `plant-sim`: the simulated two-link arm served over the halc iceoryx2 contract, a thin CLI
+//! edge over [`halc::plant::run_plant`].
+//!
+//! Exit codes: 0 after an orderly stop (SIGINT / SIGTERM, `--duration` reached), 1 on a runtime
+//! failure (e.g. another plant-sim already serves the robot), 2 on a usage or config error.
+//! A second SIGINT / SIGTERM exits at once with 130; the log stays readable up to its last
+//! written chunk.
+
+use std::io::IsTerminal as _;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
+use std::sync::Arc;
+
+use anyhow::Context as _;
+use clap::{Parser, ValueEnum};
+use halc::config::{Config, ConfigError, PlantClock, BUILT_IN_ORIGIN};
+use halc::plant::{run_plant, PlantOptions};
+
+/// Exit code of a runtime failure.
+const EXIT_FAILURE: u8 = 1;
+/// Exit code of a usage or config error (clap uses the same for its usage errors).
+const EXIT_USAGE: u8 = 2;
+/// Exit code of a forced exit on a second signal (128 + SIGINT).
+const EXIT_FORCED: i32 = 130;
+/// The config used when `--config` is not given, relative to the current directory.
+const DEFAULT_CONFIG_PATH: &str = "config/paper.toml";
+
+const AFTER_HELP: &str = "\
+Config: --config FILE selects a TOML config. Without it, plant-sim reads config/paper.toml \
+relative to the current directory if that file exists, and otherwise uses the built-in paper \
+default (the same values). It reads [robot] name, [loop] rate_hz, [plant] and [record].
+
+Without a controller, plant-sim waits (republishing state 0) until it is stopped. \
+SIGINT/SIGTERM stop it in order: torque off, a last STOPPING state, the log finalised; a \
+second signal exits at once (130).
+
+Exit codes: 0 orderly stop, 1 runtime failure, 2 usage or config error.
+Logging: RUST_LOG (default `info`) filters the log lines written to stderr.";
+
+/// The simulated arm behind the halc drive contract (iceoryx2).
+#[derive(Debug, Parser)]
+#[command(name = "plant-sim", version, about, after_help = AFTER_HELP)]
+struct Args {
+    /// TOML config file [default: config/paper.toml if it exists, else the built-in paper default]
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Clock mode, replacing the config's plant.clock
+    #[arg(long, value_enum)]
+    clock: Option<ClockArg>,
+    /// Directory of the plant log, replacing the config's record.dir
+    #[arg(long, value_name = "DIR")]
+    out_dir: Option<PathBuf>,
+    /// Stem of the log file name: <DIR>/<STEM>-plant.mcap [default: <robot>-<UTC date-time>]
+    #[arg(long, value_name = "STEM")]
+    log_name: Option<String>,
+    /// Do not record a log
+    #[arg(long)]
+    no_record: bool,
+    /// Stop after this much simulated time [s]
+    #[arg(long, value_name = "S")]
+    duration: Option<f64>,
+    /// Stop once a controller has sent commands and then closed its command publisher
+    #[arg(long)]
+    exit_with_controller: bool,
+}
+
+/// `--clock` values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum ClockArg {
+    /// One period per received command (deterministic, as fast as the controller).
+    Lockstep,
+    /// Free-running at the control rate on the plant's own timer.
+    Realtime,
+}
+
+impl From<ClockArg> for PlantClock {
+    fn from(arg: ClockArg) -> Self {
+        match arg {
+            ClockArg::Lockstep => PlantClock::Lockstep,
+            ClockArg::Realtime => PlantClock::Realtime,
+        }
+    }
+}
+
+fn init_tracing() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::stderr().is_terminal())
+        .init();
+}
+
+/// `--config`, else `config/paper.toml` if it exists, else the built-in default.
+fn load_config(arg: Option<&PathBuf>) -> Result<Config, ConfigError> {
+    let path = arg
+        .cloned()
+        .or_else(|| Some(PathBuf::from(DEFAULT_CONFIG_PATH)).filter(|p| p.is_file()));
+    let config = match &path {
+        Some(path) => Config::load(path)?,
+        None => Config::paper_default(),
+    };
+    let origin = path.map_or(BUILT_IN_ORIGIN.to_owned(), |p| p.display().to_string());
+    tracing::debug!(%origin, "config loaded");
+    Ok(config)
+}
+
+/// First signal: set the stop flag. Second: exit at once.
+fn install_signal_handler() -> anyhow::Result<Arc<AtomicBool>> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let signals = AtomicU32::new(0);
+    let flag = stop.clone();
+    ctrlc::set_handler(move || {
+        if signals.fetch_add(1, Ordering::Relaxed) == 0 {
+            flag.store(true, Ordering::Relaxed);
+            tracing::info!("stop requested; stopping in order (a second signal exits at once)");
+        } else {
+            eprintln!("plant-sim: second signal, exiting at once");
+            std::process::exit(EXIT_FORCED);
+        }
+    })
+    .context("cannot install the SIGINT/SIGTERM handler")?;
+    Ok(stop)
+}
+
+fn run(args: Args) -> anyhow::Result<()> {
+    let config = load_config(args.config.as_ref())?;
+    let config_toml = config
+        .to_toml_string()
+        .context("cannot write the resolved config as TOML")?;
+    let mut opts = PlantOptions::new(config, config_toml);
+    opts.record &= !args.no_record;
+    opts.out_dir = args.out_dir;
+    opts.clock = args.clock.map(Into::into);
+    opts.duration_s = args.duration;
+    opts.log_stem = args.log_name;
+    opts.stop_when_controller_leaves = args.exit_with_controller;
+    let stop = install_signal_handler()?;
+    let report = run_plant(opts, &stop)?;
+    if let Some(path) = &report.log_path {
+        tracing::info!(log = %path.display(), "plant log finalised");
+    }
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    init_tracing();
+    match run(args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(err) => {
+            // `{:#}` keeps anyhow's context chain on one line.
+            eprintln!("error: {err:#}");
+            if err.chain().any(|cause| cause.is::<ConfigError>()) {
+                ExitCode::from(EXIT_USAGE)
+            } else {
+                ExitCode::from(EXIT_FAILURE)
+            }
+        }
+    }
+}

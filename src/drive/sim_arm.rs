@@ -87,7 +87,11 @@ impl<M: ArmModel<N, P>, const N: usize, const P: usize> SimArm<M, N, P> {
     }
 
     fn state_is_finite(&self) -> bool {
-        self.state.q.iter().chain(self.state.qd.iter()).all(|v| v.is_finite())
+        self.state
+            .q
+            .iter()
+            .chain(self.state.qd.iter())
+            .all(|v| v.is_finite())
     }
 }
 
