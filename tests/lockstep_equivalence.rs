@@ -51,9 +51,24 @@ fn a_two_process_lockstep_run_is_bit_identical_to_the_in_process_sim() {
     for (r, c) in records.iter().zip(&cycles) {
         assert_eq!(r.cycle, c.k);
         for j in 0..2 {
-            assert_eq!(r.q[j].to_bits(), c.state.q[j].to_bits(), "q[{j}] at cycle {}", c.k);
-            assert_eq!(r.qd[j].to_bits(), c.state.qd[j].to_bits(), "qd[{j}] at cycle {}", c.k);
-            assert_eq!(r.tau[j].to_bits(), c.output.u[j].to_bits(), "tau[{j}] at cycle {}", c.k);
+            assert_eq!(
+                r.q[j].to_bits(),
+                c.state.q[j].to_bits(),
+                "q[{j}] at cycle {}",
+                c.k
+            );
+            assert_eq!(
+                r.qd[j].to_bits(),
+                c.state.qd[j].to_bits(),
+                "qd[{j}] at cycle {}",
+                c.k
+            );
+            assert_eq!(
+                r.tau[j].to_bits(),
+                c.output.u[j].to_bits(),
+                "tau[{j}] at cycle {}",
+                c.k
+            );
             assert_eq!(r.u_a[j].to_bits(), c.output.u_a[j].to_bits());
             assert_eq!(r.u_l[j].to_bits(), c.output.u_l[j].to_bits());
             assert_eq!(r.error[j].to_bits(), c.output.error[j].to_bits());
@@ -65,14 +80,23 @@ fn a_two_process_lockstep_run_is_bit_identical_to_the_in_process_sim() {
     // is announced before any command and has no cycle record).
     let plant = LogReader::open(dir.path().join("eq-plant.mcap")).unwrap();
     let states = plant.plant_cycles().unwrap();
-    assert!(states.len() >= cycles.len(), "{} plant records", states.len());
+    assert!(
+        states.len() >= cycles.len(),
+        "{} plant records",
+        states.len()
+    );
     for c in cycles.iter().skip(1) {
         let p = states
             .iter()
             .find(|p| p.seq == c.k)
             .unwrap_or_else(|| panic!("no plant record with seq {}", c.k));
         for j in 0..2 {
-            assert_eq!(p.q[j].to_bits(), c.state.q[j].to_bits(), "plant q[{j}] at {}", c.k);
+            assert_eq!(
+                p.q[j].to_bits(),
+                c.state.q[j].to_bits(),
+                "plant q[{j}] at {}",
+                c.k
+            );
         }
     }
 }

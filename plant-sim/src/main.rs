@@ -91,6 +91,7 @@ fn init_tracing() {
         .with_writer(std::io::stderr)
         .with_ansi(std::io::stderr().is_terminal())
         .init();
+    halc::contract::init_iceoryx2_logging();
 }
 
 /// `--config`, else `config/paper.toml` if it exists, else the built-in default.

@@ -138,6 +138,7 @@ pub fn init_tracing() {
         .with_writer(std::io::stderr)
         .with_ansi(std::io::stderr().is_terminal())
         .init();
+    halc::contract::init_iceoryx2_logging();
 }
 
 /// Parses the command line, or prints the error with the usage and returns exit code 2 (help and

@@ -14,6 +14,7 @@
 mod controller_endpoint;
 mod drive_endpoint;
 mod error;
+mod logging;
 mod messages;
 mod services;
 
@@ -24,6 +25,7 @@ pub use drive_endpoint::{
     DriveEndpoint, DriveEndpointBuilder, DEFAULT_OPEN_ATTEMPTS, DEFAULT_RETRY_DELAY,
 };
 pub use error::{ContractOpenError, ContractReceiveError, ContractSendError, ContractWaitError};
+pub use logging::init_iceoryx2_logging;
 pub use messages::{
     mode, status, JointState, MessageError, TorqueCommand, CONTRACT_VERSION, MAX_DOF,
 };

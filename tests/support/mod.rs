@@ -31,11 +31,20 @@ pub fn plant_sim_path() -> PathBuf {
 /// A robot name no other test (or test process) uses.
 pub fn unique_robot(tag: &str) -> String {
     static N: AtomicU32 = AtomicU32::new(0);
-    format!("t-{tag}-{}-{}", std::process::id(), N.fetch_add(1, Ordering::Relaxed))
+    format!(
+        "t-{tag}-{}-{}",
+        std::process::id(),
+        N.fetch_add(1, Ordering::Relaxed)
+    )
 }
 
 /// The paper config with `robot` as the robot name and `edit` applied, written to `dir/name.toml`.
-pub fn write_config(dir: &Path, name: &str, robot: &str, edit: impl FnOnce(&mut Config)) -> PathBuf {
+pub fn write_config(
+    dir: &Path,
+    name: &str,
+    robot: &str,
+    edit: impl FnOnce(&mut Config),
+) -> PathBuf {
     let mut config = Config::paper_default();
     config.robot.name = robot.to_owned();
     edit(&mut config);
@@ -46,7 +55,9 @@ pub fn write_config(dir: &Path, name: &str, robot: &str, edit: impl FnOnce(&mut 
 
 /// Runs `cmd` to completion, killing it after `timeout` (then panicking with what it printed).
 pub fn output_within(mut cmd: Command, timeout: Duration) -> Output {
-    cmd.stdin(Stdio::null()).stdout(Stdio::piped()).stderr(Stdio::piped());
+    cmd.stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped());
     let child = cmd.spawn().expect("spawn");
     wait_output(child, timeout)
 }
