@@ -190,7 +190,7 @@ bad_configs! {
     a_negative_plant_mass_is_rejected:
         Replace("m_kg = [0.2, 0.2]", "m_kg = [0.2, -0.2]") => "plant.m_kg[1]", "must be > 0, got -0.2";
     a_zero_watchdog_is_rejected:
-        Replace("watchdog_ms = 20", "watchdog_ms = 0") => "plant.watchdog_ms", "must be >= 1, got 0";
+        Replace("watchdog_ms = 100", "watchdog_ms = 0") => "plant.watchdog_ms", "must be >= 1, got 0";
     zero_substeps_are_rejected:
         Replace("substeps = 1", "substeps = 0") => "plant.substeps", "must be >= 1, got 0";
     negative_gravity_is_rejected:

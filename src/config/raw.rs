@@ -372,7 +372,7 @@ impl Default for RawPlant {
             clock: PlantClock::Lockstep,
             q0_rad: vec![0.0, 0.0],
             qd0_rad_s: vec![0.0, 0.0],
-            watchdog_ms: 20,
+            watchdog_ms: 100,
             torque_limit_nm: vec![50.0, 50.0],
             rt: RawRt::default(),
         }

@@ -285,6 +285,12 @@ pub fn run_controller(
     } else {
         let clock = MonotonicClock::with_spin_tail_ns(settings.spin_tail_ns);
         let mut lp = PeriodicLoop::new(clock, settings)?;
+        // Phase: wake half a period after the drive's ticks (its states' stamps), so a
+        // free-running drive's newest state is fresh at our slot and our command reaches it
+        // before its next tick. For a lockstep drive the phase does not matter.
+        let now = crate::rt::monotonic_now_ns();
+        let origin = first.stamp_ns.wrapping_add(settings.period_ns / 2);
+        lp.start_at(crate::rt::align_up_ns(now, origin, settings.period_ns));
         let outcome = run.drive(
             &mut lp,
             &mut cycle,
@@ -448,9 +454,10 @@ impl LoopRun<'_> {
             }
             let tick = lp.next_tick();
             cycle.skipped(tick.skipped_before);
-            if !self.fast && pending.is_none() {
+            if !self.fast {
+                // The newest state wins over one announced before the loop started.
                 match endpoint.receive_state() {
-                    Ok(state) => pending = state,
+                    Ok(state) => pending = state.or(pending),
                     Err(e) => {
                         return outcome(
                             StopCause::Ipc {
