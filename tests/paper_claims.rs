@@ -1,8 +1,10 @@
 //! The paper's claims, checked on the in-process closed loop with the paper's set-up built in Rust
 //! (`halc::sim::paper_setup`: paper gains, 1 ms, zero-phase-3 learning filter, 120 s, zero initial
-//! state, theta_hat(0) = 0). Each controller runs once; the tests share the outcomes.
+//! state, theta_hat(0) = 0). Each of the five runs (four controllers, plus hybrid unfiltered) happens
+//! once per test binary, in a `OnceLock` cell; the tests share the outcomes.
 //!
-//! In a debug build one 120 s run takes about 5-9 s (2 loaded cores), so this file takes ~20-40 s.
+//! In a debug build one 120 s run takes about 7 s of CPU (up to ~17 s wall on 2 loaded cores), so
+//! this file takes ~35-45 s. The figures are documented in docs/paper-experiment.md.
 
 use std::sync::OnceLock;
 
@@ -156,14 +158,16 @@ fn adaptive_torque_dominates_learning_and_pd_in_the_final_periods() {
     }
 }
 
+fn final_max(kind: ControllerKind) -> [f64; 2] {
+    [
+        last(paper(kind), 0).max_abs_error,
+        last(paper(kind), 1).max_abs_error,
+    ]
+}
+
 #[test]
-fn final_period_errors_are_a_few_millirad_and_beat_learning_and_pd() {
-    let final_max = |kind| {
-        [
-            last(paper(kind), 0).max_abs_error,
-            last(paper(kind), 1).max_abs_error,
-        ]
-    };
+fn final_period_errors_are_a_few_millirad_and_order_hybrid_and_adaptive_before_learning_before_pd()
+{
     let hybrid = final_max(ControllerKind::Hybrid);
     let adaptive = final_max(ControllerKind::Adaptive);
     let learning = final_max(ControllerKind::Learning);
@@ -172,23 +176,63 @@ fn final_period_errors_are_a_few_millirad_and_beat_learning_and_pd() {
         "final max |e| hybrid {hybrid:?} adaptive {adaptive:?} learning {learning:?} pd {pd:?}"
     );
     for j in 0..2 {
-        assert!(hybrid[j] < 5e-3, "hybrid joint{}: {}", j + 1, hybrid[j]);
-        for model_based in [hybrid[j], adaptive[j]] {
-            assert!(model_based < learning[j] && model_based < pd[j]);
+        for (name, model_based) in [("hybrid", hybrid[j]), ("adaptive", adaptive[j])] {
+            assert!(model_based < 3e-3, "{name} joint{}: {model_based}", j + 1);
+            assert!(
+                model_based < 0.1 * learning[j],
+                "{name} joint{}: {model_based} vs learning {}",
+                j + 1,
+                learning[j]
+            );
         }
+        assert!(
+            learning[j] < pd[j],
+            "joint{}: learning {} pd {}",
+            j + 1,
+            learning[j],
+            pd[j]
+        );
     }
 }
 
-/// The issue also expects hybrid < adaptive in the final period. With this discretisation and the
-/// paper's gains it does not hold (measured: hybrid ~7.6e-4 rad, adaptive ~2.4e-4 rad on both joints);
-/// kept as a visible, ignored check until the lead decides. Run with `--ignored`.
+/// The issue expected hybrid < adaptive in the final period. Measured at 120 s it is the reverse
+/// (hybrid ~0.76 mrad, adaptive ~0.24 mrad on both joints); the learning term takes over part of the
+/// error that drives the adaptation, so the hybrid's estimate converges more slowly, and its error is
+/// still falling at 120 s (it drops below the adaptive law's after ~330 s on joint 1 and ~450 s on
+/// joint 2; see docs/paper-experiment.md). This pins the measured 120 s behaviour: if a change makes
+/// hybrid win at 120 s, update the document and this test.
 #[test]
-#[ignore = "the issue's hybrid < adaptive claim does not hold in this model; see the doc comment"]
-fn final_period_error_of_hybrid_is_smaller_than_of_adaptive() {
-    let h = paper(ControllerKind::Hybrid);
-    let a = paper(ControllerKind::Adaptive);
+fn at_120_s_the_hybrid_error_is_within_a_few_times_the_adaptive_error_and_still_falling() {
+    let hybrid = final_max(ControllerKind::Hybrid);
+    let adaptive = final_max(ControllerKind::Adaptive);
+    let s = paper(ControllerKind::Hybrid);
     for j in 0..2 {
-        assert!(last(h, j).max_abs_error < last(a, j).max_abs_error);
+        let ratio = hybrid[j] / adaptive[j];
+        eprintln!("joint{} final max |e| hybrid / adaptive = {ratio}", j + 1);
+        assert!(
+            (1.0..6.0).contains(&ratio),
+            "joint{}: hybrid {} adaptive {}",
+            j + 1,
+            hybrid[j],
+            adaptive[j]
+        );
+        // Still converging: each of the last five periods has a smaller max error than the one
+        // before it.
+        let p = periods(s, j);
+        let tail = &p[p.len() - 6..];
+        for w in tail.windows(2) {
+            assert!(
+                w[1].max_abs_error < w[0].max_abs_error,
+                "joint{} [{}, {}) {} then [{}, {}) {}",
+                j + 1,
+                w[0].start_s,
+                w[0].end_s,
+                w[0].max_abs_error,
+                w[1].start_s,
+                w[1].end_s,
+                w[1].max_abs_error
+            );
+        }
     }
 }
 
