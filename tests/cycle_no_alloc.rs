@@ -1,0 +1,136 @@
+//! The real controller cycle (control step, iceoryx2 receive + publish + notify, recorder
+//! hand-off, loop timing, status counters) neither allocates nor frees after warm-up.
+//!
+//! A counting global allocator counts per thread while armed; the daemon's per-cycle hook arms
+//! it at cycle `WARM_UP` and disarms it at the last cycle, so exactly the steady-state cycles
+//! of a real run against a real plant-sim process are measured.
+
+mod support;
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::process::{Command, Stdio};
+use std::sync::atomic::AtomicBool;
+use std::time::Duration;
+
+use halc::config::Config;
+use halc::experiment::Experiment;
+use halc::node::{run_controller, ControllerOptions};
+use halc::record::ControllerCycleRecord;
+use support::*;
+
+struct Counting;
+
+thread_local! {
+    static ARMED: Cell<bool> = const { Cell::new(false) };
+    static ALLOCS: Cell<u64> = const { Cell::new(0) };
+    static FREES: Cell<u64> = const { Cell::new(0) };
+}
+
+fn bump(counter: &'static std::thread::LocalKey<Cell<u64>>) {
+    if ARMED.try_with(Cell::get).unwrap_or(false) {
+        let _ = counter.try_with(|c| c.set(c.get() + 1));
+    }
+}
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        bump(&ALLOCS);
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        bump(&FREES);
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        bump(&ALLOCS);
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+const WARM_UP: u64 = 200;
+const CYCLES: u64 = 3_000;
+
+thread_local! {
+    static MEASURED: Cell<u64> = const { Cell::new(0) };
+}
+
+/// Arms the counter after warm-up, disarms it after the last cycle, counts measured cycles.
+fn hook(record: &ControllerCycleRecord) {
+    if record.cycle == WARM_UP {
+        ARMED.with(|a| a.set(true));
+    }
+    if ARMED.with(Cell::get) {
+        MEASURED.with(|m| m.set(m.get() + 1));
+    }
+    if record.cycle + 1 >= CYCLES {
+        ARMED.with(|a| a.set(false));
+    }
+}
+
+fn run(fast: bool) -> (u64, u64, u64) {
+    let dir = tempfile::tempdir().unwrap();
+    let robot = unique_robot(if fast { "noalloc-fast" } else { "noalloc-rt" });
+    let config_path = write_config(dir.path(), "cfg", &robot, |c| {
+        c.run.duration_s = CYCLES as f64 * 1e-3;
+    });
+    let mut plant = Command::new(plant_sim_path())
+        .arg("--config")
+        .arg(&config_path)
+        .arg("--no-record")
+        .env("RUST_LOG", "warn")
+        .stdin(Stdio::null())
+        .spawn()
+        .unwrap();
+    let config = Config::load(&config_path).unwrap();
+    let options = ControllerOptions {
+        experiment: Experiment::new(&config).unwrap(),
+        config_toml: config.to_toml_string().unwrap(),
+        log_path: Some(dir.path().join("noalloc-controller.mcap")),
+        fast,
+        drive_timeout: Duration::from_secs(20),
+        status_line: true,
+        cycle_hook: Some(hook),
+    };
+    ALLOCS.with(|c| c.set(0));
+    FREES.with(|c| c.set(0));
+    MEASURED.with(|c| c.set(0));
+    let stop = AtomicBool::new(false);
+    let report = run_controller(&options, &stop);
+    signal(&plant, libc::SIGTERM);
+    let _ = wait_status(&mut plant, Duration::from_secs(10));
+    let report = report.unwrap();
+    assert!(report.stop.is_success(), "{:?}", report.stop);
+    assert_eq!(report.record_drops, 0);
+    (
+        MEASURED.with(Cell::get),
+        ALLOCS.with(Cell::get),
+        FREES.with(Cell::get),
+    )
+}
+
+#[test]
+fn the_counting_allocator_sees_allocations_while_armed() {
+    ARMED.with(|a| a.set(true));
+    let before = ALLOCS.with(Cell::get);
+    drop(std::hint::black_box(vec![0u8; 32]));
+    ARMED.with(|a| a.set(false));
+    assert_eq!(ALLOCS.with(Cell::get) - before, 1);
+}
+
+#[test]
+fn steady_state_cycles_against_a_real_plant_neither_allocate_nor_free() {
+    for fast in [true, false] {
+        let (measured, allocs, frees) = run(fast);
+        println!("fast = {fast}: {measured} measured cycles, {allocs} allocations, {frees} frees");
+        assert!(measured >= CYCLES - WARM_UP - 50, "only {measured} cycles measured");
+        assert_eq!(
+            (allocs, frees),
+            (0, 0),
+            "fast = {fast}: the cycle allocated over {measured} cycles"
+        );
+    }
+}
