@@ -533,6 +533,12 @@ impl LoopRun<'_> {
                 hook(&record);
             }
             if let Some(rec) = recorder.as_mut() {
+                if self.fast {
+                    // Not real time: the log must be complete, so wait for the writer.
+                    while rec.free_slots() == 0 {
+                        std::thread::sleep(Duration::from_micros(100));
+                    }
+                }
                 rec.push(record);
             }
             self.counters.publish(lp.stats(), &t);

@@ -1,0 +1,176 @@
+//! Both processes record every cycle to MCAP: one message per cycle per channel, gap-free
+//! sequence numbers, counts that match the summary, and a readable log after SIGKILL.
+
+mod support;
+
+use std::collections::BTreeMap;
+use std::process::Stdio;
+use std::time::Duration;
+
+use halc::record::{topics, LogReader};
+use support::*;
+
+/// Message counts per topic, from the file's MCAP summary section (the crate's summary reader).
+fn channel_counts(path: &std::path::Path) -> BTreeMap<String, u64> {
+    let bytes = std::fs::read(path).unwrap();
+    let summary = mcap::Summary::read(&bytes)
+        .expect("summary readable")
+        .expect("a finished file has a summary");
+    let stats = summary.stats.expect("statistics record");
+    summary
+        .channels
+        .iter()
+        .map(|(id, ch)| {
+            (
+                ch.topic.clone(),
+                stats.channel_message_counts.get(id).copied().unwrap_or(0),
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn a_ten_second_run_records_one_message_per_cycle_per_channel_in_both_logs() {
+    let dir = tempfile::tempdir().unwrap();
+    let robot = unique_robot("rec");
+    let config = write_config(dir.path(), "cfg", &robot, |c| c.run.duration_s = 10.0);
+    let mut cmd = halc();
+    cmd.args(["launch", "--fast", "--json", "--log-name", "rec", "--config"])
+        .arg(&config)
+        .arg("--out-dir")
+        .arg(dir.path());
+    let out = output_within(cmd, Duration::from_secs(240));
+    assert_exit(&out, 0);
+    let summary = json_stdout(&out);
+    let cycles = summary["timing"]["cycles"].as_u64().unwrap();
+    assert_eq!(cycles, 10_000);
+    assert_eq!(summary["cycles"], 10_000);
+    assert_eq!(summary["record_drops"], 0);
+
+    let controller = dir.path().join("rec-controller.mcap");
+    let counts = channel_counts(&controller);
+    for topic in [
+        topics::CONTROLLER_JOINT_STATE,
+        topics::CONTROLLER_TORQUE_COMMAND,
+        topics::CONTROLLER_STATE,
+        topics::CONTROLLER_LOOP_TIMING,
+    ] {
+        assert_eq!(counts.get(topic), Some(&cycles), "{topic}: {counts:?}");
+    }
+    let log = LogReader::open(&controller).unwrap();
+    assert!(log.report().complete);
+    let records = log.controller_cycles().unwrap();
+    for (i, r) in records.iter().enumerate() {
+        assert_eq!(r.cycle, i as u64, "controller cycles without gaps");
+        assert_eq!(r.command_seq, i as u64 + 1, "command seq without gaps");
+    }
+    assert!(log.config_toml().unwrap().contains(&robot), "resolved config stored");
+
+    let plant = dir.path().join("rec-plant.mcap");
+    let counts = channel_counts(&plant);
+    let plant_log = LogReader::open(&plant).unwrap();
+    let states = plant_log.plant_cycles().unwrap();
+    // One record per period the plant advanced: one per command, the final torque-off included.
+    let commands = cycles + 1;
+    for topic in [topics::PLANT_STATE, topics::PLANT_TIMING] {
+        assert!(
+            counts.get(topic).is_some_and(|&n| n >= commands),
+            "{topic}: {counts:?}, {commands} commands"
+        );
+        assert_eq!(counts.get(topic).copied(), Some(states.len() as u64));
+    }
+    for w in states.windows(2) {
+        assert_eq!(w[1].seq, w[0].seq + 1, "plant seq without gaps");
+    }
+}
+
+/// Starts plant-sim (real-time clock) and `halc run` for a long run; returns both children.
+fn start_pair(
+    dir: &std::path::Path,
+    robot: &str,
+) -> (std::process::Child, std::process::Child) {
+    let config = write_config(dir, "cfg", robot, |c| {
+        c.run.duration_s = 60.0;
+        c.plant.clock = halc::config::PlantClock::Lockstep;
+    });
+    let plant = std::process::Command::new(plant_sim_path())
+        .arg("--config")
+        .arg(&config)
+        .arg("--out-dir")
+        .arg(dir)
+        .args(["--log-name", "kill"])
+        .env("RUST_LOG", "warn")
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let controller = halc()
+        .args(["run", "--log-name", "kill", "--config"])
+        .arg(&config)
+        .arg("--out-dir")
+        .arg(dir)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    (plant, controller)
+}
+
+#[test]
+fn after_sigkill_of_either_process_its_log_is_readable_up_to_the_last_chunk() {
+    for victim in ["controller", "plant"] {
+        let dir = tempfile::tempdir().unwrap();
+        let robot = unique_robot("kill");
+        let (mut plant, mut controller) = start_pair(dir.path(), &robot);
+        std::thread::sleep(Duration::from_secs(3));
+        let (killed, survivor) = if victim == "controller" {
+            (&mut controller, &mut plant)
+        } else {
+            (&mut plant, &mut controller)
+        };
+        killed.kill().unwrap();
+        killed.wait().unwrap();
+        if victim == "controller" {
+            // The plant's watchdog trips; stop it in order so its log is finalised.
+            std::thread::sleep(Duration::from_millis(300));
+            signal(survivor, libc::SIGTERM);
+        }
+        let status = wait_status(survivor, Duration::from_secs(20)).expect("survivor stops");
+        if victim == "plant" {
+            assert!(!status.success(), "the controller must fail when its plant dies");
+        }
+
+        let controller_log = LogReader::open(dir.path().join("kill-controller.mcap")).unwrap();
+        let plant_log = LogReader::open(dir.path().join("kill-plant.mcap")).unwrap();
+        let commands = controller_log.controller_cycles().unwrap();
+        let states = plant_log.plant_cycles().unwrap();
+        assert!(!commands.is_empty() && !states.is_empty());
+        // The survivor's log is complete; it tells how far the victim got.
+        let (victim_log, victim_last, survivor_last) = if victim == "controller" {
+            assert!(plant_log.report().complete);
+            let last_command_seen = states.iter().map(|s| s.command_seq).max().unwrap();
+            let last_recorded = commands.last().unwrap().command_seq;
+            (&controller_log, last_recorded, last_command_seen)
+        } else {
+            assert!(controller_log.report().complete);
+            let last_state_seen = commands.iter().map(|c| c.state_seq).max().unwrap();
+            let last_recorded = states.last().unwrap().seq;
+            (&plant_log, last_recorded, last_state_seen)
+        };
+        let lost = survivor_last.saturating_sub(victim_last);
+        println!(
+            "SIGKILL {victim}: log readable up to {victim_last}, peer saw {survivor_last}: {lost} \
+             cycles lost; warnings {:?}",
+            victim_log.report().warnings
+        );
+        assert!(
+            survivor_last > 1_000,
+            "the run was too short to be meaningful"
+        );
+        // Chunks close every 100 ms (100 cycles at 1 kHz); allow a second chunk of slack for
+        // the writer thread's scheduling on a loaded machine.
+        assert!(lost <= 250, "{victim}: {lost} cycles lost after SIGKILL");
+    }
+}
