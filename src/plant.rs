@@ -94,6 +94,10 @@ pub struct PlantOptions {
     /// Stop (orderly, exit 0) once a controller has sent commands and its command publisher is
     /// gone. Off by default: like a real drive, plant-sim runs until it is told to stop.
     pub stop_when_controller_leaves: bool,
+    /// Test hook: called on the serving thread with `true` just before the serving loop and
+    /// `false` just after it (before the shutdown), e.g. to count allocations in between.
+    #[doc(hidden)]
+    pub test_serving_hook: Option<fn(bool)>,
 }
 
 impl PlantOptions {
@@ -110,6 +114,7 @@ impl PlantOptions {
             duration_s: None,
             log_stem: None,
             stop_when_controller_leaves: false,
+            test_serving_hook: None,
         }
     }
 
@@ -403,10 +408,16 @@ pub fn run_plant(opts: PlantOptions, stop: &AtomicBool) -> Result<PlantReport, P
     let started = Instant::now();
     let start_ns = monotonic_now_ns();
     plant.event(start_ns, event_code::OTHER, severity::INFO, "plant started");
+    if let Some(hook) = opts.test_serving_hook {
+        hook(true);
+    }
     let served = match realtime_loop {
         None => plant.serve_lockstep(stop),
         Some(lp) => plant.serve_realtime(stop, lp),
     };
+    if let Some(hook) = opts.test_serving_hook {
+        hook(false);
+    }
 
     // 4. Stop in order, whatever happened: torque off, STOPPING state, finalised log.
     let stop_ns = monotonic_now_ns();
