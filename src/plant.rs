@@ -176,6 +176,8 @@ pub enum StopReason {
     Duration,
     /// The controller's command publisher disappeared (with `stop_when_controller_leaves`).
     ControllerLeft,
+    /// Serving failed ([`PlantError::Serve`]); torque was switched off all the same.
+    Failed,
 }
 
 /// The plant's run summary: the report's figures and the JSON in the log's `halc.final`.
@@ -431,7 +433,7 @@ pub fn run_plant(opts: PlantOptions, stop: &AtomicBool) -> Result<PlantReport, P
             Ok(StopReason::Signal) => "stop requested (signal): torque off",
             Ok(StopReason::Duration) => "duration reached: torque off",
             Ok(StopReason::ControllerLeft) => "controller left: torque off",
-            Err(_) => "serving failed: torque off",
+            Ok(StopReason::Failed) | Err(_) => "serving failed: torque off",
         },
     );
     reporter.stop();
@@ -444,7 +446,7 @@ pub fn run_plant(opts: PlantOptions, stop: &AtomicBool) -> Result<PlantReport, P
     let summary = PlantSummary {
         robot,
         clock,
-        stop_reason: *served.as_ref().unwrap_or(&StopReason::Signal),
+        stop_reason: *served.as_ref().unwrap_or(&StopReason::Failed),
         period_ns,
         periods: s.periods,
         simulated_s: s.periods as f64 * config.control_loop.period_s(),
