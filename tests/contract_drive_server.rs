@@ -7,8 +7,9 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 
 use halc::contract::{
-    mode, open_or_create_pubsub, open_pubsub, service_names, status, ContractOpenError,
-    ControllerEndpoint, DriveEndpoint, JointState, TorqueCommand, CONTRACT_VERSION, MAX_DOF,
+    mode, open_blackboard, open_or_create_blackboard, reader_entry, service_names, status,
+    ContractOpenError, ControllerEndpoint, DriveEndpoint, JointState, TorqueCommand,
+    CONTRACT_VERSION, ENTRY_KEY, MAX_DOF,
 };
 use halc::drive::{Drive, DriveServer, DriveServerConfig, DriveServerStats};
 use iceoryx2::prelude::*;
@@ -393,7 +394,11 @@ fn a_peer_with_another_contract_version_fails_at_open_with_a_clear_error() {
     let server = Server::spawn(&r, 1, config(1000, 10.0));
     let names = service_names(&r).unwrap();
     let node = NodeBuilder::new().create::<ipc::Service>().unwrap();
-    let err = open_pubsub::<JointStateV0>(&node, &names.joint_state).unwrap_err();
+    let board = open_blackboard::<JointStateV0>(&node, &names.joint_state).unwrap();
+    let reader = board.reader_builder().create().unwrap();
+    let Err(err) = reader_entry::<JointStateV0>(&names.joint_state, &reader) else {
+        panic!("a v0 reader must not get the v1 entry");
+    };
     assert!(
         matches!(
             err,
@@ -413,7 +418,17 @@ fn a_peer_with_another_contract_version_fails_at_open_with_a_clear_error() {
     // A v1 controller and a v1 drive against services created by a v0 drive.
     let r = robot("version-old");
     let names = service_names(&r).unwrap();
-    let _old = open_or_create_pubsub::<JointStateV0>(&node, &names.joint_state).unwrap();
+    let v0 = JointStateV0 {
+        seq: 0,
+        stamp_ns: 0,
+        dof: 1,
+        status: 0,
+        q: [0.0; MAX_DOF],
+        qd: [0.0; MAX_DOF],
+        tau_applied: [0.0; MAX_DOF],
+        last_command_seq: 0,
+    };
+    let _old = open_or_create_blackboard(&node, &names.joint_state, v0).unwrap();
     let err = ControllerEndpoint::open(&r).unwrap_err();
     assert!(
         matches!(
@@ -569,6 +584,78 @@ fn a_drive_restarted_after_sigkill_opens_without_manual_cleanup() {
     let server = Server::spawn(&r, 1, config(1000, 10.0));
     drop(ctrl);
     let mut ctrl = ControllerEndpoint::open(&r).unwrap();
+    let s = handshake(&mut ctrl);
+    assert_eq!(round_trip(&mut ctrl, &s, enabled(&[1.0])).seq, 1);
+    drop(server);
+}
+
+/// Child-process helper for the stale-entry test: takes the write handle of the `joint_state`
+/// entry and holds it until killed (what a drive killed in the middle of a write leaves).
+#[test]
+#[ignore = "helper run as a child process by a_write_handle_left_by_a_killed_writer_is_reported_as_a_stale_entry"]
+fn child_entry_holder_helper() {
+    let robot = std::env::var("HALC_CHILD_ROBOT").expect("HALC_CHILD_ROBOT");
+    let names = service_names(&robot).unwrap();
+    let node = NodeBuilder::new().create::<ipc::Service>().unwrap();
+    let board =
+        open_or_create_blackboard(&node, &names.joint_state, JointState::zeroed(1).unwrap())
+            .unwrap();
+    let writer = board.writer_builder().create().unwrap();
+    let _held = writer.entry::<JointState>(&ENTRY_KEY).unwrap();
+    loop {
+        std::thread::sleep(Duration::from_secs(1));
+    }
+}
+
+#[test]
+fn a_write_handle_left_by_a_killed_writer_is_reported_as_a_stale_entry() {
+    let r = robot("stale-entry");
+    let mut child = std::process::Command::new(std::env::current_exe().unwrap())
+        .args([
+            "--exact",
+            "child_entry_holder_helper",
+            "--ignored",
+            "--nocapture",
+        ])
+        .env("HALC_CHILD_ROBOT", &r)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // Keep the service open from here (as a controller or recorder would) so that it
+    // outlives the child.
+    let names = service_names(&r).unwrap();
+    let node = NodeBuilder::new().create::<ipc::Service>().unwrap();
+    let start = std::time::Instant::now();
+    let board = loop {
+        if let Ok(board) = open_blackboard::<JointState>(&node, &names.joint_state) {
+            if board.dynamic_config().number_of_writers() == 1 {
+                break board;
+            }
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(30),
+            "child never wrote"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    };
+    // Give the child time to take the entry handle after creating its writer.
+    std::thread::sleep(Duration::from_millis(200));
+    child.kill().unwrap();
+    child.wait().unwrap();
+
+    let err = DriveEndpoint::create(&r).unwrap_err();
+    assert!(
+        matches!(err, ContractOpenError::StaleWriterEntry { .. }),
+        "{err}"
+    );
+    assert!(err.to_string().contains("stop every process"), "{err}");
+
+    // The documented remedy: once nobody keeps the service open, a new drive starts.
+    drop(board);
+    drop(node);
+    let server = Server::spawn(&r, 1, config(1000, 10.0));
+    let mut ctrl = ControllerEndpoint::wait_for_drive(&r, WAIT).unwrap();
     let s = handshake(&mut ctrl);
     assert_eq!(round_trip(&mut ctrl, &s, enabled(&[1.0])).seq, 1);
     drop(server);

@@ -1,16 +1,16 @@
 //! Steady-state allocation check of the contract: after warm-up, thousands of round trips
-//! between a controller thread and a drive-server thread.
+//! between a controller thread and a lockstep drive-server thread, with a counting global
+//! allocator on both threads.
 //!
-//! Finding pinned here: receiving, waiting (event listener) and notifying never allocate; a
-//! publish allocates exactly one small heap block inside iceoryx2 0.10 and frees it on send:
-//! `Publisher::loan_uninit` -> `SampleMutUninit::new` -> `ChunkMutSharedState::new` ->
-//! `SingleThreaded::new` -> `Rc::new` (iceoryx2-0.10.0/src/port/details/
-//! chunk_mut_shared_state.rs:102, iceoryx2-cal-0.10.0/src/arc_sync_policy/single_threaded.rs:69).
-//! Every publisher loan path (`send_copy`, `loan`, `loan_uninit`, `loan_slice*`) goes through it.
-//! If an iceoryx2 upgrade removes it, the exact-count assertions below fail: update them to 0.
+//! Asserted: zero allocations and zero frees for the whole controller cycle (wait for the
+//! state event, read the state, stale check, write the command, notify) and for the whole
+//! drive-server cycle (wait for the command event, read, validate, apply, write the state,
+//! notify). This holds because the contract moves the newest sample through iceoryx2
+//! blackboards (`EntryHandleMut::update_with_copy`, `EntryHandle::get`); the iceoryx2 0.10
+//! publish-subscribe publisher allocated one `Rc` per loan (`ChunkMutSharedState::new`).
 //!
-//! A counting global allocator counts allocations only on threads that switched counting on
-//! (a const-initialised thread-local, so reading it never allocates itself).
+//! The allocator counts only on threads that switched counting on (a const-initialised
+//! thread-local, so reading it never allocates itself).
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -23,46 +23,69 @@ use halc::drive::{Drive, DriveServer, DriveServerConfig};
 
 struct Counting;
 
-static CONTROLLER_ALLOCS: AtomicU64 = AtomicU64::new(0);
-static CONTROLLER_PUBLISH_ALLOCS: AtomicU64 = AtomicU64::new(0);
-static DRIVE_ALLOCS: AtomicU64 = AtomicU64::new(0);
+/// Allocation and free counters of one side.
+struct Counters {
+    allocs: AtomicU64,
+    frees: AtomicU64,
+}
+
+static CONTROLLER: Counters = Counters {
+    allocs: AtomicU64::new(0),
+    frees: AtomicU64::new(0),
+};
+static DRIVE: Counters = Counters {
+    allocs: AtomicU64::new(0),
+    frees: AtomicU64::new(0),
+};
+static FREE_RUNNING: Counters = Counters {
+    allocs: AtomicU64::new(0),
+    frees: AtomicU64::new(0),
+};
 
 #[derive(Clone, Copy, PartialEq)]
 enum Side {
     None,
     Controller,
-    ControllerPublish,
     Drive,
+    FreeRunning,
 }
 
 thread_local! {
     static COUNTING: Cell<Side> = const { Cell::new(Side::None) };
 }
 
-fn count() {
-    let side = COUNTING.try_with(|c| c.get()).unwrap_or(Side::None);
-    match side {
-        Side::Controller => CONTROLLER_ALLOCS.fetch_add(1, Ordering::Relaxed),
-        Side::ControllerPublish => CONTROLLER_PUBLISH_ALLOCS.fetch_add(1, Ordering::Relaxed),
-        Side::Drive => DRIVE_ALLOCS.fetch_add(1, Ordering::Relaxed),
-        Side::None => 0,
-    };
+fn counters() -> Option<&'static Counters> {
+    match COUNTING.try_with(|c| c.get()).unwrap_or(Side::None) {
+        Side::Controller => Some(&CONTROLLER),
+        Side::Drive => Some(&DRIVE),
+        Side::FreeRunning => Some(&FREE_RUNNING),
+        Side::None => None,
+    }
+}
+
+fn count_alloc() {
+    if let Some(c) = counters() {
+        c.allocs.fetch_add(1, Ordering::Relaxed);
+    }
 }
 
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        count();
+        count_alloc();
         unsafe { System.alloc(layout) }
     }
     unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        count();
+        count_alloc();
         unsafe { System.alloc_zeroed(layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        count();
+        count_alloc();
         unsafe { System.realloc(ptr, layout, new_size) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        if let Some(c) = counters() {
+            c.frees.fetch_add(1, Ordering::Relaxed);
+        }
         unsafe { System.dealloc(ptr, layout) }
     }
 }
@@ -99,7 +122,7 @@ const WARM_UP: u64 = 500;
 const MEASURED: u64 = 5_000;
 
 #[test]
-fn steady_state_receive_and_wait_never_allocate_and_a_publish_allocates_exactly_once_in_iceoryx2() {
+fn the_whole_controller_cycle_and_the_whole_drive_cycle_never_allocate_or_free() {
     let robot = format!("t{}-noalloc", std::process::id());
     let stop = Arc::new(AtomicBool::new(false));
     let (ready_tx, ready_rx) = mpsc::channel();
@@ -119,21 +142,17 @@ fn steady_state_receive_and_wait_never_allocate_and_a_publish_allocates_exactly_
         )
         .unwrap();
         ready_tx.send(()).unwrap();
-        // States published while counting: each publish costs the one iceoryx2 allocation.
-        let mut published_while_counting = 0;
-        let mut counting = false;
+        let mut counted_steps = 0u64;
         while !flag.load(Ordering::Relaxed) {
-            let before = server.stats().states_published;
+            let counting = drive_measuring.load(Ordering::Relaxed);
+            COUNTING.with(|c| c.set(if counting { Side::Drive } else { Side::None }));
             server.lockstep_step(Duration::from_millis(20)).unwrap();
+            COUNTING.with(|c| c.set(Side::None));
             if counting {
-                published_while_counting += server.stats().states_published - before;
+                counted_steps += 1;
             }
-            counting = drive_measuring.load(Ordering::Relaxed);
-            let side = if counting { Side::Drive } else { Side::None };
-            COUNTING.with(|c| c.set(side));
         }
-        COUNTING.with(|c| c.set(Side::None));
-        (server.stats(), published_while_counting)
+        (server.stats(), counted_steps)
     });
     ready_rx.recv_timeout(Duration::from_secs(5)).unwrap();
 
@@ -153,50 +172,84 @@ fn steady_state_receive_and_wait_never_allocate_and_a_publish_allocates_exactly_
         cmd.answers_seq = state.seq;
         cmd.stamp_ns = halc::contract::monotonic_now_ns();
         cmd.tau[0] = (k as f64 * 1e-3).sin();
-        COUNTING.with(|c| {
-            if c.get() == Side::Controller {
-                c.set(Side::ControllerPublish)
-            }
-        });
         ctrl.publish_command(&cmd).unwrap();
-        COUNTING.with(|c| {
-            if c.get() == Side::ControllerPublish {
-                c.set(Side::Controller)
-            }
-        });
         if k >= WARM_UP {
             round_trips += 1;
         }
     }
+    // The answer to the last command, inside the counted region too.
+    let last = ctrl
+        .wait_for_state(Duration::from_secs(5))
+        .unwrap()
+        .expect("last answer");
     COUNTING.with(|c| c.set(Side::None));
-    let controller_allocs = CONTROLLER_ALLOCS.load(Ordering::Relaxed);
-    let publish_allocs = CONTROLLER_PUBLISH_ALLOCS.load(Ordering::Relaxed);
-    // Let the drive answer the last command, then stop it.
-    std::thread::sleep(Duration::from_millis(50));
     measuring.store(false, Ordering::Relaxed);
-    std::thread::sleep(Duration::from_millis(50));
-    let drive_allocs = DRIVE_ALLOCS.load(Ordering::Relaxed);
+    let controller = (
+        CONTROLLER.allocs.load(Ordering::Relaxed),
+        CONTROLLER.frees.load(Ordering::Relaxed),
+    );
     stop.store(true, Ordering::Relaxed);
-    let (stats, drive_published) = server.join().unwrap();
+    let (stats, counted_steps) = server.join().unwrap();
+    let drive = (
+        DRIVE.allocs.load(Ordering::Relaxed),
+        DRIVE.frees.load(Ordering::Relaxed),
+    );
 
     println!(
-        "{round_trips} measured round trips: controller wait/receive/stale-check allocations \
-         {controller_allocs}, controller publish+notify allocations {publish_allocs}, drive \
-         allocations {drive_allocs} for {drive_published} published states"
+        "{round_trips} measured round trips: controller {} allocations / {} frees; drive {} \
+         allocations / {} frees over {counted_steps} lockstep steps",
+        controller.0, controller.1, drive.0, drive.1
     );
     assert_eq!(round_trips, MEASURED);
-    assert!(stats.commands >= WARM_UP + MEASURED);
-    assert_eq!(
-        controller_allocs, 0,
-        "controller receive/wait allocated in steady state"
+    assert_eq!(last.last_command_seq, WARM_UP + MEASURED);
+    assert_eq!(stats.commands, WARM_UP + MEASURED);
+    assert_eq!(stats.out_of_sequence_commands, 0);
+    assert!(
+        counted_steps >= MEASURED,
+        "the drive was measured for {counted_steps} steps"
     );
     assert_eq!(
-        publish_allocs, MEASURED,
-        "iceoryx2 allocates exactly one Rc per published sample"
+        controller,
+        (0, 0),
+        "controller wait + read + write + notify allocated"
     );
-    assert!(drive_published >= MEASURED - 2, "{drive_published}");
-    assert_eq!(
-        drive_allocs, drive_published,
-        "drive server: only the one iceoryx2 allocation per published state"
-    );
+    assert_eq!(drive, (0, 0), "drive server step allocated");
+}
+
+#[test]
+fn free_running_ticks_with_a_polling_controller_never_allocate_or_free() {
+    // Both endpoints on this thread: drive tick, controller receive + publish, per period.
+    let robot = format!("t{}-noalloc-free", std::process::id());
+    let endpoint = DriveEndpoint::create(&robot).unwrap();
+    let mut server = DriveServer::new(
+        Integrator {
+            q: [0.0; 2],
+            qd: [0.0; 2],
+        },
+        endpoint,
+        DriveServerConfig::new(1_000_000, 5_000, 100.0),
+    )
+    .unwrap();
+    let mut ctrl = ControllerEndpoint::open(&robot).unwrap();
+    let mut cmd = TorqueCommand::enabled(&[0.2, 0.0]).unwrap();
+    let mut answered = 0u64;
+    for k in 0..WARM_UP + MEASURED {
+        if k == WARM_UP {
+            COUNTING.with(|c| c.set(Side::FreeRunning));
+        }
+        server.tick(k * 1_000_000).unwrap();
+        if let Some(state) = ctrl.receive_state().unwrap() {
+            cmd.seq = k + 1;
+            cmd.answers_seq = state.seq;
+            ctrl.publish_command(&cmd).unwrap();
+            answered += 1;
+        }
+    }
+    COUNTING.with(|c| c.set(Side::None));
+    let allocs = FREE_RUNNING.allocs.load(Ordering::Relaxed);
+    let frees = FREE_RUNNING.frees.load(Ordering::Relaxed);
+    println!("{MEASURED} free-running periods: {allocs} allocations / {frees} frees");
+    assert_eq!(answered, WARM_UP + MEASURED, "every tick's state was read");
+    assert_eq!(server.stats().missed_periods, 0);
+    assert_eq!((allocs, frees), (0, 0));
 }

@@ -1,5 +1,6 @@
-//! The controller-side endpoint: receives the newest fresh [`JointState`] (waiting for state
-//! events with a timeout), publishes [`TorqueCommand`]s plus a wake-up event.
+//! The controller-side endpoint: reads the newest fresh [`JointState`] from the `joint_state`
+//! blackboard (waiting for state events with a timeout), writes [`TorqueCommand`]s into the
+//! `torque_command` blackboard plus a wake-up event.
 //!
 //! The controller only opens services: the drive creates them. [`ControllerEndpointBuilder::
 //! wait_for_drive`] retries the open for a bounded time so the controller may start first.
@@ -11,22 +12,23 @@ use std::time::Instant;
 
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
-use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
-use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::reader::{BlackboardValue, EntryHandle, Reader};
+use iceoryx2::port::writer::{Writer, WriterCreateError};
 use iceoryx2::prelude::*;
 
 use super::error::{ContractOpenError, ContractReceiveError, ContractSendError, ContractWaitError};
 use super::messages::{JointState, TorqueCommand};
 use super::services::{
-    cleanup_dead_nodes, open_event, open_pubsub, publisher_owner, service_names, EventService,
-    OwnerState, PubSubService, ServiceNames, EVENT_PEER_DEAD, EVENT_SAMPLE_READY,
+    check_writer_entry, cleanup_dead_nodes, open_blackboard, open_event, read_newest, reader_entry,
+    service_names, writer_owner, BlackboardService, ContractKey, EventService, OwnerState,
+    ServiceNames, ENTRY_KEY, EVENT_PEER_DEAD, EVENT_SAMPLE_READY,
 };
 use super::WaitStrategy;
 
 /// How often `wait_for_drive` retries the open.
 const DRIVE_POLL_INTERVAL: Duration = Duration::from_millis(10);
 
-/// Attempts when a dead controller still holds the command publisher slot.
+/// Attempts when a dead controller still holds the command writer slot.
 const OPEN_ATTEMPTS: u32 = 10;
 
 /// Delay between those attempts.
@@ -63,18 +65,30 @@ impl ControllerEndpointBuilder {
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<ipc::Service>()
             .map_err(|source| ContractOpenError::NodeCreation { source })?;
-        let state_service = open_pubsub::<JointState>(&node, &names.joint_state)?;
+        let state_service = open_blackboard::<JointState>(&node, &names.joint_state)?;
+        let state_reader = state_service
+            .reader_builder()
+            .create()
+            .map_err(|e| port_error(&names.joint_state, "reader", e))?;
+        let state_entry = reader_entry::<JointState>(&names.joint_state, &state_reader)?;
+        // History 0: a state written before this controller opened is not delivered; the
+        // drive's handshake repeats state 0 until the first command.
+        let seen =
+            read_newest(&state_entry).map_err(|e| port_error(&names.joint_state, "reader", e))?;
         let state_ready = open_event(&node, &names.joint_state_ready)?;
         let command_ready = open_event(&node, &names.torque_command_ready)?;
 
         let mut attempt = 0;
-        let (command_service, command_publisher) = loop {
+        let (command_service, command_writer) = loop {
             attempt += 1;
-            let command_service = open_pubsub::<TorqueCommand>(&node, &names.torque_command)?;
-            match command_service.publisher_builder().create() {
-                Ok(p) => break (command_service, p),
-                Err(PublisherCreateError::ExceedsMaxSupportedPublishers) => {
-                    match publisher_owner(&node, &command_service) {
+            let command_service = open_blackboard::<TorqueCommand>(&node, &names.torque_command)?;
+            match command_service.writer_builder().create() {
+                Ok(w) => {
+                    check_writer_entry::<TorqueCommand>(&names.torque_command, &w)?;
+                    break (command_service, w);
+                }
+                Err(WriterCreateError::ExceedsMaxSupportedWriters) => {
+                    match writer_owner(&node, &command_service) {
                         OwnerState::Alive(pid) => {
                             return Err(ContractOpenError::ControllerAlreadyRunning {
                                 robot: names.robot.clone(),
@@ -101,15 +115,11 @@ impl ControllerEndpointBuilder {
                     }
                 }
                 Err(e) => {
-                    return Err(port_error(&names.torque_command, "publisher", e));
+                    return Err(port_error(&names.torque_command, "writer", e));
                 }
             }
         };
 
-        let state_subscriber = state_service
-            .subscriber_builder()
-            .create()
-            .map_err(|e| port_error(&names.joint_state, "subscriber", e))?;
         let state_listener = state_ready
             .listener_builder()
             .create()
@@ -120,9 +130,11 @@ impl ControllerEndpointBuilder {
             .create()
             .map_err(|e| port_error(&names.torque_command_ready, "notifier", e))?;
         Ok(ControllerEndpoint {
-            state_subscriber,
+            state_entry,
+            last_state_value: Some(seen),
+            _state_reader: state_reader,
             state_listener,
-            command_publisher,
+            command_writer,
             command_notifier,
             state_service,
             _command_service: command_service,
@@ -175,12 +187,15 @@ fn port_error(
 
 /// The controller side of the contract. Not `Send`: create it on the thread that uses it.
 pub struct ControllerEndpoint {
-    state_subscriber: Subscriber<ipc::Service, JointState, ()>,
+    state_entry: EntryHandle<ipc::Service, ContractKey, JointState>,
+    /// The last state value taken (its generation marks what is new).
+    last_state_value: Option<BlackboardValue<JointState>>,
+    _state_reader: Reader<ipc::Service, ContractKey>,
     state_listener: Listener<ipc::Service>,
-    command_publisher: Publisher<ipc::Service, TorqueCommand, ()>,
+    command_writer: Writer<ipc::Service, ContractKey>,
     command_notifier: Notifier<ipc::Service>,
-    state_service: PubSubService<JointState>,
-    _command_service: PubSubService<TorqueCommand>,
+    state_service: BlackboardService,
+    _command_service: BlackboardService,
     _state_ready: EventService,
     _command_ready: EventService,
     names: ServiceNames,
@@ -231,26 +246,31 @@ impl ControllerEndpoint {
         &self.node
     }
 
-    /// The newest state with a `seq` greater than the last one returned (any `seq` the first
-    /// time), or `None`. Older or repeated states are dropped and counted in
-    /// [`Self::stale_states`]. Allocation-free.
+    /// The newest state, if one was written since the last call (the first time: since the
+    /// endpoint opened) and its `seq` is greater than the last one returned (any `seq` the
+    /// first time); otherwise `None`. A newly written state with an old or repeated `seq` is
+    /// dropped and counted in [`Self::stale_states`]. Allocation-free.
     pub fn receive_state(&mut self) -> Result<Option<JointState>, ContractReceiveError> {
-        let mut newest = None;
-        while let Some(sample) = self
-            .state_subscriber
-            .receive()
-            .map_err(ContractReceiveError::Receive)?
+        if self
+            .last_state_value
+            .as_ref()
+            .is_some_and(|last| self.state_entry.is_up_to_date(last))
         {
-            let state: JointState = *sample;
-            match self.last_seq {
-                Some(last) if state.seq <= last => self.stale_states += 1,
-                _ => {
-                    self.last_seq = Some(state.seq);
-                    newest = Some(state);
-                }
+            return Ok(None);
+        }
+        let value = read_newest(&self.state_entry)?;
+        let state = *value;
+        self.last_state_value = Some(value);
+        match self.last_seq {
+            Some(last) if state.seq <= last => {
+                self.stale_states += 1;
+                Ok(None)
+            }
+            _ => {
+                self.last_seq = Some(state.seq);
+                Ok(Some(state))
             }
         }
-        Ok(newest)
     }
 
     /// Waits up to `timeout` for a fresh state (see [`Self::receive_state`]); `Ok(None)` on
@@ -290,11 +310,12 @@ impl ControllerEndpoint {
         }
     }
 
-    /// Publishes `command` and wakes the drive. Allocation-free.
+    /// Writes `command` as the newest command and wakes the drive. Allocation-free.
     pub fn publish_command(&self, command: &TorqueCommand) -> Result<(), ContractSendError> {
-        self.command_publisher
-            .send_copy(*command)
-            .map_err(ContractSendError::Publish)?;
+        self.command_writer
+            .entry::<TorqueCommand>(&ENTRY_KEY)
+            .map_err(ContractSendError::Write)?
+            .update_with_copy(*command);
         self.command_notifier
             .notify()
             .map_err(ContractSendError::Notify)?;
@@ -316,11 +337,11 @@ impl ControllerEndpoint {
         self.peer_dead_events
     }
 
-    /// True while a live process holds the `joint_state` publisher. Lists nodes and allocates:
+    /// True while a live process holds the `joint_state` writer. Lists nodes and allocates:
     /// call it off the real-time thread (e.g. once per second or after a state timeout).
     pub fn drive_alive(&self) -> bool {
         matches!(
-            publisher_owner(&self.node, &self.state_service),
+            writer_owner(&self.node, &self.state_service),
             OwnerState::Alive(_) | OwnerState::Inaccessible
         )
     }

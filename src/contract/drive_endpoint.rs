@@ -1,25 +1,29 @@
-//! The plant-side endpoint: publishes [`JointState`]s (plus a wake-up event) and receives the
-//! newest [`TorqueCommand`], waiting for command events with a timeout.
+//! The plant-side endpoint: writes [`JointState`]s into the `joint_state` blackboard (plus a
+//! wake-up event) and reads the newest [`TorqueCommand`] from the `torque_command` blackboard,
+//! waiting for command events with a timeout.
 //!
 //! The drive creates the services (open-or-create); exactly one drive per robot can hold the
-//! `joint_state` publisher. A second drive for the same robot fails with
-//! [`ContractOpenError::DriveAlreadyRunning`]; a publisher left by a killed drive is cleaned up
+//! `joint_state` writer. A second drive for the same robot fails with
+//! [`ContractOpenError::DriveAlreadyRunning`]; a writer left by a killed drive is cleaned up
 //! and the open retried (the restart race).
 
 use core::time::Duration;
 use std::time::Instant;
 
+use core::cell::Cell;
+
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
-use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
-use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::reader::{BlackboardValue, EntryHandle, Reader};
+use iceoryx2::port::writer::{Writer, WriterCreateError};
 use iceoryx2::prelude::*;
 
 use super::error::{ContractOpenError, ContractReceiveError, ContractSendError, ContractWaitError};
 use super::messages::{JointState, TorqueCommand};
 use super::services::{
-    cleanup_dead_nodes, open_or_create_event, open_or_create_pubsub, publisher_owner,
-    service_names, EventService, OwnerState, PubSubService, ServiceNames, EVENT_SAMPLE_READY,
+    check_writer_entry, cleanup_dead_nodes, open_or_create_blackboard, open_or_create_event,
+    read_newest, reader_entry, service_names, writer_owner, BlackboardService, ContractKey,
+    EventService, OwnerState, ServiceNames, ENTRY_KEY, EVENT_SAMPLE_READY,
 };
 use super::WaitStrategy;
 
@@ -72,16 +76,21 @@ impl DriveEndpointBuilder {
             .create::<ipc::Service>()
             .map_err(|source| ContractOpenError::NodeCreation { source })?;
 
+        // The initial value of a new blackboard is never delivered: readers only take values
+        // written after they opened (see `DriveEndpoint::receive_command`).
+        let initial_state = JointState::zeroed(1).expect("one joint is a valid dof");
         let mut attempt = 0;
         loop {
             attempt += 1;
-            let state_service = open_or_create_pubsub::<JointState>(&node, &names.joint_state)?;
-            match state_service.publisher_builder().create() {
-                Ok(state_publisher) => {
-                    return finish(self.wait, names, node, state_service, state_publisher)
+            let state_service =
+                open_or_create_blackboard(&node, &names.joint_state, initial_state)?;
+            match state_service.writer_builder().create() {
+                Ok(state_writer) => {
+                    check_writer_entry::<JointState>(&names.joint_state, &state_writer)?;
+                    return finish(self.wait, names, node, state_service, state_writer);
                 }
-                Err(PublisherCreateError::ExceedsMaxSupportedPublishers) => {
-                    match publisher_owner(&node, &state_service) {
+                Err(WriterCreateError::ExceedsMaxSupportedWriters) => {
+                    match writer_owner(&node, &state_service) {
                         OwnerState::Alive(pid) => {
                             return Err(ContractOpenError::DriveAlreadyRunning {
                                 robot: names.robot.clone(),
@@ -110,7 +119,7 @@ impl DriveEndpointBuilder {
                 Err(e) => {
                     return Err(ContractOpenError::PortCreation {
                         service: names.joint_state.to_string(),
-                        port: "publisher",
+                        port: "writer",
                         reason: format!("{e:?}"),
                     })
                 }
@@ -135,16 +144,23 @@ fn finish(
     wait: WaitStrategy,
     names: ServiceNames,
     node: Node<ipc::Service>,
-    state_service: PubSubService<JointState>,
-    state_publisher: Publisher<ipc::Service, JointState, ()>,
+    state_service: BlackboardService,
+    state_writer: Writer<ipc::Service, ContractKey>,
 ) -> Result<DriveEndpoint, ContractOpenError> {
-    let command_service = open_or_create_pubsub::<TorqueCommand>(&node, &names.torque_command)?;
+    // A zeroed command is TORQUE_OFF: safe even if it were ever read.
+    let initial_command = TorqueCommand::torque_off(1).expect("one joint is a valid dof");
+    let command_service = open_or_create_blackboard(&node, &names.torque_command, initial_command)?;
     let state_ready = open_or_create_event(&node, &names.joint_state_ready)?;
     let command_ready = open_or_create_event(&node, &names.torque_command_ready)?;
-    let command_subscriber = command_service
-        .subscriber_builder()
+    let command_reader = command_service
+        .reader_builder()
         .create()
-        .map_err(|e| port_error(&names.torque_command, "subscriber", e))?;
+        .map_err(|e| port_error(&names.torque_command, "reader", e))?;
+    let command_entry = reader_entry::<TorqueCommand>(&names.torque_command, &command_reader)?;
+    // History 0: a command written before this drive opened (by a controller of an earlier
+    // drive) is not delivered.
+    let seen =
+        read_newest(&command_entry).map_err(|e| port_error(&names.torque_command, "reader", e))?;
     let state_notifier = state_ready
         .notifier_builder()
         .default_event_id(EventId::new(EVENT_SAMPLE_READY))
@@ -155,8 +171,10 @@ fn finish(
         .create()
         .map_err(|e| port_error(&names.torque_command_ready, "listener", e))?;
     Ok(DriveEndpoint {
-        state_publisher,
-        command_subscriber,
+        state_writer,
+        command_entry,
+        last_command: Cell::new(Some(seen)),
+        _command_reader: command_reader,
         state_notifier,
         command_listener,
         _state_service: state_service,
@@ -171,12 +189,15 @@ fn finish(
 
 /// The plant side of the contract. Not `Send`: create it on the thread that uses it.
 pub struct DriveEndpoint {
-    state_publisher: Publisher<ipc::Service, JointState, ()>,
-    command_subscriber: Subscriber<ipc::Service, TorqueCommand, ()>,
+    state_writer: Writer<ipc::Service, ContractKey>,
+    command_entry: EntryHandle<ipc::Service, ContractKey, TorqueCommand>,
+    /// The last command value taken (its generation marks what is new).
+    last_command: Cell<Option<BlackboardValue<TorqueCommand>>>,
+    _command_reader: Reader<ipc::Service, ContractKey>,
     state_notifier: Notifier<ipc::Service>,
     command_listener: Listener<ipc::Service>,
-    _state_service: PubSubService<JointState>,
-    command_service: PubSubService<TorqueCommand>,
+    _state_service: BlackboardService,
+    command_service: BlackboardService,
     _state_ready: EventService,
     _command_ready: EventService,
     names: ServiceNames,
@@ -219,28 +240,44 @@ impl DriveEndpoint {
         &self.node
     }
 
-    /// Publishes `state` and wakes the listeners. Allocation-free.
+    /// Writes `state` as the newest joint state and wakes the listeners. Allocation-free.
+    ///
+    /// The entry's write handle is taken only for the copy, so a drive killed at a random
+    /// moment almost never leaves it taken (see [`ContractOpenError::StaleWriterEntry`]).
     pub fn publish_state(&self, state: &JointState) -> Result<(), ContractSendError> {
-        self.state_publisher
-            .send_copy(*state)
-            .map_err(ContractSendError::Publish)?;
+        self.state_writer
+            .entry::<JointState>(&ENTRY_KEY)
+            .map_err(ContractSendError::Write)?
+            .update_with_copy(*state);
         self.state_notifier
             .notify()
             .map_err(ContractSendError::Notify)?;
         Ok(())
     }
 
-    /// The newest command, if one arrived since the last call. Allocation-free.
+    /// The newest command, if one was written since the last call (or, the first time, since
+    /// the endpoint was created). Commands overwritten before this call are not seen: only the
+    /// newest matters. Allocation-free.
     pub fn receive_command(&self) -> Result<Option<TorqueCommand>, ContractReceiveError> {
-        let mut newest = None;
-        while let Some(sample) = self
-            .command_subscriber
-            .receive()
-            .map_err(ContractReceiveError::Receive)?
+        let last = self.last_command.take();
+        if last
+            .as_ref()
+            .is_some_and(|last| self.command_entry.is_up_to_date(last))
         {
-            newest = Some(*sample);
+            self.last_command.set(last);
+            return Ok(None);
         }
-        Ok(newest)
+        match read_newest(&self.command_entry) {
+            Ok(value) => {
+                let command = *value;
+                self.last_command.set(Some(value));
+                Ok(Some(command))
+            }
+            Err(e) => {
+                self.last_command.set(last);
+                Err(e)
+            }
+        }
     }
 
     /// Waits up to `timeout` for a command; `Ok(None)` on timeout.
@@ -270,8 +307,8 @@ impl DriveEndpoint {
         }
     }
 
-    /// Number of publishers currently connected to `torque_command` (0: no controller).
+    /// Number of writers currently connected to `torque_command` (0: no controller, 1: one).
     pub fn controller_count(&self) -> usize {
-        self.command_service.dynamic_config().number_of_publishers()
+        self.command_service.dynamic_config().number_of_writers()
     }
 }

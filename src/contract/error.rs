@@ -1,15 +1,15 @@
 //! The typed errors of the contract: one flat enum per operation (open, send, receive, wait).
 //!
 //! Open errors carry the service or robot name (they happen once, off the real-time path, and
-//! must name what failed). The per-cycle errors carry only `Copy` iceoryx2 error values so that
-//! returning them never allocates.
+//! must name what failed). The per-cycle errors carry only `Copy` values so that returning them
+//! never allocates.
 
 use iceoryx2::node::{NodeCreationFailure, NodeListFailure};
 use iceoryx2::port::listener::ListenerWaitError;
 use iceoryx2::port::notifier::NotifierNotifyError;
-use iceoryx2::port::{ReceiveError, SendError};
+use iceoryx2::port::writer::EntryHandleMutError;
+use iceoryx2::service::builder::blackboard::{BlackboardCreateError, BlackboardOpenError};
 use iceoryx2::service::builder::event::EventOpenOrCreateError;
-use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenOrCreateError;
 
 use super::messages::MessageError;
 
@@ -62,7 +62,7 @@ pub enum ContractOpenError {
         /// The type name this side requires.
         expected_type: &'static str,
     },
-    /// The existing service was created with other settings than [`super::pubsub_settings`] or
+    /// The existing service was created with other settings than [`super::blackboard_settings`] or
     /// [`super::event_settings`] give.
     #[error("service '{service}' has incompatible settings: {reason}")]
     IncompatibleSettings {
@@ -74,6 +74,13 @@ pub enum ContractOpenError {
     /// The service's files belong to another user or are not accessible.
     #[error("insufficient permissions to open service '{service}' (it belongs to another user?)")]
     InsufficientPermissions {
+        /// Service name.
+        service: String,
+    },
+    /// A killed writer still holds the write handle of the blackboard entry. iceoryx2 releases
+    /// it only when the service is removed, i.e. when no process keeps the service open.
+    #[error("the entry of '{service}' is still held by a killed writer: stop every process using this robot (controller, recorder, conformance) and start again")]
+    StaleWriterEntry {
         /// Service name.
         service: String,
     },
@@ -101,13 +108,21 @@ pub enum ContractOpenError {
         /// Number of open attempts made.
         attempts: u32,
     },
-    /// Any other iceoryx2 failure while opening or creating a publish-subscribe service.
-    #[error("cannot open or create publish-subscribe service '{service}': {source}")]
-    PublishSubscribe {
+    /// Any other iceoryx2 failure while opening a blackboard service.
+    #[error("cannot open blackboard service '{service}': {source}")]
+    BlackboardOpen {
         /// Service name.
         service: String,
         /// The iceoryx2 failure.
-        source: PublishSubscribeOpenOrCreateError,
+        source: BlackboardOpenError,
+    },
+    /// Any other iceoryx2 failure while creating a blackboard service.
+    #[error("cannot create blackboard service '{service}': {source}")]
+    BlackboardCreate {
+        /// Service name.
+        service: String,
+        /// The iceoryx2 failure.
+        source: BlackboardCreateError,
     },
     /// Any other iceoryx2 failure while opening or creating an event service.
     #[error("cannot open or create event service '{service}': {source}")]
@@ -142,9 +157,10 @@ pub enum ContractSendError {
     /// The message is invalid (checked before sending).
     #[error("invalid message: {0}")]
     InvalidMessage(MessageError),
-    /// iceoryx2 could not deliver the sample.
-    #[error("publish failed: {0}")]
-    Publish(SendError),
+    /// The write handle of the blackboard entry could not be taken (only if a killed writer
+    /// left it taken; checked at open).
+    #[error("blackboard write failed: {0}")]
+    Write(EntryHandleMutError),
     /// The wake-up event could not be sent.
     #[error("notify failed: {0}")]
     Notify(NotifierNotifyError),
@@ -153,17 +169,21 @@ pub enum ContractSendError {
 /// Why the newest sample could not be received.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
 pub enum ContractReceiveError {
-    /// iceoryx2 failed to receive.
-    #[error("receive failed: {0}")]
-    Receive(ReceiveError),
+    /// The writer updated the entry during every one of `attempts` reads, so no value with a
+    /// known generation could be taken (a writer far faster than the period).
+    #[error("the blackboard entry changed during each of {attempts} reads")]
+    Unstable {
+        /// Reads attempted.
+        attempts: u32,
+    },
 }
 
 /// Why waiting for a sample failed (a timeout is not an error: the wait returns `None`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
 pub enum ContractWaitError {
-    /// iceoryx2 failed to receive.
+    /// Reading the newest sample failed.
     #[error("receive failed: {0}")]
-    Receive(ReceiveError),
+    Receive(ContractReceiveError),
     /// The event listener failed.
     #[error("event wait failed: {0}")]
     Listener(ListenerWaitError),
@@ -174,9 +194,7 @@ pub enum ContractWaitError {
 
 impl From<ContractReceiveError> for ContractWaitError {
     fn from(value: ContractReceiveError) -> Self {
-        match value {
-            ContractReceiveError::Receive(e) => ContractWaitError::Receive(e),
-        }
+        ContractWaitError::Receive(value)
     }
 }
 

@@ -1,15 +1,16 @@
 //! The iceoryx2 contract between a drive (plant-sim or a real drive bridge) and the controller:
 //! message types, service names and settings, and one endpoint per side.
 //!
-//! Only this module knows iceoryx2 message layouts. Both processes derive their service names
-//! from the robot name with [`service_names`] and request the settings of [`pubsub_settings`] /
-//! [`event_settings`]; opening verifies the existing service against them and fails with a typed
-//! [`ContractOpenError`]. The full contract (layouts, timing, handshake, fault bits) is written
-//! down in `docs/contract.md`.
+//! Only this module knows iceoryx2 message layouts. The newest state and the newest command
+//! each live in a one-entry blackboard (single writer, lock-free, allocation-free reads and
+//! writes); event services carry the wake-ups. Both processes derive their service names from
+//! the robot name with [`service_names`] and request the settings of [`blackboard_settings`] /
+//! [`event_settings`]; opening verifies the existing service against them and fails with a
+//! typed [`ContractOpenError`]. The full contract (layouts, timing, handshake, fault bits) is
+//! written down in `docs/contract.md`.
 //!
-//! - [`DriveEndpoint`]: plant side, publishes [`JointState`], receives [`TorqueCommand`].
-//! - [`ControllerEndpoint`]: controller side, receives [`JointState`], publishes
-//!   [`TorqueCommand`].
+//! - [`DriveEndpoint`]: plant side, writes [`JointState`], reads [`TorqueCommand`].
+//! - [`ControllerEndpoint`]: controller side, reads [`JointState`], writes [`TorqueCommand`].
 
 mod controller_endpoint;
 mod drive_endpoint;
@@ -28,9 +29,10 @@ pub use messages::{
     mode, status, JointState, MessageError, TorqueCommand, CONTRACT_VERSION, MAX_DOF,
 };
 pub use services::{
-    cleanup_dead_nodes, event_settings, open_event, open_or_create_event, open_or_create_pubsub,
-    open_pubsub, pubsub_settings, service_names, CleanupReport, EventService, EventSettings,
-    PubSubService, PubSubSettings, ServiceNames, EVENT_ID_MAX, EVENT_PEER_DEAD, EVENT_SAMPLE_READY,
+    blackboard_settings, check_writer_entry, cleanup_dead_nodes, event_settings, open_blackboard,
+    open_event, open_or_create_blackboard, open_or_create_event, reader_entry, service_names,
+    BlackboardService, BlackboardSettings, CleanupReport, ContractKey, EventService, EventSettings,
+    ServiceNames, ENTRY_KEY, EVENT_ID_MAX, EVENT_PEER_DEAD, EVENT_SAMPLE_READY, MAX_READ_ATTEMPTS,
     MAX_ROBOT_NAME_LEN,
 };
 

@@ -1,23 +1,27 @@
 //! Service names and service settings: the one place that decides what both processes request
 //! from iceoryx2, plus dead-node clean-up.
 //!
-//! Both sides derive the names with [`service_names`] and request the settings of
-//! [`pubsub_settings`] / [`event_settings`]. iceoryx2 verifies requested settings as minimums
-//! when a service is opened; [`open_pubsub`] and friends additionally compare the existing
-//! service's settings for equality and fail with [`ContractOpenError::IncompatibleSettings`].
+//! The newest [`super::JointState`] and [`super::TorqueCommand`] each live in a one-entry
+//! iceoryx2 blackboard (a lock-free single-writer, multi-reader cell in shared memory: writing
+//! and reading never allocate, unlike a publish-subscribe loan in iceoryx2 0.10); two event
+//! services carry the wake-ups. Both sides derive the names with [`service_names`] and request
+//! the settings of [`blackboard_settings`] / [`event_settings`]. iceoryx2 verifies requested
+//! settings as minimums when a service is opened; [`open_blackboard`] and friends additionally
+//! compare the existing service's settings for equality and fail with
+//! [`ContractOpenError::IncompatibleSettings`].
 
 use core::fmt::Debug;
 use core::time::Duration;
 
 use iceoryx2::node::NodeView;
+use iceoryx2::port::reader::{BlackboardValue, EntryHandle, Reader};
+use iceoryx2::port::writer::{EntryHandleMutError, Writer};
 use iceoryx2::prelude::*;
+use iceoryx2::service::builder::blackboard::{BlackboardCreateError, BlackboardOpenError};
 use iceoryx2::service::builder::event::EventOpenOrCreateError;
-use iceoryx2::service::builder::publish_subscribe::{
-    PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
-};
-use iceoryx2::service::port_factory::{event as event_factory, publish_subscribe as ps_factory};
+use iceoryx2::service::port_factory::{blackboard as bb_factory, event as event_factory};
 
-use super::error::ContractOpenError;
+use super::error::{ContractOpenError, ContractReceiveError};
 
 /// Longest accepted robot name (bytes).
 pub const MAX_ROBOT_NAME_LEN: usize = 64;
@@ -37,9 +41,9 @@ pub const EVENT_ID_MAX: usize = 3;
 pub struct ServiceNames {
     /// The robot name they were derived from.
     pub robot: String,
-    /// `halc/<robot>/joint_state` (publish-subscribe, [`super::JointState`]).
+    /// `halc/<robot>/joint_state` (blackboard, one [`super::JointState`] entry).
     pub joint_state: ServiceName,
-    /// `halc/<robot>/torque_command` (publish-subscribe, [`super::TorqueCommand`]).
+    /// `halc/<robot>/torque_command` (blackboard, one [`super::TorqueCommand`] entry).
     pub torque_command: ServiceName,
     /// `halc/<robot>/joint_state_ready` (event: a new state was published).
     pub joint_state_ready: ServiceName,
@@ -82,34 +86,28 @@ pub fn service_names(robot: &str) -> Result<ServiceNames, ContractOpenError> {
     })
 }
 
-/// Settings of both publish-subscribe services.
+/// Key type of both blackboards; each holds one entry under [`ENTRY_KEY`].
+pub type ContractKey = u64;
+
+/// The key of the single entry of each blackboard.
+pub const ENTRY_KEY: ContractKey = 0;
+
+/// Settings of both blackboard services (`joint_state`, `torque_command`).
+///
+/// iceoryx2 fixes the number of writers of a blackboard at one, which is what makes a second
+/// drive (or controller) for the same robot fail.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct PubSubSettings {
-    /// Samples a late subscriber receives on connect (0: only fresh data).
-    pub history_size: usize,
-    /// Samples a subscriber buffers (1: only the newest).
-    pub subscriber_max_buffer_size: usize,
-    /// A full buffer drops its oldest sample instead of blocking or failing the publisher.
-    pub enable_safe_overflow: bool,
-    /// Samples a subscriber may hold at once (we copy out and release at once).
-    pub subscriber_max_borrowed_samples: usize,
-    /// Publishers per service: one drive, one controller.
-    pub max_publishers: usize,
-    /// Subscribers per service: the peer plus a recorder and a conformance tool.
-    pub max_subscribers: usize,
+pub struct BlackboardSettings {
+    /// Readers per blackboard: the peer plus a recorder and a conformance tool.
+    pub max_readers: usize,
     /// Nodes that may open the service.
     pub max_nodes: usize,
 }
 
 /// The settings both sides request for `joint_state` and `torque_command`.
-pub const fn pubsub_settings() -> PubSubSettings {
-    PubSubSettings {
-        history_size: 0,
-        subscriber_max_buffer_size: 1,
-        enable_safe_overflow: true,
-        subscriber_max_borrowed_samples: 1,
-        max_publishers: 1,
-        max_subscribers: 4,
+pub const fn blackboard_settings() -> BlackboardSettings {
+    BlackboardSettings {
+        max_readers: 4,
         max_nodes: 8,
     }
 }
@@ -140,24 +138,10 @@ pub const fn event_settings() -> EventSettings {
     }
 }
 
-/// The iceoryx2 publish-subscribe service handle for payload `T`.
-pub type PubSubService<T> = ps_factory::PortFactory<ipc::Service, T, ()>;
+/// The iceoryx2 blackboard service handle (one entry of a contract message type).
+pub type BlackboardService = bb_factory::PortFactory<ipc::Service, ContractKey>;
 /// The iceoryx2 event service handle.
 pub type EventService = event_factory::PortFactory<ipc::Service>;
-
-fn apply_pubsub<T: Debug + ZeroCopySend>(
-    builder: iceoryx2::service::builder::publish_subscribe::Builder<T, (), ipc::Service>,
-) -> iceoryx2::service::builder::publish_subscribe::Builder<T, (), ipc::Service> {
-    let s = pubsub_settings();
-    builder
-        .history_size(s.history_size)
-        .subscriber_max_buffer_size(s.subscriber_max_buffer_size)
-        .enable_safe_overflow(s.enable_safe_overflow)
-        .subscriber_max_borrowed_samples(s.subscriber_max_borrowed_samples)
-        .max_publishers(s.max_publishers)
-        .max_subscribers(s.max_subscribers)
-        .max_nodes(s.max_nodes)
-}
 
 fn apply_event(
     builder: iceoryx2::service::builder::event::Builder<ipc::Service>,
@@ -171,48 +155,37 @@ fn apply_event(
         .notifier_dead_event(EventId::new(s.notifier_dead_event))
 }
 
-fn map_pubsub_error<T: ZeroCopySend>(
+fn map_blackboard_open_error<T: ZeroCopySend>(
     service: &ServiceName,
-    e: PublishSubscribeOpenOrCreateError,
+    e: BlackboardOpenError,
 ) -> ContractOpenError {
     let service = service.to_string();
     match e {
-        PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(open) => match open {
-            PublishSubscribeOpenError::DoesNotExist => {
-                ContractOpenError::ServiceNotFound { service }
-            }
-            PublishSubscribeOpenError::IncompatibleTypes => ContractOpenError::ContractMismatch {
-                service,
-                // SAFETY: reading the type name has no preconditions; `unsafe` only marks the
-                // layout promise made by the ZeroCopySend implementation.
-                expected_type: unsafe { <T as ZeroCopySend>::type_name() },
-            },
-            PublishSubscribeOpenError::InsufficientPermissions => {
-                ContractOpenError::InsufficientPermissions { service }
-            }
-            PublishSubscribeOpenError::DoesNotSupportRequestedMinBufferSize
-            | PublishSubscribeOpenError::DoesNotSupportRequestedMinHistorySize
-            | PublishSubscribeOpenError::DoesNotSupportRequestedMinSubscriberBorrowedSamples
-            | PublishSubscribeOpenError::DoesNotSupportRequestedAmountOfPublishers
-            | PublishSubscribeOpenError::DoesNotSupportRequestedAmountOfSubscribers
-            | PublishSubscribeOpenError::DoesNotSupportRequestedAmountOfNodes
-            | PublishSubscribeOpenError::IncompatibleOverflowBehavior
-            | PublishSubscribeOpenError::IncompatibleMessagingPattern => {
-                ContractOpenError::IncompatibleSettings {
-                    service,
-                    reason: format!("{open:?}"),
-                }
-            }
-            other => ContractOpenError::PublishSubscribe {
-                service,
-                source: other.into(),
-            },
-        },
-        other => ContractOpenError::PublishSubscribe {
+        BlackboardOpenError::DoesNotExist => ContractOpenError::ServiceNotFound { service },
+        BlackboardOpenError::IncompatibleKeys => ContractOpenError::ContractMismatch {
             service,
-            source: other,
+            expected_type: type_name::<T>(),
         },
+        BlackboardOpenError::InsufficientPermissions => {
+            ContractOpenError::InsufficientPermissions { service }
+        }
+        BlackboardOpenError::DoesNotSupportRequestedAmountOfReaders
+        | BlackboardOpenError::DoesNotSupportRequestedAmountOfNodes
+        | BlackboardOpenError::IncompatibleMessagingPattern => {
+            ContractOpenError::IncompatibleSettings {
+                service,
+                reason: format!("{e:?}"),
+            }
+        }
+        source => ContractOpenError::BlackboardOpen { service, source },
     }
+}
+
+/// The iceoryx2 type name of a contract message (`halc::JointState::v1`, ...).
+pub(crate) fn type_name<T: ZeroCopySend>() -> &'static str {
+    // SAFETY: reading the type name has no preconditions; `unsafe` only marks the layout
+    // promise made by the ZeroCopySend implementation.
+    unsafe { <T as ZeroCopySend>::type_name() }
 }
 
 fn map_event_error(service: &ServiceName, e: EventOpenOrCreateError) -> ContractOpenError {
@@ -243,19 +216,14 @@ fn map_event_error(service: &ServiceName, e: EventOpenOrCreateError) -> Contract
     }
 }
 
-fn verify_pubsub<T: Debug + ZeroCopySend>(
+fn verify_blackboard(
     name: &ServiceName,
-    service: &PubSubService<T>,
+    service: &BlackboardService,
 ) -> Result<(), ContractOpenError> {
     let c = service.static_config();
-    let want = pubsub_settings();
-    let have = PubSubSettings {
-        history_size: c.history_size(),
-        subscriber_max_buffer_size: c.subscriber_max_buffer_size(),
-        enable_safe_overflow: c.has_safe_overflow(),
-        subscriber_max_borrowed_samples: c.subscriber_max_borrowed_samples(),
-        max_publishers: c.max_publishers(),
-        max_subscribers: c.max_subscribers(),
+    let want = blackboard_settings();
+    let have = BlackboardSettings {
+        max_readers: c.max_readers(),
         max_nodes: c.max_nodes(),
     };
     if have != want {
@@ -288,31 +256,138 @@ fn verify_event(name: &ServiceName, service: &EventService) -> Result<(), Contra
     Ok(())
 }
 
-/// Opens the publish-subscribe service `name` for payload `T` with the contract settings,
-/// creating it if it does not exist (the drive side).
-pub fn open_or_create_pubsub<T: Debug + ZeroCopySend>(
+/// Attempts of [`open_or_create_blackboard`] while another process creates or removes the
+/// same service concurrently.
+const OPEN_OR_CREATE_ATTEMPTS: u32 = 20;
+
+/// Opens the blackboard `name` holding one `T` with the contract settings, creating it with
+/// `initial` under [`ENTRY_KEY`] if it does not exist (the drive side). The entry's type is
+/// checked when a port takes its entry handle (see [`reader_entry`], [`check_writer_entry`]).
+pub fn open_or_create_blackboard<T: Debug + Copy + ZeroCopySend + 'static>(
     node: &Node<ipc::Service>,
     name: &ServiceName,
-) -> Result<PubSubService<T>, ContractOpenError> {
-    let service = apply_pubsub(node.service_builder(name).publish_subscribe::<T>())
-        .open_or_create()
-        .map_err(|e| map_pubsub_error::<T>(name, e))?;
-    verify_pubsub(name, &service)?;
+    initial: T,
+) -> Result<BlackboardService, ContractOpenError> {
+    let mut attempt = 0;
+    loop {
+        attempt += 1;
+        match open_blackboard::<T>(node, name) {
+            Err(ContractOpenError::ServiceNotFound { .. }) => {}
+            Err(ContractOpenError::BlackboardOpen {
+                source:
+                    BlackboardOpenError::IsMarkedForDestruction | BlackboardOpenError::HangsInCreation,
+                ..
+            }) if attempt < OPEN_OR_CREATE_ATTEMPTS => {
+                std::thread::sleep(Duration::from_millis(10));
+                continue;
+            }
+            other => return other,
+        }
+        let s = blackboard_settings();
+        match node
+            .service_builder(name)
+            .blackboard_creator::<ContractKey>()
+            .max_readers(s.max_readers)
+            .max_nodes(s.max_nodes)
+            .add::<T>(ENTRY_KEY, initial)
+            .create()
+        {
+            Ok(service) => {
+                verify_blackboard(name, &service)?;
+                return Ok(service);
+            }
+            Err(
+                BlackboardCreateError::AlreadyExists
+                | BlackboardCreateError::IsBeingCreatedByAnotherInstance,
+            ) if attempt < OPEN_OR_CREATE_ATTEMPTS => {
+                std::thread::sleep(Duration::from_millis(10));
+            }
+            Err(BlackboardCreateError::InsufficientPermissions) => {
+                return Err(ContractOpenError::InsufficientPermissions {
+                    service: name.to_string(),
+                })
+            }
+            Err(source) => {
+                return Err(ContractOpenError::BlackboardCreate {
+                    service: name.to_string(),
+                    source,
+                })
+            }
+        }
+    }
+}
+
+/// Opens the existing blackboard `name` (the controller side and tools); fails with
+/// [`ContractOpenError::ServiceNotFound`] if it does not exist.
+pub fn open_blackboard<T: ZeroCopySend>(
+    node: &Node<ipc::Service>,
+    name: &ServiceName,
+) -> Result<BlackboardService, ContractOpenError> {
+    let s = blackboard_settings();
+    let service = node
+        .service_builder(name)
+        .blackboard_opener::<ContractKey>()
+        .max_readers(s.max_readers)
+        .max_nodes(s.max_nodes)
+        .open()
+        .map_err(|e| map_blackboard_open_error::<T>(name, e))?;
+    verify_blackboard(name, &service)?;
     Ok(service)
 }
 
-/// Opens the existing publish-subscribe service `name` for payload `T` (the controller side and
-/// tools); fails with [`ContractOpenError::ServiceNotFound`] if it does not exist.
-pub fn open_pubsub<T: Debug + ZeroCopySend>(
-    node: &Node<ipc::Service>,
+/// The read handle of the entry of type `T`; [`ContractOpenError::ContractMismatch`] if the
+/// blackboard holds another type (name, size or alignment).
+pub fn reader_entry<T: Copy + ZeroCopySend + 'static>(
     name: &ServiceName,
-) -> Result<PubSubService<T>, ContractOpenError> {
-    let service = apply_pubsub(node.service_builder(name).publish_subscribe::<T>())
-        .open()
-        .map_err(|e| map_pubsub_error::<T>(name, e.into()))?;
-    verify_pubsub(name, &service)?;
-    Ok(service)
+    reader: &Reader<ipc::Service, ContractKey>,
+) -> Result<EntryHandle<ipc::Service, ContractKey, T>, ContractOpenError> {
+    reader
+        .entry::<T>(&ENTRY_KEY)
+        .map_err(|_| ContractOpenError::ContractMismatch {
+            service: name.to_string(),
+            expected_type: type_name::<T>(),
+        })
 }
+
+/// Checks once, at open, that `writer` can take the write handle of the entry of type `T`:
+/// [`ContractOpenError::ContractMismatch`] for another type,
+/// [`ContractOpenError::StaleWriterEntry`] if a killed writer still holds it.
+pub fn check_writer_entry<T: Copy + ZeroCopySend + 'static>(
+    name: &ServiceName,
+    writer: &Writer<ipc::Service, ContractKey>,
+) -> Result<(), ContractOpenError> {
+    match writer.entry::<T>(&ENTRY_KEY) {
+        Ok(_) => Ok(()),
+        Err(EntryHandleMutError::EntryDoesNotExist) => Err(ContractOpenError::ContractMismatch {
+            service: name.to_string(),
+            expected_type: type_name::<T>(),
+        }),
+        Err(EntryHandleMutError::HandleAlreadyExists) => Err(ContractOpenError::StaleWriterEntry {
+            service: name.to_string(),
+        }),
+    }
+}
+
+/// Reads the newest value of `entry` together with its exact generation: repeats the read
+/// while the writer updated the entry in between (at most `MAX_READ_ATTEMPTS` times).
+/// Allocation-free.
+pub(crate) fn read_newest<T: Copy>(
+    entry: &EntryHandle<ipc::Service, ContractKey, T>,
+) -> Result<BlackboardValue<T>, ContractReceiveError> {
+    for _ in 0..MAX_READ_ATTEMPTS {
+        let value = entry.get();
+        if entry.is_up_to_date(&value) {
+            return Ok(value);
+        }
+    }
+    Err(ContractReceiveError::Unstable {
+        attempts: MAX_READ_ATTEMPTS,
+    })
+}
+
+/// Reads of [`read_newest`] before it gives up: the writer updates at most once per period,
+/// so more than one retry means something is badly wrong.
+pub const MAX_READ_ATTEMPTS: u32 = 64;
 
 /// Opens the event service `name` with the contract settings, creating it if needed.
 pub fn open_or_create_event(
@@ -381,13 +456,10 @@ pub(crate) enum OwnerState {
     Inaccessible,
 }
 
-/// Liveness of the node owning the (single) publisher of `service`.
-pub(crate) fn publisher_owner<T: Debug + ZeroCopySend>(
-    node: &Node<ipc::Service>,
-    service: &PubSubService<T>,
-) -> OwnerState {
+/// Liveness of the node owning the (single) writer of `service`.
+pub(crate) fn writer_owner(node: &Node<ipc::Service>, service: &BlackboardService) -> OwnerState {
     let mut owner = None;
-    service.dynamic_config().list_publishers(|details| {
+    service.dynamic_config().list_writers(|details| {
         owner = Some(details.node_id);
         CallbackProgression::Stop
     });
@@ -436,12 +508,9 @@ mod tests {
     }
 
     #[test]
-    fn pubsub_settings_keep_only_the_newest_sample_with_one_publisher() {
-        let s = pubsub_settings();
-        assert_eq!(s.history_size, 0);
-        assert_eq!(s.subscriber_max_buffer_size, 1);
-        assert!(s.enable_safe_overflow);
-        assert_eq!(s.max_publishers, 1);
-        assert!(s.max_subscribers >= 2);
+    fn blackboard_settings_leave_room_for_the_peer_a_recorder_and_a_conformance_tool() {
+        let s = blackboard_settings();
+        assert!(s.max_readers >= 3);
+        assert!(s.max_nodes >= 4);
     }
 }
