@@ -4,8 +4,11 @@
 //! The server owns everything a drive must do the same way whatever the hardware: the start-up
 //! handshake, the command watchdog, command validation (contract version, dof, finiteness),
 //! torque clamping, the fault latch and the status bits. A `Drive` only reads its state and
-//! applies a torque for one period. See `docs/contract.md` for the protocol.
+//! applies a torque for one period. See `docs/contract.md` for the protocol and
+//! `docs/drive-interface.md` for writing a new drive. [`conformance::run`] checks any running
+//! drive against the contract.
 
+pub mod conformance;
 mod server;
 
 pub use server::{

@@ -1,0 +1,991 @@
+//! `halc conformance`: connects to any running drive through the contract (as a controller)
+//! and checks that it behaves as `docs/contract.md` requires, one named check at a time.
+//!
+//! The checks run in this order, each leaving the drive enabled (or trying to) for the next:
+//!
+//! | check | what passes |
+//! |---|---|
+//! | `handshake` | a state with `AWAITING_FIRST_COMMAND`, `DISABLED`, `TORQUE_OFF`, the declared dof and finite values is announced (repeated until the first command); the first `ENABLED` command is answered and clears `AWAITING_FIRST_COMMAND` and `DISABLED` |
+//! | `timing` | `latency_cycles` zero-torque commands, each sent on receipt of a state: at most `max_late_fraction` of them late (see below) |
+//! | `torque-off` | `TORQUE_OFF` carrying a non-zero probe torque is answered with zero `tau_applied`, `TORQUE_OFF` and `DISABLED`, no fault; `ENABLED` resumes |
+//! | `watchdog` | with commands stopped, a state with `WATCHDOG_TRIPPED`, `TORQUE_OFF` and zero torque arrives within `watchdog_ms + watchdog_slack_ms` of the last command (and not before half of `watchdog_ms`) |
+//! | `stays-tripped` | `ENABLED` commands (probe torque) while tripped keep `WATCHDOG_TRIPPED` and zero torque |
+//! | `reset-recovery` | `FAULT_RESET` clears the fault bits but keeps torque off and `DISABLED`; the next `ENABLED` applies the probe torque |
+//! | `reject-nan` | an `ENABLED` command with a NaN torque gives `COMMAND_REJECTED`, `REJECTED_NON_FINITE`, torque off |
+//! | `reject-wrong-dof` | an `ENABLED` command with another dof gives `COMMAND_REJECTED`, `REJECTED_DOF`, torque off |
+//! | `clamp` | (only with declared limits) a torque of 1.5 x the limit is applied as the limit with `TORQUE_CLAMPED` and no fault |
+//!
+//! Timing rule (robust on a loaded machine): a command is *on time* when its answer, the state
+//! whose `last_command_seq` is the command's `seq`, is the state right after the one it
+//! answered (`seq == answers_seq + 1`: the drive did not advance a period without it) and, for
+//! a lockstep drive, arrived within one period of sending. A free-running drive answers at its
+//! next tick, so its latency includes its own tick jitter and is reported, not bounded. The
+//! check fails when more than `max_late_fraction` (default 5 %) of the commands are late or
+//! unanswered within `answer_timeout`: single late cycles caused by the host (measured on
+//! this kind of VM: stalls of 1-30 ms) pass; a drive that is systematically slower than the
+//! period does not.
+//!
+//! Safety: the run enables the drive, applies zero torque for the timing check, and a small
+//! probe torque (`probe_torque_nm`, default 0.1 Nm) and, for `clamp`, the declared limit for one
+//! period at a time. Run it on a test bench or with the arm supported.
+
+use core::fmt;
+use core::time::Duration;
+use std::time::Instant;
+
+use serde::Serialize;
+
+use crate::contract::{
+    mode, monotonic_now_ns, status, ContractOpenError, ContractSendError, ContractWaitError,
+    ControllerEndpoint, JointState, TorqueCommand, MAX_DOF,
+};
+
+/// Names of the checks, in the order they run.
+pub mod check {
+    /// State 0 announced, first command answered.
+    pub const HANDSHAKE: &str = "handshake";
+    /// Commands answered within the period.
+    pub const TIMING: &str = "timing";
+    /// `TORQUE_OFF` honoured.
+    pub const TORQUE_OFF: &str = "torque-off";
+    /// The watchdog trips when commands stop.
+    pub const WATCHDOG: &str = "watchdog";
+    /// A tripped drive ignores `ENABLED` until reset.
+    pub const STAYS_TRIPPED: &str = "stays-tripped";
+    /// Recovery only by `FAULT_RESET` then `ENABLED`.
+    pub const RESET_RECOVERY: &str = "reset-recovery";
+    /// NaN torque rejected.
+    pub const REJECT_NAN: &str = "reject-nan";
+    /// Wrong-dof command rejected.
+    pub const REJECT_WRONG_DOF: &str = "reject-wrong-dof";
+    /// Over-limit torque clamped.
+    pub const CLAMP: &str = "clamp";
+    /// All names in run order.
+    pub const ALL: [&str; 9] = [
+        HANDSHAKE,
+        TIMING,
+        TORQUE_OFF,
+        WATCHDOG,
+        STAYS_TRIPPED,
+        RESET_RECOVERY,
+        REJECT_NAN,
+        REJECT_WRONG_DOF,
+        CLAMP,
+    ];
+}
+
+/// What the conformance run assumes about the drive and how hard it tests.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ConformanceOptions {
+    /// The control period the drive runs with [ns].
+    pub period_ns: u64,
+    /// The drive's command watchdog [ms].
+    pub watchdog_ms: u64,
+    /// The drive's number of joints.
+    pub dof: usize,
+    /// How long to wait for the drive's services and its first state.
+    pub connect_timeout: Duration,
+    /// How long to wait for the answer to one command before counting it as missing.
+    pub answer_timeout: Duration,
+    /// Commands sent by the timing check.
+    pub latency_cycles: u32,
+    /// Largest fraction of late or missing commands the timing check accepts (0..1).
+    pub max_late_fraction: f64,
+    /// Allowance on top of `watchdog_ms` for the trip to be seen [ms].
+    pub watchdog_slack_ms: u64,
+    /// Torque used to see whether a drive applies a command [Nm]; must be non-zero and within
+    /// the drive's limits.
+    pub probe_torque_nm: f64,
+    /// The drive's declared torque limits [Nm] (entries `dof..` unused); `None` skips `clamp`.
+    pub tau_limit_nm: Option<[f64; MAX_DOF]>,
+}
+
+impl ConformanceOptions {
+    /// Options for a drive with period `period_ns` [ns], watchdog `watchdog_ms` [ms] and `dof`
+    /// joints; defaults: connect timeout 10 s, answer timeout max(100 ms, 50 periods), 1000
+    /// timing cycles, 5 % late allowed, watchdog slack 100 ms + 2 periods, probe 0.1 Nm, no
+    /// limits declared.
+    pub fn new(period_ns: u64, watchdog_ms: u64, dof: usize) -> Self {
+        let period = Duration::from_nanos(period_ns);
+        Self {
+            period_ns,
+            watchdog_ms,
+            dof,
+            connect_timeout: Duration::from_secs(10),
+            answer_timeout: (period * 50).max(Duration::from_millis(100)),
+            latency_cycles: 1000,
+            max_late_fraction: 0.05,
+            watchdog_slack_ms: 100 + 2 * period_ns.div_ceil(1_000_000),
+            probe_torque_nm: 0.1,
+            tau_limit_nm: None,
+        }
+    }
+
+    /// Declares the same torque limit [Nm] on every joint (enables the `clamp` check).
+    pub fn with_tau_limit(mut self, limit_nm: f64) -> Self {
+        self.tau_limit_nm = Some([limit_nm; MAX_DOF]);
+        self
+    }
+
+    fn validate(&self) -> Result<(), ConformanceError> {
+        let invalid = |reason| Err(ConformanceError::InvalidOptions { reason });
+        if self.period_ns == 0 {
+            return invalid("period_ns must be positive");
+        }
+        if self.watchdog_ms == 0 {
+            return invalid("watchdog_ms must be positive");
+        }
+        if self.dof == 0 || self.dof > MAX_DOF {
+            return invalid("dof must be in 1..=8");
+        }
+        if self.latency_cycles == 0 {
+            return invalid("latency_cycles must be positive");
+        }
+        if !(0.0..1.0).contains(&self.max_late_fraction) {
+            return invalid("max_late_fraction must be in [0, 1)");
+        }
+        if !self.probe_torque_nm.is_finite() || self.probe_torque_nm == 0.0 {
+            return invalid("probe_torque_nm must be finite and non-zero");
+        }
+        if let Some(limits) = &self.tau_limit_nm {
+            if !limits[..self.dof].iter().all(|l| l.is_finite() && *l > 0.0) {
+                return invalid("tau_limit_nm must be finite and positive for every joint");
+            }
+            if limits[..self.dof]
+                .iter()
+                .any(|l| self.probe_torque_nm.abs() > *l)
+            {
+                return invalid("probe_torque_nm must be within tau_limit_nm");
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Why the conformance run could not be carried out (a failed check is not an error: it is in
+/// the report).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ConformanceError {
+    /// An option is unusable.
+    #[error("invalid conformance options: {reason}")]
+    InvalidOptions {
+        /// What is wrong.
+        reason: &'static str,
+    },
+    /// The drive's services could not be opened (not running, other contract version, a
+    /// controller already connected, ...).
+    #[error("cannot connect to the drive: {0}")]
+    Connect(ContractOpenError),
+    /// Writing a command failed.
+    #[error("cannot send a command: {0}")]
+    Send(ContractSendError),
+    /// Waiting for a state failed (or a signal interrupted the run).
+    #[error("cannot wait for a state: {0}")]
+    Wait(ContractWaitError),
+}
+
+/// How the drive advances, as observed during the handshake.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DriveMode {
+    /// Repeats state 0 until the first command, then one state per command.
+    Lockstep,
+    /// Publishes a new state every period whether or not commands arrive.
+    FreeRunning,
+}
+
+impl fmt::Display for DriveMode {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            DriveMode::Lockstep => "lockstep",
+            DriveMode::FreeRunning => "free-running",
+        })
+    }
+}
+
+/// Result of one check.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum CheckOutcome {
+    /// The drive behaved as required.
+    Pass,
+    /// It did not; the message says how.
+    Fail,
+    /// Not applicable (e.g. `clamp` without declared limits).
+    Skipped,
+}
+
+/// One named check with its outcome and a message.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct CheckResult {
+    /// One of [`check`]'s names.
+    pub name: &'static str,
+    /// Pass, fail or skipped.
+    pub outcome: CheckOutcome,
+    /// What was observed.
+    pub message: String,
+}
+
+/// Command -> answer latency of the timing check.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct LatencySummary {
+    /// Commands sent.
+    pub cycles: u32,
+    /// Commands answered within `answer_timeout`.
+    pub answered: u32,
+    /// Commands late by the timing rule (including unanswered ones).
+    pub late: u32,
+    /// Commands not answered within `answer_timeout`.
+    pub missed: u32,
+    /// The period [us].
+    pub period_us: f64,
+    /// Median latency [us].
+    pub p50_us: f64,
+    /// 99th percentile latency [us].
+    pub p99_us: f64,
+    /// Largest latency [us].
+    pub max_us: f64,
+}
+
+/// The outcome of a conformance run: a pass/fail table (`Display`) and JSON (`Serialize`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ConformanceReport {
+    /// The robot name whose services were checked.
+    pub robot: String,
+    /// The mode observed during the handshake (`None` if no state was seen).
+    pub mode: Option<DriveMode>,
+    /// The declared dof.
+    pub dof: usize,
+    /// The declared period [ns].
+    pub period_ns: u64,
+    /// The declared watchdog [ms].
+    pub watchdog_ms: u64,
+    /// The checks in run order.
+    pub checks: Vec<CheckResult>,
+    /// The timing check's latency figures, if it ran.
+    pub latency: Option<LatencySummary>,
+}
+
+impl ConformanceReport {
+    /// True when no check failed (skipped checks do not fail the run).
+    pub fn all_passed(&self) -> bool {
+        self.checks.iter().all(|c| c.outcome != CheckOutcome::Fail)
+    }
+
+    /// The result of the check `name`.
+    pub fn check(&self, name: &str) -> Option<&CheckResult> {
+        self.checks.iter().find(|c| c.name == name)
+    }
+
+    /// The names of the failed checks.
+    pub fn failed(&self) -> Vec<&'static str> {
+        self.checks
+            .iter()
+            .filter(|c| c.outcome == CheckOutcome::Fail)
+            .map(|c| c.name)
+            .collect()
+    }
+}
+
+impl fmt::Display for ConformanceReport {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let mode = self
+            .mode
+            .map_or("unknown mode".to_string(), |m| m.to_string());
+        writeln!(
+            f,
+            "conformance of the drive of robot '{}' ({mode}, dof {}, period {} us, watchdog {} ms)",
+            self.robot,
+            self.dof,
+            self.period_ns as f64 / 1e3,
+            self.watchdog_ms
+        )?;
+        let width = check::ALL.iter().map(|n| n.len()).max().unwrap_or(0);
+        writeln!(f, "  {:<width$}  {:<6}  message", "check", "result")?;
+        for c in &self.checks {
+            let result = match c.outcome {
+                CheckOutcome::Pass => "PASS",
+                CheckOutcome::Fail => "FAIL",
+                CheckOutcome::Skipped => "SKIP",
+            };
+            writeln!(f, "  {:<width$}  {result:<6}  {}", c.name, c.message)?;
+        }
+        if let Some(l) = &self.latency {
+            writeln!(
+                f,
+                "  latency over {} commands: p50 {:.1} us, p99 {:.1} us, max {:.1} us; {} late, {} missed (period {:.0} us)",
+                l.cycles, l.p50_us, l.p99_us, l.max_us, l.late, l.missed, l.period_us
+            )?;
+        }
+        let count = |o| self.checks.iter().filter(|c| c.outcome == o).count();
+        write!(
+            f,
+            "{}: {} passed, {} failed, {} skipped",
+            if self.all_passed() { "PASS" } else { "FAIL" },
+            count(CheckOutcome::Pass),
+            count(CheckOutcome::Fail),
+            count(CheckOutcome::Skipped)
+        )
+    }
+}
+
+/// Runs every check against the drive of `robot` and returns the report. Takes the controller
+/// role: fails with [`ConformanceError::Connect`] while a controller is connected. Leaves the
+/// drive with a `TORQUE_OFF` command.
+pub fn run(robot: &str, opts: &ConformanceOptions) -> Result<ConformanceReport, ConformanceError> {
+    opts.validate()?;
+    let ctrl = ControllerEndpoint::wait_for_drive(robot, opts.connect_timeout)
+        .map_err(ConformanceError::Connect)?;
+    let mut probe = Probe::new(ctrl, opts);
+    let mut report = ConformanceReport {
+        robot: robot.to_string(),
+        mode: None,
+        dof: opts.dof,
+        period_ns: opts.period_ns,
+        watchdog_ms: opts.watchdog_ms,
+        checks: Vec::with_capacity(check::ALL.len()),
+        latency: None,
+    };
+    let result = run_checks(&mut probe, &mut report);
+    // Leave the drive safe whatever happened; a failure here does not hide the report.
+    let _ = probe.send(probe.command(mode::TORQUE_OFF, 0.0));
+    result.map(|()| report)
+}
+
+fn run_checks(probe: &mut Probe, report: &mut ConformanceReport) -> Result<(), ConformanceError> {
+    let handshake = probe.handshake()?;
+    report.mode = probe.mode;
+    let connected = handshake.is_ok();
+    report.checks.push(result(check::HANDSHAKE, handshake));
+    if !connected {
+        for name in &check::ALL[1..] {
+            report.checks.push(CheckResult {
+                name,
+                outcome: CheckOutcome::Fail,
+                message: "not run: the handshake failed".to_string(),
+            });
+        }
+        return Ok(());
+    }
+
+    let (timing, latency) = probe.timing()?;
+    report.latency = latency;
+    report.checks.push(result(check::TIMING, timing));
+    let torque_off = probe.torque_off()?;
+    report.checks.push(result(check::TORQUE_OFF, torque_off));
+
+    let watchdog = probe.watchdog()?;
+    let tripped = watchdog.is_ok();
+    report.checks.push(result(check::WATCHDOG, watchdog));
+    if tripped {
+        let stays = probe.stays_tripped()?;
+        report.checks.push(result(check::STAYS_TRIPPED, stays));
+        let recovery = probe.reset_recovery()?;
+        report.checks.push(result(check::RESET_RECOVERY, recovery));
+    } else {
+        for name in [check::STAYS_TRIPPED, check::RESET_RECOVERY] {
+            report.checks.push(CheckResult {
+                name,
+                outcome: CheckOutcome::Fail,
+                message: "not run: needs a tripped watchdog (see watchdog)".to_string(),
+            });
+        }
+    }
+
+    let mut nan = probe.command(mode::ENABLED, probe.opts.probe_torque_nm);
+    nan.tau[0] = f64::NAN;
+    let reject_nan = probe.rejection(nan, status::REJECTED_NON_FINITE, "REJECTED_NON_FINITE")?;
+    report.checks.push(result(check::REJECT_NAN, reject_nan));
+
+    let mut wrong = probe.command(mode::ENABLED, probe.opts.probe_torque_nm);
+    wrong.dof = if probe.opts.dof < MAX_DOF {
+        probe.opts.dof as u32 + 1
+    } else {
+        probe.opts.dof as u32 - 1
+    };
+    let reject_dof = probe.rejection(wrong, status::REJECTED_DOF, "REJECTED_DOF")?;
+    report
+        .checks
+        .push(result(check::REJECT_WRONG_DOF, reject_dof));
+
+    let clamp = match probe.opts.tau_limit_nm {
+        Some(limits) => result(check::CLAMP, probe.clamp(&limits)?),
+        None => CheckResult {
+            name: check::CLAMP,
+            outcome: CheckOutcome::Skipped,
+            message: "no torque limits declared (tau_limit_nm)".to_string(),
+        },
+    };
+    report.checks.push(clamp);
+    Ok(())
+}
+
+/// A check's verdict: `Ok(what passed)` or `Err(what failed)`.
+type Verdict = Result<String, String>;
+
+fn result(name: &'static str, verdict: Verdict) -> CheckResult {
+    match verdict {
+        Ok(message) => CheckResult {
+            name,
+            outcome: CheckOutcome::Pass,
+            message,
+        },
+        Err(message) => CheckResult {
+            name,
+            outcome: CheckOutcome::Fail,
+            message,
+        },
+    }
+}
+
+/// Names of the set status bits, for messages.
+fn bit_names(bits: u32) -> String {
+    const NAMES: [(u32, &str); 13] = [
+        (status::WATCHDOG_TRIPPED, "WATCHDOG_TRIPPED"),
+        (status::COMMAND_REJECTED, "COMMAND_REJECTED"),
+        (status::TORQUE_CLAMPED, "TORQUE_CLAMPED"),
+        (status::TORQUE_OFF, "TORQUE_OFF"),
+        (status::DISABLED, "DISABLED"),
+        (status::DRIVE_FAULT, "DRIVE_FAULT"),
+        (status::STALE_COMMAND, "STALE_COMMAND"),
+        (status::AWAITING_FIRST_COMMAND, "AWAITING_FIRST_COMMAND"),
+        (status::STOPPING, "STOPPING"),
+        (status::REJECTED_NON_FINITE, "REJECTED_NON_FINITE"),
+        (status::REJECTED_DOF, "REJECTED_DOF"),
+        (status::REJECTED_VERSION, "REJECTED_VERSION"),
+        (status::REJECTED_MODE, "REJECTED_MODE"),
+    ];
+    let names: Vec<&str> = NAMES
+        .iter()
+        .filter(|(bit, _)| bits & bit != 0)
+        .map(|(_, name)| *name)
+        .collect();
+    if names.is_empty() {
+        "none".to_string()
+    } else {
+        names.join("|")
+    }
+}
+
+/// Largest |tau_applied| still counted as zero [Nm].
+const ZERO_TOLERANCE_NM: f64 = 1e-9;
+
+fn close(a: f64, b: f64) -> bool {
+    (a - b).abs() <= 1e-9 + 1e-6 * b.abs()
+}
+
+/// The controller side of a conformance run.
+struct Probe<'a> {
+    ctrl: ControllerEndpoint,
+    opts: &'a ConformanceOptions,
+    mode: Option<DriveMode>,
+    next_seq: u64,
+    last: JointState,
+}
+
+impl<'a> Probe<'a> {
+    fn new(ctrl: ControllerEndpoint, opts: &'a ConformanceOptions) -> Self {
+        Self {
+            ctrl,
+            opts,
+            mode: None,
+            next_seq: 1,
+            last: JointState::zeroed(opts.dof).expect("dof validated"),
+        }
+    }
+
+    fn dof(&self) -> usize {
+        self.opts.dof
+    }
+
+    /// A command of `mode` with `tau_nm` on every joint.
+    fn command(&self, mode: u32, tau_nm: f64) -> TorqueCommand {
+        let mut cmd = TorqueCommand::zero(self.dof(), mode).expect("dof and mode are valid");
+        cmd.tau[..self.dof()].fill(tau_nm);
+        cmd
+    }
+
+    /// Sends `cmd` answering the last state; returns its `seq` and the send time.
+    fn send(&mut self, mut cmd: TorqueCommand) -> Result<(u64, Instant), ConformanceError> {
+        cmd.seq = self.next_seq;
+        self.next_seq += 1;
+        cmd.answers_seq = self.last.seq;
+        cmd.stamp_ns = monotonic_now_ns();
+        let sent = Instant::now();
+        self.ctrl
+            .publish_command(&cmd)
+            .map_err(ConformanceError::Send)?;
+        Ok((cmd.seq, sent))
+    }
+
+    /// The next fresh state within `timeout` (updates `last`).
+    fn next_state(&mut self, timeout: Duration) -> Result<Option<JointState>, ConformanceError> {
+        let state = self
+            .ctrl
+            .wait_for_state(timeout)
+            .map_err(ConformanceError::Wait)?;
+        if let Some(s) = state {
+            self.last = s;
+        }
+        Ok(state)
+    }
+
+    /// Waits for the state answering command `seq` (its `last_command_seq` reaches `seq`).
+    fn answer(&mut self, seq: u64) -> Result<Option<JointState>, ConformanceError> {
+        let deadline = Instant::now() + self.opts.answer_timeout;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                return Ok(None);
+            }
+            match self.next_state(left)? {
+                Some(s) if s.last_command_seq >= seq => return Ok(Some(s)),
+                Some(_) => {}
+                None => return Ok(None),
+            }
+        }
+    }
+
+    /// Sends `cmd` and waits for its answer; `Err(message)` if none came.
+    fn exchange(
+        &mut self,
+        cmd: TorqueCommand,
+    ) -> Result<Result<JointState, String>, ConformanceError> {
+        let (seq, _) = self.send(cmd)?;
+        Ok(self.answer(seq)?.ok_or_else(|| {
+            format!(
+                "no answer to command {seq} (mode {}) within {} ms",
+                cmd.mode,
+                self.opts.answer_timeout.as_millis()
+            )
+        }))
+    }
+
+    fn tau_is_zero(&self, s: &JointState) -> bool {
+        s.tau_applied().iter().all(|t| t.abs() <= ZERO_TOLERANCE_NM)
+    }
+
+    fn tau_is(&self, s: &JointState, expected: &[f64]) -> bool {
+        s.tau_applied().len() == expected.len()
+            && s.tau_applied()
+                .iter()
+                .zip(expected)
+                .all(|(a, e)| close(*a, *e))
+    }
+
+    /// Brings the drive to enabled with zero torque (resetting a latched fault first).
+    fn ensure_enabled(&mut self) -> Result<Result<(), String>, ConformanceError> {
+        let s = match self.exchange(self.command(mode::ENABLED, 0.0))? {
+            Ok(s) => s,
+            Err(e) => return Ok(Err(format!("precondition (enable): {e}"))),
+        };
+        if s.status & (status::FAULT_MASK | status::DISABLED) == 0 {
+            return Ok(Ok(()));
+        }
+        if let Err(e) = self.exchange(self.command(mode::FAULT_RESET, 0.0))? {
+            return Ok(Err(format!("precondition (fault reset): {e}")));
+        }
+        match self.exchange(self.command(mode::ENABLED, 0.0))? {
+            Ok(s) if s.status & (status::FAULT_MASK | status::DISABLED) == 0 => Ok(Ok(())),
+            Ok(s) => Ok(Err(format!(
+                "precondition: cannot enable the drive (FAULT_RESET then ENABLED left status {})",
+                bit_names(s.status)
+            ))),
+            Err(e) => Ok(Err(format!("precondition (enable): {e}"))),
+        }
+    }
+
+    fn handshake(&mut self) -> Result<Verdict, ConformanceError> {
+        let Some(first) = self.next_state(self.opts.connect_timeout)? else {
+            return Ok(Err(format!(
+                "no state within {} ms of connecting: a drive must repeat its first state until \
+                 the first command",
+                self.opts.connect_timeout.as_millis()
+            )));
+        };
+        let required = status::AWAITING_FIRST_COMMAND | status::DISABLED | status::TORQUE_OFF;
+        if first.status & required != required || first.has_fault() {
+            return Ok(Err(format!(
+                "first state {} has status {}, expected AWAITING_FIRST_COMMAND|TORQUE_OFF|DISABLED \
+                 and no fault",
+                first.seq,
+                bit_names(first.status)
+            )));
+        }
+        if let Err(e) = first.validate(self.dof()) {
+            return Ok(Err(format!("first state is invalid: {e}")));
+        }
+        self.next_seq = first.last_command_seq + 1;
+
+        // Watch the announcement for a while: new seqs mean free-running, repeats lockstep.
+        let stale_before = self.ctrl.stale_states();
+        let watch = Duration::from_nanos(self.opts.period_ns * 10).max(Duration::from_millis(30));
+        let end = Instant::now() + watch;
+        let mut fresh = 0u32;
+        loop {
+            let left = end.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                break;
+            }
+            if let Some(s) = self.next_state(left)? {
+                fresh += 1;
+                if s.status & status::AWAITING_FIRST_COMMAND == 0 {
+                    return Ok(Err(format!(
+                        "state {} dropped AWAITING_FIRST_COMMAND before any command",
+                        s.seq
+                    )));
+                }
+            }
+        }
+        let repeats = self.ctrl.stale_states() - stale_before;
+        self.mode = Some(if fresh >= 2 {
+            DriveMode::FreeRunning
+        } else {
+            DriveMode::Lockstep
+        });
+        if fresh == 0 && repeats == 0 {
+            return Ok(Err(format!(
+                "state {} was announced once and not repeated within {} ms: a lockstep drive must \
+                 repeat it until the first command (handshake)",
+                first.seq,
+                watch.as_millis()
+            )));
+        }
+
+        let s = match self.exchange(self.command(mode::ENABLED, 0.0))? {
+            Ok(s) => s,
+            Err(e) => return Ok(Err(format!("first command: {e}"))),
+        };
+        if s.status & (status::AWAITING_FIRST_COMMAND | status::DISABLED) != 0 || s.has_fault() {
+            return Ok(Err(format!(
+                "the answer to the first ENABLED command has status {}",
+                bit_names(s.status)
+            )));
+        }
+        Ok(Ok(format!(
+            "state {} announced ({} repeats, {fresh} new states in {} ms), first command answered by \
+             state {}",
+            first.seq,
+            repeats,
+            watch.as_millis(),
+            s.seq
+        )))
+    }
+
+    fn timing(&mut self) -> Result<(Verdict, Option<LatencySummary>), ConformanceError> {
+        if let Err(e) = self.ensure_enabled()? {
+            return Ok((Err(e), None));
+        }
+        let cycles = self.opts.latency_cycles;
+        let period = Duration::from_nanos(self.opts.period_ns);
+        let lockstep = self.mode == Some(DriveMode::Lockstep);
+        let mut latencies = Vec::with_capacity(cycles as usize);
+        let (mut late, mut missed, mut faults) = (0u32, 0u32, 0u32);
+        let mut fault_bits = 0;
+        for _ in 0..cycles {
+            let answers = self.last.seq;
+            let (seq, sent) = self.send(self.command(mode::ENABLED, 0.0))?;
+            match self.answer(seq)? {
+                Some(s) => {
+                    let latency = sent.elapsed();
+                    latencies.push(latency);
+                    let next = s.seq == answers + 1;
+                    if !next || (lockstep && latency > period) {
+                        late += 1;
+                    }
+                    if s.has_fault() {
+                        faults += 1;
+                        fault_bits |= s.status;
+                    }
+                }
+                None => {
+                    missed += 1;
+                    late += 1;
+                }
+            }
+            if faults > 0 {
+                break;
+            }
+        }
+        latencies.sort();
+        let us = |d: Duration| d.as_secs_f64() * 1e6;
+        let pick = |p: f64| {
+            if latencies.is_empty() {
+                f64::NAN
+            } else {
+                us(latencies[((latencies.len() - 1) as f64 * p).round() as usize])
+            }
+        };
+        let summary = LatencySummary {
+            cycles,
+            answered: latencies.len() as u32,
+            late,
+            missed,
+            period_us: us(period),
+            p50_us: pick(0.5),
+            p99_us: pick(0.99),
+            max_us: pick(1.0),
+        };
+        if faults > 0 {
+            return Ok((
+                Err(format!(
+                    "the drive reported {} during the timing check",
+                    bit_names(fault_bits)
+                )),
+                Some(summary),
+            ));
+        }
+        let allowed = (self.opts.max_late_fraction * cycles as f64).floor() as u32;
+        let rule = if lockstep {
+            "answered by the next state within one period"
+        } else {
+            "answered by the next state (free-running)"
+        };
+        let text = format!(
+            "{late} of {cycles} commands late or unanswered ({missed} unanswered), {allowed} \
+             allowed; rule: {rule}; p50 {:.1} us, p99 {:.1} us, max {:.1} us",
+            summary.p50_us, summary.p99_us, summary.max_us
+        );
+        Ok((
+            if late > allowed { Err(text) } else { Ok(text) },
+            Some(summary),
+        ))
+    }
+
+    fn torque_off(&mut self) -> Result<Verdict, ConformanceError> {
+        if let Err(e) = self.ensure_enabled()? {
+            return Ok(Err(e));
+        }
+        let probe = self.opts.probe_torque_nm;
+        let s = match self.exchange(self.command(mode::TORQUE_OFF, probe))? {
+            Ok(s) => s,
+            Err(e) => return Ok(Err(e)),
+        };
+        if !self.tau_is_zero(&s) {
+            return Ok(Err(format!(
+                "TORQUE_OFF (carrying {probe} Nm) was answered with tau_applied {:?}, expected zero",
+                s.tau_applied()
+            )));
+        }
+        let need = status::TORQUE_OFF | status::DISABLED;
+        if s.status & need != need {
+            return Ok(Err(format!(
+                "TORQUE_OFF was answered with status {}, expected TORQUE_OFF|DISABLED",
+                bit_names(s.status)
+            )));
+        }
+        if s.has_fault() {
+            return Ok(Err(format!(
+                "TORQUE_OFF latched a fault ({}); torque-off is not a fault",
+                bit_names(s.status)
+            )));
+        }
+        let expected = vec![probe; self.dof()];
+        match self.exchange(self.command(mode::ENABLED, probe))? {
+            Ok(s) if self.tau_is(&s, &expected) && s.status & need == 0 => Ok(Ok(format!(
+                "zero torque with TORQUE_OFF|DISABLED; ENABLED resumed with {probe} Nm"
+            ))),
+            Ok(s) => Ok(Err(format!(
+                "after TORQUE_OFF, ENABLED ({probe} Nm) was answered with tau_applied {:?} and \
+                 status {}",
+                s.tau_applied(),
+                bit_names(s.status)
+            ))),
+            Err(e) => Ok(Err(e)),
+        }
+    }
+
+    fn watchdog(&mut self) -> Result<Verdict, ConformanceError> {
+        if let Err(e) = self.ensure_enabled()? {
+            return Ok(Err(e));
+        }
+        let (seq, sent) = self.send(self.command(mode::ENABLED, 0.0))?;
+        if self.answer(seq)?.is_none() {
+            return Ok(Err(format!(
+                "no answer to command {seq} before going silent"
+            )));
+        }
+        let bound = Duration::from_millis(self.opts.watchdog_ms + self.opts.watchdog_slack_ms);
+        let deadline = sent + bound;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                return Ok(Err(format!(
+                    "no state with WATCHDOG_TRIPPED within {} ms of the last command (watchdog {} \
+                     ms + slack {} ms); last status {}",
+                    bound.as_millis(),
+                    self.opts.watchdog_ms,
+                    self.opts.watchdog_slack_ms,
+                    bit_names(self.last.status)
+                )));
+            }
+            let Some(s) = self.next_state(left)? else {
+                continue;
+            };
+            if s.status & status::WATCHDOG_TRIPPED == 0 {
+                continue;
+            }
+            let after = sent.elapsed();
+            let after_ms = after.as_secs_f64() * 1e3;
+            if after < Duration::from_millis(self.opts.watchdog_ms / 2) {
+                return Ok(Err(format!(
+                    "tripped after {after_ms:.1} ms, before half the declared watchdog of {} ms: is \
+                     the drive configured with another watchdog?",
+                    self.opts.watchdog_ms
+                )));
+            }
+            if s.status & status::TORQUE_OFF == 0 || !self.tau_is_zero(&s) {
+                return Ok(Err(format!(
+                    "tripped after {after_ms:.1} ms but did not turn torque off (status {}, \
+                     tau_applied {:?})",
+                    bit_names(s.status),
+                    s.tau_applied()
+                )));
+            }
+            return Ok(Ok(format!(
+                "WATCHDOG_TRIPPED with torque off {after_ms:.1} ms after the last command (bound {} \
+                 ms)",
+                bound.as_millis()
+            )));
+        }
+    }
+
+    fn stays_tripped(&mut self) -> Result<Verdict, ConformanceError> {
+        let probe = self.opts.probe_torque_nm;
+        const COMMANDS: u32 = 3;
+        for k in 0..COMMANDS {
+            let s = match self.exchange(self.command(mode::ENABLED, probe))? {
+                Ok(s) => s,
+                Err(e) => return Ok(Err(e)),
+            };
+            if s.status & status::WATCHDOG_TRIPPED == 0 || !self.tau_is_zero(&s) {
+                return Ok(Err(format!(
+                    "ENABLED command {} of {COMMANDS} without FAULT_RESET was answered with status \
+                     {} and tau_applied {:?}: the trip must latch",
+                    k + 1,
+                    bit_names(s.status),
+                    s.tau_applied()
+                )));
+            }
+        }
+        Ok(Ok(format!(
+            "{COMMANDS} ENABLED commands ({probe} Nm) kept WATCHDOG_TRIPPED and zero torque"
+        )))
+    }
+
+    fn reset_recovery(&mut self) -> Result<Verdict, ConformanceError> {
+        let probe = self.opts.probe_torque_nm;
+        let s = match self.exchange(self.command(mode::FAULT_RESET, probe))? {
+            Ok(s) => s,
+            Err(e) => return Ok(Err(e)),
+        };
+        if s.has_fault() {
+            return Ok(Err(format!(
+                "FAULT_RESET left the fault bits set (status {})",
+                bit_names(s.status)
+            )));
+        }
+        if s.status & status::DISABLED == 0 || !self.tau_is_zero(&s) {
+            return Ok(Err(format!(
+                "FAULT_RESET enabled the drive (status {}, tau_applied {:?}); it must stay \
+                 disabled until ENABLED",
+                bit_names(s.status),
+                s.tau_applied()
+            )));
+        }
+        let expected = vec![probe; self.dof()];
+        match self.exchange(self.command(mode::ENABLED, probe))? {
+            Ok(s)
+                if !s.has_fault()
+                    && s.status & status::DISABLED == 0
+                    && self.tau_is(&s, &expected) =>
+            {
+                Ok(Ok(
+                    "FAULT_RESET cleared the latch with torque off; ENABLED resumed".to_string(),
+                ))
+            }
+            Ok(s) => Ok(Err(format!(
+                "ENABLED after FAULT_RESET was answered with status {} and tau_applied {:?}",
+                bit_names(s.status),
+                s.tau_applied()
+            ))),
+            Err(e) => Ok(Err(e)),
+        }
+    }
+
+    /// Sends the invalid `bad` command and expects `COMMAND_REJECTED | detail`, torque off; then
+    /// resets and re-enables.
+    fn rejection(
+        &mut self,
+        bad: TorqueCommand,
+        detail: u32,
+        detail_name: &str,
+    ) -> Result<Verdict, ConformanceError> {
+        if let Err(e) = self.ensure_enabled()? {
+            return Ok(Err(e));
+        }
+        let s = match self.exchange(bad)? {
+            Ok(s) => s,
+            Err(e) => return Ok(Err(e)),
+        };
+        let need = status::COMMAND_REJECTED | detail;
+        let finite = s.tau_applied().iter().all(|t| t.is_finite());
+        if s.status & need != need
+            || s.status & status::TORQUE_OFF == 0
+            || !finite
+            || !self.tau_is_zero(&s)
+        {
+            return Ok(Err(format!(
+                "answered with status {} and tau_applied {:?}; expected COMMAND_REJECTED|{detail_name} \
+                 with torque off",
+                bit_names(s.status),
+                s.tau_applied()
+            )));
+        }
+        match self.ensure_enabled()? {
+            Ok(()) => Ok(Ok(format!(
+                "COMMAND_REJECTED|{detail_name} with torque off; reset and re-enabled"
+            ))),
+            Err(e) => Ok(Err(format!("rejected correctly, but then {e}"))),
+        }
+    }
+
+    fn clamp(&mut self, limits: &[f64; MAX_DOF]) -> Result<Verdict, ConformanceError> {
+        if let Err(e) = self.ensure_enabled()? {
+            return Ok(Err(e));
+        }
+        let dof = self.dof();
+        let mut over = self.command(mode::ENABLED, 0.0);
+        let mut expected = vec![0.0; dof];
+        for j in 0..dof {
+            let sign = if j % 2 == 0 { 1.0 } else { -1.0 };
+            over.tau[j] = sign * 1.5 * limits[j];
+            expected[j] = sign * limits[j];
+        }
+        let s = match self.exchange(over)? {
+            Ok(s) => s,
+            Err(e) => return Ok(Err(e)),
+        };
+        if s.status & status::TORQUE_CLAMPED == 0 || !self.tau_is(&s, &expected) || s.has_fault() {
+            return Ok(Err(format!(
+                "1.5 x the limit was answered with tau_applied {:?} and status {}; expected {:?} \
+                 with TORQUE_CLAMPED and no fault",
+                s.tau_applied(),
+                bit_names(s.status),
+                expected
+            )));
+        }
+        let probe = self.opts.probe_torque_nm;
+        match self.exchange(self.command(mode::ENABLED, probe))? {
+            Ok(s) if s.status & status::TORQUE_CLAMPED == 0 => Ok(Ok(format!(
+                "clamped to {:?} with TORQUE_CLAMPED; cleared for an in-limit command",
+                expected
+            ))),
+            Ok(s) => Ok(Err(format!(
+                "TORQUE_CLAMPED stayed set for an in-limit command (status {})",
+                bit_names(s.status)
+            ))),
+            Err(e) => Ok(Err(e)),
+        }
+    }
+}

@@ -1,0 +1,426 @@
+//! `drive::conformance::run` against real drives in other threads, over real iceoryx2 services:
+//! the generic `DriveServer` (lockstep and free-running) passes; hand-written drive loops with
+//! one deliberate defect each fail, naming the check.
+
+use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
+use std::sync::{mpsc, Arc};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use halc::contract::{mode, status, ContractOpenError, DriveEndpoint, JointState, MAX_DOF};
+use halc::drive::conformance::{
+    self, check, CheckOutcome, ConformanceError, ConformanceOptions, DriveMode,
+};
+use halc::drive::{Drive, DriveServer, DriveServerConfig};
+
+const PERIOD_NS: u64 = 1_000_000;
+const WATCHDOG_MS: u64 = 100;
+const LIMIT_NM: f64 = 5.0;
+const DOF: usize = 2;
+
+fn robot(tag: &str) -> String {
+    static N: AtomicU32 = AtomicU32::new(0);
+    format!(
+        "t{}-conf-{}-{}",
+        std::process::id(),
+        tag,
+        N.fetch_add(1, Ordering::Relaxed)
+    )
+}
+
+/// Unit-mass double integrator per joint.
+struct DoubleIntegrator {
+    q: [f64; DOF],
+    qd: [f64; DOF],
+}
+
+impl DoubleIntegrator {
+    fn new() -> Self {
+        Self {
+            q: [0.0; DOF],
+            qd: [0.0; DOF],
+        }
+    }
+}
+
+impl Drive for DoubleIntegrator {
+    fn name(&self) -> &str {
+        "double-integrator"
+    }
+    fn dof(&self) -> usize {
+        DOF
+    }
+    fn read_state(&mut self, q: &mut [f64], qd: &mut [f64]) {
+        q.copy_from_slice(&self.q);
+        qd.copy_from_slice(&self.qd);
+    }
+    fn apply_torque(&mut self, tau: &[f64], period_ns: u64) {
+        let dt = period_ns as f64 * 1e-9;
+        for ((q, qd), tau) in self.q.iter_mut().zip(self.qd.iter_mut()).zip(tau) {
+            *q += *qd * dt;
+            *qd += tau * dt;
+        }
+    }
+}
+
+/// A drive running in its own thread until dropped.
+struct Running {
+    stop: Arc<AtomicBool>,
+    handle: Option<JoinHandle<()>>,
+}
+
+impl Running {
+    /// Runs `serve(robot, stop)` in a thread; returns once it signalled readiness.
+    fn spawn(
+        robot: &str,
+        serve: impl FnOnce(String, &AtomicBool, mpsc::Sender<()>) + Send + 'static,
+    ) -> Self {
+        let stop = Arc::new(AtomicBool::new(false));
+        let (ready_tx, ready_rx) = mpsc::channel();
+        let (flag, robot) = (stop.clone(), robot.to_string());
+        let handle = std::thread::spawn(move || serve(robot, &flag, ready_tx));
+        ready_rx
+            .recv_timeout(Duration::from_secs(10))
+            .expect("drive ready");
+        Self {
+            stop,
+            handle: Some(handle),
+        }
+    }
+}
+
+impl Drop for Running {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(h) = self.handle.take() {
+            let _ = h.join();
+        }
+    }
+}
+
+fn server_config(period_ns: u64) -> DriveServerConfig {
+    DriveServerConfig::new(period_ns, WATCHDOG_MS, LIMIT_NM)
+}
+
+fn lockstep_server(robot: &str) -> Running {
+    Running::spawn(robot, |robot, stop, ready| {
+        let endpoint = DriveEndpoint::create(&robot).unwrap();
+        let mut server =
+            DriveServer::new(DoubleIntegrator::new(), endpoint, server_config(PERIOD_NS)).unwrap();
+        ready.send(()).unwrap();
+        server.serve_lockstep(stop).unwrap();
+    })
+}
+
+fn options(period_ns: u64) -> ConformanceOptions {
+    let mut opts = ConformanceOptions::new(period_ns, WATCHDOG_MS, DOF).with_tau_limit(LIMIT_NM);
+    opts.connect_timeout = Duration::from_secs(10);
+    opts.latency_cycles = 500;
+    opts
+}
+
+fn assert_all_passed(report: &conformance::ConformanceReport) {
+    assert!(report.all_passed(), "{report}");
+    for name in check::ALL {
+        let c = report
+            .check(name)
+            .unwrap_or_else(|| panic!("{name} missing"));
+        assert_eq!(c.outcome, CheckOutcome::Pass, "{name}: {}", c.message);
+    }
+}
+
+#[test]
+fn conformance_passes_against_a_lockstep_drive_server() {
+    let r = robot("lockstep");
+    let _drive = lockstep_server(&r);
+    let report = conformance::run(&r, &options(PERIOD_NS)).unwrap();
+    println!("{report}");
+    assert_eq!(report.mode, Some(DriveMode::Lockstep));
+    assert_all_passed(&report);
+    let latency = report.latency.expect("latency figures");
+    assert_eq!(latency.cycles, 500);
+    assert_eq!(latency.answered, 500);
+    assert!(latency.p50_us > 0.0 && latency.p50_us <= latency.max_us);
+    assert!(report.to_string().contains("PASS: 9 passed, 0 failed"));
+}
+
+#[test]
+fn conformance_passes_against_a_free_running_drive_server() {
+    // A 4 ms period leaves the controller side time to answer on a loaded machine.
+    const PERIOD: u64 = 4_000_000;
+    let r = robot("free");
+    let _drive = Running::spawn(&r, |robot, stop, ready| {
+        let endpoint = DriveEndpoint::create(&robot).unwrap();
+        let mut server =
+            DriveServer::new(DoubleIntegrator::new(), endpoint, server_config(PERIOD)).unwrap();
+        ready.send(()).unwrap();
+        let t0 = Instant::now();
+        let mut k = 0u32;
+        while !stop.load(Ordering::Relaxed) {
+            server.tick(halc::contract::monotonic_now_ns()).unwrap();
+            k += 1;
+            let next = t0 + Duration::from_nanos(PERIOD) * k;
+            if let Some(wait) = next.checked_duration_since(Instant::now()) {
+                std::thread::sleep(wait);
+            }
+        }
+    });
+    let mut opts = options(PERIOD);
+    opts.latency_cycles = 200;
+    opts.max_late_fraction = 0.2;
+    let report = conformance::run(&r, &opts).unwrap();
+    println!("{report}");
+    assert_eq!(report.mode, Some(DriveMode::FreeRunning));
+    assert_all_passed(&report);
+}
+
+/// Defects a hand-written drive loop can have.
+#[derive(Clone, Copy, Default)]
+struct Defects {
+    ignore_torque_off: bool,
+    never_trip: bool,
+    no_handshake_repeat: bool,
+}
+
+/// A minimal lockstep drive written directly against `DriveEndpoint` (not `DriveServer`):
+/// handshake, validation, fault latch, watchdog and clamping, each of which a defect can break.
+fn hand_written_drive(robot: &str, defects: Defects) -> Running {
+    Running::spawn(robot, move |robot, stop, ready| {
+        let endpoint = DriveEndpoint::create(&robot).unwrap();
+        let mut state = JointState::zeroed(DOF).unwrap();
+        state.status = status::AWAITING_FIRST_COMMAND | status::DISABLED | status::TORQUE_OFF;
+        endpoint.publish_state(&state).unwrap();
+        ready.send(()).unwrap();
+        let watchdog = Duration::from_millis(WATCHDOG_MS);
+        let (mut enabled, mut latched, mut first) = (false, 0u32, false);
+        let mut last_command = Instant::now();
+        let publish = |state: &mut JointState, enabled: bool, latched: u32, bits: u32| {
+            state.seq += 1;
+            state.status = latched | bits;
+            if !enabled {
+                state.status |= status::DISABLED | status::TORQUE_OFF;
+            }
+            endpoint.publish_state(state).unwrap();
+        };
+        while !stop.load(Ordering::Relaxed) {
+            match endpoint.wait_for_command(Duration::from_millis(5)).unwrap() {
+                Some(cmd) => {
+                    first = true;
+                    last_command = Instant::now();
+                    state.last_command_seq = cmd.seq;
+                    let mut tau = [0.0; MAX_DOF];
+                    let mut bits = 0;
+                    match cmd.validate(DOF) {
+                        Err(e) => {
+                            latched |= status::COMMAND_REJECTED | e.rejection_bit();
+                            enabled = false;
+                        }
+                        Ok(()) => match cmd.mode {
+                            mode::FAULT_RESET => {
+                                latched = 0;
+                                enabled = false;
+                            }
+                            mode::ENABLED if latched == 0 => {
+                                enabled = true;
+                                for (out, want) in tau.iter_mut().zip(cmd.tau()) {
+                                    *out = want.clamp(-LIMIT_NM, LIMIT_NM);
+                                    if out != want {
+                                        bits |= status::TORQUE_CLAMPED;
+                                    }
+                                }
+                            }
+                            mode::ENABLED => {}
+                            _ if defects.ignore_torque_off => {
+                                // The defect: torque-off is treated like ENABLED.
+                                enabled = true;
+                                tau[..DOF].copy_from_slice(&cmd.tau[..DOF]);
+                            }
+                            _ => enabled = false,
+                        },
+                    }
+                    for ((q, qd), tau) in state.q.iter_mut().zip(state.qd.iter_mut()).zip(tau) {
+                        *qd += tau * 1e-3;
+                        *q += *qd * 1e-3;
+                    }
+                    state.tau_applied = tau;
+                    publish(&mut state, enabled, latched, bits);
+                }
+                None if !first => {
+                    if !defects.no_handshake_repeat {
+                        endpoint.publish_state(&state).unwrap();
+                    }
+                }
+                None => {
+                    let due = last_command.elapsed() >= watchdog;
+                    if !defects.never_trip
+                        && enabled
+                        && latched & status::WATCHDOG_TRIPPED == 0
+                        && due
+                    {
+                        latched |= status::WATCHDOG_TRIPPED;
+                        enabled = false;
+                        state.tau_applied = [0.0; MAX_DOF];
+                        publish(&mut state, enabled, latched, 0);
+                    }
+                }
+            }
+        }
+    })
+}
+
+#[test]
+fn a_hand_written_drive_without_defects_passes_so_the_doubles_below_differ_by_one_defect() {
+    let r = robot("hand-ok");
+    let _drive = hand_written_drive(&r, Defects::default());
+    let report = conformance::run(&r, &options(PERIOD_NS)).unwrap();
+    assert_all_passed(&report);
+}
+
+#[test]
+fn a_drive_that_ignores_torque_off_fails_the_torque_off_check_and_only_it() {
+    let r = robot("ignore-off");
+    let _drive = hand_written_drive(
+        &r,
+        Defects {
+            ignore_torque_off: true,
+            ..Defects::default()
+        },
+    );
+    let report = conformance::run(&r, &options(PERIOD_NS)).unwrap();
+    println!("{report}");
+    assert!(!report.all_passed());
+    assert_eq!(report.failed(), vec![check::TORQUE_OFF], "{report}");
+    let c = report.check(check::TORQUE_OFF).unwrap();
+    assert!(c.message.contains("expected zero"), "{}", c.message);
+    let table = report.to_string();
+    assert!(
+        table.contains("torque-off") && table.contains("FAIL"),
+        "{table}"
+    );
+}
+
+#[test]
+fn a_drive_that_never_trips_its_watchdog_fails_the_watchdog_check() {
+    let r = robot("no-trip");
+    let _drive = hand_written_drive(
+        &r,
+        Defects {
+            never_trip: true,
+            ..Defects::default()
+        },
+    );
+    let report = conformance::run(&r, &options(PERIOD_NS)).unwrap();
+    println!("{report}");
+    assert!(!report.all_passed());
+    let c = report.check(check::WATCHDOG).unwrap();
+    assert_eq!(c.outcome, CheckOutcome::Fail);
+    assert!(
+        c.message.contains("no state with WATCHDOG_TRIPPED"),
+        "{}",
+        c.message
+    );
+    // The checks that need a trip are reported as not run; the others still pass.
+    for name in [check::STAYS_TRIPPED, check::RESET_RECOVERY] {
+        let c = report.check(name).unwrap();
+        assert_eq!(c.outcome, CheckOutcome::Fail);
+        assert!(c.message.contains("not run"), "{name}: {}", c.message);
+    }
+    for name in [
+        check::HANDSHAKE,
+        check::TIMING,
+        check::TORQUE_OFF,
+        check::REJECT_NAN,
+        check::REJECT_WRONG_DOF,
+        check::CLAMP,
+    ] {
+        assert_eq!(
+            report.check(name).unwrap().outcome,
+            CheckOutcome::Pass,
+            "{name}"
+        );
+    }
+}
+
+#[test]
+fn a_drive_that_announces_state_zero_only_once_fails_the_handshake() {
+    let r = robot("no-repeat");
+    let _drive = hand_written_drive(
+        &r,
+        Defects {
+            no_handshake_repeat: true,
+            ..Defects::default()
+        },
+    );
+    let mut opts = options(PERIOD_NS);
+    opts.connect_timeout = Duration::from_millis(300);
+    let report = conformance::run(&r, &opts).unwrap();
+    let c = report.check(check::HANDSHAKE).unwrap();
+    assert_eq!(c.outcome, CheckOutcome::Fail);
+    assert!(c.message.contains("repeat"), "{}", c.message);
+    assert_eq!(report.failed().len(), check::ALL.len(), "{report}");
+}
+
+#[test]
+fn without_limits_declared_the_clamp_check_is_skipped_and_the_run_still_passes() {
+    let r = robot("no-limits");
+    let _drive = lockstep_server(&r);
+    let mut opts = options(PERIOD_NS);
+    opts.tau_limit_nm = None;
+    opts.latency_cycles = 50;
+    let report = conformance::run(&r, &opts).unwrap();
+    assert_eq!(
+        report.check(check::CLAMP).unwrap().outcome,
+        CheckOutcome::Skipped
+    );
+    assert!(report.all_passed(), "{report}");
+    let json = serde_json::to_value(&report).unwrap();
+    let checks = json["checks"].as_array().unwrap();
+    assert_eq!(checks.len(), check::ALL.len());
+    assert_eq!(checks[0]["name"], "handshake");
+    assert_eq!(checks[0]["outcome"], "pass");
+    assert_eq!(checks[8]["outcome"], "skipped");
+    assert_eq!(json["mode"], "lockstep");
+    assert!(json["latency"]["p99_us"].as_f64().unwrap() > 0.0);
+}
+
+#[test]
+fn without_a_drive_conformance_fails_to_connect_with_drive_not_found() {
+    let mut opts = options(PERIOD_NS);
+    opts.connect_timeout = Duration::from_millis(100);
+    let err = conformance::run(&robot("absent"), &opts).unwrap_err();
+    assert!(
+        matches!(
+            err,
+            ConformanceError::Connect(ContractOpenError::DriveNotFound { .. })
+        ),
+        "{err}"
+    );
+}
+
+#[test]
+fn unusable_options_are_refused_before_connecting() {
+    let base = options(PERIOD_NS);
+    let mut cases = Vec::new();
+    let mut o = base.clone();
+    o.dof = 0;
+    cases.push(o);
+    let mut o = base.clone();
+    o.period_ns = 0;
+    cases.push(o);
+    let mut o = base.clone();
+    o.max_late_fraction = 1.5;
+    cases.push(o);
+    let mut o = base.clone();
+    o.probe_torque_nm = 2.0 * LIMIT_NM;
+    cases.push(o);
+    let mut o = base;
+    o.probe_torque_nm = 0.0;
+    cases.push(o);
+    for opts in cases {
+        let err = conformance::run(&robot("bad-options"), &opts).unwrap_err();
+        assert!(
+            matches!(err, ConformanceError::InvalidOptions { .. }),
+            "{err}"
+        );
+    }
+}
