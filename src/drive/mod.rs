@@ -8,6 +8,7 @@
 //! `docs/drive-interface.md` for writing a new drive. [`conformance::run`] checks any running
 //! drive against the contract.
 
+pub mod bridge;
 pub mod conformance;
 mod server;
 
