@@ -84,7 +84,8 @@ fn conformance_passes_against_the_serial_bridge_to_a_fake_device_process() {
     let (flag, r, socket) = (stop.clone(), robot.clone(), device.socket.clone());
     let server = std::thread::spawn(move || {
         let link = connect(&socket);
-        link.set_read_timeout(Some(Duration::from_millis(50))).unwrap();
+        link.set_read_timeout(Some(Duration::from_millis(50)))
+            .unwrap();
         let bridge = BridgeDrive::connect(link, DOF).unwrap();
         let endpoint = DriveEndpoint::create(&r).unwrap();
         let config = DriveServerConfig::new(PERIOD_NS, WATCHDOG_MS, LIMIT_NM);
@@ -104,10 +105,18 @@ fn conformance_passes_against_the_serial_bridge_to_a_fake_device_process() {
 
     assert!(report.all_passed(), "{report}");
     for name in check::ALL {
-        assert_eq!(report.check(name).unwrap().outcome, CheckOutcome::Pass, "{name}");
+        assert_eq!(
+            report.check(name).unwrap().outcome,
+            CheckOutcome::Pass,
+            "{name}"
+        );
     }
     // Every period crossed the link: one SET_TORQUE exchange per advanced period.
-    assert!(exchanges >= stats.periods, "{exchanges} < {}", stats.periods);
+    assert!(
+        exchanges >= stats.periods,
+        "{exchanges} < {}",
+        stats.periods
+    );
     assert_eq!(stats.last_drive_fault_code, 0, "no link or device fault");
 }
 
@@ -116,7 +125,8 @@ fn a_device_killed_under_the_bridge_latches_drive_fault_with_the_link_code() {
     let mut device = DeviceProcess::start();
     let robot = format!("t{}-bridge-kill", std::process::id());
     let link = connect(&device.socket);
-    link.set_read_timeout(Some(Duration::from_millis(50))).unwrap();
+    link.set_read_timeout(Some(Duration::from_millis(50)))
+        .unwrap();
     let bridge = BridgeDrive::connect(link, DOF).unwrap();
     let endpoint = DriveEndpoint::create(&robot).unwrap();
     let config = DriveServerConfig::new(PERIOD_NS, WATCHDOG_MS, LIMIT_NM);
@@ -140,7 +150,15 @@ fn a_device_killed_under_the_bridge_latches_drive_fault_with_the_link_code() {
     server.tick(2 * PERIOD_NS).unwrap();
     server.tick(3 * PERIOD_NS).unwrap();
     let s = ctrl.receive_state().unwrap().unwrap();
-    assert_ne!(s.status & halc::contract::status::DRIVE_FAULT, 0, "{:#x}", s.status);
+    assert_ne!(
+        s.status & halc::contract::status::DRIVE_FAULT,
+        0,
+        "{:#x}",
+        s.status
+    );
     assert_ne!(s.status & halc::contract::status::TORQUE_OFF, 0);
-    assert_eq!(server.stats().last_drive_fault_code, fault_code::LINK_CLOSED);
+    assert_eq!(
+        server.stats().last_drive_fault_code,
+        fault_code::LINK_CLOSED
+    );
 }

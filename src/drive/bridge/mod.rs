@@ -101,8 +101,7 @@ impl<S: Read + Write> BridgeDrive<S> {
                 expected: dof,
             });
         }
-        let reply =
-            request(&mut link, &Frame::new(kind::READ_STATE)).map_err(BridgeError::Link)?;
+        let reply = request(&mut link, &Frame::new(kind::READ_STATE)).map_err(BridgeError::Link)?;
         let state = DeviceState::from_frame(&reply).map_err(BridgeError::Link)?;
         Ok(Self {
             link,
@@ -340,10 +339,11 @@ impl FakeDevice {
         let h = period_ns as f64 * 1e-9 / f64::from(SUBSTEPS);
         let m = self.model;
         for _ in 0..SUBSTEPS {
-            for j in 0..dof {
-                let qdd = (tau[j] - m.damping_nms_rad * self.state.qd[j]) / m.inertia_kgm2;
-                self.state.qd[j] += qdd * h;
-                self.state.q[j] += self.state.qd[j] * h;
+            let joints = self.state.q.iter_mut().zip(self.state.qd.iter_mut());
+            for ((q, qd), tau) in joints.zip(&tau).take(dof) {
+                let qdd = (tau - m.damping_nms_rad * *qd) / m.inertia_kgm2;
+                *qd += qdd * h;
+                *q += *qd * h;
             }
         }
         if self.state.qd[..dof]
@@ -391,7 +391,11 @@ mod tests {
         let (mut bridge, device) = pair(2);
         assert_eq!(bridge.dof(), 2);
         bridge.apply_torque(&[1.0, -1.0], 1_000_000);
-        assert_eq!(bridge.device_state().qd[..2], [0.0, 0.0], "disabled: no motion");
+        assert_eq!(
+            bridge.device_state().qd[..2],
+            [0.0, 0.0],
+            "disabled: no motion"
+        );
         bridge.enable().unwrap();
         bridge.apply_torque(&[1.0, -1.0], 1_000_000);
         let (mut q, mut qd) = ([0.0; 2], [0.0; 2]);
@@ -418,7 +422,10 @@ mod tests {
                 code: fault_code::DEVICE_OVERSPEED
             })
         );
-        assert!(bridge.enable().is_err(), "a faulted device refuses to enable");
+        assert!(
+            bridge.enable().is_err(),
+            "a faulted device refuses to enable"
+        );
         bridge.fault_reset().unwrap();
         assert!(bridge.fault().is_none());
         bridge.enable().unwrap();

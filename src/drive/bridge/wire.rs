@@ -392,7 +392,10 @@ mod tests {
             corrupt[i] ^= 0x10;
             let got = Frame::read_from(&mut &corrupt[..n]);
             assert!(
-                matches!(got, Err(WireError::Crc) | Err(WireError::Length(_)) | Err(WireError::Closed)),
+                matches!(
+                    got,
+                    Err(WireError::Crc) | Err(WireError::Length(_)) | Err(WireError::Closed)
+                ),
                 "byte {i}: {got:?}"
             );
         }
