@@ -167,7 +167,6 @@ fn conformance_passes_against_a_free_running_drive_server() {
     });
     let mut opts = options(PERIOD);
     opts.latency_cycles = 200;
-    opts.max_late_fraction = 0.2;
     let report = conformance::run(&r, &opts).unwrap();
     println!("{report}");
     assert_eq!(report.mode, Some(DriveMode::FreeRunning));
@@ -180,6 +179,8 @@ struct Defects {
     ignore_torque_off: bool,
     never_trip: bool,
     no_handshake_repeat: bool,
+    /// Answer each command only after this long.
+    answer_delay: Option<Duration>,
 }
 
 /// A minimal lockstep drive written directly against `DriveEndpoint` (not `DriveServer`):
@@ -205,6 +206,9 @@ fn hand_written_drive(robot: &str, defects: Defects) -> Running {
         while !stop.load(Ordering::Relaxed) {
             match endpoint.wait_for_command(Duration::from_millis(5)).unwrap() {
                 Some(cmd) => {
+                    if let Some(delay) = defects.answer_delay {
+                        std::thread::sleep(delay);
+                    }
                     first = true;
                     last_command = Instant::now();
                     state.last_command_seq = cmd.seq;
@@ -339,6 +343,32 @@ fn a_drive_that_never_trips_its_watchdog_fails_the_watchdog_check() {
             "{name}"
         );
     }
+}
+
+#[test]
+fn a_drive_slower_than_the_period_fails_the_timing_check() {
+    let r = robot("slow");
+    let _drive = hand_written_drive(
+        &r,
+        Defects {
+            answer_delay: Some(Duration::from_millis(3)),
+            ..Defects::default()
+        },
+    );
+    let mut opts = options(PERIOD_NS);
+    opts.latency_cycles = 40;
+    let report = conformance::run(&r, &opts).unwrap();
+    println!("{report}");
+    let c = report.check(check::TIMING).unwrap();
+    assert_eq!(c.outcome, CheckOutcome::Fail, "{}", c.message);
+    assert!(
+        c.message.contains("40 of 40 commands late"),
+        "{}",
+        c.message
+    );
+    let latency = report.latency.unwrap();
+    assert!(latency.p50_us >= 3000.0, "{latency:?}");
+    assert_eq!(report.failed(), vec![check::TIMING], "{report}");
 }
 
 #[test]

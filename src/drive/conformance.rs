@@ -20,10 +20,13 @@
 //! answered (`seq == answers_seq + 1`: the drive did not advance a period without it) and, for
 //! a lockstep drive, arrived within one period of sending. A free-running drive answers at its
 //! next tick, so its latency includes its own tick jitter and is reported, not bounded. The
-//! check fails when more than `max_late_fraction` (default 5 %) of the commands are late or
-//! unanswered within `answer_timeout`: single late cycles caused by the host (measured on
-//! this kind of VM: stalls of 1-30 ms) pass; a drive that is systematically slower than the
-//! period does not.
+//! check fails when the median latency of a lockstep drive exceeds the period (the drive is
+//! systematically too slow), or when more than `max_late_fraction` (default 20 %) of the
+//! commands are late or unanswered within `answer_timeout`. The tail allowance is wide on
+//! purpose: on a loaded 2-core VM a three-hop chain (conformance, bridge, device process) was
+//! measured with 7 % of the round trips beyond 1 ms while its median stayed at 0.1 ms; the
+//! median catches a slow drive, the fraction catches one that misses often. On a dedicated
+//! real-time machine tighten `max_late_fraction` (e.g. 0.001).
 //!
 //! Safety: the run enables the drive, applies zero torque for the timing check, and a small
 //! probe torque (`probe_torque_nm`, default 0.1 Nm) and, for `clamp`, the declared limit for one
@@ -89,7 +92,8 @@ pub struct ConformanceOptions {
     pub answer_timeout: Duration,
     /// Commands sent by the timing check.
     pub latency_cycles: u32,
-    /// Largest fraction of late or missing commands the timing check accepts (0..1).
+    /// Largest fraction of late or missing commands the timing check accepts (0..1); see the
+    /// module documentation for the rule.
     pub max_late_fraction: f64,
     /// Allowance on top of `watchdog_ms` for the trip to be seen [ms].
     pub watchdog_slack_ms: u64,
@@ -103,7 +107,7 @@ pub struct ConformanceOptions {
 impl ConformanceOptions {
     /// Options for a drive with period `period_ns` [ns], watchdog `watchdog_ms` [ms] and `dof`
     /// joints; defaults: connect timeout 10 s, answer timeout max(100 ms, 50 periods), 1000
-    /// timing cycles, 5 % late allowed, watchdog slack 100 ms + 2 periods, probe 0.1 Nm, no
+    /// timing cycles, 20 % late allowed, watchdog slack 100 ms + 2 periods, probe 0.1 Nm, no
     /// limits declared.
     pub fn new(period_ns: u64, watchdog_ms: u64, dof: usize) -> Self {
         let period = Duration::from_nanos(period_ns);
@@ -114,7 +118,7 @@ impl ConformanceOptions {
             connect_timeout: Duration::from_secs(10),
             answer_timeout: (period * 50).max(Duration::from_millis(100)),
             latency_cycles: 1000,
-            max_late_fraction: 0.05,
+            max_late_fraction: 0.2,
             watchdog_slack_ms: 100 + 2 * period_ns.div_ceil(1_000_000),
             probe_torque_nm: 0.1,
             tau_limit_nm: None,
@@ -737,7 +741,7 @@ impl<'a> Probe<'a> {
         }
         let allowed = (self.opts.max_late_fraction * cycles as f64).floor() as u32;
         let rule = if lockstep {
-            "answered by the next state within one period"
+            "answered by the next state within one period, median within the period"
         } else {
             "answered by the next state (free-running)"
         };
@@ -746,8 +750,13 @@ impl<'a> Probe<'a> {
              allowed; rule: {rule}; p50 {:.1} us, p99 {:.1} us, max {:.1} us",
             summary.p50_us, summary.p99_us, summary.max_us
         );
+        let slow_median = lockstep && summary.p50_us > summary.period_us;
         Ok((
-            if late > allowed { Err(text) } else { Ok(text) },
+            if late > allowed || slow_median {
+                Err(text)
+            } else {
+                Ok(text)
+            },
             Some(summary),
         ))
     }
