@@ -186,12 +186,16 @@ fn the_handshake_repeats_state_zero_until_the_first_command_and_none_is_lost() {
     std::thread::sleep(Duration::from_millis(50));
     let mut ctrl = ControllerEndpoint::open(&r).unwrap();
     let s0 = handshake(&mut ctrl);
-    std::thread::sleep(Duration::from_millis(30));
+    // Further repetitions of state 0 are dropped and counted as stale, never returned.
+    let start = std::time::Instant::now();
+    while ctrl.stale_states() == 0 {
+        assert_eq!(ctrl.receive_state().unwrap(), None, "state 0 returned twice");
+        assert!(start.elapsed() < WAIT, "no repetition of state 0 seen");
+        std::thread::sleep(Duration::from_millis(1));
+    }
     let s1 = round_trip(&mut ctrl, &s0, enabled(&[1.0]));
     assert_eq!(s1.tau_applied(), &[1.0]);
     assert_eq!(s1.status & status::AWAITING_FIRST_COMMAND, 0);
-    // The repetitions of state 0 that arrived meanwhile were dropped, not returned.
-    assert!(ctrl.stale_states() >= 1, "stale {}", ctrl.stale_states());
     let (stats, _) = server.stop();
     assert!(stats.handshake_repeats >= 2, "{stats:?}");
 }
