@@ -189,7 +189,11 @@ fn the_handshake_repeats_state_zero_until_the_first_command_and_none_is_lost() {
     // Further repetitions of state 0 are dropped and counted as stale, never returned.
     let start = std::time::Instant::now();
     while ctrl.stale_states() == 0 {
-        assert_eq!(ctrl.receive_state().unwrap(), None, "state 0 returned twice");
+        assert_eq!(
+            ctrl.receive_state().unwrap(),
+            None,
+            "state 0 returned twice"
+        );
         assert!(start.elapsed() < WAIT, "no repetition of state 0 seen");
         std::thread::sleep(Duration::from_millis(1));
     }
