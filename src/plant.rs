@@ -629,6 +629,13 @@ impl Serving {
             self.counters.publish(&self.stats, &timing);
         }
         if let Some(recorder) = self.recorder.as_mut() {
+            if !from_loop {
+                // Lockstep is not real time: the log must be complete, so wait for the writer
+                // rather than drop (the real-time tick never waits).
+                while recorder.free_slots() == 0 {
+                    std::thread::sleep(std::time::Duration::from_micros(100));
+                }
+            }
             recorder.push(PlantCycleRecord {
                 seq: state.seq,
                 dof: state.dof as u8,
