@@ -4,6 +4,7 @@
 //! config and dispatches.
 
 mod check_config;
+pub mod conformance;
 pub mod launch;
 pub mod replay;
 pub mod signals;
@@ -58,6 +59,8 @@ enum Command {
     Launch(launch::RunArgs),
     /// Replay a controller log through the same control cycle and compare bit for bit.
     Replay(replay::ReplayArgs),
+    /// Check a running drive (plant-sim or a real drive bridge) against the contract.
+    Conformance(conformance::ConformanceArgs),
 }
 
 /// The `--config` option shared by the subcommands.
@@ -189,6 +192,7 @@ pub fn run() -> anyhow::Result<ExitCode> {
         Command::Run(args) => launch::run(&args),
         Command::Launch(args) => launch::launch_cmd(&args),
         Command::Replay(args) => replay::run(&args),
+        Command::Conformance(args) => conformance::run(&args),
     }
 }
 
