@@ -12,14 +12,19 @@
 //! - [`contract`]: the iceoryx2 message types and service settings shared by controller and drive.
 //! - [`drive`]: the `Drive` trait and the generic drive server (handshake, watchdog, validation).
 //! - [`record`]: the wait-free recording tap, the MCAP writer thread and the log reader.
+//! - [`report`], [`plot`], [`compare`]: log consumers (`halc report`, `halc plot`) and the
+//!   four-controller comparison (`halc compare`).
 
+pub mod compare;
 pub mod config;
 pub mod contract;
 pub mod control;
 pub mod drive;
 pub mod experiment;
 pub mod model;
+pub mod plot;
 pub mod record;
+pub mod report;
 pub mod rt;
 pub mod sim;
 pub mod summary;

@@ -1,0 +1,956 @@
+//! `halc report`: the run summary and timing figures rebuilt from a log, with the same code that
+//! produced them live.
+//!
+//! From a controller log, [`report_log`] rebuilds
+//! - the per-period summary with [`SummaryBuilder::for_trajectory`] (the code of `halc sim` and of
+//!   the daemon), over the trajectory of the config stored in the log (via [`Config::from_toml_str`]
+//!   and [`Experiment::new`]), fed one sample per recorded cycle that [`counts_in_summary`];
+//! - the `"timing"` object with [`LoopStats::record_cycle`] over the [`CycleTiming`] of every
+//!   recorded cycle ([`cycle_timing`]) and [`LoopStats::summary`] with the RT settings stored in the
+//!   log's metadata.
+//!
+//! The result is a [`RunReport`], the object `halc launch --json` prints. Two values cannot be
+//! recomputed from the cycles: the final parameter estimate (each record carries the estimate
+//! *used* in its cycle, `theta_hat(k)`, not the one after the last update) and the fault. Both are
+//! taken from the `halc.final` summary when the log has one; otherwise the estimate of the last
+//! recorded cycle is used and the fault comes from the first fault event, each with a warning.
+//! A fault event's text is read as `<kind>: <message>` when it starts with a snake_case kind (the
+//! form [`write_sim_log`] writes), else the kind is the event code's name.
+//!
+//! A plant log gives [`PlantFigures`] (steps, commands, missed commands, watchdog trips).
+//!
+//! [`write_sim_log`] writes a controller log of an in-process sim run through the real
+//! [`RecordWriter`], with synthetic loop timing: the controller log the daemon would write, for
+//! tests and for `halc sim --record`.
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+use crate::config::{Config, ConfigError};
+use crate::contract::{mode, status};
+use crate::experiment::{Experiment, ExperimentError, DOF, PARAMS};
+use crate::record::{
+    clock_mode, cycle_flags, event_code, severity, ControllerCycleRecord, EventRecord, LogLayout,
+    LogReader, PlantCycleRecord, ReadReport, RecordReadError, RecordStats, RecordWriteError,
+    RecordWriter, RecorderOptions, Role, RunMetadata,
+};
+use crate::rt::{CycleTiming, LoopStats, Percentiles, RtObtained, TimingSummary};
+use crate::sim::{run_sim, SimCycle, SimOutcome, SimSetupError};
+use crate::summary::{CycleSample, FaultSummary, RunSummary, SummaryBuilder};
+
+/// The run summary with its timing figures: what `halc launch --json` and `halc report --json`
+/// print. `halc sim --json` prints the same object without `"timing"`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunReport {
+    /// The per-period summary (its keys are flattened into this object).
+    #[serde(flatten)]
+    pub summary: RunSummary,
+    /// The loop timing figures; absent for an in-process sim.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub timing: Option<TimingSummary>,
+}
+
+/// Why a log could not be reported on.
+#[derive(Debug, Error)]
+pub enum ReportError {
+    /// The log could not be read at all (missing, empty, not MCAP, foreign, destroyed).
+    #[error(transparent)]
+    Read(#[from] RecordReadError),
+    /// The `halc.run` metadata (with the run's config) is not in the log.
+    #[error("{path}: the run metadata with the config is missing")]
+    NoConfig {
+        /// The log.
+        path: PathBuf,
+    },
+    /// The config stored in the log is not a valid config of this halc version.
+    #[error("{path}: the stored config is invalid: {source}")]
+    Config {
+        /// The log.
+        path: PathBuf,
+        /// Why the config was refused.
+        source: Box<ConfigError>,
+    },
+    /// The stored config could not be turned into an experiment.
+    #[error("{path}: the stored config cannot be run: {source}")]
+    Experiment {
+        /// The log.
+        path: PathBuf,
+        /// Why the experiment could not be built.
+        source: Box<ExperimentError>,
+    },
+    /// The log's array sizes are not those of the arm this halc version runs.
+    #[error("{path}: the log has dof={dof}, n_params={n_params}; this halc runs dof={DOF}, n_params={PARAMS}")]
+    Layout {
+        /// The log.
+        path: PathBuf,
+        /// Joints in the log.
+        dof: usize,
+        /// Parameters in the log.
+        n_params: usize,
+    },
+    /// The log holds no complete cycle.
+    #[error("{path}: the log holds no complete cycle, nothing to report")]
+    NoCycles {
+        /// The log.
+        path: PathBuf,
+    },
+}
+
+/// The report of one log.
+#[derive(Debug, Clone, PartialEq)]
+pub enum LogReport {
+    /// A controller log: the run summary and timing.
+    Controller(ControllerLogReport),
+    /// A plant log: the plant's figures.
+    Plant(PlantLogReport),
+}
+
+impl LogReport {
+    /// What was missing or odd in the log, one line each (empty for a complete, clean log).
+    pub fn warnings(&self) -> &[String] {
+        match self {
+            LogReport::Controller(r) => &r.warnings,
+            LogReport::Plant(r) => &r.warnings,
+        }
+    }
+
+    /// The JSON of `halc report --json`: the [`RunReport`] or the [`PlantFigures`].
+    pub fn to_json(&self) -> Result<String, serde_json::Error> {
+        match self {
+            LogReport::Controller(r) => serde_json::to_string(&r.report),
+            LogReport::Plant(r) => serde_json::to_string(&r.figures),
+        }
+    }
+}
+
+impl fmt::Display for LogReport {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            LogReport::Controller(r) => write!(f, "{}", r.report),
+            LogReport::Plant(r) => write!(f, "{}", r.figures),
+        }
+    }
+}
+
+/// The report of a controller log.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ControllerLogReport {
+    /// The summary and timing, as `halc launch --json` printed them.
+    pub report: RunReport,
+    /// The log was finalised.
+    pub complete: bool,
+    /// What was missing or odd (from the reader and from this report).
+    pub warnings: Vec<String>,
+}
+
+/// The report of a plant log.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlantLogReport {
+    /// The figures.
+    pub figures: PlantFigures,
+    /// The log was finalised.
+    pub complete: bool,
+    /// What was missing or odd.
+    pub warnings: Vec<String>,
+}
+
+/// What a plant log shows (`halc report` on a plant log).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlantFigures {
+    /// Always `"plant"`.
+    pub role: String,
+    /// `"lockstep"` or `"realtime"` (of the first step).
+    pub clock_mode: String,
+    /// Steps (periods) recorded.
+    pub steps: u64,
+    /// Sequence numbers of the first and last recorded steps.
+    pub seq_range: [u64; 2],
+    /// Steps missing inside that range.
+    pub missing_steps: u64,
+    /// Span of the recorded stamps [s].
+    pub duration_s: f64,
+    /// Steps that received a fresh command.
+    pub commands: u64,
+    /// Steps after the first command that received no fresh command.
+    pub missed_commands: u64,
+    /// Times the command watchdog tripped (rising edges of the watchdog status bit).
+    pub watchdog_trips: u64,
+    /// Steps with a latched fault bit (watchdog, rejected command, drive fault).
+    pub fault_steps: u64,
+    /// Steps whose command was clamped to the torque limit.
+    pub clamped_steps: u64,
+    /// Events of severity warning.
+    pub warning_events: u64,
+    /// Events of severity fault.
+    pub fault_events: u64,
+    /// Step lateness against the plant's clock [us] (0 in lockstep).
+    pub lateness_us: Percentiles,
+}
+
+/// Reads the log at `path` and reports on it (see the module docs).
+pub fn report_log(path: impl AsRef<Path>) -> Result<LogReport, ReportError> {
+    let log = LogReader::open(path)?;
+    report_reader(&log)
+}
+
+/// Reports on a log already read.
+pub fn report_reader(log: &LogReader) -> Result<LogReport, ReportError> {
+    match log.role() {
+        Role::Controller => controller_report(log).map(LogReport::Controller),
+        Role::Plant => plant_report(log).map(LogReport::Plant),
+    }
+}
+
+/// The reader's warnings as lines, with a line for suppressed ones and for a crashed file.
+pub fn read_warnings(report: &ReadReport) -> Vec<String> {
+    let mut out = report.warnings.clone();
+    if report.warnings_suppressed > 0 {
+        out.push(format!(
+            "{} further warnings suppressed",
+            report.warnings_suppressed
+        ));
+    }
+    if report.incomplete_cycles > 0 {
+        out.push(format!(
+            "{} cycles were only partly recorded and are left out",
+            report.incomplete_cycles
+        ));
+    }
+    if !report.gaps.is_empty() {
+        let missing: u64 = report.gaps.iter().map(|(a, b)| b - a + 1).sum();
+        out.push(format!(
+            "{missing} cycles missing in {} gaps (first: {}..={})",
+            report.gaps.len(),
+            report.gaps[0].0,
+            report.gaps[0].1
+        ));
+    }
+    out
+}
+
+/// The validated config and experiment stored in a log.
+pub fn stored_experiment(log: &LogReader) -> Result<Experiment, ReportError> {
+    let path = log.path().to_path_buf();
+    let text = log
+        .config_toml()
+        .ok_or_else(|| ReportError::NoConfig { path: path.clone() })?;
+    let origin = format!("{} (stored config)", path.display());
+    let config = Config::from_toml_str(text, &origin).map_err(|source| ReportError::Config {
+        path: path.clone(),
+        source: Box::new(source),
+    })?;
+    Experiment::new(&config).map_err(|source| ReportError::Experiment {
+        path,
+        source: Box::new(source),
+    })
+}
+
+/// The cycles that enter the per-period summary: those the control law produced, i.e. all but
+/// the torque-off cycles after a fault ([`cycle_flags::FAULT`]) and the move to the start
+/// ([`cycle_flags::APPROACH`]).
+pub fn counts_in_summary(record: &ControllerCycleRecord) -> bool {
+    record.flags & (cycle_flags::FAULT | cycle_flags::APPROACH) == 0
+}
+
+/// A record's values as a summary sample (borrowing its first `dof` entries).
+pub fn cycle_sample(record: &ControllerCycleRecord, dt_s: f64) -> CycleSample<'_> {
+    let n = usize::from(record.dof);
+    CycleSample {
+        k: record.cycle,
+        t_s: record.cycle as f64 * dt_s,
+        error: &record.error[..n],
+        u_a: &record.u_a[..n],
+        u_l: &record.u_l[..n],
+        u_pd: &record.u_pd[..n],
+    }
+}
+
+/// A record's loop timing, as the periodic loop measured it (negative lateness, only possible
+/// with fake clocks, reads as 0).
+pub fn cycle_timing(record: &ControllerCycleRecord) -> CycleTiming {
+    CycleTiming {
+        k: record.cycle,
+        slot_start_ns: record.slot_start_ns,
+        wake_ns: record.wake_ns,
+        publish_ns: record.publish_ns,
+        lateness_ns: u64::try_from(record.lateness_ns).unwrap_or(0),
+        compute_ns: record.compute_ns,
+        deadline_met: record.flags & cycle_flags::DEADLINE_MISS == 0,
+        skipped_before: u64::from(record.skipped_before),
+        stale: record.flags & cycle_flags::STALE != 0,
+    }
+}
+
+fn controller_report(log: &LogReader) -> Result<ControllerLogReport, ReportError> {
+    let path = log.path().to_path_buf();
+    let layout = log.layout();
+    if layout != (LogLayout { dof: DOF, n_params: PARAMS }) {
+        return Err(ReportError::Layout {
+            path,
+            dof: layout.dof,
+            n_params: layout.n_params,
+        });
+    }
+    let experiment = stored_experiment(log)?;
+    let cycles = log.controller_cycles()?;
+    if cycles.is_empty() {
+        return Err(ReportError::NoCycles { path });
+    }
+    let mut warnings = read_warnings(log.report());
+    let config = &experiment.config;
+    let dt_s = experiment.dt_s();
+
+    let mut builder = SummaryBuilder::for_trajectory(
+        &experiment.trajectory,
+        &experiment.joint_names(),
+        config.controller.kind,
+        config.run.duration_s,
+    );
+    let mut stats = LoopStats::new(config.control_loop.period_ns);
+    let mut refused = 0u64;
+    let mut last_theta = None;
+    for record in cycles {
+        stats.record_cycle(&cycle_timing(record));
+        if !counts_in_summary(record) {
+            continue;
+        }
+        match builder.push(&cycle_sample(record, dt_s)) {
+            Ok(()) => last_theta = Some(&record.theta_hat[..PARAMS]),
+            Err(e) => {
+                if refused == 0 {
+                    warnings.push(format!("cycle left out of the summary: {e}"));
+                }
+                refused += 1;
+            }
+        }
+    }
+    if refused > 1 {
+        warnings.push(format!(
+            "{refused} cycles in all lie outside the stored run and are left out of the summary"
+        ));
+    }
+
+    let final_summary = final_summary(log, &mut warnings);
+    let fault = match &final_summary {
+        Some(s) => s.fault.clone(),
+        None => fault_from_events(log.events(), dt_s),
+    };
+    if let Some(f) = &fault {
+        builder.set_fault(&f.kind, f.t_s, f.message.clone());
+    }
+    let theta_hat: Vec<f64> = match final_summary.as_ref().and_then(|s| s.theta_hat.clone()) {
+        Some(theta) if theta.len() == PARAMS => theta,
+        _ => {
+            warnings.push(
+                "no final summary: theta_hat is the estimate used in the last recorded cycle, \
+                 one update before the final one"
+                    .to_string(),
+            );
+            last_theta.map(<[f64]>::to_vec).unwrap_or_default()
+        }
+    };
+    let theta_true = experiment.plant_arm().theta();
+    let summary = builder.finish(&theta_hat, theta_true.as_slice());
+
+    let rt = rt_obtained(log, &mut warnings);
+    let report = RunReport {
+        summary,
+        timing: Some(stats.summary(rt)),
+    };
+    Ok(ControllerLogReport {
+        report,
+        complete: log.report().complete,
+        warnings,
+    })
+}
+
+/// The parts of the `halc.final` summary JSON that the report takes over.
+#[derive(Deserialize)]
+struct FinalSummaryParts {
+    fault: Option<FaultSummary>,
+    theta_hat: Option<Vec<f64>>,
+}
+
+fn final_summary(log: &LogReader, warnings: &mut Vec<String>) -> Option<FinalSummaryParts> {
+    match log.summary_json() {
+        Some(text) => match serde_json::from_str::<FinalSummaryParts>(text) {
+            Ok(parts) => Some(parts),
+            Err(e) => {
+                warnings.push(format!("the final summary is unreadable ({e}); ignored"));
+                None
+            }
+        },
+        None => {
+            warnings.push(if log.report().complete {
+                "the log has no final summary (the run did not end normally)".to_string()
+            } else {
+                "the log was not finalised: no final summary, drop counts or index".to_string()
+            });
+            None
+        }
+    }
+}
+
+fn rt_obtained(log: &LogReader, warnings: &mut Vec<String>) -> RtObtained {
+    let text = log.run_info().map(|r| r.rt_obtained_json.as_str());
+    match text.map(serde_json::from_str::<RtObtained>) {
+        Some(Ok(rt)) => rt,
+        _ => {
+            warnings.push(
+                "the log does not say which RT settings were obtained; reported as defaults"
+                    .to_string(),
+            );
+            RtObtained::default()
+        }
+    }
+}
+
+/// The name of an [`event_code`] value, as a fault kind.
+pub fn event_code_name(code: u32) -> &'static str {
+    match code {
+        event_code::WATCHDOG_TRIP => "watchdog_trip",
+        event_code::COMMAND_REJECTED => "command_rejected",
+        event_code::TORQUE_CLAMPED => "torque_clamped",
+        event_code::STATE_TIMEOUT => "state_timeout",
+        event_code::PEER_DEAD => "peer_dead",
+        event_code::PLANT_FAULT => "plant_fault",
+        event_code::STATE_OUT_OF_RANGE => "state_out_of_range",
+        event_code::CONTROL_FAULT => "control_fault",
+        event_code::STOP_REQUESTED => "stop_requested",
+        event_code::FAULT_RESET => "fault_reset",
+        _ => "other",
+    }
+}
+
+/// The first fault event as a fault summary (see the module docs for how its text is read).
+pub fn fault_from_events(events: &[EventRecord], dt_s: f64) -> Option<FaultSummary> {
+    let ev = events.iter().find(|e| e.severity == severity::FAULT)?;
+    let text = ev.text();
+    let (kind, message) = match text.split_once(": ") {
+        Some((kind, rest))
+            if !kind.is_empty()
+                && kind
+                    .bytes()
+                    .all(|b| b.is_ascii_lowercase() || b == b'_' || b.is_ascii_digit()) =>
+        {
+            (kind.to_string(), rest.to_string())
+        }
+        _ => (event_code_name(ev.code).to_string(), text.to_string()),
+    };
+    Some(FaultSummary {
+        kind,
+        t_s: ev.cycle as f64 * dt_s,
+        message,
+    })
+}
+
+fn plant_report(log: &LogReader) -> Result<PlantLogReport, ReportError> {
+    let path = log.path().to_path_buf();
+    let steps = log.plant_cycles()?;
+    let (first, last) = match (steps.first(), steps.last()) {
+        (Some(f), Some(l)) => (f, l),
+        _ => return Err(ReportError::NoCycles { path }),
+    };
+    let mut warnings = read_warnings(log.report());
+    if !log.report().complete {
+        warnings.push("the log was not finalised (the plant did not stop normally)".to_string());
+    }
+    let period_ns = match stored_experiment(log) {
+        Ok(e) => e.config.control_loop.period_ns,
+        Err(e) => {
+            warnings.push(format!("{e}; lateness histogram assumes a 1 ms period"));
+            1_000_000
+        }
+    };
+    let mut commands = 0;
+    let mut missed = 0;
+    let mut trips = 0;
+    let mut fault_steps = 0;
+    let mut clamped = 0;
+    let mut seen_command = false;
+    let mut tripped = false;
+    let mut stats = LoopStats::new(period_ns);
+    for s in steps {
+        if s.fresh_command {
+            commands += 1;
+            seen_command = true;
+        } else if seen_command {
+            missed += 1;
+        }
+        let trip = s.status & status::WATCHDOG_TRIPPED != 0;
+        if trip && !tripped {
+            trips += 1;
+        }
+        tripped = trip;
+        fault_steps += u64::from(s.status & status::FAULT_MASK != 0);
+        clamped += u64::from(s.status & status::TORQUE_CLAMPED != 0);
+        stats.record_cycle(&plant_timing(s));
+    }
+    let span = (last.seq - first.seq + 1).max(steps.len() as u64);
+    let count = |sev: u8| log.events().iter().filter(|e| e.severity == sev).count() as u64;
+    let figures = PlantFigures {
+        role: Role::Plant.as_str().to_string(),
+        clock_mode: match first.clock_mode {
+            clock_mode::LOCKSTEP => "lockstep",
+            clock_mode::REALTIME => "realtime",
+            _ => "unknown",
+        }
+        .to_string(),
+        steps: steps.len() as u64,
+        seq_range: [first.seq, last.seq],
+        missing_steps: span - steps.len() as u64,
+        duration_s: last.stamp_ns.saturating_sub(first.stamp_ns) as f64 / 1e9,
+        commands,
+        missed_commands: missed,
+        watchdog_trips: trips,
+        fault_steps,
+        clamped_steps: clamped,
+        warning_events: count(severity::WARNING),
+        fault_events: count(severity::FAULT),
+        lateness_us: stats.lateness_us(),
+    };
+    Ok(PlantLogReport {
+        figures,
+        complete: log.report().complete,
+        warnings,
+    })
+}
+
+fn plant_timing(s: &PlantCycleRecord) -> CycleTiming {
+    let lateness_ns = u64::try_from(s.lateness_ns).unwrap_or(0);
+    CycleTiming {
+        k: s.seq,
+        slot_start_ns: s.wake_ns.saturating_sub(lateness_ns),
+        wake_ns: s.wake_ns,
+        publish_ns: s.stamp_ns,
+        lateness_ns,
+        compute_ns: s.stamp_ns.saturating_sub(s.wake_ns),
+        deadline_met: true,
+        skipped_before: 0,
+        stale: !s.fresh_command,
+    }
+}
+
+// ----- text output -----
+
+impl fmt::Display for RunReport {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let s = &self.summary;
+        writeln!(
+            f,
+            "controller {}: {} cycles of {} ms (run of {} s)",
+            s.controller,
+            s.cycles,
+            s.period_s * 1e3,
+            s.duration_s
+        )?;
+        match &s.fault {
+            Some(fault) => writeln!(
+                f,
+                "fault: {} at t = {} s: {}",
+                fault.kind, fault.t_s, fault.message
+            )?,
+            None => writeln!(f, "fault: none")?,
+        }
+        for joint in &s.joints {
+            writeln!(f, "\n{}", joint.name)?;
+            writeln!(
+                f,
+                "  {:>15}  {:>12}  {:>12}  {:>12}  {:>12}  {:>12}",
+                "period [s]",
+                "max|e| [rad]",
+                "rms e [rad]",
+                "rms U_a [Nm]",
+                "rms U_l [Nm]",
+                "rms U_pd [Nm]"
+            )?;
+            for p in &joint.periods {
+                writeln!(
+                    f,
+                    "  {:>15}  {:>12.4e}  {:>12.4e}  {:>12.4}  {:>12.4}  {:>12.4}",
+                    format!("{:.3}-{:.3}", p.start_s, p.end_s),
+                    p.max_abs_error,
+                    p.rms_error,
+                    p.rms_u_adaptive,
+                    p.rms_u_learning,
+                    p.rms_u_pd
+                )?;
+            }
+        }
+        writeln!(f, "\ntheta_hat  {}", vector(&s.theta_hat))?;
+        writeln!(f, "theta_true {}", vector(&s.theta_true))?;
+        if let Some(t) = &self.timing {
+            writeln!(
+                f,
+                "\ntiming: {} Hz, {} cycles, {} skipped, {} deadline misses, {} stale",
+                t.rate_hz, t.cycles, t.skipped, t.deadline_misses, t.stale
+            )?;
+            writeln!(f, "  lateness [us]  {}", percentiles(&t.lateness_us))?;
+            writeln!(f, "  compute  [us]  {}", percentiles(&t.compute_us))?;
+            let rt = &t.rt;
+            writeln!(
+                f,
+                "  rt: {:?} priority {}, memory {}, cpu {}, timer slack {} ns",
+                rt.policy,
+                rt.priority,
+                if rt.locked { "locked" } else { "not locked" },
+                rt.cpu.map_or("any".to_string(), |c| c.to_string()),
+                rt.timer_slack_ns
+            )?;
+        }
+        Ok(())
+    }
+}
+
+fn vector(v: &[f64]) -> String {
+    let parts: Vec<String> = v.iter().map(|x| format!("{x:.6}")).collect();
+    format!("[{}]", parts.join(", "))
+}
+
+fn percentiles(p: &Percentiles) -> String {
+    format!(
+        "p50 {:.1}  p99 {:.1}  p99.9 {:.1}  max {:.1}",
+        p.p50, p.p99, p.p999, p.max
+    )
+}
+
+impl fmt::Display for PlantFigures {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(
+            f,
+            "plant log ({}): {} steps (seq {}..={}, {} missing) over {:.3} s",
+            self.clock_mode,
+            self.steps,
+            self.seq_range[0],
+            self.seq_range[1],
+            self.missing_steps,
+            self.duration_s
+        )?;
+        writeln!(
+            f,
+            "commands: {} received, {} missed after the first",
+            self.commands, self.missed_commands
+        )?;
+        writeln!(
+            f,
+            "watchdog trips: {}, steps with a fault bit: {}, clamped steps: {}",
+            self.watchdog_trips, self.fault_steps, self.clamped_steps
+        )?;
+        writeln!(
+            f,
+            "events: {} warnings, {} faults",
+            self.warning_events, self.fault_events
+        )?;
+        writeln!(f, "lateness [us]  {}", percentiles(&self.lateness_us))
+    }
+}
+
+// ----- controller logs of in-process sim runs -----
+
+/// Why a sim log could not be written.
+#[derive(Debug, Error)]
+pub enum SimLogError {
+    /// The experiment's sim set-up was refused.
+    #[error("cannot set up the sim: {0}")]
+    Experiment(#[from] ExperimentError),
+    /// The sim refused its set-up.
+    #[error("cannot run the sim: {0}")]
+    Sim(#[from] SimSetupError),
+    /// The config could not be serialised for the log.
+    #[error("cannot serialise the config: {0}")]
+    ConfigToml(#[from] toml::ser::Error),
+    /// The recorder failed.
+    #[error(transparent)]
+    Record(#[from] RecordWriteError),
+    /// The run report could not be serialised.
+    #[error("cannot serialise the run report: {0}")]
+    Json(#[from] serde_json::Error),
+    /// The recorder dropped records (the writer thread failed).
+    #[error("the recorder dropped {cycles} cycle records and {events} events")]
+    Dropped {
+        /// Cycle records dropped.
+        cycles: u64,
+        /// Events dropped.
+        events: u64,
+    },
+}
+
+/// How [`write_sim_log_with`] ends the log.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimLogOptions {
+    /// Write the run report as the `halc.final` summary (as the daemon does at a normal end).
+    pub write_final_summary: bool,
+    /// Recorder settings.
+    pub recorder: RecorderOptions,
+    /// Monotonic time of slot 0 of the synthetic timing [ns].
+    pub t0_ns: u64,
+}
+
+impl Default for SimLogOptions {
+    fn default() -> Self {
+        Self {
+            write_final_summary: true,
+            recorder: RecorderOptions::default(),
+            t0_ns: 1_000_000_000,
+        }
+    }
+}
+
+/// What [`write_sim_log`] ran and wrote.
+#[derive(Debug, Clone)]
+pub struct SimLog {
+    /// The sim's outcome (its `summary` is `run_sim`'s).
+    pub outcome: SimOutcome<DOF, PARAMS>,
+    /// The report the run would print (`launch --json`): the sim summary plus the timing
+    /// summarised live, cycle by cycle, as the loop does.
+    pub report: RunReport,
+    /// The synthetic timing of every cycle, in order.
+    pub timings: Vec<CycleTiming>,
+    /// What the recorder wrote.
+    pub stats: RecordStats,
+}
+
+/// Runs `experiment` in-process and records every cycle to a controller log at `path`, with the
+/// run report as the final summary. See [`write_sim_log_with`].
+pub fn write_sim_log(experiment: &Experiment, path: &Path) -> Result<SimLog, SimLogError> {
+    write_sim_log_with(experiment, path, &SimLogOptions::default())
+}
+
+/// Runs `experiment` in-process ([`run_sim`]) and pushes one [`ControllerCycleRecord`] per cycle
+/// through the real [`RecordWriter`] (waiting for ring space, so nothing is dropped). Loop timing
+/// is synthetic but plausible and deterministic: slots every period from `t0_ns`, lateness
+/// 20-50 us with rare spikes, compute 8-20 us, deadline flags from the configured deadline. A
+/// control fault is logged as a fault event `<kind>: <message>`.
+pub fn write_sim_log_with(
+    experiment: &Experiment,
+    path: &Path,
+    options: &SimLogOptions,
+) -> Result<SimLog, SimLogError> {
+    let config = &experiment.config;
+    let layout = LogLayout {
+        dof: DOF,
+        n_params: PARAMS,
+    };
+    let mut meta = RunMetadata::new(config.to_toml_string()?, layout);
+    let rt = RtObtained::current();
+    meta.rt_obtained_json = serde_json::to_string(&rt)?;
+    meta.extra
+        .insert("source".to_string(), "in-process sim".to_string());
+    let (mut recorder, handle) =
+        RecordWriter::spawn::<ControllerCycleRecord>(path, options.recorder.clone(), meta)?;
+
+    let period_ns = config.control_loop.period_ns;
+    let deadline_ns = config.control_loop.deadline_ns();
+    let total = experiment.cycles();
+    let mut stats = LoopStats::new(period_ns);
+    let mut timings = Vec::with_capacity(total as usize);
+    let t0_ns = options.t0_ns;
+    let mut observer = |c: &SimCycle<DOF, PARAMS>| {
+        let timing = synthetic_timing(c.k, t0_ns, period_ns, deadline_ns);
+        stats.record_cycle(&timing);
+        timings.push(timing);
+        let mut record = sim_cycle_record(c, &timing);
+        if c.k + 1 == total {
+            record.flags |= cycle_flags::LAST;
+        }
+        wait_for_space(&recorder);
+        recorder.push(record);
+    };
+    let outcome = run_sim(experiment.sim_setup()?, &mut observer)?;
+    if let Some(fault) = &outcome.fault {
+        let stamp = t0_ns + fault.k * period_ns;
+        let text = format!("{}: {}", fault.kind(), fault.fault);
+        wait_for_space(&recorder);
+        recorder.push_event(EventRecord::new(
+            stamp,
+            fault.k,
+            event_code::CONTROL_FAULT,
+            severity::FAULT,
+            &text,
+        ));
+    }
+    let report = RunReport {
+        summary: outcome.summary.clone(),
+        timing: Some(stats.summary(rt)),
+    };
+    let dropped = recorder.dropped();
+    let final_json = if options.write_final_summary {
+        Some(serde_json::to_string(&report)?)
+    } else {
+        None
+    };
+    let record_stats = handle.finish(final_json)?;
+    if dropped.total() > 0 {
+        return Err(SimLogError::Dropped {
+            cycles: dropped.cycles,
+            events: dropped.events,
+        });
+    }
+    Ok(SimLog {
+        outcome,
+        report,
+        timings,
+        stats: record_stats,
+    })
+}
+
+fn wait_for_space<R: Copy + Send + 'static>(recorder: &crate::record::Recorder<R>) {
+    while recorder.free_slots() == 0 {
+        std::thread::sleep(std::time::Duration::from_micros(200));
+    }
+}
+
+/// The record of one sim cycle with the given timing (what the daemon records for a cycle).
+pub fn sim_cycle_record<const N: usize, const P: usize>(
+    c: &SimCycle<N, P>,
+    timing: &CycleTiming,
+) -> ControllerCycleRecord {
+    let mut r = ControllerCycleRecord::zeroed(N, P);
+    r.cycle = c.k;
+    r.state_seq = c.k;
+    r.state_stamp_ns = timing.slot_start_ns;
+    r.command_seq = c.k;
+    r.answers_seq = c.k;
+    r.command_stamp_ns = timing.publish_ns;
+    r.mode = mode::ENABLED as u8;
+    r.saturated_mask = c.output.saturated_mask;
+    let copy = |dst: &mut [f64], src: &[f64]| dst[..src.len()].copy_from_slice(src);
+    copy(&mut r.q, c.state.q.as_slice());
+    copy(&mut r.qd, c.state.qd.as_slice());
+    copy(&mut r.tau, c.output.u.as_slice());
+    copy(&mut r.u_a, c.output.u_a.as_slice());
+    copy(&mut r.u_l, c.output.u_l.as_slice());
+    copy(&mut r.u_pd, c.output.u_pd.as_slice());
+    copy(&mut r.q_d, c.desired.q.as_slice());
+    copy(&mut r.qd_d, c.desired.qd.as_slice());
+    copy(&mut r.qdd_d, c.desired.qdd.as_slice());
+    copy(&mut r.error, c.output.error.as_slice());
+    copy(&mut r.s, c.output.s.as_slice());
+    copy(&mut r.theta_hat, c.output.theta_hat.as_slice());
+    r.slot_start_ns = timing.slot_start_ns;
+    r.wake_ns = timing.wake_ns;
+    r.publish_ns = timing.publish_ns;
+    r.lateness_ns = timing.lateness_ns as i64;
+    r.compute_ns = timing.compute_ns;
+    r.skipped_before = timing.skipped_before as u32;
+    let mut flags = 0;
+    if timing.lateness_ns > LATE_THRESHOLD_NS {
+        flags |= cycle_flags::LATE;
+    }
+    if !timing.deadline_met {
+        flags |= cycle_flags::DEADLINE_MISS;
+    }
+    if timing.stale {
+        flags |= cycle_flags::STALE;
+    }
+    if c.output.saturated_mask != 0 {
+        flags |= cycle_flags::SATURATED;
+    }
+    r.flags = flags;
+    r
+}
+
+/// Lateness above which the synthetic timing marks a cycle [`cycle_flags::LATE`] [ns].
+const LATE_THRESHOLD_NS: u64 = 100_000;
+
+/// Deterministic, plausible timing of cycle `k` (a hash of `k`, no state).
+fn synthetic_timing(k: u64, t0_ns: u64, period_ns: u64, deadline_ns: u64) -> CycleTiming {
+    // splitmix64 of k.
+    let mut z = k.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^= z >> 31;
+    let slot_start_ns = t0_ns + k * period_ns;
+    let mut lateness_ns = 20_000 + z % 30_000;
+    match (z >> 32) % 2_000 {
+        // Rare scheduling hiccups, a few of them past the deadline.
+        0 => lateness_ns = deadline_ns.saturating_sub(5_000) + (z >> 20) % 20_000,
+        1..=4 => lateness_ns = 150_000 + (z >> 20) % 200_000,
+        _ => {}
+    }
+    let lateness_ns = lateness_ns.min(period_ns.saturating_sub(1));
+    let compute_ns = 8_000 + (z >> 8) % 12_000;
+    let wake_ns = slot_start_ns + lateness_ns;
+    let publish_ns = wake_ns + compute_ns;
+    CycleTiming {
+        k,
+        slot_start_ns,
+        wake_ns,
+        publish_ns,
+        lateness_ns,
+        compute_ns,
+        deadline_met: publish_ns <= slot_start_ns + deadline_ns,
+        skipped_before: 0,
+        stale: false,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_run_report_without_timing_serialises_as_the_bare_summary_and_round_trips() {
+        let summary = crate::summary::SummaryBuilder::new(
+            crate::control::ControllerKind::Pd,
+            1e-3,
+            1.0,
+            vec![],
+        )
+        .finish(&[1.0], &[2.0]);
+        let bare = RunReport {
+            summary: summary.clone(),
+            timing: None,
+        };
+        assert_eq!(
+            serde_json::to_value(&bare).unwrap(),
+            serde_json::to_value(&summary).unwrap()
+        );
+        let timed = RunReport {
+            summary,
+            timing: Some(LoopStats::new(1_000_000).summary(RtObtained::default())),
+        };
+        let text = serde_json::to_string(&timed).unwrap();
+        assert!(text.contains("\"timing\":{\"rate_hz\":1000"), "{text}");
+        assert_eq!(serde_json::from_str::<RunReport>(&text).unwrap(), timed);
+    }
+
+    #[test]
+    fn a_fault_event_text_with_a_kind_prefix_gives_that_kind() {
+        let ev = |text: &str| {
+            EventRecord::new(
+                5,
+                1500,
+                event_code::STATE_TIMEOUT,
+                severity::FAULT,
+                text,
+            )
+        };
+        let info = EventRecord::new(1, 2, event_code::STOP_REQUESTED, severity::INFO, "x: y");
+        let f = fault_from_events(&[info, ev("tracking_error: joint 0 too far")], 1e-3).unwrap();
+        assert_eq!(f.kind, "tracking_error");
+        assert_eq!(f.message, "joint 0 too far");
+        assert_eq!(f.t_s, 1.5);
+        let f = fault_from_events(&[ev("No state for 50 cycles: stop")], 1e-3).unwrap();
+        assert_eq!(f.kind, "state_timeout");
+        assert_eq!(f.message, "No state for 50 cycles: stop");
+        assert_eq!(fault_from_events(&[info], 1e-3), None);
+    }
+
+    #[test]
+    fn synthetic_timing_is_plausible_and_misses_some_deadlines() {
+        let timings: Vec<_> = (0..20_000)
+            .map(|k| synthetic_timing(k, 0, 1_000_000, 500_000))
+            .collect();
+        assert!(timings.iter().all(|t| t.lateness_ns < 1_000_000
+            && t.publish_ns == t.slot_start_ns + t.lateness_ns + t.compute_ns));
+        let misses = timings.iter().filter(|t| !t.deadline_met).count();
+        assert!((1..100).contains(&misses), "{misses} misses");
+        let st = LoopStats::from_timings(1_000_000, &timings);
+        assert!(st.lateness_us().p50 > 20.0 && st.lateness_us().p50 < 50.0);
+    }
+}
