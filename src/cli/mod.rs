@@ -4,6 +4,9 @@
 //! config and dispatches.
 
 mod check_config;
+pub mod compare;
+pub mod plot;
+pub mod report;
 pub mod sim;
 
 use std::io::IsTerminal as _;
@@ -47,7 +50,21 @@ enum Command {
     /// Validate a config and print it resolved (every key explicit) as TOML on stdout.
     #[command(after_help = AFTER_HELP)]
     CheckConfig(ConfigArg),
+    /// Print the run summary and timing of a log, recomputed from its cycles.
+    #[command(after_help = LOG_AFTER_HELP)]
+    Report(report::ReportArgs),
+    /// Write the paper's figures and a loop-lateness histogram from a controller log.
+    #[command(after_help = LOG_AFTER_HELP)]
+    Plot(plot::PlotArgs),
+    /// Run pd, adaptive, learning and hybrid on the same plant and compare them in one table.
+    #[command(after_help = AFTER_HELP)]
+    Compare(compare::CompareArgs),
 }
+
+const LOG_AFTER_HELP: &str = "\
+Exit codes: 0 success (a crashed or damaged log is read as far as it goes, with warnings on \
+stderr), 1 runtime failure (e.g. the output cannot be written), 2 usage error or a log that \
+cannot be read (missing, empty, not MCAP, not a halc log, no complete cycle).";
 
 /// The `--config` option shared by the subcommands.
 #[derive(Debug, Clone, Args)]
@@ -173,6 +190,13 @@ pub fn run() -> anyhow::Result<ExitCode> {
         Command::CheckConfig(arg) => {
             let loaded = arg.load()?;
             check_config::run(&loaded).context("cannot print the resolved config")
+        }
+        Command::Report(args) => report::run(&args),
+        Command::Plot(args) => plot::run(&args),
+        Command::Compare(args) => {
+            let loaded = args.config.load()?;
+            let config = loaded.config.with_overrides(&args.overrides())?;
+            compare::run(&config, &args)
         }
     }
 }
