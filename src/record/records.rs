@@ -126,7 +126,7 @@ pub struct ControllerCycleRecord {
     pub qd_d: [f64; MAX_DOF],
     /// Desired accelerations [rad/s^2].
     pub qdd_d: [f64; MAX_DOF],
-    /// Tracking error `e = q_d - q` [rad].
+    /// Tracking error `q - q_d` [rad] (the law's `ControlOutput::error`).
     pub error: [f64; MAX_DOF],
     /// Sliding variable `s` [rad/s].
     pub s: [f64; MAX_DOF],

@@ -1,0 +1,213 @@
+//! `report::report_log` on controller logs written by `write_sim_log` through the real recorder:
+//! the summary equals `run_sim`'s exactly (same code on the same doubles), the timing equals
+//! `LoopStats` over the same timings, and crashed, summary-less, faulted and plant logs.
+
+mod log_support;
+
+use std::sync::OnceLock;
+
+use halc::control::ControllerKind;
+use halc::record::{
+    cycle_flags, event_code, severity, EventRecord, LogLayout, LogReader, PlantCycleRecord,
+    RecordWriter, RecorderOptions, RunMetadata,
+};
+use halc::report::{report_log, LogReport, RunReport};
+use halc::rt::{LoopStats, RtObtained};
+use log_support::*;
+
+struct Shared {
+    path: std::path::PathBuf,
+    log: halc::report::SimLog,
+}
+
+/// One 12 s hybrid paper run, written once for the tests of this file.
+fn shared() -> &'static Shared {
+    static SHARED: OnceLock<Shared> = OnceLock::new();
+    SHARED.get_or_init(|| {
+        let dir = scratch_dir("report_log_shared");
+        let (path, log) = sim_log(&paper(ControllerKind::Hybrid, 12.0), &dir, "run.mcap", true);
+        Shared { path, log }
+    })
+}
+
+fn controller(report: LogReport) -> halc::report::ControllerLogReport {
+    match report {
+        LogReport::Controller(r) => r,
+        LogReport::Plant(_) => panic!("a controller log reads as a plant log"),
+    }
+}
+
+#[test]
+fn report_json_of_a_sim_log_equals_the_run_report_of_the_run_that_wrote_it() {
+    let s = shared();
+    assert_eq!(s.log.outcome.cycles, 12_000);
+    let report = report_log(&s.path).unwrap();
+    let json = report.to_json().unwrap();
+    let r = controller(report);
+    assert!(r.complete);
+    assert!(r.warnings.is_empty(), "{:?}", r.warnings);
+    assert_eq!(r.report.summary, s.log.outcome.summary, "bit-identical summary");
+    assert_eq!(r.report, s.log.report);
+    assert_eq!(json, serde_json::to_string(&s.log.report).unwrap());
+    let back: RunReport = serde_json::from_str(&json).unwrap();
+    assert_eq!(back, s.log.report);
+}
+
+#[test]
+fn the_recomputed_timing_equals_loop_stats_over_the_same_timings() {
+    let s = shared();
+    let r = controller(report_log(&s.path).unwrap());
+    let rt: RtObtained =
+        serde_json::from_str(&serde_json::to_string(&r.report.timing.as_ref().unwrap().rt).unwrap())
+            .unwrap();
+    let expected = LoopStats::from_timings(1_000_000, &s.log.timings).summary(rt);
+    let timing = r.report.timing.unwrap();
+    assert_eq!(timing, expected);
+    assert_eq!(timing.cycles, 12_000);
+    assert!(timing.deadline_misses > 0, "the synthetic timing misses a few deadlines");
+    assert_eq!(rt, RtObtained::current(), "rt comes from the log's metadata");
+}
+
+#[test]
+fn a_log_without_a_final_summary_recomputes_the_periods_and_warns_about_theta_hat() {
+    let dir = scratch_dir("report_no_summary");
+    let (path, log) = sim_log(&paper(ControllerKind::Hybrid, 6.0), &dir, "run.mcap", false);
+    let r = controller(report_log(&path).unwrap());
+    let sim = &log.outcome.summary;
+    assert_eq!(r.report.summary.joints, sim.joints);
+    assert_eq!(r.report.summary.cycles, sim.cycles);
+    assert_eq!(r.report.summary.fault, None);
+    let reader = LogReader::open(&path).unwrap();
+    let last = reader.controller_cycles().unwrap().last().unwrap();
+    assert_eq!(r.report.summary.theta_hat, last.theta_hat[..5].to_vec());
+    assert!(
+        r.warnings.iter().any(|w| w.contains("theta_hat")),
+        "{:?}",
+        r.warnings
+    );
+    assert!(r.warnings.iter().any(|w| w.contains("no final summary")));
+}
+
+#[test]
+fn a_crashed_log_gives_the_report_of_what_was_recorded_with_a_warning() {
+    let s = shared();
+    let dir = scratch_dir("report_crashed");
+    let cut = dir.join("crashed.mcap");
+    truncated_copy(&s.path, &cut, 0.6);
+    let r = controller(report_log(&cut).unwrap());
+    assert!(!r.complete);
+    assert!(
+        r.warnings.iter().any(|w| w.contains("not finalised")),
+        "{:?}",
+        r.warnings
+    );
+    let cycles = r.report.summary.cycles;
+    assert!(cycles > 1000 && cycles < 12_000, "{cycles} cycles recovered");
+    // Windows that were recorded completely are identical to the full run's.
+    let full = &s.log.outcome.summary.joints[0].periods;
+    let got = &r.report.summary.joints[0].periods;
+    assert_eq!(got[0], full[0]);
+    assert_eq!(r.report.timing.unwrap().cycles, cycles);
+}
+
+fn tight_pd() -> halc::experiment::Experiment {
+    paper_edited(|text| {
+        let text = text.replace("kind = \"hybrid\"", "kind = \"pd\"");
+        let text = text.replace("duration_s = 120.0", "duration_s = 6.0");
+        text.replace("error_limit_rad = [1.5, 1.5]", "error_limit_rad = [0.05, 1.5]")
+    })
+}
+
+#[test]
+fn a_faulted_run_reports_the_fault_from_the_final_summary_or_from_its_event() {
+    let experiment = tight_pd();
+    assert_eq!(experiment.config.controller.error_limit_rad, [0.05, 1.5]);
+    let dir = scratch_dir("report_fault");
+    let (path, log) = sim_log(&experiment, &dir, "with-summary.mcap", true);
+    let fault = log.outcome.summary.fault.clone().expect("the pd run faults");
+    assert_eq!(fault.kind, "tracking_error");
+    let r = controller(report_log(&path).unwrap());
+    assert_eq!(r.report, log.report);
+
+    let (path, _) = sim_log(&experiment, &dir, "events-only.mcap", false);
+    let reader = LogReader::open(&path).unwrap();
+    assert_eq!(reader.events().len(), 1);
+    assert_eq!(reader.events()[0].code, event_code::CONTROL_FAULT);
+    let r = controller(report_log(&path).unwrap());
+    assert_eq!(r.report.summary.fault, Some(fault));
+    assert_eq!(r.report.summary.joints, log.outcome.summary.joints);
+}
+
+#[test]
+fn a_plant_log_reports_steps_commands_misses_and_watchdog_trips() {
+    let dir = scratch_dir("report_plant");
+    let path = dir.join("plant.mcap");
+    let config = halc::config::Config::paper_default();
+    let meta = RunMetadata::new(config.to_toml_string().unwrap(), LogLayout { dof: 2, n_params: 0 });
+    let (mut rec, handle) =
+        RecordWriter::spawn::<PlantCycleRecord>(&path, RecorderOptions::default(), meta).unwrap();
+    for seq in 0..2_000u64 {
+        let mut s = PlantCycleRecord::zeroed(2);
+        s.seq = seq;
+        s.stamp_ns = 1_000_000_000 + seq * 1_000_000;
+        s.wake_ns = s.stamp_ns;
+        // Commands from step 10; none in 1000..1030: the watchdog trips at 1020 until a reset at 1500.
+        s.fresh_command = seq >= 10 && !(1000..1030).contains(&seq);
+        if (1020..1500).contains(&seq) {
+            s.status = halc::contract::status::WATCHDOG_TRIPPED;
+        }
+        s.command_seq = seq;
+        while rec.free_slots() == 0 {
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        }
+        assert!(rec.push(s));
+        if seq == 1020 {
+            assert!(rec.push_event(EventRecord::new(
+                s.stamp_ns,
+                seq,
+                event_code::WATCHDOG_TRIP,
+                severity::FAULT,
+                "watchdog_trip: no command for 20 ms"
+            )));
+        }
+    }
+    handle.finish(None).unwrap();
+    let report = report_log(&path).unwrap();
+    let json: serde_json::Value = serde_json::from_str(&report.to_json().unwrap()).unwrap();
+    let LogReport::Plant(p) = report else {
+        panic!("a plant log reads as a controller log")
+    };
+    let f = &p.figures;
+    assert_eq!((f.steps, f.seq_range, f.missing_steps), (2_000, [0, 1_999], 0));
+    assert_eq!((f.commands, f.missed_commands), (1_960, 30));
+    assert_eq!((f.watchdog_trips, f.fault_steps, f.fault_events), (1, 480, 1));
+    assert_eq!(f.clock_mode, "lockstep");
+    assert!((f.duration_s - 1.999).abs() < 1e-9);
+    assert_eq!(json["watchdog_trips"], 1);
+    assert_eq!(json["role"], "plant");
+    let text = format!("{}", LogReport::Plant(p));
+    assert!(text.contains("watchdog trips: 1"), "{text}");
+}
+
+#[test]
+fn the_text_report_lists_every_period_and_the_timing() {
+    let s = shared();
+    let text = report_log(&s.path).unwrap().to_string();
+    assert!(text.starts_with("controller hybrid: 12000 cycles"), "{text}");
+    assert!(text.contains("8.000-12.000"), "{text}");
+    assert!(text.contains("9.000-12.000"), "{text}");
+    assert!(text.contains("timing: 1000 Hz, 12000 cycles"), "{text}");
+    assert!(text.contains("lateness [us]"), "{text}");
+}
+
+#[test]
+fn cycles_flagged_fault_or_approach_stay_out_of_the_summary_but_count_in_the_timing() {
+    let mut r = halc::record::ControllerCycleRecord::zeroed(2, 5);
+    assert!(halc::report::counts_in_summary(&r));
+    r.flags = cycle_flags::FAULT;
+    assert!(!halc::report::counts_in_summary(&r));
+    r.flags = cycle_flags::APPROACH | cycle_flags::STALE | cycle_flags::DEADLINE_MISS;
+    assert!(!halc::report::counts_in_summary(&r));
+    let t = halc::report::cycle_timing(&r);
+    assert!(t.stale && !t.deadline_met);
+}
