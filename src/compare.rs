@@ -6,8 +6,9 @@
 //! The table has, per controller and joint, the metrics of the joint's final trajectory period
 //! (max |error|, RMS of `U_a`, `U_l`, `U_pd`), the RMS error over the whole run (computed by a
 //! [`SummaryBuilder`] with one window covering the run), and the fault if the run stopped.
-//! [`compare_figure`] draws the error envelope (max |q - q_d| per time bin) of every controller,
-//! one panel per joint, on a log scale.
+//! [`compare_figure`] draws the error envelope of every controller, one panel per joint, on a log
+//! scale: max |q - q_d| over each of the joint's trajectory periods (the summary's
+//! `max_abs_error`), as a step line.
 
 use std::fmt;
 use std::path::{Path, PathBuf};
@@ -30,9 +31,6 @@ pub const CONTROLLERS: [ControllerKind; 4] = [
     ControllerKind::Learning,
     ControllerKind::Hybrid,
 ];
-
-/// Time bins of the error envelope over a run.
-pub const ENVELOPE_BINS: usize = 600;
 
 /// File stem of the comparison figure (`.png` and `.svg`).
 pub const COMPARE_FIGURE_STEM: &str = "compare_error_envelope";
@@ -118,12 +116,13 @@ pub struct JointRow {
     pub final_rms_u_pd: f64,
 }
 
-/// `max |q - q_d|` per time bin of one controller's run, per joint.
+/// `max |q - q_d|` per trajectory period of one controller's run, per joint, as a step line.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ErrorEnvelope {
     /// The controller.
     pub controller: ControllerKind,
-    /// Per joint: (bin start [s], max |error| in the bin [rad]).
+    /// Per joint: the points (t [s], max |error| [rad]) of the step line, two per period (its
+    /// start and end).
     pub joints: Vec<Vec<(f64, f64)>>,
 }
 
@@ -192,24 +191,17 @@ fn run_one(
         controller,
         experiment.dt_s(),
         duration_s,
-        names.iter().map(|n| (n.clone(), whole_run.clone())).collect(),
+        names
+            .iter()
+            .map(|n| (n.clone(), whole_run.clone()))
+            .collect(),
     );
-    let total = experiment.cycles().max(1);
-    let bin_s = duration_s / ENVELOPE_BINS as f64;
-    let mut envelope = vec![vec![0.0f64; ENVELOPE_BINS]; DOF];
     let mut observer = |c: &SimCycle<DOF, PARAMS>| {
         // The window covers every cycle of the run, so a sample in order is always accepted.
         let _ = overall.push(&c.summary_sample());
-        let bin = ((c.k as u128 * ENVELOPE_BINS as u128 / total as u128) as usize)
-            .min(ENVELOPE_BINS - 1);
-        for (j, env) in envelope.iter_mut().enumerate() {
-            env[bin] = env[bin].max(c.output.error[j].abs());
-        }
     };
-    let outcome = run_sim(setup, &mut observer).map_err(|source| CompareError::Sim {
-        controller,
-        source,
-    })?;
+    let outcome =
+        run_sim(setup, &mut observer).map_err(|source| CompareError::Sim { controller, source })?;
     let cycles_run = outcome.cycles;
     let overall = overall.finish(&[], &[]);
     let joints = outcome
@@ -230,19 +222,17 @@ fn run_one(
             }
         })
         .collect();
-    // Bins after an early stop hold no samples and are left out of the envelope.
-    let filled_bins = ((cycles_run as u128 * ENVELOPE_BINS as u128).div_ceil(total as u128)
-        as usize)
-        .min(ENVELOPE_BINS);
     let envelope = ErrorEnvelope {
         controller,
-        joints: envelope
-            .into_iter()
-            .map(|env| {
-                env.into_iter()
-                    .take(filled_bins)
-                    .enumerate()
-                    .map(|(i, e)| (i as f64 * bin_s, e))
+        joints: outcome
+            .summary
+            .joints
+            .iter()
+            .map(|joint| {
+                joint
+                    .periods
+                    .iter()
+                    .flat_map(|p| [(p.start_s, p.max_abs_error), (p.end_s, p.max_abs_error)])
                     .collect()
             })
             .collect(),
@@ -259,8 +249,8 @@ fn run_one(
 }
 
 /// Writes the comparison figure `compare_error_envelope.{png,svg}` into `out_dir` (created if
-/// needed): one panel per joint, one line per controller, `max |q - q_d|` per time bin on a log
-/// scale. Returns the files written.
+/// needed): one panel per joint, one step line per controller, `max |q - q_d|` per trajectory
+/// period on a log scale. Returns the files written.
 pub fn compare_figure(comparison: &Comparison, out_dir: &Path) -> Result<Vec<PathBuf>, PlotError> {
     let colors = [
         plotters::style::RGBColor(120, 120, 120),
@@ -278,7 +268,7 @@ pub fn compare_figure(comparison: &Comparison, out_dir: &Path) -> Result<Vec<Pat
         .enumerate()
         .map(|(j, name)| Panel {
             title: (*name).to_string(),
-            y_label: "max |q - q_d| per bin [rad]".to_string(),
+            y_label: "max |q - q_d| over the period [rad]".to_string(),
             series: comparison
                 .envelopes
                 .iter()
@@ -292,21 +282,12 @@ pub fn compare_figure(comparison: &Comparison, out_dir: &Path) -> Result<Vec<Pat
                 .collect(),
         })
         .collect();
-    let bin_s = comparison.duration_s / ENVELOPE_BINS as f64;
     let figure = TimeFigure {
-        title: format!(
-            "Tracking error envelope per controller (max |q - q_d| per {} s)",
-            trim_float(bin_s)
-        ),
+        title: "Tracking error per trajectory period: pd, adaptive, learning, hybrid".to_string(),
         panels,
         log_y: true,
     };
     save_time_figure(out_dir, COMPARE_FIGURE_STEM, &figure)
-}
-
-fn trim_float(x: f64) -> String {
-    let s = format!("{x:.3}");
-    s.trim_end_matches('0').trim_end_matches('.').to_string()
 }
 
 impl fmt::Display for Comparison {
@@ -318,7 +299,10 @@ impl fmt::Display for Comparison {
             self.duration_s,
             self.period_s * 1e3
         )?;
-        writeln!(f, "final = the joint's last trajectory period; rms e over the whole run\n")?;
+        writeln!(
+            f,
+            "final = the joint's last trajectory period; rms e over the whole run\n"
+        )?;
         writeln!(
             f,
             "{:<10} {:<8} {:>15} {:>14} {:>13} {:>14} {:>14} {:>15}  fault",

@@ -187,7 +187,9 @@ pub fn plot_reader(log: &LogReader, out_dir: &Path) -> Result<Vec<PathBuf>, Plot
     let mut files = Vec::new();
     for (figure, stem) in figures.iter().zip(FIGURE_STEMS) {
         let size = joint_figure_size(figure.panels.len());
-        files.extend(save(out_dir, stem, size, &|root| draw_time_figure(root, figure))?);
+        files.extend(save(out_dir, stem, size, &|root| {
+            draw_time_figure(root, figure)
+        })?);
     }
     let histogram = lateness_histogram(cycles, deadline_us);
     files.extend(save(out_dir, FIGURE_STEMS[4], HISTOGRAM_PX, &|root| {
@@ -357,9 +359,8 @@ type DrawResult = Result<(), String>;
 
 fn ensure_font() -> Result<(), PlotError> {
     static REGISTERED: OnceLock<bool> = OnceLock::new();
-    let ok = *REGISTERED.get_or_init(|| {
-        plotters::style::register_font(FONT, FontStyle::Normal, FONT_TTF).is_ok()
-    });
+    let ok = *REGISTERED
+        .get_or_init(|| plotters::style::register_font(FONT, FontStyle::Normal, FONT_TTF).is_ok());
     if ok {
         Ok(())
     } else {
@@ -503,7 +504,9 @@ fn linear_range(panel: &Panel) -> Range<f64> {
     if !(lo.is_finite() && hi.is_finite()) {
         return -1.0..1.0;
     }
-    let pad = ((hi - lo) * 0.06).max(hi.abs().max(lo.abs()) * 1e-3).max(1e-9);
+    let pad = ((hi - lo) * 0.06)
+        .max(hi.abs().max(lo.abs()) * 1e-3)
+        .max(1e-9);
     (lo - pad)..(hi + pad)
 }
 
@@ -617,13 +620,17 @@ fn histogram_on<DB: DrawingBackend>(
         .draw()?;
     for (label, color, counts) in &h.series {
         let color = *color;
-        let bars = counts.iter().enumerate().filter(|(_, &n)| n > 0).map(|(i, &n)| {
-            let x0 = i as f64 * h.bin_us;
-            Rectangle::new(
-                [(x0, floor), (x0 + h.bin_us, n as f64)],
-                color.mix(0.55).filled(),
-            )
-        });
+        let bars = counts
+            .iter()
+            .enumerate()
+            .filter(|(_, &n)| n > 0)
+            .map(|(i, &n)| {
+                let x0 = i as f64 * h.bin_us;
+                Rectangle::new(
+                    [(x0, floor), (x0 + h.bin_us, n as f64)],
+                    color.mix(0.55).filled(),
+                )
+            });
         chart
             .draw_series(bars)?
             .label(label.as_str())
@@ -673,7 +680,12 @@ mod tests {
 
     #[test]
     fn non_finite_points_are_dropped_from_the_envelope() {
-        let pts = [(0.0, 1.0), (1.0, f64::NAN), (2.0, f64::INFINITY), (3.0, 2.0)];
+        let pts = [
+            (0.0, 1.0),
+            (1.0, f64::NAN),
+            (2.0, f64::INFINITY),
+            (3.0, 2.0),
+        ];
         assert_eq!(envelope(&pts, 10), vec![(0.0, 1.0), (3.0, 2.0)]);
     }
 

@@ -288,7 +288,12 @@ pub fn cycle_timing(record: &ControllerCycleRecord) -> CycleTiming {
 fn controller_report(log: &LogReader) -> Result<ControllerLogReport, ReportError> {
     let path = log.path().to_path_buf();
     let layout = log.layout();
-    if layout != (LogLayout { dof: DOF, n_params: PARAMS }) {
+    if layout
+        != (LogLayout {
+            dof: DOF,
+            n_params: PARAMS,
+        })
+    {
         return Err(ReportError::Layout {
             path,
             dof: layout.dof,
@@ -922,13 +927,7 @@ mod tests {
     #[test]
     fn a_fault_event_text_with_a_kind_prefix_gives_that_kind() {
         let ev = |text: &str| {
-            EventRecord::new(
-                5,
-                1500,
-                event_code::STATE_TIMEOUT,
-                severity::FAULT,
-                text,
-            )
+            EventRecord::new(5, 1500, event_code::STATE_TIMEOUT, severity::FAULT, text)
         };
         let info = EventRecord::new(1, 2, event_code::STOP_REQUESTED, severity::INFO, "x: y");
         let f = fault_from_events(&[info, ev("tracking_error: joint 0 too far")], 1e-3).unwrap();

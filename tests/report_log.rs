@@ -46,7 +46,10 @@ fn report_json_of_a_sim_log_equals_the_run_report_of_the_run_that_wrote_it() {
     let r = controller(report);
     assert!(r.complete);
     assert!(r.warnings.is_empty(), "{:?}", r.warnings);
-    assert_eq!(r.report.summary, s.log.outcome.summary, "bit-identical summary");
+    assert_eq!(
+        r.report.summary, s.log.outcome.summary,
+        "bit-identical summary"
+    );
     assert_eq!(r.report, s.log.report);
     assert_eq!(json, serde_json::to_string(&s.log.report).unwrap());
     let back: RunReport = serde_json::from_str(&json).unwrap();
@@ -57,15 +60,23 @@ fn report_json_of_a_sim_log_equals_the_run_report_of_the_run_that_wrote_it() {
 fn the_recomputed_timing_equals_loop_stats_over_the_same_timings() {
     let s = shared();
     let r = controller(report_log(&s.path).unwrap());
-    let rt: RtObtained =
-        serde_json::from_str(&serde_json::to_string(&r.report.timing.as_ref().unwrap().rt).unwrap())
-            .unwrap();
+    let rt: RtObtained = serde_json::from_str(
+        &serde_json::to_string(&r.report.timing.as_ref().unwrap().rt).unwrap(),
+    )
+    .unwrap();
     let expected = LoopStats::from_timings(1_000_000, &s.log.timings).summary(rt);
     let timing = r.report.timing.unwrap();
     assert_eq!(timing, expected);
     assert_eq!(timing.cycles, 12_000);
-    assert!(timing.deadline_misses > 0, "the synthetic timing misses a few deadlines");
-    assert_eq!(rt, RtObtained::current(), "rt comes from the log's metadata");
+    assert!(
+        timing.deadline_misses > 0,
+        "the synthetic timing misses a few deadlines"
+    );
+    assert_eq!(
+        rt,
+        RtObtained::current(),
+        "rt comes from the log's metadata"
+    );
 }
 
 #[test]
@@ -102,7 +113,10 @@ fn a_crashed_log_gives_the_report_of_what_was_recorded_with_a_warning() {
         r.warnings
     );
     let cycles = r.report.summary.cycles;
-    assert!(cycles > 1000 && cycles < 12_000, "{cycles} cycles recovered");
+    assert!(
+        cycles > 1000 && cycles < 12_000,
+        "{cycles} cycles recovered"
+    );
     // Windows that were recorded completely are identical to the full run's.
     let full = &s.log.outcome.summary.joints[0].periods;
     let got = &r.report.summary.joints[0].periods;
@@ -114,7 +128,10 @@ fn tight_pd() -> halc::experiment::Experiment {
     paper_edited(|text| {
         let text = text.replace("kind = \"hybrid\"", "kind = \"pd\"");
         let text = text.replace("duration_s = 120.0", "duration_s = 6.0");
-        text.replace("error_limit_rad = [1.5, 1.5]", "error_limit_rad = [0.05, 1.5]")
+        text.replace(
+            "error_limit_rad = [1.5, 1.5]",
+            "error_limit_rad = [0.05, 1.5]",
+        )
     })
 }
 
@@ -124,7 +141,12 @@ fn a_faulted_run_reports_the_fault_from_the_final_summary_or_from_its_event() {
     assert_eq!(experiment.config.controller.error_limit_rad, [0.05, 1.5]);
     let dir = scratch_dir("report_fault");
     let (path, log) = sim_log(&experiment, &dir, "with-summary.mcap", true);
-    let fault = log.outcome.summary.fault.clone().expect("the pd run faults");
+    let fault = log
+        .outcome
+        .summary
+        .fault
+        .clone()
+        .expect("the pd run faults");
     assert_eq!(fault.kind, "tracking_error");
     let r = controller(report_log(&path).unwrap());
     assert_eq!(r.report, log.report);
@@ -143,7 +165,13 @@ fn a_plant_log_reports_steps_commands_misses_and_watchdog_trips() {
     let dir = scratch_dir("report_plant");
     let path = dir.join("plant.mcap");
     let config = halc::config::Config::paper_default();
-    let meta = RunMetadata::new(config.to_toml_string().unwrap(), LogLayout { dof: 2, n_params: 0 });
+    let meta = RunMetadata::new(
+        config.to_toml_string().unwrap(),
+        LogLayout {
+            dof: 2,
+            n_params: 0,
+        },
+    );
     let (mut rec, handle) =
         RecordWriter::spawn::<PlantCycleRecord>(&path, RecorderOptions::default(), meta).unwrap();
     for seq in 0..2_000u64 {
@@ -178,9 +206,15 @@ fn a_plant_log_reports_steps_commands_misses_and_watchdog_trips() {
         panic!("a plant log reads as a controller log")
     };
     let f = &p.figures;
-    assert_eq!((f.steps, f.seq_range, f.missing_steps), (2_000, [0, 1_999], 0));
+    assert_eq!(
+        (f.steps, f.seq_range, f.missing_steps),
+        (2_000, [0, 1_999], 0)
+    );
     assert_eq!((f.commands, f.missed_commands), (1_960, 30));
-    assert_eq!((f.watchdog_trips, f.fault_steps, f.fault_events), (1, 480, 1));
+    assert_eq!(
+        (f.watchdog_trips, f.fault_steps, f.fault_events),
+        (1, 480, 1)
+    );
     assert_eq!(f.clock_mode, "lockstep");
     assert!((f.duration_s - 1.999).abs() < 1e-9);
     assert_eq!(json["watchdog_trips"], 1);
@@ -193,7 +227,10 @@ fn a_plant_log_reports_steps_commands_misses_and_watchdog_trips() {
 fn the_text_report_lists_every_period_and_the_timing() {
     let s = shared();
     let text = report_log(&s.path).unwrap().to_string();
-    assert!(text.starts_with("controller hybrid: 12000 cycles"), "{text}");
+    assert!(
+        text.starts_with("controller hybrid: 12000 cycles"),
+        "{text}"
+    );
     assert!(text.contains("8.000-12.000"), "{text}");
     assert!(text.contains("9.000-12.000"), "{text}");
     assert!(text.contains("timing: 1000 Hz, 12000 cycles"), "{text}");

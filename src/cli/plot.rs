@@ -34,7 +34,10 @@ pub fn run(args: &PlotArgs) -> anyhow::Result<ExitCode> {
     for warning in read_warnings(log.report()) {
         eprintln!("warning: {}: {warning}", args.log.display());
     }
-    let out = args.out.clone().unwrap_or_else(|| default_out_dir(&args.log));
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| default_out_dir(&args.log));
     match plot_reader(&log, &out) {
         Ok(files) => {
             for file in files {

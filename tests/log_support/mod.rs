@@ -59,3 +59,29 @@ pub fn truncated_copy(src: &Path, dst: &Path, fraction: f64) -> u64 {
     std::fs::write(dst, &bytes[..n]).unwrap();
     n as u64
 }
+
+/// Writes a small plant log (`steps` steps, commands every step) to `path`.
+pub fn plant_log(path: &Path, steps: u64) {
+    use halc::record::{LogLayout, PlantCycleRecord, RecordWriter, RecorderOptions, RunMetadata};
+    let meta = RunMetadata::new(
+        Config::paper_default().to_toml_string().unwrap(),
+        LogLayout {
+            dof: 2,
+            n_params: 0,
+        },
+    );
+    let (mut rec, handle) =
+        RecordWriter::spawn::<PlantCycleRecord>(path, RecorderOptions::default(), meta).unwrap();
+    for seq in 0..steps {
+        let mut s = PlantCycleRecord::zeroed(2);
+        s.seq = seq;
+        s.stamp_ns = 1_000_000_000 + seq * 1_000_000;
+        s.wake_ns = s.stamp_ns;
+        s.fresh_command = true;
+        while rec.free_slots() == 0 {
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        }
+        assert!(rec.push(s));
+    }
+    handle.finish(None).unwrap();
+}
