@@ -248,3 +248,44 @@ fn cycles_flagged_fault_or_approach_stay_out_of_the_summary_but_count_in_the_tim
     let t = halc::report::cycle_timing(&r);
     assert!(t.stale && !t.deadline_met);
 }
+
+#[test]
+fn reports_on_randomly_damaged_logs_never_panic() {
+    use rand::{Rng, SeedableRng};
+    let dir = scratch_dir("report_fuzz");
+    let (path, _) = sim_log(&paper(ControllerKind::Hybrid, 1.0), &dir, "run.mcap", true);
+    let good = std::fs::read(&path).unwrap();
+    let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+    let (mut ok, mut refused) = (0, 0);
+    for i in 0..150 {
+        let mut bytes = good.clone();
+        match i % 3 {
+            0 => bytes.truncate(rng.gen_range(0..good.len())),
+            1 => {
+                for _ in 0..rng.gen_range(1..8) {
+                    let at = rng.gen_range(0..bytes.len());
+                    bytes[at] ^= 1 << rng.gen_range(0..8);
+                }
+            }
+            _ => {
+                let at = rng.gen_range(0..bytes.len());
+                let len = rng.gen_range(1..256).min(bytes.len() - at);
+                rng.fill(&mut bytes[at..at + len]);
+            }
+        }
+        let file = dir.join("damaged.mcap");
+        std::fs::write(&file, &bytes).unwrap();
+        match report_log(&file) {
+            Ok(r) => {
+                ok += 1;
+                assert!(r.to_json().is_ok());
+            }
+            Err(e) => {
+                refused += 1;
+                assert!(e.to_string().contains("damaged.mcap"), "{e}");
+            }
+        }
+    }
+    assert_eq!(ok + refused, 150);
+    assert!(ok > 0 && refused > 0, "{ok} read, {refused} refused");
+}
