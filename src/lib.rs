@@ -13,7 +13,10 @@
 //! - [`drive`]: the `Drive` trait and the generic drive server (handshake, watchdog, validation).
 //! - [`plant`]: the plant-sim process (simulated arm behind the drive server, recorded).
 //! - [`record`]: the wait-free recording tap, the MCAP writer thread and the log reader.
+//! - [`report`], [`plot`], [`compare`]: log consumers (`halc report`, `halc plot`) and the
+//!   four-controller comparison (`halc compare`).
 
+pub mod compare;
 pub mod config;
 pub mod contract;
 pub mod control;
@@ -23,8 +26,10 @@ pub mod launch;
 pub mod model;
 pub mod node;
 pub mod plant;
+pub mod plot;
 pub mod record;
 pub mod replay;
+pub mod report;
 pub mod rt;
 pub mod sim;
 pub mod summary;
