@@ -4,9 +4,16 @@
 //! file), spawn plant-sim in its own process group (so a terminal Ctrl-C reaches only us and
 //! the controller can command torque-off before the plant stops), wait for its services, run the
 //! controller, then SIGTERM plant-sim and wait for it to finalise its log.
+//!
+//! plant-sim is started with `PR_SET_PDEATHSIG = SIGTERM`: if `halc launch` dies without
+//! stopping it (SIGKILL, or the forced exit of a second Ctrl-C), the kernel sends plant-sim
+//! SIGTERM and it stops in order (torque off, log finalised), so no orphan keeps the robot's
+//! services and the next launch starts without manual clean-up. The death signal follows the
+//! thread that spawned the child: [`launch`] must run on a thread that lives for the whole run
+//! (the CLI calls it on the main thread).
 
 use std::fs;
-use std::os::unix::process::CommandExt as _;
+use std::os::unix::process::{CommandExt as _, ExitStatusExt as _};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::atomic::AtomicBool;
@@ -54,6 +61,8 @@ pub struct LaunchReport {
     pub files: LaunchFiles,
     /// plant-sim's exit code (`None` if it was killed by a signal).
     pub plant_exit_code: Option<i32>,
+    /// The signal that killed plant-sim, if it was killed (e.g. 9 for an external SIGKILL).
+    pub plant_exit_signal: Option<i32>,
 }
 
 /// Files a launched run wrote.
@@ -183,6 +192,22 @@ pub fn launch(opts: &LaunchOptions, stop: &AtomicBool) -> Result<LaunchReport, L
     if !opts.record {
         command.arg("--no-record");
     }
+    let parent = std::process::id() as libc::pid_t;
+    // SAFETY: the closure runs in the forked child before exec and calls only async-signal-safe
+    // functions (prctl, getppid); it allocates nothing.
+    unsafe {
+        command.pre_exec(move || {
+            // SIGTERM when we die without stopping it: plant-sim then stops in order.
+            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            // We died between fork and prctl: do not start an orphan.
+            if libc::getppid() != parent {
+                return Err(std::io::Error::from_raw_os_error(libc::ESRCH));
+            }
+            Ok(())
+        });
+    }
     let mut child = command.spawn().map_err(|source| LaunchError::Spawn {
         path: opts.plant_exe.clone(),
         source,
@@ -208,6 +233,7 @@ pub fn launch(opts: &LaunchOptions, stop: &AtomicBool) -> Result<LaunchReport, L
             plant_log,
         },
         plant_exit_code: status.and_then(|s| s.code()),
+        plant_exit_signal: status.and_then(|s| s.signal()),
     })
 }
 

@@ -123,10 +123,25 @@ pub fn launch_cmd(args: &RunArgs) -> anyhow::Result<ExitCode> {
         args.json,
         &serde_json::to_value(&report)?,
     )?;
-    match report.plant_exit_code {
-        Some(0) => Ok(code),
-        other => {
-            eprintln!("error: plant-sim exited with {other:?}");
+    match (report.plant_exit_code, report.plant_exit_signal) {
+        (Some(0), _) => Ok(code),
+        (Some(status), _) => {
+            eprintln!("error: plant-sim exited with status {status} (its error is above)");
+            Ok(ExitCode::from(EXIT_FAILURE))
+        }
+        (None, Some(signal)) => {
+            eprintln!(
+                "error: plant-sim was killed by signal {signal}{}",
+                if signal == libc::SIGKILL {
+                    " (SIGKILL)"
+                } else {
+                    ""
+                }
+            );
+            Ok(ExitCode::from(EXIT_FAILURE))
+        }
+        (None, None) => {
+            eprintln!("error: plant-sim's exit status is unknown");
             Ok(ExitCode::from(EXIT_FAILURE))
         }
     }

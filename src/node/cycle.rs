@@ -6,9 +6,18 @@
 //! passes the cycle index, the state (or the fact that none arrived) and stamps the timing.
 //!
 //! Phases: when the arm starts away from `q_d(0)` and the config allows it, the cycle first
-//! moves it there along a quintic under PD (`approach`); only then do tracking, learning and
-//! adaptation start, with trajectory time 0 at the first tracking cycle. The paper's experiment
-//! starts at `q_d(0)` and has no approach.
+//! moves it there along a quintic (zero velocity and acceleration at both ends) under PD
+//! (`approach`); only then do tracking, learning and adaptation start, with trajectory time 0 at
+//! the first tracking cycle. For the controllers that adapt (`adaptive`, `hybrid`) the approach
+//! adds the model term `Y(q, qd, qd_r, qdd_r) theta_hat0` of the same law (the initial estimate,
+//! not adapted during the move), so a configured `theta_hat0` compensates gravity during the
+//! move; with the paper's `theta_hat0 = 0` the move is pure PD and sags under gravity by about
+//! `G / (K alpha)` (~0.13 rad on joint 1 of the paper arm), which the law then removes. The
+//! paper's experiment starts at `q_d(0)` and has no approach.
+//!
+//! Re-activation: a cycle is never re-enabled inside a run. Every fault stops the run; the next
+//! run (a restarted `halc run`) builds a fresh cycle that plans its start from the measured
+//! state again (track at once, approach, or refuse), so it re-synchronises the same way.
 
 use nalgebra::SVector;
 use thiserror::Error;
@@ -17,6 +26,7 @@ use crate::config::StartupPolicy;
 use crate::contract::{mode, status, JointState, TorqueCommand};
 use crate::control::{ControlFault, ControlOutput};
 use crate::experiment::{ArmLaw, Experiment, DOF, PARAMS};
+use crate::model::ArmModel as _;
 use crate::record::{cycle_flags, ControllerCycleRecord};
 use crate::summary::CycleSample;
 use crate::trajectory::{Desired, Trajectory};
@@ -33,7 +43,10 @@ pub enum CycleStop {
         fault: ControlFault,
     },
     /// The drive reported a fault bit.
-    #[error("the drive reported fault bits {status:#06x} in state {seq} (cycle {k})")]
+    #[error(
+        "the drive reported fault {names} (status {status:#06x}) in state {seq} at cycle {k}",
+        names = status_names(*status & (status::FAULT_MASK | status::REJECTED_MASK))
+    )]
     DriveFault {
         /// The cycle.
         k: u64,
@@ -135,18 +148,24 @@ impl CycleOutput {
 struct Approach {
     from: SVector<f64, DOF>,
     to: SVector<f64, DOF>,
+    /// The cycle the move started in.
+    start_k: u64,
     cycles: u64,
 }
 
+/// Reference position [rad], velocity [rad/s] and acceleration [rad/s^2] of the approach.
+type ApproachReference = (SVector<f64, DOF>, SVector<f64, DOF>, SVector<f64, DOF>);
+
 impl Approach {
-    /// Reference position and velocity at approach cycle `i`.
-    fn reference(&self, i: u64, dt_s: f64) -> (SVector<f64, DOF>, SVector<f64, DOF>) {
+    /// The reference at approach cycle `i` (0 at the start).
+    fn reference(&self, i: u64, dt_s: f64) -> ApproachReference {
         let duration = self.cycles as f64 * dt_s;
         let x = (i as f64 / self.cycles as f64).clamp(0.0, 1.0);
         let shape = x * x * x * (10.0 - 15.0 * x + 6.0 * x * x);
         let rate = 30.0 * x * x * (1.0 - x) * (1.0 - x) / duration;
+        let accel = 60.0 * x * (1.0 - x) * (1.0 - 2.0 * x) / (duration * duration);
         let delta = self.to - self.from;
-        (self.from + delta * shape, delta * rate)
+        (self.from + delta * shape, delta * rate, delta * accel)
     }
 }
 
@@ -205,9 +224,13 @@ impl ControlCycle {
     }
 
     /// Decides the start-up from the first state: track at once, approach first, or refuse.
-    /// Called by [`Self::step`] on the first cycle; public so a daemon can refuse before it
-    /// enables the drive.
+    /// Called by [`Self::step`] on the first cycle (with its `k`); public so a daemon can refuse
+    /// before it enables the drive (an approach planned here starts at cycle 0).
     pub fn plan_start(&mut self, state: &JointState) -> Result<(), CycleStop> {
+        self.plan_start_at(0, state)
+    }
+
+    fn plan_start_at(&mut self, k: u64, state: &JointState) -> Result<(), CycleStop> {
         if self.tracking_start.is_some() || self.approach.is_some() {
             return Ok(());
         }
@@ -221,7 +244,7 @@ impl ControlCycle {
             }
         }
         match (worst, self.startup) {
-            (None, _) => self.tracking_start = Some(0),
+            (None, _) => self.tracking_start = Some(k),
             (Some((joint, _)), StartupPolicy::Refuse) => {
                 return Err(CycleStop::NotAtStart {
                     joint,
@@ -234,6 +257,7 @@ impl ControlCycle {
                 self.approach = Some(Approach {
                     from: SVector::from_fn(|j, _| q[j]),
                     to: start.q,
+                    start_k: k,
                     cycles: self.move_cycles,
                 })
             }
@@ -266,7 +290,7 @@ impl ControlCycle {
     /// Runs cycle `k` (the loop's slot index) on a fresh `state`.
     pub fn step(&mut self, k: u64, state: &JointState) -> Result<CycleOutput, CycleStop> {
         self.check_state(k, state)?;
-        self.plan_start(state)?;
+        self.plan_start_at(k, state)?;
         let q = SVector::<f64, DOF>::from_fn(|j, _| state.q[j]);
         let qd = SVector::<f64, DOF>::from_fn(|j, _| state.qd[j]);
         let mut record = self.base_record(k, state);
@@ -282,13 +306,28 @@ impl ControlCycle {
             (out.u, true)
         } else {
             let approach = self.approach.expect("plan_start set an approach");
-            let i = k;
-            let (q_ref, qd_ref) = approach.reference(i, self.dt_s);
+            let i = k.saturating_sub(approach.start_k);
+            let (q_ref, qd_ref, qdd_ref) = approach.reference(i, self.dt_s);
             let cfg = self.law.config();
             let error = q - q_ref;
-            let s = (qd - qd_ref) + cfg.alpha.component_mul(&error);
+            let error_dot = qd - qd_ref;
+            let s = error_dot + cfg.alpha.component_mul(&error);
             let u_pd = -cfg.k.component_mul(&s);
-            let mut u = u_pd;
+            // The law's model term with the initial estimate (not adapted during the move).
+            let u_a = if cfg.kind.uses_adaptation() {
+                let qd_r = qd_ref - cfg.alpha.component_mul(&error);
+                let qdd_r = qdd_ref - cfg.alpha.component_mul(&error_dot);
+                self.law.model().regressor(&q, &qd, &qd_r, &qdd_r) * self.law.theta_hat()
+            } else {
+                SVector::zeros()
+            };
+            let mut u = u_a + u_pd;
+            if u.iter().any(|v| !v.is_finite()) {
+                return Err(CycleStop::Control {
+                    k,
+                    fault: ControlFault::NonFinite { what: "u" },
+                });
+            }
             for j in 0..DOF {
                 let lim = cfg.torque_limit_nm[j];
                 if u[j].abs() > lim {
@@ -300,10 +339,13 @@ impl ControlCycle {
             record.qd_d[..DOF].copy_from_slice(qd_ref.as_slice());
             record.error[..DOF].copy_from_slice(error.as_slice());
             record.s[..DOF].copy_from_slice(s.as_slice());
+            record.qdd_d[..DOF].copy_from_slice(qdd_ref.as_slice());
             record.u_pd[..DOF].copy_from_slice(u_pd.as_slice());
+            record.u_a[..DOF].copy_from_slice(u_a.as_slice());
             record.theta_hat[..PARAMS].copy_from_slice(self.law.theta_hat().as_slice());
             record.flags |= cycle_flags::APPROACH;
             if i + 1 >= approach.cycles {
+                // Trajectory time 0 is the next cycle, which starts at q_d(0) at rest.
                 self.tracking_start = Some(k + 1);
             }
             (u, false)
@@ -334,6 +376,17 @@ impl ControlCycle {
         })
     }
 
+    /// A `FAULT_RESET` command (answering state `answers_seq`): used once at start-up when the
+    /// drive reports faults latched before this run.
+    pub fn fault_reset(&mut self, answers_seq: u64) -> TorqueCommand {
+        let mut command = TorqueCommand::zero(DOF, mode::FAULT_RESET)
+            .expect("DOF is within the contract's capacity");
+        command.seq = self.next_command_seq;
+        command.answers_seq = answers_seq;
+        self.next_command_seq += 1;
+        command
+    }
+
     /// The torque-off command that ends every run (answering the last state seen).
     pub fn torque_off(&mut self, answers_seq: u64) -> TorqueCommand {
         let mut command = TorqueCommand::zero(DOF, mode::TORQUE_OFF)
@@ -352,11 +405,11 @@ impl ControlCycle {
                 status: state.status,
             });
         }
-        if let Err(e) = state.validate(DOF) {
+        if state.dof() != DOF {
             return Err(CycleStop::InvalidState {
                 k,
                 seq: state.seq,
-                reason: e.to_string(),
+                reason: format!("it has dof {}, the arm has {DOF}", state.dof),
             });
         }
         for j in 0..DOF {
@@ -383,6 +436,14 @@ impl ControlCycle {
                 }
             }
         }
+        // The rest (tau_applied finite) with the contract's own check.
+        if let Err(e) = state.validate(DOF) {
+            return Err(CycleStop::InvalidState {
+                k,
+                seq: state.seq,
+                reason: e.to_string(),
+            });
+        }
         Ok(())
     }
 
@@ -395,6 +456,40 @@ impl ControlCycle {
         r.qd[..DOF].copy_from_slice(&state.qd[..DOF]);
         r.state_status = state.status;
         r
+    }
+}
+
+/// The names of the set [`status`] bits, e.g. `"WATCHDOG_TRIPPED|TORQUE_OFF"` (`"none"` for 0).
+/// Allocates: for messages only, never in the loop.
+pub fn status_names(bits: u32) -> String {
+    const NAMES: [(u32, &str); 13] = [
+        (status::WATCHDOG_TRIPPED, "WATCHDOG_TRIPPED"),
+        (status::COMMAND_REJECTED, "COMMAND_REJECTED"),
+        (status::TORQUE_CLAMPED, "TORQUE_CLAMPED"),
+        (status::TORQUE_OFF, "TORQUE_OFF"),
+        (status::DISABLED, "DISABLED"),
+        (status::DRIVE_FAULT, "DRIVE_FAULT"),
+        (status::STALE_COMMAND, "STALE_COMMAND"),
+        (status::AWAITING_FIRST_COMMAND, "AWAITING_FIRST_COMMAND"),
+        (status::STOPPING, "STOPPING"),
+        (status::REJECTED_NON_FINITE, "REJECTED_NON_FINITE"),
+        (status::REJECTED_DOF, "REJECTED_DOF"),
+        (status::REJECTED_VERSION, "REJECTED_VERSION"),
+        (status::REJECTED_MODE, "REJECTED_MODE"),
+    ];
+    let mut names: Vec<String> = NAMES
+        .iter()
+        .filter(|(bit, _)| bits & bit != 0)
+        .map(|(_, name)| (*name).to_owned())
+        .collect();
+    let unknown = NAMES.iter().fold(bits, |rest, (bit, _)| rest & !bit);
+    if unknown != 0 {
+        names.push(format!("unknown {unknown:#x}"));
+    }
+    if names.is_empty() {
+        "none".to_owned()
+    } else {
+        names.join("|")
     }
 }
 

@@ -2,7 +2,18 @@
 //!
 //! Set-up (allocating, logging) happens before the loop; the loop itself only receives, steps,
 //! publishes, hands a fixed-size record to the recorder ring and updates counters. Every way out
-//! of the loop publishes `TORQUE_OFF` before anything else, then finalises the log.
+//! of the loop publishes `TORQUE_OFF` before anything else, then logs the stop (an event in the
+//! controller log naming the cause and the cycle, and one for the torque-off), then finalises
+//! the log.
+//!
+//! Start-up: a drive that reports latched faults in its first state (typically
+//! `WATCHDOG_TRIPPED` left by a previous controller that was killed) gets one explicit
+//! `FAULT_RESET` from this new session before anything is enabled; if the faults stay latched
+//! the run does not start ([`ControllerError::FaultNotCleared`]). Faults during a run are never
+//! reset: they stop it.
+//!
+//! A drive that stops in order (its last state carries `STOPPING` and no fault bit) ends the run
+//! in order too ([`StopCause::DriveStopped`], exit 0).
 //!
 //! Two pacing modes:
 //! - real time: the loop sleeps to absolute 1 kHz deadlines ([`MonotonicClock`]); a state that has
@@ -17,9 +28,9 @@ use std::time::Duration;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use super::cycle::{ControlCycle, CycleStop};
+use super::cycle::{status_names, ControlCycle, CycleStop};
 use crate::contract::{
-    cleanup_dead_nodes, ContractOpenError, ContractSendError, ContractWaitError,
+    cleanup_dead_nodes, status, ContractOpenError, ContractSendError, ContractWaitError,
     ControllerEndpoint, JointState,
 };
 use crate::control::LawConfigError;
@@ -66,6 +77,13 @@ pub enum StopCause {
         /// The cycle at which the stop was seen.
         k: u64,
     },
+    /// The drive stopped in order (a state with `STOPPING` and no fault bit): an orderly stop.
+    DriveStopped {
+        /// The cycle at which the `STOPPING` state arrived.
+        k: u64,
+        /// That state's sequence number.
+        seq: u64,
+    },
     /// The cycle refused to go on (control fault, drive fault bit, bad state, not at start).
     Fault {
         /// The cycle.
@@ -82,12 +100,15 @@ pub enum StopCause {
         /// The full message naming the figures.
         message: String,
     },
-    /// No fresh state for `state_timeout_cycles` cycles.
+    /// No fresh state for `state_timeout_cycles` cycles (real time), or none within one wait of
+    /// `max(state_timeout_cycles` periods`, 500 ms)` (fast mode).
     StateTimeout {
         /// The cycle.
         k: u64,
-        /// Consecutive cycles without a fresh state.
+        /// Consecutive cycles (loop slots, skipped ones included) without a fresh state.
         cycles: u64,
+        /// Wall time waited without a fresh state [ms] (cycles x period in real time).
+        waited_ms: u64,
         /// Whether the drive's node was still alive.
         drive_alive: bool,
     },
@@ -103,7 +124,23 @@ pub enum StopCause {
 impl StopCause {
     /// Whether the run ended as intended (exit code 0).
     pub fn is_success(&self) -> bool {
-        matches!(self, StopCause::Completed | StopCause::Interrupted { .. })
+        matches!(
+            self,
+            StopCause::Completed | StopCause::Interrupted { .. } | StopCause::DriveStopped { .. }
+        )
+    }
+
+    /// The cycle the run stopped at (`None` for a completed run).
+    pub fn cycle(&self) -> Option<u64> {
+        match self {
+            StopCause::Completed => None,
+            StopCause::Interrupted { k }
+            | StopCause::DriveStopped { k, .. }
+            | StopCause::Fault { k, .. }
+            | StopCause::Misses { k, .. }
+            | StopCause::StateTimeout { k, .. }
+            | StopCause::Ipc { k, .. } => Some(*k),
+        }
     }
 
     /// One line for the operator.
@@ -111,14 +148,19 @@ impl StopCause {
         match self {
             StopCause::Completed => "completed".into(),
             StopCause::Interrupted { k } => format!("stopped by signal at cycle {k}"),
+            StopCause::DriveStopped { k, seq } => {
+                format!("the drive stopped in order (STOPPING in state {seq}) at cycle {k}")
+            }
             StopCause::Fault { message, .. } => message.clone(),
             StopCause::Misses { message, .. } => message.clone(),
             StopCause::StateTimeout {
                 k,
                 cycles,
+                waited_ms,
                 drive_alive,
             } => format!(
-                "no fresh joint state for {cycles} cycles at cycle {k}; the drive is {}",
+                "no fresh joint state for {cycles} cycles ({waited_ms} ms) at cycle {k}; the drive \
+                 is {}",
                 if *drive_alive {
                     "alive but silent"
                 } else {
@@ -167,6 +209,19 @@ pub enum ControllerError {
         robot: String,
         /// How long we waited [ms].
         waited_ms: u128,
+    },
+    /// The drive's first state has latched faults that a `FAULT_RESET` did not clear.
+    #[error(
+        "the drive of robot `{robot}` keeps its latched faults {names} (status {status:#06x}) \
+         after a FAULT_RESET: clear the fault at the drive (restart plant-sim) and run again"
+    )]
+    FaultNotCleared {
+        /// Robot name.
+        robot: String,
+        /// The status word after the reset.
+        status: u32,
+        /// The names of the fault bits.
+        names: String,
     },
     /// The first state has the wrong number of joints.
     #[error("the drive of robot `{robot}` has {got} joints; the config's arm has {expected}")]
@@ -245,6 +300,18 @@ pub fn run_controller(
         status = format_args!("{:#06x}", first.status),
         "drive announced its first state"
     );
+    let first = if first.status & status::FAULT_MASK != 0 {
+        reset_latched_faults(
+            robot,
+            &mut endpoint,
+            &mut cycle,
+            &mut recorder,
+            first,
+            opts.drive_timeout,
+        )?
+    } else {
+        first
+    };
 
     let rt = apply_rt_settings(&rt_settings(&config.rt))?;
     prefault_stack(DEFAULT_PREFAULT_STACK_BYTES);
@@ -308,16 +375,30 @@ pub fn run_controller(
         reporter.stop();
     }
     let stop_cause = outcome.cause;
-    if let StopCause::Fault { k, message, .. } | StopCause::Misses { k, message } = &stop_cause {
-        if let Some(rec) = recorder.as_mut() {
-            rec.push_event(EventRecord::new(
-                crate::rt::monotonic_now_ns(),
-                *k,
-                event_code::CONTROL_FAULT,
-                severity::FAULT,
-                message,
-            ));
-        }
+    if let Some(rec) = recorder.as_mut() {
+        let now = crate::rt::monotonic_now_ns();
+        let k = stop_cause.cycle().unwrap_or(outcome.next_k);
+        let (code, sev) = stop_event(&stop_cause);
+        rec.push_event(EventRecord::new(
+            now,
+            k,
+            code,
+            sev,
+            &stop_event_text(&stop_cause),
+        ));
+        let text = match &sent {
+            Ok(()) => format!(
+                "torque-off sent: command {} answers state {}",
+                torque_off.seq, torque_off.answers_seq
+            ),
+            Err(e) => format!("torque-off NOT sent: {e}"),
+        };
+        let sev = if sent.is_ok() {
+            severity::INFO
+        } else {
+            severity::FAULT
+        };
+        rec.push_event(EventRecord::new(now, k, event_code::OTHER, sev, &text));
     }
     if let StopCause::Fault { k, .. }
     | StopCause::Misses { k, .. }
@@ -362,8 +443,96 @@ fn fault_kind(cause: &StopCause) -> &str {
         StopCause::Misses { .. } => "deadline_misses",
         StopCause::StateTimeout { .. } => "state_timeout",
         StopCause::Ipc { .. } => "ipc",
-        StopCause::Completed | StopCause::Interrupted { .. } => "none",
+        StopCause::Completed | StopCause::Interrupted { .. } | StopCause::DriveStopped { .. } => {
+            "none"
+        }
     }
+}
+
+/// The event code and severity of the event that records how a run ended.
+fn stop_event(cause: &StopCause) -> (u32, u8) {
+    match cause {
+        StopCause::Completed | StopCause::Interrupted { .. } | StopCause::DriveStopped { .. } => {
+            (event_code::STOP_REQUESTED, severity::INFO)
+        }
+        StopCause::Fault { fault, .. } => match fault.as_str() {
+            "drive_fault" => (event_code::PLANT_FAULT, severity::FAULT),
+            "invalid_state" | "state_out_of_range" => {
+                (event_code::STATE_OUT_OF_RANGE, severity::FAULT)
+            }
+            _ => (event_code::CONTROL_FAULT, severity::FAULT),
+        },
+        StopCause::Misses { .. } => (event_code::CONTROL_FAULT, severity::FAULT),
+        StopCause::StateTimeout {
+            drive_alive: false, ..
+        } => (event_code::PEER_DEAD, severity::FAULT),
+        StopCause::StateTimeout { .. } => (event_code::STATE_TIMEOUT, severity::FAULT),
+        StopCause::Ipc { .. } => (event_code::OTHER, severity::FAULT),
+    }
+}
+
+/// The event text (at most [`crate::record::EVENT_TEXT_CAPACITY`] bytes are kept, so the cause
+/// comes first and the cycle early).
+fn stop_event_text(cause: &StopCause) -> String {
+    match cause {
+        StopCause::Completed => "run completed".to_owned(),
+        StopCause::StateTimeout {
+            k,
+            cycles,
+            waited_ms,
+            drive_alive,
+        } => format!(
+            "state timeout at cycle {k}: no fresh state for {cycles} cycles ({waited_ms} ms); drive {}",
+            if *drive_alive { "alive" } else { "dead" }
+        ),
+        other => other.describe(),
+    }
+}
+
+/// One explicit `FAULT_RESET` for faults latched before this run, then the drive's next state.
+fn reset_latched_faults(
+    robot: &str,
+    endpoint: &mut ControllerEndpoint,
+    cycle: &mut ControlCycle,
+    recorder: &mut Option<Recorder<ControllerCycleRecord>>,
+    first: JointState,
+    timeout: Duration,
+) -> Result<JointState, ControllerError> {
+    let names = status_names(first.status & (status::FAULT_MASK | status::REJECTED_MASK));
+    tracing::warn!(
+        robot,
+        seq = first.seq,
+        "the drive has latched faults {names} from before this run; sending one FAULT_RESET"
+    );
+    if let Some(rec) = recorder.as_mut() {
+        rec.push_event(EventRecord::new(
+            crate::rt::monotonic_now_ns(),
+            0,
+            event_code::FAULT_RESET,
+            severity::WARNING,
+            &format!("start-up: drive had latched {names}; FAULT_RESET sent"),
+        ));
+    }
+    let mut reset = cycle.fault_reset(first.seq);
+    reset.stamp_ns = crate::rt::monotonic_now_ns();
+    endpoint.publish_command(&reset)?;
+    let next = endpoint
+        .wait_for_state(timeout)?
+        .ok_or_else(|| ControllerError::NoFirstState {
+            robot: robot.to_owned(),
+            waited_ms: timeout.as_millis(),
+        })?;
+    if next.status & status::FAULT_MASK != 0 {
+        let torque_off = cycle.torque_off(next.seq);
+        let _ = endpoint.publish_command(&torque_off);
+        return Err(ControllerError::FaultNotCleared {
+            robot: robot.to_owned(),
+            status: next.status,
+            names: status_names(next.status & (status::FAULT_MASK | status::REJECTED_MASK)),
+        });
+    }
+    tracing::info!(robot, seq = next.seq, "drive faults cleared");
+    Ok(next)
 }
 
 fn spawn_recorder(
@@ -385,6 +554,8 @@ fn spawn_recorder(
 /// How the loop ended, as seen from inside it.
 struct LoopOutcome {
     cause: StopCause,
+    /// The loop's next cycle index when it ended.
+    next_k: u64,
     /// Sequence number of the last state seen (the torque-off answers it).
     last_seq: u64,
     /// Tracking cycle at which a fault stopped the run (for the summary's fault time).
@@ -420,7 +591,9 @@ impl LoopRun<'_> {
         let mut max_abs_error: f64 = 0.0;
         let wait = Duration::from_nanos(lp.settings().period_ns * self.state_timeout.max(1))
             .max(Duration::from_millis(500));
-        let outcome = |cause, last_seq, fault_t_cycle| LoopOutcome {
+        let period_ns = lp.settings().period_ns;
+        let outcome = |cause: StopCause, last_seq, fault_t_cycle| LoopOutcome {
+            next_k: cause.cycle().map_or(0, |k| k + 1),
             cause,
             last_seq,
             fault_t_cycle,
@@ -434,12 +607,21 @@ impl LoopRun<'_> {
                 );
             }
             if tracking_cycles >= self.cycles {
-                return outcome(StopCause::Completed, last_state.seq, None);
+                return LoopOutcome {
+                    next_k: lp.next_k(),
+                    ..outcome(StopCause::Completed, last_state.seq, None)
+                };
             }
             // Fast mode waits for the drive before the slot starts, so waiting is not compute.
+            // One wait covers at least the state timeout: if it ends without a state, the run
+            // stops at once (below), instead of waiting `state_timeout` times.
+            let mut fast_wait_expired = false;
             if self.fast && pending.is_none() {
                 match endpoint.wait_for_state(wait) {
-                    Ok(state) => pending = state,
+                    Ok(state) => {
+                        fast_wait_expired = state.is_none();
+                        pending = state;
+                    }
                     Err(e) => {
                         return outcome(
                             StopCause::Ipc {
@@ -471,6 +653,19 @@ impl LoopRun<'_> {
                 }
             }
             let (mut record, published) = match pending.take() {
+                Some(state)
+                    if state.status & status::STOPPING != 0
+                        && state.status & status::FAULT_MASK == 0 =>
+                {
+                    return outcome(
+                        StopCause::DriveStopped {
+                            k: tick.k,
+                            seq: state.seq,
+                        },
+                        state.seq,
+                        None,
+                    );
+                }
                 Some(state) => {
                     stale_run = 0;
                     last_state = state;
@@ -517,7 +712,8 @@ impl LoopRun<'_> {
                     }
                 }
                 None => {
-                    stale_run += 1;
+                    // Slots the loop skipped count too: the timeout is in periods of wall time.
+                    stale_run += 1 + tick.skipped_before;
                     lp.note_stale();
                     (cycle.stale(tick.k, &last_state), false)
                 }
@@ -547,13 +743,19 @@ impl LoopRun<'_> {
                     Some(tracking_cycles),
                 );
             }
-            if stale_run >= self.state_timeout {
+            if stale_run >= self.state_timeout || fast_wait_expired {
                 // Off the fast path: the run is over either way.
                 let drive_alive = endpoint.drive_alive();
+                let waited_ms = if fast_wait_expired {
+                    wait.as_millis() as u64
+                } else {
+                    stale_run * period_ns / 1_000_000
+                };
                 return outcome(
                     StopCause::StateTimeout {
                         k: tick.k,
                         cycles: stale_run,
+                        waited_ms,
                         drive_alive,
                     },
                     last_state.seq,
