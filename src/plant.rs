@@ -30,10 +30,11 @@
 //! controller that connects later (a restarted `halc run`) receives a state to answer.
 //!
 //! # The plant log
-//! One [`PlantCycleRecord`] per published state with a new `seq` other than state 0 and the
-//! final `STOPPING` state: one per integrated period, plus (lockstep only) the state published
-//! when the watchdog trips, which advances nothing. In lockstep the cycles therefore equal the
-//! commands answered plus the watchdog trips. Events: start, watchdog trips, command
+//! One [`PlantCycleRecord`] per published state with a new `seq` other than state 0: one per
+//! integrated period, plus (lockstep only) the state published when the watchdog trips, which
+//! advances nothing, plus the final `STOPPING | TORQUE_OFF | DISABLED` state of an orderly stop
+//! (so the log's last record shows the arm left safe). In lockstep the cycles therefore equal the
+//! commands answered plus the watchdog trips plus one. Events: start, watchdog trips, command
 //! rejections (with the reason), the first clamped torque, fault resets, drive faults, stop.
 //!
 //! Nothing in the serving loop allocates (apart from the one small block iceoryx2 0.10
@@ -411,6 +412,9 @@ pub fn run_plant(opts: PlantOptions, stop: &AtomicBool) -> Result<PlantReport, P
     // 4. Stop in order, whatever happened: torque off, STOPPING state, finalised log.
     let stop_ns = monotonic_now_ns();
     let shutdown = plant.server.shutdown(stop_ns);
+    if shutdown.is_ok() {
+        plant.record_state(false, stop_ns, 0);
+    }
     let elapsed_s = started.elapsed().as_secs_f64();
     plant.event(
         stop_ns,
@@ -615,22 +619,7 @@ impl Serving {
             self.stats.record_cycle(&timing);
             self.counters.publish(&self.stats, &timing);
         }
-        if let Some(recorder) = self.recorder.as_mut() {
-            recorder.push(PlantCycleRecord {
-                seq: state.seq,
-                dof: state.dof as u8,
-                stamp_ns: state.stamp_ns,
-                q: state.q,
-                qd: state.qd,
-                tau_applied: state.tau_applied,
-                command_seq: state.last_command_seq,
-                fresh_command: fresh,
-                clock_mode: self.clock_mode,
-                status: state.status,
-                wake_ns,
-                lateness_ns,
-            });
-        }
+        self.record_state(fresh, wake_ns, lateness_ns);
         let prev = self.prev;
         self.prev = s;
         let stamp = state.stamp_ns;
@@ -675,6 +664,27 @@ impl Serving {
                 severity::FAULT,
                 "drive fault (simulated arm state not finite); torque off until FAULT_RESET",
             );
+        }
+    }
+
+    /// Records the last published state.
+    fn record_state(&mut self, fresh: bool, wake_ns: u64, lateness_ns: i64) {
+        let state = *self.server.last_state();
+        if let Some(recorder) = self.recorder.as_mut() {
+            recorder.push(PlantCycleRecord {
+                seq: state.seq,
+                dof: state.dof as u8,
+                stamp_ns: state.stamp_ns,
+                q: state.q,
+                qd: state.qd,
+                tau_applied: state.tau_applied,
+                command_seq: state.last_command_seq,
+                fresh_command: fresh,
+                clock_mode: self.clock_mode,
+                status: state.status,
+                wake_ns,
+                lateness_ns,
+            });
         }
     }
 

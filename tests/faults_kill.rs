@@ -199,8 +199,9 @@ fn sigkilled_controller_trips_the_watchdog(clock: PlantClock, tag: &str) {
     assert_eq!(trip.status & safe, safe, "status {:#x}", trip.status);
     assert!(trip.seq > cmd.seq);
     // Every record after the trip is safe: the fault bit stays latched, torque stays off. (The
-    // lockstep trip state itself advances nothing, so its tau_applied is still the torque of the
-    // last integrated period; every period integrated after the trip applies zero.)
+    // lockstep trip state and the final STOPPING state advance nothing, so their tau_applied is
+    // still the torque of the last integrated period; every period integrated after the trip
+    // applies zero.)
     let after: Vec<_> = records.iter().filter(|r| r.seq >= trip.seq).collect();
     for r in &after {
         assert_eq!(
@@ -210,13 +211,20 @@ fn sigkilled_controller_trips_the_watchdog(clock: PlantClock, tag: &str) {
             r.seq,
             r.status
         );
-        if r.seq > trip.seq || clock == PlantClock::Realtime {
+        let advanced = r.seq > trip.seq || clock == PlantClock::Realtime;
+        if advanced && r.status & status::STOPPING == 0 {
             assert_eq!(&r.tau_applied[..2], &[0.0, 0.0], "seq {}", r.seq);
         }
     }
     if clock == PlantClock::Realtime {
         assert!(after.len() > 100, "the realtime plant ran on, safe");
     }
+    let last = records.last().unwrap();
+    assert_ne!(
+        last.status & status::STOPPING,
+        0,
+        "the last record is the STOPPING state"
+    );
     let ev = find_event(&log, event_code::WATCHDOG_TRIP, "watchdog");
     assert_eq!(ev.cycle, trip.seq);
     let summary = plant_summary(&log);

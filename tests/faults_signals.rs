@@ -1,0 +1,207 @@
+//! SIGINT / SIGTERM to `halc launch`, `halc run` and plant-sim (issue 7, row 3): both processes
+//! stop in order (torque off first, then the logs are finalised), exit 0; a second signal forces
+//! a quick exit (130) that still leaves the log readable.
+
+mod faults_support;
+
+use std::time::Duration;
+
+use faults_support::*;
+use halc::contract::status;
+use halc::record::{event_code, LogReader};
+
+/// The controller's last command was torque-off, the plant applied it, and the plant's last
+/// record is its own orderly STOPPING state.
+fn assert_stopped_in_order(controller: &LogReader, plant: &LogReader) {
+    let off = find_event(controller, event_code::OTHER, "torque-off sent");
+    let records = plant.plant_cycles().unwrap();
+    let last = records.last().expect("plant records");
+    let stopping = status::STOPPING | status::TORQUE_OFF | status::DISABLED;
+    assert_eq!(
+        last.status & stopping,
+        stopping,
+        "status {:#x}",
+        last.status
+    );
+    assert_eq!(
+        last.status & status::FAULT_MASK,
+        0,
+        "no fault on the way out"
+    );
+    let applied = records
+        .iter()
+        .rev()
+        .find(|r| r.fresh_command)
+        .expect("a record with a command");
+    assert!(
+        off.text().contains(&format!(
+            "torque-off sent: command {} ",
+            applied.command_seq
+        )),
+        "the plant's last applied command {} is the torque-off: {:?}",
+        applied.command_seq,
+        off.text()
+    );
+    let safe = status::TORQUE_OFF | status::DISABLED;
+    assert_eq!(applied.status & safe, safe, "status {:#x}", applied.status);
+    assert_eq!(&applied.tau_applied[..2], &[0.0, 0.0]);
+    let summary = plant_summary(plant);
+    assert_eq!(summary["watchdog_trips"], 0, "the controller stopped first");
+    assert_eq!(summary["stop_reason"], "signal");
+    find_event(plant, event_code::STOP_REQUESTED, "stop requested (signal)");
+}
+
+fn signal_to_launch_stops_both_in_order(sig: i32, tag: &str) {
+    let dir = tempfile::tempdir().unwrap();
+    let mut config = robust_config(&unique_robot(tag));
+    config.run.duration_s = 600.0;
+    let cfg = write(dir.path(), "cfg", &config);
+    let mut launch = spawn_launch(dir.path(), &cfg, tag, &[]);
+    wait_for_cycles(&controller_log(dir.path(), tag), 500, &mut launch);
+    launch.signal(sig);
+    let status = launch.wait(SOON);
+    assert_eq!(status.code(), Some(0), "{}", launch.output());
+    assert!(
+        launch.stdout().contains("stop: stopped by signal at cycle"),
+        "{}",
+        launch.output()
+    );
+    let controller = complete_log(&controller_log(dir.path(), tag));
+    let plant = complete_log(&plant_log(dir.path(), tag));
+    find_event(
+        &controller,
+        event_code::STOP_REQUESTED,
+        "stopped by signal at cycle",
+    );
+    assert_stopped_in_order(&controller, &plant);
+}
+
+#[test]
+fn sigint_to_halc_launch_stops_both_processes_in_order_with_complete_logs() {
+    signal_to_launch_stops_both_in_order(libc::SIGINT, "int-l");
+}
+
+#[test]
+fn sigterm_to_halc_launch_stops_both_processes_in_order_with_complete_logs() {
+    signal_to_launch_stops_both_in_order(libc::SIGTERM, "term-l");
+}
+
+#[test]
+fn sigterm_to_halc_run_then_sigint_to_plant_sim_stops_both_in_order() {
+    let dir = tempfile::tempdir().unwrap();
+    let tag = "term-r";
+    let mut config = robust_config(&unique_robot(tag));
+    config.run.duration_s = 600.0;
+    let cfg = write(dir.path(), "cfg", &config);
+    let mut plant = spawn_plant(dir.path(), &cfg, tag, &[]);
+    let mut run = spawn_run(dir.path(), &cfg, tag, &[]);
+    wait_for_cycles(&controller_log(dir.path(), tag), 500, &mut run);
+    run.signal(libc::SIGTERM);
+    assert_eq!(run.wait(SOON).code(), Some(0), "{}", run.output());
+    // The plant, now disabled by the torque-off, stays up (and safe) until it is told to stop.
+    std::thread::sleep(Duration::from_millis(500));
+    assert!(plant.running(), "{}", plant.output());
+    plant.signal(libc::SIGINT);
+    assert_eq!(plant.wait(SOON).code(), Some(0), "{}", plant.output());
+    let controller = complete_log(&controller_log(dir.path(), tag));
+    let plant_log = complete_log(&plant_log(dir.path(), tag));
+    assert_stopped_in_order(&controller, &plant_log);
+}
+
+#[test]
+fn sigterm_to_plant_sim_under_halc_run_ends_the_run_in_order_with_exit_0() {
+    let dir = tempfile::tempdir().unwrap();
+    let tag = "term-p";
+    let mut config = robust_config(&unique_robot(tag));
+    config.run.duration_s = 600.0;
+    let cfg = write(dir.path(), "cfg", &config);
+    let mut plant = spawn_plant(dir.path(), &cfg, tag, &[]);
+    let mut run = spawn_run(dir.path(), &cfg, tag, &["--fast"]);
+    wait_for_cycles(&controller_log(dir.path(), tag), 1_000, &mut run);
+    plant.signal(libc::SIGTERM);
+    assert_eq!(plant.wait(SOON).code(), Some(0), "{}", plant.output());
+    assert_eq!(run.wait(SOON).code(), Some(0), "{}", run.output());
+    assert!(
+        run.stdout()
+            .contains("stop: the drive stopped in order (STOPPING in state"),
+        "{}",
+        run.output()
+    );
+    let controller = complete_log(&controller_log(dir.path(), tag));
+    let plant_log = complete_log(&plant_log(dir.path(), tag));
+    let ev = find_event(
+        &controller,
+        event_code::STOP_REQUESTED,
+        "the drive stopped in order",
+    );
+    // The controller stopped at the cycle after its last recorded one: the STOPPING state.
+    let records = controller.controller_cycles().unwrap();
+    assert_eq!(ev.cycle, records.last().unwrap().cycle + 1);
+    let summary = plant_summary(&plant_log);
+    assert_eq!(summary["stop_reason"], "signal");
+    assert_eq!(summary["watchdog_trips"], 0);
+}
+
+#[test]
+fn a_second_signal_to_halc_launch_exits_at_once_and_both_logs_stay_readable() {
+    let dir = tempfile::tempdir().unwrap();
+    let tag = "twice-l";
+    let mut config = robust_config(&unique_robot(tag));
+    config.run.duration_s = 600.0;
+    let cfg = write(dir.path(), "cfg", &config);
+    let mut launch = spawn_launch(dir.path(), &cfg, tag, &[]);
+    wait_for_cycles(&controller_log(dir.path(), tag), 500, &mut launch);
+    let plant_pid = child_pid(launch.pid()).expect("plant-sim child");
+    // Two different signals, so the kernel cannot merge them into one.
+    launch.signal(libc::SIGINT);
+    launch.signal(libc::SIGTERM);
+    let status = launch.wait(SOON);
+    assert_eq!(status.code(), Some(130), "{}", launch.output());
+    // The controller log is readable up to its last written chunk.
+    let controller = LogReader::open(controller_log(dir.path(), tag)).unwrap();
+    assert!(controller.controller_cycles().unwrap().len() >= 400);
+    // plant-sim got SIGTERM from the kernel when its parent died (PR_SET_PDEATHSIG) and stopped
+    // in order: torque off, log finalised. No orphan is left holding the robot's services.
+    wait_until("plant-sim exits after halc launch", SOON, || {
+        !pid_alive(plant_pid)
+    });
+    let plant = complete_log(&plant_log(dir.path(), tag));
+    assert_eq!(plant_summary(&plant)["stop_reason"], "signal");
+    let last = plant.plant_cycles().unwrap().last().copied().unwrap();
+    let stopping = status::STOPPING | status::TORQUE_OFF | status::DISABLED;
+    assert_eq!(
+        last.status & stopping,
+        stopping,
+        "the plant ended with torque off"
+    );
+}
+
+#[test]
+fn a_second_signal_to_plant_sim_exits_at_once_and_its_log_stays_readable() {
+    let dir = tempfile::tempdir().unwrap();
+    let tag = "twice-p";
+    let config = robust_config(&unique_robot(tag));
+    let cfg = write(dir.path(), "cfg", &config);
+    let mut plant = spawn_plant(dir.path(), &cfg, tag, &[]);
+    let mut run = spawn_run(dir.path(), &cfg, tag, &["--fast"]);
+    wait_for_cycles(&plant_log(dir.path(), tag), 500, &mut plant);
+    plant.signal(libc::SIGINT);
+    plant.signal(libc::SIGTERM);
+    assert_eq!(plant.wait(SOON).code(), Some(130), "{}", plant.output());
+    assert!(plant.stderr().contains("second signal, exiting at once"));
+    let log = LogReader::open(plant_log(dir.path(), tag)).unwrap();
+    assert!(!log.plant_cycles().unwrap().is_empty());
+    // The controller stops safely on its own: on the STOPPING state if the first signal got
+    // that far (exit 0), else on the state timeout (exit 1). Either way its log is complete.
+    let code = run.wait(SOON).code();
+    match code {
+        Some(0) => assert!(run.stdout().contains("the drive stopped in order")),
+        Some(1) => assert!(
+            run.stderr().contains("no fresh joint state"),
+            "{}",
+            run.output()
+        ),
+        other => panic!("halc run exited with {other:?}\n{}", run.output()),
+    }
+    complete_log(&controller_log(dir.path(), tag));
+}
