@@ -5,12 +5,13 @@
 //! the controller can command torque-off before the plant stops), wait for its services, run the
 //! controller, then SIGTERM plant-sim and wait for it to finalise its log.
 //!
-//! plant-sim is started with `PR_SET_PDEATHSIG = SIGTERM`: if `halc launch` dies without
-//! stopping it (SIGKILL, or the forced exit of a second Ctrl-C), the kernel sends plant-sim
-//! SIGTERM and it stops in order (torque off, log finalised), so no orphan keeps the robot's
-//! services and the next launch starts without manual clean-up. The death signal follows the
-//! thread that spawned the child: [`launch`] must run on a thread that lives for the whole run
-//! (the CLI calls it on the main thread).
+//! plant-sim is started with `PR_SET_PDEATHSIG =` [`PARENT_DEATH_SIGNAL`] (SIGUSR1): if
+//! `halc launch` dies without stopping it (SIGKILL, or the forced exit of a second Ctrl-C), the
+//! kernel signals plant-sim and it stops in order (torque off, log finalised), so no orphan
+//! keeps the robot's services and the next launch starts without manual clean-up. Linux sends
+//! the death signal each time the child is re-parented (once per exiting thread of a dying
+//! multi-threaded parent), so it is a signal plant-sim treats as an idempotent stop request,
+//! not SIGTERM (whose second delivery forces an immediate exit).
 
 use std::fs;
 use std::os::unix::process::{CommandExt as _, ExitStatusExt as _};
@@ -30,6 +31,9 @@ use crate::node::{
 
 /// Environment variable naming the plant-sim executable (default: next to `halc`).
 pub const PLANT_SIM_ENV: &str = "HALC_PLANT_SIM";
+
+/// The signal plant-sim receives when `halc launch` dies (`PR_SET_PDEATHSIG`): an orderly stop.
+pub const PARENT_DEATH_SIGNAL: i32 = libc::SIGUSR1;
 
 /// How long plant-sim gets to finalise its log after SIGTERM before it is killed.
 pub const PLANT_STOP_TIMEOUT: Duration = Duration::from_secs(10);
@@ -197,8 +201,8 @@ pub fn launch(opts: &LaunchOptions, stop: &AtomicBool) -> Result<LaunchReport, L
     // functions (prctl, getppid); it allocates nothing.
     unsafe {
         command.pre_exec(move || {
-            // SIGTERM when we die without stopping it: plant-sim then stops in order.
-            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
+            // A stop request when we die without stopping it: plant-sim then stops in order.
+            if libc::prctl(libc::PR_SET_PDEATHSIG, PARENT_DEATH_SIGNAL) != 0 {
                 return Err(std::io::Error::last_os_error());
             }
             // We died between fork and prctl: do not start an orphan.

@@ -160,7 +160,7 @@ fn a_second_signal_to_halc_launch_exits_at_once_and_both_logs_stay_readable() {
     // The controller log is readable up to its last written chunk.
     let controller = LogReader::open(controller_log(dir.path(), tag)).unwrap();
     assert!(controller.controller_cycles().unwrap().len() >= 400);
-    // plant-sim got SIGTERM from the kernel when its parent died (PR_SET_PDEATHSIG) and stopped
+    // plant-sim got SIGUSR1 from the kernel when its parent died (PR_SET_PDEATHSIG) and stopped
     // in order: torque off, log finalised. No orphan is left holding the robot's services.
     wait_until("plant-sim exits after halc launch", SOON, || {
         !pid_alive(plant_pid)

@@ -4,13 +4,14 @@
 //! Exit codes: 0 after an orderly stop (SIGINT / SIGTERM, `--duration` reached), 1 on a runtime
 //! failure (e.g. another plant-sim already serves the robot), 2 on a usage or config error.
 //! A second SIGINT / SIGTERM exits at once with 130; the log stays readable up to its last
-//! written chunk.
+//! written chunk. SIGUSR1 asks for the same orderly stop but is never counted as a second
+//! signal: `halc launch` makes it plant-sim's parent-death signal (`PR_SET_PDEATHSIG`), which
+//! Linux may deliver more than once (once per exiting thread of the parent).
 
 use std::io::IsTerminal as _;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
-use std::sync::Arc;
 
 use anyhow::Context as _;
 use clap::{Parser, ValueEnum};
@@ -33,7 +34,8 @@ default (the same values). It reads [robot] name, [loop] rate_hz, [plant] and [r
 
 Without a controller, plant-sim waits (republishing state 0) until it is stopped. \
 SIGINT/SIGTERM stop it in order: torque off, a last STOPPING state, the log finalised; a \
-second signal exits at once (130).
+second signal exits at once (130). SIGUSR1 stops it in order and never counts as a second \
+signal (halc launch uses it as plant-sim's parent-death signal).
 
 Exit codes: 0 orderly stop, 1 runtime failure, 2 usage or config error.
 Logging: RUST_LOG (default `info`) filters the log lines written to stderr.";
@@ -108,14 +110,21 @@ fn load_config(arg: Option<&PathBuf>) -> Result<Config, ConfigError> {
     Ok(config)
 }
 
-/// First signal: set the stop flag. Second: exit at once.
-fn install_signal_handler() -> anyhow::Result<Arc<AtomicBool>> {
-    let stop = Arc::new(AtomicBool::new(false));
+/// The stop flag the serving loop polls.
+static STOP: AtomicBool = AtomicBool::new(false);
+
+/// SIGUSR1 (the parent-death signal `halc launch` sets): an orderly stop, idempotent.
+extern "C" fn on_stop_signal(_signal: libc::c_int) {
+    // Async-signal-safe: one atomic store.
+    STOP.store(true, Ordering::SeqCst);
+}
+
+/// SIGINT / SIGTERM, first: set the stop flag; second: exit at once. SIGUSR1: set the flag.
+fn install_signal_handler() -> anyhow::Result<&'static AtomicBool> {
     let signals = AtomicU32::new(0);
-    let flag = stop.clone();
     ctrlc::set_handler(move || {
         if signals.fetch_add(1, Ordering::Relaxed) == 0 {
-            flag.store(true, Ordering::Relaxed);
+            STOP.store(true, Ordering::SeqCst);
             tracing::info!("stop requested; stopping in order (a second signal exits at once)");
         } else {
             eprintln!("plant-sim: second signal, exiting at once");
@@ -123,7 +132,20 @@ fn install_signal_handler() -> anyhow::Result<Arc<AtomicBool>> {
         }
     })
     .context("cannot install the SIGINT/SIGTERM handler")?;
-    Ok(stop)
+    // SAFETY: installs a handler that only stores to an atomic (async-signal-safe).
+    let previous = unsafe {
+        libc::signal(
+            libc::SIGUSR1,
+            on_stop_signal as extern "C" fn(libc::c_int) as libc::sighandler_t,
+        )
+    };
+    if previous == libc::SIG_ERR {
+        anyhow::bail!(
+            "cannot install the SIGUSR1 handler: {}",
+            std::io::Error::last_os_error()
+        );
+    }
+    Ok(&STOP)
 }
 
 fn run(args: Args) -> anyhow::Result<()> {
@@ -139,7 +161,7 @@ fn run(args: Args) -> anyhow::Result<()> {
     opts.log_stem = args.log_name;
     opts.stop_when_controller_leaves = args.exit_with_controller;
     let stop = install_signal_handler()?;
-    let report = run_plant(opts, &stop)?;
+    let report = run_plant(opts, stop)?;
     if let Some(path) = &report.log_path {
         tracing::info!(log = %path.display(), "plant log finalised");
     }
