@@ -121,10 +121,10 @@ pub enum LaunchError {
         waited_ms: u128,
     },
     /// Opening the contract failed for another reason.
-    #[error("{0}")]
+    #[error(transparent)]
     Contract(#[from] ContractOpenError),
     /// The controller failed to start or to finalise its log.
-    #[error("{0}")]
+    #[error(transparent)]
     Controller(#[from] ControllerError),
 }
 

@@ -188,3 +188,45 @@ fn a_controller_override_is_validated_against_the_files_gains() {
         "{err}"
     );
 }
+
+#[test]
+fn wrong_arguments_to_run_launch_and_replay_are_usage_errors() {
+    for args in [
+        &["run", "--turbo"][..],
+        &["run", "--duration", "long"],
+        &["run", "--controller", "pid"],
+        &["run", "--config"],
+        &["run", "extra-positional"],
+        &["launch", "--fast=yes"],
+        &["launch", "--drive-timeout", "soon"],
+        &["launch", "--out-dir"],
+        &["replay"],
+        &["replay", "a.mcap", "b.mcap"],
+        &["replay", "a.mcap", "--what"],
+    ] {
+        assert_usage_error(args);
+    }
+}
+
+#[test]
+fn a_bad_config_or_bad_value_for_run_and_launch_exits_2_before_anything_starts() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("bad.toml");
+    std::fs::write(&path, "[plant]\nwatchdog_ms = 0\n").unwrap();
+    for sub in ["run", "launch"] {
+        let out = halc(&[sub, "--config", path.to_str().unwrap()]);
+        assert_eq!(out.status.code(), Some(2), "{sub}: {}", stderr(&out));
+        assert!(
+            stderr(&out).contains("plant.watchdog_ms"),
+            "{sub}: {}",
+            stderr(&out)
+        );
+        let out = halc(&[sub, "--duration=-1"]);
+        assert_eq!(out.status.code(), Some(2), "{sub}: {}", stderr(&out));
+        assert!(
+            stderr(&out).contains("run.duration_s"),
+            "{sub}: {}",
+            stderr(&out)
+        );
+    }
+}

@@ -198,7 +198,7 @@ pub enum ControllerError {
     #[error("loop: {0}")]
     Loop(#[from] LoopSettingsError),
     /// The drive's services could not be opened (or were never created).
-    #[error("{0}")]
+    #[error(transparent)]
     Contract(#[from] ContractOpenError),
     /// The drive never announced its first state.
     #[error(
@@ -240,7 +240,7 @@ pub enum ControllerError {
     #[error("publishing torque-off: {0}")]
     Send(#[from] ContractSendError),
     /// A required RT setting was refused.
-    #[error("{0}")]
+    #[error(transparent)]
     Rt(#[from] RtSetupError),
     /// The log could not be created or finalised.
     #[error("controller log: {0}")]
