@@ -9,7 +9,6 @@ use faults_support::*;
 use halc::config::{Config, StartupPolicy};
 use halc::contract::status;
 use halc::experiment::Experiment;
-use halc::model::ArmModel;
 use halc::record::{cycle_flags, event_code, ControllerCycleRecord};
 
 /// The plant starts here, 0.6 rad and 0.5 rad away from `q_d(0) = (0, 0)`.
