@@ -126,7 +126,10 @@ fn steady_state_cycles_against_a_real_plant_neither_allocate_nor_free() {
     for fast in [true, false] {
         let (measured, allocs, frees) = run(fast);
         println!("fast = {fast}: {measured} measured cycles, {allocs} allocations, {frees} frees");
-        assert!(measured >= CYCLES - WARM_UP - 50, "only {measured} cycles measured");
+        assert!(
+            measured >= CYCLES - WARM_UP - 50,
+            "only {measured} cycles measured"
+        );
         assert_eq!(
             (allocs, frees),
             (0, 0),

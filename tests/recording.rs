@@ -35,10 +35,17 @@ fn a_ten_second_run_records_one_message_per_cycle_per_channel_in_both_logs() {
     let robot = unique_robot("rec");
     let config = write_config(dir.path(), "cfg", &robot, |c| c.run.duration_s = 10.0);
     let mut cmd = halc();
-    cmd.args(["launch", "--fast", "--json", "--log-name", "rec", "--config"])
-        .arg(&config)
-        .arg("--out-dir")
-        .arg(dir.path());
+    cmd.args([
+        "launch",
+        "--fast",
+        "--json",
+        "--log-name",
+        "rec",
+        "--config",
+    ])
+    .arg(&config)
+    .arg("--out-dir")
+    .arg(dir.path());
     let out = output_within(cmd, Duration::from_secs(240));
     assert_exit(&out, 0);
     let summary = json_stdout(&out);
@@ -64,7 +71,10 @@ fn a_ten_second_run_records_one_message_per_cycle_per_channel_in_both_logs() {
         assert_eq!(r.cycle, i as u64, "controller cycles without gaps");
         assert_eq!(r.command_seq, i as u64 + 1, "command seq without gaps");
     }
-    assert!(log.config_toml().unwrap().contains(&robot), "resolved config stored");
+    assert!(
+        log.config_toml().unwrap().contains(&robot),
+        "resolved config stored"
+    );
 
     let plant = dir.path().join("rec-plant.mcap");
     let counts = channel_counts(&plant);
@@ -85,10 +95,7 @@ fn a_ten_second_run_records_one_message_per_cycle_per_channel_in_both_logs() {
 }
 
 /// Starts plant-sim (real-time clock) and `halc run` for a long run; returns both children.
-fn start_pair(
-    dir: &std::path::Path,
-    robot: &str,
-) -> (std::process::Child, std::process::Child) {
+fn start_pair(dir: &std::path::Path, robot: &str) -> (std::process::Child, std::process::Child) {
     let config = write_config(dir, "cfg", robot, |c| {
         c.run.duration_s = 60.0;
         c.plant.clock = halc::config::PlantClock::Lockstep;
@@ -139,7 +146,10 @@ fn after_sigkill_of_either_process_its_log_is_readable_up_to_the_last_chunk() {
         }
         let status = wait_status(survivor, Duration::from_secs(20)).expect("survivor stops");
         if victim == "plant" {
-            assert!(!status.success(), "the controller must fail when its plant dies");
+            assert!(
+                !status.success(),
+                "the controller must fail when its plant dies"
+            );
         }
 
         let controller_log = LogReader::open(dir.path().join("kill-controller.mcap")).unwrap();

@@ -26,7 +26,15 @@ fn a_controller_started_before_the_plant_waits_for_it_then_runs() {
     let robot = unique_robot("early");
     let config = write_config(dir.path(), "cfg", &robot, |c| c.run.duration_s = 1.0);
     let controller = halc()
-        .args(["run", "--fast", "--no-record", "--json", "--drive-timeout", "60", "--config"])
+        .args([
+            "run",
+            "--fast",
+            "--no-record",
+            "--json",
+            "--drive-timeout",
+            "60",
+            "--config",
+        ])
         .arg(&config)
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
@@ -42,7 +50,10 @@ fn a_controller_started_before_the_plant_waits_for_it_then_runs() {
     let report = json_stdout(&out);
     assert_eq!(report["cycles"], 1000);
     assert_eq!(report["stop"]["kind"], "completed");
-    assert!(plant_status.is_some_and(|s| s.success()), "plant: {plant_status:?}");
+    assert!(
+        plant_status.is_some_and(|s| s.success()),
+        "plant: {plant_status:?}"
+    );
 }
 
 #[test]
@@ -79,7 +90,10 @@ fn a_second_plant_for_the_same_robot_fails_with_a_clear_error() {
     assert_eq!(out.status.code(), Some(1), "second plant must fail");
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains(&robot), "{stderr}");
-    assert!(stderr.contains(&first.id().to_string()), "names the other pid: {stderr}");
+    assert!(
+        stderr.contains(&first.id().to_string()),
+        "names the other pid: {stderr}"
+    );
     assert!(first_status.is_some_and(|s| s.success()));
 }
 
@@ -96,5 +110,8 @@ fn launch_with_a_missing_plant_sim_says_how_to_build_it() {
     assert_exit(&out, 1);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("plant-sim not found"), "{stderr}");
-    assert!(stderr.contains("cargo build"), "says how to build it: {stderr}");
+    assert!(
+        stderr.contains("cargo build"),
+        "says how to build it: {stderr}"
+    );
 }

@@ -33,9 +33,15 @@ pub fn run(args: &ConformanceArgs) -> anyhow::Result<ExitCode> {
     let loaded = args.config.load()?;
     let config = &loaded.config;
     if !(args.timeout.is_finite() && args.timeout > 0.0) {
-        anyhow::bail!("--timeout must be a positive number of seconds, got {}", args.timeout);
+        anyhow::bail!(
+            "--timeout must be a positive number of seconds, got {}",
+            args.timeout
+        );
     }
-    let robot = args.robot.clone().unwrap_or_else(|| config.robot.name.clone());
+    let robot = args
+        .robot
+        .clone()
+        .unwrap_or_else(|| config.robot.name.clone());
     let limit = config
         .plant
         .torque_limit_nm
@@ -59,7 +65,10 @@ pub fn run(args: &ConformanceArgs) -> anyhow::Result<ExitCode> {
     if report.all_passed() {
         Ok(ExitCode::SUCCESS)
     } else {
-        eprintln!("error: drive `{robot}` failed: {}", report.failed().join(", "));
+        eprintln!(
+            "error: drive `{robot}` failed: {}",
+            report.failed().join(", ")
+        );
         Ok(ExitCode::from(EXIT_FAILURE))
     }
 }
