@@ -361,7 +361,14 @@ fn controller_report(log: &LogReader) -> Result<ControllerLogReport, ReportError
     let theta_true = experiment.plant_arm().theta();
     let summary = builder.finish(&theta_hat, theta_true.as_slice());
 
-    let rt = rt_obtained(log, &mut warnings);
+    let rt = match final_summary
+        .as_ref()
+        .and_then(|f| f.timing.as_ref())
+        .and_then(|t| t.rt)
+    {
+        Some(rt) => rt,
+        None => rt_obtained(log, &mut warnings),
+    };
     let report = RunReport {
         summary,
         timing: Some(stats.summary(rt)),
@@ -378,6 +385,14 @@ fn controller_report(log: &LogReader) -> Result<ControllerLogReport, ReportError
 struct FinalSummaryParts {
     fault: Option<FaultSummary>,
     theta_hat: Option<Vec<f64>>,
+    timing: Option<FinalTiming>,
+}
+
+/// The RT settings the live loop obtained, as its final summary states them (the run
+/// metadata is written before the RT set-up, so it cannot know them).
+#[derive(Deserialize)]
+struct FinalTiming {
+    rt: Option<RtObtained>,
 }
 
 fn final_summary(log: &LogReader, warnings: &mut Vec<String>) -> Option<FinalSummaryParts> {

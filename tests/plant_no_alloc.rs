@@ -1,10 +1,9 @@
 //! The plant's serving loop (`halc::plant::run_plant`, in process) allocates nothing of its own
 //! in steady state: a counting allocator counts the serving thread's allocations (the thread
 //! marks itself through the test hook) while the controller (this test's main thread) has the
-//! measuring window open, after a warm-up. The only allocation left is the one small block
-//! iceoryx2 0.10 allocates per publish (pinned by `contract_no_alloc.rs`), so the count equals
-//! the states published in the window. Everything else on the path (`SimArm` RK4,
-//! `DriveServer`, the recording ring, events, status counters, the periodic loop) adds none.
+//! measuring window open, after a warm-up: it must be zero. Nothing on the path (`SimArm` RK4,
+//! `DriveServer`, the iceoryx2 blackboard write and event notification, the recording ring,
+//! events, status counters, the periodic loop) allocates.
 //!
 //! The warm-up matters: iceoryx2 allocates when it connects a new peer's port (path strings,
 //! the connection), which happens on the first publish / receive after the controller appears.
@@ -100,7 +99,7 @@ fn spawn_plant(
 }
 
 #[test]
-fn the_lockstep_serving_loop_allocates_only_inside_iceoryx2_publish() {
+fn the_lockstep_serving_loop_neither_allocates_nor_frees() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let dir = tempfile::tempdir().unwrap();
     let mut opts = options("lockstep", PlantClock::Lockstep, dir.path());
@@ -146,15 +145,14 @@ fn the_lockstep_serving_loop_allocates_only_inside_iceoryx2_publish() {
     assert_eq!(s.periods, WARM_UP + MEASURED);
     assert_eq!(s.rejected_commands, 1);
     assert_eq!(s.dropped_cycles + s.dropped_events, 0);
-    // One publish per measured command, plus any idle republication that fell in the window.
-    assert!(
-        (MEASURED..=MEASURED + s.idle_republished).contains(&allocations),
+    assert_eq!(
+        allocations, 0,
         "{allocations} allocations for {MEASURED} published states"
     );
 }
 
 #[test]
-fn the_realtime_serving_loop_allocates_only_inside_iceoryx2_publish() {
+fn the_realtime_serving_loop_neither_allocates_nor_frees() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let dir = tempfile::tempdir().unwrap();
     let opts = options("realtime", PlantClock::Realtime, dir.path());
@@ -199,14 +197,12 @@ fn the_realtime_serving_loop_allocates_only_inside_iceoryx2_publish() {
         s.periods + 2,
         "state 0 + one per period + STOPPING"
     );
-    // One publish per period of the window: at least the states received in it (the first may
-    // have been published just before), at most one per millisecond of it (plus the edges).
     assert!(
-        allocations + 1 >= received_measuring,
-        "{allocations} < {received_measuring}"
+        received_measuring > 100,
+        "only {received_measuring} states in the window"
     );
-    assert!(
-        allocations <= window_ms + 2,
+    assert_eq!(
+        allocations, 0,
         "{allocations} allocations in {window_ms} periods"
     );
 }

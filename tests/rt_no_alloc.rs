@@ -4,7 +4,6 @@
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
-use std::sync::atomic::{AtomicU64, Ordering};
 
 use halc::rt::{
     Clock, FakeClock, LoopSettings, MonotonicClock, NoSleepClock, PeriodicLoop, StatusCounters,
@@ -14,11 +13,16 @@ use halc::rt::{
 /// threads are not counted).
 struct CountingAlloc;
 
-static ALLOCS: AtomicU64 = AtomicU64::new(0);
-static FREES: AtomicU64 = AtomicU64::new(0);
-
+// Per-thread counters: tests run in parallel threads and must not see each other's allocations
+// (the control test below allocates on purpose).
 thread_local! {
     static COUNTING: Cell<bool> = const { Cell::new(false) };
+    static ALLOCS: Cell<u64> = const { Cell::new(0) };
+    static FREES: Cell<u64> = const { Cell::new(0) };
+}
+
+fn bump(counter: &'static std::thread::LocalKey<Cell<u64>>) {
+    let _ = counter.try_with(|c| c.set(c.get() + 1));
 }
 
 fn counting() -> bool {
@@ -28,26 +32,26 @@ fn counting() -> bool {
 unsafe impl GlobalAlloc for CountingAlloc {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
         if counting() {
-            ALLOCS.fetch_add(1, Ordering::Relaxed);
+            bump(&ALLOCS);
         }
         System.alloc(layout)
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
         if counting() {
-            FREES.fetch_add(1, Ordering::Relaxed);
+            bump(&FREES);
         }
         System.dealloc(ptr, layout)
     }
     unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
         if counting() {
-            ALLOCS.fetch_add(1, Ordering::Relaxed);
+            bump(&ALLOCS);
         }
         System.alloc_zeroed(layout)
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
         if counting() {
-            ALLOCS.fetch_add(1, Ordering::Relaxed);
-            FREES.fetch_add(1, Ordering::Relaxed);
+            bump(&ALLOCS);
+            bump(&FREES);
         }
         System.realloc(ptr, layout, new_size)
     }
@@ -58,14 +62,11 @@ static GLOBAL: CountingAlloc = CountingAlloc;
 
 /// Runs `f` with this thread's allocations counted; returns (allocations, frees).
 fn count_allocations(f: impl FnOnce()) -> (u64, u64) {
-    let (a0, f0) = (ALLOCS.load(Ordering::SeqCst), FREES.load(Ordering::SeqCst));
+    let (a0, f0) = (ALLOCS.with(Cell::get), FREES.with(Cell::get));
     COUNTING.with(|c| c.set(true));
     f();
     COUNTING.with(|c| c.set(false));
-    (
-        ALLOCS.load(Ordering::SeqCst) - a0,
-        FREES.load(Ordering::SeqCst) - f0,
-    )
+    (ALLOCS.with(Cell::get) - a0, FREES.with(Cell::get) - f0)
 }
 
 /// One cycle of a loop on any clock, with `compute` spending time between tick and publish.

@@ -316,8 +316,8 @@ fn lockstep_over_iceoryx2_gives_states_bit_identical_to_run_sim_for_2000_cycles(
     assert!(log.report().complete, "{:?}", log.report());
     assert_eq!(
         cycles.len() as u64,
-        CYCLES + 1,
-        "one record per command answered"
+        CYCLES + 2,
+        "one record per command answered, plus the final STOPPING state"
     );
     for (i, rec) in cycles.iter().take(CYCLES as usize).enumerate() {
         let k = i as u64 + 1;
@@ -369,8 +369,10 @@ fn sigterm_stops_in_order_with_exit_0_a_stopping_state_and_a_complete_log() {
     let (log, cycles) = read_log(&setup.log_path("main"));
     assert!(log.report().complete);
     assert!(log.report().gaps.is_empty());
-    assert_eq!(cycles.len() as u64, COMMANDS);
-    assert_eq!(cycles.last().unwrap().seq, COMMANDS);
+    // One record per command, plus the final STOPPING state.
+    assert_eq!(cycles.len() as u64, COMMANDS + 1);
+    assert_eq!(cycles.last().unwrap().seq, COMMANDS + 1);
+    assert_ne!(cycles.last().unwrap().status & status::STOPPING, 0);
     let last_event = log.events().last().expect("events");
     assert_eq!(last_event.code, event_code::STOP_REQUESTED);
     let sum = summary(&log);
@@ -439,7 +441,11 @@ fn realtime_mode_publishes_every_period_and_logs_one_record_per_period() {
     assert!(log.report().gaps.is_empty(), "{:?}", log.report().gaps);
     let sum = summary(&log);
     let periods = sum["periods"].as_u64().unwrap();
-    assert_eq!(cycles.len() as u64, periods, "one record per period");
+    assert_eq!(
+        cycles.len() as u64,
+        periods + 1,
+        "one record per period, plus the final STOPPING state"
+    );
     assert!(periods >= 1000, "{periods} periods in more than 2 s");
     for (i, rec) in cycles.iter().enumerate() {
         assert_eq!(rec.seq, i as u64 + 1);
@@ -501,8 +507,8 @@ fn a_silent_controller_trips_the_watchdog_fault_bit_in_the_states_and_an_event_i
     assert!(log.report().gaps.is_empty());
     assert_eq!(
         cycles.len(),
-        52,
-        "50 commands + the watchdog state + 1 ignored command"
+        53,
+        "50 commands + the watchdog state + 1 ignored command + the final STOPPING state"
     );
     let trip = &cycles[50];
     assert_eq!(trip.seq, 51);
@@ -582,7 +588,7 @@ fn the_duration_limit_stops_the_plant_by_itself_after_whole_periods() {
     assert_eq!(plant.wait().code(), Some(0), "{}", plant.stderr());
     let path = setup.dir.path().join("elsewhere").join("main-plant.mcap");
     let (log, cycles) = read_log(&path);
-    assert_eq!(cycles.len(), 50);
+    assert_eq!(cycles.len(), 51, "50 periods and the final STOPPING state");
     assert_eq!(summary(&log)["stop_reason"], "duration");
 }
 

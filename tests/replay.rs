@@ -1,0 +1,135 @@
+//! `halc replay` and `halc report` on a fresh two-process log: the replay is bit-identical, a
+//! one-ULP change is found and named, and the report equals the live run's summary.
+
+mod support;
+
+use std::path::Path;
+use std::time::Duration;
+
+use halc::record::{
+    ControllerCycleRecord, LogLayout, LogReader, RecordWriter, RecorderOptions, RunMetadata,
+};
+use support::*;
+
+/// A fresh `launch --fast` log of `duration_s` and the launch JSON.
+fn fresh_log(dir: &Path, duration_s: f64) -> serde_json::Value {
+    let robot = unique_robot("replay");
+    let config = write_config(dir, "cfg", &robot, |c| c.run.duration_s = duration_s);
+    let mut cmd = halc();
+    cmd.args([
+        "launch",
+        "--fast",
+        "--json",
+        "--log-name",
+        "fresh",
+        "--config",
+    ])
+    .arg(&config)
+    .arg("--out-dir")
+    .arg(dir);
+    let out = output_within(cmd, Duration::from_secs(240));
+    assert_exit(&out, 0);
+    json_stdout(&out)
+}
+
+/// Copies the controller log at `from` to `to` with `edit` applied to its records.
+fn rewrite(from: &Path, to: &Path, edit: impl Fn(&mut [ControllerCycleRecord])) {
+    let log = LogReader::open(from).unwrap();
+    let mut records = log.controller_cycles().unwrap().to_vec();
+    edit(&mut records);
+    let meta = RunMetadata::new(
+        log.config_toml().unwrap().to_owned(),
+        LogLayout::new(2, 5).unwrap(),
+    );
+    let (mut rec, handle) =
+        RecordWriter::spawn::<ControllerCycleRecord>(to, RecorderOptions::default(), meta).unwrap();
+    for r in records {
+        while rec.free_slots() == 0 {
+            std::thread::sleep(Duration::from_micros(100));
+        }
+        assert!(rec.push(r));
+    }
+    drop(rec);
+    handle
+        .finish(log.summary_json().map(str::to_owned))
+        .unwrap();
+}
+
+#[test]
+fn a_fresh_log_replays_identically_and_a_one_ulp_change_is_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let launched = fresh_log(dir.path(), 5.0);
+    let log = dir.path().join("fresh-controller.mcap");
+
+    let mut cmd = halc();
+    cmd.arg("replay").arg(&log);
+    let out = output_within(cmd, Duration::from_secs(120));
+    assert_exit(&out, 0);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("5000 cycles identical"), "{stdout}");
+
+    let changed = dir.path().join("changed-controller.mcap");
+    rewrite(&log, &changed, |records| {
+        let r = &mut records[1234];
+        r.tau[0] = f64::from_bits(r.tau[0].to_bits() + 1);
+    });
+    let mut cmd = halc();
+    cmd.arg("replay").arg(&changed);
+    let out = output_within(cmd, Duration::from_secs(120));
+    assert_exit(&out, 1);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("cycle 1234 differs"), "{stderr}");
+    assert!(stderr.contains("tau[0]"), "names the field: {stderr}");
+    assert!(
+        stderr.contains("0 of the 3765 following cycles differ"),
+        "{stderr}"
+    );
+
+    // The report of the log equals the live run's summary and timing.
+    let mut cmd = halc();
+    cmd.arg("report").arg("--json").arg(&log);
+    let out = output_within(cmd, Duration::from_secs(120));
+    assert_exit(&out, 0);
+    let reported = json_stdout(&out);
+    for (key, value) in reported.as_object().unwrap() {
+        assert_eq!(
+            &launched[key], value,
+            "report key `{key}` differs from launch --json"
+        );
+    }
+    assert!(reported.get("timing").is_some() && reported.get("joints").is_some());
+}
+
+#[test]
+fn replay_refuses_a_plant_log_and_a_what_if_writes_its_output() {
+    let dir = tempfile::tempdir().unwrap();
+    fresh_log(dir.path(), 2.0);
+    let mut cmd = halc();
+    cmd.arg("replay").arg(dir.path().join("fresh-plant.mcap"));
+    let out = output_within(cmd, Duration::from_secs(60));
+    assert_exit(&out, 2);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("controller log"));
+
+    let robot = unique_robot("whatif");
+    let other = write_config(dir.path(), "pd", &robot, |c| {
+        c.controller.kind = halc::control::ControllerKind::Pd;
+    });
+    let out_log = dir.path().join("whatif.mcap");
+    let mut cmd = halc();
+    cmd.arg("replay")
+        .arg(dir.path().join("fresh-controller.mcap"))
+        .arg("--config")
+        .arg(&other)
+        .arg("--out")
+        .arg(&out_log);
+    let out = output_within(cmd, Duration::from_secs(60));
+    assert_exit(&out, 0);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("not re-simulated"));
+    let what_if = LogReader::open(&out_log).unwrap();
+    let records = what_if.controller_cycles().unwrap();
+    assert_eq!(records.len(), 2000);
+    assert!(
+        records.iter().all(|r| r.u_a[0] == 0.0 && r.u_l[0] == 0.0),
+        "pd only"
+    );
+}
