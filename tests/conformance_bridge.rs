@@ -162,3 +162,57 @@ fn a_device_killed_under_the_bridge_latches_drive_fault_with_the_link_code() {
         fault_code::LINK_CLOSED
     );
 }
+
+/// The unchanged controller (`halc run`, the real binary) against the bridge: the seam is the
+/// contract, nothing else.
+#[test]
+fn the_unchanged_controller_runs_against_the_serial_bridge() {
+    let device = DeviceProcess::start();
+    let robot = format!("t{}-bridge-halc", std::process::id());
+    let stop = Arc::new(AtomicBool::new(false));
+    let (ready_tx, ready_rx) = mpsc::channel();
+    let (flag, r, socket) = (stop.clone(), robot.clone(), device.socket.clone());
+    let server = std::thread::spawn(move || {
+        let link = connect(&socket);
+        link.set_read_timeout(Some(Duration::from_millis(50)))
+            .unwrap();
+        let bridge = BridgeDrive::connect(link, DOF).unwrap();
+        let endpoint = DriveEndpoint::create(&r).unwrap();
+        let config = DriveServerConfig::new(PERIOD_NS, 500, 50.0);
+        let mut server = DriveServer::new(bridge, endpoint, config).unwrap();
+        ready_tx.send(()).unwrap();
+        let stats = server.serve_lockstep(&flag).unwrap();
+        (stats, server.into_drive().exchanges())
+    });
+    ready_rx.recv_timeout(Duration::from_secs(60)).unwrap();
+
+    let dir = tempfile::tempdir().unwrap();
+    let mut config = halc::config::Config::paper_default();
+    config.robot.name = robot.clone();
+    config.run.duration_s = 3.0;
+    let path = dir.path().join("bridge.toml");
+    std::fs::write(&path, config.to_toml_string().unwrap()).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_halc"))
+        .args(["run", "--fast", "--no-record", "--json", "--config"])
+        .arg(&path)
+        .env("RUST_LOG", "warn")
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    stop.store(true, Ordering::Relaxed);
+    let (stats, exchanges) = server.join().unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(report["cycles"], 3000);
+    assert_eq!(report["stop"]["kind"], "completed");
+    // Every command crossed the link to the device process (the final torque-off may still be
+    // in flight when the server is stopped).
+    assert!(stats.commands >= 3000, "{} commands", stats.commands);
+    assert!(exchanges >= 3000, "{exchanges} exchanges");
+    assert_eq!(stats.last_drive_fault_code, 0);
+}
