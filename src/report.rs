@@ -250,18 +250,20 @@ pub fn stored_experiment(log: &LogReader) -> Result<Experiment, ReportError> {
 }
 
 /// The cycles that enter the per-period summary: those the control law produced, i.e. all but
-/// the torque-off cycles after a fault ([`cycle_flags::FAULT`]) and the move to the start
-/// ([`cycle_flags::APPROACH`]).
+/// the torque-off cycles after a fault ([`cycle_flags::FAULT`]), the move to the start
+/// ([`cycle_flags::APPROACH`]) and the stale cycles that computed nothing
+/// ([`cycle_flags::STALE`]).
 pub fn counts_in_summary(record: &ControllerCycleRecord) -> bool {
-    record.flags & (cycle_flags::FAULT | cycle_flags::APPROACH) == 0
+    record.flags & (cycle_flags::FAULT | cycle_flags::APPROACH | cycle_flags::STALE) == 0
 }
 
 /// A record's values as a summary sample (borrowing its first `dof` entries).
-pub fn cycle_sample(record: &ControllerCycleRecord, dt_s: f64) -> CycleSample<'_> {
+/// `k_tracking` is its trajectory cycle index (see [`crate::node::ControlCycle`]'s time base).
+pub fn cycle_sample(record: &ControllerCycleRecord, k_tracking: u64, dt_s: f64) -> CycleSample<'_> {
     let n = usize::from(record.dof);
     CycleSample {
-        k: record.cycle,
-        t_s: record.cycle as f64 * dt_s,
+        k: k_tracking,
+        t_s: k_tracking as f64 * dt_s,
         error: &record.error[..n],
         u_a: &record.u_a[..n],
         u_l: &record.u_l[..n],
@@ -318,12 +320,22 @@ fn controller_report(log: &LogReader) -> Result<ControllerLogReport, ReportError
     let mut stats = LoopStats::new(config.control_loop.period_ns);
     let mut refused = 0u64;
     let mut last_theta = None;
+    // The same time base as the live control cycle: with a lockstep drive trajectory time
+    // counts the cycles that computed a command, otherwise loop slots.
+    let lockstep = config.plant.clock == crate::config::PlantClock::Lockstep;
+    let mut control_k = 0u64;
+    let mut first_tracking: Option<u64> = None;
     for record in cycles {
         stats.record_cycle(&cycle_timing(record));
+        let k_time = if lockstep { control_k } else { record.cycle };
+        if record.flags & cycle_flags::STALE == 0 {
+            control_k += 1;
+        }
         if !counts_in_summary(record) {
             continue;
         }
-        match builder.push(&cycle_sample(record, dt_s)) {
+        let k_tracking = k_time - *first_tracking.get_or_insert(k_time);
+        match builder.push(&cycle_sample(record, k_tracking, dt_s)) {
             Ok(()) => last_theta = Some(&record.theta_hat[..PARAMS]),
             Err(e) => {
                 if refused == 0 {

@@ -125,6 +125,8 @@ pub struct CycleOutput {
     /// Whether the cycle is part of the tracking run (fed to the summary), as opposed to the
     /// approach to the start.
     pub tracking: bool,
+    /// The trajectory cycle index of a tracking cycle (trajectory time is this times `dt`).
+    pub k_tracking: u64,
 }
 
 impl CycleOutput {
@@ -185,6 +187,12 @@ pub struct ControlCycle {
     tracking_start: Option<u64>,
     next_command_seq: u64,
     last_tau: [f64; DOF],
+    /// Time base: with a lockstep drive the plant advances one period per command, so
+    /// trajectory time counts the cycles that sent one (a stall pauses plant and trajectory
+    /// alike); with a free-running drive it counts loop slots (wall time).
+    lockstep: bool,
+    /// Cycles that computed a command so far.
+    control_k: u64,
 }
 
 impl ControlCycle {
@@ -205,6 +213,8 @@ impl ControlCycle {
             tracking_start: None,
             next_command_seq: 1,
             last_tau: [0.0; DOF],
+            lockstep: experiment.config.plant.clock == crate::config::PlantClock::Lockstep,
+            control_k: 0,
         })
     }
 
@@ -269,7 +279,7 @@ impl ControlCycle {
     /// (the drive holds the last torque); the learning memory advances one slot so it stays in
     /// phase with trajectory time.
     pub fn stale(&mut self, k: u64, last_state: &JointState) -> ControllerCycleRecord {
-        if self.tracking_start.is_some() {
+        if self.tracking_start.is_some() && !self.lockstep {
             self.law.skip_slots(1);
         }
         let mut record = self.base_record(k, last_state);
@@ -282,7 +292,7 @@ impl ControlCycle {
     /// Slots the loop skipped before cycle `k` (a stall): the learning memory advances with
     /// them so it stays in phase with trajectory time.
     pub fn skipped(&mut self, slots: u64) {
-        if slots > 0 && self.tracking_start.is_some() {
+        if slots > 0 && self.tracking_start.is_some() && !self.lockstep {
             self.law.skip_slots(slots);
         }
     }
@@ -290,13 +300,17 @@ impl ControlCycle {
     /// Runs cycle `k` (the loop's slot index) on a fresh `state`.
     pub fn step(&mut self, k: u64, state: &JointState) -> Result<CycleOutput, CycleStop> {
         self.check_state(k, state)?;
-        self.plan_start_at(k, state)?;
+        // `k` names the cycle (records, messages); `k_time` is its place in trajectory time.
+        let k_time = if self.lockstep { self.control_k } else { k };
+        self.plan_start_at(k_time, state)?;
         let q = SVector::<f64, DOF>::from_fn(|j, _| state.q[j]);
         let qd = SVector::<f64, DOF>::from_fn(|j, _| state.qd[j]);
         let mut record = self.base_record(k, state);
 
+        let mut k_tracking = 0;
         let (u, tracking) = if let Some(k0) = self.tracking_start {
-            let t_s = k.saturating_sub(k0) as f64 * self.dt_s;
+            k_tracking = k_time.saturating_sub(k0);
+            let t_s = k_tracking as f64 * self.dt_s;
             let desired = self.trajectory.sample(t_s);
             let out = self
                 .law
@@ -306,7 +320,7 @@ impl ControlCycle {
             (out.u, true)
         } else {
             let approach = self.approach.expect("plan_start set an approach");
-            let i = k.saturating_sub(approach.start_k);
+            let i = k_time.saturating_sub(approach.start_k);
             let (q_ref, qd_ref, qdd_ref) = approach.reference(i, self.dt_s);
             let cfg = self.law.config();
             let error = q - q_ref;
@@ -346,7 +360,7 @@ impl ControlCycle {
             record.flags |= cycle_flags::APPROACH;
             if i + 1 >= approach.cycles {
                 // Trajectory time 0 is the next cycle, which starts at q_d(0) at rest.
-                self.tracking_start = Some(k + 1);
+                self.tracking_start = Some(k_time + 1);
             }
             (u, false)
         };
@@ -369,10 +383,12 @@ impl ControlCycle {
         record.answers_seq = command.answers_seq;
         record.mode = command.mode as u8;
         record.tau[..DOF].copy_from_slice(u.as_slice());
+        self.control_k += 1;
         Ok(CycleOutput {
             command,
             record,
             tracking,
+            k_tracking,
         })
     }
 

@@ -316,7 +316,7 @@ pub fn run_controller(
     let rt = apply_rt_settings(&rt_settings(&config.rt))?;
     prefault_stack(DEFAULT_PREFAULT_STACK_BYTES);
 
-    let counters = StatusCounters::with_user_label("max_abs_error_rad");
+    let counters = StatusCounters::with_user_label("max_abs_error_last_1s_rad");
     let reporter = if opts.status_line {
         let interval = Duration::from_secs_f64(config.control_loop.status_interval_s);
         spawn_status_reporter(counters.clone(), interval, "controller").ok()
@@ -588,7 +588,9 @@ impl LoopRun<'_> {
         let mut last_state = first;
         let mut stale_run: u64 = 0;
         let mut tracking_cycles: u64 = 0;
-        let mut max_abs_error: f64 = 0.0;
+        let status_window = ((1.0 / self.dt_s).round() as u64).max(1);
+        let mut window_max: f64 = 0.0;
+        let mut last_window_max: f64 = f64::NAN;
         let wait = Duration::from_nanos(lp.settings().period_ns * self.state_timeout.max(1))
             .max(Duration::from_millis(500));
         let period_ns = lp.settings().period_ns;
@@ -686,12 +688,18 @@ impl LoopRun<'_> {
                             let mut record = out.record;
                             record.command_stamp_ns = command.stamp_ns;
                             if out.tracking {
-                                let k_track = tick.k - cycle.tracking_start().unwrap_or(0);
+                                let k_track = out.k_tracking;
                                 // Samples come in order inside the configured duration.
                                 let _ = summary.push(&out.summary_sample(self.dt_s, k_track));
                                 tracking_cycles = k_track + 1;
+                                // The status line shows the worst error of the last
+                                // second, not of the whole run.
+                                if k_track % status_window == 0 {
+                                    last_window_max = window_max;
+                                    window_max = 0.0;
+                                }
                                 for e in &record.error[..DOF] {
-                                    max_abs_error = max_abs_error.max(e.abs());
+                                    window_max = window_max.max(e.abs());
                                 }
                             }
                             (record, true)
@@ -738,7 +746,7 @@ impl LoopRun<'_> {
                 rec.push(record);
             }
             self.counters.publish(lp.stats(), &t);
-            self.counters.set_user(max_abs_error);
+            self.counters.set_user(last_window_max);
             if let Err(fault) = timing {
                 return outcome(
                     StopCause::Misses {
