@@ -13,7 +13,9 @@
 //! - [`drive`]: the `Drive` trait and the generic drive server (handshake, watchdog, validation).
 //! - [`plant`]: the plant-sim process (simulated arm behind the drive server, recorded).
 //! - [`record`]: the wait-free recording tap, the MCAP writer thread and the log reader.
+//! - [`bench`]: `halc bench`, the benchmark against the machine's own limits (`BENCHMARKS.md`).
 
+pub mod bench;
 pub mod config;
 pub mod contract;
 pub mod control;

@@ -3,6 +3,7 @@
 //! Each subcommand has its own module with a `run` function; this module only parses, picks the
 //! config and dispatches.
 
+pub mod bench;
 mod check_config;
 pub mod launch;
 pub mod replay;
@@ -58,6 +59,8 @@ enum Command {
     Launch(launch::RunArgs),
     /// Replay a controller log through the same control cycle and compare bit for bit.
     Replay(replay::ReplayArgs),
+    /// Measure the loop, IPC, compute and run speed side by side with the machine's limits.
+    Bench(bench::BenchArgs),
 }
 
 /// The `--config` option shared by the subcommands.
@@ -189,6 +192,7 @@ pub fn run() -> anyhow::Result<ExitCode> {
         Command::Run(args) => launch::run(&args),
         Command::Launch(args) => launch::launch_cmd(&args),
         Command::Replay(args) => replay::run(&args),
+        Command::Bench(args) => bench::run(&args),
     }
 }
 

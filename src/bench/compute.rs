@@ -1,0 +1,95 @@
+//! Controller compute time per cycle: a timing loop around the real control cycle on the
+//! paper experiment's closed loop (the arm integrated by the RK4 model between steps, untimed),
+//! with a warm-up and exact percentiles.
+//!
+//! Two figures: [`ControlCycle::step`] (what the daemon runs per cycle: state checks, start-up
+//! phase, trajectory sample, law, command) and [`crate::control::HybridLaw::step`] alone (the
+//! paper's law on a precomputed desired sample).
+
+use serde::Serialize;
+use thiserror::Error;
+
+use super::dist::Distribution;
+use crate::contract::{monotonic_now_ns, JointState, MessageError};
+use crate::control::{ControlFault, LawConfigError};
+use crate::experiment::{Experiment, DOF};
+use crate::model::Rk4;
+use crate::node::{ControlCycle, CycleStop};
+
+/// Cycles run before measuring.
+pub const WARM_UP_CYCLES: u64 = 2_000;
+
+/// The two compute-time distributions.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ComputeTimes {
+    /// `ControlCycle::step` [us].
+    pub cycle_step: Distribution,
+    /// `HybridLaw::step` [us].
+    pub law_step: Distribution,
+}
+
+/// Why the micro-benchmark failed.
+#[derive(Debug, Error)]
+pub enum ComputeError {
+    /// The law could not be built.
+    #[error("{0}")]
+    Law(#[from] LawConfigError),
+    /// The control cycle stopped.
+    #[error("{0}")]
+    Cycle(#[from] CycleStop),
+    /// The law faulted.
+    #[error("control law: {0}")]
+    Control(#[from] ControlFault),
+    /// A state message could not be built.
+    #[error("{0}")]
+    Message(#[from] MessageError),
+}
+
+/// Times `cycles` steps (after [`WARM_UP_CYCLES`]) of the cycle and of the law.
+pub fn measure_compute(experiment: &Experiment, cycles: u64) -> Result<ComputeTimes, ComputeError> {
+    let total = WARM_UP_CYCLES + cycles;
+    let model = experiment.plant_arm();
+    let substeps = experiment.substeps();
+    let dt_s = experiment.dt_s();
+    let mut times = Vec::with_capacity(cycles as usize);
+
+    // The cycle, closed around the simulated arm.
+    let mut cycle = ControlCycle::new(experiment)?;
+    let mut arm = experiment.plant_initial_state();
+    let mut state = JointState::from_slices(arm.q.as_slice(), arm.qd.as_slice(), &[0.0; DOF])?;
+    for k in 0..total {
+        state.seq = k;
+        state.q[..DOF].copy_from_slice(arm.q.as_slice());
+        state.qd[..DOF].copy_from_slice(arm.qd.as_slice());
+        let t0 = monotonic_now_ns();
+        let out = cycle.step(k, &state)?;
+        let t1 = monotonic_now_ns();
+        std::hint::black_box(&out);
+        if k >= WARM_UP_CYCLES {
+            times.push(t1 - t0);
+        }
+        let tau = nalgebra::SVector::<f64, DOF>::from_fn(|j, _| out.command.tau[j]);
+        Rk4::step(&model, &mut arm, &tau, dt_s, substeps);
+    }
+    let cycle_step = Distribution::from_ns(&mut times);
+
+    // The law alone, on the same kind of closed loop.
+    times.clear();
+    let mut law = experiment.law()?;
+    let mut arm = experiment.plant_initial_state();
+    for k in 0..total {
+        let desired = experiment.trajectory.sample(k as f64 * dt_s);
+        let t0 = monotonic_now_ns();
+        let out = law.step(&arm.q, &arm.qd, &desired)?;
+        let t1 = monotonic_now_ns();
+        std::hint::black_box(&out);
+        if k >= WARM_UP_CYCLES {
+            times.push(t1 - t0);
+        }
+        Rk4::step(&model, &mut arm, &out.u, dt_s, substeps);
+    }
+    Ok(ComputeTimes {
+        cycle_step,
+        law_step: Distribution::from_ns(&mut times),
+    })
+}

@@ -1,0 +1,647 @@
+//! `BENCHMARKS.md`: the machine, a summary of the ratios, one section per comparison, and what
+//! limits the figures on the machine measured.
+
+use std::fmt::Write as _;
+
+use super::dist::{Distribution, Ratios};
+use super::lateness::CyclictestRun;
+use super::runs::RssSample;
+use super::{BenchReport, RealtimeRun};
+use crate::rt::{Percentiles, RtObtained, SchedPolicy};
+
+/// The section headings every `BENCHMARKS.md` has, in order.
+pub const SECTION_HEADINGS: [&str; 10] = [
+    "## Machine",
+    "## Summary",
+    "## 1. Loop wake-up lateness: halc vs cyclictest",
+    "## 2. State-to-torque round trip: product vs bare iceoryx2",
+    "## 3. Controller compute time per cycle",
+    "## 4. Simulated seconds per wall second",
+    "## 5. Recording on vs off",
+    "## 6. Resident memory over a real-time run",
+    "## What limits these figures on this machine",
+    "## Reproducing",
+];
+
+fn us(v: f64) -> String {
+    if v >= 100.0 {
+        format!("{v:.0}")
+    } else {
+        format!("{v:.1}")
+    }
+}
+
+fn ratio(r: Option<f64>) -> String {
+    r.map_or_else(|| "n/a".into(), |r| format!("{r:.2}x"))
+}
+
+fn four(d: &Distribution) -> String {
+    format!(
+        "{} / {} / {} / {}",
+        us(d.p50_us),
+        us(d.p99_us),
+        us(d.p999_us),
+        us(d.max_us)
+    )
+}
+
+fn four_p(p: &Percentiles) -> String {
+    format!(
+        "{} / {} / {} / {}",
+        us(p.p50),
+        us(p.p99),
+        us(p.p999),
+        us(p.max)
+    )
+}
+
+fn ratios(r: &Ratios) -> String {
+    format!(
+        "{} / {} / {} / {}",
+        ratio(r.p50),
+        ratio(r.p99),
+        ratio(r.p999),
+        ratio(r.max)
+    )
+}
+
+fn percentiles_ratio(a: &Percentiles, b: &Percentiles) -> Ratios {
+    let r = |x: f64, y: f64| (y > 0.0).then(|| x / y);
+    Ratios {
+        p50: r(a.p50, b.p50),
+        p99: r(a.p99, b.p99),
+        p999: r(a.p999, b.p999),
+        max: r(a.max, b.max),
+    }
+}
+
+fn dist_row(out: &mut String, name: &str, d: &Distribution, extra: &str) {
+    let _ = writeln!(
+        out,
+        "| {name} | {} | {} | {} | {} | {} | {} | {extra} |",
+        d.n,
+        us(d.p50_us),
+        us(d.p99_us),
+        us(d.p999_us),
+        us(d.max_us),
+        us(d.mean_us)
+    );
+}
+
+const DIST_HEADER: &str = "| | samples | p50 [us] | p99 [us] | p99.9 [us] | max [us] | mean [us] | notes |\n|---|---:|---:|---:|---:|---:|---:|---|";
+
+fn rt_text(rt: &RtObtained) -> String {
+    let policy = match rt.policy {
+        SchedPolicy::Fifo => format!("SCHED_FIFO {}", rt.priority),
+        SchedPolicy::Other => "SCHED_OTHER".to_owned(),
+    };
+    format!(
+        "{policy}, memory {}, {}, timer slack {} ns",
+        if rt.locked { "locked" } else { "not locked" },
+        rt.cpu
+            .map_or_else(|| "not pinned".to_owned(), |c| format!("pinned to CPU {c}")),
+        rt.timer_slack_ns
+    )
+}
+
+fn limit_text(v: Option<u64>) -> String {
+    v.map_or_else(|| "unlimited".into(), |v| v.to_string())
+}
+
+fn realtime_row(out: &mut String, name: &str, r: &RealtimeRun) {
+    let t = &r.timing;
+    let _ = writeln!(
+        out,
+        "| {name} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+        t.cycles,
+        t.skipped,
+        t.deadline_misses,
+        t.stale,
+        four_p(&t.lateness_us),
+        four_p(&t.compute_us),
+        r.controller_drops,
+        r.plant_drops
+            .map_or_else(|| "not recorded".into(), |d| d.to_string()),
+        format!("{:.1}", r.wall_s)
+    );
+}
+
+/// Resident-memory figures of one process over a soak: (first sample after the first tenth of
+/// the run, maximum, last) [KiB].
+fn rss_figures(samples: &[RssSample], f: impl Fn(&RssSample) -> u64) -> Option<(u64, u64, u64)> {
+    let last = samples.last()?;
+    let settle = last.t_s * 0.1;
+    let start = samples.iter().find(|s| s.t_s >= settle && f(s) > 0)?;
+    let max = samples.iter().map(&f).max()?;
+    Some((f(start), max, f(last)))
+}
+
+/// Writes the report as Markdown.
+pub fn render_markdown(r: &BenchReport) -> String {
+    let mut o = String::new();
+    let m = &r.machine;
+    let l = &r.lateness;
+    let rt = &r.round_trip;
+    let c = &r.compute;
+    let s = &r.speed;
+    let rec = &r.recording;
+
+    let _ = writeln!(o, "# halc benchmarks\n");
+    let _ = writeln!(
+        o,
+        "Written by `halc bench{}` on {} in {:.0} s of wall time{}. Every comparison below was \
+         measured in this one run, the two sides right after each other, and is given as a ratio \
+         (halc / reference): absolute times on this machine change from run to run with the load \
+         of the host and of the other processes.\n",
+        if r.quick { " --quick" } else { "" },
+        m.date_utc,
+        r.wall_s,
+        if r.quick {
+            " (quick mode: short runs, the figures are indicative only)"
+        } else {
+            ""
+        }
+    );
+
+    // Machine.
+    let _ = writeln!(o, "{}\n", SECTION_HEADINGS[0]);
+    let _ = writeln!(o, "| | |\n|---|---|");
+    let _ = writeln!(
+        o,
+        "| CPU | {}, {} online CPUs{} |",
+        m.cpu_model,
+        m.cpus,
+        if m.virtual_machine {
+            ", virtual machine (`hypervisor` CPU flag)"
+        } else {
+            ""
+        }
+    );
+    let _ = writeln!(
+        o,
+        "| Kernel | {} `{}` |",
+        m.kernel_release, m.kernel_version
+    );
+    let _ = writeln!(
+        o,
+        "| PREEMPT_RT | {} (preemption model: {}; `/sys/kernel/realtime` {}) |",
+        if m.preempt_rt { "yes" } else { "no" },
+        m.preemption_model(),
+        if m.preempt_rt { "= 1" } else { "absent or 0" }
+    );
+    let _ = writeln!(
+        o,
+        "| Isolated CPUs | {} |",
+        if m.isolated_cpus.is_empty() {
+            "none"
+        } else {
+            &m.isolated_cpus
+        }
+    );
+    let _ = writeln!(o, "| Clock source | {} |", m.clocksource);
+    let _ = writeln!(
+        o,
+        "| Privileges | euid {}, RLIMIT_RTPRIO {}, RLIMIT_MEMLOCK {} |",
+        m.euid,
+        limit_text(m.rtprio_limit),
+        limit_text(m.memlock_limit_bytes)
+    );
+    let _ = writeln!(
+        o,
+        "| RT settings obtained, benchmark loop | {} |",
+        rt_text(&l.halc.rt)
+    );
+    let _ = writeln!(
+        o,
+        "| RT settings obtained, controller of `halc launch` | {} |",
+        rt_text(&rec.on.timing.rt)
+    );
+    let _ = writeln!(
+        o,
+        "| Memory | {} MiB; 1-minute load average at the start: {:.2} |",
+        m.memory_mib, m.load_avg_1min
+    );
+    let _ = writeln!(o, "| Host | {} |", m.host);
+    let _ = writeln!(o, "| Kernel command line | `{}` |\n", m.cmdline);
+
+    // Summary.
+    let ct = l.cyclictest.as_ref().ok();
+    let _ = writeln!(o, "{}\n", SECTION_HEADINGS[1]);
+    let _ = writeln!(
+        o,
+        "| Comparison | halc | reference | ratio halc / reference |\n|---|---|---|---|"
+    );
+    match ct {
+        Some(ct) => {
+            let _ = writeln!(
+                o,
+                "| 1. wake-up lateness p50 / p99 / p99.9 / max [us] | {} | cyclictest: {} | {} |",
+                four(&l.halc.wake_vs_due),
+                four(&ct.latency),
+                ratios(&l.halc.wake_vs_due.ratio_to(&ct.latency))
+            );
+        }
+        None => {
+            let _ = writeln!(
+                o,
+                "| 1. wake-up lateness p50 / p99 / p99.9 / max [us] | {} | cyclictest: not run | n/a |",
+                four(&l.halc.wake_vs_due)
+            );
+        }
+    }
+    let _ = writeln!(
+        o,
+        "| 2. state-to-torque round trip p50 / p99 / p99.9 / max [us] | {} | bare iceoryx2: {} | {} |",
+        four(&rt.product.round_trip),
+        four(&rt.bare),
+        ratios(&rt.product.round_trip.ratio_to(&rt.bare))
+    );
+    let _ = writeln!(
+        o,
+        "| 3. `ControlCycle::step` p50 / p99 / p99.9 / max [us] | {} | deadline budget {} us | {} of the budget at p99 |",
+        four(&c.cycle_step),
+        us(r.deadline_us),
+        format!("{:.2}%", 100.0 * c.cycle_step.p99_us / r.deadline_us)
+    );
+    let _ = writeln!(
+        o,
+        "| 4. simulated s per wall s, {} s experiment | `launch --fast`: {:.1}x real time | `sim` in-process: {:.1}x | {} |",
+        s.sim.simulated_s,
+        s.fast.factor(),
+        s.sim.factor(),
+        ratio(Some(s.fast.factor() / s.sim.factor()))
+    );
+    let _ = writeln!(
+        o,
+        "| 5. lateness p50 / p99 / p99.9 / max [us], recording on vs off | {} | {} | {} |",
+        four_p(&rec.on.timing.lateness_us),
+        four_p(&rec.off.timing.lateness_us),
+        ratios(&percentiles_ratio(
+            &rec.on.timing.lateness_us,
+            &rec.off.timing.lateness_us
+        ))
+    );
+    let _ = writeln!(
+        o,
+        "| 5. record drops (controller / plant) | {} / {} | must be 0 | {} |",
+        rec.on.controller_drops,
+        rec.on
+            .plant_drops
+            .map_or_else(|| "?".into(), |d| d.to_string()),
+        if rec.on.controller_drops == 0 && rec.on.plant_drops == Some(0) {
+            "ok"
+        } else {
+            "DROPS"
+        }
+    );
+    match &r.soak {
+        Some(soak) => {
+            let growth = |f: fn(&RssSample) -> u64| {
+                rss_figures(&soak.samples, f).map_or_else(
+                    || "n/a".into(),
+                    |(a, _, z)| format!("{:+} KiB", z as i64 - a as i64),
+                )
+            };
+            let _ = writeln!(
+                o,
+                "| 6. resident memory growth over {} min (controller / plant) | {} / {} | flat | see section 6 |\n",
+                soak.minutes,
+                growth(|s| s.controller_kib),
+                growth(|s| s.plant_kib)
+            );
+        }
+        None => {
+            let _ = writeln!(
+                o,
+                "| 6. resident memory over a soak | not run | `--soak-minutes N` | |\n"
+            );
+        }
+    }
+
+    // 1.
+    let _ = writeln!(o, "{}\n", SECTION_HEADINGS[2]);
+    let _ = writeln!(
+        o,
+        "Both loops only wake up: {} wake-ups each at {} us, `SCHED_FIFO` priority {}, pinned to \
+         CPU {}, memory locked, one after the other. The compared figure is cyclictest's latency: \
+         wake time minus the time the wake-up was due. For halc that is `lateness + skipped_before \
+         * period` (both skip the intervals a stall has passed and measure the stall once); \
+         halc's own `lateness` (against the slot it runs, below one period by construction) is \
+         shown too. cyclictest runs with `--default-system` so that both loops see the same \
+         system; the tuned row lets cyclictest hold `/dev/cpu_dma_latency` at 0 while it runs.\n",
+        r.scale.lateness_samples, l.interval_us, l.priority, l.cpu
+    );
+    let _ = writeln!(o, "{DIST_HEADER}");
+    dist_row(
+        &mut o,
+        "halc `PeriodicLoop`, wake - due",
+        &l.halc.wake_vs_due,
+        &format!(
+            "{} slots skipped, max stall {} us, {:.1} s",
+            l.halc.skipped,
+            us(l.halc.max_stall_us),
+            l.halc.wall_s
+        ),
+    );
+    dist_row(
+        &mut o,
+        "halc `PeriodicLoop`, `lateness`",
+        &l.halc.lateness,
+        "against the slot run",
+    );
+    let ct_row = |o: &mut String, name: &str, run: &Result<CyclictestRun, String>| match run {
+        Ok(ct) => dist_row(
+            o,
+            name,
+            &ct.latency,
+            &format!("`{}`, {:.1} s", ct.command, ct.wall_s),
+        ),
+        Err(note) => {
+            let _ = writeln!(o, "| {name} | | | | | | | not run: {note} |");
+        }
+    };
+    ct_row(&mut o, "cyclictest `--default-system`", &l.cyclictest);
+    if let Some(tuned) = &l.cyclictest_tuned {
+        ct_row(&mut o, "cyclictest, tuned", tuned);
+    }
+    if let Some(ct) = ct {
+        let _ = writeln!(
+            o,
+            "\nRatio halc / cyclictest (p50 / p99 / p99.9 / max): {}.",
+            ratios(&l.halc.wake_vs_due.ratio_to(&ct.latency))
+        );
+    }
+    let _ = writeln!(o);
+
+    // 2.
+    let _ = writeln!(o, "{}\n", SECTION_HEADINGS[3]);
+    let _ = writeln!(
+        o,
+        "Two threads in one process, each with its own iceoryx2 node, normal priority, event \
+         wake-ups on both sides; measured on the plant side from just before publishing to having \
+         the answer, {} round trips after a warm-up. Product: `DriveEndpoint::publish_state` -> \
+         `ControllerEndpoint::wait_for_state` -> `ControlCycle::step` on the paper experiment \
+         (the arm advanced by the RK4 model between round trips, untimed) -> `publish_command` -> \
+         `DriveEndpoint::wait_for_command`. Bare: the same `JointState` ({} bytes) and \
+         `TorqueCommand` ({} bytes) over raw iceoryx2 publish-subscribe + event services with the \
+         contract's settings; the answer is a fixed command.\n",
+        r.scale.round_trips,
+        std::mem::size_of::<crate::contract::JointState>(),
+        std::mem::size_of::<crate::contract::TorqueCommand>()
+    );
+    let _ = writeln!(o, "{DIST_HEADER}");
+    dist_row(&mut o, "product round trip", &rt.product.round_trip, "");
+    dist_row(
+        &mut o,
+        "of which `ControlCycle::step`",
+        &rt.product.step,
+        "controller side",
+    );
+    dist_row(&mut o, "bare iceoryx2 ping-pong", &rt.bare, "");
+    if let Some(x) = &rt.cross_process {
+        dist_row(
+            &mut o,
+            "two processes, lockstep cycle",
+            &x.lockstep_cycle,
+            "from the `launch --fast` logs: plant stamp k -> k+1 (RK4, both hops, control, recording)",
+        );
+        dist_row(
+            &mut o,
+            "two processes, state -> command",
+            &x.state_to_command,
+            "controller publish time - plant state stamp",
+        );
+    }
+    let _ = writeln!(
+        o,
+        "\nRatio product / bare (p50 / p99 / p99.9 / max): {}.\n",
+        ratios(&rt.product.round_trip.ratio_to(&rt.bare))
+    );
+
+    // 3.
+    let _ = writeln!(o, "{}\n", SECTION_HEADINGS[4]);
+    let _ = writeln!(
+        o,
+        "A timing loop (`CLOCK_MONOTONIC` around each call, {} steps after a warm-up) on the paper \
+         experiment's closed loop; the arm is integrated between steps, untimed.\n",
+        r.scale.compute_cycles
+    );
+    let _ = writeln!(o, "{DIST_HEADER}");
+    dist_row(
+        &mut o,
+        "`ControlCycle::step`",
+        &c.cycle_step,
+        "what the daemon runs per cycle",
+    );
+    dist_row(
+        &mut o,
+        "`HybridLaw::step`",
+        &c.law_step,
+        "the law alone",
+    );
+    let _ = writeln!(
+        o,
+        "\nAt p99 a cycle step uses {:.2}% of the {} us period and {:.2}% of the {} us deadline \
+         budget.\n",
+        100.0 * c.cycle_step.p99_us / r.period_us,
+        us(r.period_us),
+        100.0 * c.cycle_step.p99_us / r.deadline_us,
+        us(r.deadline_us)
+    );
+
+    // 4.
+    let _ = writeln!(o, "{}\n", SECTION_HEADINGS[5]);
+    let _ = writeln!(
+        o,
+        "The paper experiment ({} s of trajectory time at 1 kHz). `launch --fast` is timed as the \
+         whole command (process start, plant-sim start, handshake, run, log finalisation); the \
+         issue's target for it is at least 30x real time on the 120 s experiment.\n",
+        s.sim.simulated_s
+    );
+    let _ = writeln!(
+        o,
+        "| run | simulated [s] | wall [s] | simulated s per wall s |\n|---|---:|---:|---:|"
+    );
+    for (name, sp) in [
+        ("`halc sim` (in-process)", &s.sim),
+        ("`halc launch --fast` (two processes, recording)", &s.fast),
+        ("`halc launch --fast --no-record`", &s.fast_no_record),
+    ] {
+        let _ = writeln!(
+            o,
+            "| {name} | {:.1} | {:.2} | {:.1}x |",
+            sp.simulated_s,
+            sp.wall_s,
+            sp.factor()
+        );
+    }
+    let target = if s.sim.simulated_s >= 120.0 {
+        if s.fast.factor() >= 30.0 {
+            "meets the 30x target"
+        } else {
+            "misses the 30x target"
+        }
+    } else {
+        "(the 30x target applies to the 120 s experiment of the full run)"
+    };
+    let _ = writeln!(
+        o,
+        "\n`launch --fast` runs at {:.2}x the in-process speed and {target}.\n",
+        s.fast.factor() / s.sim.factor()
+    );
+
+    // 5.
+    let _ = writeln!(o, "{}\n", SECTION_HEADINGS[6]);
+    let _ = writeln!(
+        o,
+        "`halc launch` in real time ({} s, plant-sim on its realtime clock, both processes \
+         periodic at 1 kHz), once recording both MCAP logs and once with `--no-record`, one after \
+         the other. Figures are the controller's `\"timing\"` summary.\n",
+        r.scale.realtime_duration_s
+    );
+    let _ = writeln!(
+        o,
+        "| run | cycles | skipped | deadline misses | stale | lateness p50 / p99 / p99.9 / max [us] | compute p50 / p99 / p99.9 / max [us] | controller drops | plant drops | wall [s] |\n|---|---:|---:|---:|---:|---|---|---:|---:|---:|"
+    );
+    realtime_row(&mut o, "recording on", &rec.on);
+    realtime_row(&mut o, "recording off", &rec.off);
+    let _ = writeln!(
+        o,
+        "\nRatio on / off, lateness (p50 / p99 / p99.9 / max): {}; compute: {}.\n",
+        ratios(&percentiles_ratio(
+            &rec.on.timing.lateness_us,
+            &rec.off.timing.lateness_us
+        )),
+        ratios(&percentiles_ratio(
+            &rec.on.timing.compute_us,
+            &rec.off.timing.compute_us
+        ))
+    );
+
+    // 6.
+    let _ = writeln!(o, "{}\n", SECTION_HEADINGS[7]);
+    match &r.soak {
+        None => {
+            let _ = writeln!(
+                o,
+                "Not run in this benchmark (`halc bench --soak-minutes N` samples `VmRSS` of both \
+                 processes over an N-minute real-time run).\n"
+            );
+        }
+        Some(soak) => {
+            let _ = writeln!(
+                o,
+                "`halc launch` in real time for {} min (recording on, realtime plant), `VmRSS` of \
+                 the controller (`halc launch`) and of plant-sim from `/proc/<pid>/status`, {} \
+                 samples. Growth is from the first sample after the first tenth of the run to the \
+                 last.\n",
+                soak.minutes,
+                soak.samples.len()
+            );
+            let _ = writeln!(
+                o,
+                "| process | at 10% [KiB] | max [KiB] | end [KiB] | growth [KiB] |\n|---|---:|---:|---:|---:|"
+            );
+            for (name, f) in [
+                ("controller", (|s: &RssSample| s.controller_kib) as fn(&RssSample) -> u64),
+                ("plant-sim", |s: &RssSample| s.plant_kib),
+            ] {
+                match rss_figures(&soak.samples, f) {
+                    Some((a, max, z)) => {
+                        let _ = writeln!(
+                            o,
+                            "| {name} | {a} | {max} | {z} | {:+} |",
+                            z as i64 - a as i64
+                        );
+                    }
+                    None => {
+                        let _ = writeln!(o, "| {name} | n/a | n/a | n/a | n/a |");
+                    }
+                }
+            }
+            let t = &soak.run.timing;
+            let _ = writeln!(
+                o,
+                "\nThe soak run: {} cycles, {} skipped, {} deadline misses, {} stale, lateness \
+                 p50 / p99 / p99.9 / max {} us, drops {} / {}.\n",
+                t.cycles,
+                t.skipped,
+                t.deadline_misses,
+                t.stale,
+                four_p(&t.lateness_us),
+                soak.run.controller_drops,
+                soak.run
+                    .plant_drops
+                    .map_or_else(|| "?".into(), |d| d.to_string())
+            );
+        }
+    }
+
+    // Limits.
+    let _ = writeln!(o, "{}\n", SECTION_HEADINGS[8]);
+    let mut limits = Vec::new();
+    limits.push(format!(
+        "**{} CPUs, shared.** The controller, plant-sim, their recorder threads, the status \
+         threads and everything else on the machine share them; there is no core to give the loop \
+         alone.",
+        m.cpus
+    ));
+    if m.virtual_machine {
+        let ct_max = ct.map_or(0.0, |ct| ct.latency.max_us);
+        limits.push(format!(
+            "**A virtual machine.** The host schedules the virtual CPUs; when it takes one away (we \
+             have measured 1-30 ms, more under a parallel build), every loop on it wakes late, \
+             whatever its priority. That is what the maxima show: {} us for halc's loop and {} us \
+             for cyclictest in this run. Tails therefore describe the host, not the loop; the \
+             ratio to cyclictest is the meaningful figure.",
+            us(l.halc.wake_vs_due.max_us),
+            us(ct_max)
+        ));
+    }
+    if !m.preempt_rt {
+        limits.push(format!(
+            "**No PREEMPT_RT.** The kernel is {} ({}); a `SCHED_FIFO` thread can still be held up \
+             by non-preemptible kernel sections and interrupt handling.",
+            m.kernel_release,
+            m.preemption_model()
+        ));
+    }
+    if m.isolated_cpus.is_empty() {
+        limits.push(
+            "**No isolated cores** (`isolcpus` / `nohz_full` not set): the loop's CPU also runs \
+             other threads and timer ticks, so the spin tail (`loop.spin_tail_us`) is off."
+                .to_owned(),
+        );
+    }
+    limits.push(format!(
+        "**Load.** The 1-minute load average was {:.2} when the benchmark started (other builds \
+         and tests may run alongside); the round-trip and compute figures run at normal priority \
+         and see that load directly.",
+        m.load_avg_1min
+    ));
+    for item in limits {
+        let _ = writeln!(o, "- {item}");
+    }
+    let _ = writeln!(
+        o,
+        "\nOn a PREEMPT_RT kernel on bare metal, with the loop's core isolated, the same \
+         benchmark's reference (cyclictest) typically drops to tens of microseconds at the maximum; \
+         the ratio column says how much of that halc's loop would keep.\n"
+    );
+
+    // Reproducing.
+    let _ = writeln!(o, "{}\n", SECTION_HEADINGS[9]);
+    let _ = writeln!(
+        o,
+        "```sh\napt-get install rt-tests   # cyclictest (optional; section 1 notes its absence)\n\
+         cargo build --release --workspace --bins\n\
+         ./target/release/halc bench --out BENCHMARKS.md            # about {} min\n\
+         ./target/release/halc bench --quick --out /tmp/bench.md    # under a minute, indicative\n\
+         ./target/release/halc bench --soak-minutes 10 --out BENCHMARKS.md\n```\n\n\
+         Root (or `CAP_SYS_NICE` + an `rtprio` limit and `CAP_IPC_LOCK` / a `memlock` limit) is \
+         needed for the `SCHED_FIFO` and locked-memory settings; without them the runs go on at \
+         normal priority and the RT rows above say so.",
+        if r.quick { 4 } else { ((r.wall_s / 60.0).ceil() as u64).max(1) }
+    );
+    o
+}

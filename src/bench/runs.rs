@@ -1,0 +1,370 @@
+//! Whole-product runs for the benchmark: `halc sim` in-process, and `halc launch` (plant-sim +
+//! controller, two processes) as a child process, in fast mode and in real time, with resident
+//! memory sampling for the soak.
+//!
+//! `halc launch` runs as a child (`<halc> launch --json ...`), not in this process: its
+//! controller sets `SCHED_FIFO` and locks memory on the thread that runs it, which would then
+//! colour every later measurement here.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use serde::Serialize;
+use thiserror::Error;
+
+use super::dist::Distribution;
+use crate::config::{Config, PlantClock};
+use crate::experiment::{Experiment, ExperimentError};
+use crate::record::{LogReader, RecordReadError};
+use crate::rt::TimingSummary;
+use crate::sim::{run_sim, SimSetupError};
+
+/// Why a benchmark run failed.
+#[derive(Debug, Error)]
+pub enum RunError {
+    /// The experiment could not be built from the config.
+    #[error("{0}")]
+    Experiment(#[from] ExperimentError),
+    /// The in-process sim refused its set-up.
+    #[error("{0}")]
+    Sim(#[from] SimSetupError),
+    /// The in-process sim faulted.
+    #[error("the in-process sim faulted: {0}")]
+    SimFault(String),
+    /// The config could not be serialised.
+    #[error("cannot serialise the benchmark config: {0}")]
+    Toml(#[from] toml::ser::Error),
+    /// A file could not be written or read.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The error.
+        source: std::io::Error,
+    },
+    /// `halc launch` could not be started.
+    #[error("cannot start {exe}: {source}")]
+    Spawn {
+        /// The executable.
+        exe: PathBuf,
+        /// The error.
+        source: std::io::Error,
+    },
+    /// `halc launch` failed or did not complete its run.
+    #[error("`{command}` failed ({status}): {detail}")]
+    Launch {
+        /// The command line.
+        command: String,
+        /// Its exit status.
+        status: String,
+        /// The stop cause or the end of its stderr.
+        detail: String,
+    },
+    /// Its output was not the expected JSON.
+    #[error("`{command}` printed no valid summary: {source}")]
+    Json {
+        /// The command line.
+        command: String,
+        /// The parse error.
+        source: serde_json::Error,
+    },
+    /// A log of the run could not be read.
+    #[error("{0}")]
+    Log(#[from] RecordReadError),
+}
+
+/// The benchmark's experiment: the paper default with a robot name of its own (so it never meets
+/// another run's services), `duration_s` of trajectory time and the plant on `clock`.
+pub fn bench_config(robot: &str, duration_s: f64, clock: PlantClock) -> Config {
+    let mut config = Config::paper_default();
+    config.robot.name = robot.to_owned();
+    config.run.duration_s = duration_s;
+    config.plant.clock = clock;
+    config
+}
+
+/// Simulated seconds per wall second of one run.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Speed {
+    /// Simulated (trajectory) time [s].
+    pub simulated_s: f64,
+    /// Wall time [s].
+    pub wall_s: f64,
+}
+
+impl Speed {
+    /// `simulated_s / wall_s`.
+    pub fn factor(&self) -> f64 {
+        self.simulated_s / self.wall_s.max(1e-9)
+    }
+}
+
+/// Runs the experiment of `config` in-process (`halc sim`) and times it.
+pub fn sim_speed(config: &Config) -> Result<Speed, RunError> {
+    let experiment = Experiment::new(config)?;
+    let setup = experiment.sim_setup()?;
+    let started = Instant::now();
+    let outcome = run_sim(setup, &mut |_| {})?;
+    let wall_s = started.elapsed().as_secs_f64();
+    if let Some(f) = outcome.fault {
+        return Err(RunError::SimFault(format!("{} at {} s", f.kind(), f.t_s)));
+    }
+    Ok(Speed {
+        simulated_s: outcome.cycles as f64 * experiment.dt_s(),
+        wall_s,
+    })
+}
+
+/// A `halc launch` child run to do.
+#[derive(Debug, Clone)]
+pub struct LaunchSpec {
+    /// The `halc` executable.
+    pub halc: PathBuf,
+    /// Directory of the config and the logs.
+    pub dir: PathBuf,
+    /// File stem of the run.
+    pub stem: String,
+    /// The config.
+    pub config: Config,
+    /// `--fast`.
+    pub fast: bool,
+    /// Record (`false`: `--no-record`).
+    pub record: bool,
+    /// Sample the resident memory of both processes this often (`None`: do not sample).
+    pub rss_interval: Option<Duration>,
+}
+
+/// One resident-memory sample of both processes.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct RssSample {
+    /// Time since the launch [s].
+    pub t_s: f64,
+    /// `VmRSS` of the controller (`halc launch`) [KiB].
+    pub controller_kib: u64,
+    /// `VmRSS` of plant-sim [KiB] (0 before it is found).
+    pub plant_kib: u64,
+}
+
+/// What a `halc launch` child run produced.
+#[derive(Debug, Clone)]
+pub struct LaunchRun {
+    /// The command line.
+    pub command: String,
+    /// Wall time of the whole command (process start to exit) [s].
+    pub wall_s: f64,
+    /// Its JSON summary.
+    pub json: serde_json::Value,
+    /// The `"timing"` object.
+    pub timing: TimingSummary,
+    /// Records the controller's recorder dropped.
+    pub controller_drops: u64,
+    /// The controller log, if recorded.
+    pub controller_log: Option<PathBuf>,
+    /// The plant log, if recorded.
+    pub plant_log: Option<PathBuf>,
+    /// Resident-memory samples, if asked for.
+    pub rss: Vec<RssSample>,
+}
+
+impl LaunchRun {
+    /// Records the plant's recorder dropped, from its log (`None`: not recorded).
+    pub fn plant_drops(&self) -> Result<Option<u64>, RunError> {
+        match &self.plant_log {
+            Some(path) => Ok(Some(
+                LogReader::open(path)?.drops().map_or(0, |d| d.total()),
+            )),
+            None => Ok(None),
+        }
+    }
+}
+
+fn vm_rss_kib(pid: u32) -> Option<u64> {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    status
+        .lines()
+        .find(|l| l.starts_with("VmRSS:"))?
+        .split_whitespace()
+        .nth(1)?
+        .parse()
+        .ok()
+}
+
+/// The first child process of `pid` (scanning `/proc/*/stat` for its parent pid).
+fn child_of(pid: u32) -> Option<u32> {
+    for entry in std::fs::read_dir("/proc").ok()?.flatten() {
+        let Some(candidate) = entry.file_name().to_str().and_then(|s| s.parse::<u32>().ok())
+        else {
+            continue;
+        };
+        let Ok(stat) = std::fs::read_to_string(format!("/proc/{candidate}/stat")) else {
+            continue;
+        };
+        // The command name is in parentheses and may contain spaces: fields follow the last ')'.
+        let after = stat.rsplit_once(')').map_or("", |(_, rest)| rest);
+        let ppid = after.split_whitespace().nth(1).and_then(|v| v.parse::<u32>().ok());
+        if ppid == Some(pid) {
+            return Some(candidate);
+        }
+    }
+    None
+}
+
+fn wait_sampling(
+    child: &mut Child,
+    started: Instant,
+    interval: Option<Duration>,
+    rss: &mut Vec<RssSample>,
+) -> std::io::Result<std::process::ExitStatus> {
+    let pid = child.id();
+    let mut plant_pid = None;
+    let mut next = started;
+    loop {
+        if let Some(status) = child.try_wait()? {
+            return Ok(status);
+        }
+        if let Some(every) = interval {
+            if Instant::now() >= next {
+                if plant_pid.is_none() {
+                    plant_pid = child_of(pid);
+                }
+                if let Some(controller_kib) = vm_rss_kib(pid) {
+                    rss.push(RssSample {
+                        t_s: started.elapsed().as_secs_f64(),
+                        controller_kib,
+                        plant_kib: plant_pid.and_then(vm_rss_kib).unwrap_or(0),
+                    });
+                }
+                next += every;
+            }
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Runs `halc launch --json` as a child process and returns its summary.
+pub fn launch_run(spec: &LaunchSpec) -> Result<LaunchRun, RunError> {
+    let io = |path: &Path| {
+        let path = path.to_path_buf();
+        move |source| RunError::Io { path, source }
+    };
+    std::fs::create_dir_all(&spec.dir).map_err(io(&spec.dir))?;
+    let config_path = spec.dir.join(format!("{}-bench.toml", spec.stem));
+    std::fs::write(&config_path, spec.config.to_toml_string()?).map_err(io(&config_path))?;
+    let mut cmd = Command::new(&spec.halc);
+    cmd.arg("launch")
+        .arg("--json")
+        .arg("--config")
+        .arg(&config_path)
+        .arg("--out-dir")
+        .arg(&spec.dir)
+        .arg("--log-name")
+        .arg(&spec.stem);
+    if spec.fast {
+        cmd.arg("--fast");
+    }
+    if !spec.record {
+        cmd.arg("--no-record");
+    }
+    let command = format!(
+        "halc {}",
+        cmd.get_args()
+            .map(|a| a.to_string_lossy().into_owned())
+            .collect::<Vec<_>>()
+            .join(" ")
+    );
+    // The child's log lines go to a file (a full pipe would block it).
+    let stderr_path = spec.dir.join(format!("{}-stderr.log", spec.stem));
+    let stderr = std::fs::File::create(&stderr_path).map_err(io(&stderr_path))?;
+    let stdout_path = spec.dir.join(format!("{}-stdout.json", spec.stem));
+    let stdout = std::fs::File::create(&stdout_path).map_err(io(&stdout_path))?;
+    cmd.env("RUST_LOG", std::env::var("RUST_LOG").unwrap_or_else(|_| "warn".into()))
+        .stdin(Stdio::null())
+        .stdout(stdout)
+        .stderr(stderr);
+    let started = Instant::now();
+    let mut child = cmd.spawn().map_err(|source| RunError::Spawn {
+        exe: spec.halc.clone(),
+        source,
+    })?;
+    let mut rss = Vec::new();
+    let status =
+        wait_sampling(&mut child, started, spec.rss_interval, &mut rss).map_err(io(&spec.halc))?;
+    let wall_s = started.elapsed().as_secs_f64();
+    let out = std::fs::read_to_string(&stdout_path).map_err(io(&stdout_path))?;
+    let tail = || {
+        let err = std::fs::read_to_string(&stderr_path).unwrap_or_default();
+        let lines: Vec<&str> = err.lines().rev().take(5).collect();
+        lines.into_iter().rev().collect::<Vec<_>>().join(" | ")
+    };
+    if !status.success() {
+        return Err(RunError::Launch {
+            command,
+            status: status.to_string(),
+            detail: tail(),
+        });
+    }
+    let json: serde_json::Value =
+        serde_json::from_str(out.trim()).map_err(|source| RunError::Json {
+            command: command.clone(),
+            source,
+        })?;
+    if json["stop"]["kind"] != "completed" {
+        return Err(RunError::Launch {
+            command,
+            status: status.to_string(),
+            detail: format!("stop: {}", json["stop"]),
+        });
+    }
+    let timing: TimingSummary =
+        serde_json::from_value(json["timing"].clone()).map_err(|source| RunError::Json {
+            command: command.clone(),
+            source,
+        })?;
+    let file = |key: &str| json["files"][key].as_str().map(PathBuf::from);
+    Ok(LaunchRun {
+        command,
+        wall_s,
+        controller_drops: json["record_drops"].as_u64().unwrap_or(u64::MAX),
+        controller_log: file("controller_log"),
+        plant_log: file("plant_log"),
+        timing,
+        json,
+        rss,
+    })
+}
+
+/// Loop timings of a lockstep (`--fast`) run across the two processes, from its logs.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct CrossProcessCycle {
+    /// Plant state stamp k -> plant state stamp k+1: command k+1 computed by the controller,
+    /// sent, received, integrated and the state published again [us].
+    pub lockstep_cycle: Distribution,
+    /// Plant state stamp -> the controller has published the command answering it [us].
+    pub state_to_command: Distribution,
+}
+
+/// Reads the two logs of a recorded `--fast` run.
+pub fn cross_process_cycle(run: &LaunchRun) -> Result<Option<CrossProcessCycle>, RunError> {
+    let (Some(c), Some(p)) = (&run.controller_log, &run.plant_log) else {
+        return Ok(None);
+    };
+    let controller = LogReader::open(c)?;
+    let mut state_to_command: Vec<u64> = controller
+        .controller_cycles()?
+        .iter()
+        .filter(|r| r.state_seq > 0)
+        .map(|r| r.publish_ns.saturating_sub(r.state_stamp_ns))
+        .collect();
+    let plant = LogReader::open(p)?;
+    let mut lockstep_cycle: Vec<u64> = plant
+        .plant_cycles()?
+        .windows(2)
+        .filter(|w| w[1].seq == w[0].seq + 1 && w[0].command_seq > 0)
+        .map(|w| w[1].stamp_ns.saturating_sub(w[0].stamp_ns))
+        .collect();
+    Ok(Some(CrossProcessCycle {
+        lockstep_cycle: Distribution::from_ns(&mut lockstep_cycle),
+        state_to_command: Distribution::from_ns(&mut state_to_command),
+    }))
+}
