@@ -33,9 +33,7 @@ use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 use halc::config::{Config, PlantClock};
-use halc::record::{
-    cycle_flags, ControllerCycleRecord, LogReader, PlantCycleRecord, Role,
-};
+use halc::record::{cycle_flags, ControllerCycleRecord, LogReader, PlantCycleRecord, Role};
 use halc::rt::{CycleTiming, LoopStats, TimingSummary};
 use support::*;
 
@@ -86,6 +84,12 @@ fn launch(label: &str, rate_hz: f64, clock: PlantClock, duration_s: f64, record:
         c.control_loop.state_timeout_cycles = slots(TOLERANCE_MS) as u32;
         c.plant.watchdog_ms = TOLERANCE_MS;
         c.plant.clock = clock;
+        if rate_hz < 1000.0 {
+            // The paper's gains (K = 3, K_l = 2.9) are unstable when discretised at 2 ms on this
+            // light arm (`halc sim` diverges too); these keep K - K_l / (2 beta) > 0.
+            c.controller.k = [1.0, 1.0];
+            c.controller.k_l = [0.9, 0.9];
+        }
     });
     let mut cmd = halc();
     cmd.args(["launch", "--json", "--log-name", "run", "--config"])
@@ -102,12 +106,24 @@ fn launch(label: &str, rate_hz: f64, clock: PlantClock, duration_s: f64, record:
     let json = json_stdout(&out);
     let timing: TimingSummary = serde_json::from_value(json["timing"].clone())
         .unwrap_or_else(|e| panic!("[{label}] timing does not parse ({e}): {}", json["timing"]));
-    assert_eq!(json["stop"]["kind"], "completed", "[{label}] {}", json["stop"]);
-    assert_eq!(json["record_drops"], 0, "[{label}] the recorder dropped records");
+    assert_eq!(
+        json["stop"]["kind"], "completed",
+        "[{label}] {}",
+        json["stop"]
+    );
+    assert_eq!(
+        json["record_drops"], 0,
+        "[{label}] the recorder dropped records"
+    );
     assert_eq!(json["plant_exit_code"], 0, "[{label}]");
     let file = |key: &str| json["files"][key].as_str().map(PathBuf::from);
     let (controller_log, plant_log) = (file("controller_log"), file("plant_log"));
-    assert_eq!(controller_log.is_some(), record, "[{label}] {}", json["files"]);
+    assert_eq!(
+        controller_log.is_some(),
+        record,
+        "[{label}] {}",
+        json["files"]
+    );
     assert_eq!(plant_log.is_some(), record, "[{label}] {}", json["files"]);
     Run {
         label: label.to_owned(),
@@ -134,7 +150,11 @@ fn check_summary(run: &Run) {
     let label = &run.label;
     assert_eq!(t.rate_hz, 1e9 / run.period_ns as f64, "[{label}]");
     let slots = t.cycles + t.skipped;
-    assert!(slots >= run.cycles_asked, "[{label}] {slots} slots < {}", run.cycles_asked);
+    assert!(
+        slots >= run.cycles_asked,
+        "[{label}] {slots} slots < {}",
+        run.cycles_asked
+    );
     assert!(
         slots <= run.cycles_asked + t.stale + t.skipped,
         "[{label}] {} run + {} skipped is more than {} asked + {} stale + {} skipped",
@@ -147,7 +167,10 @@ fn check_summary(run: &Run) {
     if t.stale == 0 && t.skipped == 0 {
         assert_eq!(t.cycles, run.cycles_asked, "[{label}]");
     }
-    assert!(t.deadline_misses <= t.cycles && t.stale <= t.cycles, "[{label}] {t:?}");
+    assert!(
+        t.deadline_misses <= t.cycles && t.stale <= t.cycles,
+        "[{label}] {t:?}"
+    );
     // The slots took at least their time on the wall clock.
     let slots_ns = (slots - 1) * run.period_ns;
     assert!(
@@ -157,7 +180,10 @@ fn check_summary(run: &Run) {
         run.wall
     );
     let p = &t.lateness_us;
-    assert!(p.p50 <= p.p99 && p.p99 <= p.p999 && p.p999 <= p.max, "[{label}] {p:?}");
+    assert!(
+        p.p50 <= p.p99 && p.p99 <= p.p999 && p.p999 <= p.max,
+        "[{label}] {p:?}"
+    );
     assert!(
         p.max < run.period_ns as f64 / 1e3,
         "[{label}] a cycle later than a whole period must have been skipped: {p:?}"
@@ -198,12 +224,33 @@ fn check_controller_log(run: &Run) -> ControllerFacts {
     assert_eq!(log.role(), Role::Controller);
     let report = log.report();
     assert!(report.complete, "[{label}] {:?}", report.warnings);
-    assert!(report.warnings.is_empty(), "[{label}] {:?}", report.warnings);
     assert_eq!(report.incomplete_cycles, 0, "[{label}]");
     assert_eq!(log.drops().unwrap().total(), 0, "[{label}]");
     let records = log.controller_cycles().unwrap().to_vec();
+    // The reader reports skipped slots as gaps in the cycle numbers: they must be exactly the
+    // slots the loop counted as skipped, and that must be the only warning.
+    let skipped_ranges: Vec<(u64, u64)> = records
+        .iter()
+        .skip(1) // slots skipped before the first record are outside the recovered range
+        .filter(|r| r.skipped_before > 0)
+        .map(|r| (r.cycle - u64::from(r.skipped_before), r.cycle - 1))
+        .collect();
+    assert_eq!(
+        report.gaps, skipped_ranges,
+        "[{label}] gaps vs skipped slots"
+    );
+    let other_warnings: Vec<&String> = report
+        .warnings
+        .iter()
+        .filter(|w| !(!report.gaps.is_empty() && w.contains("missing in") && w.contains("gap(s)")))
+        .collect();
+    assert!(other_warnings.is_empty(), "[{label}] {other_warnings:?}");
     let t = &run.timing;
-    assert_eq!(records.len() as u64, t.cycles, "[{label}] log cycles vs summary");
+    assert_eq!(
+        records.len() as u64,
+        t.cycles,
+        "[{label}] log cycles vs summary"
+    );
     assert_eq!(
         log.final_info().unwrap().cycles_written,
         t.cycles,
@@ -227,11 +274,18 @@ fn check_controller_log(run: &Run) -> ControllerFacts {
             "[{label}] cycle {} is off the grid",
             r.cycle
         );
-        assert!(r.wake_ns >= r.slot_start_ns && r.publish_ns >= r.wake_ns, "[{label}] {r:?}");
+        assert!(
+            r.wake_ns >= r.slot_start_ns && r.publish_ns >= r.wake_ns,
+            "[{label}] {r:?}"
+        );
         assert_eq!(r.skipped_before > 0, r.flags & cycle_flags::SKIPPED != 0);
         next_k = r.cycle + 1;
     }
-    assert_eq!(first.cycle, u64::from(first.skipped_before), "[{label}] slot 0");
+    assert_eq!(
+        first.cycle,
+        u64::from(first.skipped_before),
+        "[{label}] slot 0"
+    );
     let span_slots = (last.slot_start_ns - first.slot_start_ns) / run.period_ns + 1;
     let skipped_in_span = t.skipped - u64::from(first.skipped_before);
     assert!(
@@ -247,12 +301,24 @@ fn check_controller_log(run: &Run) -> ControllerFacts {
     let recomputed = stats.summary(t.rt);
     assert_eq!(&recomputed, t, "[{label}] summary vs the log's timings");
     let flagged = |bit| records.iter().filter(|r| r.flags & bit != 0).count() as u64;
-    assert_eq!(flagged(cycle_flags::DEADLINE_MISS), t.deadline_misses, "[{label}]");
+    assert_eq!(
+        flagged(cycle_flags::DEADLINE_MISS),
+        t.deadline_misses,
+        "[{label}]"
+    );
     assert_eq!(flagged(cycle_flags::STALE), t.stale, "[{label}]");
     for r in &records {
         let compute = r.publish_ns - r.wake_ns;
-        assert_eq!(r.compute_ns, compute, "[{label}] compute of cycle {}", r.cycle);
-        assert_eq!(r.lateness_ns as u64, r.wake_ns - r.slot_start_ns, "[{label}]");
+        assert_eq!(
+            r.compute_ns, compute,
+            "[{label}] compute of cycle {}",
+            r.cycle
+        );
+        assert_eq!(
+            r.lateness_ns as u64,
+            r.wake_ns - r.slot_start_ns,
+            "[{label}]"
+        );
         assert_eq!(
             r.flags & cycle_flags::DEADLINE_MISS != 0,
             r.publish_ns > r.slot_start_ns + run.deadline_ns,
@@ -265,9 +331,17 @@ fn check_controller_log(run: &Run) -> ControllerFacts {
     for w in records.windows(2) {
         let (prev, r) = (&w[0], &w[1]);
         if r.flags & cycle_flags::STALE != 0 {
-            assert_eq!(r.state_seq, prev.state_seq, "[{label}] stale cycle {}", r.cycle);
+            assert_eq!(
+                r.state_seq, prev.state_seq,
+                "[{label}] stale cycle {}",
+                r.cycle
+            );
         } else {
-            assert!(r.state_seq > prev.state_seq, "[{label}] fresh cycle {}", r.cycle);
+            assert!(
+                r.state_seq > prev.state_seq,
+                "[{label}] fresh cycle {}",
+                r.cycle
+            );
         }
     }
     // One command per fresh cycle, numbered 1, 2, 3, ...
@@ -288,7 +362,11 @@ fn check_plant_log(run: &Run, clock: PlantClock, facts: &ControllerFacts) -> (u6
     assert_eq!(log.role(), Role::Plant);
     let report = log.report();
     assert!(report.complete, "[{label}] {:?}", report.warnings);
-    assert!(report.warnings.is_empty(), "[{label}] {:?}", report.warnings);
+    assert!(
+        report.warnings.is_empty(),
+        "[{label}] {:?}",
+        report.warnings
+    );
     assert_eq!(log.drops().unwrap().total(), 0, "[{label}]");
     let plant: &[PlantCycleRecord] = log.plant_cycles().unwrap();
     let summary: serde_json::Value =
@@ -337,7 +415,10 @@ fn check_plant_log(run: &Run, clock: PlantClock, facts: &ControllerFacts) -> (u6
     let mut prev_seq = 0;
     for (i, p) in plant.iter().enumerate() {
         if p.fresh_command {
-            assert!(p.command_seq > prev_seq, "[{label}] plant applied {p:?} after {prev_seq}");
+            assert!(
+                p.command_seq > prev_seq,
+                "[{label}] plant applied {p:?} after {prev_seq}"
+            );
             applied.push(p.command_seq);
             if p.command_seq != torque_off_seq {
                 let (_, stamp, _) = published
@@ -352,7 +433,10 @@ fn check_plant_log(run: &Run, clock: PlantClock, facts: &ControllerFacts) -> (u6
                 }
             }
         } else {
-            assert_eq!(p.command_seq, prev_seq, "[{label}] a held command changed: {p:?}");
+            assert_eq!(
+                p.command_seq, prev_seq,
+                "[{label}] a held command changed: {p:?}"
+            );
         }
         prev_seq = p.command_seq;
     }
@@ -387,7 +471,11 @@ fn check_plant_log(run: &Run, clock: PlantClock, facts: &ControllerFacts) -> (u6
             overwritten += 1;
         }
     }
-    assert_eq!(n_applied + overwritten + after_end, c_published, "[{label}]");
+    assert_eq!(
+        n_applied + overwritten + after_end,
+        c_published,
+        "[{label}]"
+    );
     let applied_published = applied.iter().filter(|&&s| s != torque_off_seq).count() as u64;
     assert_eq!(n_applied, applied_published, "[{label}]");
     if clock == PlantClock::Lockstep {
@@ -401,17 +489,39 @@ fn check_plant_log(run: &Run, clock: PlantClock, facts: &ControllerFacts) -> (u6
     }
 
     // Every state the controller used is the plant's, with the same stamp.
-    for r in facts.records.iter().filter(|r| r.flags & cycle_flags::STALE == 0) {
+    for r in facts
+        .records
+        .iter()
+        .filter(|r| r.flags & cycle_flags::STALE == 0)
+    {
         if r.state_seq == 0 {
             continue; // state 0 is announced before any command and has no plant record
         }
         let p = &plant[plant.partition_point(|p| p.seq < r.state_seq)];
-        assert_eq!(p.seq, r.state_seq, "[{label}] state {} missing", r.state_seq);
-        assert_eq!(p.stamp_ns, r.state_stamp_ns, "[{label}] stamp of state {}", r.state_seq);
+        assert_eq!(
+            p.seq, r.state_seq,
+            "[{label}] state {} missing",
+            r.state_seq
+        );
+        assert_eq!(
+            p.stamp_ns, r.state_stamp_ns,
+            "[{label}] stamp of state {}",
+            r.state_seq
+        );
         assert_eq!(p.q[0].to_bits(), r.q[0].to_bits(), "[{label}]");
     }
+    // The controller's phase against the plant's slot grid (informational).
+    let phase_us = if clock == PlantClock::Realtime {
+        let plant_slot = plant[0].wake_ns - plant[0].lateness_ns as u64;
+        let controller_slot = facts.records[0].slot_start_ns;
+        let offset = (controller_slot + run.period_ns - plant_slot % run.period_ns) % run.period_ns;
+        format!("{:.1} us", offset as f64 / 1e3)
+    } else {
+        "n/a (lockstep)".to_owned()
+    };
     println!(
-        "[{label}] plant: {} periods, {fresh} with a fresh command, {missed} without; \
+        "[{label}] controller slots start {phase_us} after the plant's; plant: {} periods, \
+         {fresh} with a fresh command, {missed} without; \
          controller published {c_published}: {n_applied} applied, {overwritten} overwritten, \
          {after_end} after the plant's last period; plant timing {}",
         plant.len(),
@@ -420,7 +530,17 @@ fn check_plant_log(run: &Run, clock: PlantClock, facts: &ControllerFacts) -> (u6
     (plant.len() as u64, missed)
 }
 
+/// Prints the run's figures, or with `stats` the stall figures recomputed from its log.
 fn print_tails(run: &Run, stats: Option<&LoopStats>) {
+    if let Some(st) = stats {
+        println!(
+            "[{}] max stall {:.1} us, longest run of misses {}",
+            run.label,
+            st.max_stall_ns() as f64 / 1e3,
+            st.max_consecutive_misses()
+        );
+        return;
+    }
     let t = &run.timing;
     println!(
         "[{}] {} cycles, {} skipped, {} deadline misses, {} stale in {:.2} s wall | lateness us \
@@ -441,14 +561,6 @@ fn print_tails(run: &Run, stats: Option<&LoopStats>) {
         t.compute_us.max,
         t.rt
     );
-    if let Some(st) = stats {
-        println!(
-            "[{}] max stall {:.1} us, longest run of misses {}",
-            run.label,
-            st.max_stall_ns() as f64 / 1e3,
-            st.max_consecutive_misses()
-        );
-    }
 }
 
 /// A recorded run, checked from the summary and both logs.
@@ -468,14 +580,14 @@ fn recorded_run(label: &str, rate_hz: f64, clock: PlantClock, duration_s: f64) {
 }
 
 #[test]
-fn at_1khz_with_the_lockstep_plant_every_slot_is_accounted_for_and_the_logs_agree_with_the_summary(
-) {
+fn at_1khz_with_the_lockstep_plant_every_slot_is_accounted_for_and_the_logs_agree_with_the_summary()
+{
     recorded_run("1kHz lockstep", 1000.0, PlantClock::Lockstep, 4.0);
 }
 
 #[test]
-fn at_1khz_with_the_realtime_plant_every_slot_is_accounted_for_and_the_logs_agree_with_the_summary(
-) {
+fn at_1khz_with_the_realtime_plant_every_slot_is_accounted_for_and_the_logs_agree_with_the_summary()
+{
     recorded_run("1kHz realtime", 1000.0, PlantClock::Realtime, 4.0);
 }
 
@@ -492,8 +604,20 @@ fn at_2khz_with_the_lockstep_plant_the_accounting_holds_at_the_faster_rate() {
 #[test]
 fn with_recording_on_and_off_the_same_accounting_identities_hold() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let on = launch("1kHz realtime rec on", 1000.0, PlantClock::Realtime, 3.0, true);
-    let off = launch("1kHz realtime rec off", 1000.0, PlantClock::Realtime, 3.0, false);
+    let on = launch(
+        "1kHz realtime rec on",
+        1000.0,
+        PlantClock::Realtime,
+        3.0,
+        true,
+    );
+    let off = launch(
+        "1kHz realtime rec off",
+        1000.0,
+        PlantClock::Realtime,
+        3.0,
+        false,
+    );
     for run in [&on, &off] {
         print_tails(run, None);
         check_summary(run);

@@ -88,7 +88,10 @@ mod tests {
         let mut v: Vec<u64> = (1..=1000u64).rev().map(|i| i * 1_000).collect();
         let d = Distribution::from_ns(&mut v);
         assert_eq!(d.n, 1000);
-        assert_eq!((d.p50_us, d.p99_us, d.p999_us, d.max_us), (500.0, 990.0, 999.0, 1000.0));
+        assert_eq!(
+            (d.p50_us, d.p99_us, d.p999_us, d.max_us),
+            (500.0, 990.0, 999.0, 1000.0)
+        );
         assert_eq!(d.mean_us, 500.5);
     }
 

@@ -155,10 +155,15 @@ impl MachineInfo {
     /// The preemption model named by the kernel version (`PREEMPT_RT`, `PREEMPT_DYNAMIC`,
     /// `PREEMPT`, ...), or `unknown`.
     pub fn preemption_model(&self) -> &str {
-        ["PREEMPT_RT", "PREEMPT_DYNAMIC", "PREEMPT_VOLUNTARY", "PREEMPT"]
-            .into_iter()
-            .find(|m| self.kernel_version.contains(m))
-            .unwrap_or("unknown")
+        [
+            "PREEMPT_RT",
+            "PREEMPT_DYNAMIC",
+            "PREEMPT_VOLUNTARY",
+            "PREEMPT",
+        ]
+        .into_iter()
+        .find(|m| self.kernel_version.contains(m))
+        .unwrap_or("unknown")
     }
 }
 

@@ -433,12 +433,7 @@ pub fn render_markdown(r: &BenchReport) -> String {
         &c.cycle_step,
         "what the daemon runs per cycle",
     );
-    dist_row(
-        &mut o,
-        "`HybridLaw::step`",
-        &c.law_step,
-        "the law alone",
-    );
+    dist_row(&mut o, "`HybridLaw::step`", &c.law_step, "the law alone");
     let _ = writeln!(
         o,
         "\nAt p99 a cycle step uses {:.2}% of the {} us period and {:.2}% of the {} us deadline \
@@ -462,11 +457,24 @@ pub fn render_markdown(r: &BenchReport) -> String {
         o,
         "| run | simulated [s] | wall [s] | simulated s per wall s |\n|---|---:|---:|---:|"
     );
-    for (name, sp) in [
-        ("`halc sim` (in-process)", &s.sim),
-        ("`halc launch --fast` (two processes, recording)", &s.fast),
-        ("`halc launch --fast --no-record`", &s.fast_no_record),
-    ] {
+    let mut speeds = vec![
+        ("`halc sim` (in-process)", s.sim),
+        (
+            "`halc launch --fast` (two processes, recording), whole command",
+            s.fast,
+        ),
+        (
+            "`halc launch --fast --no-record`, whole command",
+            s.fast_no_record,
+        ),
+    ];
+    if let Some(loop_only) = s.fast_loop_only {
+        speeds.push((
+            "`halc launch --fast` (recording), controller loop only (first wake-up to last publish)",
+            loop_only,
+        ));
+    }
+    for (name, sp) in speeds {
         let _ = writeln!(
             o,
             "| {name} | {:.1} | {:.2} | {:.1}x |",
@@ -477,16 +485,17 @@ pub fn render_markdown(r: &BenchReport) -> String {
     }
     let target = if s.sim.simulated_s >= 120.0 {
         if s.fast.factor() >= 30.0 {
-            "meets the 30x target"
+            "It meets the 30x target as a whole command."
         } else {
-            "misses the 30x target"
+            "It misses the 30x target as a whole command."
         }
     } else {
-        "(the 30x target applies to the 120 s experiment of the full run)"
+        "The 30x target applies to the 120 s experiment of the full run."
     };
     let _ = writeln!(
         o,
-        "\n`launch --fast` runs at {:.2}x the in-process speed and {target}.\n",
+        "\n`launch --fast` (whole command, recording) runs at {:.2}x the in-process speed. \
+         {target}\n",
         s.fast.factor() / s.sim.factor()
     );
 
@@ -543,7 +552,10 @@ pub fn render_markdown(r: &BenchReport) -> String {
                 "| process | at 10% [KiB] | max [KiB] | end [KiB] | growth [KiB] |\n|---|---:|---:|---:|---:|"
             );
             for (name, f) in [
-                ("controller", (|s: &RssSample| s.controller_kib) as fn(&RssSample) -> u64),
+                (
+                    "controller",
+                    (|s: &RssSample| s.controller_kib) as fn(&RssSample) -> u64,
+                ),
                 ("plant-sim", |s: &RssSample| s.plant_kib),
             ] {
                 match rss_figures(&soak.samples, f) {
@@ -631,7 +643,8 @@ pub fn render_markdown(r: &BenchReport) -> String {
 
     // Reproducing.
     let _ = writeln!(o, "{}\n", SECTION_HEADINGS[9]);
-    let _ = writeln!(
+    let _ =
+        writeln!(
         o,
         "```sh\napt-get install rt-tests   # cyclictest (optional; section 1 notes its absence)\n\
          cargo build --release --workspace --bins\n\

@@ -139,6 +139,9 @@ pub struct SpeedSection {
     pub fast: Speed,
     /// `halc launch --fast --no-record`, whole command.
     pub fast_no_record: Speed,
+    /// `halc launch --fast`, the controller loop alone (first wake-up to last publish, from its
+    /// log), if it recorded.
+    pub fast_loop_only: Option<Speed>,
 }
 
 /// One real-time `halc launch` in the recording comparison.
@@ -326,11 +329,18 @@ pub fn run_bench(opts: &BenchOptions) -> Result<BenchReport, BenchError> {
         sim,
         fast: fast_speed(&fast_run),
         fast_no_record: fast_speed(&fast_bare),
+        fast_loop_only: cross_process.as_ref().map(|x| Speed {
+            simulated_s: fast_run.timing.cycles as f64 * period_ns as f64 / 1e9,
+            wall_s: x.loop_span_s,
+        }),
     };
 
     // 5. Real time with recording on, then off (realtime plant clock: both processes periodic).
     let rt_config = runs::bench_config(&robot, scale.realtime_duration_s, PlantClock::Realtime);
-    tracing::info!(duration_s = scale.realtime_duration_s, "5/6 real time: recording on");
+    tracing::info!(
+        duration_s = scale.realtime_duration_s,
+        "5/6 real time: recording on"
+    );
     let on = runs::launch_run(&spec("rt-rec", rt_config.clone(), false, true))?;
     tracing::info!("5/6 real time: recording off");
     let off = runs::launch_run(&spec("rt-norec", rt_config, false, false))?;

@@ -25,8 +25,8 @@ use thiserror::Error;
 use super::dist::Distribution;
 use crate::contract::{
     monotonic_now_ns, open_or_create_event, open_or_create_pubsub, ContractOpenError,
-    ContractReceiveError, ContractSendError, ContractWaitError, ControllerEndpoint,
-    DriveEndpoint, JointState, MessageError, TorqueCommand, EVENT_SAMPLE_READY,
+    ContractReceiveError, ContractSendError, ContractWaitError, ControllerEndpoint, DriveEndpoint,
+    JointState, MessageError, TorqueCommand, EVENT_SAMPLE_READY,
 };
 use crate::control::LawConfigError;
 use crate::experiment::{Experiment, DOF};
@@ -119,7 +119,9 @@ fn unique_name(tag: &str) -> String {
     )
 }
 
-fn join<T>(handle: std::thread::JoinHandle<Result<T, RoundTripError>>) -> Result<T, RoundTripError> {
+fn join<T>(
+    handle: std::thread::JoinHandle<Result<T, RoundTripError>>,
+) -> Result<T, RoundTripError> {
     handle.join().map_err(|_| RoundTripError::Panicked)?
 }
 
@@ -319,7 +321,8 @@ fn bare_services(base: &str, side: &str) -> Result<BareServices, RoundTripError>
         .create::<ipc::Service>()
         .map_err(|e| ice("node")(&e))?;
     let name = |suffix: &str| {
-        ServiceName::new(&format!("halc-bench/{base}/{suffix}")).map_err(|e| ice("service name")(&e))
+        ServiceName::new(&format!("halc-bench/{base}/{suffix}"))
+            .map_err(|e| ice("service name")(&e))
     };
     Ok(BareServices {
         ping: open_or_create_pubsub::<JointState>(&node, &name("ping")?)?,
@@ -332,15 +335,27 @@ fn bare_services(base: &str, side: &str) -> Result<BareServices, RoundTripError>
 
 fn ping(base: &str, total: u64, ready: mpsc::Sender<()>) -> Result<Vec<u64>, RoundTripError> {
     let s = bare_services(base, "ping")?;
-    let publisher = s.ping.publisher_builder().create().map_err(|e| ice("publisher")(&e))?;
-    let subscriber = s.pong.subscriber_builder().create().map_err(|e| ice("subscriber")(&e))?;
+    let publisher = s
+        .ping
+        .publisher_builder()
+        .create()
+        .map_err(|e| ice("publisher")(&e))?;
+    let subscriber = s
+        .pong
+        .subscriber_builder()
+        .create()
+        .map_err(|e| ice("subscriber")(&e))?;
     let notifier = s
         .ping_ready
         .notifier_builder()
         .default_event_id(EventId::new(EVENT_SAMPLE_READY))
         .create()
         .map_err(|e| ice("notifier")(&e))?;
-    let listener = s.pong_ready.listener_builder().create().map_err(|e| ice("listener")(&e))?;
+    let listener = s
+        .pong_ready
+        .listener_builder()
+        .create()
+        .map_err(|e| ice("listener")(&e))?;
     let _ = ready.send(());
     let mut message = JointState::zeroed(DOF)?;
     let receive = || -> Result<Option<TorqueCommand>, RoundTripError> {
@@ -399,15 +414,27 @@ fn ping(base: &str, total: u64, ready: mpsc::Sender<()>) -> Result<Vec<u64>, Rou
 
 fn pong(base: &str, stop: &AtomicBool) -> Result<(), RoundTripError> {
     let s = bare_services(base, "pong")?;
-    let publisher = s.pong.publisher_builder().create().map_err(|e| ice("publisher")(&e))?;
-    let subscriber = s.ping.subscriber_builder().create().map_err(|e| ice("subscriber")(&e))?;
+    let publisher = s
+        .pong
+        .publisher_builder()
+        .create()
+        .map_err(|e| ice("publisher")(&e))?;
+    let subscriber = s
+        .ping
+        .subscriber_builder()
+        .create()
+        .map_err(|e| ice("subscriber")(&e))?;
     let notifier = s
         .pong_ready
         .notifier_builder()
         .default_event_id(EventId::new(EVENT_SAMPLE_READY))
         .create()
         .map_err(|e| ice("notifier")(&e))?;
-    let listener = s.ping_ready.listener_builder().create().map_err(|e| ice("listener")(&e))?;
+    let listener = s
+        .ping_ready
+        .listener_builder()
+        .create()
+        .map_err(|e| ice("listener")(&e))?;
     let mut answer = TorqueCommand::enabled(&[0.0; DOF])?;
     while !stop.load(Ordering::Relaxed) {
         let mut newest = None;

@@ -193,7 +193,10 @@ fn vm_rss_kib(pid: u32) -> Option<u64> {
 /// The first child process of `pid` (scanning `/proc/*/stat` for its parent pid).
 fn child_of(pid: u32) -> Option<u32> {
     for entry in std::fs::read_dir("/proc").ok()?.flatten() {
-        let Some(candidate) = entry.file_name().to_str().and_then(|s| s.parse::<u32>().ok())
+        let Some(candidate) = entry
+            .file_name()
+            .to_str()
+            .and_then(|s| s.parse::<u32>().ok())
         else {
             continue;
         };
@@ -202,7 +205,10 @@ fn child_of(pid: u32) -> Option<u32> {
         };
         // The command name is in parentheses and may contain spaces: fields follow the last ')'.
         let after = stat.rsplit_once(')').map_or("", |(_, rest)| rest);
-        let ppid = after.split_whitespace().nth(1).and_then(|v| v.parse::<u32>().ok());
+        let ppid = after
+            .split_whitespace()
+            .nth(1)
+            .and_then(|v| v.parse::<u32>().ok());
         if ppid == Some(pid) {
             return Some(candidate);
         }
@@ -278,10 +284,13 @@ pub fn launch_run(spec: &LaunchSpec) -> Result<LaunchRun, RunError> {
     let stderr = std::fs::File::create(&stderr_path).map_err(io(&stderr_path))?;
     let stdout_path = spec.dir.join(format!("{}-stdout.json", spec.stem));
     let stdout = std::fs::File::create(&stdout_path).map_err(io(&stdout_path))?;
-    cmd.env("RUST_LOG", std::env::var("RUST_LOG").unwrap_or_else(|_| "warn".into()))
-        .stdin(Stdio::null())
-        .stdout(stdout)
-        .stderr(stderr);
+    cmd.env(
+        "RUST_LOG",
+        std::env::var("RUST_LOG").unwrap_or_else(|_| "warn".into()),
+    )
+    .stdin(Stdio::null())
+    .stdout(stdout)
+    .stderr(stderr);
     let started = Instant::now();
     let mut child = cmd.spawn().map_err(|source| RunError::Spawn {
         exe: spec.halc.clone(),
@@ -342,6 +351,9 @@ pub struct CrossProcessCycle {
     pub lockstep_cycle: Distribution,
     /// Plant state stamp -> the controller has published the command answering it [us].
     pub state_to_command: Distribution,
+    /// From the controller's first wake-up to its last publish [s] (the loop without process
+    /// start-up and log finalisation).
+    pub loop_span_s: f64,
 }
 
 /// Reads the two logs of a recorded `--fast` run.
@@ -350,8 +362,12 @@ pub fn cross_process_cycle(run: &LaunchRun) -> Result<Option<CrossProcessCycle>,
         return Ok(None);
     };
     let controller = LogReader::open(c)?;
-    let mut state_to_command: Vec<u64> = controller
-        .controller_cycles()?
+    let cycles = controller.controller_cycles()?;
+    let loop_span_s = match (cycles.first(), cycles.last()) {
+        (Some(a), Some(z)) => z.publish_ns.saturating_sub(a.wake_ns) as f64 / 1e9,
+        _ => 0.0,
+    };
+    let mut state_to_command: Vec<u64> = cycles
         .iter()
         .filter(|r| r.state_seq > 0)
         .map(|r| r.publish_ns.saturating_sub(r.state_stamp_ns))
@@ -366,5 +382,6 @@ pub fn cross_process_cycle(run: &LaunchRun) -> Result<Option<CrossProcessCycle>,
     Ok(Some(CrossProcessCycle {
         lockstep_cycle: Distribution::from_ns(&mut lockstep_cycle),
         state_to_command: Distribution::from_ns(&mut state_to_command),
+        loop_span_s,
     }))
 }

@@ -44,9 +44,10 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
     }
     let halc_exe = std::env::current_exe().context("cannot find the halc executable")?;
     halc::launch::find_plant_sim()?;
-    let work_dir = args.work_dir.clone().unwrap_or_else(|| {
-        std::env::temp_dir().join(format!("halc-bench-{}", std::process::id()))
-    });
+    let work_dir = args
+        .work_dir
+        .clone()
+        .unwrap_or_else(|| std::env::temp_dir().join(format!("halc-bench-{}", std::process::id())));
     let opts = BenchOptions {
         quick: args.quick,
         soak_minutes: args.soak_minutes,
