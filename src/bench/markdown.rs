@@ -26,8 +26,10 @@ pub const SECTION_HEADINGS: [&str; 10] = [
 fn us(v: f64) -> String {
     if v >= 100.0 {
         format!("{v:.0}")
-    } else {
+    } else if v >= 10.0 {
         format!("{v:.1}")
+    } else {
+        format!("{v:.2}")
     }
 }
 
@@ -265,9 +267,11 @@ pub fn render_markdown(r: &BenchReport) -> String {
     );
     let _ = writeln!(
         o,
-        "| 4. simulated s per wall s, {} s experiment | `launch --fast`: {:.1}x real time | `sim` in-process: {:.1}x | {} |",
+        "| 4. simulated s per wall s, {} s experiment | `launch --fast`: {:.1}x real time (whole command){} | `sim` in-process: {:.1}x | {} |",
         s.sim.simulated_s,
         s.fast.factor(),
+        s.fast_loop_only
+            .map_or_else(String::new, |l| format!(", {:.1}x (loop only)", l.factor())),
         s.sim.factor(),
         ratio(Some(s.fast.factor() / s.sim.factor()))
     );
