@@ -114,7 +114,7 @@ fn realtime_row(out: &mut String, name: &str, r: &RealtimeRun) {
     let t = &r.timing;
     let _ = writeln!(
         out,
-        "| {name} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+        "| {name} | {} | {} | {} | {} | {} | {} | {} | {} | {:.1} |",
         t.cycles,
         t.skipped,
         t.deadline_misses,
@@ -124,7 +124,7 @@ fn realtime_row(out: &mut String, name: &str, r: &RealtimeRun) {
         r.controller_drops,
         r.plant_drops
             .map_or_else(|| "not recorded".into(), |d| d.to_string()),
-        format!("{:.1}", r.wall_s)
+        r.wall_s
     );
 }
 
@@ -260,10 +260,10 @@ pub fn render_markdown(r: &BenchReport) -> String {
     );
     let _ = writeln!(
         o,
-        "| 3. `ControlCycle::step` p50 / p99 / p99.9 / max [us] | {} | deadline budget {} us | {} of the budget at p99 |",
+        "| 3. `ControlCycle::step` p50 / p99 / p99.9 / max [us] | {} | deadline budget {} us | {:.2}% of the budget at p99 |",
         four(&c.cycle_step),
         us(r.deadline_us),
-        format!("{:.2}%", 100.0 * c.cycle_step.p99_us / r.deadline_us)
+        100.0 * c.cycle_step.p99_us / r.deadline_us
     );
     let _ = writeln!(
         o,
@@ -296,6 +296,17 @@ pub fn render_markdown(r: &BenchReport) -> String {
             "ok"
         } else {
             "DROPS"
+        }
+    );
+    let (fast_c, fast_p) = s.fast_drops;
+    let _ = writeln!(
+        o,
+        "| 4. record drops of the `--fast` run (controller / plant) | {fast_c} / {} | 0 | {} |",
+        fast_p.map_or_else(|| "?".into(), |d| d.to_string()),
+        if fast_c == 0 && fast_p == Some(0) {
+            "ok"
+        } else {
+            "DROPS: the recorder cannot keep up at this speed (see section 4)"
         }
     );
     match &r.soak {
@@ -501,6 +512,22 @@ pub fn render_markdown(r: &BenchReport) -> String {
         "\n`launch --fast` (whole command, recording) runs at {:.2}x the in-process speed. \
          {target}\n",
         s.fast.factor() / s.sim.factor()
+    );
+    let cycles = (s.fast.simulated_s * 1e6 / r.period_us).round();
+    let _ = writeln!(
+        o,
+        "Record drops of the recording `--fast` run: controller {fast_c} of {cycles} cycles \
+         ({:.1}%), plant {}.{}\n",
+        100.0 * fast_c as f64 / cycles.max(1.0),
+        fast_p.map_or_else(|| "?".into(), |d| d.to_string()),
+        if fast_c > 0 || fast_p.is_some_and(|d| d > 0) {
+            " In fast mode both processes ping-pong without sleeping at `SCHED_FIFO` priority, so \
+             on this 2-CPU machine the recorders' writer threads (normal priority) get too little \
+             CPU to drain their rings; the drops are counted and reported (`record_drops`), never \
+             silent, but such a log is incomplete."
+        } else {
+            ""
+        }
     );
 
     // 5.

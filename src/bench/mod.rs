@@ -142,6 +142,8 @@ pub struct SpeedSection {
     /// `halc launch --fast`, the controller loop alone (first wake-up to last publish, from its
     /// log), if it recorded.
     pub fast_loop_only: Option<Speed>,
+    /// Records the `--fast` run's recorders dropped: controller, plant.
+    pub fast_drops: (u64, Option<u64>),
 }
 
 /// One real-time `halc launch` in the recording comparison.
@@ -333,6 +335,7 @@ pub fn run_bench(opts: &BenchOptions) -> Result<BenchReport, BenchError> {
             simulated_s: fast_run.timing.cycles as f64 * period_ns as f64 / 1e9,
             wall_s: x.loop_span_s,
         }),
+        fast_drops: (fast_run.controller_drops, fast_run.plant_drops()?),
     };
 
     // 5. Real time with recording on, then off (realtime plant clock: both processes periodic).
