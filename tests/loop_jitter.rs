@@ -261,7 +261,7 @@ fn check_controller_log(run: &Run) -> ControllerFacts {
     let first = records.first().unwrap();
     let last = records.last().unwrap();
     let t0 = first.slot_start_ns - first.cycle * run.period_ns;
-    let mut next_k = first.cycle;
+    let mut next_k = 0; // slot 0 is the first slot of the grid
     for r in &records {
         assert_eq!(
             r.cycle,
