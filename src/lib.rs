@@ -15,7 +15,9 @@
 //! - [`record`]: the wait-free recording tap, the MCAP writer thread and the log reader.
 //! - [`report`], [`plot`], [`compare`]: log consumers (`halc report`, `halc plot`) and the
 //!   four-controller comparison (`halc compare`).
+//! - [`bench`]: `halc bench`, the benchmark against the machine's own limits (`BENCHMARKS.md`).
 
+pub mod bench;
 pub mod compare;
 pub mod config;
 pub mod contract;

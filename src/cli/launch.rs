@@ -49,10 +49,18 @@ impl RunArgs {
         &self,
     ) -> anyhow::Result<(LoadedConfig, Config, ControllerOptions, PathBuf, String)> {
         let loaded = self.config.load()?;
-        let config = loaded.config.clone().with_overrides(&Overrides {
+        let mut config = loaded.config.clone().with_overrides(&Overrides {
             controller: self.controller.map(Into::into),
             duration_s: self.duration,
         })?;
+        if self.fast {
+            // Fast mode is not real time: two SCHED_FIFO processes ping-ponging without sleep
+            // would take both cores from the recorder threads (and from everything else).
+            for rt in [&mut config.rt, &mut config.plant.rt] {
+                rt.scheduler = halc::config::Scheduler::Other;
+                rt.require_scheduler = false;
+            }
+        }
         let experiment = Experiment::new(&config).context("cannot build the experiment")?;
         let config_toml = config
             .to_toml_string()

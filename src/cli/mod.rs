@@ -3,6 +3,7 @@
 //! Each subcommand has its own module with a `run` function; this module only parses, picks the
 //! config and dispatches.
 
+pub mod bench;
 mod check_config;
 pub mod compare;
 pub mod conformance;
@@ -73,6 +74,8 @@ enum Command {
     /// Run pd, adaptive, learning and hybrid on the same plant and compare them in one table.
     #[command(after_help = AFTER_HELP)]
     Compare(compare::CompareArgs),
+    /// Measure the loop, IPC, compute and run speed side by side with the machine's limits.
+    Bench(bench::BenchArgs),
 }
 
 const LOG_AFTER_HELP: &str = "\
@@ -217,6 +220,7 @@ pub fn run() -> anyhow::Result<ExitCode> {
             let config = loaded.config.with_overrides(&args.overrides())?;
             compare::run(&config, &args)
         }
+        Command::Bench(args) => bench::run(&args),
     }
 }
 

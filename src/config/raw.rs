@@ -114,7 +114,7 @@ impl Default for RawLoop {
         RawLoop {
             rate_hz: 1000.0,
             deadline_us: 500,
-            max_consecutive_misses: 50,
+            max_consecutive_misses: 80,
             spin_tail_us: 0,
             state_timeout_cycles: 50,
             status_interval_s: 1.0,

@@ -732,7 +732,7 @@ impl LoopRun<'_> {
                 Ok(t) => *t,
                 Err(fault) => fault.timing,
             };
-            fill_timing(&mut record, &t, published);
+            fill_timing(&mut record, &t, published, lp.settings().deadline_ns);
             if let Some(hook) = self.hook {
                 hook(&record);
             }
@@ -780,7 +780,12 @@ impl LoopRun<'_> {
     }
 }
 
-fn fill_timing(record: &mut ControllerCycleRecord, t: &CycleTiming, published: bool) {
+fn fill_timing(
+    record: &mut ControllerCycleRecord,
+    t: &CycleTiming,
+    published: bool,
+    deadline_ns: u64,
+) {
     record.slot_start_ns = t.slot_start_ns;
     record.wake_ns = t.wake_ns;
     record.publish_ns = t.publish_ns;
@@ -788,7 +793,10 @@ fn fill_timing(record: &mut ControllerCycleRecord, t: &CycleTiming, published: b
     record.compute_ns = t.compute_ns;
     record.skipped_before = t.skipped_before.min(u64::from(u32::MAX)) as u32;
     if !t.deadline_met {
-        record.flags |= cycle_flags::DEADLINE_MISS | cycle_flags::LATE;
+        record.flags |= cycle_flags::DEADLINE_MISS;
+    }
+    if t.lateness_ns > deadline_ns {
+        record.flags |= cycle_flags::LATE;
     }
     if t.stale {
         record.flags |= cycle_flags::STALE;

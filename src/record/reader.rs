@@ -100,7 +100,8 @@ pub struct ReadReport {
     pub chunks_skipped: u64,
     /// Cycles seen on some but not all per-cycle channels (dropped from the result).
     pub incomplete_cycles: u64,
-    /// Missing cycle ranges `(first, last)` inside the recovered range, inclusive.
+    /// Missing cycle ranges `(first, last)` inside the recovered range, inclusive (slots the
+    /// loop skipped and counted are not missing).
     pub gaps: Vec<(u64, u64)>,
     /// File size [bytes].
     pub bytes: u64,
@@ -483,7 +484,11 @@ impl<R: CycleRecord> Assembly<R> {
             report.warn(format!("{} duplicate message(s) ignored", self.duplicates));
         }
         for w in out.windows(2) {
-            let (a, b) = (w[0].cycle(), w[1].cycle());
+            // Slots the loop skipped (counted in the record after them) are not losses.
+            let (a, b) = (
+                w[0].cycle(),
+                w[1].cycle() - w[1].skipped_before().min(w[1].cycle()),
+            );
             if b > a + 1 {
                 report.gaps.push((a + 1, b - 1));
             }

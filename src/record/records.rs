@@ -13,11 +13,13 @@ pub const EVENT_TEXT_CAPACITY: usize = 96;
 
 /// Bits of [`ControllerCycleRecord::flags`].
 pub mod cycle_flags {
-    /// The loop woke later than the lateness threshold after its slot start.
+    /// The loop woke after the cycle's deadline (`loop.deadline_us` after its slot start), so
+    /// the command could not be on time whatever the compute time.
     pub const LATE: u32 = 1 << 0;
     /// The command was published after the cycle's deadline.
     pub const DEADLINE_MISS: u32 = 1 << 1;
-    /// No fresh joint state arrived for this cycle; the previous one was used.
+    /// No fresh joint state arrived for this cycle: nothing was computed or sent (the drive
+    /// holds the last torque); the record repeats the last state received.
     pub const STALE: u32 = 1 << 2;
     /// At least one joint torque was clamped to its limit.
     pub const SATURATED: u32 = 1 << 3;

@@ -171,6 +171,11 @@ pub trait CycleRecord: Copy + Send + 'static {
     fn layout(&self) -> LogLayout;
     /// Cycle / sequence number; MCAP `sequence` is its low 32 bits.
     fn cycle(&self) -> u64;
+    /// Cycle numbers the producer skipped on purpose just before this record (a real-time
+    /// loop's skipped slots); the reader does not count them as lost.
+    fn skipped_before(&self) -> u64 {
+        0
+    }
     /// MCAP times of the message on channel `channel` (index into [`Self::channels`]).
     fn message_times(&self, channel: usize) -> MessageTimes;
     /// Walks the fields of channel `channel` for the given layout.
@@ -233,6 +238,10 @@ impl CycleRecord for ControllerCycleRecord {
 
     fn cycle(&self) -> u64 {
         self.cycle
+    }
+
+    fn skipped_before(&self) -> u64 {
+        u64::from(self.skipped_before)
     }
 
     /// joint_state: logged at the wake-up that took it, published at the plant's stamp;
