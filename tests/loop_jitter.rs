@@ -374,12 +374,18 @@ fn check_plant_log(run: &Run, clock: PlantClock, facts: &ControllerFacts) -> (u6
     assert_eq!(summary["rejected_commands"], 0, "[{label}]");
     assert_eq!(
         plant.len() as u64,
-        summary["periods"].as_u64().unwrap(),
-        "[{label}] one plant record per period"
+        summary["periods"].as_u64().unwrap() + 1,
+        "[{label}] one plant record per period, plus the final STOPPING state"
     );
     for w in plant.windows(2) {
         assert_eq!(w[1].seq, w[0].seq + 1, "[{label}] plant seq gap");
     }
+    let (stopping, plant) = plant.split_last().expect("plant records");
+    assert_ne!(
+        stopping.status & halc::contract::status::STOPPING,
+        0,
+        "[{label}] the last plant record is the STOPPING state"
+    );
 
     // The controller's published commands, in order: (seq, stamp before send, publish after).
     let published: Vec<(u64, u64, u64)> = facts
@@ -586,7 +592,7 @@ fn at_1khz_with_the_lockstep_plant_every_slot_is_accounted_for_and_the_logs_agre
 #[test]
 fn at_1khz_with_the_realtime_plant_every_slot_is_accounted_for_and_the_logs_agree_with_the_summary()
 {
-    recorded_run("1kHz realtime", 1000.0, PlantClock::Realtime, 4.0);
+    recorded_run("1kHz realtime", 1000.0, PlantClock::Realtime, 5.0);
 }
 
 #[test]

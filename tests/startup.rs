@@ -6,7 +6,24 @@ mod support;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
+use halc::contract::{open_or_create_blackboard, service_names, MAX_DOF};
+use iceoryx2::prelude::*;
 use support::*;
+
+/// A joint state as an older contract version defined it: same service, other type name.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("halc::JointState::v0")]
+struct JointStateV0 {
+    seq: u64,
+    stamp_ns: u64,
+    dof: u32,
+    status: u32,
+    q: [f64; MAX_DOF],
+    qd: [f64; MAX_DOF],
+    tau_applied: [f64; MAX_DOF],
+    last_command_seq: u64,
+}
 
 fn plant(config: &std::path::Path) -> Command {
     let mut cmd = Command::new(plant_sim_path());
@@ -113,5 +130,37 @@ fn launch_with_a_missing_plant_sim_says_how_to_build_it() {
     assert!(
         stderr.contains("cargo build"),
         "says how to build it: {stderr}"
+    );
+}
+
+#[test]
+fn a_drive_speaking_another_contract_version_is_refused_with_a_clear_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let robot = unique_robot("v0");
+    let config = write_config(dir.path(), "cfg", &robot, |_| {});
+    // An old drive's joint-state service, held open by this test process.
+    let names = service_names(&robot).unwrap();
+    let node = NodeBuilder::new().create::<ipc::Service>().unwrap();
+    let v0 = JointStateV0 {
+        seq: 0,
+        stamp_ns: 0,
+        dof: 2,
+        status: 0,
+        q: [0.0; MAX_DOF],
+        qd: [0.0; MAX_DOF],
+        tau_applied: [0.0; MAX_DOF],
+        last_command_seq: 0,
+    };
+    let _old = open_or_create_blackboard(&node, &names.joint_state, v0).unwrap();
+    let mut cmd = halc();
+    cmd.args(["run", "--no-record", "--drive-timeout", "5", "--config"])
+        .arg(&config);
+    let out = output_within(cmd, Duration::from_secs(60));
+    assert_exit(&out, 1);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("another contract version"), "{stderr}");
+    assert!(
+        stderr.contains("halc::JointState::v1"),
+        "names the expected type: {stderr}"
     );
 }

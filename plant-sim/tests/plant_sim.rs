@@ -580,10 +580,21 @@ fn the_duration_limit_stops_the_plant_by_itself_after_whole_periods() {
     let mut plant = setup.spawn(&["--duration", "0.05", "--out-dir", "elsewhere"]);
     let mut ctrl = setup.connect();
     let mut s = handshake(&mut ctrl);
-    for _ in 0..50 {
+    for _ in 0..49 {
         s = round_trip(&mut ctrl, &s, TorqueCommand::enabled(&[0.0, 0.0]).unwrap());
     }
-    let stopping = ctrl.wait_for_state(WAIT).unwrap().expect("STOPPING");
+    // The 50th period ends the run: only the newest state is kept, so its answer (seq 50) may
+    // already be replaced by the STOPPING state (seq 51) when we look.
+    let mut cmd = TorqueCommand::enabled(&[0.0, 0.0]).unwrap();
+    cmd.seq = s.last_command_seq + 1;
+    cmd.answers_seq = s.seq;
+    ctrl.publish_command(&cmd).unwrap();
+    let mut stopping = ctrl.wait_for_state(WAIT).unwrap().expect("answer");
+    if stopping.status & status::STOPPING == 0 {
+        assert_eq!(stopping.seq, 50);
+        stopping = ctrl.wait_for_state(WAIT).unwrap().expect("STOPPING");
+    }
+    assert_eq!(stopping.seq, 51);
     assert_ne!(stopping.status & status::STOPPING, 0);
     assert_eq!(plant.wait().code(), Some(0), "{}", plant.stderr());
     let path = setup.dir.path().join("elsewhere").join("main-plant.mcap");

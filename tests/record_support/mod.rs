@@ -51,7 +51,9 @@ pub fn controller_record(
     r.publish_ns = r.wake_ns + r.compute_ns;
     r.command_stamp_ns = r.publish_ns;
     r.flags = rng.gen::<u32>() & (cycle_flags::LATE | cycle_flags::STALE | cycle_flags::SATURATED);
-    r.skipped_before = rng.gen_range(0..3);
+    // Consecutive cycle numbers: no slots were skipped before them (a non-zero value would
+    // tell the reader those cycle numbers were skipped on purpose).
+    r.skipped_before = 0;
     fill(rng, &mut r.q[..dof]);
     fill(rng, &mut r.qd[..dof]);
     fill(rng, &mut r.tau[..dof]);
