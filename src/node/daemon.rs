@@ -338,17 +338,15 @@ pub fn run_controller(
         stop,
         hook: opts.cycle_hook,
     };
+    let mut parts = LoopParts {
+        cycle: &mut cycle,
+        endpoint: &mut endpoint,
+        recorder: &mut recorder,
+        summary: &mut summary,
+    };
     let (outcome, timing) = if opts.fast {
         let mut lp = PeriodicLoop::new(NoSleepClock, settings)?;
-        let outcome = run.drive(
-            &mut lp,
-            &mut cycle,
-            &mut endpoint,
-            &mut recorder,
-            &mut summary,
-            first,
-        );
-        (outcome, lp.summary(rt))
+        (run.drive(&mut lp, &mut parts, first), lp.summary(rt))
     } else {
         let clock = MonotonicClock::with_spin_tail_ns(settings.spin_tail_ns);
         let mut lp = PeriodicLoop::new(clock, settings)?;
@@ -358,15 +356,7 @@ pub fn run_controller(
         let now = crate::rt::monotonic_now_ns();
         let origin = first.stamp_ns.wrapping_add(settings.period_ns / 2);
         lp.start_at(crate::rt::align_up_ns(now, origin, settings.period_ns));
-        let outcome = run.drive(
-            &mut lp,
-            &mut cycle,
-            &mut endpoint,
-            &mut recorder,
-            &mut summary,
-            first,
-        );
-        (outcome, lp.summary(rt))
+        (run.drive(&mut lp, &mut parts, first), lp.summary(rt))
     };
     // The safe command first, before any logging or file work.
     let torque_off = cycle.torque_off(outcome.last_seq);
@@ -562,6 +552,14 @@ struct LoopOutcome {
     fault_t_cycle: Option<u64>,
 }
 
+/// What the loop works on, borrowed from the set-up.
+struct LoopParts<'a> {
+    cycle: &'a mut ControlCycle,
+    endpoint: &'a mut ControllerEndpoint,
+    recorder: &'a mut Option<Recorder<ControllerCycleRecord>>,
+    summary: &'a mut SummaryBuilder,
+}
+
 /// The loop's fixed inputs.
 struct LoopRun<'a> {
     cycles: u64,
@@ -578,12 +576,15 @@ impl LoopRun<'_> {
     fn drive<C: Clock>(
         &self,
         lp: &mut PeriodicLoop<C>,
-        cycle: &mut ControlCycle,
-        endpoint: &mut ControllerEndpoint,
-        recorder: &mut Option<Recorder<ControllerCycleRecord>>,
-        summary: &mut SummaryBuilder,
+        parts: &mut LoopParts<'_>,
         first: JointState,
     ) -> LoopOutcome {
+        let LoopParts {
+            cycle,
+            endpoint,
+            recorder,
+            summary,
+        } = parts;
         let mut pending: Option<JointState> = Some(first);
         let mut last_state = first;
         let mut stale_run: u64 = 0;
