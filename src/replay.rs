@@ -38,6 +38,12 @@ pub enum ReplayError {
         /// Its role.
         role: String,
     },
+    /// `--plant` was given a log that is not a plant log.
+    #[error("{path}: not a plant log; `replay --plant` needs the plant's log")]
+    NotAPlantLog {
+        /// The file.
+        path: PathBuf,
+    },
     /// The log holds no config.
     #[error("{path}: the log has no stored config (halc.run metadata is missing)")]
     NoConfig {
@@ -267,4 +273,92 @@ fn mismatch(cycle: u64, diff: &FieldDifference) -> ReplayMismatch {
 
 fn describe_stop(k: u64, stop: &CycleStop) -> String {
     format!("replay stopped at cycle {k}: {stop}")
+}
+
+/// The outcome of re-simulating a plant log (`halc replay --plant`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PlantReplayReport {
+    /// Plant records checked.
+    pub records: u64,
+    /// Records whose state the re-simulation reproduced bit for bit.
+    pub identical: u64,
+    /// The first record that differs: `(seq, field, recorded, replayed)`.
+    pub first_mismatch: Option<(u64, String, f64, f64)>,
+    /// Warnings from reading the log.
+    pub warnings: Vec<String>,
+}
+
+impl PlantReplayReport {
+    /// Whether every record was reproduced.
+    pub fn is_identical(&self) -> bool {
+        self.first_mismatch.is_none() && self.identical == self.records
+    }
+}
+
+/// Re-simulates a plant log from its recorded torques: starting at the configured initial
+/// state, each record's `tau_applied` is integrated over one period with the plant's own model
+/// and integrator (a disabled, braked arm holds its position instead), and the result must equal
+/// the recorded state bit for bit.
+pub fn replay_plant_log(path: &Path) -> Result<PlantReplayReport, ReplayError> {
+    use crate::contract::status;
+    use crate::model::Rk4;
+    let log = LogReader::open(path)?;
+    if log.role() != Role::Plant {
+        return Err(ReplayError::NotAPlantLog {
+            path: path.to_path_buf(),
+        });
+    }
+    let stored_toml = log.config_toml().ok_or_else(|| ReplayError::NoConfig {
+        path: path.to_path_buf(),
+    })?;
+    let config =
+        Config::from_toml_str(stored_toml, &format!("{} (stored config)", path.display()))?;
+    let experiment = Experiment::new(&config)?;
+    let arm = experiment.plant_arm();
+    let dt_s = experiment.dt_s();
+    let substeps = experiment.substeps();
+    let mut state = experiment.plant_initial_state();
+    let mut report = PlantReplayReport {
+        records: 0,
+        identical: 0,
+        first_mismatch: None,
+        warnings: log.report().warnings.clone(),
+    };
+    for r in log.plant_cycles()? {
+        if r.status & status::STOPPING != 0 {
+            continue; // the last word, published without a period
+        }
+        report.records += 1;
+        let braked = r.status & status::DISABLED != 0;
+        if braked {
+            state.qd = nalgebra::SVector::zeros();
+        } else {
+            let tau = nalgebra::SVector::<f64, DOF>::from_column_slice(&r.tau_applied[..DOF]);
+            Rk4::step(&arm, &mut state, &tau, dt_s, substeps);
+        }
+        let mut mismatch = None;
+        for j in 0..DOF {
+            if state.q[j].to_bits() != r.q[j].to_bits() {
+                mismatch = Some((format!("q[{j}]"), r.q[j], state.q[j]));
+                break;
+            }
+            // A braked state may be published before the brake has zeroed qd.
+            if !braked && state.qd[j].to_bits() != r.qd[j].to_bits() {
+                mismatch = Some((format!("qd[{j}]"), r.qd[j], state.qd[j]));
+                break;
+            }
+        }
+        match mismatch {
+            None => report.identical += 1,
+            Some((field, recorded, replayed)) => {
+                if report.first_mismatch.is_none() {
+                    report.first_mismatch = Some((r.seq, field, recorded, replayed));
+                }
+            }
+        }
+        // Continue from the recorded state so one difference does not cascade.
+        state.q = nalgebra::SVector::from_column_slice(&r.q[..DOF]);
+        state.qd = nalgebra::SVector::from_column_slice(&r.qd[..DOF]);
+    }
+    Ok(report)
 }

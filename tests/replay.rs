@@ -133,3 +133,49 @@ fn replay_refuses_a_plant_log_and_a_what_if_writes_its_output() {
         "pd only"
     );
 }
+
+#[test]
+fn a_plant_log_re_simulates_identically_and_a_changed_torque_is_found() {
+    use halc::record::PlantCycleRecord;
+    let dir = tempfile::tempdir().unwrap();
+    fresh_log(dir.path(), 2.0);
+    let plant_log = dir.path().join("fresh-plant.mcap");
+    let mut cmd = halc();
+    cmd.args(["replay", "--plant"]).arg(&plant_log);
+    let out = output_within(cmd, Duration::from_secs(60));
+    assert_exit(&out, 0);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let n: u64 = stdout
+        .strip_suffix(" plant states re-simulated identically\n")
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("{stdout}"));
+    assert!(n >= 2000, "one state per command: {n}");
+
+    // The same log with one applied torque changed by 1 uNm (a one-ULP torque change can vanish
+    // below the resolution of q after one 1 ms step).
+    let log = LogReader::open(&plant_log).unwrap();
+    let mut records = log.plant_cycles().unwrap().to_vec();
+    records[700].tau_applied[1] += 1e-6;
+    let changed = dir.path().join("changed-plant.mcap");
+    let meta = RunMetadata::new(
+        log.config_toml().unwrap().to_owned(),
+        LogLayout::new(2, 0).unwrap(),
+    );
+    let (mut rec, handle) =
+        RecordWriter::spawn::<PlantCycleRecord>(&changed, RecorderOptions::default(), meta)
+            .unwrap();
+    for r in records {
+        while rec.free_slots() == 0 {
+            std::thread::sleep(Duration::from_micros(100));
+        }
+        assert!(rec.push(r));
+    }
+    drop(rec);
+    handle.finish(None).unwrap();
+    let mut cmd = halc();
+    cmd.args(["replay", "--plant"]).arg(&changed);
+    let out = output_within(cmd, Duration::from_secs(60));
+    assert_exit(&out, 1);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("plant state 701 differs"), "{stderr}");
+}

@@ -6,7 +6,7 @@ use std::time::Instant;
 
 use clap::Args;
 use halc::config::Config;
-use halc::replay::{replay_log, ReplayError, ReplayOptions};
+use halc::replay::{replay_log, replay_plant_log, ReplayError, ReplayOptions};
 
 use super::{EXIT_FAILURE, EXIT_USAGE};
 
@@ -26,10 +26,16 @@ pub struct ReplayArgs {
     /// Print the result as one JSON object on stdout
     #[arg(long)]
     pub json: bool,
+    /// LOG is a plant log: re-simulate it from its recorded torques and check the states
+    #[arg(long, conflicts_with_all = ["config", "out"])]
+    pub plant: bool,
 }
 
 /// Exit 0: every cycle identical; 1: a difference (named); 2: unreadable or foreign file.
 pub fn run(args: &ReplayArgs) -> anyhow::Result<ExitCode> {
+    if args.plant {
+        return run_plant(args);
+    }
     let config = match &args.config {
         Some(path) => Some(Config::load(path)?),
         None => None,
@@ -106,6 +112,42 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<ExitCode> {
     }
     if let Some(fault) = &report.fault {
         eprintln!("{fault}");
+    }
+    Ok(ExitCode::from(EXIT_FAILURE))
+}
+
+fn run_plant(args: &ReplayArgs) -> anyhow::Result<ExitCode> {
+    let report = match replay_plant_log(&args.log) {
+        Ok(report) => report,
+        Err(
+            e @ (ReplayError::Read(_)
+            | ReplayError::NotAPlantLog { .. }
+            | ReplayError::NoConfig { .. }
+            | ReplayError::Config(_)),
+        ) => {
+            eprintln!("error: {e}");
+            return Ok(ExitCode::from(EXIT_USAGE));
+        }
+        Err(e) => return Err(e.into()),
+    };
+    for w in &report.warnings {
+        eprintln!("warning: {}: {w}", args.log.display());
+    }
+    if args.json {
+        println!("{}", serde_json::to_string(&report)?);
+    }
+    if report.is_identical() {
+        if !args.json {
+            println!("{} plant states re-simulated identically", report.records);
+        }
+        return Ok(ExitCode::SUCCESS);
+    }
+    if let Some((seq, field, recorded, replayed)) = &report.first_mismatch {
+        eprintln!(
+            "plant state {seq} differs: {field} recorded {recorded:e}, re-simulated {replayed:e}; \
+             {} of {} states identical",
+            report.identical, report.records
+        );
     }
     Ok(ExitCode::from(EXIT_FAILURE))
 }
