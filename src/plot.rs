@@ -125,11 +125,27 @@ pub fn plot_reader(log: &LogReader, out_dir: &Path) -> Result<Vec<PathBuf>, Plot
     let controller = experiment.config.controller.kind;
     create_dir(out_dir)?;
 
-    let t: Vec<f64> = cycles.iter().map(|c| c.cycle as f64 * dt_s).collect();
+    // The control figures show the cycles that computed a command, against the control time
+    // base (see `node::ControlCycle`): with a lockstep drive the count of those cycles, else the
+    // loop slot. Stale cycles computed nothing (their parts read 0) and are left out.
+    let lockstep = experiment.config.plant.clock == crate::config::PlantClock::Lockstep;
+    let computed: Vec<&ControllerCycleRecord> = cycles
+        .iter()
+        .filter(|c| c.flags & crate::record::cycle_flags::STALE == 0)
+        .collect();
+    let t: Vec<f64> = computed
+        .iter()
+        .enumerate()
+        .map(|(i, c)| if lockstep { i as f64 } else { c.cycle as f64 } * dt_s)
+        .collect();
     let dof = usize::from(cycles[0].dof).min(names.len());
     let bins = (JOINT_FIGURE_PX.0 / 2) as usize;
     let column = |j: usize, f: fn(&ControllerCycleRecord) -> &[f64; 8]| -> Vec<(f64, f64)> {
-        let pts: Vec<(f64, f64)> = cycles.iter().zip(&t).map(|(c, &t)| (t, f(c)[j])).collect();
+        let pts: Vec<(f64, f64)> = computed
+            .iter()
+            .zip(&t)
+            .map(|(c, &t)| (t, f(c)[j]))
+            .collect();
         envelope(&pts, bins)
     };
     let joint_panels = |y_label: &str, parts: &[(&str, RGBColor, Stroke, SeriesOf)]| {
