@@ -7,7 +7,6 @@
 
 mod support;
 
-use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::process::{Command, Stdio};
 use std::sync::atomic::AtomicBool;
@@ -19,37 +18,10 @@ use halc::node::{run_controller, ControllerOptions};
 use halc::record::ControllerCycleRecord;
 use support::*;
 
-struct Counting;
-
-thread_local! {
-    static ARMED: Cell<bool> = const { Cell::new(false) };
-    static ALLOCS: Cell<u64> = const { Cell::new(0) };
-    static FREES: Cell<u64> = const { Cell::new(0) };
-}
-
-fn bump(counter: &'static std::thread::LocalKey<Cell<u64>>) {
-    if ARMED.try_with(Cell::get).unwrap_or(false) {
-        let _ = counter.try_with(|c| c.set(c.get() + 1));
-    }
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        bump(&ALLOCS);
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        bump(&FREES);
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        bump(&ALLOCS);
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
+mod alloc_support;
 
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: alloc_support::Counting = alloc_support::Counting;
 
 const WARM_UP: u64 = 200;
 const CYCLES: u64 = 3_000;
@@ -61,13 +33,13 @@ thread_local! {
 /// Arms the counter after warm-up, disarms it after the last cycle, counts measured cycles.
 fn hook(record: &ControllerCycleRecord) {
     if record.cycle == WARM_UP {
-        ARMED.with(|a| a.set(true));
+        alloc_support::arm(true);
     }
-    if ARMED.with(Cell::get) {
+    if alloc_support::armed() {
         MEASURED.with(|m| m.set(m.get() + 1));
     }
     if record.cycle + 1 >= CYCLES {
-        ARMED.with(|a| a.set(false));
+        alloc_support::arm(false);
     }
 }
 
@@ -95,8 +67,7 @@ fn run(fast: bool) -> (u64, u64, u64) {
         status_line: true,
         cycle_hook: Some(hook),
     };
-    ALLOCS.with(|c| c.set(0));
-    FREES.with(|c| c.set(0));
+    let before = alloc_support::counts();
     MEASURED.with(|c| c.set(0));
     let stop = AtomicBool::new(false);
     let report = run_controller(&options, &stop);
@@ -105,20 +76,18 @@ fn run(fast: bool) -> (u64, u64, u64) {
     let report = report.unwrap();
     assert!(report.stop.is_success(), "{:?}", report.stop);
     assert_eq!(report.record_drops, 0);
+    let after = alloc_support::counts();
     (
         MEASURED.with(Cell::get),
-        ALLOCS.with(Cell::get),
-        FREES.with(Cell::get),
+        after.0 - before.0,
+        after.1 - before.1,
     )
 }
 
 #[test]
 fn the_counting_allocator_sees_allocations_while_armed() {
-    ARMED.with(|a| a.set(true));
-    let before = ALLOCS.with(Cell::get);
-    drop(std::hint::black_box(vec![0u8; 32]));
-    ARMED.with(|a| a.set(false));
-    assert_eq!(ALLOCS.with(Cell::get) - before, 1);
+    let (allocs, frees, ()) = alloc_support::count(|| drop(std::hint::black_box(vec![0u8; 32])));
+    assert_eq!((allocs, frees), (1, 1));
 }
 
 #[test]

@@ -1,56 +1,17 @@
 //! Nothing in a control step (nor in a closed-loop sim cycle) allocates: a counting global allocator
 //! counts the allocations each test thread makes while its counting is switched on.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
 use halc::control::{ControllerKind, HybridLaw, LearningFilter};
 use halc::model::{ArmState, Rk4, TwoLinkArm, TwoLinkParams};
 use halc::sim::{paper_law_config, paper_setup, run_sim, SimCycle};
 use halc::trajectory::Trajectory;
 
-struct Counting;
+mod alloc_support;
 
-// Per-thread state, so tests running in parallel threads do not see each other's allocations.
-thread_local! {
-    static COUNTING: Cell<bool> = const { Cell::new(false) };
-    static ALLOCS: Cell<u64> = const { Cell::new(0) };
-    static DEALLOCS: Cell<u64> = const { Cell::new(0) };
-}
-
-fn bump(counter: &'static std::thread::LocalKey<Cell<u64>>) {
-    if COUNTING.try_with(Cell::get).unwrap_or(false) {
-        let _ = counter.try_with(|c| c.set(c.get() + 1));
-    }
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        bump(&ALLOCS);
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        bump(&DEALLOCS);
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        bump(&ALLOCS);
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
+use alloc_support::count;
 
 #[global_allocator]
-static GLOBAL: Counting = Counting;
-
-/// Allocations and deallocations made by this thread while running `f`.
-fn count<R>(f: impl FnOnce() -> R) -> (u64, u64, R) {
-    let (a0, d0) = (ALLOCS.with(Cell::get), DEALLOCS.with(Cell::get));
-    COUNTING.with(|c| c.set(true));
-    let r = f();
-    COUNTING.with(|c| c.set(false));
-    let (a1, d1) = (ALLOCS.with(Cell::get), DEALLOCS.with(Cell::get));
-    (a1 - a0, d1 - d0, r)
-}
+static GLOBAL: alloc_support::Counting = alloc_support::Counting;
 
 #[test]
 fn the_counting_allocator_sees_an_allocation() {

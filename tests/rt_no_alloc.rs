@@ -2,71 +2,19 @@
 //! skipped slots, deadline misses, stale marks, a miss fault and status publishing) and a short run
 //! on the real clock, under a counting global allocator, after warm-up: 0 allocations and 0 frees.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
 use halc::rt::{
     Clock, FakeClock, LoopSettings, MonotonicClock, NoSleepClock, PeriodicLoop, StatusCounters,
 };
 
-/// Counts allocations and frees made by the thread that enabled counting (the test harness's own
-/// threads are not counted).
-struct CountingAlloc;
-
-// Per-thread counters: tests run in parallel threads and must not see each other's allocations
-// (the control test below allocates on purpose).
-thread_local! {
-    static COUNTING: Cell<bool> = const { Cell::new(false) };
-    static ALLOCS: Cell<u64> = const { Cell::new(0) };
-    static FREES: Cell<u64> = const { Cell::new(0) };
-}
-
-fn bump(counter: &'static std::thread::LocalKey<Cell<u64>>) {
-    let _ = counter.try_with(|c| c.set(c.get() + 1));
-}
-
-fn counting() -> bool {
-    COUNTING.try_with(Cell::get).unwrap_or(false)
-}
-
-unsafe impl GlobalAlloc for CountingAlloc {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if counting() {
-            bump(&ALLOCS);
-        }
-        System.alloc(layout)
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        if counting() {
-            bump(&FREES);
-        }
-        System.dealloc(ptr, layout)
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        if counting() {
-            bump(&ALLOCS);
-        }
-        System.alloc_zeroed(layout)
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if counting() {
-            bump(&ALLOCS);
-            bump(&FREES);
-        }
-        System.realloc(ptr, layout, new_size)
-    }
-}
+mod alloc_support;
 
 #[global_allocator]
-static GLOBAL: CountingAlloc = CountingAlloc;
+static GLOBAL: alloc_support::Counting = alloc_support::Counting;
 
-/// Runs `f` with this thread's allocations counted; returns (allocations, frees).
+/// Allocations and frees this thread makes while running `f`.
 fn count_allocations(f: impl FnOnce()) -> (u64, u64) {
-    let (a0, f0) = (ALLOCS.with(Cell::get), FREES.with(Cell::get));
-    COUNTING.with(|c| c.set(true));
-    f();
-    COUNTING.with(|c| c.set(false));
-    (ALLOCS.with(Cell::get) - a0, FREES.with(Cell::get) - f0)
+    let (allocs, frees, ()) = alloc_support::count(f);
+    (allocs, frees)
 }
 
 /// One cycle of a loop on any clock, with `compute` spending time between tick and publish.
