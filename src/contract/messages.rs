@@ -54,6 +54,40 @@ pub mod status {
     /// All rejection detail bits.
     pub const REJECTED_MASK: u32 =
         REJECTED_NON_FINITE | REJECTED_DOF | REJECTED_VERSION | REJECTED_MODE;
+
+    /// The names of the set status bits, e.g. `"WATCHDOG_TRIPPED|TORQUE_OFF"` (`"none"` for 0).
+    /// Allocates: for messages only, never in the loop.
+    pub fn names(bits: u32) -> String {
+        const NAMES: [(u32, &str); 13] = [
+            (WATCHDOG_TRIPPED, "WATCHDOG_TRIPPED"),
+            (COMMAND_REJECTED, "COMMAND_REJECTED"),
+            (TORQUE_CLAMPED, "TORQUE_CLAMPED"),
+            (TORQUE_OFF, "TORQUE_OFF"),
+            (DISABLED, "DISABLED"),
+            (DRIVE_FAULT, "DRIVE_FAULT"),
+            (STALE_COMMAND, "STALE_COMMAND"),
+            (AWAITING_FIRST_COMMAND, "AWAITING_FIRST_COMMAND"),
+            (STOPPING, "STOPPING"),
+            (REJECTED_NON_FINITE, "REJECTED_NON_FINITE"),
+            (REJECTED_DOF, "REJECTED_DOF"),
+            (REJECTED_VERSION, "REJECTED_VERSION"),
+            (REJECTED_MODE, "REJECTED_MODE"),
+        ];
+        let mut names: Vec<String> = NAMES
+            .iter()
+            .filter(|(bit, _)| bits & bit != 0)
+            .map(|(_, name)| (*name).to_owned())
+            .collect();
+        let unknown = NAMES.iter().fold(bits, |rest, (bit, _)| rest & !bit);
+        if unknown != 0 {
+            names.push(format!("unknown {unknown:#x}"));
+        }
+        if names.is_empty() {
+            "none".to_owned()
+        } else {
+            names.join("|")
+        }
+    }
 }
 
 /// Values of [`TorqueCommand::mode`].

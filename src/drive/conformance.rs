@@ -442,35 +442,6 @@ fn result(name: &'static str, verdict: Verdict) -> CheckResult {
     }
 }
 
-/// Names of the set status bits, for messages.
-fn bit_names(bits: u32) -> String {
-    const NAMES: [(u32, &str); 13] = [
-        (status::WATCHDOG_TRIPPED, "WATCHDOG_TRIPPED"),
-        (status::COMMAND_REJECTED, "COMMAND_REJECTED"),
-        (status::TORQUE_CLAMPED, "TORQUE_CLAMPED"),
-        (status::TORQUE_OFF, "TORQUE_OFF"),
-        (status::DISABLED, "DISABLED"),
-        (status::DRIVE_FAULT, "DRIVE_FAULT"),
-        (status::STALE_COMMAND, "STALE_COMMAND"),
-        (status::AWAITING_FIRST_COMMAND, "AWAITING_FIRST_COMMAND"),
-        (status::STOPPING, "STOPPING"),
-        (status::REJECTED_NON_FINITE, "REJECTED_NON_FINITE"),
-        (status::REJECTED_DOF, "REJECTED_DOF"),
-        (status::REJECTED_VERSION, "REJECTED_VERSION"),
-        (status::REJECTED_MODE, "REJECTED_MODE"),
-    ];
-    let names: Vec<&str> = NAMES
-        .iter()
-        .filter(|(bit, _)| bits & bit != 0)
-        .map(|(_, name)| *name)
-        .collect();
-    if names.is_empty() {
-        "none".to_string()
-    } else {
-        names.join("|")
-    }
-}
-
 /// Largest |tau_applied| still counted as zero [Nm].
 const ZERO_TOLERANCE_NM: f64 = 1e-9;
 
@@ -593,7 +564,7 @@ impl<'a> Probe<'a> {
             Ok(s) if s.status & (status::FAULT_MASK | status::DISABLED) == 0 => Ok(Ok(())),
             Ok(s) => Ok(Err(format!(
                 "precondition: cannot enable the drive (FAULT_RESET then ENABLED left status {})",
-                bit_names(s.status)
+                status::names(s.status)
             ))),
             Err(e) => Ok(Err(format!("precondition (enable): {e}"))),
         }
@@ -613,7 +584,7 @@ impl<'a> Probe<'a> {
                 "first state {} has status {}, expected AWAITING_FIRST_COMMAND|TORQUE_OFF|DISABLED \
                  and no fault",
                 first.seq,
-                bit_names(first.status)
+                status::names(first.status)
             )));
         }
         if let Err(e) = first.validate(self.dof()) {
@@ -663,7 +634,7 @@ impl<'a> Probe<'a> {
         if s.status & (status::AWAITING_FIRST_COMMAND | status::DISABLED) != 0 || s.has_fault() {
             return Ok(Err(format!(
                 "the answer to the first ENABLED command has status {}",
-                bit_names(s.status)
+                status::names(s.status)
             )));
         }
         Ok(Ok(format!(
@@ -734,7 +705,7 @@ impl<'a> Probe<'a> {
             return Ok((
                 Err(format!(
                     "the drive reported {} during the timing check",
-                    bit_names(fault_bits)
+                    status::names(fault_bits)
                 )),
                 Some(summary),
             ));
@@ -780,13 +751,13 @@ impl<'a> Probe<'a> {
         if s.status & need != need {
             return Ok(Err(format!(
                 "TORQUE_OFF was answered with status {}, expected TORQUE_OFF|DISABLED",
-                bit_names(s.status)
+                status::names(s.status)
             )));
         }
         if s.has_fault() {
             return Ok(Err(format!(
                 "TORQUE_OFF latched a fault ({}); torque-off is not a fault",
-                bit_names(s.status)
+                status::names(s.status)
             )));
         }
         let expected = vec![probe; self.dof()];
@@ -798,7 +769,7 @@ impl<'a> Probe<'a> {
                 "after TORQUE_OFF, ENABLED ({probe} Nm) was answered with tau_applied {:?} and \
                  status {}",
                 s.tau_applied(),
-                bit_names(s.status)
+                status::names(s.status)
             ))),
             Err(e) => Ok(Err(e)),
         }
@@ -825,7 +796,7 @@ impl<'a> Probe<'a> {
                     bound.as_millis(),
                     self.opts.watchdog_ms,
                     self.opts.watchdog_slack_ms,
-                    bit_names(self.last.status)
+                    status::names(self.last.status)
                 )));
             }
             let Some(s) = self.next_state(left)? else {
@@ -847,7 +818,7 @@ impl<'a> Probe<'a> {
                 return Ok(Err(format!(
                     "tripped after {after_ms:.1} ms but did not turn torque off (status {}, \
                      tau_applied {:?})",
-                    bit_names(s.status),
+                    status::names(s.status),
                     s.tau_applied()
                 )));
             }
@@ -872,7 +843,7 @@ impl<'a> Probe<'a> {
                     "ENABLED command {} of {COMMANDS} without FAULT_RESET was answered with status \
                      {} and tau_applied {:?}: the trip must latch",
                     k + 1,
-                    bit_names(s.status),
+                    status::names(s.status),
                     s.tau_applied()
                 )));
             }
@@ -891,14 +862,14 @@ impl<'a> Probe<'a> {
         if s.has_fault() {
             return Ok(Err(format!(
                 "FAULT_RESET left the fault bits set (status {})",
-                bit_names(s.status)
+                status::names(s.status)
             )));
         }
         if s.status & status::DISABLED == 0 || !self.tau_is_zero(&s) {
             return Ok(Err(format!(
                 "FAULT_RESET enabled the drive (status {}, tau_applied {:?}); it must stay \
                  disabled until ENABLED",
-                bit_names(s.status),
+                status::names(s.status),
                 s.tau_applied()
             )));
         }
@@ -915,7 +886,7 @@ impl<'a> Probe<'a> {
             }
             Ok(s) => Ok(Err(format!(
                 "ENABLED after FAULT_RESET was answered with status {} and tau_applied {:?}",
-                bit_names(s.status),
+                status::names(s.status),
                 s.tau_applied()
             ))),
             Err(e) => Ok(Err(e)),
@@ -947,7 +918,7 @@ impl<'a> Probe<'a> {
             return Ok(Err(format!(
                 "answered with status {} and tau_applied {:?}; expected COMMAND_REJECTED|{detail_name} \
                  with torque off",
-                bit_names(s.status),
+                status::names(s.status),
                 s.tau_applied()
             )));
         }
@@ -980,7 +951,7 @@ impl<'a> Probe<'a> {
                 "1.5 x the limit was answered with tau_applied {:?} and status {}; expected {:?} \
                  with TORQUE_CLAMPED and no fault",
                 s.tau_applied(),
-                bit_names(s.status),
+                status::names(s.status),
                 expected
             )));
         }
@@ -992,7 +963,7 @@ impl<'a> Probe<'a> {
             ))),
             Ok(s) => Ok(Err(format!(
                 "TORQUE_CLAMPED stayed set for an in-limit command (status {})",
-                bit_names(s.status)
+                status::names(s.status)
             ))),
             Err(e) => Ok(Err(e)),
         }

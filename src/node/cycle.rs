@@ -45,7 +45,7 @@ pub enum CycleStop {
     /// The drive reported a fault bit.
     #[error(
         "the drive reported fault {names} (status {status:#06x}) in state {seq} at cycle {k}",
-        names = status_names(*status & (status::FAULT_MASK | status::REJECTED_MASK))
+        names = status::names(*status & (status::FAULT_MASK | status::REJECTED_MASK))
     )]
     DriveFault {
         /// The cycle.
@@ -472,40 +472,6 @@ impl ControlCycle {
         r.qd[..DOF].copy_from_slice(&state.qd[..DOF]);
         r.state_status = state.status;
         r
-    }
-}
-
-/// The names of the set [`status`] bits, e.g. `"WATCHDOG_TRIPPED|TORQUE_OFF"` (`"none"` for 0).
-/// Allocates: for messages only, never in the loop.
-pub fn status_names(bits: u32) -> String {
-    const NAMES: [(u32, &str); 13] = [
-        (status::WATCHDOG_TRIPPED, "WATCHDOG_TRIPPED"),
-        (status::COMMAND_REJECTED, "COMMAND_REJECTED"),
-        (status::TORQUE_CLAMPED, "TORQUE_CLAMPED"),
-        (status::TORQUE_OFF, "TORQUE_OFF"),
-        (status::DISABLED, "DISABLED"),
-        (status::DRIVE_FAULT, "DRIVE_FAULT"),
-        (status::STALE_COMMAND, "STALE_COMMAND"),
-        (status::AWAITING_FIRST_COMMAND, "AWAITING_FIRST_COMMAND"),
-        (status::STOPPING, "STOPPING"),
-        (status::REJECTED_NON_FINITE, "REJECTED_NON_FINITE"),
-        (status::REJECTED_DOF, "REJECTED_DOF"),
-        (status::REJECTED_VERSION, "REJECTED_VERSION"),
-        (status::REJECTED_MODE, "REJECTED_MODE"),
-    ];
-    let mut names: Vec<String> = NAMES
-        .iter()
-        .filter(|(bit, _)| bits & bit != 0)
-        .map(|(_, name)| (*name).to_owned())
-        .collect();
-    let unknown = NAMES.iter().fold(bits, |rest, (bit, _)| rest & !bit);
-    if unknown != 0 {
-        names.push(format!("unknown {unknown:#x}"));
-    }
-    if names.is_empty() {
-        "none".to_owned()
-    } else {
-        names.join("|")
     }
 }
 

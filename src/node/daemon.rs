@@ -28,7 +28,7 @@ use std::time::Duration;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use super::cycle::{status_names, ControlCycle, CycleStop};
+use super::cycle::{ControlCycle, CycleStop};
 use crate::contract::{
     cleanup_dead_nodes, status, ContractOpenError, ContractSendError, ContractWaitError,
     ControllerEndpoint, JointState,
@@ -488,7 +488,7 @@ fn reset_latched_faults(
     first: JointState,
     timeout: Duration,
 ) -> Result<JointState, ControllerError> {
-    let names = status_names(first.status & (status::FAULT_MASK | status::REJECTED_MASK));
+    let names = status::names(first.status & (status::FAULT_MASK | status::REJECTED_MASK));
     tracing::warn!(
         robot,
         seq = first.seq,
@@ -518,7 +518,7 @@ fn reset_latched_faults(
         return Err(ControllerError::FaultNotCleared {
             robot: robot.to_owned(),
             status: next.status,
-            names: status_names(next.status & (status::FAULT_MASK | status::REJECTED_MASK)),
+            names: status::names(next.status & (status::FAULT_MASK | status::REJECTED_MASK)),
         });
     }
     tracing::info!(robot, seq = next.seq, "drive faults cleared");
