@@ -21,7 +21,7 @@ use super::messages::{JointState, TorqueCommand};
 use super::services::{
     check_writer_entry, cleanup_dead_nodes, open_blackboard, open_event, read_newest, reader_entry,
     service_names, writer_owner, BlackboardService, ContractKey, EventService, OwnerState,
-    ServiceNames, ENTRY_KEY, EVENT_PEER_DEAD, EVENT_SAMPLE_READY,
+    ServiceNames, ENTRY_KEY, EVENT_SAMPLE_READY,
 };
 use super::WaitStrategy;
 
@@ -288,22 +288,7 @@ impl ControllerEndpoint {
             if now >= deadline {
                 return Ok(None);
             }
-            let left = deadline - now;
-            match self.wait {
-                WaitStrategy::Events => {
-                    let mut dead = 0;
-                    self.state_listener.timed_wait(
-                        |event| {
-                            if event.id.as_value() == EVENT_PEER_DEAD {
-                                dead += 1;
-                            }
-                        },
-                        left,
-                    )?;
-                    self.peer_dead_events += dead;
-                }
-                WaitStrategy::Poll { interval } => std::thread::sleep(interval.min(left)),
-            }
+            self.peer_dead_events += self.wait.sleep(&self.state_listener, deadline - now)?;
             if let Some(state) = self.receive_state()? {
                 return Ok(Some(state));
             }

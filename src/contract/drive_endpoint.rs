@@ -294,13 +294,8 @@ impl DriveEndpoint {
             if now >= deadline {
                 return Ok(None);
             }
-            let left = deadline - now;
-            match self.wait {
-                WaitStrategy::Events => {
-                    self.command_listener.timed_wait(|_| {}, left)?;
-                }
-                WaitStrategy::Poll { interval } => std::thread::sleep(interval.min(left)),
-            }
+            // A dead controller is noticed by the watchdog, not here.
+            let _dead = self.wait.sleep(&self.command_listener, deadline - now)?;
             if let Some(cmd) = self.receive_command()? {
                 return Ok(Some(cmd));
             }

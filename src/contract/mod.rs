@@ -52,6 +52,35 @@ pub enum WaitStrategy {
     },
 }
 
+impl WaitStrategy {
+    /// Sleeps for at most `left` until the peer may have written: in `listener` (events) or one
+    /// poll interval. Returns the "notifier dead" events seen (iceoryx2 cleaned up a dead peer).
+    pub(crate) fn sleep(
+        self,
+        listener: &iceoryx2::port::listener::Listener<iceoryx2::prelude::ipc::Service>,
+        left: Duration,
+    ) -> Result<u64, ContractWaitError> {
+        match self {
+            WaitStrategy::Events => {
+                let mut dead = 0;
+                listener.timed_wait(
+                    |event| {
+                        if event.id.as_value() == EVENT_PEER_DEAD {
+                            dead += 1;
+                        }
+                    },
+                    left,
+                )?;
+                Ok(dead)
+            }
+            WaitStrategy::Poll { interval } => {
+                std::thread::sleep(interval.min(left));
+                Ok(0)
+            }
+        }
+    }
+}
+
 /// Current `CLOCK_MONOTONIC` time [ns], the time base of every `*_ns` field.
 pub fn monotonic_now_ns() -> u64 {
     let mut ts = libc::timespec {
