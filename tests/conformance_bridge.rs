@@ -75,26 +75,39 @@ fn connect(socket: &Path) -> UnixStream {
     }
 }
 
-#[test]
-fn conformance_passes_against_the_serial_bridge_to_a_fake_device_process() {
-    let device = DeviceProcess::start();
-    let robot = format!("t{}-conf-bridge", std::process::id());
-    let stop = Arc::new(AtomicBool::new(false));
+/// The bridge to `device`, served in lockstep as `robot` in a thread until `stop`; returns once
+/// its services are up. The thread yields the server's stats and the link exchanges.
+fn serve_bridge(
+    device: &DeviceProcess,
+    robot: &str,
+    watchdog_ms: u64,
+    limit_nm: f64,
+    stop: &Arc<AtomicBool>,
+) -> std::thread::JoinHandle<(halc::drive::DriveServerStats, u64)> {
     let (ready_tx, ready_rx) = mpsc::channel();
-    let (flag, r, socket) = (stop.clone(), robot.clone(), device.socket.clone());
+    let (flag, r, socket) = (stop.clone(), robot.to_owned(), device.socket.clone());
     let server = std::thread::spawn(move || {
         let link = connect(&socket);
         link.set_read_timeout(Some(Duration::from_millis(50)))
             .unwrap();
         let bridge = BridgeDrive::connect(link, DOF).unwrap();
         let endpoint = DriveEndpoint::create(&r).unwrap();
-        let config = DriveServerConfig::new(PERIOD_NS, WATCHDOG_MS, LIMIT_NM);
+        let config = DriveServerConfig::new(PERIOD_NS, watchdog_ms, limit_nm);
         let mut server = DriveServer::new(bridge, endpoint, config).unwrap();
         ready_tx.send(()).unwrap();
         let stats = server.serve_lockstep(&flag).unwrap();
         (stats, server.into_drive().exchanges())
     });
     ready_rx.recv_timeout(Duration::from_secs(60)).unwrap();
+    server
+}
+
+#[test]
+fn conformance_passes_against_the_serial_bridge_to_a_fake_device_process() {
+    let device = DeviceProcess::start();
+    let robot = format!("t{}-conf-bridge", std::process::id());
+    let stop = Arc::new(AtomicBool::new(false));
+    let server = serve_bridge(&device, &robot, WATCHDOG_MS, LIMIT_NM, &stop);
 
     let mut opts = ConformanceOptions::new(PERIOD_NS, WATCHDOG_MS, DOF).with_tau_limit(LIMIT_NM);
     opts.latency_cycles = 500;
@@ -170,21 +183,7 @@ fn the_unchanged_controller_runs_against_the_serial_bridge() {
     let device = DeviceProcess::start();
     let robot = format!("t{}-bridge-halc", std::process::id());
     let stop = Arc::new(AtomicBool::new(false));
-    let (ready_tx, ready_rx) = mpsc::channel();
-    let (flag, r, socket) = (stop.clone(), robot.clone(), device.socket.clone());
-    let server = std::thread::spawn(move || {
-        let link = connect(&socket);
-        link.set_read_timeout(Some(Duration::from_millis(50)))
-            .unwrap();
-        let bridge = BridgeDrive::connect(link, DOF).unwrap();
-        let endpoint = DriveEndpoint::create(&r).unwrap();
-        let config = DriveServerConfig::new(PERIOD_NS, 500, 50.0);
-        let mut server = DriveServer::new(bridge, endpoint, config).unwrap();
-        ready_tx.send(()).unwrap();
-        let stats = server.serve_lockstep(&flag).unwrap();
-        (stats, server.into_drive().exchanges())
-    });
-    ready_rx.recv_timeout(Duration::from_secs(60)).unwrap();
+    let server = serve_bridge(&device, &robot, 500, 50.0, &stop);
 
     let dir = tempfile::tempdir().unwrap();
     let mut config = halc::config::Config::paper_default();
