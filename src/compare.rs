@@ -18,7 +18,7 @@ use thiserror::Error;
 
 use crate::config::{Config, ConfigError, Overrides};
 use crate::control::ControllerKind;
-use crate::experiment::{Experiment, ExperimentError, DOF, PARAMS};
+use crate::experiment::{Experiment, ExperimentError};
 use crate::plot::{save_time_figure, Panel, PlotError, Series, Stroke, TimeFigure};
 use crate::sim::{run_sim, SimCycle, SimSetupError};
 use crate::summary::{FaultSummary, SummaryBuilder};
@@ -196,7 +196,7 @@ fn run_one(
             .map(|n| (n.clone(), whole_run.clone()))
             .collect(),
     );
-    let mut observer = |c: &SimCycle<DOF, PARAMS>| {
+    let mut observer = |c: &SimCycle<'_>| {
         // The window covers every cycle of the run, so a sample in order is always accepted.
         let _ = overall.push(&c.summary_sample());
     };

@@ -8,24 +8,19 @@
 use std::num::NonZeroU32;
 use std::time::Duration;
 
-use nalgebra::SVector;
+use nalgebra::DVector;
 use thiserror::Error;
 
-use crate::config::{Config, PlantConfig, RecordConfig, RtConfig, Scheduler};
+use crate::config::{ArmModelKind, Config, PlantConfig, RecordConfig, RtConfig, Scheduler};
 use crate::control::{HybridLaw, LawConfig, LawConfigError};
-use crate::model::{ArmState, TwoLinkArm, TwoLinkParams};
+use crate::model::{ArmState, ControllerModel, PlantModel, TwoLinkArm, TwoLinkParams};
 use crate::record::{RecorderOptions, Rotation};
 use crate::rt::{LoopSettings, LoopSettingsError, RtSettings, SchedPolicy};
 use crate::sim::SimSetup;
 use crate::trajectory::{Trajectory, TrajectoryError};
 
-/// Joints of the arm models halc ships (the two-link arm).
-pub const DOF: usize = crate::config::DOF;
-/// Parameters of the two-link arm's regressor.
-pub const PARAMS: usize = crate::config::PARAMS;
-
-/// The control law for the shipped arm.
-pub type ArmLaw = HybridLaw<TwoLinkArm, DOF, PARAMS>;
+/// The control law over the configured arm model.
+pub type ArmLaw = HybridLaw<ControllerModel>;
 
 /// Why a validated config could not be turned into runnable objects.
 #[derive(Debug, Clone, PartialEq, Error)]
@@ -47,9 +42,9 @@ pub struct Experiment {
     /// The validated config it was built from.
     pub config: Config,
     /// The desired trajectory, sampled at the loop period.
-    pub trajectory: Trajectory<DOF>,
+    pub trajectory: Trajectory,
     /// The law's configuration (kind, gains, limits, memory sizes).
-    pub law_config: LawConfig<DOF, PARAMS>,
+    pub law_config: LawConfig,
 }
 
 impl Experiment {
@@ -61,15 +56,15 @@ impl Experiment {
         let law_config = LawConfig {
             kind: c.kind,
             dt_s,
-            alpha: SVector::from(c.alpha),
-            k: SVector::from(c.k),
-            k_l: SVector::from(c.k_l),
-            k_a: SVector::from(c.k_a),
+            alpha: DVector::from_column_slice(&c.alpha),
+            k: DVector::from_column_slice(&c.k),
+            k_l: DVector::from_column_slice(&c.k_l),
+            k_a: DVector::from_column_slice(&c.k_a),
             beta: c.beta,
             filter: c.learning_filter,
-            torque_limit_nm: SVector::from(c.torque_limit_nm),
-            error_limit_rad: SVector::from(c.error_limit_rad),
-            theta_hat0: SVector::from(c.theta_hat0),
+            torque_limit_nm: DVector::from_column_slice(&c.torque_limit_nm),
+            error_limit_rad: DVector::from_column_slice(&c.error_limit_rad),
+            theta_hat0: DVector::from_column_slice(&c.theta_hat0),
             memory_capacity: trajectory.memory_capacity(),
         };
         let experiment = Self {
@@ -93,19 +88,39 @@ impl Experiment {
         (self.config.run.duration_s / self.dt_s()).round() as u64
     }
 
-    /// Joint names, in joint order.
-    pub fn joint_names(&self) -> [String; DOF] {
-        self.config.trajectory.joint_names().map(str::to_owned)
+    /// Number of joints of the configured arm.
+    pub fn dof(&self) -> usize {
+        self.config.dof()
     }
 
-    /// The controller's model of the arm. Its regressor uses only the known link-1 length and
-    /// gravity; the dynamic parameters are what the law estimates.
-    pub fn controller_model(&self) -> TwoLinkArm {
-        let c = &self.config.controller;
-        let mut params = TwoLinkParams::paper();
-        params.l_m[0] = c.l1_m;
-        params.gravity_m_s2 = c.gravity_m_s2;
-        TwoLinkArm::new(params)
+    /// Number of parameters the controller estimates.
+    pub fn parameter_count(&self) -> usize {
+        self.config.robot.model.parameter_count()
+    }
+
+    /// Joint names, in joint order.
+    pub fn joint_names(&self) -> Vec<String> {
+        self.config
+            .trajectory
+            .joint_names()
+            .into_iter()
+            .map(str::to_owned)
+            .collect()
+    }
+
+    /// The controller's model of the arm (`[robot] model`): what the regressor may know. For the
+    /// two-link arm that is the link-1 length and gravity; the dynamic parameters are what the
+    /// law estimates.
+    pub fn controller_model(&self) -> ControllerModel {
+        match self.config.robot.model {
+            ArmModelKind::TwoLink => {
+                let c = &self.config.controller;
+                let mut params = TwoLinkParams::paper();
+                params.l_m[0] = c.l1_m;
+                params.gravity_m_s2 = c.gravity_m_s2;
+                ControllerModel::TwoLink(TwoLinkArm::new(params))
+            }
+        }
     }
 
     /// A fresh control law (zero learning memory, `theta_hat(0)` from config).
@@ -114,17 +129,14 @@ impl Experiment {
     }
 
     /// The simulated arm with the plant's true parameters.
-    pub fn plant_arm(&self) -> TwoLinkArm {
-        plant_arm(&self.config.plant)
+    pub fn plant_model(&self) -> PlantModel {
+        plant_model(self.config.robot.model, &self.config.plant)
     }
 
     /// The plant's state at `t = 0`.
-    pub fn plant_initial_state(&self) -> ArmState<DOF> {
+    pub fn plant_initial_state(&self) -> ArmState {
         let p = &self.config.plant;
-        ArmState {
-            q: SVector::from(p.q0_rad),
-            qd: SVector::from(p.qd0_rad_s),
-        }
+        ArmState::from_slices(&p.q0_rad, &p.qd0_rad_s)
     }
 
     /// RK4 sub-steps per period.
@@ -133,11 +145,9 @@ impl Experiment {
     }
 
     /// The in-process closed loop of this experiment (`halc sim`).
-    pub fn sim_setup(
-        &self,
-    ) -> Result<SimSetup<TwoLinkArm, TwoLinkArm, DOF, PARAMS>, ExperimentError> {
+    pub fn sim_setup(&self) -> Result<SimSetup<PlantModel, ControllerModel>, ExperimentError> {
         Ok(SimSetup {
-            plant: self.plant_arm(),
+            plant: self.plant_model(),
             initial: self.plant_initial_state(),
             substeps: self.substeps(),
             law: self.law()?,
@@ -162,15 +172,18 @@ impl Experiment {
     }
 }
 
-/// The simulated arm with the true parameters of `plant`.
-pub fn plant_arm(plant: &PlantConfig) -> TwoLinkArm {
-    TwoLinkArm::new(TwoLinkParams {
-        m_kg: plant.m_kg,
-        l_m: plant.l_m,
-        lc_m: plant.lc_m,
-        inertia_kgm2: plant.inertia_kgm2,
-        gravity_m_s2: plant.gravity_m_s2,
-    })
+/// The simulated arm of model `model` with the true parameters of `plant`.
+pub fn plant_model(model: ArmModelKind, plant: &PlantConfig) -> PlantModel {
+    let pair = |v: &[f64]| [v[0], v[1]];
+    match model {
+        ArmModelKind::TwoLink => PlantModel::TwoLink(TwoLinkArm::new(TwoLinkParams {
+            m_kg: pair(&plant.m_kg),
+            l_m: pair(&plant.l_m),
+            lc_m: pair(&plant.lc_m),
+            inertia_kgm2: pair(&plant.inertia_kgm2),
+            gravity_m_s2: plant.gravity_m_s2,
+        })),
+    }
 }
 
 /// The rt module's settings for a config `[rt]` (or `[plant.rt]`) table.

@@ -49,7 +49,7 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use serde::Serialize;
 use thiserror::Error;
 
-use crate::config::{Config, PlantClock, DOF};
+use crate::config::{Config, PlantClock};
 use crate::contract::{
     cleanup_dead_nodes, monotonic_now_ns, status, ContractOpenError, DriveEndpoint, MAX_DOF,
 };
@@ -323,15 +323,16 @@ pub fn run_plant(opts: PlantOptions, stop: &AtomicBool) -> Result<PlantReport, P
         robot: robot.clone(),
         error,
     })?;
+    let dof = config.dof();
     let mut tau_limit_nm = [f64::INFINITY; MAX_DOF];
-    tau_limit_nm[..DOF].copy_from_slice(&config.plant.torque_limit_nm);
+    tau_limit_nm[..dof].copy_from_slice(&config.plant.torque_limit_nm);
     let server_config = DriveServerConfig {
         period_ns,
         watchdog_ms: config.plant.watchdog_ms,
         tau_limit_nm,
         handshake_interval_ms: DEFAULT_HANDSHAKE_INTERVAL_MS,
     };
-    let arm = SimArm::from_config(&config.plant);
+    let arm = SimArm::from_config(config.robot.model, &config.plant);
     let server = DriveServer::new(arm, endpoint, server_config).map_err(PlantError::Server)?;
 
     let realtime_loop = match clock {
@@ -363,7 +364,7 @@ pub fn run_plant(opts: PlantOptions, stop: &AtomicBool) -> Result<PlantReport, P
                 error,
             })?;
         }
-        let layout = LogLayout::new(DOF, 0).expect("the two-link layout fits the records");
+        let layout = LogLayout::new(dof, 0).expect("validated configs fit the record capacities");
         let mut meta = RunMetadata::new(opts.config_toml.clone(), layout);
         meta.rt_obtained_json = serde_json::to_string(&rt).unwrap_or_else(|_| "{}".into());
         meta.extra = BTreeMap::from([

@@ -13,7 +13,7 @@ use thiserror::Error;
 
 use crate::config::{Config, ConfigError};
 use crate::contract::{JointState, MAX_DOF};
-use crate::experiment::{Experiment, ExperimentError, DOF, PARAMS};
+use crate::experiment::{Experiment, ExperimentError};
 use crate::node::{ControlCycle, CycleStop};
 use crate::record::LogReader;
 use crate::record::{
@@ -56,8 +56,11 @@ pub enum ReplayError {
     /// The config could not build an experiment.
     #[error("{0}")]
     Experiment(#[from] ExperimentError),
-    /// The log's arrays do not fit this build's arm.
-    #[error("{path}: the log has {dof} joints and {n_params} parameters; this arm has {DOF} and {PARAMS}")]
+    /// The log's arrays do not fit the arm of the config it is replayed with.
+    #[error(
+        "{path}: the log has {dof} joints and {n_params} parameters; the config's arm has \
+         {expected_dof} and {expected_params}"
+    )]
     Layout {
         /// The file.
         path: PathBuf,
@@ -65,6 +68,10 @@ pub enum ReplayError {
         dof: usize,
         /// Parameters in the log.
         n_params: usize,
+        /// Joints of the config's arm.
+        expected_dof: usize,
+        /// Parameters of the config's arm.
+        expected_params: usize,
     },
     /// The what-if output could not be written.
     #[error("{0}")]
@@ -135,13 +142,6 @@ pub fn replay_log(path: &Path, opts: &ReplayOptions) -> Result<ReplayReport, Rep
         });
     }
     let layout = log.layout();
-    if layout.dof != DOF || layout.n_params != PARAMS {
-        return Err(ReplayError::Layout {
-            path: path.to_path_buf(),
-            dof: layout.dof,
-            n_params: layout.n_params,
-        });
-    }
     let stored_toml = log.config_toml().ok_or_else(|| ReplayError::NoConfig {
         path: path.to_path_buf(),
     })?;
@@ -150,6 +150,16 @@ pub fn replay_log(path: &Path, opts: &ReplayOptions) -> Result<ReplayReport, Rep
     let what_if = opts.config.is_some();
     let config = opts.config.clone().unwrap_or(stored);
     let experiment = Experiment::new(&config)?;
+    let (dof, params) = (experiment.dof(), experiment.parameter_count());
+    if layout.dof != dof || layout.n_params != params {
+        return Err(ReplayError::Layout {
+            path: path.to_path_buf(),
+            dof: layout.dof,
+            n_params: layout.n_params,
+            expected_dof: dof,
+            expected_params: params,
+        });
+    }
     let mut cycle = ControlCycle::new(&experiment).map_err(ExperimentError::from)?;
     let records = log.controller_cycles()?;
 
@@ -157,7 +167,7 @@ pub fn replay_log(path: &Path, opts: &ReplayOptions) -> Result<ReplayReport, Rep
         Some(out) => {
             let meta = RunMetadata::new(
                 config.to_toml_string().unwrap_or_default(),
-                LogLayout::new(DOF, PARAMS).expect("the shipped arm fits"),
+                LogLayout::new(dof, params).expect("the log's layout fits"),
             );
             let mut meta = meta;
             meta.extra
@@ -230,7 +240,8 @@ pub fn replay_log(path: &Path, opts: &ReplayOptions) -> Result<ReplayReport, Rep
 
 /// The joint state a record says was received.
 fn state_of(r: &ControllerCycleRecord) -> JointState {
-    let mut state = JointState::zeroed(DOF).expect("DOF fits the contract");
+    let mut state =
+        JointState::zeroed(usize::from(r.dof)).expect("a read record's dof fits the contract");
     state.seq = r.state_seq;
     state.stamp_ns = r.state_stamp_ns;
     state.status = r.state_status;
@@ -314,7 +325,9 @@ pub fn replay_plant_log(path: &Path) -> Result<PlantReplayReport, ReplayError> {
     let config =
         Config::from_toml_str(stored_toml, &format!("{} (stored config)", path.display()))?;
     let experiment = Experiment::new(&config)?;
-    let arm = experiment.plant_arm();
+    let arm = experiment.plant_model();
+    let dof = experiment.dof();
+    let mut rk4 = Rk4::new(dof);
     let dt_s = experiment.dt_s();
     let substeps = experiment.substeps();
     let mut state = experiment.plant_initial_state();
@@ -331,13 +344,12 @@ pub fn replay_plant_log(path: &Path) -> Result<PlantReplayReport, ReplayError> {
         report.records += 1;
         let braked = r.status & status::DISABLED != 0;
         if braked {
-            state.qd = nalgebra::SVector::zeros();
+            state.qd.fill(0.0);
         } else {
-            let tau = nalgebra::SVector::<f64, DOF>::from_column_slice(&r.tau_applied[..DOF]);
-            Rk4::step(&arm, &mut state, &tau, dt_s, substeps);
+            rk4.step(&arm, &mut state, &r.tau_applied[..dof], dt_s, substeps);
         }
         let mut mismatch = None;
-        for j in 0..DOF {
+        for j in 0..dof {
             if state.q[j].to_bits() != r.q[j].to_bits() {
                 mismatch = Some((format!("q[{j}]"), r.q[j], state.q[j]));
                 break;
@@ -357,8 +369,8 @@ pub fn replay_plant_log(path: &Path) -> Result<PlantReplayReport, ReplayError> {
             }
         }
         // Continue from the recorded state so one difference does not cascade.
-        state.q = nalgebra::SVector::from_column_slice(&r.q[..DOF]);
-        state.qd = nalgebra::SVector::from_column_slice(&r.qd[..DOF]);
+        state.q.as_mut_slice().copy_from_slice(&r.q[..dof]);
+        state.qd.as_mut_slice().copy_from_slice(&r.qd[..dof]);
     }
     Ok(report)
 }

@@ -31,7 +31,7 @@ use thiserror::Error;
 
 use crate::config::{Config, ConfigError};
 use crate::contract::{mode, status};
-use crate::experiment::{Experiment, ExperimentError, DOF, PARAMS};
+use crate::experiment::{Experiment, ExperimentError};
 use crate::record::{
     clock_mode, cycle_flags, event_code, severity, ControllerCycleRecord, EventRecord, LogLayout,
     LogReader, PlantCycleRecord, ReadReport, RecordReadError, RecordStats, RecordWriteError,
@@ -81,8 +81,11 @@ pub enum ReportError {
         /// Why the experiment could not be built.
         source: Box<ExperimentError>,
     },
-    /// The log's array sizes are not those of the arm this halc version runs.
-    #[error("{path}: the log has dof={dof}, n_params={n_params}; this halc runs dof={DOF}, n_params={PARAMS}")]
+    /// The log's array sizes are not those of the arm its stored config describes.
+    #[error(
+        "{path}: the log has dof={dof}, n_params={n_params}; its config's arm has \
+         dof={expected_dof}, n_params={expected_params}"
+    )]
     Layout {
         /// The log.
         path: PathBuf,
@@ -90,6 +93,10 @@ pub enum ReportError {
         dof: usize,
         /// Parameters in the log.
         n_params: usize,
+        /// Joints of the stored config's arm.
+        expected_dof: usize,
+        /// Parameters of the stored config's arm.
+        expected_params: usize,
     },
     /// The log holds no complete cycle.
     #[error("{path}: the log holds no complete cycle, nothing to report")]
@@ -290,19 +297,17 @@ pub fn cycle_timing(record: &ControllerCycleRecord) -> CycleTiming {
 fn controller_report(log: &LogReader) -> Result<ControllerLogReport, ReportError> {
     let path = log.path().to_path_buf();
     let layout = log.layout();
-    if layout
-        != (LogLayout {
-            dof: DOF,
-            n_params: PARAMS,
-        })
-    {
+    let experiment = stored_experiment(log)?;
+    let (dof, params) = (experiment.dof(), experiment.parameter_count());
+    if layout.dof != dof || layout.n_params != params {
         return Err(ReportError::Layout {
             path,
             dof: layout.dof,
             n_params: layout.n_params,
+            expected_dof: dof,
+            expected_params: params,
         });
     }
-    let experiment = stored_experiment(log)?;
     let cycles = log.controller_cycles()?;
     if cycles.is_empty() {
         return Err(ReportError::NoCycles { path });
@@ -336,7 +341,7 @@ fn controller_report(log: &LogReader) -> Result<ControllerLogReport, ReportError
         }
         let k_tracking = k_time - *first_tracking.get_or_insert(k_time);
         match builder.push(&cycle_sample(record, k_tracking, dt_s)) {
-            Ok(()) => last_theta = Some(&record.theta_hat[..PARAMS]),
+            Ok(()) => last_theta = Some(&record.theta_hat[..params]),
             Err(e) => {
                 if refused == 0 {
                     warnings.push(format!("cycle left out of the summary: {e}"));
@@ -360,7 +365,7 @@ fn controller_report(log: &LogReader) -> Result<ControllerLogReport, ReportError
         builder.set_fault(&f.kind, f.t_s, f.message.clone());
     }
     let theta_hat: Vec<f64> = match final_summary.as_ref().and_then(|s| s.theta_hat.clone()) {
-        Some(theta) if theta.len() == PARAMS => theta,
+        Some(theta) if theta.len() == params => theta,
         _ => {
             warnings.push(
                 "no final summary: theta_hat is the estimate used in the last recorded cycle, \
@@ -370,8 +375,8 @@ fn controller_report(log: &LogReader) -> Result<ControllerLogReport, ReportError
             last_theta.map(<[f64]>::to_vec).unwrap_or_default()
         }
     };
-    let theta_true = experiment.plant_arm().theta();
-    let summary = builder.finish(&theta_hat, theta_true.as_slice());
+    // A controller log is the controller's view: it never knows the arm's true parameters.
+    let summary = builder.finish(&theta_hat, &[]);
 
     let rt = match final_summary
         .as_ref()
@@ -736,7 +741,7 @@ impl Default for SimLogOptions {
 #[derive(Debug, Clone)]
 pub struct SimLog {
     /// The sim's outcome (its `summary` is `run_sim`'s).
-    pub outcome: SimOutcome<DOF, PARAMS>,
+    pub outcome: SimOutcome,
     /// The report the run would print (`launch --json`): the sim summary plus the timing
     /// summarised live, cycle by cycle, as the loop does.
     pub report: RunReport,
@@ -764,8 +769,8 @@ pub fn write_sim_log_with(
 ) -> Result<SimLog, SimLogError> {
     let config = &experiment.config;
     let layout = LogLayout {
-        dof: DOF,
-        n_params: PARAMS,
+        dof: experiment.dof(),
+        n_params: experiment.parameter_count(),
     };
     let mut meta = RunMetadata::new(config.to_toml_string()?, layout);
     let rt = RtObtained::current();
@@ -781,7 +786,7 @@ pub fn write_sim_log_with(
     let mut stats = LoopStats::new(period_ns);
     let mut timings = Vec::with_capacity(total as usize);
     let t0_ns = options.t0_ns;
-    let mut observer = |c: &SimCycle<DOF, PARAMS>| {
+    let mut observer = |c: &SimCycle<'_>| {
         let timing = synthetic_timing(c.k, t0_ns, period_ns, deadline_ns);
         stats.record_cycle(&timing);
         timings.push(timing);
@@ -805,8 +810,12 @@ pub fn write_sim_log_with(
             &text,
         ));
     }
+    // The log is a controller's log: like the daemon, it reports no true parameters.
     let report = RunReport {
-        summary: outcome.summary.clone(),
+        summary: RunSummary {
+            theta_true: Vec::new(),
+            ..outcome.summary.clone()
+        },
         timing: Some(stats.summary(rt)),
     };
     let dropped = recorder.dropped();
@@ -837,11 +846,8 @@ fn wait_for_space<R: Copy + Send + 'static>(recorder: &crate::record::Recorder<R
 }
 
 /// The record of one sim cycle with the given timing (what the daemon records for a cycle).
-pub fn sim_cycle_record<const N: usize, const P: usize>(
-    c: &SimCycle<N, P>,
-    timing: &CycleTiming,
-) -> ControllerCycleRecord {
-    let mut r = ControllerCycleRecord::zeroed(N, P);
+pub fn sim_cycle_record(c: &SimCycle<'_>, timing: &CycleTiming) -> ControllerCycleRecord {
+    let mut r = ControllerCycleRecord::zeroed(c.state.dof(), c.output.theta_hat.len());
     r.cycle = c.k;
     r.state_seq = c.k;
     r.state_stamp_ns = timing.slot_start_ns;

@@ -7,36 +7,35 @@
 
 use std::num::NonZeroU32;
 
-use nalgebra::SVector;
+use nalgebra::DVector;
 use thiserror::Error;
 
-use crate::control::{
-    ControlFault, ControlOutput, ControllerKind, HybridLaw, LawConfig, LawConfigError,
-    LearningFilter,
-};
-use crate::model::{ArmModel, ArmState, Rk4, TwoLinkArm, TwoLinkParams};
+use crate::config::Config;
+use crate::control::{ControlFault, ControlOutput, ControllerKind, HybridLaw, LearningFilter};
+use crate::experiment::{Experiment, ExperimentError};
+use crate::model::{ArmDynamics, ArmState, ControllerModel, PlantModel, RegressorModel, Rk4};
 use crate::summary::{CycleSample, RunSummary, SummaryBuilder};
-use crate::trajectory::{Desired, Trajectory, TrajectoryError};
+use crate::trajectory::{Desired, Trajectory};
 
 /// Everything a closed-loop run needs. `Pl` is the plant (true arm), `M` the law's model.
 #[derive(Debug, Clone)]
-pub struct SimSetup<Pl, M, const N: usize, const P: usize> {
+pub struct SimSetup<Pl, M> {
     /// The simulated arm, with the true parameters.
     pub plant: Pl,
     /// The plant's state at `t = 0`.
-    pub initial: ArmState<N>,
+    pub initial: ArmState,
     /// RK4 sub-steps per control period.
     pub substeps: NonZeroU32,
     /// The control law (its config holds the controller kind and gains).
-    pub law: HybridLaw<M, N, P>,
+    pub law: HybridLaw<M>,
     /// The desired trajectory.
-    pub trajectory: Trajectory<N>,
+    pub trajectory: Trajectory,
     /// Control period [s]; must equal the law's and the trajectory's.
     pub dt_s: f64,
     /// Run length [s]; the run has `round(duration_s / dt_s)` cycles.
     pub duration_s: f64,
     /// Joint names for the summary.
-    pub joint_names: [String; N],
+    pub joint_names: Vec<String>,
 }
 
 /// Why a [`SimSetup`] cannot run.
@@ -60,35 +59,41 @@ pub enum SimSetupError {
         /// The offending duration [s].
         duration_s: f64,
     },
+    /// The setup's joint counts disagree (plant, law, trajectory, initial state, names).
+    #[error(
+        "joint counts differ: plant {plant}, law {law}, trajectory {trajectory}, initial state \
+         {initial}, names {names}"
+    )]
+    DofMismatch {
+        /// The plant's dof.
+        plant: usize,
+        /// The law's dof.
+        law: usize,
+        /// The trajectory's dof.
+        trajectory: usize,
+        /// The initial state's dof.
+        initial: usize,
+        /// The number of joint names.
+        names: usize,
+    },
 }
 
-/// Why the paper set-up could not be built (only if its constants were broken).
-#[derive(Debug, Clone, PartialEq, Error)]
-pub enum PaperSetupError {
-    /// The paper trajectory failed validation.
-    #[error("paper trajectory: {0}")]
-    Trajectory(#[from] TrajectoryError),
-    /// The paper law config failed validation.
-    #[error("paper law: {0}")]
-    Law(#[from] LawConfigError),
-}
-
-/// One completed control cycle, as the observer sees it.
+/// One completed control cycle, as the observer sees it (borrowed from the loop's buffers).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SimCycle<const N: usize, const P: usize> {
+pub struct SimCycle<'a> {
     /// Cycle index.
     pub k: u64,
     /// Trajectory time `k dt` [s].
     pub t_s: f64,
     /// The plant state the law measured.
-    pub state: ArmState<N>,
+    pub state: &'a ArmState,
     /// The desired motion.
-    pub desired: Desired<N>,
+    pub desired: &'a Desired,
     /// What the law produced (its `u` is what the plant receives).
-    pub output: ControlOutput<N, P>,
+    pub output: &'a ControlOutput,
 }
 
-impl<const N: usize, const P: usize> SimCycle<N, P> {
+impl SimCycle<'_> {
     /// This cycle as a summary sample (borrowing the output's vectors).
     pub fn summary_sample(&self) -> CycleSample<'_> {
         CycleSample {
@@ -122,7 +127,7 @@ impl SimFault {
 
 /// The result of a run.
 #[derive(Debug, Clone)]
-pub struct SimOutcome<const N: usize, const P: usize> {
+pub struct SimOutcome {
     /// Cycles that produced a torque.
     pub cycles: u64,
     /// Why the run stopped early, if it did.
@@ -130,21 +135,21 @@ pub struct SimOutcome<const N: usize, const P: usize> {
     /// The per-period summary (the `halc sim --json` object).
     pub summary: RunSummary,
     /// The final parameter estimate.
-    pub theta_hat: SVector<f64, P>,
+    pub theta_hat: DVector<f64>,
     /// The plant's true parameters.
-    pub theta_true: SVector<f64, P>,
+    pub theta_true: Vec<f64>,
     /// The plant's state at the end of the run.
-    pub final_state: ArmState<N>,
+    pub final_state: ArmState,
 }
 
 /// Run the closed loop, calling `observer` once per completed cycle.
-pub fn run_sim<Pl, M, const N: usize, const P: usize>(
-    setup: SimSetup<Pl, M, N, P>,
-    observer: &mut impl FnMut(&SimCycle<N, P>),
-) -> Result<SimOutcome<N, P>, SimSetupError>
+pub fn run_sim<Pl, M>(
+    setup: SimSetup<Pl, M>,
+    observer: &mut impl FnMut(&SimCycle<'_>),
+) -> Result<SimOutcome, SimSetupError>
 where
-    Pl: ArmModel<N, P>,
-    M: ArmModel<N, P>,
+    Pl: ArmDynamics,
+    M: RegressorModel,
 {
     let SimSetup {
         plant,
@@ -168,15 +173,35 @@ where
     if !(duration_s.is_finite() && duration_s > 0.0) {
         return Err(SimSetupError::InvalidDuration { duration_s });
     }
+    let dof = plant.dof();
+    if [
+        law.dof(),
+        trajectory.dof(),
+        initial.dof(),
+        joint_names.len(),
+    ]
+    .iter()
+    .any(|&n| n != dof)
+    {
+        return Err(SimSetupError::DofMismatch {
+            plant: dof,
+            law: law.dof(),
+            trajectory: trajectory.dof(),
+            initial: initial.dof(),
+            names: joint_names.len(),
+        });
+    }
     let kind: ControllerKind = law.config().kind;
     let mut summary = SummaryBuilder::for_trajectory(&trajectory, &joint_names, kind, duration_s);
     let total = (duration_s / dt_s).round() as u64;
     let mut state = initial;
+    let mut desired = Desired::zeros(dof);
+    let mut rk4 = Rk4::new(dof);
     let mut fault = None;
     for k in 0..total {
         let t_s = k as f64 * dt_s;
-        let desired = trajectory.sample(t_s);
-        let output = match law.step(&state.q, &state.qd, &desired) {
+        trajectory.sample_into(t_s, &mut desired);
+        let output = match law.step(state.q.as_slice(), state.qd.as_slice(), &desired) {
             Ok(out) => out,
             Err(f) => {
                 fault = Some(SimFault { k, t_s, fault: f });
@@ -186,8 +211,8 @@ where
         let cycle = SimCycle {
             k,
             t_s,
-            state,
-            desired,
+            state: &state,
+            desired: &desired,
             output,
         };
         observer(&cycle);
@@ -195,13 +220,13 @@ where
         summary
             .push(&cycle.summary_sample())
             .expect("sim samples lie inside the trajectory's period windows");
-        Rk4::step(&plant, &mut state, &output.u, dt_s, substeps);
+        rk4.step(&plant, &mut state, output.u.as_slice(), dt_s, substeps);
     }
     if let Some(f) = &fault {
         summary.set_fault(f.kind(), f.t_s, f.fault.to_string());
     }
-    let theta_hat = law.theta_hat();
-    let theta_true = plant.theta();
+    let theta_hat = law.theta_hat().clone();
+    let theta_true = plant.true_parameters();
     let summary = summary.finish(theta_hat.as_slice(), theta_true.as_slice());
     Ok(SimOutcome {
         cycles: summary.cycles,
@@ -213,50 +238,16 @@ where
     })
 }
 
-/// The paper's law configuration for `kind` and `filter`: alpha = K = diag(3, 3), K_l = diag(2.9, 2.9),
-/// K_a = 0.01 I5, beta = 0.5, dt = 1 ms, theta_hat(0) = 0, torque limit 50 Nm, error limit 1.5 rad,
-/// learning memory sized from `trajectory`.
-pub fn paper_law_config(
-    kind: ControllerKind,
-    filter: LearningFilter,
-    trajectory: &Trajectory<2>,
-) -> LawConfig<2, 5> {
-    LawConfig {
-        kind,
-        dt_s: 1e-3,
-        alpha: SVector::from([3.0, 3.0]),
-        k: SVector::from([3.0, 3.0]),
-        k_l: SVector::from([2.9, 2.9]),
-        k_a: SVector::from_element(0.01),
-        beta: 0.5,
-        filter,
-        torque_limit_nm: SVector::from([50.0, 50.0]),
-        error_limit_rad: SVector::from([1.5, 1.5]),
-        theta_hat0: SVector::zeros(),
-        memory_capacity: trajectory.memory_capacity(),
-    }
-}
-
-/// The paper's experiment (120 s, zero initial state, paper trajectory and gains), built in Rust.
-///
-/// The law's model is the same two-link arm: its regressor uses only the known `l1` and `g`.
+/// The paper's experiment (`config/paper.toml`, [`Config::paper_default`]) with controller
+/// `kind` and learning filter `filter`: the same set-up `halc sim` builds from that file.
 pub fn paper_setup(
     kind: ControllerKind,
     filter: LearningFilter,
-) -> Result<SimSetup<TwoLinkArm, TwoLinkArm, 2, 5>, PaperSetupError> {
-    let arm = TwoLinkArm::new(TwoLinkParams::paper());
-    let trajectory = Trajectory::new(&Trajectory::<2>::paper_segments(), 1e-3)?;
-    let law = HybridLaw::new(arm, paper_law_config(kind, filter, &trajectory))?;
-    Ok(SimSetup {
-        plant: arm,
-        initial: ArmState::zero(),
-        substeps: NonZeroU32::MIN,
-        law,
-        trajectory,
-        dt_s: 1e-3,
-        duration_s: 120.0,
-        joint_names: ["joint1".to_owned(), "joint2".to_owned()],
-    })
+) -> Result<SimSetup<PlantModel, ControllerModel>, ExperimentError> {
+    let mut config = Config::paper_default();
+    config.controller.kind = kind;
+    config.controller.learning_filter = filter;
+    Experiment::new(&config)?.sim_setup()
 }
 
 #[cfg(test)]
@@ -269,7 +260,7 @@ mod tests {
         setup.duration_s = 5.0;
         let mut seen = 0u64;
         let mut last_k = None;
-        let out = run_sim(setup, &mut |c: &SimCycle<2, 5>| {
+        let out = run_sim(setup, &mut |c: &SimCycle<'_>| {
             seen += 1;
             last_k = Some(c.k);
             assert_eq!(c.t_s, c.k as f64 * 1e-3);
@@ -279,7 +270,7 @@ mod tests {
         assert!(out.fault.is_none() && out.summary.fault.is_none());
         assert_eq!(out.summary.joints[0].periods.len(), 2);
         assert_eq!(out.summary.joints[1].periods.len(), 2);
-        assert_eq!(out.summary.theta_true, out.theta_true.as_slice());
+        assert_eq!(out.summary.theta_true, out.theta_true);
     }
 
     #[test]
@@ -287,9 +278,9 @@ mod tests {
         let mut setup = paper_setup(ControllerKind::Pd, LearningFilter::ZeroPhase3).unwrap();
         setup.duration_s = 10.0;
         let mut cfg = setup.law.config().clone();
-        cfg.error_limit_rad = SVector::from([0.01, 1.0]);
-        setup.law = HybridLaw::new(setup.plant, cfg).unwrap();
-        let out = run_sim(setup, &mut |_: &SimCycle<2, 5>| {}).unwrap();
+        cfg.error_limit_rad = DVector::from_vec(vec![0.01, 1.0]);
+        setup.law = HybridLaw::new(setup.law.model().clone(), cfg).unwrap();
+        let out = run_sim(setup, &mut |_: &SimCycle<'_>| {}).unwrap();
         let fault = out.fault.expect("the run must fault");
         assert_eq!(fault.kind(), "tracking_error");
         assert_eq!(out.cycles, fault.k);
@@ -303,7 +294,7 @@ mod tests {
         let mut setup = paper_setup(ControllerKind::Pd, LearningFilter::ZeroPhase3).unwrap();
         setup.dt_s = 2e-3;
         assert!(matches!(
-            run_sim(setup, &mut |_: &SimCycle<2, 5>| {}),
+            run_sim(setup, &mut |_: &SimCycle<'_>| {}),
             Err(SimSetupError::DtMismatch { .. })
         ));
     }

@@ -207,13 +207,14 @@ impl SummaryBuilder {
     }
 
     /// A builder over `trajectory`'s own per-joint period windows for a run of `duration_s` [s].
-    pub fn for_trajectory<const N: usize>(
-        trajectory: &Trajectory<N>,
-        joint_names: &[String; N],
+    pub fn for_trajectory(
+        trajectory: &Trajectory,
+        joint_names: &[String],
         controller: ControllerKind,
         duration_s: f64,
     ) -> Self {
-        let joints = (0..N)
+        debug_assert_eq!(trajectory.dof(), joint_names.len());
+        let joints = (0..trajectory.dof())
             .map(|j| {
                 (
                     joint_names[j].clone(),

@@ -9,7 +9,7 @@
 
 use std::f64::consts::PI;
 
-use nalgebra::SVector;
+use nalgebra::DVector;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
@@ -171,6 +171,9 @@ pub enum TrajectoryError {
         /// The offending control period [s].
         dt_s: f64,
     },
+    /// No joint has a segment list.
+    #[error("the trajectory has no joints")]
+    NoJoints,
     /// A joint has no segments.
     #[error("joint index {joint}: no trajectory segments")]
     EmptyJoint {
@@ -269,17 +272,35 @@ pub enum TrajectoryError {
     },
 }
 
-/// The desired motion of all joints at one instant. `Copy`, built without allocation.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Desired<const N: usize> {
+/// The desired motion of all joints at one instant. Sized once ([`Desired::zeros`]) and
+/// refilled in place by [`Trajectory::sample_into`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct Desired {
     /// Desired positions [rad].
-    pub q: SVector<f64, N>,
+    pub q: DVector<f64>,
     /// Desired velocities [rad/s].
-    pub qd: SVector<f64, N>,
+    pub qd: DVector<f64>,
     /// Desired accelerations [rad/s^2].
-    pub qdd: SVector<f64, N>,
+    pub qdd: DVector<f64>,
     /// Each joint's current trajectory period [s].
-    pub period_s: [f64; N],
+    pub period_s: Vec<f64>,
+}
+
+impl Desired {
+    /// All zeros for `dof` joints.
+    pub fn zeros(dof: usize) -> Self {
+        Self {
+            q: DVector::zeros(dof),
+            qd: DVector::zeros(dof),
+            qdd: DVector::zeros(dof),
+            period_s: vec![0.0; dof],
+        }
+    }
+
+    /// Number of joints.
+    pub fn dof(&self) -> usize {
+        self.q.len()
+    }
 }
 
 /// One period window `[start_s, end_s)` of a joint's trajectory [s].
@@ -370,8 +391,8 @@ struct Segment {
 
 /// A validated per-joint periodic trajectory for `N` joints at control period `dt`.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Trajectory<const N: usize> {
-    joints: [Vec<Segment>; N],
+pub struct Trajectory {
+    joints: Vec<Vec<Segment>>,
     dt_s: f64,
 }
 
@@ -383,13 +404,16 @@ fn whole_count(x: f64) -> Option<usize> {
     ((x - r).abs() <= WHOLE_TOL * x.abs().max(1.0) && r >= 1.0).then_some(r as usize)
 }
 
-impl<const N: usize> Trajectory<N> {
+impl Trajectory {
     /// Validate per-joint segment lists for control period `dt_s` [s].
-    pub fn new(segments: &[Vec<SegmentSpec>; N], dt_s: f64) -> Result<Self, TrajectoryError> {
+    pub fn new(segments: &[Vec<SegmentSpec>], dt_s: f64) -> Result<Self, TrajectoryError> {
         if !(dt_s.is_finite() && dt_s > 0.0) {
             return Err(TrajectoryError::InvalidDt { dt_s });
         }
-        let mut joints: [Vec<Segment>; N] = std::array::from_fn(|_| Vec::new());
+        if segments.is_empty() {
+            return Err(TrajectoryError::NoJoints);
+        }
+        let mut joints: Vec<Vec<Segment>> = vec![Vec::new(); segments.len()];
         for (joint, specs) in segments.iter().enumerate() {
             if specs.is_empty() {
                 return Err(TrajectoryError::EmptyJoint { joint });
@@ -497,8 +521,8 @@ impl<const N: usize> Trajectory<N> {
 
     /// The paper's trajectory: joint 1 `q_d1` (T = 4 s) throughout; joint 2 `q_d2` (T = 3 s) from 0 s
     /// and `q_d3` (T = 4 s) from 60 s.
-    pub fn paper_segments() -> [Vec<SegmentSpec>; 2] {
-        [
+    pub fn paper_segments() -> Vec<Vec<SegmentSpec>> {
+        vec![
             vec![SegmentSpec::new(0.0, 4.0, ShapeSpec::PaperQ1)],
             vec![
                 SegmentSpec::new(0.0, 3.0, ShapeSpec::PaperQ2),
@@ -523,17 +547,17 @@ impl<const N: usize> Trajectory<N> {
             .unwrap_or(&segs[0])
     }
 
-    /// Desired positions, velocities, accelerations and current periods at time `t` [s].
+    /// Number of joints.
+    pub fn dof(&self) -> usize {
+        self.joints.len()
+    }
+
+    /// Desired positions, velocities, accelerations and current periods at time `t` [s], written
+    /// into `d` (sized for this trajectory's joints).
     ///
     /// Evaluated analytically in segment-local time; does not allocate.
-    pub fn sample(&self, t: f64) -> Desired<N> {
-        let mut d = Desired {
-            q: SVector::zeros(),
-            qd: SVector::zeros(),
-            qdd: SVector::zeros(),
-            period_s: [0.0; N],
-        };
-        for j in 0..N {
+    pub fn sample_into(&self, t: f64, d: &mut Desired) {
+        for j in 0..self.dof() {
             let seg = self.active(j, t);
             let (q, qd, qdd) = seg.shape.eval(t - seg.start_s);
             d.q[j] = q;
@@ -541,13 +565,19 @@ impl<const N: usize> Trajectory<N> {
             d.qdd[j] = qdd;
             d.period_s[j] = seg.period_s;
         }
+    }
+
+    /// [`Self::sample_into`] a new [`Desired`] (allocates; for set-up and tests).
+    pub fn sample(&self, t: f64) -> Desired {
+        let mut d = Desired::zeros(self.dof());
+        self.sample_into(t, &mut d);
         d
     }
 
     /// The most samples any period of `joint` spans (`max round(T / dt)`), for sizing learning memory.
     ///
     /// # Panics
-    /// If `joint >= N`.
+    /// If `joint >= dof`.
     pub fn max_period_samples(&self, joint: usize) -> usize {
         self.joints[joint]
             .iter()
@@ -557,8 +587,10 @@ impl<const N: usize> Trajectory<N> {
     }
 
     /// [`Self::max_period_samples`] for every joint.
-    pub fn memory_capacity(&self) -> [usize; N] {
-        std::array::from_fn(|j| self.max_period_samples(j))
+    pub fn memory_capacity(&self) -> Vec<usize> {
+        (0..self.dof())
+            .map(|j| self.max_period_samples(j))
+            .collect()
     }
 
     /// The `[start, end)` windows of `joint`'s own periods over `[0, duration_s)` [s].
@@ -567,7 +599,7 @@ impl<const N: usize> Trajectory<N> {
     /// segment starts or the run ends inside it. Window bounds are rounded to whole control periods.
     ///
     /// # Panics
-    /// If `joint >= N`.
+    /// If `joint >= dof`.
     pub fn period_windows(&self, joint: usize, duration_s: f64) -> Vec<PeriodWindow> {
         // Decisions are taken on cycle indices (robust to rounding); the reported bounds are
         // `start + j T` so that whole-second windows print as whole seconds.
@@ -605,15 +637,15 @@ impl<const N: usize> Trajectory<N> {
 mod tests {
     use super::*;
 
-    fn paper() -> Trajectory<2> {
-        Trajectory::new(&Trajectory::<2>::paper_segments(), 1e-3).unwrap()
+    fn paper() -> Trajectory {
+        Trajectory::new(&Trajectory::paper_segments(), 1e-3).unwrap()
     }
 
     fn fourier(period_s: f64, offset: f64, cos: Vec<f64>, sin: Vec<f64>) -> SegmentSpec {
         SegmentSpec::new(0.0, period_s, ShapeSpec::Fourier { offset, cos, sin })
     }
 
-    fn check_derivatives(traj: &Trajectory<1>, t0: f64, t1: f64) {
+    fn check_derivatives(traj: &Trajectory, t0: f64, t1: f64) {
         let h = 1e-5;
         let mut t = t0;
         while t < t1 {
@@ -643,7 +675,7 @@ mod tests {
             fourier(2.0, 0.1, vec![0.3, -0.2, 0.05], vec![0.4]),
         ];
         for spec in shapes {
-            let traj = Trajectory::<1>::new(&[vec![spec]], 1e-3).unwrap();
+            let traj = Trajectory::new(&[vec![spec]], 1e-3).unwrap();
             check_derivatives(&traj, 0.01, 8.0);
         }
     }
@@ -651,7 +683,7 @@ mod tests {
     #[test]
     fn paper_q2_and_q3_equal_their_fourier_forms() {
         let c = PI / 27f64.sqrt();
-        let q2 = Trajectory::<2>::new(
+        let q2 = Trajectory::new(
             &[
                 vec![SegmentSpec::new(0.0, 3.0, ShapeSpec::PaperQ2)],
                 vec![fourier(3.0, 0.0, vec![], vec![PI / 3.0, -PI / 6.0])],
@@ -659,7 +691,7 @@ mod tests {
             1e-3,
         )
         .unwrap();
-        let q3 = Trajectory::<2>::new(
+        let q3 = Trajectory::new(
             &[
                 vec![SegmentSpec::new(0.0, 4.0, ShapeSpec::PaperQ3)],
                 vec![fourier(4.0, 0.0, vec![0.0, 0.0], vec![2.0 * c, -c])],
@@ -730,7 +762,7 @@ mod tests {
         assert_eq!((w[2].start_s, w[2].end_s), (8.0, 10.0));
         assert_eq!(traj.period_windows(0, 8.0).len(), 2);
         // A segment that starts inside a period cuts the previous window there.
-        let cut = Trajectory::<1>::new(
+        let cut = Trajectory::new(
             &[vec![
                 SegmentSpec::new(0.0, 3.0, ShapeSpec::PaperQ2),
                 SegmentSpec::new(4.5, 4.0, ShapeSpec::PaperQ1),
@@ -748,7 +780,7 @@ mod tests {
         let traj = paper();
         assert_eq!(traj.max_period_samples(0), 4000);
         assert_eq!(traj.max_period_samples(1), 4000);
-        let short = Trajectory::<1>::new(&[vec![fourier(0.5, 0.0, vec![1.0], vec![])]], 1e-3);
+        let short = Trajectory::new(&[vec![fourier(0.5, 0.0, vec![1.0], vec![])]], 1e-3);
         assert_eq!(short.unwrap().memory_capacity(), [500]);
     }
 
@@ -757,7 +789,7 @@ mod tests {
         let ok = SegmentSpec::new(0.0, 4.0, ShapeSpec::PaperQ1);
         let at = |s: f64, p: f64| SegmentSpec::new(s, p, ShapeSpec::PaperQ1);
         let check = |joint2: Vec<SegmentSpec>, dt: f64| {
-            Trajectory::<2>::new(&[vec![ok.clone()], joint2], dt).unwrap_err()
+            Trajectory::new(&[vec![ok.clone()], joint2], dt).unwrap_err()
         };
         assert_eq!(
             check(vec![], 1e-3),
@@ -810,7 +842,7 @@ mod tests {
                 ..
             }
         ));
-        assert!(Trajectory::<2>::new(&[vec![ok.clone()], vec![f(0.3)]], 1e-3).is_ok());
+        assert!(Trajectory::new(&[vec![ok.clone()], vec![f(0.3)]], 1e-3).is_ok());
         assert!(matches!(
             check(vec![at(0.0, 6.0)], 1e-3),
             TrajectoryError::PeriodNotMultipleOfShape {

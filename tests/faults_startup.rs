@@ -9,6 +9,7 @@ use faults_support::*;
 use halc::config::{Config, StartupPolicy};
 use halc::contract::status;
 use halc::experiment::Experiment;
+use halc::model::ArmDynamics as _;
 use halc::record::{cycle_flags, event_code, ControllerCycleRecord};
 
 /// The plant starts here, 0.6 rad and 0.5 rad away from `q_d(0) = (0, 0)`.
@@ -16,7 +17,7 @@ const Q0: [f64; 2] = [0.6, -0.5];
 
 fn away_from_start(robot: &str, startup: StartupPolicy) -> Config {
     let mut c = robust_config(robot);
-    c.plant.q0_rad = Q0;
+    c.plant.q0_rad = Q0.to_vec();
     c.safety.startup = startup;
     c.safety.move_time_s = 2.0;
     c.run.duration_s = 2.0;
@@ -183,8 +184,8 @@ fn move_to_start_with_a_model_estimate_compensates_gravity_during_the_approach()
     }
     let (model, _) = move_to_start("mts-th", |c: &mut Config| {
         // theta_hat0 = the true parameters: the approach's model term is then exact gravity.
-        let theta = Experiment::new(c).unwrap().plant_arm().theta();
-        c.controller.theta_hat0.copy_from_slice(theta.as_slice());
+        let theta = Experiment::new(c).unwrap().plant_model().true_parameters();
+        c.controller.theta_hat0.copy_from_slice(&theta);
     });
     let mut model_end = 0.0;
     for r in &model[model.len() - 100..] {

@@ -1,10 +1,12 @@
 //! Nothing in a control step (nor in a closed-loop sim cycle) allocates: a counting global allocator
 //! counts the allocations each test thread makes while its counting is switched on.
 
-use halc::control::{ControllerKind, HybridLaw, LearningFilter};
-use halc::model::{ArmState, Rk4, TwoLinkArm, TwoLinkParams};
-use halc::sim::{paper_law_config, paper_setup, run_sim, SimCycle};
-use halc::trajectory::Trajectory;
+use halc::config::Config;
+use halc::control::{ControllerKind, LearningFilter};
+use halc::experiment::{ArmLaw, Experiment};
+use halc::model::{ArmState, Rk4};
+use halc::sim::{paper_setup, run_sim, SimCycle};
+use halc::trajectory::Desired;
 
 mod alloc_support;
 
@@ -21,25 +23,29 @@ fn the_counting_allocator_sees_an_allocation() {
 
 #[test]
 fn ten_thousand_hybrid_steps_after_warm_up_make_no_allocation() {
-    let arm = TwoLinkArm::new(TwoLinkParams::paper());
+    // The paper's hybrid law and arm (hybrid, zero-phase-3 filter are the paper defaults).
+    let experiment = Experiment::new(&Config::paper_default()).unwrap();
+    let arm = experiment.plant_model();
+    let trajectory = experiment.trajectory.clone();
+    let mut law = experiment.law().unwrap();
+    let mut state = ArmState::zero(2);
+    let mut desired = Desired::zeros(2);
+    let mut rk4 = Rk4::new(2);
     // Joint 2 switches period at 60 s; start just before so the resize happens inside the count.
-    let trajectory = Trajectory::new(&Trajectory::<2>::paper_segments(), 1e-3).unwrap();
-    let cfg = paper_law_config(
-        ControllerKind::Hybrid,
-        LearningFilter::ZeroPhase3,
-        &trajectory,
-    );
-    let mut law = HybridLaw::new(arm, cfg).unwrap();
-    let mut state = ArmState::<2>::zero();
     let start_k = 55_000u64;
-    let cycle = |k: u64, law: &mut HybridLaw<TwoLinkArm, 2, 5>, state: &mut ArmState<2>| {
-        let d = trajectory.sample(k as f64 * 1e-3);
+    let mut cycle = |k: u64, law: &mut ArmLaw, state: &mut ArmState| {
+        trajectory.sample_into(k as f64 * 1e-3, &mut desired);
         // Track the trajectory exactly so the law sees a realistic, bounded state.
-        state.q = d.q + nalgebra::Vector2::new(1e-3, -1e-3);
-        state.qd = d.qd;
-        let out = law.step(&state.q, &state.qd, &d).unwrap();
-        Rk4::step(&arm, state, &out.u, 1e-3, std::num::NonZeroU32::MIN);
-        out.u[0]
+        for (j, offset) in [1e-3, -1e-3].into_iter().enumerate() {
+            state.q[j] = desired.q[j] + offset;
+            state.qd[j] = desired.qd[j];
+        }
+        let out = law
+            .step(state.q.as_slice(), state.qd.as_slice(), &desired)
+            .unwrap();
+        let u = [out.u[0], out.u[1]];
+        rk4.step(&arm, state, &u, 1e-3, std::num::NonZeroU32::MIN);
+        u[0]
     };
     for k in start_k..start_k + 1000 {
         cycle(k, &mut law, &mut state);
@@ -61,7 +67,7 @@ fn sim_cycles_make_no_allocation() {
     let allocs_for = |duration_s: f64| {
         let mut setup = paper_setup(ControllerKind::Hybrid, LearningFilter::ZeroPhase3).unwrap();
         setup.duration_s = duration_s;
-        let (allocs, _, out) = count(move || run_sim(setup, &mut |_: &SimCycle<2, 5>| {}));
+        let (allocs, _, out) = count(move || run_sim(setup, &mut |_: &SimCycle<'_>| {}));
         assert!(out.unwrap().fault.is_none());
         allocs
     };

@@ -6,10 +6,19 @@ mod support;
 use std::time::Duration;
 
 use halc::config::Config;
+use halc::control::ControlOutput;
 use halc::experiment::Experiment;
+use halc::model::ArmState;
 use halc::record::LogReader;
-use halc::sim::run_sim;
+use halc::sim::{run_sim, SimCycle};
 use support::*;
+
+/// A sim cycle kept for comparison after the run.
+struct Kept {
+    k: u64,
+    state: ArmState,
+    output: ControlOutput,
+}
 
 #[test]
 fn a_two_process_lockstep_run_is_bit_identical_to_the_in_process_sim() {
@@ -31,13 +40,25 @@ fn a_two_process_lockstep_run_is_bit_identical_to_the_in_process_sim() {
     let config = Config::load(&config_path).unwrap();
     let experiment = Experiment::new(&config).unwrap();
     let mut cycles = Vec::new();
-    let outcome = run_sim(experiment.sim_setup().unwrap(), &mut |c| cycles.push(*c)).unwrap();
+    let outcome = run_sim(experiment.sim_setup().unwrap(), &mut |c: &SimCycle<'_>| {
+        cycles.push(Kept {
+            k: c.k,
+            state: c.state.clone(),
+            output: c.output.clone(),
+        })
+    })
+    .unwrap();
     assert!(outcome.fault.is_none());
     assert_eq!(cycles.len(), 10_000);
 
     // Summary: every key of the sim summary equals the launched one.
     let sim_json = serde_json::to_value(&outcome.summary).unwrap();
     for (key, value) in sim_json.as_object().unwrap() {
+        if key == "theta_true" {
+            // Only the sim knows the plant's truth; a controller reports none.
+            assert_eq!(launched[key], serde_json::json!([]));
+            continue;
+        }
         assert_eq!(&launched[key], value, "summary key `{key}` differs");
     }
     assert_eq!(launched["timing"]["cycles"], 10_000);

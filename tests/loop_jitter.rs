@@ -87,8 +87,8 @@ fn launch(label: &str, rate_hz: f64, clock: PlantClock, duration_s: f64, record:
         if rate_hz < 1000.0 {
             // The paper's gains (K = 3, K_l = 2.9) are unstable when discretised at 2 ms on this
             // light arm (`halc sim` diverges too); these keep K - K_l / (2 beta) > 0.
-            c.controller.k = [1.0, 1.0];
-            c.controller.k_l = [0.9, 0.9];
+            c.controller.k = vec![1.0, 1.0];
+            c.controller.k_l = vec![0.9, 0.9];
         }
     });
     let mut cmd = halc();

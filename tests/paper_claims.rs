@@ -14,7 +14,7 @@ use halc::summary::{PeriodSummary, RunSummary};
 
 /// One run's outcome plus the max |error| per joint over [10, 14) s (not a period window).
 struct Run {
-    outcome: SimOutcome<2, 5>,
+    outcome: SimOutcome,
     max_error_10_14: [f64; 2],
     any_non_finite: bool,
 }
@@ -36,7 +36,7 @@ fn run(kind: ControllerKind, filter: LearningFilter) -> &'static Run {
         let mut max_error_10_14 = [0.0f64; 2];
         let mut any_non_finite = false;
         let started = std::time::Instant::now();
-        let outcome = run_sim(setup, &mut |c: &SimCycle<2, 5>| {
+        let outcome = run_sim(setup, &mut |c: &SimCycle<'_>| {
             any_non_finite |= !c.output.u.iter().all(|x| x.is_finite());
             if (10.0..14.0).contains(&c.t_s) {
                 for (m, e) in max_error_10_14.iter_mut().zip(c.output.error.iter()) {

@@ -71,9 +71,13 @@ fn halc_launch_fast_reproduces_the_pinned_paper_figures_for_the_four_controllers
         let robot = support::unique_robot(&format!("fixture-{controller}"));
         let config = support::write_config(dir.path(), "paper", &robot, |_| {});
         let mut cmd = support::halc();
-        cmd.args(["launch", "--config"])
-            .arg(&config)
-            .args(["--fast", "--no-record", "--json", "--controller", controller]);
+        cmd.args(["launch", "--config"]).arg(&config).args([
+            "--fast",
+            "--no-record",
+            "--json",
+            "--controller",
+            controller,
+        ]);
         let out = support::output_within(cmd, Duration::from_secs(300));
         support::assert_exit(&out, 0);
         let got = support::json_stdout(&out);

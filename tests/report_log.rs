@@ -46,10 +46,12 @@ fn report_json_of_a_sim_log_equals_the_run_report_of_the_run_that_wrote_it() {
     let r = controller(report);
     assert!(r.complete);
     assert!(r.warnings.is_empty(), "{:?}", r.warnings);
-    assert_eq!(
-        r.report.summary, s.log.outcome.summary,
-        "bit-identical summary"
-    );
+    // Bit-identical to the sim's summary; only the plant's truth, which a controller log
+    // cannot know, is left out.
+    let mut sim_summary = s.log.outcome.summary.clone();
+    assert!(!sim_summary.theta_true.is_empty());
+    sim_summary.theta_true.clear();
+    assert_eq!(r.report.summary, sim_summary, "bit-identical summary");
     assert_eq!(r.report, s.log.report);
     assert_eq!(json, serde_json::to_string(&s.log.report).unwrap());
     let back: RunReport = serde_json::from_str(&json).unwrap();

@@ -62,9 +62,7 @@ fn library_summary(overrides: &Overrides) -> RunSummary {
         .with_overrides(overrides)
         .unwrap();
     let setup = Experiment::new(&config).unwrap().sim_setup().unwrap();
-    run_sim(setup, &mut |_: &SimCycle<2, 5>| {})
-        .unwrap()
-        .summary
+    run_sim(setup, &mut |_: &SimCycle<'_>| {}).unwrap().summary
 }
 
 /// The summary as `halc sim --json` prints it: one line.

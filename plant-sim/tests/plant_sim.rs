@@ -15,10 +15,9 @@ use std::time::{Duration, Instant};
 use halc::config::Config;
 use halc::contract::{mode, status, ControllerEndpoint, JointState, TorqueCommand};
 use halc::experiment::Experiment;
-use halc::model::{ArmModel, ArmState};
+use halc::model::{ArmDynamics, ArmState};
 use halc::record::{event_code, LogReader, PlantCycleRecord};
 use halc::sim::{run_sim, SimCycle};
-use nalgebra::SVector;
 
 const WAIT: Duration = Duration::from_secs(20);
 
@@ -170,11 +169,8 @@ fn round_trip(
     s
 }
 
-fn arm_state(s: &JointState) -> ArmState<2> {
-    ArmState {
-        q: SVector::from_column_slice(s.q()),
-        qd: SVector::from_column_slice(s.qd()),
-    }
+fn arm_state(s: &JointState) -> ArmState {
+    ArmState::from_slices(s.q(), s.qd())
 }
 
 fn assert_bits(got: &[f64], want: &[f64], what: &str, k: u64) {
@@ -259,11 +255,8 @@ fn lockstep_over_iceoryx2_gives_states_bit_identical_to_run_sim_for_2000_cycles(
     // The reference: the in-process closed loop.
     let experiment = Experiment::new(&config).unwrap();
     let mut reference = Vec::new();
-    let out = run_sim(experiment.sim_setup().unwrap(), &mut |c: &SimCycle<
-        2,
-        5,
-    >| {
-        reference.push((c.state, c.output.u));
+    let out = run_sim(experiment.sim_setup().unwrap(), &mut |c: &SimCycle<'_>| {
+        reference.push((c.state.clone(), c.output.u.clone()));
     })
     .unwrap();
     assert_eq!(out.cycles, CYCLES);
@@ -280,7 +273,11 @@ fn lockstep_over_iceoryx2_gives_states_bit_identical_to_run_sim_for_2000_cycles(
         assert_bits(state.q.as_slice(), want.q.as_slice(), "q", k);
         assert_bits(state.qd.as_slice(), want.qd.as_slice(), "qd", k);
         let desired = experiment.trajectory.sample(k as f64 * dt);
-        let u = law.step(&state.q, &state.qd, &desired).unwrap().u;
+        let u = law
+            .step(state.q.as_slice(), state.qd.as_slice(), &desired)
+            .unwrap()
+            .u
+            .clone();
         assert_bits(u.as_slice(), want_u.as_slice(), "u", k);
         s = round_trip(&mut ctrl, &s, TorqueCommand::enabled(u.as_slice()).unwrap());
         assert_eq!(
@@ -325,9 +322,9 @@ fn lockstep_over_iceoryx2_gives_states_bit_identical_to_run_sim_for_2000_cycles(
         assert!(rec.fresh_command);
         assert_eq!(rec.command_seq, k);
         let want = if k < CYCLES {
-            reference[k as usize].0
+            &reference[k as usize].0
         } else {
-            out.final_state
+            &out.final_state
         };
         assert_bits(&rec.q[..2], want.q.as_slice(), "log q", k);
         assert_bits(&rec.qd[..2], want.qd.as_slice(), "log qd", k);
@@ -406,7 +403,7 @@ fn realtime_mode_publishes_every_period_and_logs_one_record_per_period() {
     let setup = Setup::new("rt", "");
     let mut plant = setup.spawn(&["--clock", "realtime"]);
     let mut ctrl = setup.connect();
-    let arm = halc::experiment::plant_arm(&setup.config.plant);
+    let arm = halc::experiment::plant_model(setup.config.robot.model, &setup.config.plant);
     let first = ctrl.wait_for_state(WAIT).unwrap().expect("a state");
     let (mut last, mut received, mut consecutive, mut command_seq) = (first.seq, 1u64, 0u64, 0);
     let started = Instant::now();
@@ -419,8 +416,9 @@ fn realtime_mode_publishes_every_period_and_logs_one_record_per_period() {
         last = s.seq;
         received += 1;
         // Gravity compensation: the arm stays where it is.
-        let q = SVector::<f64, 2>::from_column_slice(s.q());
-        let mut cmd = TorqueCommand::enabled(arm.gravity(&q).as_slice()).unwrap();
+        let mut gravity = [0.0; 2];
+        arm.gravity_into(s.q(), &mut gravity);
+        let mut cmd = TorqueCommand::enabled(&gravity).unwrap();
         command_seq += 1;
         cmd.seq = command_seq;
         cmd.answers_seq = s.seq;

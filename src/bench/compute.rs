@@ -10,11 +10,13 @@ use serde::Serialize;
 use thiserror::Error;
 
 use super::dist::Distribution;
+use crate::contract::MAX_DOF;
 use crate::contract::{monotonic_now_ns, JointState, MessageError};
 use crate::control::{ControlFault, LawConfigError};
-use crate::experiment::{Experiment, DOF};
+use crate::experiment::Experiment;
 use crate::model::Rk4;
 use crate::node::{ControlCycle, CycleStop};
+use crate::trajectory::Desired;
 
 /// Cycles run before measuring.
 pub const WARM_UP_CYCLES: u64 = 2_000;
@@ -48,7 +50,9 @@ pub enum ComputeError {
 /// Times `cycles` steps (after [`WARM_UP_CYCLES`]) of the cycle and of the law.
 pub fn measure_compute(experiment: &Experiment, cycles: u64) -> Result<ComputeTimes, ComputeError> {
     let total = WARM_UP_CYCLES + cycles;
-    let model = experiment.plant_arm();
+    let model = experiment.plant_model();
+    let dof = experiment.dof();
+    let mut rk4 = Rk4::new(dof);
     let substeps = experiment.substeps();
     let dt_s = experiment.dt_s();
     let mut times = Vec::with_capacity(cycles as usize);
@@ -56,11 +60,12 @@ pub fn measure_compute(experiment: &Experiment, cycles: u64) -> Result<ComputeTi
     // The cycle, closed around the simulated arm.
     let mut cycle = ControlCycle::new(experiment)?;
     let mut arm = experiment.plant_initial_state();
-    let mut state = JointState::from_slices(arm.q.as_slice(), arm.qd.as_slice(), &[0.0; DOF])?;
+    let mut state =
+        JointState::from_slices(arm.q.as_slice(), arm.qd.as_slice(), &[0.0; MAX_DOF][..dof])?;
     for k in 0..total {
         state.seq = k;
-        state.q[..DOF].copy_from_slice(arm.q.as_slice());
-        state.qd[..DOF].copy_from_slice(arm.qd.as_slice());
+        state.q[..dof].copy_from_slice(arm.q.as_slice());
+        state.qd[..dof].copy_from_slice(arm.qd.as_slice());
         let t0 = monotonic_now_ns();
         let out = cycle.step(k, &state)?;
         let t1 = monotonic_now_ns();
@@ -68,8 +73,8 @@ pub fn measure_compute(experiment: &Experiment, cycles: u64) -> Result<ComputeTi
         if k >= WARM_UP_CYCLES {
             times.push(t1 - t0);
         }
-        let tau = nalgebra::SVector::<f64, DOF>::from_fn(|j, _| out.command.tau[j]);
-        Rk4::step(&model, &mut arm, &tau, dt_s, substeps);
+        let tau = out.command.tau;
+        rk4.step(&model, &mut arm, &tau[..dof], dt_s, substeps);
     }
     let cycle_step = Distribution::from_ns(&mut times);
 
@@ -77,16 +82,19 @@ pub fn measure_compute(experiment: &Experiment, cycles: u64) -> Result<ComputeTi
     times.clear();
     let mut law = experiment.law()?;
     let mut arm = experiment.plant_initial_state();
+    let mut desired = Desired::zeros(dof);
     for k in 0..total {
-        let desired = experiment.trajectory.sample(k as f64 * dt_s);
+        experiment
+            .trajectory
+            .sample_into(k as f64 * dt_s, &mut desired);
         let t0 = monotonic_now_ns();
-        let out = law.step(&arm.q, &arm.qd, &desired)?;
+        let out = law.step(arm.q.as_slice(), arm.qd.as_slice(), &desired)?;
         let t1 = monotonic_now_ns();
         std::hint::black_box(&out);
         if k >= WARM_UP_CYCLES {
             times.push(t1 - t0);
         }
-        Rk4::step(&model, &mut arm, &out.u, dt_s, substeps);
+        rk4.step(&model, &mut arm, out.u.as_slice(), dt_s, substeps);
     }
     Ok(ComputeTimes {
         cycle_step,

@@ -29,7 +29,7 @@ use crate::contract::{
     MessageError, TorqueCommand, EVENT_SAMPLE_READY,
 };
 use crate::control::LawConfigError;
-use crate::experiment::{Experiment, DOF};
+use crate::experiment::Experiment;
 use crate::model::Rk4;
 use crate::node::{ControlCycle, CycleStop};
 
@@ -38,6 +38,9 @@ pub const WARM_UP_ROUND_TRIPS: u64 = 200;
 
 /// Longest wait for an answer before the harness gives up.
 pub const ANSWER_TIMEOUT: Duration = Duration::from_secs(2);
+
+/// Joints of the messages the bare iceoryx2 ping-pong carries (the paper arm's size).
+const BARE_DOF: usize = 2;
 
 /// The product round trip and the control step inside it.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -187,11 +190,13 @@ fn serve_plant(
 ) -> Result<Vec<u64>, RoundTripError> {
     let endpoint = DriveEndpoint::create(robot)?;
     let _ = ready.send(());
-    let model = experiment.plant_arm();
+    let model = experiment.plant_model();
     let mut arm = experiment.plant_initial_state();
+    let dof = experiment.dof();
+    let mut rk4 = Rk4::new(dof);
     let substeps = experiment.substeps();
     let dt_s = experiment.dt_s();
-    let mut state = JointState::from_slices(arm.q.as_slice(), arm.qd.as_slice(), &[0.0; DOF])?;
+    let mut state = JointState::from_slices(arm.q.as_slice(), arm.qd.as_slice(), &vec![0.0; dof])?;
 
     // Handshake: state 0 until the controller answers (it may not be subscribed yet).
     let waited = std::time::Instant::now();
@@ -207,12 +212,12 @@ fn serve_plant(
     };
     let mut samples = Vec::with_capacity(total as usize);
     for i in 0..total {
-        let tau = nalgebra::SVector::<f64, DOF>::from_fn(|j, _| command.tau[j]);
-        Rk4::step(&model, &mut arm, &tau, dt_s, substeps);
+        let tau = &command.tau[..dof];
+        rk4.step(&model, &mut arm, tau, dt_s, substeps);
         state.seq = i + 1;
-        state.q[..DOF].copy_from_slice(arm.q.as_slice());
-        state.qd[..DOF].copy_from_slice(arm.qd.as_slice());
-        state.tau_applied[..DOF].copy_from_slice(tau.as_slice());
+        state.q[..dof].copy_from_slice(arm.q.as_slice());
+        state.qd[..dof].copy_from_slice(arm.qd.as_slice());
+        state.tau_applied[..dof].copy_from_slice(tau);
         state.last_command_seq = command.seq;
         let t0 = monotonic_now_ns();
         state.stamp_ns = t0;
@@ -379,7 +384,7 @@ fn ping(base: &str, total: u64, ready: mpsc::Sender<()>) -> Result<Vec<u64>, Rou
         .create()
         .map_err(|e| ice("listener")(&e))?;
     let _ = ready.send(());
-    let mut message = JointState::zeroed(DOF)?;
+    let mut message = JointState::zeroed(BARE_DOF)?;
     let receive = || -> Result<Option<TorqueCommand>, RoundTripError> {
         let mut newest = None;
         while let Some(sample) = subscriber.receive().map_err(|e| ice("receive")(&e))? {
@@ -457,7 +462,7 @@ fn pong(base: &str, stop: &AtomicBool) -> Result<(), RoundTripError> {
         .listener_builder()
         .create()
         .map_err(|e| ice("listener")(&e))?;
-    let mut answer = TorqueCommand::enabled(&[0.0; DOF])?;
+    let mut answer = TorqueCommand::enabled(&[0.0; BARE_DOF])?;
     while !stop.load(Ordering::Relaxed) {
         let mut newest = None;
         while let Some(sample) = subscriber.receive().map_err(|e| ice("receive")(&e))? {

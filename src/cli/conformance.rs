@@ -51,7 +51,7 @@ pub fn run(args: &ConformanceArgs) -> anyhow::Result<ExitCode> {
     let mut opts = ConformanceOptions::new(
         config.control_loop.period_ns,
         config.plant.watchdog_ms,
-        halc::config::DOF,
+        config.dof(),
     )
     .with_tau_limit(limit);
     opts.latency_cycles = args.cycles;

@@ -55,7 +55,7 @@ pub fn run(config: &Config, args: &SimArgs) -> anyhow::Result<ExitCode> {
         .context("cannot build the simulation")?;
     let started = Instant::now();
     let outcome =
-        run_sim(setup, &mut |_: &SimCycle<_, _>| {}).context("cannot run the simulation")?;
+        run_sim(setup, &mut |_: &SimCycle<'_>| {}).context("cannot run the simulation")?;
     let wall = started.elapsed();
     let summary = &outcome.summary;
 

@@ -28,12 +28,6 @@ use crate::trajectory::SegmentSpec;
 pub use error::ConfigError;
 use raw::RawConfig;
 
-/// Joints of the two-link arm, the only model so far: the length of every per-joint vector.
-pub const DOF: usize = 2;
-
-/// Parameters of the two-link arm's regressor: the length of `k_a` and `theta_hat0`.
-pub const PARAMS: usize = 5;
-
 /// The origin named in errors about the built-in default configuration.
 pub const BUILT_IN_ORIGIN: &str = "<built-in paper default>";
 
@@ -44,8 +38,38 @@ pub const COMMAND_LINE_ORIGIN: &str = "command line";
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum ArmModelKind {
-    /// The planar two-link revolute arm in a vertical plane (`N = 2` joints, `P = 5` parameters).
+    /// The planar two-link revolute arm in a vertical plane (2 joints, 5 parameters).
     TwoLink,
+}
+
+impl ArmModelKind {
+    /// Joints of the model: the length of every per-joint vector.
+    pub fn dof(self) -> usize {
+        match self {
+            ArmModelKind::TwoLink => 2,
+        }
+    }
+
+    /// Parameters of the model's regressor: the length of `k_a` and `theta_hat0`.
+    pub fn parameter_count(self) -> usize {
+        match self {
+            ArmModelKind::TwoLink => 5,
+        }
+    }
+
+    /// What a per-joint vector's entries are, for length errors.
+    pub(crate) fn per_joint(self) -> &'static str {
+        match self {
+            ArmModelKind::TwoLink => "one per joint of the two-link arm",
+        }
+    }
+
+    /// What a per-parameter vector's entries are, for length errors.
+    pub(crate) fn per_parameter(self) -> &'static str {
+        match self {
+            ArmModelKind::TwoLink => "one per parameter of the two-link regressor",
+        }
+    }
 }
 
 /// The Linux scheduling class requested for a real-time thread.
@@ -176,13 +200,13 @@ pub struct ControllerConfig {
     /// Which law runs.
     pub kind: ControllerKind,
     /// `alpha` of `s = dq_dot + alpha dq`, per joint [1/s]; > 0.
-    pub alpha: [f64; DOF],
+    pub alpha: Vec<f64>,
     /// PD gain `K` of `U_pd = -K s`, per joint [Nm s/rad]; > 0.
-    pub k: [f64; DOF],
+    pub k: Vec<f64>,
     /// Learning gain `K_l`, per joint [Nm s/rad]; > 0.
-    pub k_l: [f64; DOF],
+    pub k_l: Vec<f64>,
     /// Adaptation gain `K_a` (diagonal), per parameter; > 0.
-    pub k_a: [f64; PARAMS],
+    pub k_a: Vec<f64>,
     /// Forgetting factor `beta` of the learning law; in (0, 1).
     pub beta: f64,
     /// The filter `Q` on the learning memory.
@@ -190,11 +214,11 @@ pub struct ControllerConfig {
     /// Run gains that violate the paper's sufficient condition (26) `K - K_l/(2 beta) > 0`.
     pub allow_unproven_gains: bool,
     /// Torque saturation, per joint [Nm]; > 0.
-    pub torque_limit_nm: [f64; DOF],
+    pub torque_limit_nm: Vec<f64>,
     /// Tracking-error limit that stops the run with a fault, per joint [rad]; > 0.
-    pub error_limit_rad: [f64; DOF],
+    pub error_limit_rad: Vec<f64>,
     /// Initial parameter estimate `theta_hat(0)`; finite.
-    pub theta_hat0: [f64; PARAMS],
+    pub theta_hat0: Vec<f64>,
     /// Link-1 length known to the regressor [m]; > 0.
     pub l1_m: f64,
     /// Gravity known to the regressor [m/s^2]; >= 0.
@@ -205,9 +229,9 @@ pub struct ControllerConfig {
 #[derive(Debug, Clone, PartialEq)]
 pub struct SafetyConfig {
     /// `|q|` above this stops the controller, per joint [rad]; > 0.
-    pub q_limit_rad: [f64; DOF],
+    pub q_limit_rad: Vec<f64>,
     /// `|qd|` above this stops the controller, per joint [rad/s]; > 0.
-    pub qd_limit_rad_s: [f64; DOF],
+    pub qd_limit_rad_s: Vec<f64>,
     /// What to do when the arm is not at `q_d(0)` on activation.
     pub startup: StartupPolicy,
     /// Distance from `q_d(0)` counted as "at the start", every joint [rad]; > 0.
@@ -220,18 +244,24 @@ pub struct SafetyConfig {
 #[derive(Debug, Clone, PartialEq)]
 pub struct TrajectoryConfig {
     /// The joints' trajectories.
-    pub joints: [JointTrajectory; DOF],
+    pub joints: Vec<JointTrajectory>,
 }
 
 impl TrajectoryConfig {
     /// The segments of every joint, in joint order (what `Trajectory::new` takes).
-    pub fn segments(&self) -> [Vec<SegmentSpec>; DOF] {
-        self.joints.clone().map(|joint| joint.segments)
+    pub fn segments(&self) -> Vec<Vec<SegmentSpec>> {
+        self.joints
+            .iter()
+            .map(|joint| joint.segments.clone())
+            .collect()
     }
 
     /// The joint names, in joint order.
-    pub fn joint_names(&self) -> [&str; DOF] {
-        self.joints.each_ref().map(|joint| joint.name.as_str())
+    pub fn joint_names(&self) -> Vec<&str> {
+        self.joints
+            .iter()
+            .map(|joint| joint.name.as_str())
+            .collect()
     }
 }
 
@@ -249,14 +279,14 @@ pub struct JointTrajectory {
 #[derive(Debug, Clone, PartialEq)]
 pub struct PlantConfig {
     /// Link masses [kg]; > 0.
-    pub m_kg: [f64; DOF],
+    pub m_kg: Vec<f64>,
     /// Link lengths [m]; > 0.
-    pub l_m: [f64; DOF],
+    pub l_m: Vec<f64>,
     /// Distances from each joint to its link's centre of mass [m]; > 0.
-    pub lc_m: [f64; DOF],
+    pub lc_m: Vec<f64>,
     /// Link inertias about their centres of mass [kg m^2]; > 0. Resolved: when the key is absent,
     /// thin rods `m l^2 / 12`.
-    pub inertia_kgm2: [f64; DOF],
+    pub inertia_kgm2: Vec<f64>,
     /// Gravity [m/s^2], along -Y; >= 0.
     pub gravity_m_s2: f64,
     /// RK4 sub-steps per control period; >= 1.
@@ -264,13 +294,13 @@ pub struct PlantConfig {
     /// How the plant's time advances.
     pub clock: PlantClock,
     /// Initial joint angles [rad]; finite.
-    pub q0_rad: [f64; DOF],
+    pub q0_rad: Vec<f64>,
     /// Initial joint velocities [rad/s]; finite.
-    pub qd0_rad_s: [f64; DOF],
+    pub qd0_rad_s: Vec<f64>,
     /// No fresh command for this long means safe torque off [ms]; >= 1.
     pub watchdog_ms: u64,
     /// Commands beyond these are clamped and flagged, per joint [Nm]; > 0.
-    pub torque_limit_nm: [f64; DOF],
+    pub torque_limit_nm: Vec<f64>,
     /// Real-time set-up of the plant's loop thread.
     pub rt: RtConfig,
 }
@@ -304,6 +334,11 @@ pub struct Overrides {
 }
 
 impl Config {
+    /// Joints of the configured arm.
+    pub fn dof(&self) -> usize {
+        self.robot.model.dof()
+    }
+
     /// Reads, parses and validates the TOML file at `path`; errors name the path as given.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
         let origin = path.display().to_string();
@@ -395,7 +430,9 @@ mod tests {
         assert_eq!(c.controller.learning_filter, LearningFilter::ZeroPhase3);
         assert_eq!(c.controller.k_l, [2.9, 2.9]);
         assert_eq!(c.trajectory.joint_names(), ["joint1", "joint2"]);
-        let [j1, j2] = c.trajectory.segments();
+        let [j1, j2] = &c.trajectory.segments()[..] else {
+            panic!("two joints")
+        };
         assert_eq!(j1.len(), 1);
         assert_eq!(j1[0].shape, ShapeSpec::PaperQ1);
         assert_eq!(j2.len(), 2);

@@ -9,24 +9,22 @@ use std::path::PathBuf;
 
 use super::raw::{RawConfig, RawJoint, RawRt, RawSegment, RawShape};
 use super::{
-    Config, ConfigError, ControllerConfig, JointTrajectory, LoopConfig, PlantConfig, RecordConfig,
-    RobotConfig, RtConfig, RunConfig, SafetyConfig, TrajectoryConfig, DOF, PARAMS,
+    ArmModelKind, Config, ConfigError, ControllerConfig, JointTrajectory, LoopConfig, PlantConfig,
+    RecordConfig, RobotConfig, RtConfig, RunConfig, SafetyConfig, TrajectoryConfig,
 };
 use crate::trajectory::{SegmentSpec, ShapeSpec};
 
-/// What a per-joint vector's entries are, for length errors.
-const PER_JOINT: &str = "one per joint of the two-link arm";
-/// What a per-parameter vector's entries are, for length errors.
-const PER_PARAM: &str = "one per parameter of the two-link regressor";
 /// A start or period is "a whole number of control periods" within this many periods (absorbs
 /// decimal rounding such as 0.1 * 3 without admitting a real half-sample).
 const WHOLE_PERIODS_TOLERANCE: f64 = 1e-6;
 /// Longest robot name (it prefixes every iceoryx2 service name).
 const MAX_ROBOT_NAME: usize = 32;
 
-/// The error constructors and elementary checks, all bound to one origin.
+/// The error constructors and elementary checks, all bound to one origin and one arm model
+/// (which sets the length of per-joint and per-parameter vectors).
 struct Check<'a> {
     origin: &'a str,
+    model: ArmModelKind,
 }
 
 impl Check<'_> {
@@ -95,42 +93,45 @@ impl Check<'_> {
         }
     }
 
-    fn array<const L: usize>(
+    /// A vector of length `len` whose entries each pass `check`.
+    fn vector(
         &self,
         key: &str,
         values: &[f64],
-        per: &'static str,
-    ) -> Result<[f64; L], ConfigError> {
-        values.try_into().map_err(|_| ConfigError::WrongLength {
-            origin: self.origin.to_owned(),
-            key: key.to_owned(),
-            expected: L,
-            per,
-            got: values.len(),
-        })
-    }
-
-    /// A vector of length `L` whose entries each pass `check`.
-    fn vector<const L: usize>(
-        &self,
-        key: &str,
-        values: &[f64],
-        per: &'static str,
+        (len, per): (usize, &'static str),
         check: fn(&Self, &str, f64) -> Result<f64, ConfigError>,
-    ) -> Result<[f64; L], ConfigError> {
-        let array = self.array::<L>(key, values, per)?;
-        for (i, &value) in array.iter().enumerate() {
+    ) -> Result<Vec<f64>, ConfigError> {
+        if values.len() != len {
+            return Err(ConfigError::WrongLength {
+                origin: self.origin.to_owned(),
+                key: key.to_owned(),
+                expected: len,
+                per,
+                got: values.len(),
+            });
+        }
+        for (i, &value) in values.iter().enumerate() {
             check(self, &format!("{key}[{i}]"), value)?;
         }
-        Ok(array)
+        Ok(values.to_vec())
     }
 
-    fn joints_positive(&self, key: &str, values: &[f64]) -> Result<[f64; DOF], ConfigError> {
-        self.vector(key, values, PER_JOINT, Self::positive)
+    /// The model's joint count and what that means, for [`Self::vector`].
+    fn per_joint(&self) -> (usize, &'static str) {
+        (self.model.dof(), self.model.per_joint())
     }
 
-    fn joints_finite(&self, key: &str, values: &[f64]) -> Result<[f64; DOF], ConfigError> {
-        self.vector(key, values, PER_JOINT, Self::finite)
+    /// The model's parameter count and what that means, for [`Self::vector`].
+    fn per_parameter(&self) -> (usize, &'static str) {
+        (self.model.parameter_count(), self.model.per_parameter())
+    }
+
+    fn joints_positive(&self, key: &str, values: &[f64]) -> Result<Vec<f64>, ConfigError> {
+        self.vector(key, values, self.per_joint(), Self::positive)
+    }
+
+    fn joints_finite(&self, key: &str, values: &[f64]) -> Result<Vec<f64>, ConfigError> {
+        self.vector(key, values, self.per_joint(), Self::finite)
     }
 
     /// `value` [s] as a whole number of control periods `dt` [s], or why it is not one.
@@ -163,6 +164,7 @@ impl TryFrom<RawConfig> for Config {
     fn try_from(raw: RawConfig) -> Result<Self, ConfigError> {
         let check = Check {
             origin: &raw.origin,
+            model: raw.robot.model,
         };
         let robot = robot(&check, &raw)?;
         let run = RunConfig {
@@ -279,7 +281,7 @@ fn rt(
 /// `index (name)` of each joint for messages about per-joint gains (the names are validated
 /// later, with the trajectory).
 fn joint_labels(raw: &RawConfig) -> Vec<String> {
-    (0..DOF)
+    (0..raw.robot.model.dof())
         .map(|i| match raw.trajectory.joint.get(i) {
             Some(joint) => format!("{} ({})", i, joint.name),
             None => i.to_string(),
@@ -296,14 +298,19 @@ fn controller(
     let alpha = check.joints_positive("controller.alpha", &c.alpha)?;
     let k = check.joints_positive("controller.k", &c.k)?;
     let k_l = check.joints_positive("controller.k_l", &c.k_l)?;
-    let k_a = check.vector::<PARAMS>("controller.k_a", &c.k_a, PER_PARAM, Check::positive)?;
+    let k_a = check.vector(
+        "controller.k_a",
+        &c.k_a,
+        check.per_parameter(),
+        Check::positive,
+    )?;
     let beta = check.finite("controller.beta", c.beta)?;
     if !(beta > 0.0 && beta < 1.0) {
         return Err(check.out_of_range("controller.beta", "in (0, 1)", beta));
     }
     // Condition (26) bounds the learning term; it says nothing about controllers without one.
     if c.kind.uses_learning() && !c.allow_unproven_gains {
-        for i in 0..DOF {
+        for i in 0..k.len() {
             let margin = k[i] - k_l[i] / (2.0 * beta);
             if margin <= 0.0 {
                 return Err(ConfigError::UnprovenGains {
@@ -329,10 +336,10 @@ fn controller(
         allow_unproven_gains: c.allow_unproven_gains,
         torque_limit_nm: check.joints_positive("controller.torque_limit_nm", &c.torque_limit_nm)?,
         error_limit_rad: check.joints_positive("controller.error_limit_rad", &c.error_limit_rad)?,
-        theta_hat0: check.vector::<PARAMS>(
+        theta_hat0: check.vector(
             "controller.theta_hat0",
             &c.theta_hat0,
-            PER_PARAM,
+            check.per_parameter(),
             Check::finite,
         )?,
         l1_m: check.positive("controller.l1_m", c.l1_m)?,
@@ -356,17 +363,18 @@ fn trajectory(
     joints: &[RawJoint],
     control: &LoopConfig,
 ) -> Result<TrajectoryConfig, ConfigError> {
-    if joints.len() != DOF {
+    let (dof, per) = check.per_joint();
+    if joints.len() != dof {
         return Err(ConfigError::WrongLength {
             origin: check.origin.to_owned(),
             key: "trajectory.joint".to_owned(),
-            expected: DOF,
-            per: PER_JOINT,
+            expected: dof,
+            per,
             got: joints.len(),
         });
     }
     let mut names = HashSet::new();
-    let mut validated = Vec::with_capacity(DOF);
+    let mut validated = Vec::with_capacity(dof);
     for (j, joint) in joints.iter().enumerate() {
         let key = format!("trajectory.joint[{j}]");
         if joint.name.trim().is_empty() {
@@ -395,16 +403,7 @@ fn trajectory(
             segments,
         });
     }
-    let joints = validated
-        .try_into()
-        .map_err(|joints: Vec<_>| ConfigError::WrongLength {
-            origin: check.origin.to_owned(),
-            key: "trajectory.joint".to_owned(),
-            expected: DOF,
-            per: PER_JOINT,
-            got: joints.len(),
-        })?;
-    Ok(TrajectoryConfig { joints })
+    Ok(TrajectoryConfig { joints: validated })
 }
 
 fn segment(
@@ -496,7 +495,9 @@ fn plant(check: &Check, raw: &RawConfig) -> Result<PlantConfig, ConfigError> {
     let inertia_kgm2 = match &p.inertia_kgm2 {
         Some(given) => check.joints_positive("plant.inertia_kgm2", given)?,
         // Thin rods about their centres of mass (the paper does not give I1, I2).
-        None => std::array::from_fn(|i| m_kg[i] * l_m[i] * l_m[i] / 12.0),
+        None => (0..m_kg.len())
+            .map(|i| m_kg[i] * l_m[i] * l_m[i] / 12.0)
+            .collect(),
     };
     Ok(PlantConfig {
         m_kg,

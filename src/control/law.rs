@@ -10,42 +10,46 @@
 //!
 //! Parts not used by the [`ControllerKind`] are exactly 0 and their state (memory, estimate) is untouched.
 
-use nalgebra::{SMatrix, SVector};
+// Numeric kernels over several same-length vectors read best indexed by joint.
+#![allow(clippy::needless_range_loop)]
+
+use nalgebra::{DMatrix, DVector};
 use thiserror::Error;
 
 use super::memory::LearningMemory;
 use super::{ControllerKind, LearningFilter};
-use crate::model::ArmModel;
+use crate::model::{mat_tr_vec_into, mat_vec_into, RegressorModel};
 use crate::trajectory::Desired;
 
-/// Gains, limits and set-up of the law for `N` joints and `P` parameters (diagonal gains as vectors).
+/// Gains, limits and set-up of the law (diagonal gains as vectors): joint-sized vectors have the
+/// model's dof, `k_a` and `theta_hat0` its parameter count.
 #[derive(Debug, Clone, PartialEq)]
-pub struct LawConfig<const N: usize, const P: usize> {
+pub struct LawConfig {
     /// Which parts of the law are active.
     pub kind: ControllerKind,
     /// Loop period [s].
     pub dt_s: f64,
     /// `alpha`, the sliding-surface slope per joint [1/s].
-    pub alpha: SVector<f64, N>,
+    pub alpha: DVector<f64>,
     /// `K`, the PD gain per joint [Nm s/rad].
-    pub k: SVector<f64, N>,
+    pub k: DVector<f64>,
     /// `K_l`, the learning gain per joint [Nm s/rad].
-    pub k_l: SVector<f64, N>,
+    pub k_l: DVector<f64>,
     /// `K_a`, the adaptation gain per parameter.
-    pub k_a: SVector<f64, P>,
+    pub k_a: DVector<f64>,
     /// `beta`, the learning forgetting factor, in (0, 1).
     pub beta: f64,
     /// The `Q` filter applied to the learning memory.
     pub filter: LearningFilter,
     /// Saturation of the sent torque per joint [Nm] (positive; `inf` for none).
-    pub torque_limit_nm: SVector<f64, N>,
+    pub torque_limit_nm: DVector<f64>,
     /// The largest tolerated `|q - q_d|` per joint before the law faults [rad] (positive; `inf` for none).
-    pub error_limit_rad: SVector<f64, N>,
+    pub error_limit_rad: DVector<f64>,
     /// The initial parameter estimate `theta_hat(0)`.
-    pub theta_hat0: SVector<f64, P>,
+    pub theta_hat0: DVector<f64>,
     /// Learning memory preallocated per joint [samples]; must cover the longest period
     /// (see [`crate::trajectory::Trajectory::memory_capacity`]).
-    pub memory_capacity: [usize; N],
+    pub memory_capacity: Vec<usize>,
 }
 
 /// Why a [`LawConfig`] cannot build a law. Gain policy (signs, the paper's condition 26) is checked by
@@ -73,6 +77,16 @@ pub enum LawConfigError {
         joint: usize,
         /// The offending value.
         value: f64,
+    },
+    /// A vector's length does not match the model (dof or parameter count).
+    #[error("`{what}` has {len} entries, the model needs {expected}")]
+    Length {
+        /// Which field.
+        what: &'static str,
+        /// Its length.
+        len: usize,
+        /// The model's dof or parameter count.
+        expected: usize,
     },
     /// More joints than the saturation bitmask can report.
     #[error("{dof} joints exceed the 32 the saturation mask can report")]
@@ -138,55 +152,104 @@ impl ControlFault {
     }
 }
 
-/// The result of one control step.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ControlOutput<const N: usize, const P: usize> {
+/// The result of one control step, in buffers the law owns (sized once at construction).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ControlOutput {
     /// The torque to send, after saturation [Nm].
-    pub u: SVector<f64, N>,
+    pub u: DVector<f64>,
     /// The adaptive (model-based) part `U_a` [Nm].
-    pub u_a: SVector<f64, N>,
+    pub u_a: DVector<f64>,
     /// The learning part `U_l` [Nm].
-    pub u_l: SVector<f64, N>,
+    pub u_l: DVector<f64>,
     /// The PD part `U_pd` [Nm].
-    pub u_pd: SVector<f64, N>,
+    pub u_pd: DVector<f64>,
     /// The tracking error `dq = q - q_d` [rad].
-    pub error: SVector<f64, N>,
+    pub error: DVector<f64>,
     /// The sliding variable `s = dq_dot + alpha dq` [rad/s].
-    pub s: SVector<f64, N>,
+    pub s: DVector<f64>,
     /// The parameter estimate used in this cycle, `theta_hat(k)`.
-    pub theta_hat: SVector<f64, P>,
+    pub theta_hat: DVector<f64>,
     /// Bit `i` set when joint `i`'s torque was saturated.
     pub saturated_mask: u32,
 }
 
-/// The hybrid adaptive + learning + PD law over an arm model `M`.
-#[derive(Debug, Clone)]
-pub struct HybridLaw<M, const N: usize, const P: usize> {
-    model: M,
-    cfg: LawConfig<N, P>,
-    theta_hat: SVector<f64, P>,
-    memory: [LearningMemory; N],
+impl ControlOutput {
+    fn zeros(dof: usize, params: usize) -> Self {
+        Self {
+            u: DVector::zeros(dof),
+            u_a: DVector::zeros(dof),
+            u_l: DVector::zeros(dof),
+            u_pd: DVector::zeros(dof),
+            error: DVector::zeros(dof),
+            s: DVector::zeros(dof),
+            theta_hat: DVector::zeros(params),
+            saturated_mask: 0,
+        }
+    }
 }
 
-fn finite<const R: usize>(v: &SVector<f64, R>) -> bool {
+/// Intermediate quantities of one step.
+#[derive(Debug, Clone)]
+struct Work {
+    dq_dot: DVector<f64>,
+    qd_r: DVector<f64>,
+    qdd_r: DVector<f64>,
+    /// The regressor `Y` (dof x params).
+    y: DMatrix<f64>,
+    /// `Y^T s`, then the estimate's step.
+    y_t_s: DVector<f64>,
+    theta_next: DVector<f64>,
+}
+
+/// The hybrid adaptive + learning + PD law over a regressor model `M`.
+#[derive(Debug, Clone)]
+pub struct HybridLaw<M> {
+    model: M,
+    cfg: LawConfig,
+    theta_hat: DVector<f64>,
+    memory: Vec<LearningMemory>,
+    work: Work,
+    out: ControlOutput,
+}
+
+fn finite(v: &[f64]) -> bool {
     v.iter().all(|x| x.is_finite())
 }
 
-impl<M: ArmModel<N, P>, const N: usize, const P: usize> HybridLaw<M, N, P> {
-    /// Build the law; allocates the learning memories (`memory_capacity` samples per joint) once.
-    pub fn new(model: M, cfg: LawConfig<N, P>) -> Result<Self, LawConfigError> {
-        if N > 32 {
-            return Err(LawConfigError::TooManyJoints { dof: N });
+impl<M: RegressorModel> HybridLaw<M> {
+    /// Build the law; allocates the learning memories (`memory_capacity` samples per joint) and
+    /// the step's buffers once.
+    pub fn new(model: M, cfg: LawConfig) -> Result<Self, LawConfigError> {
+        let (n, p) = (model.dof(), model.parameter_count());
+        if n > 32 {
+            return Err(LawConfigError::TooManyJoints { dof: n });
         }
         if !(cfg.dt_s.is_finite() && cfg.dt_s > 0.0) {
             return Err(LawConfigError::InvalidDt { dt_s: cfg.dt_s });
         }
+        let lengths: [(&'static str, usize, usize); 8] = [
+            ("alpha", cfg.alpha.len(), n),
+            ("k", cfg.k.len(), n),
+            ("k_l", cfg.k_l.len(), n),
+            ("torque_limit_nm", cfg.torque_limit_nm.len(), n),
+            ("error_limit_rad", cfg.error_limit_rad.len(), n),
+            ("memory_capacity", cfg.memory_capacity.len(), n),
+            ("k_a", cfg.k_a.len(), p),
+            ("theta_hat0", cfg.theta_hat0.len(), p),
+        ];
+        if let Some(&(what, len, expected)) = lengths.iter().find(|(_, l, e)| l != e) {
+            return Err(LawConfigError::Length {
+                what,
+                len,
+                expected,
+            });
+        }
         let vectors: [(&'static str, bool); 5] = [
-            ("alpha", finite(&cfg.alpha)),
-            ("k", finite(&cfg.k)),
-            ("k_l", finite(&cfg.k_l)),
-            ("k_a", finite(&cfg.k_a)),
-            ("theta_hat0", finite(&cfg.theta_hat0)),
+            ("alpha", finite(cfg.alpha.as_slice())),
+            ("k", finite(cfg.k.as_slice())),
+            ("k_l", finite(cfg.k_l.as_slice())),
+            ("k_a", finite(cfg.k_a.as_slice())),
+            ("theta_hat0", finite(cfg.theta_hat0.as_slice())),
         ];
         if let Some((what, _)) = vectors.iter().find(|(_, ok)| !ok) {
             return Err(LawConfigError::NonFinite { what });
@@ -206,17 +269,30 @@ impl<M: ArmModel<N, P>, const N: usize, const P: usize> HybridLaw<M, N, P> {
                 return Err(LawConfigError::InvalidLimit { what, joint, value });
             }
         }
-        let memory = std::array::from_fn(|j| LearningMemory::with_capacity(cfg.memory_capacity[j]));
+        let memory = cfg
+            .memory_capacity
+            .iter()
+            .map(|&capacity| LearningMemory::with_capacity(capacity))
+            .collect();
         Ok(Self {
             model,
-            theta_hat: cfg.theta_hat0,
+            theta_hat: cfg.theta_hat0.clone(),
             cfg,
             memory,
+            work: Work {
+                dq_dot: DVector::zeros(n),
+                qd_r: DVector::zeros(n),
+                qdd_r: DVector::zeros(n),
+                y: DMatrix::zeros(n, p),
+                y_t_s: DVector::zeros(p),
+                theta_next: DVector::zeros(p),
+            },
+            out: ControlOutput::zeros(n, p),
         })
     }
 
     /// The configuration.
-    pub fn config(&self) -> &LawConfig<N, P> {
+    pub fn config(&self) -> &LawConfig {
         &self.cfg
     }
 
@@ -225,9 +301,14 @@ impl<M: ArmModel<N, P>, const N: usize, const P: usize> HybridLaw<M, N, P> {
         &self.model
     }
 
+    /// Number of joints.
+    pub fn dof(&self) -> usize {
+        self.cfg.alpha.len()
+    }
+
     /// The current parameter estimate (the one the next step will use).
-    pub fn theta_hat(&self) -> SVector<f64, P> {
-        self.theta_hat
+    pub fn theta_hat(&self) -> &DVector<f64> {
+        &self.theta_hat
     }
 
     /// Advance every learning memory `n` slots without writing, leaving memory contents and
@@ -240,104 +321,135 @@ impl<M: ArmModel<N, P>, const N: usize, const P: usize> HybridLaw<M, N, P> {
         }
     }
 
-    /// One control cycle for measured `q` [rad], `qd` [rad/s] and desired motion `d`. Allocation-free.
+    /// The model term `Y(q, qd, v, a) theta_hat` [Nm] with the current estimate, into `out`
+    /// (for a move to the start, which uses the law's model without adapting). Allocation-free.
+    pub fn model_torque_into(
+        &mut self,
+        q: &[f64],
+        qd: &[f64],
+        v: &[f64],
+        a: &[f64],
+        out: &mut [f64],
+    ) {
+        self.model.regressor_into(q, qd, v, a, &mut self.work.y);
+        mat_vec_into(&self.work.y, self.theta_hat.as_slice(), out);
+    }
+
+    /// One control cycle for measured `q` [rad], `qd` [rad/s] and desired motion `d` (all of the
+    /// model's dof). Allocation-free; the output lives in the law until the next step.
     pub fn step(
         &mut self,
-        q: &SVector<f64, N>,
-        qd: &SVector<f64, N>,
-        d: &Desired<N>,
-    ) -> Result<ControlOutput<N, P>, ControlFault> {
+        q: &[f64],
+        qd: &[f64],
+        d: &Desired,
+    ) -> Result<&ControlOutput, ControlFault> {
         for (what, v) in [
             ("q", q),
             ("qd", qd),
-            ("desired q", &d.q),
-            ("desired qd", &d.qd),
-            ("desired qdd", &d.qdd),
+            ("desired q", d.q.as_slice()),
+            ("desired qd", d.qd.as_slice()),
+            ("desired qdd", d.qdd.as_slice()),
         ] {
             if !finite(v) {
                 return Err(ControlFault::NonFinite { what });
             }
         }
-        let cfg = &self.cfg;
-        let dq = q - d.q;
-        let dq_dot = qd - d.qd;
-        for joint in 0..N {
-            if dq[joint].abs() > cfg.error_limit_rad[joint] {
+        let n = self.dof();
+        let Self {
+            model,
+            cfg,
+            theta_hat,
+            memory,
+            work,
+            out,
+        } = self;
+        for j in 0..n {
+            out.error[j] = q[j] - d.q[j];
+            work.dq_dot[j] = qd[j] - d.qd[j];
+        }
+        for joint in 0..n {
+            if out.error[joint].abs() > cfg.error_limit_rad[joint] {
                 return Err(ControlFault::TrackingError {
                     joint,
-                    error_rad: dq[joint],
+                    error_rad: out.error[joint],
                     limit_rad: cfg.error_limit_rad[joint],
                 });
             }
         }
-        let s = dq_dot + cfg.alpha.component_mul(&dq);
-        let u_pd = -cfg.k.component_mul(&s);
+        for j in 0..n {
+            out.s[j] = work.dq_dot[j] + cfg.alpha[j] * out.error[j];
+            out.u_pd[j] = -(cfg.k[j] * out.s[j]);
+        }
 
-        let theta_used = self.theta_hat;
-        let (u_a, theta_next) = if cfg.kind.uses_adaptation() {
-            let qd_r = d.qd - cfg.alpha.component_mul(&dq);
-            let qdd_r = d.qdd - cfg.alpha.component_mul(&dq_dot);
-            let y: SMatrix<f64, N, P> = self.model.regressor(q, qd, &qd_r, &qdd_r);
-            let step = cfg.k_a.component_mul(&(y.transpose() * s)) * cfg.dt_s;
-            (y * theta_used, theta_used - step)
+        out.theta_hat.copy_from(theta_hat);
+        if cfg.kind.uses_adaptation() {
+            for j in 0..n {
+                work.qd_r[j] = d.qd[j] - cfg.alpha[j] * out.error[j];
+                work.qdd_r[j] = d.qdd[j] - cfg.alpha[j] * work.dq_dot[j];
+            }
+            model.regressor_into(
+                q,
+                qd,
+                work.qd_r.as_slice(),
+                work.qdd_r.as_slice(),
+                &mut work.y,
+            );
+            mat_tr_vec_into(&work.y, out.s.as_slice(), work.y_t_s.as_mut_slice());
+            mat_vec_into(&work.y, theta_hat.as_slice(), out.u_a.as_mut_slice());
+            for (i, next) in work.theta_next.iter_mut().enumerate() {
+                *next = theta_hat[i] - cfg.k_a[i] * work.y_t_s[i] * cfg.dt_s;
+            }
         } else {
-            (SVector::zeros(), theta_used)
-        };
+            out.u_a.fill(0.0);
+            work.theta_next.copy_from(theta_hat);
+        }
 
-        let mut u_l = SVector::<f64, N>::zeros();
+        out.u_l.fill(0.0);
         if cfg.kind.uses_learning() {
-            for joint in 0..N {
+            for joint in 0..n {
                 let period_s = d.period_s[joint];
                 if !(period_s.is_finite() && period_s > 0.0) {
                     return Err(ControlFault::InvalidPeriod { joint, period_s });
                 }
                 let needed = ((period_s / cfg.dt_s).round() as usize).max(1);
-                let mem = &mut self.memory[joint];
+                let mem = &mut memory[joint];
                 mem.ensure_period(needed)
                     .map_err(|e| ControlFault::MemoryCapacity {
                         joint,
                         needed,
                         capacity: e.capacity,
                     })?;
-                u_l[joint] = mem.output(cfg.filter);
+                out.u_l[joint] = mem.output(cfg.filter);
             }
         }
 
-        let u_raw = u_a + u_l + u_pd;
-        if !finite(&u_raw) {
+        for j in 0..n {
+            out.u[j] = out.u_a[j] + out.u_l[j] + out.u_pd[j];
+        }
+        if !finite(out.u.as_slice()) {
             return Err(ControlFault::NonFinite { what: "u" });
         }
-        if !finite(&theta_next) {
+        if !finite(work.theta_next.as_slice()) {
             return Err(ControlFault::NonFinite { what: "theta_hat" });
         }
 
         if cfg.kind.uses_learning() {
-            for joint in 0..N {
-                let value = cfg.beta * u_l[joint] - cfg.k_l[joint] * s[joint];
-                self.memory[joint].commit(value);
+            for joint in 0..n {
+                let value = cfg.beta * out.u_l[joint] - cfg.k_l[joint] * out.s[joint];
+                memory[joint].commit(value);
             }
         }
-        self.theta_hat = theta_next;
+        theta_hat.copy_from(&work.theta_next);
 
-        let mut u = u_raw;
-        let mut saturated_mask = 0u32;
-        for joint in 0..N {
+        out.saturated_mask = 0;
+        for joint in 0..n {
             let lim = cfg.torque_limit_nm[joint];
-            if u[joint].abs() > lim {
-                u[joint] = u[joint].clamp(-lim, lim);
-                saturated_mask |= 1 << joint;
+            if out.u[joint].abs() > lim {
+                out.u[joint] = out.u[joint].clamp(-lim, lim);
+                out.saturated_mask |= 1 << joint;
             }
         }
-        Ok(ControlOutput {
-            u,
-            u_a,
-            u_l,
-            u_pd,
-            error: dq,
-            s,
-            theta_hat: theta_used,
-            saturated_mask,
-        })
+        Ok(out)
     }
 }
 
@@ -345,47 +457,84 @@ impl<M: ArmModel<N, P>, const N: usize, const P: usize> HybridLaw<M, N, P> {
 mod tests {
     use super::*;
     use crate::model::{TwoLinkArm, TwoLinkParams};
-    use nalgebra::Vector2;
 
-    fn cfg(kind: ControllerKind, period_samples: usize) -> LawConfig<2, 5> {
+    type Vector2 = DVector<f64>;
+
+    fn v2(a: f64, b: f64) -> Vector2 {
+        DVector::from_vec(vec![a, b])
+    }
+
+    fn z2() -> Vector2 {
+        DVector::zeros(2)
+    }
+
+    fn cfg(kind: ControllerKind, period_samples: usize) -> LawConfig {
         LawConfig {
             kind,
             dt_s: 1e-3,
-            alpha: Vector2::new(3.0, 3.0),
-            k: Vector2::new(3.0, 3.0),
-            k_l: Vector2::new(2.9, 2.9),
-            k_a: SVector::from_element(0.01),
+            alpha: v2(3.0, 3.0),
+            k: v2(3.0, 3.0),
+            k_l: v2(2.9, 2.9),
+            k_a: DVector::from_element(5, 0.01),
             beta: 0.5,
             filter: LearningFilter::ZeroPhase3,
-            torque_limit_nm: Vector2::new(50.0, 50.0),
-            error_limit_rad: Vector2::new(1.5, 1.5),
-            theta_hat0: SVector::zeros(),
-            memory_capacity: [period_samples; 2],
+            torque_limit_nm: v2(50.0, 50.0),
+            error_limit_rad: v2(1.5, 1.5),
+            theta_hat0: DVector::zeros(5),
+            memory_capacity: vec![period_samples; 2],
         }
     }
 
-    fn law(kind: ControllerKind) -> HybridLaw<TwoLinkArm, 2, 5> {
+    fn law(kind: ControllerKind) -> HybridLaw<TwoLinkArm> {
         HybridLaw::new(TwoLinkArm::new(TwoLinkParams::paper()), cfg(kind, 10)).unwrap()
     }
 
-    fn desired(k: usize, period_s: [f64; 2]) -> Desired<2> {
+    /// One step on vectors, returning a copy of the output.
+    fn step(
+        l: &mut HybridLaw<TwoLinkArm>,
+        q: &Vector2,
+        qd: &Vector2,
+        d: &Desired,
+    ) -> Result<ControlOutput, ControlFault> {
+        l.step(q.as_slice(), qd.as_slice(), d).cloned()
+    }
+
+    fn desired(k: usize, period_s: [f64; 2]) -> Desired {
         let t = k as f64 * 1e-3;
         Desired {
-            q: Vector2::new(0.1 * t.sin(), 0.2 * t.cos()),
-            qd: Vector2::new(0.1 * t.cos(), -0.2 * t.sin()),
-            qdd: Vector2::new(-0.1 * t.sin(), -0.2 * t.cos()),
-            period_s,
+            q: v2(0.1 * t.sin(), 0.2 * t.cos()),
+            qd: v2(0.1 * t.cos(), -0.2 * t.sin()),
+            qdd: v2(-0.1 * t.sin(), -0.2 * t.cos()),
+            period_s: period_s.to_vec(),
         }
     }
 
     const PERIOD: [f64; 2] = [0.01, 0.01];
 
-    fn state(k: usize) -> (Vector2<f64>, Vector2<f64>) {
+    fn state(k: usize) -> (Vector2, Vector2) {
         let x = k as f64;
         (
-            Vector2::new(0.05 * (0.3 * x).sin(), -0.04),
-            Vector2::new(0.3, 0.2 * (0.1 * x).cos()),
+            v2(0.05 * (0.3 * x).sin(), -0.04),
+            v2(0.3, 0.2 * (0.1 * x).cos()),
         )
+    }
+
+    fn regressor(
+        arm: &TwoLinkArm,
+        q: &Vector2,
+        qd: &Vector2,
+        v: &Vector2,
+        a: &Vector2,
+    ) -> DMatrix<f64> {
+        let mut y = DMatrix::zeros(2, 5);
+        arm.regressor_into(
+            q.as_slice(),
+            qd.as_slice(),
+            v.as_slice(),
+            a.as_slice(),
+            &mut y,
+        );
+        y
     }
 
     #[test]
@@ -394,16 +543,16 @@ mod tests {
         for k in 0..30 {
             let (q, qd) = state(k);
             let d = desired(k, PERIOD);
-            let out = l.step(&q, &qd, &d).unwrap();
-            let s = (qd - d.qd) + Vector2::new(3.0, 3.0).component_mul(&(q - d.q));
-            assert_eq!(out.u, -Vector2::new(3.0, 3.0).component_mul(&s));
+            let out = step(&mut l, &q, &qd, &d).unwrap();
+            let s = (&qd - &d.qd) + v2(3.0, 3.0).component_mul(&(&q - &d.q));
+            assert_eq!(out.u, -v2(3.0, 3.0).component_mul(&s));
             assert_eq!(out.u_pd, out.u);
-            assert_eq!(out.u_a, Vector2::zeros());
-            assert_eq!(out.u_l, Vector2::zeros());
+            assert_eq!(out.u_a, z2());
+            assert_eq!(out.u_l, z2());
             assert_eq!(out.s, s);
-            assert_eq!(out.error, q - d.q);
+            assert_eq!(out.error, &q - &d.q);
         }
-        assert_eq!(l.theta_hat(), SVector::<f64, 5>::zeros());
+        assert_eq!(l.theta_hat(), &DVector::<f64>::zeros(5));
     }
 
     #[test]
@@ -411,11 +560,11 @@ mod tests {
         let mut l = law(ControllerKind::Hybrid);
         for k in 0..10 {
             let (q, qd) = state(k);
-            let out = l.step(&q, &qd, &desired(k, PERIOD)).unwrap();
-            assert_eq!(out.u_l, Vector2::zeros(), "cycle {k}");
+            let out = step(&mut l, &q, &qd, &desired(k, PERIOD)).unwrap();
+            assert_eq!(out.u_l, z2(), "cycle {k}");
         }
         let (q, qd) = state(10);
-        let out = l.step(&q, &qd, &desired(10, PERIOD)).unwrap();
+        let out = step(&mut l, &q, &qd, &desired(10, PERIOD)).unwrap();
         assert!(out.u_l.amax() > 0.0);
     }
 
@@ -427,12 +576,12 @@ mod tests {
         let mut expected = Vec::new();
         for k in 0..30 {
             let (q, qd) = state(k);
-            let out = l.step(&q, &qd, &desired(k, PERIOD)).unwrap();
+            let out = step(&mut l, &q, &qd, &desired(k, PERIOD)).unwrap();
             if k >= 10 {
                 assert_eq!(out.u_l, expected[k - 10], "cycle {k}");
             }
-            expected.push(out.u_l * 0.5 - Vector2::new(2.9, 2.9).component_mul(&out.s));
-            assert_eq!(out.u_a, Vector2::zeros());
+            expected.push(out.u_l * 0.5 - v2(2.9, 2.9).component_mul(&out.s));
+            assert_eq!(out.u_a, z2());
         }
     }
 
@@ -440,24 +589,25 @@ mod tests {
     fn adaptation_uses_theta_hat_k_then_steps_by_minus_dt_k_a_y_transpose_s() {
         let mut l = law(ControllerKind::Adaptive);
         let arm = TwoLinkArm::new(TwoLinkParams::paper());
-        let alpha = Vector2::new(3.0, 3.0);
+        let alpha = v2(3.0, 3.0);
         for k in 0..20 {
             let (q, qd) = state(k);
             let d = desired(k, PERIOD);
-            let before = l.theta_hat();
-            let out = l.step(&q, &qd, &d).unwrap();
-            let dq = q - d.q;
-            let y = arm.regressor(
+            let before = l.theta_hat().clone();
+            let out = step(&mut l, &q, &qd, &d).unwrap();
+            let dq = &q - &d.q;
+            let y = regressor(
+                &arm,
                 &q,
                 &qd,
-                &(d.qd - alpha.component_mul(&dq)),
-                &(d.qdd - alpha.component_mul(&(qd - d.qd))),
+                &(&d.qd - alpha.component_mul(&dq)),
+                &(&d.qdd - alpha.component_mul(&(&qd - &d.qd))),
             );
             assert_eq!(out.theta_hat, before);
-            assert!((out.u_a - y * before).amax() < 1e-15);
-            let after = before - (y.transpose() * out.s) * (0.01 * 1e-3);
-            assert!((l.theta_hat() - after).amax() < 1e-15);
-            assert_eq!(out.u_l, Vector2::zeros());
+            assert!((&out.u_a - &y * &before).amax() < 1e-15);
+            let after = &before - (y.transpose() * &out.s) * (0.01 * 1e-3);
+            assert!((l.theta_hat() - &after).amax() < 1e-15);
+            assert_eq!(out.u_l, z2());
         }
         assert!(l.theta_hat().amax() > 0.0);
     }
@@ -465,10 +615,10 @@ mod tests {
     #[test]
     fn saturated_joints_are_clamped_and_flagged() {
         let mut c = cfg(ControllerKind::Pd, 10);
-        c.torque_limit_nm = Vector2::new(0.1, 100.0);
+        c.torque_limit_nm = v2(0.1, 100.0);
         let mut l = HybridLaw::new(TwoLinkArm::new(TwoLinkParams::paper()), c).unwrap();
         let d = desired(0, PERIOD);
-        let out = l.step(&(d.q + Vector2::new(0.5, 0.0)), &d.qd, &d).unwrap();
+        let out = step(&mut l, &(&d.q + v2(0.5, 0.0)), &d.qd, &d).unwrap();
         assert_eq!(out.saturated_mask, 0b01);
         assert_eq!(out.u[0], -0.1);
         assert!(out.u_pd[0] < -0.1);
@@ -478,9 +628,7 @@ mod tests {
     fn a_large_tracking_error_faults_instead_of_producing_torque() {
         let mut l = law(ControllerKind::Hybrid);
         let d = desired(0, PERIOD);
-        let err = l
-            .step(&(d.q + Vector2::new(0.0, -1.6)), &d.qd, &d)
-            .unwrap_err();
+        let err = step(&mut l, &(&d.q + v2(0.0, -1.6)), &d.qd, &d).unwrap_err();
         match err {
             ControlFault::TrackingError {
                 joint,
@@ -493,22 +641,22 @@ mod tests {
             other => panic!("expected a tracking error, got {other:?}"),
         }
         assert_eq!(err.kind_str(), "tracking_error");
-        assert_eq!(l.theta_hat(), SVector::<f64, 5>::zeros());
+        assert_eq!(l.theta_hat(), &DVector::<f64>::zeros(5));
     }
 
     #[test]
     fn non_finite_inputs_fault_naming_the_input() {
         let mut l = law(ControllerKind::Hybrid);
         let d = desired(0, PERIOD);
-        let nan = Vector2::new(f64::NAN, 0.0);
+        let nan = v2(f64::NAN, 0.0);
         assert_eq!(
-            l.step(&nan, &d.qd, &d),
+            step(&mut l, &nan, &d.qd, &d),
             Err(ControlFault::NonFinite { what: "q" })
         );
-        let mut bad = d;
+        let mut bad = d.clone();
         bad.qdd[1] = f64::INFINITY;
         assert_eq!(
-            l.step(&d.q, &d.qd, &bad),
+            step(&mut l, &d.q, &d.qd, &bad),
             Err(ControlFault::NonFinite {
                 what: "desired qdd"
             })
@@ -520,7 +668,7 @@ mod tests {
         let mut l = law(ControllerKind::Learning);
         let d = desired(0, [0.01, 0.011]);
         assert_eq!(
-            l.step(&d.q, &d.qd, &d),
+            step(&mut l, &d.q, &d.qd, &d),
             Err(ControlFault::MemoryCapacity {
                 joint: 1,
                 needed: 11,
@@ -538,15 +686,15 @@ mod tests {
         let mut written = Vec::new();
         for k in 0..8 {
             let (q, qd) = state(k);
-            let out = l.step(&q, &qd, &desired(k, short)).unwrap();
-            written.push(out.u_l * 0.5 - Vector2::new(2.9, 2.9).component_mul(&out.s));
+            let out = step(&mut l, &q, &qd, &desired(k, short)).unwrap();
+            written.push(out.u_l * 0.5 - v2(2.9, 2.9).component_mul(&out.s));
         }
         // Cursor is at slot 2 of 6: the value due now was written at cycle 2.
         assert_eq!(l.memory[0].in_time_order().len(), 6);
         let (q, qd) = state(8);
-        let out = l.step(&q, &qd, &desired(8, [0.008, 0.004])).unwrap();
-        assert_eq!(out.u_l, Vector2::new(written[2][0], written[2][1]));
-        let w8 = out.u_l * 0.5 - Vector2::new(2.9, 2.9).component_mul(&out.s);
+        let out = step(&mut l, &q, &qd, &desired(8, [0.008, 0.004])).unwrap();
+        assert_eq!(out.u_l, v2(written[2][0], written[2][1]));
+        let w8 = out.u_l * 0.5 - v2(2.9, 2.9).component_mul(&out.s);
         // Joint 1 grew to 8: kept samples in order, then the two added zero slots, then the slot just
         // written (due one new period later).
         let w = |k: usize, j: usize| written[k][j];
@@ -569,18 +717,18 @@ mod tests {
         let mut written = Vec::new();
         for k in 0..10 {
             let (q, qd) = state(k);
-            let out = l.step(&q, &qd, &desired(k, PERIOD)).unwrap();
-            written.push(out.u_l * 0.5 - Vector2::new(2.9, 2.9).component_mul(&out.s));
+            let out = step(&mut l, &q, &qd, &desired(k, PERIOD)).unwrap();
+            written.push(out.u_l * 0.5 - v2(2.9, 2.9).component_mul(&out.s));
         }
-        let theta = l.theta_hat();
+        let theta = l.theta_hat().clone();
         let contents = l.memory[0].in_time_order();
         l.skip_slots(3);
-        assert_eq!(l.theta_hat(), theta);
+        assert_eq!(l.theta_hat(), &theta);
         let mut rotated = contents.clone();
         rotated.rotate_left(3);
         assert_eq!(l.memory[0].in_time_order(), rotated);
         let (q, qd) = state(13);
-        let out = l.step(&q, &qd, &desired(13, PERIOD)).unwrap();
+        let out = step(&mut l, &q, &qd, &desired(13, PERIOD)).unwrap();
         assert_eq!(out.u_l, written[3]);
     }
 

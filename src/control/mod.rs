@@ -1,7 +1,7 @@
 //! The control law: the paper's adaptive-dominant hybrid controller and its comparison variants.
 //!
 //! Pure functions of their inputs: no clock, no IPC, no files, no allocation in a step.
-//! [`HybridLaw`] is generic over the arm model ([`crate::model::ArmModel`]); [`ControllerKind`]
+//! [`HybridLaw`] is generic over the regressor model ([`crate::model::RegressorModel`]); [`ControllerKind`]
 //! selects which of its parts (`U_a`, `U_l`, `U_pd`) are active.
 
 mod kind;

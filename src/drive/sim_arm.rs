@@ -1,4 +1,4 @@
-//! The simulated arm behind plant-sim: any [`ArmModel`] (the two-link arm with the config's true
+//! The simulated arm behind plant-sim: any [`ArmDynamics`] (the two-link arm with the config's true
 //! parameters) integrated with classical RK4 under zero-order-hold torque, as a [`Drive`].
 //!
 //! One [`Drive::apply_torque`] call advances the arm by exactly one period with
@@ -14,43 +14,44 @@
 
 use std::num::NonZeroU32;
 
-use nalgebra::SVector;
-
 use super::{Drive, DriveFault};
-use crate::config::PlantConfig;
-use crate::model::{ArmModel, ArmState, Rk4, TwoLinkArm};
+use crate::config::{ArmModelKind, PlantConfig};
+use crate::model::{ArmDynamics, ArmState, PlantModel, Rk4};
 
 /// [`DriveFault::code`] of a simulated arm whose state is no longer finite.
 pub const SIM_FAULT_NON_FINITE_STATE: u32 = 1;
 
-/// A simulated `N`-joint arm as a [`Drive`]; `SimArm` alone is the two-link arm.
-#[derive(Debug, Clone, PartialEq)]
-pub struct SimArm<M = TwoLinkArm, const N: usize = 2, const P: usize = 5> {
+/// A simulated arm as a [`Drive`]; `SimArm` alone is one of the shipped [`PlantModel`]s.
+#[derive(Debug, Clone)]
+pub struct SimArm<M = PlantModel> {
     model: M,
-    state: ArmState<N>,
+    state: ArmState,
+    rk4: Rk4,
     substeps: NonZeroU32,
     brake: bool,
     braked: bool,
 }
 
 impl SimArm {
-    /// The two-link arm of `[plant]`: true parameters, initial state `q0_rad` / `qd0_rad_s`,
+    /// The arm `model` of `[plant]`: true parameters, initial state `q0_rad` / `qd0_rad_s`,
     /// `substeps` RK4 steps per period; braked while disabled.
-    pub fn from_config(plant: &PlantConfig) -> Self {
-        let initial = ArmState {
-            q: SVector::from(plant.q0_rad),
-            qd: SVector::from(plant.qd0_rad_s),
-        };
+    pub fn from_config(model: ArmModelKind, plant: &PlantConfig) -> Self {
+        let initial = ArmState::from_slices(&plant.q0_rad, &plant.qd0_rad_s);
         let substeps = NonZeroU32::new(plant.substeps).unwrap_or(NonZeroU32::MIN);
-        Self::new(crate::experiment::plant_arm(plant), initial, substeps)
+        Self::new(
+            crate::experiment::plant_model(model, plant),
+            initial,
+            substeps,
+        )
     }
 }
 
-impl<M: ArmModel<N, P>, const N: usize, const P: usize> SimArm<M, N, P> {
+impl<M: ArmDynamics> SimArm<M> {
     /// `model` starting at `initial`, integrated with `substeps` RK4 steps per period; braked
     /// while disabled.
-    pub fn new(model: M, initial: ArmState<N>, substeps: NonZeroU32) -> Self {
+    pub fn new(model: M, initial: ArmState, substeps: NonZeroU32) -> Self {
         Self {
+            rk4: Rk4::new(model.dof()),
             model,
             state: initial,
             substeps,
@@ -67,8 +68,8 @@ impl<M: ArmModel<N, P>, const N: usize, const P: usize> SimArm<M, N, P> {
     }
 
     /// The current true state.
-    pub fn state(&self) -> ArmState<N> {
-        self.state
+    pub fn state(&self) -> &ArmState {
+        &self.state
     }
 
     /// The simulated model.
@@ -95,13 +96,13 @@ impl<M: ArmModel<N, P>, const N: usize, const P: usize> SimArm<M, N, P> {
     }
 }
 
-impl<M: ArmModel<N, P>, const N: usize, const P: usize> Drive for SimArm<M, N, P> {
+impl<M: ArmDynamics> Drive for SimArm<M> {
     fn name(&self) -> &str {
         "sim-arm"
     }
 
     fn dof(&self) -> usize {
-        N
+        self.model.dof()
     }
 
     fn read_state(&mut self, q: &mut [f64], qd: &mut [f64]) {
@@ -111,13 +112,13 @@ impl<M: ArmModel<N, P>, const N: usize, const P: usize> Drive for SimArm<M, N, P
 
     fn apply_torque(&mut self, tau: &[f64], period_ns: u64) {
         if self.is_braked() {
-            self.state.qd = SVector::zeros();
+            self.state.qd.fill(0.0);
             return;
         }
         // The same `dt` expression as `LoopConfig::period_s`, which the in-process sim uses.
         let dt_s = period_ns as f64 / 1e9;
-        let tau = SVector::<f64, N>::from_column_slice(tau);
-        Rk4::step(&self.model, &mut self.state, &tau, dt_s, self.substeps);
+        self.rk4
+            .step(&self.model, &mut self.state, tau, dt_s, self.substeps);
     }
 
     fn enable(&mut self) -> Result<(), DriveFault> {
@@ -157,19 +158,19 @@ mod tests {
 
     /// Runs the paper's closed loop in process for `seconds` and returns every cycle's measured
     /// state and torque, plus the final state.
-    fn in_process(seconds: f64) -> (Vec<(ArmState<2>, [f64; 2])>, ArmState<2>) {
+    fn in_process(seconds: f64) -> (Vec<(ArmState, [f64; 2])>, ArmState) {
         let mut config = Config::paper_default();
         config.run.duration_s = seconds;
         let setup = Experiment::new(&config).unwrap().sim_setup().unwrap();
         let mut cycles = Vec::new();
-        let out = run_sim(setup, &mut |c: &SimCycle<2, 5>| {
-            cycles.push((c.state, [c.output.u[0], c.output.u[1]]));
+        let out = run_sim(setup, &mut |c: &SimCycle<'_>| {
+            cycles.push((c.state.clone(), [c.output.u[0], c.output.u[1]]));
         })
         .unwrap();
         (cycles, out.final_state)
     }
 
-    fn assert_bits(a: &ArmState<2>, b: &ArmState<2>, k: usize) {
+    fn assert_bits(a: &ArmState, b: &ArmState, k: usize) {
         for j in 0..2 {
             assert_eq!(a.q[j].to_bits(), b.q[j].to_bits(), "q[{j}] at cycle {k}");
             assert_eq!(a.qd[j].to_bits(), b.qd[j].to_bits(), "qd[{j}] at cycle {k}");
@@ -181,14 +182,14 @@ mod tests {
         let (cycles, final_state) = in_process(5.0);
         assert_eq!(cycles.len(), 5000);
         let config = Config::paper_default();
-        let mut arm = SimArm::from_config(&config.plant);
+        let mut arm = SimArm::from_config(config.robot.model, &config.plant);
         arm.enable().unwrap();
         let period_ns = config.control_loop.period_ns;
         for (k, (state, tau)) in cycles.iter().enumerate() {
-            assert_bits(&arm.state(), state, k);
+            assert_bits(arm.state(), state, k);
             arm.apply_torque(tau, period_ns);
         }
-        assert_bits(&arm.state(), &final_state, cycles.len());
+        assert_bits(arm.state(), &final_state, cycles.len());
         // The run moved the arm: the comparison is not of two resting states.
         assert!(final_state.q.amax() > 0.1);
     }
@@ -201,25 +202,25 @@ mod tests {
         let setup = Experiment::new(&config).unwrap().sim_setup().unwrap();
         assert_eq!(setup.substeps.get(), 4);
         let mut taus = Vec::new();
-        let out = run_sim(setup, &mut |c: &SimCycle<2, 5>| {
+        let out = run_sim(setup, &mut |c: &SimCycle<'_>| {
             taus.push([c.output.u[0], c.output.u[1]]);
         })
         .unwrap();
-        let mut arm = SimArm::from_config(&config.plant);
+        let mut arm = SimArm::from_config(config.robot.model, &config.plant);
         assert_eq!(arm.substeps().get(), 4);
         arm.enable().unwrap();
         for tau in &taus {
             arm.apply_torque(tau, config.control_loop.period_ns);
         }
-        assert_bits(&arm.state(), &out.final_state, taus.len());
+        assert_bits(arm.state(), &out.final_state, taus.len());
     }
 
     #[test]
     fn the_initial_state_comes_from_the_config() {
         let mut config = Config::paper_default();
-        config.plant.q0_rad = [0.25, -0.5];
-        config.plant.qd0_rad_s = [0.125, 1.0];
-        let mut arm = SimArm::from_config(&config.plant);
+        config.plant.q0_rad = vec![0.25, -0.5];
+        config.plant.qd0_rad_s = vec![0.125, 1.0];
+        let mut arm = SimArm::from_config(config.robot.model, &config.plant);
         let (mut q, mut qd) = ([0.0; 2], [0.0; 2]);
         arm.read_state(&mut q, &mut qd);
         assert_eq!((q, qd), ([0.25, -0.5], [0.125, 1.0]));
@@ -230,9 +231,9 @@ mod tests {
     fn a_disabled_arm_is_braked_and_a_free_one_falls_under_gravity() {
         let config = Config::paper_default();
         let mut start = config.plant.clone();
-        start.q0_rad = [0.3, 0.2];
-        let mut braked = SimArm::from_config(&start);
-        let mut free = SimArm::from_config(&start).with_brake(false);
+        start.q0_rad = vec![0.3, 0.2];
+        let mut braked = SimArm::from_config(config.robot.model, &start);
+        let mut free = SimArm::from_config(config.robot.model, &start).with_brake(false);
         for _ in 0..100 {
             braked.apply_torque(&[0.0, 0.0], 1_000_000);
             free.apply_torque(&[0.0, 0.0], 1_000_000);
@@ -247,7 +248,7 @@ mod tests {
         braked.apply_torque(&[0.0, 0.0], 1_000_000);
         assert!(braked.state().q[0] < 0.3);
         braked.disable();
-        let held = braked.state().q;
+        let held = braked.state().q.clone();
         braked.apply_torque(&[1.0, 1.0], 1_000_000);
         assert_eq!(braked.state().q, held);
         assert_eq!(braked.state().qd.amax(), 0.0);
@@ -255,16 +256,17 @@ mod tests {
 
     #[test]
     fn a_non_finite_state_is_a_fault_that_cannot_be_reset_or_enabled() {
-        let mut plant = Config::paper_default().plant;
-        plant.q0_rad = [f64::NAN, 0.0];
-        let mut arm = SimArm::from_config(&plant);
+        let config = Config::paper_default();
+        let mut plant = config.plant.clone();
+        plant.q0_rad = vec![f64::NAN, 0.0];
+        let mut arm = SimArm::from_config(config.robot.model, &plant);
         let fault = Some(DriveFault {
             code: SIM_FAULT_NON_FINITE_STATE,
         });
         assert_eq!(arm.fault(), fault);
         assert_eq!(arm.fault_reset().err(), fault);
         assert_eq!(arm.enable().err(), fault);
-        assert!(SimArm::from_config(&Config::paper_default().plant)
+        assert!(SimArm::from_config(config.robot.model, &config.plant)
             .fault()
             .is_none());
     }

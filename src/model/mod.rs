@@ -1,78 +1,163 @@
-//! Arm dynamics: the [`ArmModel`] trait (mass matrix, Christoffel-form Coriolis matrix, gravity and the
-//! linear-in-parameters regressor `Y`), the first concrete arm ([`TwoLinkArm`]) and the RK4 plant
-//! integrator ([`Rk4`]).
+//! Arm models behind two seams, with sizes chosen at run time.
 //!
-//! Everything here uses nalgebra static-size types, so a model evaluation never allocates. The control
-//! law is generic over [`ArmModel`]; adding an arm means implementing this trait, nothing else.
+//! - [`RegressorModel`]: what a controller may know of an arm: its joint count, the layout of the
+//!   parameter vector it estimates and the regressor `Y(q, qd, v, a)`. Nothing else: a controller
+//!   never sees true dynamics or true parameters.
+//! - [`ArmDynamics`]: what only a plant knows: the true `M(q)`, `C(q, qd)`, `G(q)` and the true
+//!   parameters in the controller's layout (for reporting how far an estimate is from them).
+//!
+//! [`ControllerModel`] and [`PlantModel`] are the arms halc ships, chosen once at start-up from
+//! `[robot] model`; everything above is written against the two traits. Sizes are dynamic
+//! (joints 1..=8, any parameter count) and allocated once when a model, a [`DynamicsWorkspace`]
+//! or an [`Rk4`] is built; the per-cycle functions write into those buffers and never allocate.
+//! Sums run in index order with the first product assigned (the order nalgebra's fixed-size
+//! products use), so results do not depend on how a model stores its matrices.
 
-mod rk4;
+// Numeric kernels over several same-length vectors read best indexed by joint.
+#![allow(clippy::needless_range_loop)]
+
+mod dynamics;
 mod two_link;
 
-pub use rk4::{ArmState, Rk4};
+pub use dynamics::{forward_dynamics, kinetic_energy, ArmState, DynamicsWorkspace, Rk4};
 pub use two_link::{TwoLinkArm, TwoLinkParams};
 
-use nalgebra::{SMatrix, SVector};
+use nalgebra::DMatrix;
 
-/// Rigid-arm dynamics `M(q) qdd + C(q, qd) qd + G(q) = tau` with `N` joints and `P` dynamic parameters.
-///
-/// Implementations must satisfy, for every state, `regressor(q, qd, v, a) * theta() =
-/// mass_matrix(q) a + coriolis(q, qd) v + gravity(q)` (exactly, up to rounding), and `coriolis` must be
-/// the Christoffel-symbol form so that `Mdot - 2 C` is skew-symmetric.
-pub trait ArmModel<const N: usize, const P: usize> {
-    /// Joint-space inertia matrix `M(q)` [kg m^2], symmetric positive definite.
-    fn mass_matrix(&self, q: &SVector<f64, N>) -> SMatrix<f64, N, N>;
+/// What the controller knows of an arm: joints, the parameter layout and the regressor.
+pub trait RegressorModel {
+    /// Number of joints.
+    fn dof(&self) -> usize;
 
-    /// Coriolis and centrifugal matrix `C(q, qd)` in Christoffel form [kg m^2 / s].
-    fn coriolis(&self, q: &SVector<f64, N>, qd: &SVector<f64, N>) -> SMatrix<f64, N, N>;
+    /// Number of parameters the regressor multiplies (the length of `theta`).
+    fn parameter_count(&self) -> usize;
 
-    /// Gravity torque vector `G(q)` [Nm].
-    fn gravity(&self, q: &SVector<f64, N>) -> SVector<f64, N>;
+    /// One name per parameter, in `theta`'s order (with units), for logs and reports.
+    fn parameter_names(&self) -> Vec<String>;
 
-    /// The regressor `Y(q, qd, qd_r, qdd_r)` with `Y theta = M(q) qdd_r + C(q, qd) qd_r + G(q)`.
-    ///
-    /// It uses only the quantities a controller knows (kinematic lengths, gravity), never `theta`.
-    fn regressor(
-        &self,
-        q: &SVector<f64, N>,
-        qd: &SVector<f64, N>,
-        qd_r: &SVector<f64, N>,
-        qdd_r: &SVector<f64, N>,
-    ) -> SMatrix<f64, N, P>;
+    /// Writes `Y(q, qd, v, a)` (dof x parameter_count) into `y`, with
+    /// `Y theta = M(q) a + C(q, qd) v + G(q)` for the arm's true `theta`. `y` must have that
+    /// shape. Uses only what a controller knows (kinematics, gravity), never `theta`.
+    fn regressor_into(&self, q: &[f64], qd: &[f64], v: &[f64], a: &[f64], y: &mut DMatrix<f64>);
+}
 
-    /// The true dynamic parameter vector `theta` of this arm instance (units per entry, see the model).
-    fn theta(&self) -> SVector<f64, P>;
+/// What only a plant knows: the true rigid-arm dynamics `M(q) qdd + C(q, qd) qd + G(q) = tau`.
+pub trait ArmDynamics {
+    /// Number of joints.
+    fn dof(&self) -> usize;
 
-    /// Number of joints `N`.
+    /// Writes the joint-space inertia matrix `M(q)` [kg m^2] (dof x dof, symmetric positive
+    /// definite) into `m`.
+    fn mass_matrix_into(&self, q: &[f64], m: &mut DMatrix<f64>);
+
+    /// Writes the Coriolis and centrifugal matrix `C(q, qd)` [kg m^2 / s] in Christoffel form
+    /// (so that `Mdot - 2 C` is skew-symmetric) into `c`.
+    fn coriolis_into(&self, q: &[f64], qd: &[f64], c: &mut DMatrix<f64>);
+
+    /// Writes the gravity torque `G(q)` [Nm] into `g`.
+    fn gravity_into(&self, q: &[f64], g: &mut [f64]);
+
+    /// The true parameter vector in the layout of the matching [`RegressorModel`].
+    fn true_parameters(&self) -> Vec<f64>;
+}
+
+/// The controller-side models halc ships, chosen from `[robot] model`.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ControllerModel {
+    /// The paper's planar two-link arm with its 5 parameters.
+    TwoLink(TwoLinkArm),
+}
+
+impl RegressorModel for ControllerModel {
     fn dof(&self) -> usize {
-        N
-    }
-
-    /// Number of dynamic parameters `P`.
-    fn param_count(&self) -> usize {
-        P
-    }
-
-    /// Joint accelerations `qdd = M^-1 (tau - C qd - G)` [rad/s^2] for torques `tau` [Nm].
-    ///
-    /// Solved with a stack-allocated Cholesky factorisation of `M` (symmetric positive definite for any
-    /// physical arm). Should `M` not be positive definite (a broken model or a non-finite state) the
-    /// result is NaN, which callers detect as non-finite.
-    fn forward_dynamics(
-        &self,
-        q: &SVector<f64, N>,
-        qd: &SVector<f64, N>,
-        tau: &SVector<f64, N>,
-    ) -> SVector<f64, N> {
-        let m = self.mass_matrix(q);
-        let rhs = tau - self.coriolis(q, qd) * qd - self.gravity(q);
-        match m.cholesky() {
-            Some(chol) => chol.solve(&rhs),
-            None => SVector::from_element(f64::NAN),
+        match self {
+            ControllerModel::TwoLink(arm) => RegressorModel::dof(arm),
         }
     }
+    fn parameter_count(&self) -> usize {
+        match self {
+            ControllerModel::TwoLink(arm) => arm.parameter_count(),
+        }
+    }
+    fn parameter_names(&self) -> Vec<String> {
+        match self {
+            ControllerModel::TwoLink(arm) => arm.parameter_names(),
+        }
+    }
+    fn regressor_into(&self, q: &[f64], qd: &[f64], v: &[f64], a: &[f64], y: &mut DMatrix<f64>) {
+        match self {
+            ControllerModel::TwoLink(arm) => arm.regressor_into(q, qd, v, a, y),
+        }
+    }
+}
 
-    /// Kinetic energy `qd^T M(q) qd / 2` [J].
-    fn kinetic_energy(&self, q: &SVector<f64, N>, qd: &SVector<f64, N>) -> f64 {
-        0.5 * qd.dot(&(self.mass_matrix(q) * qd))
+/// The plant-side models halc ships (the simulated arm's truth).
+#[derive(Debug, Clone, PartialEq)]
+pub enum PlantModel {
+    /// The paper's planar two-link arm.
+    TwoLink(TwoLinkArm),
+}
+
+impl ArmDynamics for PlantModel {
+    fn dof(&self) -> usize {
+        match self {
+            PlantModel::TwoLink(arm) => ArmDynamics::dof(arm),
+        }
+    }
+    fn mass_matrix_into(&self, q: &[f64], m: &mut DMatrix<f64>) {
+        match self {
+            PlantModel::TwoLink(arm) => arm.mass_matrix_into(q, m),
+        }
+    }
+    fn coriolis_into(&self, q: &[f64], qd: &[f64], c: &mut DMatrix<f64>) {
+        match self {
+            PlantModel::TwoLink(arm) => arm.coriolis_into(q, qd, c),
+        }
+    }
+    fn gravity_into(&self, q: &[f64], g: &mut [f64]) {
+        match self {
+            PlantModel::TwoLink(arm) => arm.gravity_into(q, g),
+        }
+    }
+    fn true_parameters(&self) -> Vec<f64> {
+        match self {
+            PlantModel::TwoLink(arm) => arm.true_parameters(),
+        }
+    }
+}
+
+/// `out = a b` for a matrix `a` (rows x cols) and a vector `b` (cols), summed in column order
+/// with the first product assigned. Allocation-free.
+pub fn mat_vec_into(a: &DMatrix<f64>, b: &[f64], out: &mut [f64]) {
+    debug_assert_eq!(a.ncols(), b.len());
+    debug_assert_eq!(a.nrows(), out.len());
+    if b.is_empty() {
+        out.fill(0.0);
+        return;
+    }
+    for (i, o) in out.iter_mut().enumerate() {
+        let mut acc = a[(i, 0)] * b[0];
+        for (j, bj) in b.iter().enumerate().skip(1) {
+            acc += a[(i, j)] * bj;
+        }
+        *o = acc;
+    }
+}
+
+/// `out = a^T b` for a matrix `a` (rows x cols) and a vector `b` (rows), summed in row order
+/// with the first product assigned. Allocation-free.
+pub fn mat_tr_vec_into(a: &DMatrix<f64>, b: &[f64], out: &mut [f64]) {
+    debug_assert_eq!(a.nrows(), b.len());
+    debug_assert_eq!(a.ncols(), out.len());
+    if b.is_empty() {
+        out.fill(0.0);
+        return;
+    }
+    for (j, o) in out.iter_mut().enumerate() {
+        let mut acc = a[(0, j)] * b[0];
+        for (i, bi) in b.iter().enumerate().skip(1) {
+            acc += a[(i, j)] * bi;
+        }
+        *o = acc;
     }
 }

@@ -19,14 +19,17 @@
 //! run (a restarted `halc run`) builds a fresh cycle that plans its start from the measured
 //! state again (track at once, approach, or refuse), so it re-synchronises the same way.
 
-use nalgebra::SVector;
+// Numeric kernels over several same-length vectors read best indexed by joint.
+#![allow(clippy::needless_range_loop)]
+
+use nalgebra::DVector;
 use thiserror::Error;
 
 use crate::config::StartupPolicy;
-use crate::contract::{mode, status, JointState, TorqueCommand};
+use crate::contract::{mode, status, JointState, TorqueCommand, MAX_DOF};
 use crate::control::{ControlFault, ControlOutput};
-use crate::experiment::{ArmLaw, Experiment, DOF, PARAMS};
-use crate::model::ArmModel as _;
+use crate::experiment::{ArmLaw, Experiment};
+use crate::model::RegressorModel as _;
 use crate::record::{cycle_flags, ControllerCycleRecord};
 use crate::summary::CycleSample;
 use crate::trajectory::{Desired, Trajectory};
@@ -133,41 +136,77 @@ impl CycleOutput {
     /// The summary sample of a tracking cycle (`t` is trajectory time).
     pub fn summary_sample(&self, dt_s: f64, k_tracking: u64) -> CycleSample<'_> {
         let r = &self.record;
+        let dof = usize::from(r.dof);
         CycleSample {
             k: k_tracking,
             t_s: k_tracking as f64 * dt_s,
-            error: &r.error[..DOF],
-            u_a: &r.u_a[..DOF],
-            u_l: &r.u_l[..DOF],
-            u_pd: &r.u_pd[..DOF],
+            error: &r.error[..dof],
+            u_a: &r.u_a[..dof],
+            u_l: &r.u_l[..dof],
+            u_pd: &r.u_pd[..dof],
         }
     }
 }
 
 /// A move from the measured start to `q_d(0)` along a quintic (zero velocity and acceleration at
-/// both ends).
+/// both ends). Its end points live in [`ApproachWork`], sized at construction.
 #[derive(Debug, Clone, Copy)]
 struct Approach {
-    from: SVector<f64, DOF>,
-    to: SVector<f64, DOF>,
     /// The cycle the move started in.
     start_k: u64,
     cycles: u64,
 }
 
-/// Reference position [rad], velocity [rad/s] and acceleration [rad/s^2] of the approach.
-type ApproachReference = (SVector<f64, DOF>, SVector<f64, DOF>, SVector<f64, DOF>);
+/// The approach's end points and per-cycle quantities, one entry per joint.
+#[derive(Debug, Clone)]
+struct ApproachWork {
+    from: DVector<f64>,
+    to: DVector<f64>,
+    q_ref: DVector<f64>,
+    qd_ref: DVector<f64>,
+    qdd_ref: DVector<f64>,
+    error: DVector<f64>,
+    error_dot: DVector<f64>,
+    s: DVector<f64>,
+    u_pd: DVector<f64>,
+    qd_r: DVector<f64>,
+    qdd_r: DVector<f64>,
+    u_a: DVector<f64>,
+}
 
-impl Approach {
-    /// The reference at approach cycle `i` (0 at the start).
-    fn reference(&self, i: u64, dt_s: f64) -> ApproachReference {
-        let duration = self.cycles as f64 * dt_s;
-        let x = (i as f64 / self.cycles as f64).clamp(0.0, 1.0);
+impl ApproachWork {
+    fn new(dof: usize) -> Self {
+        let z = || DVector::zeros(dof);
+        Self {
+            from: z(),
+            to: z(),
+            q_ref: z(),
+            qd_ref: z(),
+            qdd_ref: z(),
+            error: z(),
+            error_dot: z(),
+            s: z(),
+            u_pd: z(),
+            qd_r: z(),
+            qdd_r: z(),
+            u_a: z(),
+        }
+    }
+
+    /// The reference position [rad], velocity [rad/s] and acceleration [rad/s^2] at approach
+    /// cycle `i` (0 at the start), into `q_ref`, `qd_ref`, `qdd_ref`.
+    fn reference(&mut self, approach: &Approach, i: u64, dt_s: f64) {
+        let duration = approach.cycles as f64 * dt_s;
+        let x = (i as f64 / approach.cycles as f64).clamp(0.0, 1.0);
         let shape = x * x * x * (10.0 - 15.0 * x + 6.0 * x * x);
         let rate = 30.0 * x * x * (1.0 - x) * (1.0 - x) / duration;
         let accel = 60.0 * x * (1.0 - x) * (1.0 - 2.0 * x) / (duration * duration);
-        let delta = self.to - self.from;
-        (self.from + delta * shape, delta * rate, delta * accel)
+        for j in 0..self.from.len() {
+            let delta = self.to[j] - self.from[j];
+            self.q_ref[j] = self.from[j] + delta * shape;
+            self.qd_ref[j] = delta * rate;
+            self.qdd_ref[j] = delta * accel;
+        }
     }
 }
 
@@ -175,18 +214,22 @@ impl Approach {
 #[derive(Debug, Clone)]
 pub struct ControlCycle {
     law: ArmLaw,
-    trajectory: Trajectory<DOF>,
+    trajectory: Trajectory,
     dt_s: f64,
-    q_limit: [f64; DOF],
-    qd_limit: [f64; DOF],
+    dof: usize,
+    q_limit: Vec<f64>,
+    qd_limit: Vec<f64>,
     startup: StartupPolicy,
     start_tolerance_rad: f64,
     move_cycles: u64,
     approach: Option<Approach>,
+    approach_work: ApproachWork,
+    /// The desired motion of the current cycle.
+    desired: Desired,
     /// Cycles run before tracking started (the approach length), once known.
     tracking_start: Option<u64>,
     next_command_seq: u64,
-    last_tau: [f64; DOF],
+    last_tau: [f64; MAX_DOF],
     /// Time base: with a lockstep drive the plant advances one period per command, so
     /// trajectory time counts the cycles that sent one (a stall pauses plant and trajectory
     /// alike); with a free-running drive it counts loop slots (wall time).
@@ -200,19 +243,23 @@ impl ControlCycle {
     pub fn new(experiment: &Experiment) -> Result<Self, crate::control::LawConfigError> {
         let safety = &experiment.config.safety;
         let dt_s = experiment.dt_s();
+        let dof = experiment.dof();
         Ok(Self {
             law: experiment.law()?,
             trajectory: experiment.trajectory.clone(),
             dt_s,
-            q_limit: safety.q_limit_rad,
-            qd_limit: safety.qd_limit_rad_s,
+            dof,
+            q_limit: safety.q_limit_rad.clone(),
+            qd_limit: safety.qd_limit_rad_s.clone(),
             startup: safety.startup,
             start_tolerance_rad: safety.start_tolerance_rad,
             move_cycles: ((safety.move_time_s / dt_s).round() as u64).max(1),
             approach: None,
+            approach_work: ApproachWork::new(dof),
+            desired: Desired::zeros(dof),
             tracking_start: None,
             next_command_seq: 1,
-            last_tau: [0.0; DOF],
+            last_tau: [0.0; MAX_DOF],
             lockstep: experiment.config.plant.clock == crate::config::PlantClock::Lockstep,
             control_k: 0,
         })
@@ -224,8 +271,13 @@ impl ControlCycle {
     }
 
     /// The current parameter estimate.
-    pub fn theta_hat(&self) -> SVector<f64, PARAMS> {
+    pub fn theta_hat(&self) -> &DVector<f64> {
         self.law.theta_hat()
+    }
+
+    /// Number of joints.
+    pub fn dof(&self) -> usize {
+        self.dof
     }
 
     /// The cycle at which tracking started, once the start-up decision is made.
@@ -244,7 +296,8 @@ impl ControlCycle {
         if self.tracking_start.is_some() || self.approach.is_some() {
             return Ok(());
         }
-        let start = self.trajectory.sample(0.0);
+        self.trajectory.sample_into(0.0, &mut self.desired);
+        let start = &self.desired;
         let q = state.q();
         let mut worst: Option<(usize, f64)> = None;
         for (j, (qj, q_dj)) in q.iter().zip(start.q.iter()).enumerate() {
@@ -264,9 +317,10 @@ impl ControlCycle {
                 })
             }
             (Some(_), StartupPolicy::MoveToStart) => {
+                let work = &mut self.approach_work;
+                work.from.as_mut_slice().copy_from_slice(&q[..self.dof]);
+                work.to.copy_from(&start.q);
                 self.approach = Some(Approach {
-                    from: SVector::from_fn(|j, _| q[j]),
-                    to: start.q,
                     start_k: k,
                     cycles: self.move_cycles,
                 })
@@ -283,7 +337,7 @@ impl ControlCycle {
             self.law.skip_slots(1);
         }
         let mut record = self.base_record(k, last_state);
-        record.tau[..DOF].copy_from_slice(&self.last_tau);
+        record.tau = self.last_tau;
         record.mode = mode::ENABLED as u8;
         record.flags |= cycle_flags::STALE;
         record
@@ -303,72 +357,87 @@ impl ControlCycle {
         // `k` names the cycle (records, messages); `k_time` is its place in trajectory time.
         let k_time = if self.lockstep { self.control_k } else { k };
         self.plan_start_at(k_time, state)?;
-        let q = SVector::<f64, DOF>::from_fn(|j, _| state.q[j]);
-        let qd = SVector::<f64, DOF>::from_fn(|j, _| state.qd[j]);
+        let dof = self.dof;
+        let (q, qd) = (&state.q[..dof], &state.qd[..dof]);
         let mut record = self.base_record(k, state);
 
         let mut k_tracking = 0;
-        let (u, tracking) = if let Some(k0) = self.tracking_start {
+        let tracking = if let Some(k0) = self.tracking_start {
             k_tracking = k_time.saturating_sub(k0);
             let t_s = k_tracking as f64 * self.dt_s;
-            let desired = self.trajectory.sample(t_s);
+            self.trajectory.sample_into(t_s, &mut self.desired);
             let out = self
                 .law
-                .step(&q, &qd, &desired)
+                .step(q, qd, &self.desired)
                 .map_err(|fault| CycleStop::Control { k, fault })?;
-            fill_tracking(&mut record, &desired, &out);
-            (out.u, true)
+            fill_tracking(&mut record, &self.desired, out);
+            true
         } else {
             let approach = self.approach.expect("plan_start set an approach");
             let i = k_time.saturating_sub(approach.start_k);
-            let (q_ref, qd_ref, qdd_ref) = approach.reference(i, self.dt_s);
+            let w = &mut self.approach_work;
+            w.reference(&approach, i, self.dt_s);
             let cfg = self.law.config();
-            let error = q - q_ref;
-            let error_dot = qd - qd_ref;
-            let s = error_dot + cfg.alpha.component_mul(&error);
-            let u_pd = -cfg.k.component_mul(&s);
+            for j in 0..dof {
+                w.error[j] = q[j] - w.q_ref[j];
+                w.error_dot[j] = qd[j] - w.qd_ref[j];
+                w.s[j] = w.error_dot[j] + cfg.alpha[j] * w.error[j];
+                w.u_pd[j] = -(cfg.k[j] * w.s[j]);
+            }
             // The law's model term with the initial estimate (not adapted during the move).
-            let u_a = if cfg.kind.uses_adaptation() {
-                let qd_r = qd_ref - cfg.alpha.component_mul(&error);
-                let qdd_r = qdd_ref - cfg.alpha.component_mul(&error_dot);
-                self.law.model().regressor(&q, &qd, &qd_r, &qdd_r) * self.law.theta_hat()
-            } else {
-                SVector::zeros()
-            };
-            let mut u = u_a + u_pd;
-            if u.iter().any(|v| !v.is_finite()) {
-                return Err(CycleStop::Control {
-                    k,
-                    fault: ControlFault::NonFinite { what: "u" },
-                });
-            }
-            for j in 0..DOF {
-                let lim = cfg.torque_limit_nm[j];
-                if u[j].abs() > lim {
-                    u[j] = u[j].clamp(-lim, lim);
-                    record.saturated_mask |= 1 << j;
+            if cfg.kind.uses_adaptation() {
+                for j in 0..dof {
+                    w.qd_r[j] = w.qd_ref[j] - cfg.alpha[j] * w.error[j];
+                    w.qdd_r[j] = w.qdd_ref[j] - cfg.alpha[j] * w.error_dot[j];
                 }
+                self.law.model_torque_into(
+                    q,
+                    qd,
+                    w.qd_r.as_slice(),
+                    w.qdd_r.as_slice(),
+                    w.u_a.as_mut_slice(),
+                );
+            } else {
+                w.u_a.fill(0.0);
             }
-            record.q_d[..DOF].copy_from_slice(q_ref.as_slice());
-            record.qd_d[..DOF].copy_from_slice(qd_ref.as_slice());
-            record.error[..DOF].copy_from_slice(error.as_slice());
-            record.s[..DOF].copy_from_slice(s.as_slice());
-            record.qdd_d[..DOF].copy_from_slice(qdd_ref.as_slice());
-            record.u_pd[..DOF].copy_from_slice(u_pd.as_slice());
-            record.u_a[..DOF].copy_from_slice(u_a.as_slice());
-            record.theta_hat[..PARAMS].copy_from_slice(self.law.theta_hat().as_slice());
+            let cfg = self.law.config();
+            for j in 0..dof {
+                let u = w.u_a[j] + w.u_pd[j];
+                if !u.is_finite() {
+                    return Err(CycleStop::Control {
+                        k,
+                        fault: ControlFault::NonFinite { what: "u" },
+                    });
+                }
+                let lim = cfg.torque_limit_nm[j];
+                record.tau[j] = if u.abs() > lim {
+                    record.saturated_mask |= 1 << j;
+                    u.clamp(-lim, lim)
+                } else {
+                    u
+                };
+            }
+            record.q_d[..dof].copy_from_slice(w.q_ref.as_slice());
+            record.qd_d[..dof].copy_from_slice(w.qd_ref.as_slice());
+            record.error[..dof].copy_from_slice(w.error.as_slice());
+            record.s[..dof].copy_from_slice(w.s.as_slice());
+            record.qdd_d[..dof].copy_from_slice(w.qdd_ref.as_slice());
+            record.u_pd[..dof].copy_from_slice(w.u_pd.as_slice());
+            record.u_a[..dof].copy_from_slice(w.u_a.as_slice());
+            let theta_hat = self.law.theta_hat();
+            record.theta_hat[..theta_hat.len()].copy_from_slice(theta_hat.as_slice());
             record.flags |= cycle_flags::APPROACH;
             if i + 1 >= approach.cycles {
                 // Trajectory time 0 is the next cycle, which starts at q_d(0) at rest.
                 self.tracking_start = Some(k_time + 1);
             }
-            (u, false)
+            false
         };
         if record.saturated_mask != 0 {
             record.flags |= cycle_flags::SATURATED;
         }
-        let mut command = TorqueCommand::enabled(u.as_slice()).map_err(|e| {
-            // Cannot happen for DOF <= MAX_DOF; reported as a state problem for completeness.
+        let mut command = TorqueCommand::enabled(&record.tau[..dof]).map_err(|e| {
+            // Cannot happen for dof <= MAX_DOF; reported as a state problem for completeness.
             CycleStop::InvalidState {
                 k,
                 seq: state.seq,
@@ -378,11 +447,10 @@ impl ControlCycle {
         command.seq = self.next_command_seq;
         command.answers_seq = state.seq;
         self.next_command_seq += 1;
-        self.last_tau.copy_from_slice(u.as_slice());
+        self.last_tau = record.tau;
         record.command_seq = command.seq;
         record.answers_seq = command.answers_seq;
         record.mode = command.mode as u8;
-        record.tau[..DOF].copy_from_slice(u.as_slice());
         self.control_k += 1;
         Ok(CycleOutput {
             command,
@@ -395,8 +463,8 @@ impl ControlCycle {
     /// A `FAULT_RESET` command (answering state `answers_seq`): used once at start-up when the
     /// drive reports faults latched before this run.
     pub fn fault_reset(&mut self, answers_seq: u64) -> TorqueCommand {
-        let mut command = TorqueCommand::zero(DOF, mode::FAULT_RESET)
-            .expect("DOF is within the contract's capacity");
+        let mut command = TorqueCommand::zero(self.dof, mode::FAULT_RESET)
+            .expect("the arm's dof is within the contract's capacity");
         command.seq = self.next_command_seq;
         command.answers_seq = answers_seq;
         self.next_command_seq += 1;
@@ -405,8 +473,8 @@ impl ControlCycle {
 
     /// The torque-off command that ends every run (answering the last state seen).
     pub fn torque_off(&mut self, answers_seq: u64) -> TorqueCommand {
-        let mut command = TorqueCommand::zero(DOF, mode::TORQUE_OFF)
-            .expect("DOF is within the contract's capacity");
+        let mut command = TorqueCommand::zero(self.dof, mode::TORQUE_OFF)
+            .expect("the arm's dof is within the contract's capacity");
         command.seq = self.next_command_seq;
         command.answers_seq = answers_seq;
         self.next_command_seq += 1;
@@ -421,14 +489,14 @@ impl ControlCycle {
                 status: state.status,
             });
         }
-        if state.dof() != DOF {
+        if state.dof() != self.dof {
             return Err(CycleStop::InvalidState {
                 k,
                 seq: state.seq,
-                reason: format!("it has dof {}, the arm has {DOF}", state.dof),
+                reason: format!("it has dof {}, the arm has {}", state.dof, self.dof),
             });
         }
-        for j in 0..DOF {
+        for j in 0..self.dof {
             for (what, value, limit) in [
                 ("q [rad]", state.q[j], self.q_limit[j]),
                 ("qd [rad/s]", state.qd[j], self.qd_limit[j]),
@@ -453,7 +521,7 @@ impl ControlCycle {
             }
         }
         // The rest (tau_applied finite) with the contract's own check.
-        if let Err(e) = state.validate(DOF) {
+        if let Err(e) = state.validate(self.dof) {
             return Err(CycleStop::InvalidState {
                 k,
                 seq: state.seq,
@@ -464,30 +532,28 @@ impl ControlCycle {
     }
 
     fn base_record(&self, k: u64, state: &JointState) -> ControllerCycleRecord {
-        let mut r = ControllerCycleRecord::zeroed(DOF, PARAMS);
+        let mut r = ControllerCycleRecord::zeroed(self.dof, self.law.model().parameter_count());
         r.cycle = k;
         r.state_seq = state.seq;
         r.state_stamp_ns = state.stamp_ns;
-        r.q[..DOF].copy_from_slice(&state.q[..DOF]);
-        r.qd[..DOF].copy_from_slice(&state.qd[..DOF]);
+        r.q[..self.dof].copy_from_slice(&state.q[..self.dof]);
+        r.qd[..self.dof].copy_from_slice(&state.qd[..self.dof]);
         r.state_status = state.status;
         r
     }
 }
 
-fn fill_tracking(
-    record: &mut ControllerCycleRecord,
-    desired: &Desired<DOF>,
-    out: &ControlOutput<DOF, PARAMS>,
-) {
-    record.q_d[..DOF].copy_from_slice(desired.q.as_slice());
-    record.qd_d[..DOF].copy_from_slice(desired.qd.as_slice());
-    record.qdd_d[..DOF].copy_from_slice(desired.qdd.as_slice());
-    record.error[..DOF].copy_from_slice(out.error.as_slice());
-    record.s[..DOF].copy_from_slice(out.s.as_slice());
-    record.u_a[..DOF].copy_from_slice(out.u_a.as_slice());
-    record.u_l[..DOF].copy_from_slice(out.u_l.as_slice());
-    record.u_pd[..DOF].copy_from_slice(out.u_pd.as_slice());
-    record.theta_hat[..PARAMS].copy_from_slice(out.theta_hat.as_slice());
+fn fill_tracking(record: &mut ControllerCycleRecord, desired: &Desired, out: &ControlOutput) {
+    let dof = desired.dof();
+    record.q_d[..dof].copy_from_slice(desired.q.as_slice());
+    record.qd_d[..dof].copy_from_slice(desired.qd.as_slice());
+    record.qdd_d[..dof].copy_from_slice(desired.qdd.as_slice());
+    record.error[..dof].copy_from_slice(out.error.as_slice());
+    record.s[..dof].copy_from_slice(out.s.as_slice());
+    record.u_a[..dof].copy_from_slice(out.u_a.as_slice());
+    record.u_l[..dof].copy_from_slice(out.u_l.as_slice());
+    record.u_pd[..dof].copy_from_slice(out.u_pd.as_slice());
+    record.tau[..dof].copy_from_slice(out.u.as_slice());
+    record.theta_hat[..out.theta_hat.len()].copy_from_slice(out.theta_hat.as_slice());
     record.saturated_mask = out.saturated_mask;
 }

@@ -34,7 +34,7 @@ use crate::contract::{
     ControllerEndpoint, JointState,
 };
 use crate::control::LawConfigError;
-use crate::experiment::{recorder_options, rt_settings, Experiment, DOF, PARAMS};
+use crate::experiment::{recorder_options, rt_settings, Experiment};
 use crate::record::{
     cycle_flags, event_code, severity, ControllerCycleRecord, EventRecord, LogLayout, RecordStats,
     RecordWriteError, RecordWriter, Recorder, RunMetadata,
@@ -268,7 +268,7 @@ pub fn run_controller(
     }
     let (mut recorder, writer) = match &opts.log_path {
         Some(path) => {
-            let (rec, handle) = spawn_recorder(path, opts)?;
+            let (rec, handle) = spawn_recorder(path, opts, experiment)?;
             (Some(rec), Some(handle))
         }
         None => (None, None),
@@ -285,13 +285,13 @@ pub fn run_controller(
             robot: robot.to_owned(),
             waited_ms: opts.drive_timeout.as_millis(),
         })?;
-    if first.dof() != DOF {
+    if first.dof() != cycle.dof() {
         let torque_off = cycle.torque_off(first.seq);
         let _ = endpoint.publish_command(&torque_off);
         return Err(ControllerError::DofMismatch {
             robot: robot.to_owned(),
             got: first.dof(),
-            expected: DOF,
+            expected: cycle.dof(),
         });
     }
     tracing::info!(
@@ -404,11 +404,8 @@ pub fn run_controller(
             stop_cause.describe(),
         );
     }
-    let theta_true = experiment.plant_arm();
-    let run_summary = summary.finish(
-        cycle.theta_hat().as_slice(),
-        crate::model::ArmModel::theta(&theta_true).as_slice(),
-    );
+    // The controller never knows the arm's true parameters (a real drive has none to tell).
+    let run_summary = summary.finish(cycle.theta_hat().as_slice(), &[]);
     let record_drops = recorder.as_ref().map_or(0, |r| r.dropped().total());
     let mut report = ControllerReport {
         summary: run_summary,
@@ -528,8 +525,10 @@ fn reset_latched_faults(
 fn spawn_recorder(
     path: &Path,
     opts: &ControllerOptions,
+    experiment: &Experiment,
 ) -> Result<(Recorder<ControllerCycleRecord>, crate::record::WriterHandle), ControllerError> {
-    let layout = LogLayout::new(DOF, PARAMS).expect("the shipped arm fits the record capacities");
+    let layout = LogLayout::new(experiment.dof(), experiment.parameter_count())
+        .expect("validated configs fit the record capacities");
     let mut meta = RunMetadata::new(opts.config_toml.clone(), layout);
     meta.extra.insert(
         "mode".into(),
@@ -699,7 +698,7 @@ impl LoopRun<'_> {
                                     last_window_max = window_max;
                                     window_max = 0.0;
                                 }
-                                for e in &record.error[..DOF] {
+                                for e in &record.error[..usize::from(record.dof)] {
                                     window_max = window_max.max(e.abs());
                                 }
                             }
