@@ -114,10 +114,11 @@ impl Experiment {
     pub fn controller_model(&self) -> ControllerModel {
         match self.config.robot.model {
             ArmModelKind::TwoLink => {
-                let c = &self.config.controller;
+                let known = &self.config.robot.two_link;
+                // Only l1 and g enter the regressor; the rest of the placeholder is never read.
                 let mut params = TwoLinkParams::paper();
-                params.l_m[0] = c.l1_m;
-                params.gravity_m_s2 = c.gravity_m_s2;
+                params.l_m[0] = known.l1_m;
+                params.gravity_m_s2 = known.gravity_m_s2;
                 ControllerModel::TwoLink(TwoLinkArm::new(params))
             }
         }
@@ -174,15 +175,17 @@ impl Experiment {
 
 /// The simulated arm of model `model` with the true parameters of `plant`.
 pub fn plant_model(model: ArmModelKind, plant: &PlantConfig) -> PlantModel {
-    let pair = |v: &[f64]| [v[0], v[1]];
     match model {
-        ArmModelKind::TwoLink => PlantModel::TwoLink(TwoLinkArm::new(TwoLinkParams {
-            m_kg: pair(&plant.m_kg),
-            l_m: pair(&plant.l_m),
-            lc_m: pair(&plant.lc_m),
-            inertia_kgm2: pair(&plant.inertia_kgm2),
-            gravity_m_s2: plant.gravity_m_s2,
-        })),
+        ArmModelKind::TwoLink => {
+            let arm = &plant.two_link;
+            PlantModel::TwoLink(TwoLinkArm::new(TwoLinkParams {
+                m_kg: arm.m_kg,
+                l_m: arm.l_m,
+                lc_m: arm.lc_m,
+                inertia_kgm2: arm.inertia_kgm2,
+                gravity_m_s2: arm.gravity_m_s2,
+            }))
+        }
     }
 }
 

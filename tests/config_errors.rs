@@ -130,7 +130,7 @@ bad_configs! {
     a_nan_gain_is_rejected:
         Replace("alpha = [3.0, 3.0]", "alpha = [nan, 3.0]") => "controller.alpha[0]", "must be finite, got NaN";
     an_infinite_length_is_rejected:
-        Replace("l1_m = 0.4", "l1_m = inf") => "controller.l1_m", "must be finite, got inf";
+        Replace("l1_m = 0.4", "l1_m = inf") => "robot.two_link.l1_m", "must be finite, got inf";
     a_negative_infinite_estimate_is_rejected:
         Replace("theta_hat0 = [0.0, 0.0,", "theta_hat0 = [0.0, -inf,")
         => "controller.theta_hat0[1]", "must be finite, got -inf";
@@ -186,15 +186,24 @@ bad_configs! {
         Replace("shape = \"paper-q2\"\n", "shape = \"paper-q2\"\noffset = 0.1\n")
         => "trajectory.joint[1].segment[0].offset", "only belongs to shape = \"fourier\"";
     a_zero_plant_mass_is_rejected:
-        Replace("m_kg = [0.2, 0.2]", "m_kg = [0.0, 0.2]") => "plant.m_kg[0]", "must be > 0, got 0";
+        Replace("m_kg = [0.2, 0.2]", "m_kg = [0.0, 0.2]") => "plant.two_link.m_kg[0]", "must be > 0, got 0";
     a_negative_plant_mass_is_rejected:
-        Replace("m_kg = [0.2, 0.2]", "m_kg = [0.2, -0.2]") => "plant.m_kg[1]", "must be > 0, got -0.2";
+        Replace("m_kg = [0.2, 0.2]", "m_kg = [0.2, -0.2]") => "plant.two_link.m_kg[1]", "must be > 0, got -0.2";
+    a_three_link_plant_arm_is_rejected:
+        Replace("l_m = [0.4, 0.4]", "l_m = [0.4, 0.4, 0.4]") => "plant.two_link.l_m", "one per link of the two-link arm";
+    a_negative_plant_gravity_is_rejected:
+        Replace("# Gravity along -Y [m/s^2].\ngravity_m_s2 = 9.81\n\n[plant.rt]", "gravity_m_s2 = -1.0\n\n[plant.rt]")
+        => "plant.two_link.gravity_m_s2", "must be >= 0, got -1";
+    the_former_controller_l1_m_key_is_unknown:
+        Replace("beta = 0.5\n", "beta = 0.5\nl1_m = 0.4\n") => "controller.l1_m", "unknown key";
+    the_former_plant_mass_key_is_unknown:
+        Replace("substeps = 1\n", "substeps = 1\nm_kg = [0.2, 0.2]\n") => "plant.m_kg", "unknown key";
     a_zero_watchdog_is_rejected:
         Replace("watchdog_ms = 100", "watchdog_ms = 0") => "plant.watchdog_ms", "must be >= 1, got 0";
     zero_substeps_are_rejected:
         Replace("substeps = 1", "substeps = 0") => "plant.substeps", "must be >= 1, got 0";
     negative_gravity_is_rejected:
-        Replace("gravity_m_s2 = 9.81", "gravity_m_s2 = -9.81") => "controller.gravity_m_s2", "must be >= 0, got -9.81";
+        Replace("gravity_m_s2 = 9.81", "gravity_m_s2 = -9.81") => "robot.two_link.gravity_m_s2", "must be >= 0, got -9.81";
     an_unknown_controller_kind_is_rejected:
         Replace("kind = \"hybrid\"", "kind = \"pid\"") => "controller.kind", "unknown value \"pid\"";
     an_unknown_learning_filter_is_rejected:

@@ -126,12 +126,39 @@ pub struct Config {
 }
 
 /// `[robot]`.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct RobotConfig {
     /// 1 to 32 characters of `[A-Za-z0-9_-]`; the iceoryx2 services are `halc/<name>/...`.
     pub name: String,
     /// The arm model.
     pub model: ArmModelKind,
+    /// `[robot.two_link]`: what the controller knows of the two-link arm.
+    pub two_link: TwoLinkNominal,
+}
+
+/// `[robot.two_link]`: the two-link arm as its controller knows it (the regressor's inputs).
+#[derive(Debug, Clone, PartialEq)]
+pub struct TwoLinkNominal {
+    /// Link-1 length known to the regressor [m]; > 0.
+    pub l1_m: f64,
+    /// Gravity known to the regressor [m/s^2], along -Y; >= 0.
+    pub gravity_m_s2: f64,
+}
+
+/// `[plant.two_link]`: the simulated two-link arm's true parameters.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TwoLinkPlant {
+    /// Link masses [kg]; > 0.
+    pub m_kg: [f64; 2],
+    /// Link lengths [m]; > 0.
+    pub l_m: [f64; 2],
+    /// Distances from each joint to its link's centre of mass [m]; > 0.
+    pub lc_m: [f64; 2],
+    /// Link inertias about their centres of mass [kg m^2]; > 0. Resolved: when the key is absent,
+    /// thin rods `m l^2 / 12`.
+    pub inertia_kgm2: [f64; 2],
+    /// Gravity [m/s^2], along -Y; >= 0.
+    pub gravity_m_s2: f64,
 }
 
 /// `[run]`.
@@ -219,10 +246,6 @@ pub struct ControllerConfig {
     pub error_limit_rad: Vec<f64>,
     /// Initial parameter estimate `theta_hat(0)`; finite.
     pub theta_hat0: Vec<f64>,
-    /// Link-1 length known to the regressor [m]; > 0.
-    pub l1_m: f64,
-    /// Gravity known to the regressor [m/s^2]; >= 0.
-    pub gravity_m_s2: f64,
 }
 
 /// `[safety]`.
@@ -275,20 +298,11 @@ pub struct JointTrajectory {
     pub segments: Vec<SegmentSpec>,
 }
 
-/// `[plant]`: the simulated two-link arm's true parameters and its drive.
+/// `[plant]`: the simulated arm (its true parameters under the model's own table) and its drive.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PlantConfig {
-    /// Link masses [kg]; > 0.
-    pub m_kg: Vec<f64>,
-    /// Link lengths [m]; > 0.
-    pub l_m: Vec<f64>,
-    /// Distances from each joint to its link's centre of mass [m]; > 0.
-    pub lc_m: Vec<f64>,
-    /// Link inertias about their centres of mass [kg m^2]; > 0. Resolved: when the key is absent,
-    /// thin rods `m l^2 / 12`.
-    pub inertia_kgm2: Vec<f64>,
-    /// Gravity [m/s^2], along -Y; >= 0.
-    pub gravity_m_s2: f64,
+    /// `[plant.two_link]`: the true two-link arm.
+    pub two_link: TwoLinkPlant,
     /// RK4 sub-steps per control period; >= 1.
     pub substeps: u32,
     /// How the plant's time advances.
@@ -439,7 +453,7 @@ mod tests {
         assert_eq!((j2[1].start_s, j2[1].period_s), (60.0, 4.0));
         assert_eq!(j2[1].shape, ShapeSpec::PaperQ3);
         let thin_rod = 0.2 * 0.4 * 0.4 / 12.0;
-        assert_eq!(c.plant.inertia_kgm2, [thin_rod, thin_rod]);
+        assert_eq!(c.plant.two_link.inertia_kgm2, [thin_rod, thin_rod]);
         assert_eq!(c.rt.priority, 80);
         assert_eq!(c.plant.rt.priority, 79);
         assert_eq!(c.rt.timer_slack_ns, Some(1));

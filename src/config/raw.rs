@@ -66,6 +66,8 @@ pub struct RawRobot {
     pub name: String,
     /// The arm model.
     pub model: ArmModelKind,
+    /// `[robot.two_link]`: what the controller's regressor knows of the two-link arm.
+    pub two_link: RawTwoLinkNominal,
 }
 
 impl Default for RawRobot {
@@ -73,6 +75,26 @@ impl Default for RawRobot {
         RawRobot {
             name: "paper-arm".to_owned(),
             model: ArmModelKind::TwoLink,
+            two_link: RawTwoLinkNominal::default(),
+        }
+    }
+}
+
+/// `[robot.two_link]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields, expecting = "a [robot.two_link] table")]
+pub struct RawTwoLinkNominal {
+    /// [m].
+    pub l1_m: f64,
+    /// [m/s^2].
+    pub gravity_m_s2: f64,
+}
+
+impl Default for RawTwoLinkNominal {
+    fn default() -> Self {
+        RawTwoLinkNominal {
+            l1_m: 0.4,
+            gravity_m_s2: 9.81,
         }
     }
 }
@@ -188,10 +210,6 @@ pub struct RawController {
     pub error_limit_rad: Vec<f64>,
     /// Per parameter.
     pub theta_hat0: Vec<f64>,
-    /// [m].
-    pub l1_m: f64,
-    /// [m/s^2].
-    pub gravity_m_s2: f64,
 }
 
 impl Default for RawController {
@@ -208,8 +226,6 @@ impl Default for RawController {
             torque_limit_nm: vec![50.0, 50.0],
             error_limit_rad: vec![1.5, 1.5],
             theta_hat0: vec![0.0; 5],
-            l1_m: 0.4,
-            gravity_m_s2: 9.81,
         }
     }
 }
@@ -333,17 +349,6 @@ pub struct RawSegment {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields, expecting = "a [plant] table")]
 pub struct RawPlant {
-    /// [kg].
-    pub m_kg: Vec<f64>,
-    /// [m].
-    pub l_m: Vec<f64>,
-    /// [m].
-    pub lc_m: Vec<f64>,
-    /// [kg m^2]; absent means thin rods.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub inertia_kgm2: Option<Vec<f64>>,
-    /// [m/s^2].
-    pub gravity_m_s2: f64,
     /// RK4 sub-steps per period.
     pub substeps: u32,
     /// Time source.
@@ -356,24 +361,52 @@ pub struct RawPlant {
     pub watchdog_ms: u64,
     /// [Nm].
     pub torque_limit_nm: Vec<f64>,
-    /// `[plant.rt]` (last: TOML writes sub-tables after plain keys).
+    /// `[plant.two_link]`: the simulated two-link arm's true parameters (sub-tables last: TOML
+    /// writes them after plain keys).
+    pub two_link: RawTwoLinkPlant,
+    /// `[plant.rt]`.
     pub rt: RawRt,
 }
 
-impl Default for RawPlant {
+/// `[plant.two_link]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields, expecting = "a [plant.two_link] table")]
+pub struct RawTwoLinkPlant {
+    /// [kg].
+    pub m_kg: Vec<f64>,
+    /// [m].
+    pub l_m: Vec<f64>,
+    /// [m].
+    pub lc_m: Vec<f64>,
+    /// [kg m^2]; absent means thin rods.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub inertia_kgm2: Option<Vec<f64>>,
+    /// [m/s^2].
+    pub gravity_m_s2: f64,
+}
+
+impl Default for RawTwoLinkPlant {
     fn default() -> Self {
-        RawPlant {
+        RawTwoLinkPlant {
             m_kg: vec![0.2, 0.2],
             l_m: vec![0.4, 0.4],
             lc_m: vec![0.2, 0.2],
             inertia_kgm2: None,
             gravity_m_s2: 9.81,
+        }
+    }
+}
+
+impl Default for RawPlant {
+    fn default() -> Self {
+        RawPlant {
             substeps: 1,
             clock: PlantClock::Lockstep,
             q0_rad: vec![0.0, 0.0],
             qd0_rad_s: vec![0.0, 0.0],
             watchdog_ms: 100,
             torque_limit_nm: vec![50.0, 50.0],
+            two_link: RawTwoLinkPlant::default(),
             rt: RawRt::default(),
         }
     }
@@ -462,6 +495,10 @@ impl From<&Config> for RawConfig {
             robot: RawRobot {
                 name: c.robot.name.clone(),
                 model: c.robot.model,
+                two_link: RawTwoLinkNominal {
+                    l1_m: c.robot.two_link.l1_m,
+                    gravity_m_s2: c.robot.two_link.gravity_m_s2,
+                },
             },
             run: RawRun {
                 duration_s: c.run.duration_s,
@@ -487,8 +524,6 @@ impl From<&Config> for RawConfig {
                 torque_limit_nm: c.controller.torque_limit_nm.to_vec(),
                 error_limit_rad: c.controller.error_limit_rad.to_vec(),
                 theta_hat0: c.controller.theta_hat0.to_vec(),
-                l1_m: c.controller.l1_m,
-                gravity_m_s2: c.controller.gravity_m_s2,
             },
             safety: RawSafety {
                 q_limit_rad: c.safety.q_limit_rad.to_vec(),
@@ -509,17 +544,19 @@ impl From<&Config> for RawConfig {
                     .collect(),
             },
             plant: RawPlant {
-                m_kg: c.plant.m_kg.to_vec(),
-                l_m: c.plant.l_m.to_vec(),
-                lc_m: c.plant.lc_m.to_vec(),
-                inertia_kgm2: Some(c.plant.inertia_kgm2.to_vec()),
-                gravity_m_s2: c.plant.gravity_m_s2,
                 substeps: c.plant.substeps,
                 clock: c.plant.clock,
                 q0_rad: c.plant.q0_rad.to_vec(),
                 qd0_rad_s: c.plant.qd0_rad_s.to_vec(),
                 watchdog_ms: c.plant.watchdog_ms,
                 torque_limit_nm: c.plant.torque_limit_nm.to_vec(),
+                two_link: RawTwoLinkPlant {
+                    m_kg: c.plant.two_link.m_kg.to_vec(),
+                    l_m: c.plant.two_link.l_m.to_vec(),
+                    lc_m: c.plant.two_link.lc_m.to_vec(),
+                    inertia_kgm2: Some(c.plant.two_link.inertia_kgm2.to_vec()),
+                    gravity_m_s2: c.plant.two_link.gravity_m_s2,
+                },
                 rt: RawRt::from(&c.plant.rt),
             },
             record: RawRecord {

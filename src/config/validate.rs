@@ -7,13 +7,16 @@
 use std::collections::HashSet;
 use std::path::PathBuf;
 
-use super::raw::{RawConfig, RawJoint, RawRt, RawSegment, RawShape};
+use super::raw::{RawConfig, RawJoint, RawRt, RawSegment, RawShape, RawTwoLinkPlant};
 use super::{
     ArmModelKind, Config, ConfigError, ControllerConfig, JointTrajectory, LoopConfig, PlantConfig,
-    RecordConfig, RobotConfig, RtConfig, RunConfig, SafetyConfig, TrajectoryConfig,
+    RecordConfig, RobotConfig, RtConfig, RunConfig, SafetyConfig, TrajectoryConfig, TwoLinkNominal,
+    TwoLinkPlant,
 };
 use crate::trajectory::{SegmentSpec, ShapeSpec};
 
+/// The length of every `[plant.two_link]` vector and what its entries are.
+const TWO_LINKS: (usize, &str) = (2, "one per link of the two-link arm");
 /// A start or period is "a whole number of control periods" within this many periods (absorbs
 /// decimal rounding such as 0.1 * 3 without admitting a real half-sample).
 const WHOLE_PERIODS_TOLERANCE: f64 = 1e-6;
@@ -203,9 +206,14 @@ fn robot(check: &Check, raw: &RawConfig) -> Result<RobotConfig, ConfigError> {
             ),
         ));
     }
+    let known = &raw.robot.two_link;
     Ok(RobotConfig {
         name: name.clone(),
         model: raw.robot.model,
+        two_link: TwoLinkNominal {
+            l1_m: check.positive("robot.two_link.l1_m", known.l1_m)?,
+            gravity_m_s2: check.non_negative("robot.two_link.gravity_m_s2", known.gravity_m_s2)?,
+        },
     })
 }
 
@@ -342,8 +350,6 @@ fn controller(
             check.per_parameter(),
             Check::finite,
         )?,
-        l1_m: check.positive("controller.l1_m", c.l1_m)?,
-        gravity_m_s2: check.non_negative("controller.gravity_m_s2", c.gravity_m_s2)?,
     })
 }
 
@@ -489,22 +495,8 @@ fn segment(
 
 fn plant(check: &Check, raw: &RawConfig) -> Result<PlantConfig, ConfigError> {
     let p = &raw.plant;
-    let m_kg = check.joints_positive("plant.m_kg", &p.m_kg)?;
-    let l_m = check.joints_positive("plant.l_m", &p.l_m)?;
-    let lc_m = check.joints_positive("plant.lc_m", &p.lc_m)?;
-    let inertia_kgm2 = match &p.inertia_kgm2 {
-        Some(given) => check.joints_positive("plant.inertia_kgm2", given)?,
-        // Thin rods about their centres of mass (the paper does not give I1, I2).
-        None => (0..m_kg.len())
-            .map(|i| m_kg[i] * l_m[i] * l_m[i] / 12.0)
-            .collect(),
-    };
     Ok(PlantConfig {
-        m_kg,
-        l_m,
-        lc_m,
-        inertia_kgm2,
-        gravity_m_s2: check.non_negative("plant.gravity_m_s2", p.gravity_m_s2)?,
+        two_link: two_link_plant(check, &p.two_link)?,
         substeps: check.at_least_one("plant.substeps", p.substeps)?,
         clock: p.clock,
         q0_rad: check.joints_finite("plant.q0_rad", &p.q0_rad)?,
@@ -512,6 +504,30 @@ fn plant(check: &Check, raw: &RawConfig) -> Result<PlantConfig, ConfigError> {
         watchdog_ms: check.at_least_one("plant.watchdog_ms", p.watchdog_ms)?,
         torque_limit_nm: check.joints_positive("plant.torque_limit_nm", &p.torque_limit_nm)?,
         rt: rt(check, "plant.rt", &p.rt, 79)?,
+    })
+}
+
+/// `[plant.two_link]`: two of everything, whatever `robot.model` says, so the table is always
+/// a valid arm.
+fn two_link_plant(check: &Check, p: &RawTwoLinkPlant) -> Result<TwoLinkPlant, ConfigError> {
+    let pair = |key: &str, values: &[f64]| -> Result<[f64; 2], ConfigError> {
+        let v = check.vector(key, values, TWO_LINKS, Check::positive)?;
+        Ok([v[0], v[1]])
+    };
+    let m_kg = pair("plant.two_link.m_kg", &p.m_kg)?;
+    let l_m = pair("plant.two_link.l_m", &p.l_m)?;
+    let lc_m = pair("plant.two_link.lc_m", &p.lc_m)?;
+    let inertia_kgm2 = match &p.inertia_kgm2 {
+        Some(given) => pair("plant.two_link.inertia_kgm2", given)?,
+        // Thin rods about their centres of mass (the paper does not give I1, I2).
+        None => std::array::from_fn(|i| m_kg[i] * l_m[i] * l_m[i] / 12.0),
+    };
+    Ok(TwoLinkPlant {
+        m_kg,
+        l_m,
+        lc_m,
+        inertia_kgm2,
+        gravity_m_s2: check.non_negative("plant.two_link.gravity_m_s2", p.gravity_m_s2)?,
     })
 }
 
