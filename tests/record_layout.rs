@@ -1,7 +1,9 @@
 //! The shipped Foxglove layout only plots message paths that exist in the controller log of
 //! the two-link arm (topic, field and array index checked against the generated schemas).
 
-use halc::record::{cycle_schema_text, ControllerCycleRecord, CycleRecord, LogLayout};
+use halc::record::{
+    cycle_schema_text, Channel as _, ControllerCycleRecord, CycleRecord, LogLayout,
+};
 
 /// `(type, name)` of the fields of a schema text (main message only).
 fn fields(schema: &str) -> Vec<(String, String)> {
@@ -26,9 +28,9 @@ fn every_foxglove_plot_path_names_a_recorded_field() {
         for p in config["paths"].as_array().unwrap() {
             let value = p["value"].as_str().unwrap();
             let (topic, field) = value.split_once('.').unwrap();
-            let channel = ControllerCycleRecord::channels()
+            let channel = *ControllerCycleRecord::CHANNELS
                 .iter()
-                .position(|c| c.topic == topic)
+                .find(|c| c.spec().topic == topic)
                 .unwrap_or_else(|| panic!("{panel}: unknown topic in {value}"));
             let schema = cycle_schema_text::<ControllerCycleRecord>(channel, two_link);
             let (name, index) = match field.split_once('[') {

@@ -8,9 +8,9 @@ use std::collections::BTreeMap;
 use std::time::Instant;
 
 use halc::record::{
-    event_code, first_difference, severity, topics, ControllerCycleRecord, CycleRecord,
-    EventRecord, LogReader, PlantCycleRecord, RecordWriteError, RecordWriter, RecorderOptions,
-    Rotation, CONFIG_ATTACHMENT_NAME,
+    event_code, first_difference, severity, topics, Channel as _, ControllerCycleRecord,
+    CycleRecord, EventRecord, LogReader, PlantCycleRecord, RecordWriteError, RecordWriter,
+    RecorderOptions, Rotation, CONFIG_ATTACHMENT_NAME,
 };
 use record_support::*;
 
@@ -66,8 +66,9 @@ fn controller_records_round_trip_bit_for_bit_through_the_writer_thread() {
 
     assert_eq!(stats.cycles_written, n);
     assert_eq!(stats.events_written, events.len() as u64);
-    for spec in ControllerCycleRecord::channels() {
-        assert_eq!(stats.messages[spec.topic], n, "{}", spec.topic);
+    for channel in ControllerCycleRecord::CHANNELS {
+        let topic = channel.spec().topic;
+        assert_eq!(stats.messages[topic], n, "{topic}");
     }
     assert_eq!(
         stats.messages[topics::CONTROLLER_EVENTS],
@@ -125,8 +126,8 @@ fn the_file_opens_with_the_mcap_crates_summary_reader_and_message_stream() {
     for (id, count) in &stats.channel_message_counts {
         per_topic.insert(summary.channels[id].topic.clone(), *count);
     }
-    for spec in ControllerCycleRecord::channels() {
-        assert_eq!(per_topic[spec.topic], n);
+    for channel in ControllerCycleRecord::CHANNELS {
+        assert_eq!(per_topic[channel.spec().topic], n);
     }
     assert_eq!(per_topic[topics::CONTROLLER_EVENTS], events.len() as u64);
     for ch in summary.channels.values() {

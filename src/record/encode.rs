@@ -212,7 +212,7 @@ fn decode_with(
 /// Encodes channel `channel` of `rec` into `out` (cleared first) for `layout`.
 pub fn encode_cycle<R: CycleRecord>(
     rec: &R,
-    channel: usize,
+    channel: R::Channel,
     layout: LogLayout,
     out: &mut Vec<u8>,
 ) -> Result<(), CdrError> {
@@ -223,7 +223,7 @@ pub fn encode_cycle<R: CycleRecord>(
 /// Decodes a message of channel `channel` into the fields of `rec` belonging to that channel.
 pub fn decode_cycle<R: CycleRecord>(
     rec: &mut R,
-    channel: usize,
+    channel: R::Channel,
     layout: LogLayout,
     data: &[u8],
 ) -> Result<(), CdrError> {
@@ -248,6 +248,7 @@ mod tests {
     use super::*;
     use crate::record::records::{event_code, severity, ControllerCycleRecord, PlantCycleRecord};
     use crate::record::schema::first_difference;
+    use crate::record::{ControllerChannel, PlantChannel};
 
     fn awkward(i: usize) -> f64 {
         [
@@ -281,7 +282,7 @@ mod tests {
         }
         let mut back = ControllerCycleRecord::zeroed(3, 7);
         let mut buf = Vec::new();
-        for c in 0..4 {
+        for &c in ControllerCycleRecord::CHANNELS {
             encode_cycle(&r, c, layout, &mut buf).unwrap();
             assert_eq!(&buf[..4], &[0, 1, 0, 0]);
             decode_cycle(&mut back, c, layout, &buf).unwrap();
@@ -295,7 +296,7 @@ mod tests {
         let mut r = PlantCycleRecord::zeroed(1);
         r.q[0] = 1.5;
         let mut buf = Vec::new();
-        encode_cycle(&r, 0, layout, &mut buf).unwrap();
+        encode_cycle(&r, PlantChannel::State, layout, &mut buf).unwrap();
         // header(4) + Time(8) + seq(8) -> q[0] at payload offset 16, i.e. byte 20.
         assert_eq!(&buf[20..28], &1.5f64.to_le_bytes());
         assert_eq!(buf.len(), 4 + 8 + 8 + 3 * 8 + 8 + 4);
@@ -321,14 +322,20 @@ mod tests {
         let layout = LogLayout::new(2, 5).unwrap();
         let r = ControllerCycleRecord::zeroed(2, 5);
         let mut buf = Vec::new();
-        encode_cycle(&r, 1, layout, &mut buf).unwrap();
+        encode_cycle(&r, ControllerChannel::TorqueCommand, layout, &mut buf).unwrap();
         let mut back = r;
         for cut in 0..buf.len() {
-            assert!(decode_cycle(&mut back, 1, layout, &buf[..cut]).is_err());
+            assert!(decode_cycle(
+                &mut back,
+                ControllerChannel::TorqueCommand,
+                layout,
+                &buf[..cut]
+            )
+            .is_err());
         }
         buf.push(0);
         assert!(matches!(
-            decode_cycle(&mut back, 1, layout, &buf),
+            decode_cycle(&mut back, ControllerChannel::TorqueCommand, layout, &buf),
             Err(CdrError::TrailingBytes(1))
         ));
     }

@@ -75,9 +75,9 @@ pub use records::{
 };
 pub use ring::{DropCounter, DropCounts, Recorder};
 pub use schema::{
-    cycle_schema_text, event_schema_text, first_difference, schema_names, topics, ChannelSpec,
-    CycleRecord, FieldDifference, FieldVisitor, LogLayout, MessageTimes, Role, LOG_FORMAT_VERSION,
-    MESSAGE_ENCODING, SCHEMA_ENCODING,
+    cycle_schema_text, event_schema_text, first_difference, schema_names, topics, Channel,
+    ChannelSpec, ControllerChannel, CycleRecord, FieldDifference, FieldVisitor, LogLayout,
+    MessageTimes, PlantChannel, Role, LOG_FORMAT_VERSION, MESSAGE_ENCODING, SCHEMA_ENCODING,
 };
 pub use writer::{
     segment_path, RecordStats, RecordWriteError, RecordWriter, RecorderOptions, Rotation,

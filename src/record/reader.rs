@@ -19,6 +19,7 @@ use mcap::sans_io::{
 use super::encode::{decode_cycle, decode_event};
 use super::records::{ControllerCycleRecord, EventRecord, PlantCycleRecord};
 use super::ring::DropCounts;
+use super::schema::Channel as _;
 use super::schema::{
     cycle_schema_text, event_schema_text, schema_names, CycleRecord, LogLayout, Role,
     MESSAGE_ENCODING, SCHEMA_ENCODING,
@@ -400,7 +401,7 @@ fn check_data_crc(bytes: &[u8]) -> Result<(), String> {
 #[derive(Clone)]
 struct ChannelInfo {
     topic: String,
-    /// Index into `R::channels()`, or `None` for the events channel.
+    /// Index into `R::CHANNELS`, or `None` for the events channel.
     index: Option<usize>,
 }
 
@@ -443,7 +444,8 @@ impl<R: CycleRecord> Assembly<R> {
             };
         };
         let mut scratch = R::blank(self.layout);
-        if let Err(e) = decode_cycle(&mut scratch, c, self.layout, data) {
+        let channel = R::CHANNELS[c];
+        if let Err(e) = decode_cycle(&mut scratch, channel, self.layout, data) {
             report.warn(format!("undecodable message on {topic}: {e}"));
             return false;
         }
@@ -456,7 +458,7 @@ impl<R: CycleRecord> Assembly<R> {
             return false;
         }
         // Decoding into the cycle's record succeeds as it did into `scratch`.
-        let ok = decode_cycle(&mut entry.0, c, self.layout, data).is_ok();
+        let ok = decode_cycle(&mut entry.0, channel, self.layout, data).is_ok();
         if ok {
             entry.1 |= 1 << c;
         }
@@ -464,7 +466,7 @@ impl<R: CycleRecord> Assembly<R> {
     }
 
     fn finish(self, report: &mut ReadReport) -> (Vec<R>, Vec<EventRecord>) {
-        let full: u8 = ((1u16 << R::channels().len()) - 1) as u8;
+        let full: u8 = ((1u16 << R::CHANNELS.len()) - 1) as u8;
         let mut out = Vec::with_capacity(self.cycles.len());
         let mut incomplete = 0u64;
         for (_, (rec, mask)) in self.cycles {
@@ -532,10 +534,10 @@ fn halc_topic(topic: &str) -> Option<(Role, Option<usize>, &'static str)> {
         if topic == R::EVENTS_TOPIC {
             return Some((R::ROLE, None, schema_names::EVENT));
         }
-        R::channels()
+        R::CHANNELS
             .iter()
-            .position(|c| c.topic == topic)
-            .map(|i| (R::ROLE, Some(i), R::channels()[i].schema_name))
+            .position(|c| c.spec().topic == topic)
+            .map(|i| (R::ROLE, Some(i), R::CHANNELS[i].spec().schema_name))
     }
     find::<ControllerCycleRecord>(topic).or_else(|| find::<PlantCycleRecord>(topic))
 }
@@ -543,8 +545,12 @@ fn halc_topic(topic: &str) -> Option<(Role, Option<usize>, &'static str)> {
 fn expected_schema(role: Role, index: Option<usize>, layout: LogLayout) -> String {
     match (role, index) {
         (_, None) => event_schema_text(),
-        (Role::Controller, Some(i)) => cycle_schema_text::<ControllerCycleRecord>(i, layout),
-        (Role::Plant, Some(i)) => cycle_schema_text::<PlantCycleRecord>(i, layout),
+        (Role::Controller, Some(i)) => {
+            cycle_schema_text::<ControllerCycleRecord>(ControllerCycleRecord::CHANNELS[i], layout)
+        }
+        (Role::Plant, Some(i)) => {
+            cycle_schema_text::<PlantCycleRecord>(PlantCycleRecord::CHANNELS[i], layout)
+        }
     }
 }
 

@@ -102,6 +102,60 @@ impl LogLayout {
     }
 }
 
+/// The per-cycle channels of one record type, as an enum; [`Channel::spec`] names its topic and
+/// schema.
+pub trait Channel: Copy + Eq + std::fmt::Debug + Send + Sync + 'static {
+    /// Topic and schema name.
+    fn spec(self) -> ChannelSpec;
+}
+
+/// The per-cycle channels of the controller's log.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ControllerChannel {
+    /// `/controller/joint_state`: the state as received.
+    JointState,
+    /// `/controller/torque_command`: the command as sent, with its parts.
+    TorqueCommand,
+    /// `/controller/state`: desired motion, error, `s`, `theta_hat`.
+    State,
+    /// `/controller/loop_timing`: the slot's timing and flags.
+    LoopTiming,
+}
+
+impl Channel for ControllerChannel {
+    fn spec(self) -> ChannelSpec {
+        let (topic, schema_name) = match self {
+            Self::JointState => (topics::CONTROLLER_JOINT_STATE, schema_names::JOINT_STATE),
+            Self::TorqueCommand => (
+                topics::CONTROLLER_TORQUE_COMMAND,
+                schema_names::TORQUE_COMMAND,
+            ),
+            Self::State => (topics::CONTROLLER_STATE, schema_names::CONTROLLER_STATE),
+            Self::LoopTiming => (topics::CONTROLLER_LOOP_TIMING, schema_names::LOOP_TIMING),
+        };
+        ChannelSpec { topic, schema_name }
+    }
+}
+
+/// The per-cycle channels of the plant's log.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PlantChannel {
+    /// `/plant/state`: the true state and the torque applied.
+    State,
+    /// `/plant/timing`: the period's timing and command freshness.
+    Timing,
+}
+
+impl Channel for PlantChannel {
+    fn spec(self) -> ChannelSpec {
+        let (topic, schema_name) = match self {
+            Self::State => (topics::PLANT_STATE, schema_names::PLANT_STATE),
+            Self::Timing => (topics::PLANT_TIMING, schema_names::PLANT_TIMING),
+        };
+        ChannelSpec { topic, schema_name }
+    }
+}
+
 /// One per-cycle channel of a record type.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct ChannelSpec {
@@ -163,8 +217,11 @@ pub trait CycleRecord: Copy + Send + 'static {
     const ROLE: Role;
     /// Topic of the events of this process.
     const EVENTS_TOPIC: &'static str;
-    /// The per-cycle channels, each carrying one message per record.
-    fn channels() -> &'static [ChannelSpec];
+    /// The channel enum of this record type.
+    type Channel: Channel;
+    /// The per-cycle channels, each carrying one message per record, in file order (a
+    /// channel's position here is its index in the writer's and reader's tables).
+    const CHANNELS: &'static [Self::Channel];
     /// An all-zero record of the given layout.
     fn blank(layout: LogLayout) -> Self;
     /// The record's own layout (`dof`, `n_params` fields).
@@ -176,54 +233,27 @@ pub trait CycleRecord: Copy + Send + 'static {
     fn skipped_before(&self) -> u64 {
         0
     }
-    /// MCAP times of the message on channel `channel` (index into [`Self::channels`]).
-    fn message_times(&self, channel: usize) -> MessageTimes;
-    /// Walks the fields of channel `channel` for the given layout.
+    /// MCAP times of the message on `channel`.
+    fn message_times(&self, channel: Self::Channel) -> MessageTimes;
+    /// Walks the fields of `channel` for the given layout.
     fn visit<V: FieldVisitor>(
         &mut self,
-        channel: usize,
+        channel: Self::Channel,
         layout: LogLayout,
         v: &mut V,
     ) -> Result<(), V::Error>;
 }
 
-const CONTROLLER_CHANNELS: [ChannelSpec; 4] = [
-    ChannelSpec {
-        topic: topics::CONTROLLER_JOINT_STATE,
-        schema_name: schema_names::JOINT_STATE,
-    },
-    ChannelSpec {
-        topic: topics::CONTROLLER_TORQUE_COMMAND,
-        schema_name: schema_names::TORQUE_COMMAND,
-    },
-    ChannelSpec {
-        topic: topics::CONTROLLER_STATE,
-        schema_name: schema_names::CONTROLLER_STATE,
-    },
-    ChannelSpec {
-        topic: topics::CONTROLLER_LOOP_TIMING,
-        schema_name: schema_names::LOOP_TIMING,
-    },
-];
-
-const PLANT_CHANNELS: [ChannelSpec; 2] = [
-    ChannelSpec {
-        topic: topics::PLANT_STATE,
-        schema_name: schema_names::PLANT_STATE,
-    },
-    ChannelSpec {
-        topic: topics::PLANT_TIMING,
-        schema_name: schema_names::PLANT_TIMING,
-    },
-];
-
 impl CycleRecord for ControllerCycleRecord {
     const ROLE: Role = Role::Controller;
     const EVENTS_TOPIC: &'static str = topics::CONTROLLER_EVENTS;
-
-    fn channels() -> &'static [ChannelSpec] {
-        &CONTROLLER_CHANNELS
-    }
+    type Channel = ControllerChannel;
+    const CHANNELS: &'static [ControllerChannel] = &[
+        ControllerChannel::JointState,
+        ControllerChannel::TorqueCommand,
+        ControllerChannel::State,
+        ControllerChannel::LoopTiming,
+    ];
 
     fn blank(layout: LogLayout) -> Self {
         ControllerCycleRecord::zeroed(layout.dof, layout.n_params)
@@ -246,12 +276,12 @@ impl CycleRecord for ControllerCycleRecord {
 
     /// joint_state: logged at the wake-up that took it, published at the plant's stamp;
     /// torque_command, state: at the command's publish time; loop_timing: at the slot start.
-    fn message_times(&self, channel: usize) -> MessageTimes {
+    fn message_times(&self, channel: ControllerChannel) -> MessageTimes {
         let (log, publish) = match channel {
-            0 => (self.wake_ns, self.state_stamp_ns),
-            1 => (self.publish_ns, self.command_stamp_ns),
-            2 => (self.publish_ns, self.publish_ns),
-            _ => (self.slot_start_ns, self.slot_start_ns),
+            ControllerChannel::JointState => (self.wake_ns, self.state_stamp_ns),
+            ControllerChannel::TorqueCommand => (self.publish_ns, self.command_stamp_ns),
+            ControllerChannel::State => (self.publish_ns, self.publish_ns),
+            ControllerChannel::LoopTiming => (self.slot_start_ns, self.slot_start_ns),
         };
         MessageTimes {
             log_time_ns: log,
@@ -261,14 +291,14 @@ impl CycleRecord for ControllerCycleRecord {
 
     fn visit<V: FieldVisitor>(
         &mut self,
-        channel: usize,
+        channel: ControllerChannel,
         layout: LogLayout,
         v: &mut V,
     ) -> Result<(), V::Error> {
         let n = layout.dof.min(MAX_DOF);
         let p = layout.n_params.min(MAX_PARAMS);
         match channel {
-            0 => {
+            ControllerChannel::JointState => {
                 v.derived_time("stamp", self.wake_ns)?;
                 v.u64("cycle", &mut self.cycle)?;
                 v.u64("state_seq", &mut self.state_seq)?;
@@ -277,7 +307,7 @@ impl CycleRecord for ControllerCycleRecord {
                 v.f64s("qd", &mut self.qd[..n])?;
                 v.u32("status", &mut self.state_status)
             }
-            1 => {
+            ControllerChannel::TorqueCommand => {
                 v.derived_time("stamp", self.publish_ns)?;
                 v.u64("cycle", &mut self.cycle)?;
                 v.u64("command_seq", &mut self.command_seq)?;
@@ -290,7 +320,7 @@ impl CycleRecord for ControllerCycleRecord {
                 v.f64s("u_pd", &mut self.u_pd[..n])?;
                 v.u32("saturated_mask", &mut self.saturated_mask)
             }
-            2 => {
+            ControllerChannel::State => {
                 v.derived_time("stamp", self.publish_ns)?;
                 v.u64("cycle", &mut self.cycle)?;
                 v.f64s("q_d", &mut self.q_d[..n])?;
@@ -300,7 +330,7 @@ impl CycleRecord for ControllerCycleRecord {
                 v.f64s("s", &mut self.s[..n])?;
                 v.f64s("theta_hat", &mut self.theta_hat[..p])
             }
-            _ => {
+            ControllerChannel::LoopTiming => {
                 use super::records::cycle_flags as f;
                 v.derived_time("stamp", self.slot_start_ns)?;
                 v.u64("cycle", &mut self.cycle)?;
@@ -325,10 +355,8 @@ impl CycleRecord for ControllerCycleRecord {
 impl CycleRecord for PlantCycleRecord {
     const ROLE: Role = Role::Plant;
     const EVENTS_TOPIC: &'static str = topics::PLANT_EVENTS;
-
-    fn channels() -> &'static [ChannelSpec] {
-        &PLANT_CHANNELS
-    }
+    type Channel = PlantChannel;
+    const CHANNELS: &'static [PlantChannel] = &[PlantChannel::State, PlantChannel::Timing];
 
     fn blank(layout: LogLayout) -> Self {
         PlantCycleRecord::zeroed(layout.dof)
@@ -346,11 +374,10 @@ impl CycleRecord for PlantCycleRecord {
     }
 
     /// Both channels: logged at the state's stamp; timing is published at the wake time.
-    fn message_times(&self, channel: usize) -> MessageTimes {
-        let publish = if channel == 0 {
-            self.stamp_ns
-        } else {
-            self.wake_ns
+    fn message_times(&self, channel: PlantChannel) -> MessageTimes {
+        let publish = match channel {
+            PlantChannel::State => self.stamp_ns,
+            PlantChannel::Timing => self.wake_ns,
         };
         MessageTimes {
             log_time_ns: self.stamp_ns,
@@ -360,28 +387,31 @@ impl CycleRecord for PlantCycleRecord {
 
     fn visit<V: FieldVisitor>(
         &mut self,
-        channel: usize,
+        channel: PlantChannel,
         layout: LogLayout,
         v: &mut V,
     ) -> Result<(), V::Error> {
         let n = layout.dof.min(MAX_DOF);
-        if channel == 0 {
-            v.derived_time("stamp", self.stamp_ns)?;
-            v.u64("seq", &mut self.seq)?;
-            v.f64s("q", &mut self.q[..n])?;
-            v.f64s("qd", &mut self.qd[..n])?;
-            v.f64s("tau_applied", &mut self.tau_applied[..n])?;
-            v.u64("command_seq", &mut self.command_seq)?;
-            v.u32("status", &mut self.status)
-        } else {
-            v.derived_time("stamp", self.stamp_ns)?;
-            v.u64("seq", &mut self.seq)?;
-            v.u64("stamp_ns", &mut self.stamp_ns)?;
-            v.u64("wake_ns", &mut self.wake_ns)?;
-            v.i64("lateness_ns", &mut self.lateness_ns)?;
-            v.bool("fresh_command", &mut self.fresh_command)?;
-            v.u8("clock_mode", &mut self.clock_mode)?;
-            v.derived_f64("lateness_us", self.lateness_ns as f64 / 1e3)
+        match channel {
+            PlantChannel::State => {
+                v.derived_time("stamp", self.stamp_ns)?;
+                v.u64("seq", &mut self.seq)?;
+                v.f64s("q", &mut self.q[..n])?;
+                v.f64s("qd", &mut self.qd[..n])?;
+                v.f64s("tau_applied", &mut self.tau_applied[..n])?;
+                v.u64("command_seq", &mut self.command_seq)?;
+                v.u32("status", &mut self.status)
+            }
+            PlantChannel::Timing => {
+                v.derived_time("stamp", self.stamp_ns)?;
+                v.u64("seq", &mut self.seq)?;
+                v.u64("stamp_ns", &mut self.stamp_ns)?;
+                v.u64("wake_ns", &mut self.wake_ns)?;
+                v.i64("lateness_ns", &mut self.lateness_ns)?;
+                v.bool("fresh_command", &mut self.fresh_command)?;
+                v.u8("clock_mode", &mut self.clock_mode)?;
+                v.derived_f64("lateness_us", self.lateness_ns as f64 / 1e3)
+            }
         }
     }
 }
@@ -477,7 +507,7 @@ impl FieldVisitor for SchemaText {
 }
 
 /// The ros2msg schema text of channel `channel` of `R` for `layout`.
-pub fn cycle_schema_text<R: CycleRecord>(channel: usize, layout: LogLayout) -> String {
+pub fn cycle_schema_text<R: CycleRecord>(channel: R::Channel, layout: LogLayout) -> String {
     let mut s = SchemaText::default();
     let mut r = R::blank(layout);
     let Ok(()) = r.visit(channel, layout, &mut s);
@@ -568,7 +598,7 @@ pub fn first_difference<R: CycleRecord>(a: &R, b: &R) -> Option<FieldDifference>
     let layout = a.layout();
     if layout != b.layout() {
         return Some(FieldDifference {
-            topic: R::channels()[0].topic,
+            topic: R::CHANNELS[0].spec().topic,
             field: "dof",
             index: 0,
             left_bits: layout.dof as u64,
@@ -576,11 +606,12 @@ pub fn first_difference<R: CycleRecord>(a: &R, b: &R) -> Option<FieldDifference>
         });
     }
     let (mut a, mut b) = (*a, *b);
-    for (c, spec) in R::channels().iter().enumerate() {
+    for &channel in R::CHANNELS {
+        let spec = channel.spec();
         let mut fa = FieldBits(Vec::new());
         let mut fb = FieldBits(Vec::new());
-        let Ok(()) = a.visit(c, layout, &mut fa);
-        let Ok(()) = b.visit(c, layout, &mut fb);
+        let Ok(()) = a.visit(channel, layout, &mut fa);
+        let Ok(()) = b.visit(channel, layout, &mut fb);
         for (x, y) in fa.0.iter().zip(fb.0.iter()) {
             if x.2 != y.2 {
                 return Some(FieldDifference {
@@ -603,7 +634,7 @@ mod tests {
     #[test]
     fn schema_text_uses_fixed_arrays_of_the_run_dof() {
         let layout = LogLayout::new(2, 5).unwrap();
-        let s = cycle_schema_text::<ControllerCycleRecord>(2, layout);
+        let s = cycle_schema_text::<ControllerCycleRecord>(ControllerChannel::State, layout);
         assert!(s.starts_with("builtin_interfaces/Time stamp\nuint64 cycle\n"));
         assert!(s.contains("float64[2] error\n"));
         assert!(s.contains("float64[5] theta_hat\n"));

@@ -20,6 +20,7 @@ use mcap::{Attachment, McapError};
 use super::encode::{encode_cycle, encode_event, CdrError};
 use super::records::EventRecord;
 use super::ring::{DropCounter, DropCounts, Entry, Recorder, Shared};
+use super::schema::Channel as _;
 use super::schema::{
     cycle_schema_text, event_schema_text, schema_names, CycleRecord, LogLayout, LOG_FORMAT_VERSION,
     MESSAGE_ENCODING, SCHEMA_ENCODING,
@@ -223,7 +224,7 @@ impl RecordWriter {
             consumer,
             control: control_rx,
             shared: shared.clone(),
-            messages: vec![0; R::channels().len()],
+            messages: vec![0; R::CHANNELS.len()],
             events_written: 0,
             rejected: 0,
             buf: Vec::with_capacity(1024),
@@ -402,8 +403,9 @@ impl Segment {
         channel_meta.insert("role".to_string(), R::ROLE.as_str().to_string());
 
         let mut cycle_channels = Vec::new();
-        for (c, spec) in R::channels().iter().enumerate() {
-            let text = cycle_schema_text::<R>(c, layout);
+        for &channel in R::CHANNELS {
+            let spec = channel.spec();
+            let text = cycle_schema_text::<R>(channel, layout);
             let schema = mcap
                 .add_schema(spec.schema_name, SCHEMA_ENCODING, text.as_bytes())
                 .map_err(mcap_err)?;
@@ -576,14 +578,14 @@ impl<R: CycleRecord> WriterThread<R> {
                     self.rejected += 1;
                     return Ok(());
                 }
-                for (c, spec) in R::channels().iter().enumerate() {
-                    encode_cycle(rec, c, layout, &mut self.buf).map_err(|source| {
+                for (c, &channel) in R::CHANNELS.iter().enumerate() {
+                    encode_cycle(rec, channel, layout, &mut self.buf).map_err(|source| {
                         RecordWriteError::Encode {
-                            topic: spec.topic,
+                            topic: channel.spec().topic,
                             source,
                         }
                     })?;
-                    let t = rec.message_times(c);
+                    let t = rec.message_times(channel);
                     let seg = self.segment.as_mut().expect("segment open");
                     let header = MessageHeader {
                         channel_id: seg.cycle_channels[c],
@@ -726,8 +728,8 @@ impl<R: CycleRecord> WriterThread<R> {
         let seg = self.segment.take().expect("segment open");
         self.closed_bytes += seg.close(final_meta)?;
         let mut messages = BTreeMap::new();
-        for (spec, n) in R::channels().iter().zip(&self.messages) {
-            messages.insert(spec.topic.to_string(), *n);
+        for (channel, n) in R::CHANNELS.iter().zip(&self.messages) {
+            messages.insert(channel.spec().topic.to_string(), *n);
         }
         messages.insert(R::EVENTS_TOPIC.to_string(), self.events_written);
         Ok(RecordStats {
