@@ -1,12 +1,14 @@
 //! The `halc` command line through the real binary: usage errors, config discovery, exit codes.
 
+mod support;
+
 use std::path::Path;
 use std::process::{Command, Output};
 
 const REPO: &str = env!("CARGO_MANIFEST_DIR");
 
 fn halc_in(dir: &Path, args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_halc"))
+    Command::new(support::halc_path())
         .args(args)
         .current_dir(dir)
         .env_remove("RUST_LOG")

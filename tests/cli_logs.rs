@@ -3,6 +3,7 @@
 //! exit 2 with one line naming the file, never a panic.
 
 mod log_support;
+mod support;
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -12,7 +13,7 @@ use halc::control::ControllerKind;
 use log_support::*;
 
 fn halc(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_halc"))
+    Command::new(support::halc_path())
         .args(args)
         .env_remove("RUST_LOG")
         .output()

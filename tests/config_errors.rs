@@ -4,6 +4,8 @@
 //! Each case edits `config/paper.toml` in one place (so the rest of the file stays valid and the
 //! error found is the one the case is about) and writes the result to a temporary file.
 
+mod support;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -31,7 +33,7 @@ fn edited(edit: &Edit) -> String {
 }
 
 fn check_config(path: &Path) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_halc"))
+    Command::new(support::halc_path())
         .arg("check-config")
         .arg("--config")
         .arg(path)

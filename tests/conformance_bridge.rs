@@ -2,6 +2,8 @@
 //! in a child process behind a Unix socket, the bridge (`BridgeDrive` served by the generic
 //! `DriveServer`) in a thread, and `conformance::run` talks to it through the contract.
 
+mod support;
+
 use std::os::unix::net::{UnixListener, UnixStream};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -191,7 +193,7 @@ fn the_unchanged_controller_runs_against_the_serial_bridge() {
     config.run.duration_s = 3.0;
     let path = dir.path().join("bridge.toml");
     std::fs::write(&path, config.to_toml_string().unwrap()).unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_halc"))
+    let out = Command::new(support::halc_path())
         .args(["run", "--fast", "--no-record", "--json", "--config"])
         .arg(&path)
         .env("RUST_LOG", "warn")

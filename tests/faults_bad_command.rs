@@ -5,6 +5,7 @@
 //! the limit are clamped and flagged.
 
 mod faults_support;
+mod support;
 
 use std::time::Duration;
 

@@ -5,6 +5,7 @@
 //! (stderr, JSON, log event) names the joint and value or the fault bits.
 
 mod faults_support;
+mod support;
 
 use std::time::{Duration, Instant};
 

@@ -3,6 +3,7 @@
 //! read from the logs, never against the wall clock of the test.
 
 mod faults_support;
+mod support;
 
 use std::time::Duration;
 

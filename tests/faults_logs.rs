@@ -4,6 +4,7 @@
 //! their own tests.)
 
 mod faults_support;
+mod support;
 
 use std::path::Path;
 use std::process::Output;

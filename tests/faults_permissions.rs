@@ -5,6 +5,7 @@
 //! process as it); otherwise the test prints why it did not run and passes.
 
 mod faults_support;
+mod support;
 
 use std::os::unix::fs::{MetadataExt as _, PermissionsExt as _};
 use std::path::Path;

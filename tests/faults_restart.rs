@@ -3,6 +3,7 @@
 //! iceoryx2 resources.
 
 mod faults_support;
+mod support;
 
 use faults_support::*;
 use halc::record::event_code;

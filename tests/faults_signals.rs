@@ -3,6 +3,7 @@
 //! a quick exit (130) that still leaves the log readable.
 
 mod faults_support;
+mod support;
 
 use std::time::Duration;
 

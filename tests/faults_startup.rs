@@ -4,6 +4,7 @@
 //! stays bounded and changes smoothly, also into tracking.
 
 mod faults_support;
+mod support;
 
 use faults_support::*;
 use halc::config::{Config, StartupPolicy};

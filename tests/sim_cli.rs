@@ -4,6 +4,8 @@
 //! The unfiltered run is a full 120 s simulation (its fault comes ~30 s in); in a debug build this
 //! file takes about 10 s.
 
+mod support;
+
 use std::collections::BTreeSet;
 use std::path::Path;
 use std::process::{Command, Output};
@@ -18,7 +20,7 @@ use serde_json::Value;
 const REPO: &str = env!("CARGO_MANIFEST_DIR");
 
 fn halc(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_halc"))
+    Command::new(support::halc_path())
         .args(args)
         .current_dir(REPO)
         .env_remove("RUST_LOG")

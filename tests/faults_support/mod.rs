@@ -135,7 +135,7 @@ impl Drop for Proc {
 
 /// The `halc` binary under test.
 pub fn halc_exe() -> PathBuf {
-    PathBuf::from(env!("CARGO_BIN_EXE_halc"))
+    crate::support::halc_path()
 }
 
 /// The `plant-sim` binary next to it.

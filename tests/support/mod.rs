@@ -11,15 +11,30 @@ use halc::config::Config;
 
 /// The `halc` binary under test.
 pub fn halc() -> Command {
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_halc"));
+    let mut cmd = Command::new(halc_path());
     cmd.env("RUST_LOG", "warn");
     cmd
 }
 
+/// The `halc` binary (built by `cargo build --workspace --bins`).
+pub fn halc_path() -> PathBuf {
+    workspace_bin("halc")
+}
+
 /// The `plant-sim` binary, next to `halc` (built by `cargo build --workspace --bins`).
 pub fn plant_sim_path() -> PathBuf {
-    let halc = PathBuf::from(env!("CARGO_BIN_EXE_halc"));
-    let path = halc.with_file_name("plant-sim");
+    workspace_bin("plant-sim")
+}
+
+/// `target/<profile>/<name>`: the workspace's binaries sit one level above the test executable
+/// (`target/<profile>/deps/<test>-<hash>`), whichever package they belong to.
+fn workspace_bin(name: &str) -> PathBuf {
+    let exe = std::env::current_exe().expect("the test executable's path");
+    let dir = exe
+        .parent()
+        .and_then(Path::parent)
+        .expect("the test executable is in target/<profile>/deps");
+    let path = dir.join(name);
     assert!(
         path.is_file(),
         "{} is missing: run `cargo build --workspace --bins` first (scripts/test does)",
