@@ -1,11 +1,16 @@
 //! halc: a real-time hybrid adaptive and learning controller for robot arms.
 //!
+//! This crate is the real-time core, what a drive author or an embedder links. The tools on top
+//! of it (launch, replay, report, plot, compare, bench) and the `halc` command line are the
+//! `halc-tools` crate (`tools/`).
+//!
 //! The module map follows the data flow of one control cycle:
 //!
 //! - [`model`]: arm dynamics (`M`, `C`, `G`, the regressor `Y`) and the RK4 integrator.
 //! - [`trajectory`]: per-joint periodic desired trajectories.
 //! - [`control`]: the control law (hybrid and comparison variants); pure, allocation-free.
 //! - [`config`]: the TOML schema and its validation.
+//! - [`experiment`]: the one mapping from a validated config to law, trajectory, plant and loop.
 //! - [`sim`]: the in-process closed loop (`halc sim`).
 //! - [`summary`]: per-period metrics, the same code for runs and for logs.
 //! - [`rt`]: clocks, the absolute-deadline periodic loop, RT set-up, timing statistics.
@@ -13,25 +18,17 @@
 //! - [`drive`]: the `Drive` trait and the generic drive server (handshake, watchdog, validation).
 //! - [`plant`]: the plant-sim process (simulated arm behind the drive server, recorded).
 //! - [`record`]: the wait-free recording tap, the MCAP writer thread and the log reader.
-//! - [`report`], [`plot`], [`compare`]: log consumers (`halc report`, `halc plot`) and the
-//!   four-controller comparison (`halc compare`).
-//! - [`bench`]: `halc bench`, the benchmark against the machine's own limits (`BENCHMARKS.md`).
+//! - [`node`]: the controller: the pure control cycle and the daemon loop around it (`halc run`).
 
-pub mod bench;
-pub mod compare;
 pub mod config;
 pub mod contract;
 pub mod control;
 pub mod drive;
 pub mod experiment;
-pub mod launch;
 pub mod model;
 pub mod node;
 pub mod plant;
-pub mod plot;
 pub mod record;
-pub mod replay;
-pub mod report;
 pub mod rt;
 pub mod sim;
 pub mod summary;

@@ -5,7 +5,7 @@ mod support;
 
 use std::time::Duration;
 
-use halc::bench::SECTION_HEADINGS;
+use halc_tools::bench::SECTION_HEADINGS;
 use support::*;
 
 #[test]

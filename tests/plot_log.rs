@@ -7,10 +7,10 @@ mod log_support;
 use std::collections::HashSet;
 use std::path::Path;
 
-use halc::compare::{compare, compare_figure, COMPARE_FIGURE_STEM, CONTROLLERS};
 use halc::config::{Config, Overrides};
 use halc::control::ControllerKind;
-use halc::plot::{
+use halc_tools::compare::{compare, compare_figure, COMPARE_FIGURE_STEM, CONTROLLERS};
+use halc_tools::plot::{
     joint_figure_size, plot_log, PlotError, FIGURE_STEMS, HISTOGRAM_PX, JOINT_FIGURE_PX,
 };
 use log_support::*;

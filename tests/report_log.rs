@@ -11,13 +11,13 @@ use halc::record::{
     cycle_flags, event_code, severity, EventRecord, LogLayout, LogReader, PlantCycleRecord,
     RecordWriter, RecorderOptions, RunMetadata,
 };
-use halc::report::{report_log, LogReport, RunReport};
 use halc::rt::{LoopStats, RtObtained};
+use halc_tools::report::{report_log, LogReport, RunReport};
 use log_support::*;
 
 struct Shared {
     path: std::path::PathBuf,
-    log: halc::report::SimLog,
+    log: halc_tools::report::SimLog,
 }
 
 /// One 12 s hybrid paper run, written once for the tests of this file.
@@ -30,7 +30,7 @@ fn shared() -> &'static Shared {
     })
 }
 
-fn controller(report: LogReport) -> halc::report::ControllerLogReport {
+fn controller(report: LogReport) -> halc_tools::report::ControllerLogReport {
     match report {
         LogReport::Controller(r) => r,
         LogReport::Plant(_) => panic!("a controller log reads as a plant log"),
@@ -242,12 +242,12 @@ fn the_text_report_lists_every_period_and_the_timing() {
 #[test]
 fn cycles_flagged_fault_or_approach_stay_out_of_the_summary_but_count_in_the_timing() {
     let mut r = halc::record::ControllerCycleRecord::zeroed(2, 5);
-    assert!(halc::report::counts_in_summary(&r));
+    assert!(halc_tools::report::counts_in_summary(&r));
     r.flags = cycle_flags::FAULT;
-    assert!(!halc::report::counts_in_summary(&r));
+    assert!(!halc_tools::report::counts_in_summary(&r));
     r.flags = cycle_flags::APPROACH | cycle_flags::STALE | cycle_flags::DEADLINE_MISS;
-    assert!(!halc::report::counts_in_summary(&r));
-    let t = halc::report::cycle_timing(&r);
+    assert!(!halc_tools::report::counts_in_summary(&r));
+    let t = halc_tools::report::cycle_timing(&r);
     assert!(t.stale && !t.deadline_met);
 }
 

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use halc::config::{Config, Overrides};
 use halc::control::ControllerKind;
 use halc::experiment::Experiment;
-use halc::report::{write_sim_log_with, SimLog, SimLogOptions};
+use halc_tools::report::{write_sim_log_with, SimLog, SimLogOptions};
 
 /// The paper experiment with `kind` for `duration_s` [s].
 pub fn paper(kind: ControllerKind, duration_s: f64) -> Experiment {

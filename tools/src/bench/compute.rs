@@ -3,20 +3,20 @@
 //! with a warm-up and exact percentiles.
 //!
 //! Two figures: [`ControlCycle::step`] (what the daemon runs per cycle: state checks, start-up
-//! phase, trajectory sample, law, command) and [`crate::control::HybridLaw::step`] alone (the
+//! phase, trajectory sample, law, command) and [`halc::control::HybridLaw::step`] alone (the
 //! paper's law on a precomputed desired sample).
 
+use halc::contract::MAX_DOF;
+use halc::contract::{monotonic_now_ns, JointState, MessageError};
+use halc::control::{ControlFault, LawConfigError};
+use halc::experiment::Experiment;
+use halc::model::Rk4;
+use halc::node::{ControlCycle, CycleStop};
+use halc::trajectory::Desired;
 use serde::Serialize;
 use thiserror::Error;
 
 use super::dist::Distribution;
-use crate::contract::MAX_DOF;
-use crate::contract::{monotonic_now_ns, JointState, MessageError};
-use crate::control::{ControlFault, LawConfigError};
-use crate::experiment::Experiment;
-use crate::model::Rk4;
-use crate::node::{ControlCycle, CycleStop};
-use crate::trajectory::Desired;
 
 /// Cycles run before measuring.
 pub const WARM_UP_CYCLES: u64 = 2_000;

@@ -41,7 +41,13 @@ Logging: RUST_LOG (default `info`) filters the log lines written to stderr.";
 
 /// halc: a real-time hybrid adaptive and learning controller for robot arms.
 #[derive(Debug, Parser)]
-#[command(name = "halc", version, about, after_help = AFTER_HELP)]
+// `about` is the core's description (not halc-tools'), as when the binary was in the halc package.
+#[command(
+    name = "halc",
+    version,
+    about = "Real-time hybrid adaptive and learning controller daemon for robot arms",
+    after_help = AFTER_HELP
+)]
 pub struct Cli {
     #[command(subcommand)]
     command: Command,

@@ -6,7 +6,7 @@ use std::time::Instant;
 
 use clap::Args;
 use halc::config::Config;
-use halc::replay::{replay_log, replay_plant_log, ReplayError, ReplayOptions};
+use halc_tools::replay::{replay_log, replay_plant_log, ReplayError, ReplayOptions};
 
 use super::{EXIT_FAILURE, EXIT_USAGE};
 

@@ -4,9 +4,9 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Args;
-use halc::plot::{default_out_dir, plot_reader, PlotError};
 use halc::record::LogReader;
-use halc::report::read_warnings;
+use halc_tools::plot::{default_out_dir, plot_reader, PlotError};
+use halc_tools::report::read_warnings;
 
 use super::{EXIT_FAILURE, EXIT_USAGE};
 

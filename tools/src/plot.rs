@@ -21,6 +21,7 @@ use std::ops::Range;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
+use halc::record::{ControllerCycleRecord, LogReader};
 use plotters::coord::combinators::IntoLogRange;
 use plotters::coord::ranged1d::{AsRangedCoord, Ranged, ValueFormatter};
 use plotters::coord::Shift;
@@ -28,11 +29,10 @@ use plotters::prelude::*;
 use plotters::style::FontStyle;
 use thiserror::Error;
 
-use crate::record::{ControllerCycleRecord, LogReader};
 use crate::report::{stored_experiment, ReportError};
 
 /// The embedded font (DejaVu Sans 2.37, Bitstream Vera + Arev licence).
-static FONT_TTF: &[u8] = include_bytes!("../assets/fonts/DejaVuSans.ttf");
+static FONT_TTF: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
 /// The plotters font family name the figures use.
 const FONT: &str = "sans-serif";
 
@@ -106,7 +106,7 @@ pub fn plot_log(path: impl AsRef<Path>, out_dir: &Path) -> Result<Vec<PathBuf>, 
 
 /// Writes the figures of a log already read.
 pub fn plot_reader(log: &LogReader, out_dir: &Path) -> Result<Vec<PathBuf>, PlotError> {
-    if log.role() == crate::record::Role::Plant {
+    if log.role() == halc::record::Role::Plant {
         return Err(PlotError::PlantLog {
             path: log.path().to_path_buf(),
         });
@@ -128,10 +128,10 @@ pub fn plot_reader(log: &LogReader, out_dir: &Path) -> Result<Vec<PathBuf>, Plot
     // The control figures show the cycles that computed a command, against the control time
     // base (see `node::ControlCycle`): with a lockstep drive the count of those cycles, else the
     // loop slot. Stale cycles computed nothing (their parts read 0) and are left out.
-    let lockstep = experiment.config.plant.clock == crate::config::PlantClock::Lockstep;
+    let lockstep = experiment.config.plant.clock == halc::config::PlantClock::Lockstep;
     let computed: Vec<&ControllerCycleRecord> = cycles
         .iter()
-        .filter(|c| c.flags & crate::record::cycle_flags::STALE == 0)
+        .filter(|c| c.flags & halc::record::cycle_flags::STALE == 0)
         .collect();
     let t: Vec<f64> = computed
         .iter()

@@ -4,7 +4,7 @@
 //! Absolute times on a shared virtual machine vary from run to run, so every comparison is
 //! measured in one run, one side right after the other, and reported as a ratio:
 //!
-//! 1. loop wake-up lateness of halc's [`crate::rt::PeriodicLoop`] vs `cyclictest` at the same
+//! 1. loop wake-up lateness of halc's [`halc::rt::PeriodicLoop`] vs `cyclictest` at the same
 //!    interval, priority, CPU and sample count ([`lateness`]);
 //! 2. state-to-torque round trip through iceoryx2 with the real endpoints and control cycle vs a
 //!    bare iceoryx2 ping-pong of the same messages and waiting style ([`roundtrip`]);
@@ -28,6 +28,9 @@ pub mod runs;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
+use halc::config::PlantClock;
+use halc::experiment::{Experiment, ExperimentError};
+use halc::rt::TimingSummary;
 use serde::Serialize;
 use thiserror::Error;
 
@@ -35,9 +38,6 @@ pub use dist::{Distribution, Ratios};
 pub use machine::MachineInfo;
 pub use markdown::{render_markdown, SECTION_HEADINGS};
 
-use crate::config::PlantClock;
-use crate::experiment::{Experiment, ExperimentError};
-use crate::rt::TimingSummary;
 use compute::{ComputeError, ComputeTimes};
 use lateness::{CyclictestRun, HalcLoopRun, LatenessError, LatenessSetup};
 use roundtrip::{ProductRoundTrip, RoundTripError};

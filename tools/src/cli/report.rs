@@ -7,7 +7,7 @@ use std::process::ExitCode;
 use anyhow::Context as _;
 use clap::Args;
 use halc::record::LogReader;
-use halc::report::{report_reader, LogReport};
+use halc_tools::report::{report_reader, LogReport};
 
 use super::EXIT_USAGE;
 
@@ -26,7 +26,7 @@ pub struct ReportArgs {
 /// cannot be read or holds nothing to report.
 pub fn run(args: &ReportArgs) -> anyhow::Result<ExitCode> {
     let report = match LogReader::open(&args.log)
-        .map_err(halc::report::ReportError::from)
+        .map_err(halc_tools::report::ReportError::from)
         .and_then(|log| report_reader(&log))
     {
         Ok(report) => report,

@@ -10,15 +10,15 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
+use halc::config::{Config, PlantClock};
+use halc::experiment::{Experiment, ExperimentError};
+use halc::record::{LogReader, RecordReadError};
+use halc::rt::TimingSummary;
+use halc::sim::{run_sim, SimSetupError};
 use serde::Serialize;
 use thiserror::Error;
 
 use super::dist::Distribution;
-use crate::config::{Config, PlantClock};
-use crate::experiment::{Experiment, ExperimentError};
-use crate::record::{LogReader, RecordReadError};
-use crate::rt::TimingSummary;
-use crate::sim::{run_sim, SimSetupError};
 
 /// Why a benchmark run failed.
 #[derive(Debug, Error)]

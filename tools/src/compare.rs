@@ -13,16 +13,16 @@
 use std::fmt;
 use std::path::{Path, PathBuf};
 
+use halc::config::{Config, ConfigError, Overrides};
+use halc::control::ControllerKind;
+use halc::experiment::{Experiment, ExperimentError};
+use halc::sim::{run_sim, SimCycle, SimSetupError};
+use halc::summary::{FaultSummary, SummaryBuilder};
+use halc::trajectory::PeriodWindow;
 use serde::Serialize;
 use thiserror::Error;
 
-use crate::config::{Config, ConfigError, Overrides};
-use crate::control::ControllerKind;
-use crate::experiment::{Experiment, ExperimentError};
 use crate::plot::{save_time_figure, Panel, PlotError, Series, Stroke, TimeFigure};
-use crate::sim::{run_sim, SimCycle, SimSetupError};
-use crate::summary::{FaultSummary, SummaryBuilder};
-use crate::trajectory::PeriodWindow;
 
 /// The controllers compared, in table order.
 pub const CONTROLLERS: [ControllerKind; 4] = [

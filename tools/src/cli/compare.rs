@@ -6,8 +6,8 @@ use std::process::ExitCode;
 
 use anyhow::Context as _;
 use clap::Args;
-use halc::compare::{compare, compare_figure, CompareError};
 use halc::config::{Config, Overrides};
+use halc_tools::compare::{compare, compare_figure, CompareError};
 
 use super::{ConfigArg, EXIT_USAGE};
 

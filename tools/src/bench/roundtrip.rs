@@ -18,20 +18,20 @@ use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
 use std::sync::{mpsc, Arc};
 use std::time::Duration;
 
+use halc::contract::{
+    monotonic_now_ns, open_or_create_event, ContractOpenError, ContractReceiveError,
+    ContractSendError, ContractWaitError, ControllerEndpoint, DriveEndpoint, JointState,
+    MessageError, TorqueCommand, EVENT_SAMPLE_READY,
+};
+use halc::control::LawConfigError;
+use halc::experiment::Experiment;
+use halc::model::Rk4;
+use halc::node::{ControlCycle, CycleStop};
 use iceoryx2::prelude::*;
 use serde::Serialize;
 use thiserror::Error;
 
 use super::dist::Distribution;
-use crate::contract::{
-    monotonic_now_ns, open_or_create_event, ContractOpenError, ContractReceiveError,
-    ContractSendError, ContractWaitError, ControllerEndpoint, DriveEndpoint, JointState,
-    MessageError, TorqueCommand, EVENT_SAMPLE_READY,
-};
-use crate::control::LawConfigError;
-use crate::experiment::Experiment;
-use crate::model::Rk4;
-use crate::node::{ControlCycle, CycleStop};
 
 /// Round trips run before measuring (connection set-up, caches, page faults).
 pub const WARM_UP_ROUND_TRIPS: u64 = 200;
@@ -336,8 +336,8 @@ struct BareServices {
     _node: Node<ipc::Service>,
     ping: BarePubSub<JointState>,
     pong: BarePubSub<TorqueCommand>,
-    ping_ready: crate::contract::EventService,
-    pong_ready: crate::contract::EventService,
+    ping_ready: halc::contract::EventService,
+    pong_ready: halc::contract::EventService,
 }
 
 fn bare_services(base: &str, side: &str) -> Result<BareServices, RoundTripError> {

@@ -15,14 +15,14 @@ use std::path::PathBuf;
 use std::process::Command;
 use std::time::Instant;
 
+use halc::rt::{
+    apply_rt_settings, prefault_stack, LoopSettings, LoopStats, MonotonicClock, PeriodicLoop,
+    RtObtained, RtSettings, RtSetupError, SchedPolicy, DEFAULT_PREFAULT_STACK_BYTES,
+};
 use serde::Serialize;
 use thiserror::Error;
 
 use super::dist::Distribution;
-use crate::rt::{
-    apply_rt_settings, prefault_stack, LoopSettings, LoopStats, MonotonicClock, PeriodicLoop,
-    RtObtained, RtSettings, RtSetupError, SchedPolicy, DEFAULT_PREFAULT_STACK_BYTES,
-};
 
 /// How the two loops are run.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -70,7 +70,7 @@ pub struct CyclictestRun {
 pub enum LatenessError {
     /// The loop settings were refused.
     #[error("loop settings: {0}")]
-    Loop(#[from] crate::rt::LoopSettingsError),
+    Loop(#[from] halc::rt::LoopSettingsError),
     /// A required RT setting was refused (none is required here; kept for completeness).
     #[error("RT set-up: {0}")]
     Rt(#[from] RtSetupError),

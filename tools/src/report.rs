@@ -26,20 +26,19 @@
 use std::fmt;
 use std::path::{Path, PathBuf};
 
-use serde::{Deserialize, Serialize};
-use thiserror::Error;
-
-use crate::config::{Config, ConfigError};
-use crate::contract::{mode, status};
-use crate::experiment::{Experiment, ExperimentError};
-use crate::record::{
+use halc::config::{Config, ConfigError};
+use halc::contract::{mode, status};
+use halc::experiment::{Experiment, ExperimentError};
+use halc::record::{
     clock_mode, cycle_flags, event_code, severity, ControllerCycleRecord, EventRecord, LogLayout,
     LogReader, PlantCycleRecord, ReadReport, RecordReadError, RecordStats, RecordWriteError,
     RecordWriter, RecorderOptions, Role, RunMetadata,
 };
-use crate::rt::{CycleTiming, LoopStats, Percentiles, RtObtained, TimingSummary};
-use crate::sim::{run_sim, SimCycle, SimOutcome, SimSetupError};
-use crate::summary::{CycleSample, FaultSummary, RunSummary, SummaryBuilder};
+use halc::rt::{CycleTiming, LoopStats, Percentiles, RtObtained, TimingSummary};
+use halc::sim::{run_sim, SimCycle, SimOutcome, SimSetupError};
+use halc::summary::{CycleSample, FaultSummary, RunSummary, SummaryBuilder};
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
 
 /// The run summary with its timing figures: what `halc launch --json` and `halc report --json`
 /// print. `halc sim --json` prints the same object without `"timing"`.
@@ -265,7 +264,7 @@ pub fn counts_in_summary(record: &ControllerCycleRecord) -> bool {
 }
 
 /// A record's values as a summary sample (borrowing its first `dof` entries).
-/// `k_tracking` is its trajectory cycle index (see [`crate::node::ControlCycle`]'s time base).
+/// `k_tracking` is its trajectory cycle index (see [`halc::node::ControlCycle`]'s time base).
 pub fn cycle_sample(record: &ControllerCycleRecord, k_tracking: u64, dt_s: f64) -> CycleSample<'_> {
     let n = usize::from(record.dof);
     CycleSample {
@@ -327,7 +326,7 @@ fn controller_report(log: &LogReader) -> Result<ControllerLogReport, ReportError
     let mut last_theta = None;
     // The same time base as the live control cycle: with a lockstep drive trajectory time
     // counts the cycles that computed a command, otherwise loop slots.
-    let lockstep = config.plant.clock == crate::config::PlantClock::Lockstep;
+    let lockstep = config.plant.clock == halc::config::PlantClock::Lockstep;
     let mut control_k = 0u64;
     let mut first_tracking: Option<u64> = None;
     for record in cycles {
@@ -839,7 +838,7 @@ pub fn write_sim_log_with(
     })
 }
 
-fn wait_for_space<R: Copy + Send + 'static>(recorder: &crate::record::Recorder<R>) {
+fn wait_for_space<R: Copy + Send + 'static>(recorder: &halc::record::Recorder<R>) {
     while recorder.free_slots() == 0 {
         std::thread::sleep(std::time::Duration::from_micros(200));
     }
@@ -933,8 +932,8 @@ mod tests {
 
     #[test]
     fn a_run_report_without_timing_serialises_as_the_bare_summary_and_round_trips() {
-        let summary = crate::summary::SummaryBuilder::new(
-            crate::control::ControllerKind::Pd,
+        let summary = halc::summary::SummaryBuilder::new(
+            halc::control::ControllerKind::Pd,
             1e-3,
             1.0,
             vec![],

@@ -8,18 +8,17 @@
 
 use std::path::{Path, PathBuf};
 
-use serde::Serialize;
-use thiserror::Error;
-
-use crate::config::{Config, ConfigError};
-use crate::contract::{JointState, MAX_DOF};
-use crate::experiment::{Experiment, ExperimentError};
-use crate::node::{ControlCycle, CycleStop};
-use crate::record::LogReader;
-use crate::record::{
+use halc::config::{Config, ConfigError};
+use halc::contract::{JointState, MAX_DOF};
+use halc::experiment::{Experiment, ExperimentError};
+use halc::node::{ControlCycle, CycleStop};
+use halc::record::LogReader;
+use halc::record::{
     cycle_flags, first_difference, ControllerCycleRecord, FieldDifference, LogLayout,
     RecordReadError, RecordWriteError, RecordWriter, RecorderOptions, Role, RunMetadata,
 };
+use serde::Serialize;
+use thiserror::Error;
 
 /// Flags set by the loop (timing), as opposed to the control cycle; replay copies them.
 const LOOP_FLAGS: u32 = cycle_flags::LATE | cycle_flags::DEADLINE_MISS | cycle_flags::SKIPPED;
@@ -311,8 +310,8 @@ impl PlantReplayReport {
 /// and integrator (a disabled, braked arm holds its position instead), and the result must equal
 /// the recorded state bit for bit.
 pub fn replay_plant_log(path: &Path) -> Result<PlantReplayReport, ReplayError> {
-    use crate::contract::status;
-    use crate::model::Rk4;
+    use halc::contract::status;
+    use halc::model::Rk4;
     let log = LogReader::open(path)?;
     if log.role() != Role::Plant {
         return Err(ReplayError::NotAPlantLog {

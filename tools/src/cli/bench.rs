@@ -7,7 +7,7 @@ use std::process::ExitCode;
 
 use anyhow::Context as _;
 use clap::Args;
-use halc::bench::{render_markdown, run_bench, BenchOptions};
+use halc_tools::bench::{render_markdown, run_bench, BenchOptions};
 
 /// Arguments of `halc bench`.
 #[derive(Debug, Clone, Args)]
@@ -43,7 +43,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
         }
     }
     let halc_exe = std::env::current_exe().context("cannot find the halc executable")?;
-    halc::launch::find_plant_sim()?;
+    halc_tools::launch::find_plant_sim()?;
     let work_dir = args
         .work_dir
         .clone()

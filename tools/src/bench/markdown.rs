@@ -3,11 +3,12 @@
 
 use std::fmt::Write as _;
 
+use halc::rt::{Percentiles, RtObtained, SchedPolicy};
+
 use super::dist::{Distribution, Ratios};
 use super::lateness::CyclictestRun;
 use super::runs::RssSample;
 use super::{BenchReport, RealtimeRun};
-use crate::rt::{Percentiles, RtObtained, SchedPolicy};
 
 /// The section headings every `BENCHMARKS.md` has, in order.
 pub const SECTION_HEADINGS: [&str; 10] = [
@@ -401,8 +402,8 @@ pub fn render_markdown(r: &BenchReport) -> String {
          `TorqueCommand` ({} bytes) over raw iceoryx2 publish-subscribe + event services with the \
          contract's settings; the answer is a fixed command.\n",
         r.scale.round_trips,
-        std::mem::size_of::<crate::contract::JointState>(),
-        std::mem::size_of::<crate::contract::TorqueCommand>()
+        std::mem::size_of::<halc::contract::JointState>(),
+        std::mem::size_of::<halc::contract::TorqueCommand>()
     );
     let _ = writeln!(o, "{DIST_HEADER}");
     dist_row(&mut o, "product round trip", &rt.product.round_trip, "");

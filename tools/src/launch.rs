@@ -20,14 +20,13 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
-use serde::Serialize;
-use thiserror::Error;
-
-use crate::config::PlantClock;
-use crate::contract::{ContractOpenError, ControllerEndpoint};
-use crate::node::{
+use halc::config::PlantClock;
+use halc::contract::{ContractOpenError, ControllerEndpoint};
+use halc::node::{
     controller_log_path, run_controller, ControllerError, ControllerOptions, ControllerReport,
 };
+use serde::Serialize;
+use thiserror::Error;
 
 /// Environment variable naming the plant-sim executable (default: next to `halc`).
 pub const PLANT_SIM_ENV: &str = "HALC_PLANT_SIM";

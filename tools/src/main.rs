@@ -1,8 +1,8 @@
-//! The `halc` binary: a thin CLI edge over the library.
+//! The `halc` binary: a thin CLI edge over the libraries (`halc`, the core, and `halc_tools`).
 //!
-//! Parse the arguments, load the config, call the library, map the outcome to an exit code:
+//! Parse the arguments, load the config, call the libraries, map the outcome to an exit code:
 //! 0 success, 1 runtime failure or fault, 2 usage or config error (clap's usage errors exit 2 on
-//! their own). Everything testable lives in the library; `src/cli/` only wires it.
+//! their own). Everything testable lives in the libraries; `src/cli/` only wires it.
 
 mod cli;
 

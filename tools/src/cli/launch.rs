@@ -8,8 +8,8 @@ use anyhow::Context as _;
 use clap::Args;
 use halc::config::{Config, Overrides, PlantClock};
 use halc::experiment::Experiment;
-use halc::launch::{default_stem, find_plant_sim, launch, LaunchOptions};
 use halc::node::{controller_log_path, run_controller, ControllerOptions, ControllerReport};
+use halc_tools::launch::{default_stem, find_plant_sim, launch, LaunchOptions};
 
 use super::{signals, ConfigArg, ControllerArg, LoadedConfig, EXIT_FAILURE};
 

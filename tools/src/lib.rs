@@ -1,0 +1,20 @@
+//! halc-tools: the tools on top of the real-time core (`halc`) and the `halc` command line.
+//!
+//! Nothing here runs in the control loop; the core does not depend on this crate.
+//!
+//! - [`launch`]: `halc launch`, plant-sim as a supervised child of the controller.
+//! - [`replay`]: `halc replay`, recorded states fed back through the same control cycle.
+//! - [`report`], [`plot`], [`compare`]: log consumers (`halc report`, `halc plot`) and the
+//!   four-controller comparison (`halc compare`).
+//! - [`bench`](mod@bench): `halc bench`, the benchmark against the machine's own limits
+//!   (`BENCHMARKS.md`).
+//!
+//! The `halc` binary (`src/main.rs`, `src/cli/`) parses the command line and calls these and the
+//! core.
+
+pub mod bench;
+pub mod compare;
+pub mod launch;
+pub mod plot;
+pub mod replay;
+pub mod report;
