@@ -17,7 +17,7 @@ use log_support::*;
 
 struct Shared {
     path: std::path::PathBuf,
-    log: halc_tools::report::SimLog,
+    log: SimLog,
 }
 
 /// One 12 s hybrid paper run, written once for the tests of this file.
@@ -290,4 +290,17 @@ fn reports_on_randomly_damaged_logs_never_panic() {
     }
     assert_eq!(ok + refused, 150);
     assert!(ok > 0 && refused > 0, "{ok} read, {refused} refused");
+}
+
+#[test]
+fn synthetic_timing_is_plausible_and_misses_some_deadlines() {
+    let timings: Vec<_> = (0..20_000)
+        .map(|k| synthetic_timing(k, 0, 1_000_000, 500_000))
+        .collect();
+    assert!(timings.iter().all(|t| t.lateness_ns < 1_000_000
+        && t.publish_ns == t.slot_start_ns + t.lateness_ns + t.compute_ns));
+    let misses = timings.iter().filter(|t| !t.deadline_met).count();
+    assert!((1..100).contains(&misses), "{misses} misses");
+    let st = LoopStats::from_timings(1_000_000, &timings);
+    assert!(st.lateness_us().p50 > 20.0 && st.lateness_us().p50 < 50.0);
 }

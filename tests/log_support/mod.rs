@@ -6,9 +6,18 @@
 use std::path::{Path, PathBuf};
 
 use halc::config::{Config, Overrides};
+use halc::contract::mode;
 use halc::control::ControllerKind;
-use halc::experiment::Experiment;
-use halc_tools::report::{write_sim_log_with, SimLog, SimLogOptions};
+use halc::experiment::{Experiment, ExperimentError};
+use halc::record::{
+    cycle_flags, event_code, severity, ControllerCycleRecord, EventRecord, LogLayout, RecordStats,
+    RecordWriteError, RecordWriter, Recorder, RecorderOptions, RunMetadata,
+};
+use halc::rt::{CycleTiming, LoopStats, RtObtained};
+use halc::sim::{run_sim, SimCycle, SimOutcome, SimSetupError};
+use halc::summary::RunSummary;
+use halc_tools::report::RunReport;
+use thiserror::Error;
 
 /// The paper experiment with `kind` for `duration_s` [s].
 pub fn paper(kind: ControllerKind, duration_s: f64) -> Experiment {
@@ -84,4 +93,245 @@ pub fn plant_log(path: &Path, steps: u64) {
         assert!(rec.push(s));
     }
     handle.finish(None).unwrap();
+}
+
+// ----- controller logs of in-process sim runs, with synthetic loop timing -----
+
+/// Why a sim log could not be written.
+#[derive(Debug, Error)]
+pub enum SimLogError {
+    /// The experiment's sim set-up was refused.
+    #[error("cannot set up the sim: {0}")]
+    Experiment(#[from] ExperimentError),
+    /// The sim refused its set-up.
+    #[error("cannot run the sim: {0}")]
+    Sim(#[from] SimSetupError),
+    /// The config could not be serialised for the log.
+    #[error("cannot serialise the config: {0}")]
+    ConfigToml(#[from] toml::ser::Error),
+    /// The recorder failed.
+    #[error(transparent)]
+    Record(#[from] RecordWriteError),
+    /// The run report could not be serialised.
+    #[error("cannot serialise the run report: {0}")]
+    Json(#[from] serde_json::Error),
+    /// The recorder dropped records (the writer thread failed).
+    #[error("the recorder dropped {cycles} cycle records and {events} events")]
+    Dropped {
+        /// Cycle records dropped.
+        cycles: u64,
+        /// Events dropped.
+        events: u64,
+    },
+}
+
+/// How [`write_sim_log_with`] ends the log.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimLogOptions {
+    /// Write the run report as the `halc.final` summary (as the daemon does at a normal end).
+    pub write_final_summary: bool,
+    /// Recorder settings.
+    pub recorder: RecorderOptions,
+    /// Monotonic time of slot 0 of the synthetic timing [ns].
+    pub t0_ns: u64,
+}
+
+impl Default for SimLogOptions {
+    fn default() -> Self {
+        Self {
+            write_final_summary: true,
+            recorder: RecorderOptions::default(),
+            t0_ns: 1_000_000_000,
+        }
+    }
+}
+
+/// What [`write_sim_log`] ran and wrote.
+#[derive(Debug, Clone)]
+pub struct SimLog {
+    /// The sim's outcome (its `summary` is `run_sim`'s).
+    pub outcome: SimOutcome,
+    /// The report the run would print (`launch --json`): the sim summary plus the timing
+    /// summarised live, cycle by cycle, as the loop does.
+    pub report: RunReport,
+    /// The synthetic timing of every cycle, in order.
+    pub timings: Vec<CycleTiming>,
+    /// What the recorder wrote.
+    pub stats: RecordStats,
+}
+
+/// Runs `experiment` in-process and records every cycle to a controller log at `path`, with the
+/// run report as the final summary. See [`write_sim_log_with`].
+pub fn write_sim_log(experiment: &Experiment, path: &Path) -> Result<SimLog, SimLogError> {
+    write_sim_log_with(experiment, path, &SimLogOptions::default())
+}
+
+/// Runs `experiment` in-process ([`run_sim`]) and pushes one [`ControllerCycleRecord`] per cycle
+/// through the real [`RecordWriter`] (waiting for ring space, so nothing is dropped). Loop timing
+/// is synthetic but plausible and deterministic: slots every period from `t0_ns`, lateness
+/// 20-50 us with rare spikes, compute 8-20 us, deadline flags from the configured deadline. A
+/// control fault is logged as a fault event `<kind>: <message>`.
+pub fn write_sim_log_with(
+    experiment: &Experiment,
+    path: &Path,
+    options: &SimLogOptions,
+) -> Result<SimLog, SimLogError> {
+    let config = &experiment.config;
+    let layout = LogLayout {
+        dof: experiment.dof(),
+        n_params: experiment.parameter_count(),
+    };
+    let mut meta = RunMetadata::new(config.to_toml_string()?, layout);
+    let rt = RtObtained::current();
+    meta.rt_obtained_json = serde_json::to_string(&rt)?;
+    meta.extra
+        .insert("source".to_string(), "in-process sim".to_string());
+    let (mut recorder, handle) =
+        RecordWriter::spawn::<ControllerCycleRecord>(path, options.recorder.clone(), meta)?;
+
+    let period_ns = config.control_loop.period_ns;
+    let deadline_ns = config.control_loop.deadline_ns();
+    let total = experiment.cycles();
+    let mut stats = LoopStats::new(period_ns);
+    let mut timings = Vec::with_capacity(total as usize);
+    let t0_ns = options.t0_ns;
+    let mut observer = |c: &SimCycle<'_>| {
+        let timing = synthetic_timing(c.k, t0_ns, period_ns, deadline_ns);
+        stats.record_cycle(&timing);
+        timings.push(timing);
+        let mut record = sim_cycle_record(c, &timing);
+        if c.k + 1 == total {
+            record.flags |= cycle_flags::LAST;
+        }
+        wait_for_space(&recorder);
+        recorder.push(record);
+    };
+    let outcome = run_sim(experiment.sim_setup()?, &mut observer)?;
+    if let Some(fault) = &outcome.fault {
+        let stamp = t0_ns + fault.k * period_ns;
+        let text = format!("{}: {}", fault.kind(), fault.fault);
+        wait_for_space(&recorder);
+        recorder.push_event(EventRecord::new(
+            stamp,
+            fault.k,
+            event_code::CONTROL_FAULT,
+            severity::FAULT,
+            &text,
+        ));
+    }
+    // The log is a controller's log: like the daemon, it reports no true parameters.
+    let report = RunReport {
+        summary: RunSummary {
+            theta_true: Vec::new(),
+            ..outcome.summary.clone()
+        },
+        timing: Some(stats.summary(rt)),
+    };
+    let dropped = recorder.dropped();
+    let final_json = if options.write_final_summary {
+        Some(serde_json::to_string(&report)?)
+    } else {
+        None
+    };
+    let record_stats = handle.finish(final_json)?;
+    if dropped.total() > 0 {
+        return Err(SimLogError::Dropped {
+            cycles: dropped.cycles,
+            events: dropped.events,
+        });
+    }
+    Ok(SimLog {
+        outcome,
+        report,
+        timings,
+        stats: record_stats,
+    })
+}
+
+fn wait_for_space<R: Copy + Send + 'static>(recorder: &Recorder<R>) {
+    while recorder.free_slots() == 0 {
+        std::thread::sleep(std::time::Duration::from_micros(200));
+    }
+}
+
+/// The record of one sim cycle with the given timing (what the daemon records for a cycle).
+pub fn sim_cycle_record(c: &SimCycle<'_>, timing: &CycleTiming) -> ControllerCycleRecord {
+    let mut r = ControllerCycleRecord::zeroed(c.state.dof(), c.output.theta_hat.len());
+    r.cycle = c.k;
+    r.state_seq = c.k;
+    r.state_stamp_ns = timing.slot_start_ns;
+    r.command_seq = c.k;
+    r.answers_seq = c.k;
+    r.command_stamp_ns = timing.publish_ns;
+    r.mode = mode::ENABLED as u8;
+    r.saturated_mask = c.output.saturated_mask;
+    let copy = |dst: &mut [f64], src: &[f64]| dst[..src.len()].copy_from_slice(src);
+    copy(&mut r.q, c.state.q.as_slice());
+    copy(&mut r.qd, c.state.qd.as_slice());
+    copy(&mut r.tau, c.output.u.as_slice());
+    copy(&mut r.u_a, c.output.u_a.as_slice());
+    copy(&mut r.u_l, c.output.u_l.as_slice());
+    copy(&mut r.u_pd, c.output.u_pd.as_slice());
+    copy(&mut r.q_d, c.desired.q.as_slice());
+    copy(&mut r.qd_d, c.desired.qd.as_slice());
+    copy(&mut r.qdd_d, c.desired.qdd.as_slice());
+    copy(&mut r.error, c.output.error.as_slice());
+    copy(&mut r.s, c.output.s.as_slice());
+    copy(&mut r.theta_hat, c.output.theta_hat.as_slice());
+    r.slot_start_ns = timing.slot_start_ns;
+    r.wake_ns = timing.wake_ns;
+    r.publish_ns = timing.publish_ns;
+    r.lateness_ns = timing.lateness_ns as i64;
+    r.compute_ns = timing.compute_ns;
+    r.skipped_before = timing.skipped_before as u32;
+    let mut flags = 0;
+    if timing.lateness_ns > LATE_THRESHOLD_NS {
+        flags |= cycle_flags::LATE;
+    }
+    if !timing.deadline_met {
+        flags |= cycle_flags::DEADLINE_MISS;
+    }
+    if timing.stale {
+        flags |= cycle_flags::STALE;
+    }
+    if c.output.saturated_mask != 0 {
+        flags |= cycle_flags::SATURATED;
+    }
+    r.flags = flags;
+    r
+}
+
+/// Lateness above which the synthetic timing marks a cycle [`cycle_flags::LATE`] [ns].
+const LATE_THRESHOLD_NS: u64 = 100_000;
+
+/// Deterministic, plausible timing of cycle `k` (a hash of `k`, no state).
+pub fn synthetic_timing(k: u64, t0_ns: u64, period_ns: u64, deadline_ns: u64) -> CycleTiming {
+    // splitmix64 of k.
+    let mut z = k.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^= z >> 31;
+    let slot_start_ns = t0_ns + k * period_ns;
+    let mut lateness_ns = 20_000 + z % 30_000;
+    match (z >> 32) % 2_000 {
+        // Rare scheduling hiccups, a few of them past the deadline.
+        0 => lateness_ns = deadline_ns.saturating_sub(5_000) + (z >> 20) % 20_000,
+        1..=4 => lateness_ns = 150_000 + (z >> 20) % 200_000,
+        _ => {}
+    }
+    let lateness_ns = lateness_ns.min(period_ns.saturating_sub(1));
+    let compute_ns = 8_000 + (z >> 8) % 12_000;
+    let wake_ns = slot_start_ns + lateness_ns;
+    let publish_ns = wake_ns + compute_ns;
+    CycleTiming {
+        k,
+        slot_start_ns,
+        wake_ns,
+        publish_ns,
+        lateness_ns,
+        compute_ns,
+        deadline_met: publish_ns <= slot_start_ns + deadline_ns,
+        skipped_before: 0,
+        stale: false,
+    }
 }
