@@ -2,14 +2,12 @@
 //! crashed logs give the report with a warning (exit 0), and empty, cut, foreign or non-MCAP files
 //! exit 2 with one line naming the file, never a panic.
 
-mod log_support;
-
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::sync::OnceLock;
 
+use crate::log_support::*;
 use halc::control::ControllerKind;
-use log_support::*;
 
 fn halc(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_halc"))

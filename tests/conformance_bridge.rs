@@ -14,6 +14,8 @@ use halc::drive::bridge::{fault_code, BridgeDrive, DeviceModel, FakeDevice};
 use halc::drive::conformance::{self, check, CheckOutcome, ConformanceOptions};
 use halc::drive::{DriveServer, DriveServerConfig};
 
+use crate::support;
+
 const DOF: usize = 2;
 const PERIOD_NS: u64 = 1_000_000;
 const WATCHDOG_MS: u64 = 100;
@@ -41,7 +43,11 @@ impl DeviceProcess {
         let dir = tempfile::tempdir().unwrap();
         let socket = dir.path().join("device.sock");
         let child = Command::new(std::env::current_exe().unwrap())
-            .args(["--exact", "child_fake_device_helper", "--ignored"])
+            .args([
+                "--exact",
+                &support::test_name(module_path!(), "child_fake_device_helper"),
+                "--ignored",
+            ])
             .env("HALC_DEVICE_SOCKET", &socket)
             .stdout(Stdio::null())
             .stderr(Stdio::null())

@@ -14,6 +14,8 @@ use halc::contract::{
 use halc::drive::{Drive, DriveServer, DriveServerConfig, DriveServerStats};
 use iceoryx2::prelude::*;
 
+use crate::support;
+
 const PERIOD_NS: u64 = 1_000_000;
 const DT: f64 = 1e-3;
 const WAIT: Duration = Duration::from_secs(5);
@@ -570,7 +572,12 @@ fn child_drive_helper() {
 fn a_drive_restarted_after_sigkill_opens_without_manual_cleanup() {
     let r = robot("restart");
     let mut child = std::process::Command::new(std::env::current_exe().unwrap())
-        .args(["--exact", "child_drive_helper", "--ignored", "--nocapture"])
+        .args([
+            "--exact",
+            &support::test_name(module_path!(), "child_drive_helper"),
+            "--ignored",
+            "--nocapture",
+        ])
         .env("HALC_CHILD_ROBOT", &r)
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::null())
@@ -621,7 +628,7 @@ fn a_write_handle_left_by_a_killed_writer_is_reported_as_a_stale_entry() {
     let mut child = std::process::Command::new(std::env::current_exe().unwrap())
         .args([
             "--exact",
-            "child_entry_holder_helper",
+            &support::test_name(module_path!(), "child_entry_holder_helper"),
             "--ignored",
             "--nocapture",
         ])

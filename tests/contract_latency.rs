@@ -3,7 +3,7 @@
 //! sleep-polling at 1 ms on both sides. Prints the distribution; asserts only the accounting
 //! (every command answered, in order), never a latency bound: the machine is shared.
 //!
-//! Run with `cargo test --test contract_latency -- --nocapture` to see the figures.
+//! Run with `cargo test --test tests contract_latency -- --nocapture` to see the figures.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{mpsc, Arc};

@@ -9,89 +9,24 @@
 //! blackboards (`EntryHandleMut::update_with_copy`, `EntryHandle::get`); the iceoryx2 0.10
 //! publish-subscribe publisher allocated one `Rc` per loan (`ChunkMutSharedState::new`).
 //!
-//! The allocator counts only on threads that switched counting on (a const-initialised
-//! thread-local, so reading it never allocates itself).
+//! The harness's counting allocator (`alloc_support`) counts only on threads that armed it (a
+//! const-initialised thread-local, so reading it never allocates itself); the drive thread
+//! reports its own counts when it ends.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{mpsc, Arc};
 use std::time::Duration;
 
 use halc::contract::{ControllerEndpoint, DriveEndpoint, TorqueCommand};
 use halc::drive::{Drive, DriveServer, DriveServerConfig};
 
-struct Counting;
+use crate::alloc_support;
 
-/// Allocation and free counters of one side.
-struct Counters {
-    allocs: AtomicU64,
-    frees: AtomicU64,
+/// (allocations, frees) this thread counted since `since`.
+fn counted_since(since: (u64, u64)) -> (u64, u64) {
+    let now = alloc_support::counts();
+    (now.0 - since.0, now.1 - since.1)
 }
-
-static CONTROLLER: Counters = Counters {
-    allocs: AtomicU64::new(0),
-    frees: AtomicU64::new(0),
-};
-static DRIVE: Counters = Counters {
-    allocs: AtomicU64::new(0),
-    frees: AtomicU64::new(0),
-};
-static FREE_RUNNING: Counters = Counters {
-    allocs: AtomicU64::new(0),
-    frees: AtomicU64::new(0),
-};
-
-#[derive(Clone, Copy, PartialEq)]
-enum Side {
-    None,
-    Controller,
-    Drive,
-    FreeRunning,
-}
-
-thread_local! {
-    static COUNTING: Cell<Side> = const { Cell::new(Side::None) };
-}
-
-fn counters() -> Option<&'static Counters> {
-    match COUNTING.try_with(|c| c.get()).unwrap_or(Side::None) {
-        Side::Controller => Some(&CONTROLLER),
-        Side::Drive => Some(&DRIVE),
-        Side::FreeRunning => Some(&FREE_RUNNING),
-        Side::None => None,
-    }
-}
-
-fn count_alloc() {
-    if let Some(c) = counters() {
-        c.allocs.fetch_add(1, Ordering::Relaxed);
-    }
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        count_alloc();
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        count_alloc();
-        unsafe { System.alloc_zeroed(layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        count_alloc();
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        if let Some(c) = counters() {
-            c.frees.fetch_add(1, Ordering::Relaxed);
-        }
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
 
 struct Integrator {
     q: [f64; 2],
@@ -143,26 +78,29 @@ fn the_whole_controller_cycle_and_the_whole_drive_cycle_never_allocate_or_free()
         .unwrap();
         ready_tx.send(()).unwrap();
         let mut counted_steps = 0u64;
+        let before = alloc_support::counts();
         while !flag.load(Ordering::Relaxed) {
             let counting = drive_measuring.load(Ordering::Relaxed);
-            COUNTING.with(|c| c.set(if counting { Side::Drive } else { Side::None }));
+            alloc_support::arm(counting);
             server.lockstep_step(Duration::from_millis(20)).unwrap();
-            COUNTING.with(|c| c.set(Side::None));
+            alloc_support::arm(false);
             if counting {
                 counted_steps += 1;
             }
         }
-        (server.stats(), counted_steps)
+        (server.stats(), counted_steps, counted_since(before))
     });
     ready_rx.recv_timeout(Duration::from_secs(5)).unwrap();
 
     let mut ctrl = ControllerEndpoint::wait_for_drive(&robot, Duration::from_secs(5)).unwrap();
     let mut cmd = TorqueCommand::enabled(&[0.1, -0.1]).unwrap();
     let mut round_trips = 0u64;
+    let mut before = (0, 0);
     for k in 0..WARM_UP + MEASURED {
         if k == WARM_UP {
             measuring.store(true, Ordering::Relaxed);
-            COUNTING.with(|c| c.set(Side::Controller));
+            before = alloc_support::counts();
+            alloc_support::arm(true);
         }
         let state = ctrl
             .wait_for_state(Duration::from_secs(5))
@@ -182,18 +120,11 @@ fn the_whole_controller_cycle_and_the_whole_drive_cycle_never_allocate_or_free()
         .wait_for_state(Duration::from_secs(5))
         .unwrap()
         .expect("last answer");
-    COUNTING.with(|c| c.set(Side::None));
+    alloc_support::arm(false);
     measuring.store(false, Ordering::Relaxed);
-    let controller = (
-        CONTROLLER.allocs.load(Ordering::Relaxed),
-        CONTROLLER.frees.load(Ordering::Relaxed),
-    );
+    let controller = counted_since(before);
     stop.store(true, Ordering::Relaxed);
-    let (stats, counted_steps) = server.join().unwrap();
-    let drive = (
-        DRIVE.allocs.load(Ordering::Relaxed),
-        DRIVE.frees.load(Ordering::Relaxed),
-    );
+    let (stats, counted_steps, drive) = server.join().unwrap();
 
     println!(
         "{round_trips} measured round trips: controller {} allocations / {} frees; drive {} \
@@ -233,9 +164,11 @@ fn free_running_ticks_with_a_polling_controller_never_allocate_or_free() {
     let mut ctrl = ControllerEndpoint::open(&robot).unwrap();
     let mut cmd = TorqueCommand::enabled(&[0.2, 0.0]).unwrap();
     let mut answered = 0u64;
+    let mut before = (0, 0);
     for k in 0..WARM_UP + MEASURED {
         if k == WARM_UP {
-            COUNTING.with(|c| c.set(Side::FreeRunning));
+            before = alloc_support::counts();
+            alloc_support::arm(true);
         }
         server.tick(k * 1_000_000).unwrap();
         if let Some(state) = ctrl.receive_state().unwrap() {
@@ -245,9 +178,8 @@ fn free_running_ticks_with_a_polling_controller_never_allocate_or_free() {
             answered += 1;
         }
     }
-    COUNTING.with(|c| c.set(Side::None));
-    let allocs = FREE_RUNNING.allocs.load(Ordering::Relaxed);
-    let frees = FREE_RUNNING.frees.load(Ordering::Relaxed);
+    alloc_support::arm(false);
+    let (allocs, frees) = counted_since(before);
     println!("{MEASURED} free-running periods: {allocs} allocations / {frees} frees");
     assert_eq!(answered, WARM_UP + MEASURED, "every tick's state was read");
     assert_eq!(server.stats().missed_periods, 0);

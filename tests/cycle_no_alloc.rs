@@ -5,23 +5,18 @@
 //! it at cycle `WARM_UP` and disarms it at the last cycle, so exactly the steady-state cycles
 //! of a real run against a real plant-sim process are measured.
 
-mod support;
-
 use std::cell::Cell;
 use std::process::{Command, Stdio};
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
+use crate::support::*;
 use halc::config::Config;
 use halc::experiment::Experiment;
 use halc::node::{run_controller, ControllerOptions};
 use halc::record::ControllerCycleRecord;
-use support::*;
 
-mod alloc_support;
-
-#[global_allocator]
-static GLOBAL: alloc_support::Counting = alloc_support::Counting;
+use crate::alloc_support;
 
 const WARM_UP: u64 = 200;
 const CYCLES: u64 = 3_000;

@@ -4,11 +4,9 @@
 //! every published state and in the log, `ENABLED` ignored until `FAULT_RESET`. Torques beyond
 //! the limit are clamped and flagged.
 
-mod faults_support;
-
 use std::time::Duration;
 
-use faults_support::*;
+use crate::faults_support::*;
 use halc::contract::{status, ControllerEndpoint, JointState, TorqueCommand};
 use halc::record::event_code;
 

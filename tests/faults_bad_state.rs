@@ -4,11 +4,9 @@
 //! the bad state, torque-off is the last command the drive receives, exit 1, and the message
 //! (stderr, JSON, log event) names the joint and value or the fault bits.
 
-mod faults_support;
-
 use std::time::{Duration, Instant};
 
-use faults_support::*;
+use crate::faults_support::*;
 use halc::config::Config;
 use halc::contract::{mode, status, DriveEndpoint, JointState, TorqueCommand};
 use halc::experiment::Experiment;

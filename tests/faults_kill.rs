@@ -2,11 +2,9 @@
 //! safe (torque off), finalises its log and says why. Detection is checked in cycles and stamps
 //! read from the logs, never against the wall clock of the test.
 
-mod faults_support;
-
 use std::time::Duration;
 
-use faults_support::*;
+use crate::faults_support::*;
 use halc::config::PlantClock;
 use halc::contract::status;
 use halc::record::{cycle_flags, event_code, ControllerCycleRecord, PlantCycleRecord};

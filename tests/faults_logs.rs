@@ -3,12 +3,10 @@
 //! a panic. (The reader itself is fuzzed in `tests/record_corrupt.rs`; report and plot belong to
 //! their own tests.)
 
-mod faults_support;
-
 use std::path::Path;
 use std::process::Output;
 
-use faults_support::*;
+use crate::faults_support::*;
 
 fn replay(log: &Path) -> Output {
     let out = halc_cmd(&["replay"])

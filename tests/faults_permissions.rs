@@ -4,13 +4,11 @@
 //! clear error and the plant never sees a command. Needs root (to create the user and to run a
 //! process as it); otherwise the test prints why it did not run and passes.
 
-mod faults_support;
-
 use std::os::unix::fs::{MetadataExt as _, PermissionsExt as _};
 use std::path::Path;
 use std::process::Command;
 
-use faults_support::*;
+use crate::faults_support::*;
 
 const TEST_USER: &str = "halc-fault-test";
 

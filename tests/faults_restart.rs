@@ -2,9 +2,7 @@
 //! SIGKILLed, the next start with the same robot name runs normally, with no manual clean-up of
 //! iceoryx2 resources.
 
-mod faults_support;
-
-use faults_support::*;
+use crate::faults_support::*;
 use halc::record::event_code;
 
 /// A short run against the already running plant completes (exit 0, complete log).

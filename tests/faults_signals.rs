@@ -2,11 +2,9 @@
 //! stop in order (torque off first, then the logs are finalised), exit 0; a second signal forces
 //! a quick exit (130) that still leaves the log readable.
 
-mod faults_support;
-
 use std::time::Duration;
 
-use faults_support::*;
+use crate::faults_support::*;
 use halc::contract::status;
 use halc::record::{event_code, LogReader};
 

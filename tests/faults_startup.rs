@@ -3,9 +3,7 @@
 //! `"move-to-start"` the arm is moved along a quintic under PD first, with no jump: the torque
 //! stays bounded and changes smoothly, also into tracking.
 
-mod faults_support;
-
-use faults_support::*;
+use crate::faults_support::*;
 use halc::config::{Config, StartupPolicy};
 use halc::contract::status;
 use halc::experiment::Experiment;

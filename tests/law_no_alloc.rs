@@ -6,12 +6,7 @@ use halc::model::{ArmState, Rk4, TwoLinkArm, TwoLinkParams};
 use halc::sim::{paper_law_config, paper_setup, run_sim, SimCycle};
 use halc::trajectory::Trajectory;
 
-mod alloc_support;
-
-use alloc_support::count;
-
-#[global_allocator]
-static GLOBAL: alloc_support::Counting = alloc_support::Counting;
+use crate::alloc_support::count;
 
 #[test]
 fn the_counting_allocator_sees_an_allocation() {

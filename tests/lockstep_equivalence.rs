@@ -1,15 +1,13 @@
 //! Two real processes (plant-sim + controller over iceoryx2, lockstep, `--fast`) give results
 //! bit-identical to the in-process `halc sim`: the IPC layer does not change the numerics.
 
-mod support;
-
 use std::time::Duration;
 
+use crate::support::*;
 use halc::config::Config;
 use halc::experiment::Experiment;
 use halc::record::LogReader;
 use halc::sim::run_sim;
-use support::*;
 
 #[test]
 fn a_two_process_lockstep_run_is_bit_identical_to_the_in_process_sim() {

@@ -26,16 +26,14 @@
 //! against the 500 ms bound instead of ending the run. The runs are serialised (one at a time)
 //! so that they do not compete with each other for the two cores.
 
-mod support;
-
 use std::path::PathBuf;
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
+use crate::support::*;
 use halc::config::{Config, PlantClock};
 use halc::record::{cycle_flags, ControllerCycleRecord, LogReader, PlantCycleRecord, Role};
 use halc::rt::{CycleTiming, LoopStats, TimingSummary};
-use support::*;
 
 /// One run at a time: two real-time process pairs would compete for the two cores.
 static SERIAL: Mutex<()> = Mutex::new(());

@@ -1,12 +1,10 @@
 //! `halc bench --quick` runs end to end (debug build, under a minute) and writes a Markdown file
 //! with every section of `BENCHMARKS.md`, the machine description and figures in each section.
 
-mod support;
-
 use std::time::Duration;
 
+use crate::support::*;
 use halc::bench::SECTION_HEADINGS;
-use support::*;
 
 #[test]
 fn a_quick_bench_writes_a_markdown_file_with_every_section_and_its_figures() {

@@ -1,15 +1,13 @@
 //! The plant's serving loop (`halc::plant::run_plant`, in process) allocates nothing of its own
-//! in steady state: a counting allocator counts the serving thread's allocations (the thread
-//! marks itself through the test hook) while the controller (this test's main thread) has the
-//! measuring window open, after a warm-up: it must be zero. Nothing on the path (`SimArm` RK4,
-//! `DriveServer`, the iceoryx2 blackboard write and event notification, the recording ring,
-//! events, status counters, the periodic loop) allocates.
+//! in steady state: the harness's counting allocator (`alloc_support`) counts the serving
+//! thread's allocations (the thread arms itself through the test hook) while the controller
+//! (this test's main thread) has the measuring window open, after a warm-up: it must be zero.
+//! Nothing on the path (`SimArm` RK4, `DriveServer`, the iceoryx2 blackboard write and event
+//! notification, the recording ring, events, status counters, the periodic loop) allocates.
 //!
 //! The warm-up matters: iceoryx2 allocates when it connects a new peer's port (path strings,
 //! the connection), which happens on the first publish / receive after the controller appears.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -18,46 +16,14 @@ use halc::config::{Config, PlantClock};
 use halc::contract::{ControllerEndpoint, TorqueCommand};
 use halc::plant::{run_plant, PlantOptions, PlantReport, StopReason};
 
-struct Counting;
-
-thread_local! {
-    static SERVING: Cell<bool> = const { Cell::new(false) };
-    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
-}
+use crate::alloc_support;
 
 /// The measuring window, opened and closed by the controller side.
 static MEASURING: AtomicBool = AtomicBool::new(false);
 
-fn count() {
-    if SERVING.try_with(Cell::get).unwrap_or(false) && MEASURING.load(Ordering::Relaxed) {
-        let _ = ALLOCATIONS.try_with(|a| a.set(a.get() + 1));
-    }
-}
-
-// SAFETY: forwards to the system allocator; counting has no effect on the memory.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        count();
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        count();
-        unsafe { System.alloc_zeroed(layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        count();
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
-
+/// The plant marks its serving thread: it counts while serving and the window is open.
 fn serving_hook(on: bool) {
-    SERVING.with(|c| c.set(on));
+    alloc_support::arm(on);
 }
 
 /// Only one test may measure at a time (the window is global).
@@ -93,8 +59,10 @@ fn spawn_plant(
     stop: Arc<AtomicBool>,
 ) -> std::thread::JoinHandle<(PlantReport, u64)> {
     std::thread::spawn(move || {
+        alloc_support::count_only_while(Some(&MEASURING));
+        let (allocations, _) = alloc_support::counts();
         let report = run_plant(opts, &stop).expect("plant runs");
-        (report, ALLOCATIONS.with(Cell::get))
+        (report, alloc_support::counts().0 - allocations)
     })
 }
 

@@ -2,18 +2,16 @@
 //! the PNG has the documented pixel size and is not blank (a real share of non-white pixels in
 //! several distinct colours); and the four-controller comparison table.
 
-mod log_support;
-
 use std::collections::HashSet;
 use std::path::Path;
 
+use crate::log_support::*;
 use halc::compare::{compare, compare_figure, COMPARE_FIGURE_STEM, CONTROLLERS};
 use halc::config::{Config, Overrides};
 use halc::control::ControllerKind;
 use halc::plot::{
     joint_figure_size, plot_log, PlotError, FIGURE_STEMS, HISTOGRAM_PX, JOINT_FIGURE_PX,
 };
-use log_support::*;
 
 /// Decodes `png` and checks its size and that it is not blank.
 fn assert_not_blank(png: &Path, size: (u32, u32)) {

@@ -3,17 +3,15 @@
 //! of random truncations and byte flips on a real log checks that, and that every cycle it does
 //! return is bit-identical to what was written (chunks are CRC-checked).
 
-mod record_support;
-
 use std::collections::BTreeMap;
 use std::path::Path;
 
+use crate::record_support::*;
 use halc::record::{
     first_difference, ControllerCycleRecord, LogReader, RecordReadError, RecordWriter,
     RecorderOptions,
 };
 use rand::Rng;
-use record_support::*;
 
 /// A finished controller log of `n` cycles in many small chunks, and the records written.
 fn small_chunk_log(dir: &Path, n: u64) -> (Vec<u8>, Vec<ControllerCycleRecord>) {

@@ -1,55 +1,21 @@
-//! `Recorder::push` and `push_event` (accepted or dropped) do not allocate: a counting global
-//! allocator counts the allocations made by the pushing thread only (the writer thread, which
-//! allocates freely, runs concurrently).
+//! `Recorder::push` and `push_event` (accepted or dropped) do not allocate: the harness's
+//! counting allocator (`alloc_support`) counts the allocations and frees made by the pushing
+//! thread only (the writer thread, which allocates freely, runs concurrently).
 
-mod record_support;
-
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::time::Duration;
 
+use crate::record_support::*;
 use halc::record::{
     event_code, severity, ControllerCycleRecord, EventRecord, RecordWriter, RecorderOptions,
 };
-use record_support::*;
 
-struct Counting;
+use crate::alloc_support;
 
-thread_local! {
-    static COUNTING: Cell<bool> = const { Cell::new(false) };
-    // Per thread, so tests running in parallel do not count each other's allocations.
-    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
-}
-
-fn note() {
-    // `try_with`: the slots may already be gone while the thread exits.
-    if COUNTING.try_with(Cell::get).unwrap_or(false) {
-        let _ = ALLOCATIONS.try_with(|a| a.set(a.get() + 1));
-    }
-}
-
+/// The allocations and frees this thread counted so far (a `realloc` is one of each).
 fn allocations() -> u64 {
-    ALLOCATIONS.with(Cell::get)
+    let (allocs, frees) = alloc_support::counts();
+    allocs + frees
 }
-
-// SAFETY: forwards to the system allocator; the counting has no effect on the memory.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        note();
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        note();
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        note();
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
 
 #[test]
 fn pushing_records_and_events_does_not_allocate_even_when_the_ring_is_full() {
@@ -69,7 +35,7 @@ fn pushing_records_and_events_does_not_allocate_even_when_the_ring_is_full() {
 
     let mut accepted = 0u64;
     let before = allocations();
-    COUNTING.with(|c| c.set(true));
+    alloc_support::arm(true);
     for (k, r) in records.iter().enumerate() {
         accepted += u64::from(rec.push(*r));
         if k % 100 == 0 {
@@ -84,7 +50,7 @@ fn pushing_records_and_events_does_not_allocate_even_when_the_ring_is_full() {
         }
         let _ = rec.dropped();
     }
-    COUNTING.with(|c| c.set(false));
+    alloc_support::arm(false);
     let allocations = allocations() - before;
 
     let dropped = rec.dropped().cycles;
@@ -97,11 +63,11 @@ fn pushing_records_and_events_does_not_allocate_even_when_the_ring_is_full() {
 
 #[test]
 fn the_counting_allocator_does_see_allocations_on_this_thread() {
-    COUNTING.with(|c| c.set(true));
+    alloc_support::arm(true);
     let before = allocations();
     let v = std::hint::black_box(vec![1u8; 100]);
     drop(v);
     let after = allocations();
-    COUNTING.with(|c| c.set(false));
+    alloc_support::arm(false);
     assert!(after >= before + 2);
 }

@@ -2,14 +2,12 @@
 //! `mcap-ros2-support` decode a controller log (finished and crashed) and give back the exact
 //! doubles written. Needs those packages (`pip install mcap mcap-ros2-support matplotlib`);
 //! set `HALC_PYTHON` to pick the interpreter. Ignored by default for that reason:
-//! `cargo test --test record_python -- --ignored`.
-
-mod record_support;
+//! `cargo test --test tests record_python -- --ignored`.
 
 use std::process::Command;
 
+use crate::record_support::*;
 use halc::record::{ControllerCycleRecord, RecordWriter};
-use record_support::*;
 
 fn python() -> String {
     std::env::var("HALC_PYTHON").unwrap_or_else(|_| "python3".to_string())

@@ -1,15 +1,13 @@
 //! A producer faster than the writer: records are dropped and counted, `push` never blocks,
 //! and the accounting (written + dropped = pushed) holds end to end, including in the log.
 
-mod record_support;
-
 use std::time::{Duration, Instant};
 
+use crate::record_support::*;
 use halc::record::{
     event_code, severity, ControllerCycleRecord, EventRecord, LogReader, RecordWriter,
     RecorderOptions,
 };
-use record_support::*;
 
 #[test]
 fn a_ring_filled_faster_than_the_writer_drains_counts_drops_and_never_blocks() {

@@ -2,17 +2,15 @@
 //! one message per cycle per channel, gap-free sequences, counts matching `RecordStats`, and
 //! files the mcap crate's own readers accept.
 
-mod record_support;
-
 use std::collections::BTreeMap;
 use std::time::Instant;
 
+use crate::record_support::*;
 use halc::record::{
     event_code, first_difference, severity, topics, ControllerCycleRecord, CycleRecord,
     EventRecord, LogReader, PlantCycleRecord, RecordWriteError, RecordWriter, RecorderOptions,
     Rotation, CONFIG_ATTACHMENT_NAME,
 };
-use record_support::*;
 
 const SUMMARY_JSON: &str = r#"{"periods":[{"rms_error":[0.1,0.2]}]}"#;
 

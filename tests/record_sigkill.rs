@@ -3,16 +3,15 @@
 //! ring content, and the reader says the file was not finalised.
 //!
 //! The writer process is this test binary itself, re-run with `--ignored --exact` on the
-//! helper `sigkill_probe_records_at_1khz_until_killed` and the log path in
+//! helper `record_sigkill::sigkill_probe_records_at_1khz_until_killed` and the log path in
 //! `HALC_RECORD_PROBE_PATH` (without it the helper returns at once).
-
-mod record_support;
 
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
+use crate::record_support::*;
+use crate::support;
 use halc::record::{CycleRecord, LogReader, PlantCycleRecord, RecordWriter, RecorderOptions};
-use record_support::*;
 
 const PROBE: &str = "sigkill_probe_records_at_1khz_until_killed";
 const PERIOD_NS: u64 = 1_000_000;
@@ -77,7 +76,7 @@ fn kill_probe_after(role: &str, run: Duration) -> (u64, std::path::PathBuf, temp
         .args([
             "--ignored",
             "--exact",
-            PROBE,
+            &support::test_name(module_path!(), PROBE),
             "--nocapture",
             "--test-threads=1",
         ])

@@ -1,14 +1,12 @@
 //! Both processes record every cycle to MCAP: one message per cycle per channel, gap-free
 //! sequence numbers, counts that match the summary, and a readable log after SIGKILL.
 
-mod support;
-
 use std::collections::BTreeMap;
 use std::process::Stdio;
 use std::time::Duration;
 
+use crate::support::*;
 use halc::record::{topics, LogReader};
-use support::*;
 
 /// Message counts per topic, from the file's MCAP summary section (the crate's summary reader).
 fn channel_counts(path: &std::path::Path) -> BTreeMap<String, u64> {

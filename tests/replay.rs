@@ -1,15 +1,13 @@
 //! `halc replay` and `halc report` on a fresh two-process log: the replay is bit-identical, a
 //! one-ULP change is found and named, and the report equals the live run's summary.
 
-mod support;
-
 use std::path::Path;
 use std::time::Duration;
 
+use crate::support::*;
 use halc::record::{
     ControllerCycleRecord, LogLayout, LogReader, RecordWriter, RecorderOptions, RunMetadata,
 };
-use support::*;
 
 /// A fresh `launch --fast` log of `duration_s` and the launch JSON.
 fn fresh_log(dir: &Path, duration_s: f64) -> serde_json::Value {

@@ -2,10 +2,9 @@
 //! the summary equals `run_sim`'s exactly (same code on the same doubles), the timing equals
 //! `LoopStats` over the same timings, and crashed, summary-less, faulted and plant logs.
 
-mod log_support;
-
 use std::sync::OnceLock;
 
+use crate::log_support::*;
 use halc::control::ControllerKind;
 use halc::record::{
     cycle_flags, event_code, severity, EventRecord, LogLayout, LogReader, PlantCycleRecord,
@@ -13,7 +12,6 @@ use halc::record::{
 };
 use halc::report::{report_log, LogReport, RunReport};
 use halc::rt::{LoopStats, RtObtained};
-use log_support::*;
 
 struct Shared {
     path: std::path::PathBuf,

@@ -6,10 +6,7 @@ use halc::rt::{
     Clock, FakeClock, LoopSettings, MonotonicClock, NoSleepClock, PeriodicLoop, StatusCounters,
 };
 
-mod alloc_support;
-
-#[global_allocator]
-static GLOBAL: alloc_support::Counting = alloc_support::Counting;
+use crate::alloc_support;
 
 /// Allocations and frees this thread makes while running `f`.
 fn count_allocations(f: impl FnOnce()) -> (u64, u64) {

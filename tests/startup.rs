@@ -1,14 +1,12 @@
 //! Start-up order and contract checks with real processes: controller before plant, plant
 //! missing, two plants for one robot, a peer speaking another contract version.
 
-mod support;
-
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
+use crate::support::*;
 use halc::contract::{open_or_create_blackboard, service_names, MAX_DOF};
 use iceoryx2::prelude::*;
-use support::*;
 
 /// A joint state as an older contract version defined it: same service, other type name.
 #[repr(C)]

@@ -1,28 +1,47 @@
-//! The counting global allocator of the no-allocation tests.
+//! The counting global allocator of the no-allocation tests, the one `#[global_allocator]` of the
+//! test harness (installed in `tests/tests.rs`).
 //!
 //! Counts, per thread, the allocations and frees a thread makes while it has counting armed, so
-//! tests running in parallel threads never see each other's allocations. A test crate installs
-//! it with `#[global_allocator] static GLOBAL: alloc_support::Counting = alloc_support::Counting;`.
+//! tests running in parallel threads never see each other's allocations. A `realloc` counts as
+//! one allocation and one free. A thread can also tie its counting to a window that another
+//! thread opens and closes ([`count_only_while`]): it then counts only while armed *and* the
+//! window is open. A test that needs a thread's counts elsewhere has that thread report its own
+//! [`counts`] (e.g. as its return value).
+//!
+//! The allocator itself never allocates: its thread-locals are const-initialised and read with
+//! `try_with` (they may already be gone while a thread exits).
 #![allow(dead_code)]
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 /// Counts the armed thread's allocations, then defers to the system allocator.
 pub struct Counting;
 
 thread_local! {
     static ARMED: Cell<bool> = const { Cell::new(false) };
+    static WINDOW: Cell<Option<&'static AtomicBool>> = const { Cell::new(None) };
     static ALLOCS: Cell<u64> = const { Cell::new(0) };
     static FREES: Cell<u64> = const { Cell::new(0) };
 }
 
+fn counting() -> bool {
+    ARMED.try_with(Cell::get).unwrap_or(false)
+        && WINDOW
+            .try_with(Cell::get)
+            .ok()
+            .flatten()
+            .is_none_or(|open| open.load(Ordering::Relaxed))
+}
+
 fn bump(counter: &'static std::thread::LocalKey<Cell<u64>>) {
-    if ARMED.try_with(Cell::get).unwrap_or(false) {
+    if counting() {
         let _ = counter.try_with(|c| c.set(c.get() + 1));
     }
 }
 
+// SAFETY: forwards to the system allocator; the counting has no effect on the memory.
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
         bump(&ALLOCS);
@@ -48,9 +67,15 @@ pub fn arm(on: bool) {
     ARMED.with(|a| a.set(on));
 }
 
-/// Whether this thread is counting.
+/// Whether this thread has counting armed.
 pub fn armed() -> bool {
     ARMED.with(Cell::get)
+}
+
+/// From now on this thread counts only while it is armed and `window` is set (by any thread);
+/// `None` drops the condition.
+pub fn count_only_while(window: Option<&'static AtomicBool>) {
+    WINDOW.with(|w| w.set(window));
 }
 
 /// This thread's counts so far: (allocations, frees).

@@ -122,3 +122,13 @@ pub fn assert_exit(out: &Output, code: i32) {
         String::from_utf8_lossy(&out.stderr)
     );
 }
+
+/// The harness's name for test `name` in the module `module_path!()` gives (the crate name, the
+/// first component, is not part of it): `"record_sigkill::sigkill_probe"` for
+/// `test_name(module_path!(), "sigkill_probe")` in `tests/record_sigkill.rs`.
+pub fn test_name(module: &str, name: &str) -> String {
+    match module.split_once("::") {
+        Some((_crate, path)) => format!("{path}::{name}"),
+        None => name.to_owned(),
+    }
+}

@@ -1,0 +1,57 @@
+//! The integration tests, in one test binary (`[[test]] tests` in Cargo.toml, `autotests =
+//! false`): every file of `tests/` is a module of it, the support modules are declared once, and
+//! the one global allocator is `alloc_support`'s counting allocator. One binary instead of one per
+//! file saves linking iceoryx2, mcap and the rest about forty times over.
+//!
+//! Run one file's tests with `cargo test --test tests cli::` (a name filter); helper processes of
+//! the tests run this binary on one test with `--exact module::test`.
+
+mod alloc_support;
+mod faults_support;
+mod log_support;
+mod record_support;
+mod support;
+
+#[global_allocator]
+static GLOBAL: alloc_support::Counting = alloc_support::Counting;
+
+mod cli;
+mod cli_logs;
+mod config_errors;
+mod conformance;
+mod conformance_bridge;
+mod contract_drive_server;
+mod contract_endpoints;
+mod contract_latency;
+mod contract_no_alloc;
+mod cycle_no_alloc;
+mod faults_bad_command;
+mod faults_bad_state;
+mod faults_kill;
+mod faults_logs;
+mod faults_permissions;
+mod faults_restart;
+mod faults_signals;
+mod faults_startup;
+mod law_no_alloc;
+mod lockstep_equivalence;
+mod loop_jitter;
+mod loop_jitter_bench;
+mod paper_claims;
+mod plant_no_alloc;
+mod plot_log;
+mod record_corrupt;
+mod record_layout;
+mod record_no_alloc;
+mod record_python;
+mod record_ring_overflow;
+mod record_roundtrip;
+mod record_sigkill;
+mod recording;
+mod replay;
+mod report_log;
+mod rt_no_alloc;
+mod rt_real_clock;
+mod rt_setup;
+mod sim_cli;
+mod startup;
