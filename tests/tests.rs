@@ -39,6 +39,7 @@ mod loop_jitter;
 mod loop_jitter_bench;
 mod paper_claims;
 mod plant_no_alloc;
+mod plant_sim;
 mod plot_log;
 mod record_corrupt;
 mod record_layout;

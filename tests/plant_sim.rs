@@ -3,7 +3,9 @@
 //! `run_sim`, signals, a second plant for one robot, realtime mode, the watchdog, reconnects
 //! and the plant log read back with `record::LogReader`.
 //!
-//! Every test uses its own robot name (pid + tag) and a temporary config and log directory.
+//! The binary is the one `cargo build --workspace --bins` puts next to `halc`
+//! ([`support::plant_sim_path`]). Every test uses its own robot name (pid + tag) and a temporary
+//! config and log directory.
 //! Timing bounds are generous (the machine is shared): the tests count and check accounting.
 
 use std::fs::File;
@@ -19,6 +21,8 @@ use halc::model::{ArmModel, ArmState};
 use halc::record::{event_code, LogReader, PlantCycleRecord};
 use halc::sim::{run_sim, SimCycle};
 use nalgebra::SVector;
+
+use crate::support;
 
 const WAIT: Duration = Duration::from_secs(20);
 
@@ -71,7 +75,7 @@ impl Setup {
 
     fn spawn_named(&self, stem: &str, args: &[&str]) -> Plant {
         let stderr_path = self.dir.path().join(format!("{stem}.stderr"));
-        let child = Command::new(env!("CARGO_BIN_EXE_plant-sim"))
+        let child = Command::new(support::plant_sim_path())
             .arg("--config")
             .arg(&self.config_path)
             .args(["--log-name", stem])
@@ -201,7 +205,7 @@ fn summary(log: &LogReader) -> serde_json::Value {
 
 #[test]
 fn help_exits_zero_and_lists_the_options() {
-    let out = Command::new(env!("CARGO_BIN_EXE_plant-sim"))
+    let out = Command::new(support::plant_sim_path())
         .arg("--help")
         .output()
         .unwrap();
@@ -224,7 +228,7 @@ fn a_bad_config_exits_2_with_one_line_naming_the_key_and_a_bad_argument_exits_2(
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("bad.toml");
     std::fs::write(&path, "[plant]\nwatchdog_ms = 0\n").unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_plant-sim"))
+    let out = Command::new(support::plant_sim_path())
         .arg("--config")
         .arg(&path)
         .current_dir(dir.path())
@@ -238,7 +242,7 @@ fn a_bad_config_exits_2_with_one_line_naming_the_key_and_a_bad_argument_exits_2(
         "{err}"
     );
 
-    let out = Command::new(env!("CARGO_BIN_EXE_plant-sim"))
+    let out = Command::new(support::plant_sim_path())
         .args(["--clock", "sideways"])
         .current_dir(dir.path())
         .output()
