@@ -12,6 +12,8 @@ use std::time::{Duration, Instant};
 use halc::contract::{ControllerEndpoint, DriveEndpoint, TorqueCommand, WaitStrategy};
 use halc::drive::{Drive, DriveServer, DriveServerConfig};
 
+use crate::support;
+
 struct Still;
 
 impl Drive for Still {
@@ -92,6 +94,7 @@ fn measure(tag: &str, wait: WaitStrategy, round_trips: u64) -> Vec<Duration> {
 
 #[test]
 fn round_trip_latency_with_events_and_with_polling_is_measured_and_every_command_answered() {
+    let _timing = support::timing_lock();
     let events = measure("events", WaitStrategy::Events, 2_000);
     let polling = measure(
         "polling",

@@ -87,6 +87,15 @@ fn the_counting_allocator_sees_allocations_while_armed() {
 
 #[test]
 fn steady_state_cycles_against_a_real_plant_neither_allocate_nor_free() {
+    let _timing = timing_lock();
+    // The controller runs in this process with the paper's RT settings: `lock_memory` is
+    // process-wide (mlockall).
+    if !in_own_process(
+        module_path!(),
+        "steady_state_cycles_against_a_real_plant_neither_allocate_nor_free",
+    ) {
+        return;
+    }
     for fast in [true, false] {
         let (measured, allocs, frees) = run(fast);
         println!("fast = {fast}: {measured} measured cycles, {allocs} allocations, {frees} frees");

@@ -45,9 +45,9 @@ fn test_user() -> Result<u32, String> {
     id(TEST_USER).ok_or_else(|| format!("{TEST_USER} has no uid after useradd"))
 }
 
-/// Mode bits of `path` that give access to the group or others.
-fn shared_bits(path: &Path) -> u32 {
-    std::fs::metadata(path).unwrap().permissions().mode() & 0o077
+/// Mode bits of a file (its `meta`) that give access to the group or others.
+fn shared_bits(meta: &std::fs::Metadata) -> u32 {
+    meta.permissions().mode() & 0o077
 }
 
 #[test]
@@ -82,7 +82,12 @@ fn another_local_user_cannot_open_the_robots_services_and_the_plant_sees_no_comm
     for entry in std::fs::read_dir("/dev/shm").unwrap() {
         let path = entry.unwrap().path();
         let name = path.file_name().unwrap().to_string_lossy().into_owned();
-        let meta = std::fs::metadata(&path).unwrap();
+        // The other tests of the harness process create and remove services meanwhile: a file
+        // gone since the listing is not there to check.
+        let meta = match std::fs::metadata(&path) {
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => continue,
+            meta => meta.unwrap(),
+        };
         if !name.starts_with("iox2_") || meta.uid() != 0 {
             continue;
         }
@@ -90,7 +95,7 @@ fn another_local_user_cannot_open_the_robots_services_and_the_plant_sees_no_comm
             // A node counter only (0666 in iceoryx2 0.10): no service data.
             continue;
         }
-        assert_eq!(shared_bits(&path), 0, "{} is shared", path.display());
+        assert_eq!(shared_bits(&meta), 0, "{} is shared", path.display());
         checked += 1;
     }
     assert!(

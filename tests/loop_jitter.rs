@@ -23,20 +23,17 @@
 //! CPU for 1-30 ms now and then, and other builds run alongside. For the same reason the runs use
 //! a larger miss tolerance than the product default (`loop.max_consecutive_misses`, the plant
 //! watchdog and the state timeout at 400 ms), so that a long host stall is counted and checked
-//! against the 500 ms bound instead of ending the run. The runs are serialised (one at a time)
-//! so that they do not compete with each other for the two cores.
+//! against the 500 ms bound instead of ending the run. The runs are serialised (one at a time,
+//! through [`timing_lock`]) so that they do not compete with each other, nor with the other
+//! timing-sensitive tests, for the two cores.
 
 use std::path::PathBuf;
-use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 use crate::support::*;
 use halc::config::{Config, PlantClock};
 use halc::record::{cycle_flags, ControllerCycleRecord, LogReader, PlantCycleRecord, Role};
 use halc::rt::{CycleTiming, LoopStats, TimingSummary};
-
-/// One run at a time: two real-time process pairs would compete for the two cores.
-static SERIAL: Mutex<()> = Mutex::new(());
 
 /// Miss tolerance of the test runs [ms] (see the module docs).
 const TOLERANCE_MS: u64 = 400;
@@ -567,7 +564,9 @@ fn print_tails(run: &Run, stats: Option<&LoopStats>) {
 
 /// A recorded run, checked from the summary and both logs.
 fn recorded_run(label: &str, rate_hz: f64, clock: PlantClock, duration_s: f64) {
-    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    // One run at a time (nor beside another timing-sensitive test): two real-time process pairs
+    // would compete for the two cores.
+    let _timing = timing_lock();
     let run = launch(label, rate_hz, clock, duration_s, true);
     print_tails(&run, None);
     check_summary(&run);
@@ -605,7 +604,9 @@ fn at_2khz_with_the_lockstep_plant_the_accounting_holds_at_the_faster_rate() {
 
 #[test]
 fn with_recording_on_and_off_the_same_accounting_identities_hold() {
-    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    // One run at a time (nor beside another timing-sensitive test): two real-time process pairs
+    // would compete for the two cores.
+    let _timing = timing_lock();
     let on = launch(
         "1kHz realtime rec on",
         1000.0,

@@ -8,6 +8,7 @@ use halc::bench::SECTION_HEADINGS;
 
 #[test]
 fn a_quick_bench_writes_a_markdown_file_with_every_section_and_its_figures() {
+    let _timing = timing_lock();
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("bench.md");
     let json = dir.path().join("bench.json");

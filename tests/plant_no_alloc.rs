@@ -16,7 +16,7 @@ use halc::config::{Config, PlantClock};
 use halc::contract::{ControllerEndpoint, TorqueCommand};
 use halc::plant::{run_plant, PlantOptions, PlantReport, StopReason};
 
-use crate::alloc_support;
+use crate::{alloc_support, support};
 
 /// The measuring window, opened and closed by the controller side.
 static MEASURING: AtomicBool = AtomicBool::new(false);
@@ -121,6 +121,8 @@ fn the_lockstep_serving_loop_neither_allocates_nor_frees() {
 
 #[test]
 fn the_realtime_serving_loop_neither_allocates_nor_frees() {
+    // It counts the states received in a wall-clock window.
+    let _timing = support::timing_lock();
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let dir = tempfile::tempdir().unwrap();
     let opts = options("realtime", PlantClock::Realtime, dir.path());

@@ -407,6 +407,8 @@ fn a_second_plant_sim_for_the_same_robot_exits_1_naming_the_robot_and_the_first_
 
 #[test]
 fn realtime_mode_publishes_every_period_and_logs_one_record_per_period() {
+    // It counts the states received in 2 s of wall time.
+    let _timing = support::timing_lock();
     let setup = Setup::new("rt", "");
     let mut plant = setup.spawn(&["--clock", "realtime"]);
     let mut ctrl = setup.connect();
@@ -481,6 +483,8 @@ fn realtime_mode_publishes_every_period_and_logs_one_record_per_period() {
 
 #[test]
 fn a_silent_controller_trips_the_watchdog_fault_bit_in_the_states_and_an_event_in_the_log() {
+    // A 30 ms watchdog: a longer stall of this thread between two round trips trips it early.
+    let _timing = support::timing_lock();
     let setup = Setup::new("wd", "watchdog_ms = 30");
     let mut plant = setup.spawn(&[]);
     let mut ctrl = setup.connect();

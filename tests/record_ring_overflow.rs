@@ -4,6 +4,7 @@
 use std::time::{Duration, Instant};
 
 use crate::record_support::*;
+use crate::support;
 use halc::record::{
     event_code, severity, ControllerCycleRecord, EventRecord, LogReader, RecordWriter,
     RecorderOptions,
@@ -11,6 +12,8 @@ use halc::record::{
 
 #[test]
 fn a_ring_filled_faster_than_the_writer_drains_counts_drops_and_never_blocks() {
+    // The 5 ms bound on one push is a bound on this thread's scheduling latency too.
+    let _timing = support::timing_lock();
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("overflow.mcap");
     let opts = RecorderOptions {

@@ -133,6 +133,7 @@ fn check_recovered(role: &str, stamps_ns: &[(u64, u64)], kill_ns: u64, log: &Log
 
 #[test]
 fn a_sigkilled_controller_recorder_loses_at_most_the_last_chunk() {
+    let _timing = support::timing_lock();
     let (kill_ns, path, _dir) = kill_probe_after("controller", Duration::from_secs(3));
     let log = LogReader::open(&path).unwrap();
     let cycles = log.controller_cycles().unwrap();
@@ -142,6 +143,7 @@ fn a_sigkilled_controller_recorder_loses_at_most_the_last_chunk() {
 
 #[test]
 fn a_sigkilled_plant_recorder_loses_at_most_the_last_chunk() {
+    let _timing = support::timing_lock();
     let (kill_ns, path, _dir) = kill_probe_after("plant", Duration::from_secs(3));
     let log = LogReader::open(&path).unwrap();
     let cycles: &[PlantCycleRecord] = log.plant_cycles().unwrap();

@@ -12,6 +12,8 @@ use halc::rt::{
     PeriodicLoop, RtObtained, RtSettings, SchedPolicy, DEFAULT_PREFAULT_STACK_BYTES,
 };
 
+use crate::support;
+
 const PERIOD_NS: u64 = 1_000_000;
 
 /// Runs the loop for `duration` of wall time with a small busy compute (about 20 us) per cycle,
@@ -95,6 +97,14 @@ fn run_and_check(label: &str, spin_tail_ns: u64, duration: Duration, rt: RtObtai
 
 #[test]
 fn the_real_loop_accounts_for_every_slot_at_one_kilohertz() {
+    let _timing = support::timing_lock();
+    // The SCHED_FIFO part locks memory, which is process-wide (mlockall).
+    if !support::in_own_process(
+        module_path!(),
+        "the_real_loop_accounts_for_every_slot_at_one_kilohertz",
+    ) {
+        return;
+    }
     // 1. No RT privileges needed: plain SCHED_OTHER.
     run_and_check("other", 0, Duration::from_secs(2), RtObtained::current());
 

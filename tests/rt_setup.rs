@@ -7,6 +7,8 @@ use std::sync::{Arc, Mutex};
 
 use halc::rt::{apply_rt_settings, RtObtained, RtSettings, RtSetupError, SchedPolicy};
 
+use crate::support;
+
 /// A `tracing` writer that keeps what is logged, to check the warnings.
 #[derive(Clone, Default)]
 struct Captured(Arc<Mutex<Vec<u8>>>);
@@ -40,6 +42,13 @@ fn on_fresh_thread<T: Send + 'static>(f: impl FnOnce() -> T + Send + 'static) ->
 
 #[test]
 fn optional_settings_are_applied_or_warned_about_and_reported_as_obtained() {
+    // `lock_memory` is process-wide (mlockall).
+    if !support::in_own_process(
+        module_path!(),
+        "optional_settings_are_applied_or_warned_about_and_reported_as_obtained",
+    ) {
+        return;
+    }
     let ((obtained, current), logs) = on_fresh_thread(|| {
         let obtained = apply_rt_settings(&RtSettings {
             scheduler: SchedPolicy::Fifo,

@@ -3,6 +3,10 @@
 //! the one global allocator is `alloc_support`'s counting allocator. One binary instead of one per
 //! file saves linking iceoryx2, mcap and the rest about forty times over.
 //!
+//! The tests share one process (two test threads by default): `support::timing_lock` keeps the
+//! timing-sensitive tests from overlapping each other, and `support::in_own_process` runs the
+//! tests that change process-wide state (mlockall) in a child process of their own.
+//!
 //! Run one file's tests with `cargo test --test tests cli::` (a name filter); helper processes of
 //! the tests run this binary on one test with `--exact module::test`.
 

@@ -1,10 +1,16 @@
 //! Helpers shared by the process-level integration tests: unique robot names (so parallel tests
 //! never share iceoryx2 services), temp configs, and running the real binaries with a timeout.
+//!
+//! All integration tests run in one harness process (`tests/tests.rs`), two test threads by
+//! default, so two more helpers keep them from disturbing each other: [`timing_lock`] for the
+//! tests whose assertions depend on their own scheduling latency, and [`in_own_process`] for the
+//! tests that change process-wide state.
 #![allow(dead_code)]
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Output, Stdio};
 use std::sync::atomic::{AtomicU32, Ordering};
+use std::sync::{Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
 use halc::config::Config;
@@ -123,6 +129,18 @@ pub fn assert_exit(out: &Output, code: i32) {
     );
 }
 
+/// Held by every timing-sensitive test for its whole run, so that no two of them overlap: the
+/// tests whose assertions depend on the scheduling latency of their own threads or processes at a
+/// real-time rate (lateness, stall and latency bounds, a push-time bound, states or periods served
+/// in wall time, a short watchdog, a real-time run that must not fault). Each of them had a test
+/// binary (a process) of its own before the harness was merged, so they never ran alongside each
+/// other; the other tests of the harness may still run next to them, as tests of one binary did.
+pub fn timing_lock() -> MutexGuard<'static, ()> {
+    static TIMING: Mutex<()> = Mutex::new(());
+    // A failed timing test must not fail the others.
+    TIMING.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 /// The harness's name for test `name` in the module `module_path!()` gives (the crate name, the
 /// first component, is not part of it): `"record_sigkill::sigkill_probe"` for
 /// `test_name(module_path!(), "sigkill_probe")` in `tests/record_sigkill.rs`.
@@ -131,4 +149,45 @@ pub fn test_name(module: &str, name: &str) -> String {
         Some((_crate, path)) => format!("{path}::{name}"),
         None => name.to_owned(),
     }
+}
+
+/// Set in the child process that [`in_own_process`] starts, to the one test it runs.
+const OWN_PROCESS_TEST: &str = "HALC_TEST_OWN_PROCESS";
+
+/// For a test that changes process-wide state (`mlockall` locks the whole harness process's
+/// memory, and `RtObtained::current()`, compared by other tests, reports it): runs the test in a
+/// child process of its own, this harness binary run on exactly that test, as it ran when every
+/// test file was a binary of its own.
+///
+/// Call it first in the test, with `module_path!()` and the test's function name, and return at
+/// once if it returns `false`: the child ran the test, passed (else this panics with its output)
+/// and really ran it (one test passed, so a misspelt name cannot pass silently). In the child it
+/// returns `true`: run the test.
+pub fn in_own_process(module: &str, name: &str) -> bool {
+    let test = test_name(module, name);
+    if std::env::var(OWN_PROCESS_TEST).as_deref() == Ok(test.as_str()) {
+        return true;
+    }
+    let out = Command::new(std::env::current_exe().expect("the harness binary"))
+        .args([test.as_str(), "--exact", "--nocapture", "--test-threads=1"])
+        .env(OWN_PROCESS_TEST, &test)
+        .stdin(Stdio::null())
+        .output()
+        .expect("start the harness binary for one test");
+    let (stdout, stderr) = (
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr),
+    );
+    print!("{stdout}");
+    eprint!("{stderr}");
+    assert!(
+        out.status.success(),
+        "{test} failed in its own process ({})",
+        out.status
+    );
+    assert!(
+        stdout.contains("test result: ok. 1 passed;"),
+        "{test} did not run in its own process: is the name right?"
+    );
+    false
 }
