@@ -26,8 +26,10 @@ thread_local! {
 }
 
 /// Arms the counter after warm-up, disarms it after the last cycle, counts measured cycles.
+/// `record.cycle` is the loop slot: a slot skipped under load has no record, so arming waits for
+/// the first cycle from `WARM_UP` on, not for that exact slot.
 fn hook(record: &ControllerCycleRecord) {
-    if record.cycle == WARM_UP {
+    if record.cycle >= WARM_UP {
         alloc_support::arm(true);
     }
     if alloc_support::armed() {
