@@ -60,3 +60,25 @@ mod rt_real_clock;
 mod rt_setup;
 mod sim_cli;
 mod startup;
+
+/// With `autotests = false`, a file added to `tests/` is built only once it is declared above.
+#[test]
+fn every_file_in_tests_is_a_module_of_the_harness() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests");
+    let harness = std::fs::read_to_string(dir.join("tests.rs")).unwrap();
+    let mut missing = Vec::new();
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let name = entry.unwrap().file_name().to_string_lossy().into_owned();
+        let Some(module) = name.strip_suffix(".rs") else {
+            continue;
+        };
+        let declared = format!("mod {module};");
+        if module != "tests" && !harness.lines().any(|l| l == declared) {
+            missing.push(name);
+        }
+    }
+    assert!(
+        missing.is_empty(),
+        "tests/tests.rs does not declare {missing:?} (add `mod NAME;` for each)"
+    );
+}
