@@ -66,6 +66,12 @@ fn another_local_user_cannot_open_the_robots_services_and_the_plant_sees_no_comm
     let config = robust_config(&robot);
     let cfg = write(dir.path(), "cfg", &config);
     std::fs::set_permissions(&cfg, std::fs::Permissions::from_mode(0o644)).unwrap();
+    // The build's halc, reachable for the other user wherever the checkout is (a clone in a
+    // `mktemp -d` directory is closed to others): a hard link (or a copy) in `dir`.
+    let exe = dir.path().join("halc");
+    std::fs::hard_link(halc_exe(), &exe)
+        .or_else(|_| std::fs::copy(halc_exe(), &exe).map(drop))
+        .unwrap();
     let mut plant = spawn_plant(dir.path(), &cfg, "pp", &[]);
     wait_until("the plant's services exist", SOON, || {
         plant.stderr().contains("plant-sim serving")
@@ -105,7 +111,7 @@ fn another_local_user_cannot_open_the_robots_services_and_the_plant_sees_no_comm
 
     let out = Command::new("runuser")
         .args(["-u", TEST_USER, "--"])
-        .arg(halc_exe())
+        .arg(&exe)
         .args(["run", "--fast", "--no-record", "--drive-timeout", "3"])
         .arg("--config")
         .arg(&cfg)
