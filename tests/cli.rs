@@ -1,6 +1,6 @@
 //! The `halc` command line through the real binary: usage errors, config discovery, exit codes.
 
-mod support;
+use crate::support;
 
 use std::path::Path;
 use std::process::{Command, Output};

@@ -2,18 +2,15 @@
 //! crashed logs give the report with a warning (exit 0), and empty, cut, foreign or non-MCAP files
 //! exit 2 with one line naming the file, never a panic.
 
-mod log_support;
-mod support;
-
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::sync::OnceLock;
 
+use crate::log_support::*;
 use halc::control::ControllerKind;
-use log_support::*;
 
 fn halc(args: &[&str]) -> Output {
-    Command::new(support::halc_path())
+    Command::new(crate::support::halc_path())
         .args(args)
         .env_remove("RUST_LOG")
         .output()

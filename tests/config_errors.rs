@@ -4,7 +4,7 @@
 //! Each case edits `config/paper.toml` in one place (so the rest of the file stays valid and the
 //! error found is the one the case is about) and writes the result to a temporary file.
 
-mod support;
+use crate::support;
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};

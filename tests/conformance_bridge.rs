@@ -2,8 +2,6 @@
 //! in a child process behind a Unix socket, the bridge (`BridgeDrive` served by the generic
 //! `DriveServer`) in a thread, and `conformance::run` talks to it through the contract.
 
-mod support;
-
 use std::os::unix::net::{UnixListener, UnixStream};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -15,6 +13,8 @@ use halc::contract::DriveEndpoint;
 use halc::drive::bridge::{fault_code, BridgeDrive, DeviceModel, FakeDevice};
 use halc::drive::conformance::{self, check, CheckOutcome, ConformanceOptions};
 use halc::drive::{DriveServer, DriveServerConfig};
+
+use crate::support;
 
 const DOF: usize = 2;
 const PERIOD_NS: u64 = 1_000_000;
@@ -43,7 +43,11 @@ impl DeviceProcess {
         let dir = tempfile::tempdir().unwrap();
         let socket = dir.path().join("device.sock");
         let child = Command::new(std::env::current_exe().unwrap())
-            .args(["--exact", "child_fake_device_helper", "--ignored"])
+            .args([
+                "--exact",
+                &support::test_name(module_path!(), "child_fake_device_helper"),
+                "--ignored",
+            ])
             .env("HALC_DEVICE_SOCKET", &socket)
             .stdout(Stdio::null())
             .stderr(Stdio::null())

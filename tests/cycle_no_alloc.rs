@@ -5,23 +5,18 @@
 //! it at cycle `WARM_UP` and disarms it at the last cycle, so exactly the steady-state cycles
 //! of a real run against a real plant-sim process are measured.
 
-mod support;
-
 use std::cell::Cell;
 use std::process::{Command, Stdio};
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
+use crate::support::*;
 use halc::config::Config;
 use halc::experiment::Experiment;
 use halc::node::{run_controller, ControllerOptions};
 use halc::record::ControllerCycleRecord;
-use support::*;
 
-mod alloc_support;
-
-#[global_allocator]
-static GLOBAL: alloc_support::Counting = alloc_support::Counting;
+use crate::alloc_support;
 
 const WARM_UP: u64 = 200;
 const CYCLES: u64 = 3_000;
@@ -31,8 +26,10 @@ thread_local! {
 }
 
 /// Arms the counter after warm-up, disarms it after the last cycle, counts measured cycles.
+/// `record.cycle` is the loop slot: a slot skipped under load has no record, so arming waits for
+/// the first cycle from `WARM_UP` on, not for that exact slot.
 fn hook(record: &ControllerCycleRecord) {
-    if record.cycle == WARM_UP {
+    if record.cycle >= WARM_UP {
         alloc_support::arm(true);
     }
     if alloc_support::armed() {
@@ -92,6 +89,15 @@ fn the_counting_allocator_sees_allocations_while_armed() {
 
 #[test]
 fn steady_state_cycles_against_a_real_plant_neither_allocate_nor_free() {
+    let _timing = timing_lock();
+    // The controller runs in this process with the paper's RT settings: `lock_memory` is
+    // process-wide (mlockall).
+    if !in_own_process(
+        module_path!(),
+        "steady_state_cycles_against_a_real_plant_neither_allocate_nor_free",
+    ) {
+        return;
+    }
     for fast in [true, false] {
         let (measured, allocs, frees) = run(fast);
         println!("fast = {fast}: {measured} measured cycles, {allocs} allocations, {frees} frees");

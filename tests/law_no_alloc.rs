@@ -8,12 +8,7 @@ use halc::model::{ArmState, Rk4};
 use halc::sim::{paper_setup, run_sim, SimCycle};
 use halc::trajectory::Desired;
 
-mod alloc_support;
-
-use alloc_support::count;
-
-#[global_allocator]
-static GLOBAL: alloc_support::Counting = alloc_support::Counting;
+use crate::alloc_support::count;
 
 #[test]
 fn the_counting_allocator_sees_an_allocation() {

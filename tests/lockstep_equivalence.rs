@@ -1,17 +1,15 @@
 //! Two real processes (plant-sim + controller over iceoryx2, lockstep, `--fast`) give results
 //! bit-identical to the in-process `halc sim`: the IPC layer does not change the numerics.
 
-mod support;
-
 use std::time::Duration;
 
+use crate::support::*;
 use halc::config::Config;
 use halc::control::ControlOutput;
 use halc::experiment::Experiment;
 use halc::model::ArmState;
 use halc::record::LogReader;
 use halc::sim::{run_sim, SimCycle};
-use support::*;
 
 /// A sim cycle kept for comparison after the run.
 struct Kept {

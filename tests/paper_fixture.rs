@@ -7,7 +7,7 @@
 use std::path::Path;
 use std::time::Duration;
 
-mod support;
+use crate::support;
 
 const CONTROLLERS: [&str; 4] = ["pd", "adaptive", "learning", "hybrid"];
 

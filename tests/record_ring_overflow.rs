@@ -1,18 +1,19 @@
 //! A producer faster than the writer: records are dropped and counted, `push` never blocks,
 //! and the accounting (written + dropped = pushed) holds end to end, including in the log.
 
-mod record_support;
-
 use std::time::{Duration, Instant};
 
+use crate::record_support::*;
+use crate::support;
 use halc::record::{
     event_code, severity, ControllerCycleRecord, EventRecord, LogReader, RecordWriter,
     RecorderOptions,
 };
-use record_support::*;
 
 #[test]
 fn a_ring_filled_faster_than_the_writer_drains_counts_drops_and_never_blocks() {
+    // The 5 ms bound on one push is a bound on this thread's scheduling latency too.
+    let _timing = support::timing_lock();
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("overflow.mcap");
     let opts = RecorderOptions {

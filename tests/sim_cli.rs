@@ -4,7 +4,7 @@
 //! The unfiltered run is a full 120 s simulation (its fault comes ~30 s in); in a debug build this
 //! file takes about 10 s.
 
-mod support;
+use crate::support;
 
 use std::collections::BTreeSet;
 use std::path::Path;
