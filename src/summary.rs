@@ -37,7 +37,9 @@ pub struct RunSummary {
     pub joints: Vec<JointSummary>,
     /// The parameter estimate at the end of the run.
     pub theta_hat: Vec<f64>,
-    /// The true parameters, when known (empty otherwise).
+    /// The plant's true parameters where the run knows them: `halc sim`, which integrates the
+    /// plant itself. Empty for a controller (`halc run` / `launch`, the report of its log): a
+    /// controller never knows them, whatever its drive.
     pub theta_true: Vec<f64>,
 }
 
