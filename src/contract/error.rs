@@ -11,6 +11,7 @@ use iceoryx2::port::writer::EntryHandleMutError;
 use iceoryx2::service::builder::blackboard::{BlackboardCreateError, BlackboardOpenError};
 use iceoryx2::service::builder::event::EventOpenOrCreateError;
 
+use super::description::DescriptionError;
 use super::messages::MessageError;
 
 /// Why an endpoint (or one of its services) could not be opened or created.
@@ -52,6 +53,27 @@ pub enum ContractOpenError {
         robot: String,
         /// How long it waited [ms].
         waited_ms: u64,
+    },
+    /// The drive's services exist but its description does not (after `wait_for_drive`'s
+    /// timeout): the drive does not publish one before its first state.
+    #[error(
+        "the drive of robot '{robot}' created its services but no drive description \
+         (halc/{robot}/drive_description) within {waited_ms} ms: a drive publishes its \
+         description before its first state (docs/contract.md)"
+    )]
+    NoDescription {
+        /// Robot name.
+        robot: String,
+        /// How long it waited [ms].
+        waited_ms: u64,
+    },
+    /// The description given to [`super::DriveEndpoint`] is invalid.
+    #[error("invalid drive description for robot '{robot}': {source}")]
+    InvalidDescription {
+        /// Robot name.
+        robot: String,
+        /// What is wrong, naming the field.
+        source: DescriptionError,
     },
     /// The existing service carries another message type, size or alignment: the peer was built
     /// against another contract version.

@@ -9,10 +9,13 @@
 //! typed [`ContractOpenError`]. The full contract (layouts, timing, handshake, fault bits) is
 //! written down in `docs/contract.md`.
 //!
+//! - [`DriveDescription`]: what a drive announces about itself (clock, period, joints, limits,
+//!   watchdog).
 //! - [`DriveEndpoint`]: plant side, writes [`JointState`], reads [`TorqueCommand`].
 //! - [`ControllerEndpoint`]: controller side, reads [`JointState`], writes [`TorqueCommand`].
 
 mod controller_endpoint;
+mod description;
 mod drive_endpoint;
 mod error;
 mod logging;
@@ -22,6 +25,10 @@ mod services;
 use core::time::Duration;
 
 pub use controller_endpoint::{ControllerEndpoint, ControllerEndpointBuilder};
+pub use description::{
+    clock_code, DescriptionError, DriveClock, DriveDescription, DriveDescriptionBuilder,
+    NameProblem, MAX_NAME_LEN, NAME_CAPACITY,
+};
 pub use drive_endpoint::{
     DriveEndpoint, DriveEndpointBuilder, DEFAULT_OPEN_ATTEMPTS, DEFAULT_RETRY_DELAY,
 };

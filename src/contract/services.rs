@@ -36,7 +36,7 @@ pub const EVENT_PEER_DEAD: usize = 2;
 /// Largest event id used by the contract.
 pub const EVENT_ID_MAX: usize = 3;
 
-/// The four iceoryx2 service names of one robot.
+/// The five iceoryx2 service names of one robot.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ServiceNames {
     /// The robot name they were derived from.
@@ -49,6 +49,9 @@ pub struct ServiceNames {
     pub joint_state_ready: ServiceName,
     /// `halc/<robot>/torque_command_ready` (event: a new command was published).
     pub torque_command_ready: ServiceName,
+    /// `halc/<robot>/drive_description` (blackboard, one [`super::DriveDescription`] entry,
+    /// written once by the drive before its first state).
+    pub drive_description: ServiceName,
 }
 
 /// Derives the service names of `robot`; the only place the naming scheme lives.
@@ -83,6 +86,7 @@ pub fn service_names(robot: &str) -> Result<ServiceNames, ContractOpenError> {
         torque_command: name("torque_command")?,
         joint_state_ready: name("joint_state_ready")?,
         torque_command_ready: name("torque_command_ready")?,
+        drive_description: name("drive_description")?,
     })
 }
 
@@ -92,7 +96,8 @@ pub type ContractKey = u64;
 /// The key of the single entry of each blackboard.
 pub const ENTRY_KEY: ContractKey = 0;
 
-/// Settings of both blackboard services (`joint_state`, `torque_command`).
+/// Settings of the three blackboard services (`joint_state`, `torque_command`,
+/// `drive_description`).
 ///
 /// iceoryx2 fixes the number of writers of a blackboard at one, which is what makes a second
 /// drive (or controller) for the same robot fail.
@@ -104,7 +109,8 @@ pub struct BlackboardSettings {
     pub max_nodes: usize,
 }
 
-/// The settings both sides request for `joint_state` and `torque_command`.
+/// The settings both sides request for `joint_state`, `torque_command` and
+/// `drive_description`.
 pub const fn blackboard_settings() -> BlackboardSettings {
     BlackboardSettings {
         max_readers: 4,
@@ -493,6 +499,10 @@ mod tests {
         assert_eq!(
             n.torque_command_ready.as_str(),
             "halc/arm-2_a/torque_command_ready"
+        );
+        assert_eq!(
+            n.drive_description.as_str(),
+            "halc/arm-2_a/drive_description"
         );
     }
 
