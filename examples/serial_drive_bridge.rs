@@ -1,115 +1,101 @@
-//! A drive bridge process: serves `halc::drive::bridge::BridgeDrive` (a device behind a
-//! CRC-checked byte framing on a Unix socket) behind the iceoryx2 contract with the generic
-//! `DriveServer`, so the unchanged controller (or `halc conformance`) can drive it.
+//! The serial drive bridge: a drive process for a device behind a CRC-checked byte framing on a
+//! Unix socket (a serial line on hardware). This file is the device-specific part only: it
+//! opens the link and hands `halc::drive::bridge::BridgeDrive` to the drive runner
+//! (`halc::drive::run_drive`), which publishes the drive's description, serves lockstep or
+//! free-running, applies the RT settings, records the MCAP log, prints the status line and
+//! stops in order on SIGINT / SIGTERM, exactly as for plant-sim.
+//!
+//! What the bridge announces (robot, period, watchdog, torque limits, joint names, clock, RT,
+//! log) comes from a halc config, the same file the controller reads:
 //!
 //! ```text
-//! cargo run --example fake_serial_device -- --socket /tmp/halc-device.sock
-//! cargo run --example serial_drive_bridge -- --robot bench --device /tmp/halc-device.sock
-//! halc conformance --robot bench
+//! cargo run --example fake_serial_device -- --socket /tmp/halc-device.sock --dof 2
+//! cargo run --example serial_drive_bridge -- --config config/paper.toml \
+//!     --device /tmp/halc-device.sock --out-dir runs     # add --free-running to tick on its own clock
+//! halc conformance --robot paper-arm                     # or: halc run --config config/paper.toml
 //! ```
-//!
-//! `--spawn-device` runs the fake device in a thread of this process instead (one-process
-//! demo). Stop with Ctrl-C: the drive turns torque off and publishes a last `STOPPING` state.
 
 use std::os::unix::net::UnixStream;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use anyhow::Context;
 use clap::Parser;
-use halc::contract::{monotonic_now_ns, DriveEndpoint};
-use halc::drive::bridge::{BridgeDrive, DeviceModel, FakeDevice};
-use halc::drive::{DriveServer, DriveServerConfig};
+use halc::config::{Config, PlantClock};
+use halc::drive::bridge::BridgeDrive;
+use halc::drive::runner::default_log_stem;
+use halc::drive::{install_stop_signals, run_drive};
+use halc::experiment::{drive_description, drive_log, drive_runner_options};
 
-/// Serial drive bridge: a fake device behind the halc drive contract.
+/// Serial drive bridge: a device on a Unix socket behind the halc drive contract.
 #[derive(Debug, Parser)]
 struct Args {
-    /// Robot name (the services are `halc/<robot>/...`).
-    #[arg(long)]
-    robot: String,
-    /// Unix socket of the device (see `fake_serial_device`).
-    #[arg(long, required_unless_present = "spawn_device")]
-    device: Option<PathBuf>,
-    /// Run the fake device in a thread of this process.
-    #[arg(long)]
-    spawn_device: bool,
-    /// Number of joints.
-    #[arg(long, default_value_t = 2)]
-    dof: usize,
-    /// Control period [us].
-    #[arg(long, default_value_t = 1000)]
-    period_us: u64,
-    /// Command watchdog [ms].
-    #[arg(long, default_value_t = 100)]
-    watchdog_ms: u64,
-    /// Torque limit on every joint [Nm].
-    #[arg(long, default_value_t = 5.0)]
-    tau_limit_nm: f64,
-    /// Read timeout of one device exchange [ms]; a miss latches DRIVE_FAULT.
-    #[arg(long, default_value_t = 50)]
+    /// halc config: [robot] name, [loop] rate_hz, [plant] clock, watchdog_ms, torque_limit_nm
+    /// and rt, [record], the joint names [default: the built-in paper config]
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Unix socket of the device (see `fake_serial_device`)
+    #[arg(long, value_name = "SOCKET")]
+    device: PathBuf,
+    /// Read and write timeout of one device exchange [ms]; a miss latches DRIVE_FAULT
+    #[arg(long, value_name = "MS", default_value_t = 50)]
     link_timeout_ms: u64,
-    /// Tick on this process's own clock instead of advancing once per command.
+    /// Tick on this process's own clock (free-running) instead of the config's plant.clock
     #[arg(long)]
     free_running: bool,
+    /// Directory of the log <DIR>/<STEM>-bridge.mcap [default: the config's record.dir]
+    #[arg(long, value_name = "DIR")]
+    out_dir: Option<PathBuf>,
+    /// Stem of the log file name [default: <robot>-<UTC date-time>]
+    #[arg(long, value_name = "STEM")]
+    log_name: Option<String>,
+    /// Do not record a log
+    #[arg(long)]
+    no_record: bool,
 }
 
 fn main() -> anyhow::Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    halc::contract::init_iceoryx2_logging();
     let args = Args::parse();
-    let link = match (&args.device, args.spawn_device) {
-        (_, true) => {
-            let (link, mut device_end) = UnixStream::pair()?;
-            let dof = args.dof;
-            std::thread::spawn(move || {
-                let mut device = FakeDevice::new(dof, DeviceModel::default());
-                let _ = device.serve(&mut device_end);
-            });
-            link
-        }
-        (Some(path), false) => UnixStream::connect(path)
-            .with_context(|| format!("cannot connect to the device at {}", path.display()))?,
-        (None, false) => unreachable!("clap requires --device without --spawn-device"),
+    let config = match &args.config {
+        Some(path) => Config::load(path)?,
+        None => Config::paper_default(),
     };
-    link.set_read_timeout(Some(Duration::from_millis(args.link_timeout_ms)))?;
-    link.set_write_timeout(Some(Duration::from_millis(args.link_timeout_ms)))?;
-    let bridge = BridgeDrive::connect(link, args.dof).context("device handshake failed")?;
 
-    let stop = Arc::new(AtomicBool::new(false));
-    let flag = stop.clone();
-    ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed))?;
+    // The device-specific part: the link, its timeouts, the device handshake.
+    let link = UnixStream::connect(&args.device)
+        .with_context(|| format!("cannot connect to the device at {}", args.device.display()))?;
+    let timeout = Some(Duration::from_millis(args.link_timeout_ms));
+    link.set_read_timeout(timeout)?;
+    link.set_write_timeout(timeout)?;
+    let bridge = BridgeDrive::connect(link, config.dof()).context("device handshake failed")?;
 
-    let endpoint = DriveEndpoint::create(&args.robot)?;
-    let period_ns = args.period_us * 1000;
-    let config = DriveServerConfig::new(period_ns, args.watchdog_ms, args.tau_limit_nm);
-    let mut server = DriveServer::new(bridge, endpoint, config)?;
-    eprintln!(
-        "serial bridge for robot '{}' ({} joints, {}, period {} us)",
-        args.robot,
-        args.dof,
-        if args.free_running {
-            "free-running"
-        } else {
-            "lockstep"
-        },
-        args.period_us
-    );
-    let stats = if args.free_running {
-        let t0 = Instant::now();
-        let mut k: u64 = 0;
-        while !stop.load(Ordering::Relaxed) {
-            server.tick(monotonic_now_ns())?;
-            k += 1;
-            let next = t0 + Duration::from_nanos(period_ns.saturating_mul(k));
-            if let Some(wait) = next.checked_duration_since(Instant::now()) {
-                std::thread::sleep(wait);
-            }
-        }
-        server.shutdown(monotonic_now_ns())?;
-        server.stats()
+    // Everything else is the drive runner's, configured like plant-sim.
+    let clock = if args.free_running {
+        PlantClock::Realtime
     } else {
-        server.serve_lockstep(&stop)?
+        config.plant.clock
     };
-    eprintln!("stopped: {stats:?}");
+    let description = drive_description(&config, "serial-bridge", clock)?;
+    let mut runner = drive_runner_options(&config, "bridge");
+    if config.record.enabled && !args.no_record {
+        let dir = args.out_dir.unwrap_or_else(|| config.record.dir.clone());
+        let stem = args
+            .log_name
+            .unwrap_or_else(|| default_log_stem(&config.robot.name));
+        runner.log = Some(drive_log(&config, dir.join(format!("{stem}-bridge.mcap")))?);
+    }
+    let stop = install_stop_signals("serial-bridge")?;
+    let report = run_drive(bridge, &description, &runner, stop)?;
+    if let Some(path) = &report.log_path {
+        tracing::info!(log = %path.display(), "bridge log finalised");
+    }
     Ok(())
 }

@@ -6,13 +6,18 @@
 //! disagree about what a config means.
 
 use std::num::NonZeroU32;
+use std::path::PathBuf;
 use std::time::Duration;
 
 use nalgebra::DVector;
 use thiserror::Error;
 
-use crate::config::{ArmModelKind, Config, PlantConfig, RecordConfig, RtConfig, Scheduler};
+use crate::config::{
+    ArmModelKind, Config, PlantClock, PlantConfig, RecordConfig, RtConfig, Scheduler,
+};
+use crate::contract::{DescriptionError, DriveClock, DriveDescription};
 use crate::control::{HybridLaw, LawConfig, LawConfigError};
+use crate::drive::{DriveLog, RunnerOptions};
 use crate::model::{ArmState, ControllerModel, PlantModel, TwoLinkArm, TwoLinkParams};
 use crate::record::{RecorderOptions, Rotation};
 use crate::rt::{LoopSettings, LoopSettingsError, RtSettings, SchedPolicy};
@@ -203,6 +208,61 @@ pub fn rt_settings(rt: &RtConfig) -> RtSettings {
     }
 }
 
+/// The contract's clock of a config clock (`realtime` is the contract's free-running).
+pub fn drive_clock(clock: PlantClock) -> DriveClock {
+    match clock {
+        PlantClock::Lockstep => DriveClock::Lockstep,
+        PlantClock::Realtime => DriveClock::FreeRunning,
+    }
+}
+
+/// The config clock of a contract clock.
+pub fn plant_clock(clock: DriveClock) -> PlantClock {
+    match clock {
+        DriveClock::Lockstep => PlantClock::Lockstep,
+        DriveClock::FreeRunning => PlantClock::Realtime,
+    }
+}
+
+/// The description a drive configured by `config` announces: `clock`, the `[loop]` period,
+/// `[plant] watchdog_ms` and `torque_limit_nm`, and the `[[trajectory.joint]]` names (the
+/// names the controller of the same config expects).
+pub fn drive_description(
+    config: &Config,
+    drive_name: &str,
+    clock: PlantClock,
+) -> Result<DriveDescription, DescriptionError> {
+    DriveDescription::builder(drive_name, drive_clock(clock))
+        .period_ns(config.control_loop.period_ns)
+        .watchdog_ms(config.plant.watchdog_ms)
+        .joints(
+            &config.trajectory.joint_names(),
+            &config.plant.torque_limit_nm,
+        )
+        .build()
+}
+
+/// The runner options of a drive process configured by `config`: its robot name, `[plant.rt]`,
+/// the `[loop]` status interval; no log (the caller names the file), no period limit. `label`
+/// names the status line (`"plant"`, `"bridge"`).
+pub fn drive_runner_options(config: &Config, label: &str) -> RunnerOptions {
+    let mut opts = RunnerOptions::new(&config.robot.name, label);
+    opts.rt = rt_settings(&config.plant.rt);
+    opts.status_interval = Duration::from_secs_f64(config.control_loop.status_interval_s);
+    opts
+}
+
+/// The log of a drive process configured by `config`, written to `path`: `[record]`'s
+/// recorder options and the resolved config stored in it.
+pub fn drive_log(config: &Config, path: PathBuf) -> Result<DriveLog, toml::ser::Error> {
+    Ok(DriveLog {
+        path,
+        recorder: recorder_options(&config.record),
+        config_toml: config.to_toml_string()?,
+        extra: Default::default(),
+    })
+}
+
 /// The recorder's options for a config `[record]` table.
 pub fn recorder_options(record: &RecordConfig) -> RecorderOptions {
     let rotate = match (record.rotate_s, record.rotate_mb) {
@@ -237,5 +297,23 @@ mod tests {
         assert_eq!(built.law.config(), paper.law.config());
         assert_eq!(built.joint_names, paper.joint_names);
         assert_eq!(experiment.cycles(), 120_000);
+    }
+
+    #[test]
+    fn the_paper_config_describes_the_drive_the_controller_expects() {
+        let config = Config::paper_default();
+        let d = drive_description(&config, "sim-arm", PlantClock::Realtime).unwrap();
+        assert_eq!(d.clock(), Some(DriveClock::FreeRunning));
+        assert_eq!(d.period_ns, config.control_loop.period_ns);
+        assert_eq!(d.watchdog_ms, config.plant.watchdog_ms);
+        assert_eq!(d.tau_limit_nm(), &config.plant.torque_limit_nm[..]);
+        assert_eq!(
+            d.joint_names().collect::<Vec<_>>(),
+            config.trajectory.joint_names()
+        );
+        assert_eq!(
+            plant_clock(drive_clock(PlantClock::Lockstep)),
+            PlantClock::Lockstep
+        );
     }
 }

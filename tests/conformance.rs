@@ -1,17 +1,19 @@
 //! `drive::conformance::run` against real drives in other threads, over real iceoryx2 services:
-//! the generic `DriveServer` (lockstep and free-running) passes; hand-written drive loops with
-//! one deliberate defect each fail, naming the check.
+//! a test drive on the drive runner (lockstep and free-running) passes; hand-written drive loops
+//! with one deliberate defect each fail, naming the check. What the drive is (period, watchdog,
+//! dof, limits, clock) conformance reads from the drive's description.
 
 use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
 use std::sync::{mpsc, Arc};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use halc::contract::{mode, status, ContractOpenError, DriveEndpoint, JointState, MAX_DOF};
-use halc::drive::conformance::{
-    self, check, CheckOutcome, ConformanceError, ConformanceOptions, DriveMode,
+use halc::contract::{
+    mode, status, ContractOpenError, DriveClock, DriveDescription, DriveEndpoint, JointState,
+    MAX_DOF,
 };
-use halc::drive::{Drive, DriveServer, DriveServerConfig};
+use halc::drive::conformance::{self, check, CheckOutcome, ConformanceError, ConformanceOptions};
+use halc::drive::{run_drive, CycleTime, Drive, DriveFault, RunnerOptions};
 
 const PERIOD_NS: u64 = 1_000_000;
 const WATCHDOG_MS: u64 = 100;
@@ -44,23 +46,47 @@ impl DoubleIntegrator {
 }
 
 impl Drive for DoubleIntegrator {
-    fn name(&self) -> &str {
-        "double-integrator"
-    }
     fn dof(&self) -> usize {
         DOF
     }
-    fn read_state(&mut self, q: &mut [f64], qd: &mut [f64]) {
+    fn read(&mut self, _: &CycleTime, q: &mut [f64], qd: &mut [f64]) -> Result<(), DriveFault> {
         q.copy_from_slice(&self.q);
         qd.copy_from_slice(&self.qd);
+        Ok(())
     }
-    fn apply_torque(&mut self, tau: &[f64], period_ns: u64) {
-        let dt = period_ns as f64 * 1e-9;
+    fn write(&mut self, time: &CycleTime, tau: &[f64]) -> Result<(), DriveFault> {
+        let dt = time.period_ns as f64 * 1e-9;
         for ((q, qd), tau) in self.q.iter_mut().zip(self.qd.iter_mut()).zip(tau) {
             *q += *qd * dt;
             *qd += tau * dt;
         }
+        Ok(())
     }
+}
+
+/// The test drives' description.
+fn described(clock: DriveClock, period_ns: u64) -> DriveDescription {
+    DriveDescription::builder("double-integrator", clock)
+        .period_ns(period_ns)
+        .watchdog_ms(WATCHDOG_MS)
+        .joints(&["j1", "j2"], &[LIMIT_NM; DOF])
+        .build()
+        .unwrap()
+}
+
+/// Serves the double integrator on the drive runner (no log, default RT settings).
+fn runner_drive(robot: &str, clock: DriveClock, period_ns: u64) -> Running {
+    Running::spawn(robot, move |robot, stop, ready| {
+        ready.send(()).unwrap();
+        let opts = RunnerOptions::new(&robot, "test-drive");
+        run_drive(
+            DoubleIntegrator::new(),
+            &described(clock, period_ns),
+            &opts,
+            stop,
+        )
+        .unwrap();
+    })
 }
 
 /// A drive running in its own thread until dropped.
@@ -98,25 +124,16 @@ impl Drop for Running {
     }
 }
 
-fn server_config(period_ns: u64) -> DriveServerConfig {
-    DriveServerConfig::new(period_ns, WATCHDOG_MS, LIMIT_NM)
-}
-
 fn lockstep_server(robot: &str) -> Running {
-    Running::spawn(robot, |robot, stop, ready| {
-        let endpoint = DriveEndpoint::create(&robot).unwrap();
-        let mut server =
-            DriveServer::new(DoubleIntegrator::new(), endpoint, server_config(PERIOD_NS)).unwrap();
-        ready.send(()).unwrap();
-        server.serve_lockstep(stop).unwrap();
-    })
+    runner_drive(robot, DriveClock::Lockstep, PERIOD_NS)
 }
 
-fn options(period_ns: u64) -> ConformanceOptions {
-    let mut opts = ConformanceOptions::new(period_ns, WATCHDOG_MS, DOF).with_tau_limit(LIMIT_NM);
-    opts.connect_timeout = Duration::from_secs(10);
-    opts.latency_cycles = 500;
-    opts
+fn options() -> ConformanceOptions {
+    ConformanceOptions {
+        connect_timeout: Duration::from_secs(10),
+        latency_cycles: 500,
+        ..ConformanceOptions::default()
+    }
 }
 
 fn assert_all_passed(report: &conformance::ConformanceReport) {
@@ -133,15 +150,22 @@ fn assert_all_passed(report: &conformance::ConformanceReport) {
 fn conformance_passes_against_a_lockstep_drive_server() {
     let r = robot("lockstep");
     let _drive = lockstep_server(&r);
-    let report = conformance::run(&r, &options(PERIOD_NS)).unwrap();
+    let report = conformance::run(&r, &options()).unwrap();
     println!("{report}");
-    assert_eq!(report.mode, Some(DriveMode::Lockstep));
+    assert_eq!(report.clock, Some(DriveClock::Lockstep));
+    assert_eq!(report.drive, "double-integrator");
+    assert_eq!(
+        (report.dof, report.period_ns, report.watchdog_ms),
+        (DOF, PERIOD_NS, WATCHDOG_MS)
+    );
+    assert_eq!(report.tau_limit_nm, vec![LIMIT_NM; DOF]);
+    assert_eq!(report.joint_names, ["j1", "j2"]);
     assert_all_passed(&report);
     let latency = report.latency.expect("latency figures");
     assert_eq!(latency.cycles, 500);
     assert_eq!(latency.answered, 500);
     assert!(latency.p50_us > 0.0 && latency.p50_us <= latency.max_us);
-    assert!(report.to_string().contains("PASS: 9 passed, 0 failed"));
+    assert!(report.to_string().contains("PASS: 10 passed, 0 failed"));
 }
 
 #[test]
@@ -149,27 +173,12 @@ fn conformance_passes_against_a_free_running_drive_server() {
     // A 4 ms period leaves the controller side time to answer on a loaded machine.
     const PERIOD: u64 = 4_000_000;
     let r = robot("free");
-    let _drive = Running::spawn(&r, |robot, stop, ready| {
-        let endpoint = DriveEndpoint::create(&robot).unwrap();
-        let mut server =
-            DriveServer::new(DoubleIntegrator::new(), endpoint, server_config(PERIOD)).unwrap();
-        ready.send(()).unwrap();
-        let t0 = Instant::now();
-        let mut k = 0u32;
-        while !stop.load(Ordering::Relaxed) {
-            server.tick(halc::contract::monotonic_now_ns()).unwrap();
-            k += 1;
-            let next = t0 + Duration::from_nanos(PERIOD) * k;
-            if let Some(wait) = next.checked_duration_since(Instant::now()) {
-                std::thread::sleep(wait);
-            }
-        }
-    });
-    let mut opts = options(PERIOD);
+    let _drive = runner_drive(&r, DriveClock::FreeRunning, PERIOD);
+    let mut opts = options();
     opts.latency_cycles = 200;
     let report = conformance::run(&r, &opts).unwrap();
     println!("{report}");
-    assert_eq!(report.mode, Some(DriveMode::FreeRunning));
+    assert_eq!(report.clock, Some(DriveClock::FreeRunning));
     assert_all_passed(&report);
 }
 
@@ -181,13 +190,20 @@ struct Defects {
     no_handshake_repeat: bool,
     /// Answer each command only after this long.
     answer_delay: Option<Duration>,
+    /// Describe the (lockstep) drive as free-running.
+    wrong_clock: bool,
 }
 
 /// A minimal lockstep drive written directly against `DriveEndpoint` (not `DriveServer`):
 /// handshake, validation, fault latch, watchdog and clamping, each of which a defect can break.
 fn hand_written_drive(robot: &str, defects: Defects) -> Running {
     Running::spawn(robot, move |robot, stop, ready| {
-        let endpoint = DriveEndpoint::create(&robot).unwrap();
+        let clock = if defects.wrong_clock {
+            DriveClock::FreeRunning
+        } else {
+            DriveClock::Lockstep
+        };
+        let endpoint = DriveEndpoint::create(&robot, &described(clock, PERIOD_NS)).unwrap();
         let mut state = JointState::zeroed(DOF).unwrap();
         state.status = status::AWAITING_FIRST_COMMAND | status::DISABLED | status::TORQUE_OFF;
         endpoint.publish_state(&state).unwrap();
@@ -276,7 +292,7 @@ fn hand_written_drive(robot: &str, defects: Defects) -> Running {
 fn a_hand_written_drive_without_defects_passes_so_the_doubles_below_differ_by_one_defect() {
     let r = robot("hand-ok");
     let _drive = hand_written_drive(&r, Defects::default());
-    let report = conformance::run(&r, &options(PERIOD_NS)).unwrap();
+    let report = conformance::run(&r, &options()).unwrap();
     assert_all_passed(&report);
 }
 
@@ -290,7 +306,7 @@ fn a_drive_that_ignores_torque_off_fails_the_torque_off_check_and_only_it() {
             ..Defects::default()
         },
     );
-    let report = conformance::run(&r, &options(PERIOD_NS)).unwrap();
+    let report = conformance::run(&r, &options()).unwrap();
     println!("{report}");
     assert!(!report.all_passed());
     assert_eq!(report.failed(), vec![check::TORQUE_OFF], "{report}");
@@ -313,7 +329,7 @@ fn a_drive_that_never_trips_its_watchdog_fails_the_watchdog_check() {
             ..Defects::default()
         },
     );
-    let report = conformance::run(&r, &options(PERIOD_NS)).unwrap();
+    let report = conformance::run(&r, &options()).unwrap();
     println!("{report}");
     assert!(!report.all_passed());
     let c = report.check(check::WATCHDOG).unwrap();
@@ -355,7 +371,7 @@ fn a_drive_slower_than_the_period_fails_the_timing_check() {
             ..Defects::default()
         },
     );
-    let mut opts = options(PERIOD_NS);
+    let mut opts = options();
     opts.latency_cycles = 40;
     let report = conformance::run(&r, &opts).unwrap();
     println!("{report}");
@@ -381,41 +397,81 @@ fn a_drive_that_announces_state_zero_only_once_fails_the_handshake() {
             ..Defects::default()
         },
     );
-    let mut opts = options(PERIOD_NS);
+    let mut opts = options();
     opts.connect_timeout = Duration::from_millis(300);
     let report = conformance::run(&r, &opts).unwrap();
     let c = report.check(check::HANDSHAKE).unwrap();
     assert_eq!(c.outcome, CheckOutcome::Fail);
     assert!(c.message.contains("repeat"), "{}", c.message);
-    assert_eq!(report.failed().len(), check::ALL.len(), "{report}");
+    assert_eq!(
+        report.check(check::DESCRIPTION).unwrap().outcome,
+        CheckOutcome::Pass
+    );
+    assert_eq!(report.failed().len(), check::ALL.len() - 1, "{report}");
 }
 
 #[test]
-fn without_limits_declared_the_clamp_check_is_skipped_and_the_run_still_passes() {
-    let r = robot("no-limits");
+fn the_json_report_carries_the_description_and_every_check_in_order() {
+    let r = robot("json");
     let _drive = lockstep_server(&r);
-    let mut opts = options(PERIOD_NS);
-    opts.tau_limit_nm = None;
+    let mut opts = options();
     opts.latency_cycles = 50;
     let report = conformance::run(&r, &opts).unwrap();
-    assert_eq!(
-        report.check(check::CLAMP).unwrap().outcome,
-        CheckOutcome::Skipped
-    );
     assert!(report.all_passed(), "{report}");
     let json = serde_json::to_value(&report).unwrap();
     let checks = json["checks"].as_array().unwrap();
     assert_eq!(checks.len(), check::ALL.len());
-    assert_eq!(checks[0]["name"], "handshake");
-    assert_eq!(checks[0]["outcome"], "pass");
-    assert_eq!(checks[8]["outcome"], "skipped");
-    assert_eq!(json["mode"], "lockstep");
+    assert_eq!(checks[0]["name"], "description");
+    assert_eq!(checks[1]["name"], "handshake");
+    assert_eq!(checks[9]["name"], "clamp");
+    assert!(checks.iter().all(|c| c["outcome"] == "pass"), "{json}");
+    assert_eq!(json["clock"], "lockstep");
+    assert_eq!(json["drive"], "double-integrator");
+    assert_eq!(json["joint_names"], serde_json::json!(["j1", "j2"]));
     assert!(json["latency"]["p99_us"].as_f64().unwrap() > 0.0);
 }
 
 #[test]
+fn a_drive_that_describes_another_clock_than_it_runs_fails_the_handshake() {
+    let r = robot("wrong-clock");
+    let _drive = hand_written_drive(
+        &r,
+        Defects {
+            wrong_clock: true,
+            ..Defects::default()
+        },
+    );
+    let report = conformance::run(&r, &options()).unwrap();
+    println!("{report}");
+    let c = report.check(check::HANDSHAKE).unwrap();
+    assert_eq!(c.outcome, CheckOutcome::Fail);
+    assert!(
+        c.message.contains("described as free-running"),
+        "{}",
+        c.message
+    );
+    assert_eq!(
+        report.check(check::DESCRIPTION).unwrap().outcome,
+        CheckOutcome::Pass
+    );
+}
+
+#[test]
+fn a_probe_beyond_the_described_limit_is_refused() {
+    let r = robot("probe");
+    let _drive = lockstep_server(&r);
+    let mut opts = options();
+    opts.probe_torque_nm = 2.0 * LIMIT_NM;
+    let err = conformance::run(&r, &opts).unwrap_err();
+    assert!(
+        matches!(err, ConformanceError::ProbeOverLimit { joint: 0, .. }),
+        "{err}"
+    );
+}
+
+#[test]
 fn without_a_drive_conformance_fails_to_connect_with_drive_not_found() {
-    let mut opts = options(PERIOD_NS);
+    let mut opts = options();
     opts.connect_timeout = Duration::from_millis(100);
     let err = conformance::run(&robot("absent"), &opts).unwrap_err();
     assert!(
@@ -429,19 +485,13 @@ fn without_a_drive_conformance_fails_to_connect_with_drive_not_found() {
 
 #[test]
 fn unusable_options_are_refused_before_connecting() {
-    let base = options(PERIOD_NS);
+    let base = options();
     let mut cases = Vec::new();
     let mut o = base.clone();
-    o.dof = 0;
-    cases.push(o);
-    let mut o = base.clone();
-    o.period_ns = 0;
+    o.latency_cycles = 0;
     cases.push(o);
     let mut o = base.clone();
     o.max_late_fraction = 1.5;
-    cases.push(o);
-    let mut o = base.clone();
-    o.probe_torque_nm = 2.0 * LIMIT_NM;
     cases.push(o);
     let mut o = base;
     o.probe_torque_nm = 0.0;

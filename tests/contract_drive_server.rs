@@ -7,11 +7,12 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 
 use halc::contract::{
-    mode, open_blackboard, open_or_create_blackboard, reader_entry, service_names, status,
-    ContractOpenError, ControllerEndpoint, DriveEndpoint, JointState, TorqueCommand,
-    CONTRACT_VERSION, ENTRY_KEY, MAX_DOF,
+    mode, monotonic_now_ns, open_blackboard, open_or_create_blackboard, reader_entry,
+    service_names, status, ContractOpenError, ControllerEndpoint, DriveClock, DriveDescription,
+    DriveEndpoint, JointState, TorqueCommand, CONTRACT_VERSION, ENTRY_KEY, MAX_DOF,
 };
-use halc::drive::{Drive, DriveServer, DriveServerConfig, DriveServerStats};
+use halc::drive::runner::LOCKSTEP_POLL;
+use halc::drive::{CycleTime, Drive, DriveFault, DriveServer, DriveServerStats};
 use iceoryx2::prelude::*;
 
 const PERIOD_NS: u64 = 1_000_000;
@@ -56,26 +57,55 @@ impl DoubleIntegrator {
 }
 
 impl Drive for DoubleIntegrator {
-    fn name(&self) -> &str {
-        "double-integrator"
-    }
     fn dof(&self) -> usize {
         self.q.len()
     }
-    fn read_state(&mut self, q: &mut [f64], qd: &mut [f64]) {
+    fn read(&mut self, _: &CycleTime, q: &mut [f64], qd: &mut [f64]) -> Result<(), DriveFault> {
         q.copy_from_slice(&self.q);
         qd.copy_from_slice(&self.qd);
+        Ok(())
     }
-    fn apply_torque(&mut self, tau: &[f64], period_ns: u64) {
-        Self::step(&mut self.q, &mut self.qd, tau, period_ns as f64 * 1e-9);
+    fn write(&mut self, time: &CycleTime, tau: &[f64]) -> Result<(), DriveFault> {
+        Self::step(&mut self.q, &mut self.qd, tau, time.period_ns as f64 * 1e-9);
+        Ok(())
     }
-    fn enable(&mut self) -> Result<(), halc::drive::DriveFault> {
+    fn enable(&mut self) -> Result<(), DriveFault> {
         self.enables += 1;
         Ok(())
     }
-    fn disable(&mut self) {
+    fn disable(&mut self) -> Result<(), DriveFault> {
         self.disables += 1;
+        Ok(())
     }
+}
+
+/// What a test drive announces besides its dof and clock.
+#[derive(Debug, Clone, Copy)]
+struct ServerConfig {
+    watchdog_ms: u64,
+    tau_limit_nm: [f64; MAX_DOF],
+}
+
+impl ServerConfig {
+    /// The description of a `dof`-joint test drive with `clock`.
+    fn description(&self, dof: usize, clock: DriveClock) -> DriveDescription {
+        let mut d = DriveDescription::builder("double-integrator", clock)
+            .period_ns(PERIOD_NS)
+            .watchdog_ms(self.watchdog_ms);
+        for j in 0..dof {
+            d = d.joint(&format!("j{j}"), self.tau_limit_nm[j]);
+        }
+        d.build().unwrap()
+    }
+}
+
+/// A lockstep server's serving loop: steps until `stop`, then the orderly shutdown.
+fn serve_lockstep<D: Drive>(server: &mut DriveServer<D>, stop: &AtomicBool) -> DriveServerStats {
+    while !stop.load(Ordering::Relaxed) {
+        server.lockstep_step(LOCKSTEP_POLL).expect("serve");
+    }
+    server.shutdown(monotonic_now_ns()).expect("shutdown");
+    server.stats()
 }
 
 struct Server {
@@ -85,17 +115,18 @@ struct Server {
 
 impl Server {
     /// Starts a lockstep server for `robot` in a thread; returns once its services exist.
-    fn spawn(robot: &str, dof: usize, config: DriveServerConfig) -> Self {
+    fn spawn(robot: &str, dof: usize, config: ServerConfig) -> Self {
         let stop = Arc::new(AtomicBool::new(false));
         let (ready_tx, ready_rx) = mpsc::channel();
         let robot = robot.to_string();
         let flag = stop.clone();
         let handle = std::thread::spawn(move || {
-            let endpoint = DriveEndpoint::create(&robot).expect("drive endpoint");
+            let description = config.description(dof, DriveClock::Lockstep);
+            let endpoint = DriveEndpoint::create(&robot, &description).expect("drive endpoint");
             let mut server =
-                DriveServer::new(DoubleIntegrator::new(dof), endpoint, config).expect("server");
+                DriveServer::new(DoubleIntegrator::new(dof), endpoint).expect("server");
             ready_tx.send(()).unwrap();
-            let stats = server.serve_lockstep(&flag).expect("serve");
+            let stats = serve_lockstep(&mut server, &flag);
             (stats, server.into_drive())
         });
         ready_rx.recv_timeout(WAIT).expect("server ready");
@@ -120,8 +151,11 @@ impl Drop for Server {
     }
 }
 
-fn config(watchdog_ms: u64, limit: f64) -> DriveServerConfig {
-    DriveServerConfig::new(PERIOD_NS, watchdog_ms, limit)
+fn config(watchdog_ms: u64, limit: f64) -> ServerConfig {
+    ServerConfig {
+        watchdog_ms,
+        tau_limit_nm: [limit; MAX_DOF],
+    }
 }
 
 /// Waits for the handshake state 0 and returns it.
@@ -357,7 +391,8 @@ fn setting_the_stop_flag_publishes_a_last_stopping_state_with_torque_off() {
 fn a_second_drive_for_the_same_robot_fails_with_drive_already_running() {
     let r = robot("second");
     let server = Server::spawn(&r, 1, config(1000, 10.0));
-    let err = DriveEndpoint::create(&r).unwrap_err();
+    let err = DriveEndpoint::create(&r, &config(1000, 10.0).description(1, DriveClock::Lockstep))
+        .unwrap_err();
     match &err {
         ContractOpenError::DriveAlreadyRunning { robot, pid } => {
             assert_eq!(robot, &r);
@@ -448,7 +483,8 @@ fn a_peer_with_another_contract_version_fails_at_open_with_a_clear_error() {
         ),
         "{err}"
     );
-    let err = DriveEndpoint::create(&r).unwrap_err();
+    let err = DriveEndpoint::create(&r, &config(1000, 10.0).description(1, DriveClock::Lockstep))
+        .unwrap_err();
     assert!(
         matches!(err, ContractOpenError::ContractMismatch { .. }),
         "{err}"
@@ -487,8 +523,9 @@ fn waiting_for_a_missing_drive_gives_up_with_drive_not_found() {
 fn free_running_ticks_hold_the_last_torque_count_misses_and_trip_the_watchdog() {
     // Both endpoints on this thread and a fake clock: fully deterministic.
     let r = robot("free");
-    let endpoint = DriveEndpoint::create(&r).unwrap();
-    let mut server = DriveServer::new(DoubleIntegrator::new(1), endpoint, config(5, 10.0)).unwrap();
+    let description = config(5, 10.0).description(1, DriveClock::FreeRunning);
+    let endpoint = DriveEndpoint::create(&r, &description).unwrap();
+    let mut server = DriveServer::new(DoubleIntegrator::new(1), endpoint).unwrap();
     let mut ctrl = ControllerEndpoint::open(&r).unwrap();
     let ms = 1_000_000;
 
@@ -541,9 +578,9 @@ fn free_running_ticks_hold_the_last_torque_count_misses_and_trip_the_watchdog() 
 #[test]
 fn only_the_newest_state_is_kept_for_a_slow_controller() {
     let r = robot("newest");
-    let endpoint = DriveEndpoint::create(&r).unwrap();
-    let mut server =
-        DriveServer::new(DoubleIntegrator::new(1), endpoint, config(1000, 10.0)).unwrap();
+    let description = config(1000, 10.0).description(1, DriveClock::FreeRunning);
+    let endpoint = DriveEndpoint::create(&r, &description).unwrap();
+    let mut server = DriveServer::new(DoubleIntegrator::new(1), endpoint).unwrap();
     let mut ctrl = ControllerEndpoint::open(&r).unwrap();
     for k in 0..10 {
         server.tick(k * 1_000_000).unwrap();
@@ -559,11 +596,11 @@ fn only_the_newest_state_is_kept_for_a_slow_controller() {
 #[ignore = "helper run as a child process by a_drive_restarted_after_sigkill_opens_without_manual_cleanup"]
 fn child_drive_helper() {
     let robot = std::env::var("HALC_CHILD_ROBOT").expect("HALC_CHILD_ROBOT");
-    let endpoint = DriveEndpoint::create(&robot).unwrap();
-    let mut server =
-        DriveServer::new(DoubleIntegrator::new(1), endpoint, config(1000, 10.0)).unwrap();
+    let description = config(1000, 10.0).description(1, DriveClock::Lockstep);
+    let endpoint = DriveEndpoint::create(&robot, &description).unwrap();
+    let mut server = DriveServer::new(DoubleIntegrator::new(1), endpoint).unwrap();
     let never = AtomicBool::new(false);
-    server.serve_lockstep(&never).unwrap();
+    serve_lockstep(&mut server, &never);
 }
 
 #[test]
@@ -652,7 +689,8 @@ fn a_write_handle_left_by_a_killed_writer_is_reported_as_a_stale_entry() {
     child.kill().unwrap();
     child.wait().unwrap();
 
-    let err = DriveEndpoint::create(&r).unwrap_err();
+    let err = DriveEndpoint::create(&r, &config(1000, 10.0).description(1, DriveClock::Lockstep))
+        .unwrap_err();
     assert!(
         matches!(err, ContractOpenError::StaleWriterEntry { .. }),
         "{err}"
@@ -667,4 +705,128 @@ fn a_write_handle_left_by_a_killed_writer_is_reported_as_a_stale_entry() {
     let s = handshake(&mut ctrl);
     assert_eq!(round_trip(&mut ctrl, &s, enabled(&[1.0])).seq, 1);
     drop(server);
+}
+
+#[test]
+fn the_description_is_there_before_the_first_state_and_reads_back_as_published() {
+    let r = robot("describe");
+    let server = Server::spawn(&r, 2, config(250, 7.5));
+    let mut ctrl = ControllerEndpoint::wait_for_drive(&r, WAIT).unwrap();
+    handshake(&mut ctrl);
+    let d = ctrl.description().unwrap();
+    assert_eq!(d, config(250, 7.5).description(2, DriveClock::Lockstep));
+    assert_eq!(d.validate(), Ok(()));
+    assert_eq!(d.clock(), Some(DriveClock::Lockstep));
+    assert_eq!((d.period_ns, d.watchdog_ms, d.dof()), (PERIOD_NS, 250, 2));
+    assert_eq!(d.joint_names().collect::<Vec<_>>(), ["j0", "j1"]);
+    assert_eq!(d.tau_limit_nm(), &[7.5, 7.5]);
+    assert_eq!(d.drive_name(), "double-integrator");
+    drop(server);
+}
+
+#[test]
+fn an_idle_lockstep_drive_republishes_its_newest_state_for_a_controller_that_opens_later() {
+    let r = robot("idle");
+    let server = Server::spawn(&r, 1, config(1000, 10.0));
+    let mut ctrl = ControllerEndpoint::wait_for_drive(&r, WAIT).unwrap();
+    let s = handshake(&mut ctrl);
+    let s = round_trip(&mut ctrl, &s, enabled(&[1.0]));
+    let off = round_trip(&mut ctrl, &s, TorqueCommand::torque_off(1).unwrap());
+    assert_eq!(off.seq, 2, "the final TORQUE_OFF advances one period too");
+    drop(ctrl);
+    // A second controller opens after the last state was written: the republication reaches it.
+    let mut second = ControllerEndpoint::open(&r).unwrap();
+    let again = second
+        .wait_for_state(Duration::from_millis(200))
+        .unwrap()
+        .expect("the newest state, republished");
+    assert_eq!(again.seq, off.seq);
+    assert_ne!(again.status & status::DISABLED, 0);
+    assert_eq!(again.status & status::AWAITING_FIRST_COMMAND, 0);
+    let next = round_trip(&mut second, &again, enabled(&[0.5]));
+    assert_eq!(next.tau_applied(), &[0.5]);
+    let (stats, _) = server.stop();
+    assert!(stats.idle_republished > 0, "{stats:?}");
+}
+
+#[test]
+fn serving_a_drive_on_another_clock_than_it_describes_is_refused() {
+    let r = robot("wrong-clock");
+    let lockstep = config(1000, 10.0).description(1, DriveClock::Lockstep);
+    let endpoint = DriveEndpoint::create(&r, &lockstep).unwrap();
+    let mut server = DriveServer::new(DoubleIntegrator::new(1), endpoint).unwrap();
+    let err = server.tick(0).unwrap_err();
+    assert_eq!(
+        err.to_string(),
+        "the drive is described as lockstep but was served as free-running"
+    );
+    drop(server);
+    let free = config(1000, 10.0).description(1, DriveClock::FreeRunning);
+    let endpoint = DriveEndpoint::create(&r, &free).unwrap();
+    let mut server = DriveServer::new(DoubleIntegrator::new(1), endpoint).unwrap();
+    assert!(server.lockstep_step(Duration::ZERO).is_err());
+}
+
+#[test]
+fn a_drive_with_another_dof_than_its_description_is_refused() {
+    let r = robot("dof-described");
+    let d = config(1000, 10.0).description(2, DriveClock::Lockstep);
+    let endpoint = DriveEndpoint::create(&r, &d).unwrap();
+    let err = DriveServer::new(DoubleIntegrator::new(3), endpoint).unwrap_err();
+    assert_eq!(
+        err.to_string(),
+        "the drive has 3 joints but its description announces 2"
+    );
+}
+
+/// A drive whose `write` fails from the third period on (a link that died).
+struct FailingWrite {
+    writes: u32,
+}
+
+impl Drive for FailingWrite {
+    fn dof(&self) -> usize {
+        1
+    }
+    fn read(&mut self, _: &CycleTime, q: &mut [f64], qd: &mut [f64]) -> Result<(), DriveFault> {
+        q[0] = 0.0;
+        qd[0] = 0.0;
+        Ok(())
+    }
+    fn write(&mut self, _: &CycleTime, _tau: &[f64]) -> Result<(), DriveFault> {
+        self.writes += 1;
+        if self.writes >= 3 {
+            return Err(DriveFault { code: 0x4242 });
+        }
+        Ok(())
+    }
+}
+
+#[test]
+fn a_fault_returned_by_write_latches_drive_fault_in_that_periods_state_with_its_code() {
+    let r = robot("write-fault");
+    let d = config(1000, 10.0).description(1, DriveClock::FreeRunning);
+    let endpoint = DriveEndpoint::create(&r, &d).unwrap();
+    let mut server = DriveServer::new(FailingWrite { writes: 0 }, endpoint).unwrap();
+    let mut ctrl = ControllerEndpoint::open(&r).unwrap();
+    let ms = 1_000_000;
+    server.tick(0).unwrap();
+    for k in 1..=3u64 {
+        let mut cmd = enabled(&[1.0]);
+        cmd.seq = k;
+        ctrl.publish_command(&cmd).unwrap();
+        server.tick(k * ms).unwrap();
+    }
+    let s = ctrl.receive_state().unwrap().unwrap();
+    assert_eq!(s.seq, 3);
+    assert_ne!(
+        s.status & status::DRIVE_FAULT,
+        0,
+        "{}",
+        status::names(s.status)
+    );
+    assert_ne!(s.status & status::TORQUE_OFF, 0);
+    assert_eq!(s.tau_applied(), &[0.0]);
+    assert_eq!(server.stats().last_drive_fault_code, 0x4242);
+    assert_eq!(server.stats().drive_faults, 1);
 }

@@ -9,23 +9,27 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{mpsc, Arc};
 use std::time::{Duration, Instant};
 
-use halc::contract::{ControllerEndpoint, DriveEndpoint, TorqueCommand, WaitStrategy};
-use halc::drive::{Drive, DriveServer, DriveServerConfig};
+use halc::contract::{
+    monotonic_now_ns, ControllerEndpoint, DriveClock, DriveDescription, DriveEndpoint,
+    TorqueCommand, WaitStrategy,
+};
+use halc::drive::runner::LOCKSTEP_POLL;
+use halc::drive::{CycleTime, Drive, DriveFault, DriveServer};
 
 struct Still;
 
 impl Drive for Still {
-    fn name(&self) -> &str {
-        "still"
-    }
     fn dof(&self) -> usize {
         2
     }
-    fn read_state(&mut self, q: &mut [f64], qd: &mut [f64]) {
+    fn read(&mut self, _: &CycleTime, q: &mut [f64], qd: &mut [f64]) -> Result<(), DriveFault> {
         q.fill(0.0);
         qd.fill(0.0);
+        Ok(())
     }
-    fn apply_torque(&mut self, _tau: &[f64], _period_ns: u64) {}
+    fn write(&mut self, _: &CycleTime, _tau: &[f64]) -> Result<(), DriveFault> {
+        Ok(())
+    }
 }
 
 fn percentile(sorted: &[Duration], p: f64) -> Duration {
@@ -38,18 +42,23 @@ fn measure(tag: &str, wait: WaitStrategy, round_trips: u64) -> Vec<Duration> {
     let (ready_tx, ready_rx) = mpsc::channel();
     let (flag, r) = (stop.clone(), robot.clone());
     let server = std::thread::spawn(move || {
+        let description = DriveDescription::builder("still", DriveClock::Lockstep)
+            .period_ns(1_000_000)
+            .watchdog_ms(5_000)
+            .joints(&["a", "b"], &[10.0, 10.0])
+            .build()
+            .unwrap();
         let endpoint = DriveEndpoint::builder(&r)
             .wait_strategy(wait)
-            .create()
+            .create(&description)
             .unwrap();
-        let mut server = DriveServer::new(
-            Still,
-            endpoint,
-            DriveServerConfig::new(1_000_000, 5_000, 10.0),
-        )
-        .unwrap();
+        let mut server = DriveServer::new(Still, endpoint).unwrap();
         ready_tx.send(()).unwrap();
-        server.serve_lockstep(&flag).unwrap()
+        while !flag.load(Ordering::Relaxed) {
+            server.lockstep_step(LOCKSTEP_POLL).unwrap();
+        }
+        server.shutdown(monotonic_now_ns()).unwrap();
+        server.stats()
     });
     ready_rx.recv_timeout(Duration::from_secs(5)).unwrap();
     let mut ctrl = ControllerEndpoint::builder(&robot)

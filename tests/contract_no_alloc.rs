@@ -18,8 +18,10 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{mpsc, Arc};
 use std::time::Duration;
 
-use halc::contract::{ControllerEndpoint, DriveEndpoint, TorqueCommand};
-use halc::drive::{Drive, DriveServer, DriveServerConfig};
+use halc::contract::{
+    ControllerEndpoint, DriveClock, DriveDescription, DriveEndpoint, TorqueCommand,
+};
+use halc::drive::{CycleTime, Drive, DriveFault, DriveServer};
 
 struct Counting;
 
@@ -99,23 +101,32 @@ struct Integrator {
 }
 
 impl Drive for Integrator {
-    fn name(&self) -> &str {
-        "integrator"
-    }
     fn dof(&self) -> usize {
         2
     }
-    fn read_state(&mut self, q: &mut [f64], qd: &mut [f64]) {
+    fn read(&mut self, _: &CycleTime, q: &mut [f64], qd: &mut [f64]) -> Result<(), DriveFault> {
         q.copy_from_slice(&self.q);
         qd.copy_from_slice(&self.qd);
+        Ok(())
     }
-    fn apply_torque(&mut self, tau: &[f64], period_ns: u64) {
-        let dt = period_ns as f64 * 1e-9;
+    fn write(&mut self, time: &CycleTime, tau: &[f64]) -> Result<(), DriveFault> {
+        let dt = time.period_ns as f64 * 1e-9;
         for ((q, qd), tau) in self.q.iter_mut().zip(self.qd.iter_mut()).zip(tau) {
             *q += *qd * dt;
             *qd += tau * dt;
         }
+        Ok(())
     }
+}
+
+/// The integrator's description.
+fn described(clock: DriveClock) -> DriveDescription {
+    DriveDescription::builder("integrator", clock)
+        .period_ns(1_000_000)
+        .watchdog_ms(5_000)
+        .joints(&["a", "b"], &[100.0, 100.0])
+        .build()
+        .unwrap()
 }
 
 const WARM_UP: u64 = 500;
@@ -131,14 +142,13 @@ fn the_whole_controller_cycle_and_the_whole_drive_cycle_never_allocate_or_free()
     let flag = stop.clone();
     let r = robot.clone();
     let server = std::thread::spawn(move || {
-        let endpoint = DriveEndpoint::create(&r).unwrap();
+        let endpoint = DriveEndpoint::create(&r, &described(DriveClock::Lockstep)).unwrap();
         let mut server = DriveServer::new(
             Integrator {
                 q: [0.0; 2],
                 qd: [0.0; 2],
             },
             endpoint,
-            DriveServerConfig::new(1_000_000, 5_000, 100.0),
         )
         .unwrap();
         ready_tx.send(()).unwrap();
@@ -220,14 +230,13 @@ fn the_whole_controller_cycle_and_the_whole_drive_cycle_never_allocate_or_free()
 fn free_running_ticks_with_a_polling_controller_never_allocate_or_free() {
     // Both endpoints on this thread: drive tick, controller receive + publish, per period.
     let robot = format!("t{}-noalloc-free", std::process::id());
-    let endpoint = DriveEndpoint::create(&robot).unwrap();
+    let endpoint = DriveEndpoint::create(&robot, &described(DriveClock::FreeRunning)).unwrap();
     let mut server = DriveServer::new(
         Integrator {
             q: [0.0; 2],
             qd: [0.0; 2],
         },
         endpoint,
-        DriveServerConfig::new(1_000_000, 5_000, 100.0),
     )
     .unwrap();
     let mut ctrl = ControllerEndpoint::open(&robot).unwrap();

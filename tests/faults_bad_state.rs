@@ -9,7 +9,7 @@ mod faults_support;
 use std::time::{Duration, Instant};
 
 use faults_support::*;
-use halc::config::Config;
+use halc::config::{Config, PlantClock};
 use halc::contract::{mode, status, DriveEndpoint, JointState, TorqueCommand};
 use halc::experiment::Experiment;
 use halc::record::event_code;
@@ -40,7 +40,9 @@ fn run_against_test_drive(tag: &str, inject: impl Fn(&mut JointState)) -> Outcom
         s
     };
 
-    let drive = DriveEndpoint::create(&robot).unwrap();
+    let description =
+        halc::experiment::drive_description(&config, "test-drive", PlantClock::Lockstep).unwrap();
+    let drive = DriveEndpoint::create(&robot, &description).unwrap();
     let mut run = spawn_run(dir.path(), &cfg, tag, &["--fast", "--json"]);
     let mut state = on_trajectory(0);
     state.status = status::AWAITING_FIRST_COMMAND | status::DISABLED | status::TORQUE_OFF;

@@ -1,5 +1,5 @@
-//! `plant-sim`: the simulated two-link arm served over the halc iceoryx2 contract, a thin CLI
-//! edge over [`halc::plant::run_plant`].
+//! `plant-sim`: the simulated two-link arm served over the halc iceoryx2 contract by the drive
+//! runner, a thin CLI edge over [`halc::plant::run_plant`].
 //!
 //! Exit codes: 0 after an orderly stop (SIGINT / SIGTERM, `--duration` reached), 1 on a runtime
 //! failure (e.g. another plant-sim already serves the robot), 2 on a usage or config error.
@@ -8,22 +8,19 @@
 //! signal: `halc launch` makes it plant-sim's parent-death signal (`PR_SET_PDEATHSIG`), which
 //! Linux may deliver more than once (once per exiting thread of the parent).
 
-use std::io::IsTerminal as _;
-use std::path::PathBuf;
-use std::process::ExitCode;
-use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
-
 use anyhow::Context as _;
 use clap::{Parser, ValueEnum};
 use halc::config::{Config, ConfigError, PlantClock, BUILT_IN_ORIGIN};
+use halc::drive::install_stop_signals;
 use halc::plant::{run_plant, PlantOptions};
+use std::io::IsTerminal as _;
+use std::path::PathBuf;
+use std::process::ExitCode;
 
 /// Exit code of a runtime failure.
 const EXIT_FAILURE: u8 = 1;
 /// Exit code of a usage or config error (clap uses the same for its usage errors).
 const EXIT_USAGE: u8 = 2;
-/// Exit code of a forced exit on a second signal (128 + SIGINT).
-const EXIT_FORCED: i32 = 130;
 /// The config used when `--config` is not given, relative to the current directory.
 const DEFAULT_CONFIG_PATH: &str = "config/paper.toml";
 
@@ -110,44 +107,6 @@ fn load_config(arg: Option<&PathBuf>) -> Result<Config, ConfigError> {
     Ok(config)
 }
 
-/// The stop flag the serving loop polls.
-static STOP: AtomicBool = AtomicBool::new(false);
-
-/// SIGUSR1 (the parent-death signal `halc launch` sets): an orderly stop, idempotent.
-extern "C" fn on_stop_signal(_signal: libc::c_int) {
-    // Async-signal-safe: one atomic store.
-    STOP.store(true, Ordering::SeqCst);
-}
-
-/// SIGINT / SIGTERM, first: set the stop flag; second: exit at once. SIGUSR1: set the flag.
-fn install_signal_handler() -> anyhow::Result<&'static AtomicBool> {
-    let signals = AtomicU32::new(0);
-    ctrlc::set_handler(move || {
-        if signals.fetch_add(1, Ordering::Relaxed) == 0 {
-            STOP.store(true, Ordering::SeqCst);
-            tracing::info!("stop requested; stopping in order (a second signal exits at once)");
-        } else {
-            eprintln!("plant-sim: second signal, exiting at once");
-            std::process::exit(EXIT_FORCED);
-        }
-    })
-    .context("cannot install the SIGINT/SIGTERM handler")?;
-    // SAFETY: installs a handler that only stores to an atomic (async-signal-safe).
-    let previous = unsafe {
-        libc::signal(
-            libc::SIGUSR1,
-            on_stop_signal as extern "C" fn(libc::c_int) as libc::sighandler_t,
-        )
-    };
-    if previous == libc::SIG_ERR {
-        anyhow::bail!(
-            "cannot install the SIGUSR1 handler: {}",
-            std::io::Error::last_os_error()
-        );
-    }
-    Ok(&STOP)
-}
-
 fn run(args: Args) -> anyhow::Result<()> {
     let config = load_config(args.config.as_ref())?;
     let config_toml = config
@@ -160,7 +119,7 @@ fn run(args: Args) -> anyhow::Result<()> {
     opts.duration_s = args.duration;
     opts.log_stem = args.log_name;
     opts.stop_when_controller_leaves = args.exit_with_controller;
-    let stop = install_signal_handler()?;
+    let stop = install_stop_signals("plant-sim")?;
     let report = run_plant(opts, stop)?;
     if let Some(path) = &report.log_path {
         tracing::info!(log = %path.display(), "plant log finalised");

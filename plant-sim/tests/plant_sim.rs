@@ -468,7 +468,7 @@ fn realtime_mode_publishes_every_period_and_logs_one_record_per_period() {
         missed >= stale_flagged,
         "{missed} missed vs {stale_flagged} flagged"
     );
-    assert_eq!(sum["clock"], "realtime");
+    assert_eq!(sum["clock"], "free-running");
     assert_eq!(sum["watchdog_trips"], 0);
     assert_eq!(sum["timing"]["cycles"], periods);
 }

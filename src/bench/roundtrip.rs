@@ -69,6 +69,9 @@ pub enum RoundTripError {
     /// A message could not be built.
     #[error("{0}")]
     Message(#[from] MessageError),
+    /// The config does not make a drive description.
+    #[error("{0}")]
+    Description(#[from] crate::contract::DescriptionError),
     /// The control law could not be built.
     #[error("{0}")]
     Law(#[from] LawConfigError),
@@ -188,7 +191,12 @@ fn serve_plant(
     total: u64,
     ready: mpsc::Sender<()>,
 ) -> Result<Vec<u64>, RoundTripError> {
-    let endpoint = DriveEndpoint::create(robot)?;
+    let description = crate::experiment::drive_description(
+        &experiment.config,
+        "bench-plant",
+        crate::config::PlantClock::Lockstep,
+    )?;
+    let endpoint = DriveEndpoint::create(robot, &description)?;
     let _ = ready.send(());
     let model = experiment.plant_model();
     let mut arm = experiment.plant_initial_state();

@@ -27,35 +27,25 @@ pub struct ConformanceArgs {
     pub json: bool,
 }
 
-/// Period, watchdog, dof and torque limits come from the config (the drive's `[plant]` and
-/// `[loop]`); exit 0 when every check passes, 1 when any fails.
+/// Period, watchdog, dof, torque limits and clock come from the drive's description; the
+/// config only names the robot (`--robot` replaces it). Exit 0 when every check passes, 1 when
+/// any fails.
 pub fn run(args: &ConformanceArgs) -> anyhow::Result<ExitCode> {
-    let loaded = args.config.load()?;
-    let config = &loaded.config;
     if !(args.timeout.is_finite() && args.timeout > 0.0) {
         anyhow::bail!(
             "--timeout must be a positive number of seconds, got {}",
             args.timeout
         );
     }
-    let robot = args
-        .robot
-        .clone()
-        .unwrap_or_else(|| config.robot.name.clone());
-    let limit = config
-        .plant
-        .torque_limit_nm
-        .iter()
-        .copied()
-        .fold(f64::INFINITY, f64::min);
-    let mut opts = ConformanceOptions::new(
-        config.control_loop.period_ns,
-        config.plant.watchdog_ms,
-        config.dof(),
-    )
-    .with_tau_limit(limit);
-    opts.latency_cycles = args.cycles;
-    opts.connect_timeout = Duration::from_secs_f64(args.timeout);
+    let robot = match &args.robot {
+        Some(robot) => robot.clone(),
+        None => args.config.load()?.config.robot.name.clone(),
+    };
+    let opts = ConformanceOptions {
+        latency_cycles: args.cycles,
+        connect_timeout: Duration::from_secs_f64(args.timeout),
+        ..ConformanceOptions::default()
+    };
     let report = run_conformance(&robot, &opts)?;
     if args.json {
         println!("{}", serde_json::to_string(&report)?);

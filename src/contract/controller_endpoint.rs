@@ -1,6 +1,6 @@
-//! The controller-side endpoint: reads the newest fresh [`JointState`] from the `joint_state`
-//! blackboard (waiting for state events with a timeout), writes [`TorqueCommand`]s into the
-//! `torque_command` blackboard plus a wake-up event.
+//! The controller-side endpoint: reads the drive's [`DriveDescription`] and the newest fresh
+//! [`JointState`] from the `joint_state` blackboard (waiting for state events with a timeout),
+//! writes [`TorqueCommand`]s into the `torque_command` blackboard plus a wake-up event.
 //!
 //! The controller only opens services: the drive creates them. [`ControllerEndpointBuilder::
 //! wait_for_drive`] retries the open for a bounded time so the controller may start first.
@@ -16,6 +16,7 @@ use iceoryx2::port::reader::{BlackboardValue, EntryHandle, Reader};
 use iceoryx2::port::writer::{Writer, WriterCreateError};
 use iceoryx2::prelude::*;
 
+use super::description::DriveDescription;
 use super::error::{ContractOpenError, ContractReceiveError, ContractSendError, ContractWaitError};
 use super::messages::{JointState, TorqueCommand};
 use super::services::{
@@ -49,7 +50,8 @@ impl ControllerEndpointBuilder {
     }
 
     /// Opens the drive's services once; [`ContractOpenError::ServiceNotFound`] if the drive is
-    /// not (yet) there.
+    /// not (yet) there, [`ContractOpenError::NoDescription`] (with `waited_ms` 0) if its
+    /// services exist without a description.
     pub fn open(&self) -> Result<ControllerEndpoint, ContractOpenError> {
         let names = service_names(&self.robot)?;
         cleanup_dead_nodes()?;
@@ -75,6 +77,24 @@ impl ControllerEndpointBuilder {
         // drive's handshake repeats state 0 until the first command.
         let seen =
             read_newest(&state_entry).map_err(|e| port_error(&names.joint_state, "reader", e))?;
+        // The drive writes its description before it creates `joint_state`; without one, this is
+        // a drive starting right now or one that never publishes a description.
+        let description_service =
+            match open_blackboard::<DriveDescription>(&node, &names.drive_description) {
+                Err(ContractOpenError::ServiceNotFound { .. }) => {
+                    return Err(ContractOpenError::NoDescription {
+                        robot: names.robot.clone(),
+                        waited_ms: 0,
+                    })
+                }
+                other => other?,
+            };
+        let description_reader = description_service
+            .reader_builder()
+            .create()
+            .map_err(|e| port_error(&names.drive_description, "reader", e))?;
+        let description_entry =
+            reader_entry::<DriveDescription>(&names.drive_description, &description_reader)?;
         let state_ready = open_event(&node, &names.joint_state_ready)?;
         let command_ready = open_event(&node, &names.torque_command_ready)?;
 
@@ -130,6 +150,9 @@ impl ControllerEndpointBuilder {
             .create()
             .map_err(|e| port_error(&names.torque_command_ready, "notifier", e))?;
         Ok(ControllerEndpoint {
+            description_entry,
+            _description_reader: description_reader,
+            _description_service: description_service,
             state_entry,
             last_state_value: Some(seen),
             _state_reader: state_reader,
@@ -149,8 +172,9 @@ impl ControllerEndpointBuilder {
         })
     }
 
-    /// Retries [`Self::open`] while the drive's services do not exist, for at most `timeout`;
-    /// then fails with [`ContractOpenError::DriveNotFound`]. Other errors return at once.
+    /// Retries [`Self::open`] while the drive's services (or its description) do not exist, for
+    /// at most `timeout`; then fails with [`ContractOpenError::DriveNotFound`] (or
+    /// [`ContractOpenError::NoDescription`]). Other errors return at once.
     pub fn wait_for_drive(
         &self,
         timeout: Duration,
@@ -162,6 +186,15 @@ impl ControllerEndpointBuilder {
                     if start.elapsed() >= timeout {
                         return Err(ContractOpenError::DriveNotFound {
                             robot: self.robot.clone(),
+                            waited_ms: start.elapsed().as_millis() as u64,
+                        });
+                    }
+                    std::thread::sleep(DRIVE_POLL_INTERVAL);
+                }
+                Err(ContractOpenError::NoDescription { robot, .. }) => {
+                    if start.elapsed() >= timeout {
+                        return Err(ContractOpenError::NoDescription {
+                            robot,
                             waited_ms: start.elapsed().as_millis() as u64,
                         });
                     }
@@ -187,6 +220,9 @@ fn port_error(
 
 /// The controller side of the contract. Not `Send`: create it on the thread that uses it.
 pub struct ControllerEndpoint {
+    description_entry: EntryHandle<ipc::Service, ContractKey, DriveDescription>,
+    _description_reader: Reader<ipc::Service, ContractKey>,
+    _description_service: BlackboardService,
     state_entry: EntryHandle<ipc::Service, ContractKey, JointState>,
     /// The last state value taken (its generation marks what is new).
     last_state_value: Option<BlackboardValue<JointState>>,
@@ -244,6 +280,13 @@ impl ControllerEndpoint {
     /// The iceoryx2 node (for dead-node checks off the real-time path).
     pub fn node(&self) -> &Node<ipc::Service> {
         &self.node
+    }
+
+    /// The drive's description as it is now. The drive writes it before its first state, so
+    /// read it after [`Self::wait_for_state`] returned a state (before the first command) and
+    /// check it with [`DriveDescription::validate`].
+    pub fn description(&self) -> Result<DriveDescription, ContractReceiveError> {
+        read_newest(&self.description_entry).map(|value| *value)
     }
 
     /// The newest state, if one was written since the last call (the first time: since the

@@ -1,9 +1,12 @@
-//! The plant-side endpoint: writes [`JointState`]s into the `joint_state` blackboard (plus a
-//! wake-up event) and reads the newest [`TorqueCommand`] from the `torque_command` blackboard,
-//! waiting for command events with a timeout.
+//! The plant-side endpoint: publishes the drive's [`DriveDescription`] once, writes
+//! [`JointState`]s into the `joint_state` blackboard (plus a wake-up event) and reads the newest
+//! [`TorqueCommand`] from the `torque_command` blackboard, waiting for command events with a
+//! timeout.
 //!
 //! The drive creates the services (open-or-create); exactly one drive per robot can hold the
-//! `joint_state` writer. A second drive for the same robot fails with
+//! `joint_state` writer. Only the drive holding it writes the description (so a refused second
+//! drive never overwrites the first one's), and it does so before the endpoint exists, hence
+//! before any state. A second drive for the same robot fails with
 //! [`ContractOpenError::DriveAlreadyRunning`]; a writer left by a killed drive is cleaned up
 //! and the open retried (the restart race).
 
@@ -18,6 +21,7 @@ use iceoryx2::port::reader::{BlackboardValue, EntryHandle, Reader};
 use iceoryx2::port::writer::{Writer, WriterCreateError};
 use iceoryx2::prelude::*;
 
+use super::description::DriveDescription;
 use super::error::{ContractOpenError, ContractReceiveError, ContractSendError, ContractWaitError};
 use super::messages::{JointState, TorqueCommand};
 use super::services::{
@@ -60,9 +64,19 @@ impl DriveEndpointBuilder {
         self
     }
 
-    /// Cleans up dead nodes, opens or creates the four services and creates the ports.
-    pub fn create(self) -> Result<DriveEndpoint, ContractOpenError> {
+    /// Checks `description`, cleans up dead nodes, opens or creates the five services, writes
+    /// the description and creates the ports.
+    pub fn create(
+        self,
+        description: &DriveDescription,
+    ) -> Result<DriveEndpoint, ContractOpenError> {
         let names = service_names(&self.robot)?;
+        description
+            .validate()
+            .map_err(|source| ContractOpenError::InvalidDescription {
+                robot: self.robot.clone(),
+                source,
+            })?;
         cleanup_dead_nodes()?;
         let node_name = NodeName::new(&format!("halc-drive-{}", self.robot)).map_err(|_| {
             ContractOpenError::InvalidRobotName {
@@ -87,7 +101,13 @@ impl DriveEndpointBuilder {
             match state_service.writer_builder().create() {
                 Ok(state_writer) => {
                     check_writer_entry::<JointState>(&names.joint_state, &state_writer)?;
-                    return finish(self.wait, names, node, state_service, state_writer);
+                    return finish(
+                        self.wait,
+                        names,
+                        node,
+                        (state_service, state_writer),
+                        *description,
+                    );
                 }
                 Err(WriterCreateError::ExceedsMaxSupportedWriters) => {
                     match writer_owner(&node, &state_service) {
@@ -144,9 +164,23 @@ fn finish(
     wait: WaitStrategy,
     names: ServiceNames,
     node: Node<ipc::Service>,
-    state_service: BlackboardService,
-    state_writer: Writer<ipc::Service, ContractKey>,
+    (state_service, state_writer): (BlackboardService, Writer<ipc::Service, ContractKey>),
+    description: DriveDescription,
 ) -> Result<DriveEndpoint, ContractOpenError> {
+    // The description first: it exists (and holds this drive's value) before any state does.
+    // A new service starts with it; an existing one (kept open by a reader of an earlier drive)
+    // gets it written.
+    let description_service =
+        open_or_create_blackboard(&node, &names.drive_description, description)?;
+    let description_writer = description_service
+        .writer_builder()
+        .create()
+        .map_err(|e| port_error(&names.drive_description, "writer", e))?;
+    check_writer_entry::<DriveDescription>(&names.drive_description, &description_writer)?;
+    description_writer
+        .entry::<DriveDescription>(&ENTRY_KEY)
+        .map_err(|e| port_error(&names.drive_description, "writer", e))?
+        .update_with_copy(description);
     // A zeroed command is TORQUE_OFF: safe even if it were ever read.
     let initial_command = TorqueCommand::torque_off(1).expect("one joint is a valid dof");
     let command_service = open_or_create_blackboard(&node, &names.torque_command, initial_command)?;
@@ -171,6 +205,9 @@ fn finish(
         .create()
         .map_err(|e| port_error(&names.torque_command_ready, "listener", e))?;
     Ok(DriveEndpoint {
+        description,
+        _description_writer: description_writer,
+        _description_service: description_service,
         state_writer,
         command_entry,
         last_command: Cell::new(Some(seen)),
@@ -189,6 +226,9 @@ fn finish(
 
 /// The plant side of the contract. Not `Send`: create it on the thread that uses it.
 pub struct DriveEndpoint {
+    description: DriveDescription,
+    _description_writer: Writer<ipc::Service, ContractKey>,
+    _description_service: BlackboardService,
     state_writer: Writer<ipc::Service, ContractKey>,
     command_entry: EntryHandle<ipc::Service, ContractKey, TorqueCommand>,
     /// The last command value taken (its generation marks what is new).
@@ -225,9 +265,14 @@ impl DriveEndpoint {
         }
     }
 
-    /// Shorthand for `builder(robot).create()`.
-    pub fn create(robot: &str) -> Result<Self, ContractOpenError> {
-        Self::builder(robot).create()
+    /// Shorthand for `builder(robot).create(description)`.
+    pub fn create(robot: &str, description: &DriveDescription) -> Result<Self, ContractOpenError> {
+        Self::builder(robot).create(description)
+    }
+
+    /// The description this drive published.
+    pub fn description(&self) -> &DriveDescription {
+        &self.description
     }
 
     /// The service names in use.

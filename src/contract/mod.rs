@@ -10,9 +10,11 @@
 //! written down in `docs/contract.md`.
 //!
 //! - [`DriveDescription`]: what a drive announces about itself (clock, period, joints, limits,
-//!   watchdog).
-//! - [`DriveEndpoint`]: plant side, writes [`JointState`], reads [`TorqueCommand`].
-//! - [`ControllerEndpoint`]: controller side, reads [`JointState`], writes [`TorqueCommand`].
+//!   watchdog) once at start-up, before its first state.
+//! - [`DriveEndpoint`]: plant side, publishes its [`DriveDescription`], writes [`JointState`],
+//!   reads [`TorqueCommand`].
+//! - [`ControllerEndpoint`]: controller side, reads the description and [`JointState`], writes
+//!   [`TorqueCommand`].
 
 mod controller_endpoint;
 mod description;

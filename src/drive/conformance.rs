@@ -1,11 +1,14 @@
 //! `halc conformance`: connects to any running drive through the contract (as a controller)
 //! and checks that it behaves as `docs/contract.md` requires, one named check at a time.
 //!
-//! The checks run in this order, each leaving the drive enabled (or trying to) for the next:
+//! What the drive is (period, watchdog, dof, torque limits, clock) is read from the drive's own
+//! [`DriveDescription`], and the checks hold the drive to it. The checks run in this order,
+//! each leaving the drive enabled (or trying to) for the next:
 //!
 //! | check | what passes |
 //! |---|---|
-//! | `handshake` | a state with `AWAITING_FIRST_COMMAND`, `DISABLED`, `TORQUE_OFF`, the declared dof and finite values is announced (repeated until the first command); the first `ENABLED` command is answered and clears `AWAITING_FIRST_COMMAND` and `DISABLED` |
+//! | `description` | the drive publishes a valid description (contract version, clock, period, watchdog, dof 1..=8, UTF-8 joint names, finite positive limits) and its first state has the described dof |
+//! | `handshake` | a state with `AWAITING_FIRST_COMMAND`, `DISABLED`, `TORQUE_OFF`, the described dof and finite values is announced (repeated until the first command by a lockstep drive; new states every period by a free-running one, as described); the first `ENABLED` command is answered and clears `AWAITING_FIRST_COMMAND` and `DISABLED` |
 //! | `timing` | `latency_cycles` zero-torque commands, each sent on receipt of a state: at most `max_late_fraction` of them late (see below) |
 //! | `torque-off` | `TORQUE_OFF` carrying a non-zero probe torque is answered with zero `tau_applied`, `TORQUE_OFF` and `DISABLED`, no fault; `ENABLED` resumes |
 //! | `watchdog` | with commands stopped, a state with `WATCHDOG_TRIPPED`, `TORQUE_OFF` and zero torque arrives within `watchdog_ms + watchdog_slack_ms` of the last command (and not before half of `watchdog_ms`) |
@@ -13,7 +16,7 @@
 //! | `reset-recovery` | `FAULT_RESET` clears the fault bits but keeps torque off and `DISABLED`; the next `ENABLED` applies the probe torque |
 //! | `reject-nan` | an `ENABLED` command with a NaN torque gives `COMMAND_REJECTED`, `REJECTED_NON_FINITE`, torque off |
 //! | `reject-wrong-dof` | an `ENABLED` command with another dof gives `COMMAND_REJECTED`, `REJECTED_DOF`, torque off |
-//! | `clamp` | (only with declared limits) a torque of 1.5 x the limit is applied as the limit with `TORQUE_CLAMPED` and no fault |
+//! | `clamp` | a torque of 1.5 x the described limit is applied as the limit with `TORQUE_CLAMPED` and no fault |
 //!
 //! Timing rule (robust on a loaded machine): a command is *on time* when its answer, the state
 //! whose `last_command_seq` is the command's `seq`, is the state right after the one it
@@ -39,12 +42,15 @@ use std::time::Instant;
 use serde::Serialize;
 
 use crate::contract::{
-    mode, monotonic_now_ns, status, ContractOpenError, ContractSendError, ContractWaitError,
-    ControllerEndpoint, JointState, TorqueCommand, MAX_DOF,
+    mode, monotonic_now_ns, status, ContractOpenError, ContractReceiveError, ContractSendError,
+    ContractWaitError, ControllerEndpoint, DriveClock, DriveDescription, JointState, TorqueCommand,
+    MAX_DOF,
 };
 
 /// Names of the checks, in the order they run.
 pub mod check {
+    /// A valid description, consistent with the first state.
+    pub const DESCRIPTION: &str = "description";
     /// State 0 announced, first command answered.
     pub const HANDSHAKE: &str = "handshake";
     /// Commands answered within the period.
@@ -64,7 +70,8 @@ pub mod check {
     /// Over-limit torque clamped.
     pub const CLAMP: &str = "clamp";
     /// All names in run order.
-    pub const ALL: [&str; 9] = [
+    pub const ALL: [&str; 10] = [
+        DESCRIPTION,
         HANDSHAKE,
         TIMING,
         TORQUE_OFF,
@@ -77,71 +84,45 @@ pub mod check {
     ];
 }
 
-/// What the conformance run assumes about the drive and how hard it tests.
+/// How hard the conformance run tests (what the drive is comes from its description).
 #[derive(Debug, Clone, PartialEq)]
 pub struct ConformanceOptions {
-    /// The control period the drive runs with [ns].
-    pub period_ns: u64,
-    /// The drive's command watchdog [ms].
-    pub watchdog_ms: u64,
-    /// The drive's number of joints.
-    pub dof: usize,
     /// How long to wait for the drive's services and its first state.
     pub connect_timeout: Duration,
-    /// How long to wait for the answer to one command before counting it as missing.
+    /// How long to wait for the answer to one command before counting it as missing; at least
+    /// 50 of the drive's periods.
     pub answer_timeout: Duration,
     /// Commands sent by the timing check.
     pub latency_cycles: u32,
     /// Largest fraction of late or missing commands the timing check accepts (0..1); see the
     /// module documentation for the rule.
     pub max_late_fraction: f64,
-    /// Allowance on top of `watchdog_ms` for the trip to be seen [ms].
+    /// Allowance on top of the described `watchdog_ms` for the trip to be seen, plus two of the
+    /// drive's periods [ms].
     pub watchdog_slack_ms: u64,
     /// Torque used to see whether a drive applies a command [Nm]; must be non-zero and within
-    /// the drive's limits.
+    /// the drive's described limits.
     pub probe_torque_nm: f64,
-    /// The drive's declared torque limits [Nm] (entries `dof..` unused); `None` skips `clamp`.
-    pub tau_limit_nm: Option<[f64; MAX_DOF]>,
+}
+
+impl Default for ConformanceOptions {
+    /// Connect timeout 10 s, answer timeout 100 ms (at least 50 periods), 1000 timing cycles,
+    /// 20 % late allowed, watchdog slack 100 ms (+ 2 periods), probe 0.1 Nm.
+    fn default() -> Self {
+        Self {
+            connect_timeout: Duration::from_secs(10),
+            answer_timeout: Duration::from_millis(100),
+            latency_cycles: 1000,
+            max_late_fraction: 0.2,
+            watchdog_slack_ms: 100,
+            probe_torque_nm: 0.1,
+        }
+    }
 }
 
 impl ConformanceOptions {
-    /// Options for a drive with period `period_ns` [ns], watchdog `watchdog_ms` [ms] and `dof`
-    /// joints; defaults: connect timeout 10 s, answer timeout max(100 ms, 50 periods), 1000
-    /// timing cycles, 20 % late allowed, watchdog slack 100 ms + 2 periods, probe 0.1 Nm, no
-    /// limits declared.
-    pub fn new(period_ns: u64, watchdog_ms: u64, dof: usize) -> Self {
-        let period = Duration::from_nanos(period_ns);
-        Self {
-            period_ns,
-            watchdog_ms,
-            dof,
-            connect_timeout: Duration::from_secs(10),
-            answer_timeout: (period * 50).max(Duration::from_millis(100)),
-            latency_cycles: 1000,
-            max_late_fraction: 0.2,
-            watchdog_slack_ms: 100 + 2 * period_ns.div_ceil(1_000_000),
-            probe_torque_nm: 0.1,
-            tau_limit_nm: None,
-        }
-    }
-
-    /// Declares the same torque limit [Nm] on every joint (enables the `clamp` check).
-    pub fn with_tau_limit(mut self, limit_nm: f64) -> Self {
-        self.tau_limit_nm = Some([limit_nm; MAX_DOF]);
-        self
-    }
-
     fn validate(&self) -> Result<(), ConformanceError> {
         let invalid = |reason| Err(ConformanceError::InvalidOptions { reason });
-        if self.period_ns == 0 {
-            return invalid("period_ns must be positive");
-        }
-        if self.watchdog_ms == 0 {
-            return invalid("watchdog_ms must be positive");
-        }
-        if self.dof == 0 || self.dof > MAX_DOF {
-            return invalid("dof must be in 1..=8");
-        }
         if self.latency_cycles == 0 {
             return invalid("latency_cycles must be positive");
         }
@@ -150,17 +131,6 @@ impl ConformanceOptions {
         }
         if !self.probe_torque_nm.is_finite() || self.probe_torque_nm == 0.0 {
             return invalid("probe_torque_nm must be finite and non-zero");
-        }
-        if let Some(limits) = &self.tau_limit_nm {
-            if !limits[..self.dof].iter().all(|l| l.is_finite() && *l > 0.0) {
-                return invalid("tau_limit_nm must be finite and positive for every joint");
-            }
-            if limits[..self.dof]
-                .iter()
-                .any(|l| self.probe_torque_nm.abs() > *l)
-            {
-                return invalid("probe_torque_nm must be within tau_limit_nm");
-            }
         }
         Ok(())
     }
@@ -176,35 +146,32 @@ pub enum ConformanceError {
         /// What is wrong.
         reason: &'static str,
     },
-    /// The drive's services could not be opened (not running, other contract version, a
-    /// controller already connected, ...).
+    /// The probe torque exceeds a limit the drive describes.
+    #[error(
+        "probe_torque_nm {probe_nm} exceeds the drive's tau_limit_nm[{joint}] = {limit_nm}: \
+         choose a smaller probe"
+    )]
+    ProbeOverLimit {
+        /// The probe [Nm].
+        probe_nm: f64,
+        /// The joint.
+        joint: usize,
+        /// Its limit [Nm].
+        limit_nm: f64,
+    },
+    /// The drive's services could not be opened (not running, other contract version, no
+    /// description, a controller already connected, ...).
     #[error("cannot connect to the drive: {0}")]
-    Connect(ContractOpenError),
+    Connect(#[source] ContractOpenError),
+    /// The description could not be read.
+    #[error("cannot read the drive's description: {0}")]
+    Description(#[source] ContractReceiveError),
     /// Writing a command failed.
     #[error("cannot send a command: {0}")]
-    Send(ContractSendError),
+    Send(#[source] ContractSendError),
     /// Waiting for a state failed (or a signal interrupted the run).
     #[error("cannot wait for a state: {0}")]
-    Wait(ContractWaitError),
-}
-
-/// How the drive advances, as observed during the handshake.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum DriveMode {
-    /// Repeats state 0 until the first command, then one state per command.
-    Lockstep,
-    /// Publishes a new state every period whether or not commands arrive.
-    FreeRunning,
-}
-
-impl fmt::Display for DriveMode {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(match self {
-            DriveMode::Lockstep => "lockstep",
-            DriveMode::FreeRunning => "free-running",
-        })
-    }
+    Wait(#[source] ContractWaitError),
 }
 
 /// Result of one check.
@@ -256,14 +223,20 @@ pub struct LatencySummary {
 pub struct ConformanceReport {
     /// The robot name whose services were checked.
     pub robot: String,
-    /// The mode observed during the handshake (`None` if no state was seen).
-    pub mode: Option<DriveMode>,
-    /// The declared dof.
+    /// The drive's name (from its description; empty if none was read).
+    pub drive: String,
+    /// The described clock (`None` if no valid description was read).
+    pub clock: Option<DriveClock>,
+    /// The described dof.
     pub dof: usize,
-    /// The declared period [ns].
+    /// The described period [ns].
     pub period_ns: u64,
-    /// The declared watchdog [ms].
+    /// The described watchdog [ms].
     pub watchdog_ms: u64,
+    /// The described torque limits [Nm].
+    pub tau_limit_nm: Vec<f64>,
+    /// The described joint names.
+    pub joint_names: Vec<String>,
     /// The checks in run order.
     pub checks: Vec<CheckResult>,
     /// The timing check's latency figures, if it ran.
@@ -293,16 +266,20 @@ impl ConformanceReport {
 
 impl fmt::Display for ConformanceReport {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let mode = self
-            .mode
-            .map_or("unknown mode".to_string(), |m| m.to_string());
+        let clock = self
+            .clock
+            .map_or("unknown clock".to_string(), |m| m.to_string());
         writeln!(
             f,
-            "conformance of the drive of robot '{}' ({mode}, dof {}, period {} us, watchdog {} ms)",
+            "conformance of the drive '{}' of robot '{}' ({clock}, dof {}, period {} us, watchdog \
+             {} ms, joints {}, limits {:?} Nm)",
+            self.drive,
             self.robot,
             self.dof,
             self.period_ns as f64 / 1e3,
-            self.watchdog_ms
+            self.watchdog_ms,
+            self.joint_names.join(", "),
+            self.tau_limit_nm
         )?;
         let width = check::ALL.iter().map(|n| n.len()).max().unwrap_or(0);
         writeln!(f, "  {:<width$}  {:<6}  message", "check", "result")?;
@@ -338,37 +315,96 @@ impl fmt::Display for ConformanceReport {
 /// drive with a `TORQUE_OFF` command.
 pub fn run(robot: &str, opts: &ConformanceOptions) -> Result<ConformanceReport, ConformanceError> {
     opts.validate()?;
-    let ctrl = ControllerEndpoint::wait_for_drive(robot, opts.connect_timeout)
+    let mut ctrl = ControllerEndpoint::wait_for_drive(robot, opts.connect_timeout)
         .map_err(ConformanceError::Connect)?;
-    let mut probe = Probe::new(ctrl, opts);
     let mut report = ConformanceReport {
         robot: robot.to_string(),
-        mode: None,
-        dof: opts.dof,
-        period_ns: opts.period_ns,
-        watchdog_ms: opts.watchdog_ms,
+        drive: String::new(),
+        clock: None,
+        dof: 0,
+        period_ns: 0,
+        watchdog_ms: 0,
+        tau_limit_nm: Vec::new(),
+        joint_names: Vec::new(),
         checks: Vec::with_capacity(check::ALL.len()),
         latency: None,
     };
+    // The description is read after the first state (the drive writes it before that state).
+    let first = ctrl
+        .wait_for_state(opts.connect_timeout)
+        .map_err(ConformanceError::Wait)?;
+    let description = ctrl.description().map_err(ConformanceError::Description)?;
+    let verdict = describe(&description, first.as_ref());
+    let described = verdict.is_ok();
+    if description.validate().is_ok() {
+        report.drive = description.drive_name().to_owned();
+        report.clock = description.clock();
+        report.dof = description.dof();
+        report.period_ns = description.period_ns;
+        report.watchdog_ms = description.watchdog_ms;
+        report.tau_limit_nm = description.tau_limit_nm().to_vec();
+        report.joint_names = description.joint_names().map(str::to_owned).collect();
+    }
+    report.checks.push(result(check::DESCRIPTION, verdict));
+    if !described {
+        not_run(
+            &mut report,
+            &check::ALL[1..],
+            "the description check failed",
+        );
+        return Ok(report);
+    }
+    if let Some((joint, limit_nm)) = description
+        .tau_limit_nm()
+        .iter()
+        .copied()
+        .enumerate()
+        .find(|(_, l)| opts.probe_torque_nm.abs() > *l)
+    {
+        return Err(ConformanceError::ProbeOverLimit {
+            probe_nm: opts.probe_torque_nm,
+            joint,
+            limit_nm,
+        });
+    }
+    let mut probe = Probe::new(ctrl, opts, &description, first);
     let result = run_checks(&mut probe, &mut report);
     // Leave the drive safe whatever happened; a failure here does not hide the report.
     let _ = probe.send(probe.command(mode::TORQUE_OFF, 0.0));
     result.map(|()| report)
 }
 
+/// The `description` check: valid, and consistent with the first state if one came.
+fn describe(description: &DriveDescription, first: Option<&JointState>) -> Verdict {
+    if let Err(e) = description.validate() {
+        return Err(format!("invalid description: {e}"));
+    }
+    if let Some(first) = first.filter(|s| s.dof() != description.dof()) {
+        return Err(format!(
+            "the first state has dof {}, the description {}",
+            first.dof, description.dof
+        ));
+    }
+    Ok(description.to_string())
+}
+
+/// Marks `names` as failed because they could not run.
+fn not_run(report: &mut ConformanceReport, names: &[&'static str], why: &str) {
+    for name in names {
+        report.checks.push(CheckResult {
+            name,
+            outcome: CheckOutcome::Fail,
+            message: format!("not run: {why}"),
+        });
+    }
+}
+
 fn run_checks(probe: &mut Probe, report: &mut ConformanceReport) -> Result<(), ConformanceError> {
     let handshake = probe.handshake()?;
-    report.mode = probe.mode;
     let connected = handshake.is_ok();
     report.checks.push(result(check::HANDSHAKE, handshake));
     if !connected {
-        for name in &check::ALL[1..] {
-            report.checks.push(CheckResult {
-                name,
-                outcome: CheckOutcome::Fail,
-                message: "not run: the handshake failed".to_string(),
-            });
-        }
+        not_run(report, &check::ALL[2..], "the handshake failed");
         return Ok(());
     }
 
@@ -387,13 +423,11 @@ fn run_checks(probe: &mut Probe, report: &mut ConformanceReport) -> Result<(), C
         let recovery = probe.reset_recovery()?;
         report.checks.push(result(check::RESET_RECOVERY, recovery));
     } else {
-        for name in [check::STAYS_TRIPPED, check::RESET_RECOVERY] {
-            report.checks.push(CheckResult {
-                name,
-                outcome: CheckOutcome::Fail,
-                message: "not run: needs a tripped watchdog (see watchdog)".to_string(),
-            });
-        }
+        not_run(
+            report,
+            &[check::STAYS_TRIPPED, check::RESET_RECOVERY],
+            "needs a tripped watchdog (see watchdog)",
+        );
     }
 
     let mut nan = probe.command(mode::ENABLED, probe.opts.probe_torque_nm);
@@ -402,25 +436,19 @@ fn run_checks(probe: &mut Probe, report: &mut ConformanceReport) -> Result<(), C
     report.checks.push(result(check::REJECT_NAN, reject_nan));
 
     let mut wrong = probe.command(mode::ENABLED, probe.opts.probe_torque_nm);
-    wrong.dof = if probe.opts.dof < MAX_DOF {
-        probe.opts.dof as u32 + 1
+    wrong.dof = if probe.dof < MAX_DOF {
+        probe.dof as u32 + 1
     } else {
-        probe.opts.dof as u32 - 1
+        probe.dof as u32 - 1
     };
     let reject_dof = probe.rejection(wrong, status::REJECTED_DOF, "REJECTED_DOF")?;
     report
         .checks
         .push(result(check::REJECT_WRONG_DOF, reject_dof));
 
-    let clamp = match probe.opts.tau_limit_nm {
-        Some(limits) => result(check::CLAMP, probe.clamp(&limits)?),
-        None => CheckResult {
-            name: check::CLAMP,
-            outcome: CheckOutcome::Skipped,
-            message: "no torque limits declared (tau_limit_nm)".to_string(),
-        },
-    };
-    report.checks.push(clamp);
+    let limits = probe.tau_limit_nm;
+    let clamp = probe.clamp(&limits)?;
+    report.checks.push(result(check::CLAMP, clamp));
     Ok(())
 }
 
@@ -449,28 +477,52 @@ fn close(a: f64, b: f64) -> bool {
     (a - b).abs() <= 1e-9 + 1e-6 * b.abs()
 }
 
-/// The controller side of a conformance run.
+/// The controller side of a conformance run, with what the drive described.
 struct Probe<'a> {
     ctrl: ControllerEndpoint,
     opts: &'a ConformanceOptions,
-    mode: Option<DriveMode>,
+    clock: DriveClock,
+    dof: usize,
+    period_ns: u64,
+    watchdog_ms: u64,
+    watchdog_slack_ms: u64,
+    tau_limit_nm: [f64; MAX_DOF],
+    answer_timeout: Duration,
     next_seq: u64,
+    /// The first state, taken before the description was read.
+    first: Option<JointState>,
     last: JointState,
 }
 
 impl<'a> Probe<'a> {
-    fn new(ctrl: ControllerEndpoint, opts: &'a ConformanceOptions) -> Self {
+    fn new(
+        ctrl: ControllerEndpoint,
+        opts: &'a ConformanceOptions,
+        description: &DriveDescription,
+        first: Option<JointState>,
+    ) -> Self {
+        let period_ns = description.period_ns;
+        let period = Duration::from_nanos(period_ns);
         Self {
             ctrl,
             opts,
-            mode: None,
+            clock: description.clock().unwrap_or(DriveClock::Lockstep),
+            dof: description.dof(),
+            period_ns,
+            watchdog_ms: description.watchdog_ms,
+            watchdog_slack_ms: opts.watchdog_slack_ms + 2 * period_ns.div_ceil(1_000_000),
+            tau_limit_nm: description.tau_limit_nm,
+            answer_timeout: opts.answer_timeout.max(period * 50),
             next_seq: 1,
-            last: JointState::zeroed(opts.dof).expect("dof validated"),
+            first,
+            last: first.unwrap_or_else(|| {
+                JointState::zeroed(description.dof()).expect("a valid description's dof")
+            }),
         }
     }
 
     fn dof(&self) -> usize {
-        self.opts.dof
+        self.dof
     }
 
     /// A command of `mode` with `tau_nm` on every joint.
@@ -507,7 +559,7 @@ impl<'a> Probe<'a> {
 
     /// Waits for the state answering command `seq` (its `last_command_seq` reaches `seq`).
     fn answer(&mut self, seq: u64) -> Result<Option<JointState>, ConformanceError> {
-        let deadline = Instant::now() + self.opts.answer_timeout;
+        let deadline = Instant::now() + self.answer_timeout;
         loop {
             let left = deadline.saturating_duration_since(Instant::now());
             if left.is_zero() {
@@ -531,7 +583,7 @@ impl<'a> Probe<'a> {
             format!(
                 "no answer to command {seq} (mode {}) within {} ms",
                 cmd.mode,
-                self.opts.answer_timeout.as_millis()
+                self.answer_timeout.as_millis()
             )
         }))
     }
@@ -571,7 +623,7 @@ impl<'a> Probe<'a> {
     }
 
     fn handshake(&mut self) -> Result<Verdict, ConformanceError> {
-        let Some(first) = self.next_state(self.opts.connect_timeout)? else {
+        let Some(first) = self.first.take() else {
             return Ok(Err(format!(
                 "no state within {} ms of connecting: a drive must repeat its first state until \
                  the first command",
@@ -594,7 +646,7 @@ impl<'a> Probe<'a> {
 
         // Watch the announcement for a while: new seqs mean free-running, repeats lockstep.
         let stale_before = self.ctrl.stale_states();
-        let watch = Duration::from_nanos(self.opts.period_ns * 10).max(Duration::from_millis(30));
+        let watch = Duration::from_nanos(self.period_ns * 10).max(Duration::from_millis(30));
         let end = Instant::now() + watch;
         let mut fresh = 0u32;
         loop {
@@ -613,11 +665,24 @@ impl<'a> Probe<'a> {
             }
         }
         let repeats = self.ctrl.stale_states() - stale_before;
-        self.mode = Some(if fresh >= 2 {
-            DriveMode::FreeRunning
-        } else {
-            DriveMode::Lockstep
-        });
+        match self.clock {
+            DriveClock::Lockstep if fresh > 0 => {
+                return Ok(Err(format!(
+                    "described as lockstep, but published {fresh} new states in {} ms without a \
+                     command: a lockstep drive advances only on commands",
+                    watch.as_millis()
+                )))
+            }
+            DriveClock::FreeRunning if fresh < 2 => {
+                return Ok(Err(format!(
+                    "described as free-running, but published {fresh} new states in {} ms \
+                     (period {} us): a free-running drive publishes one per period",
+                    watch.as_millis(),
+                    self.period_ns as f64 / 1e3
+                )))
+            }
+            _ => {}
+        }
         if fresh == 0 && repeats == 0 {
             return Ok(Err(format!(
                 "state {} was announced once and not repeated within {} ms: a lockstep drive must \
@@ -652,8 +717,8 @@ impl<'a> Probe<'a> {
             return Ok((Err(e), None));
         }
         let cycles = self.opts.latency_cycles;
-        let period = Duration::from_nanos(self.opts.period_ns);
-        let lockstep = self.mode == Some(DriveMode::Lockstep);
+        let period = Duration::from_nanos(self.period_ns);
+        let lockstep = self.clock == DriveClock::Lockstep;
         let mut latencies = Vec::with_capacity(cycles as usize);
         let (mut late, mut missed, mut faults) = (0u32, 0u32, 0u32);
         let mut fault_bits = 0;
@@ -785,7 +850,7 @@ impl<'a> Probe<'a> {
                 "no answer to command {seq} before going silent"
             )));
         }
-        let bound = Duration::from_millis(self.opts.watchdog_ms + self.opts.watchdog_slack_ms);
+        let bound = Duration::from_millis(self.watchdog_ms + self.watchdog_slack_ms);
         let deadline = sent + bound;
         loop {
             let left = deadline.saturating_duration_since(Instant::now());
@@ -794,8 +859,8 @@ impl<'a> Probe<'a> {
                     "no state with WATCHDOG_TRIPPED within {} ms of the last command (watchdog {} \
                      ms + slack {} ms); last status {}",
                     bound.as_millis(),
-                    self.opts.watchdog_ms,
-                    self.opts.watchdog_slack_ms,
+                    self.watchdog_ms,
+                    self.watchdog_slack_ms,
                     status::names(self.last.status)
                 )));
             }
@@ -807,11 +872,11 @@ impl<'a> Probe<'a> {
             }
             let after = sent.elapsed();
             let after_ms = after.as_secs_f64() * 1e3;
-            if after < Duration::from_millis(self.opts.watchdog_ms / 2) {
+            if after < Duration::from_millis(self.watchdog_ms / 2) {
                 return Ok(Err(format!(
                     "tripped after {after_ms:.1} ms, before half the declared watchdog of {} ms: is \
-                     the drive configured with another watchdog?",
-                    self.opts.watchdog_ms
+                     the drive configured with another watchdog than it describes?",
+                    self.watchdog_ms
                 )));
             }
             if s.status & status::TORQUE_OFF == 0 || !self.tau_is_zero(&s) {

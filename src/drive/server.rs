@@ -1,83 +1,63 @@
 //! The generic drive server: any [`Drive`] behind a [`DriveEndpoint`], in lockstep or
-//! free-running mode, with the start-up handshake, watchdog, validation, clamping and the fault
-//! latch.
+//! free-running mode (as the endpoint's [`DriveDescription`] says), with the start-up
+//! handshake, the idle republication, the watchdog, validation, clamping and the fault latch.
 //!
-//! - Lockstep ([`DriveServer::serve_lockstep`] or [`DriveServer::lockstep_step`]): every
-//!   received command advances the drive exactly one period and the new state is published at
-//!   once. Deterministic, can run faster than real time.
+//! - Lockstep ([`DriveServer::lockstep_step`]): every received command advances the drive
+//!   exactly one period and the new state is published at once; while no command arrives the
+//!   newest state is republished every [`REPUBLISH_INTERVAL_MS`]. Deterministic, can run faster
+//!   than real time.
 //! - Free-running ([`DriveServer::tick`]): the caller's periodic timer calls `tick(now_ns)`
 //!   once per period; the server applies the newest command (or holds the previous one and
 //!   counts a missed period) and publishes the new state.
 //!
-//! Nothing here allocates, locks or logs after [`DriveServer::new`]; counters are read with
-//! [`DriveServer::stats`] from the caller's non-real-time code.
+//! Period, watchdog, torque limits and dof come from the description the endpoint published, so
+//! what the drive announces is what it does. Nothing here allocates, locks or logs after
+//! [`DriveServer::new`]; counters are read with [`DriveServer::stats`] from the caller's
+//! non-real-time code. The serving loop around it is [`super::run_drive`].
 
-use core::sync::atomic::{AtomicBool, Ordering};
 use core::time::Duration;
 
 use crate::contract::{
     mode, monotonic_now_ns, status, ContractReceiveError, ContractSendError, ContractWaitError,
-    DriveEndpoint, JointState, TorqueCommand, MAX_DOF,
+    DriveClock, DriveEndpoint, JointState, TorqueCommand, MAX_DOF,
 };
 
-use super::Drive;
+use super::{CycleTime, Drive, DriveFault};
 
-/// Default interval of the handshake repetition of state 0 [ms].
-pub const DEFAULT_HANDSHAKE_INTERVAL_MS: u64 = 5;
-
-/// Longest single wait in [`DriveServer::serve_lockstep`], bounding the stop-flag latency.
-const MAX_IDLE_WAIT: Duration = Duration::from_millis(20);
-
-/// Settings of a [`DriveServer`].
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct DriveServerConfig {
-    /// Control period [ns]; passed to [`Drive::apply_torque`].
-    pub period_ns: u64,
-    /// No fresh command for this long while enabled trips the watchdog [ms].
-    pub watchdog_ms: u64,
-    /// Torque limit per joint [Nm]; commands beyond `±limit` are clamped and flagged.
-    pub tau_limit_nm: [f64; MAX_DOF],
-    /// Lockstep: how often state 0 is republished until the first command arrives [ms].
-    pub handshake_interval_ms: u64,
-}
-
-impl DriveServerConfig {
-    /// A configuration with the given period [ns], watchdog [ms] and the same torque limit
-    /// [Nm] on every joint.
-    pub fn new(period_ns: u64, watchdog_ms: u64, tau_limit_nm: f64) -> Self {
-        Self {
-            period_ns,
-            watchdog_ms,
-            tau_limit_nm: [tau_limit_nm; MAX_DOF],
-            handshake_interval_ms: DEFAULT_HANDSHAKE_INTERVAL_MS,
-        }
-    }
-}
+/// While no command arrives (before the first one, and between controllers), a lockstep drive
+/// republishes its newest state this often [ms], so that a controller that opens its reader
+/// later receives a state to answer.
+pub const REPUBLISH_INTERVAL_MS: u64 = 5;
 
 /// Why a drive server could not be built or stopped serving.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
 pub enum DriveServerError {
-    /// The drive reports a dof outside 1..=MAX_DOF.
-    #[error("drive dof {dof} is out of range 1..={max}", max = MAX_DOF)]
-    DofOutOfRange {
-        /// The drive's dof.
-        dof: usize,
+    /// The drive's dof differs from the one its description announces.
+    #[error("the drive has {drive} joints but its description announces {described}")]
+    DofMismatch {
+        /// [`Drive::dof`].
+        drive: usize,
+        /// The description's dof.
+        described: usize,
     },
-    /// A configuration value is unusable.
-    #[error("invalid drive server configuration: {reason}")]
-    InvalidConfig {
-        /// What is wrong.
-        reason: &'static str,
+    /// `lockstep_step` on a free-running drive or `tick` on a lockstep one: the drive would do
+    /// something else than it announced.
+    #[error("the drive is described as {described} but was served as {served}")]
+    WrongClock {
+        /// The description's clock.
+        described: DriveClock,
+        /// The serving call's clock.
+        served: DriveClock,
     },
     /// Publishing a state failed.
     #[error("cannot publish the joint state: {0}")]
-    Send(ContractSendError),
+    Send(#[source] ContractSendError),
     /// Receiving a command failed.
     #[error("cannot receive a torque command: {0}")]
-    Receive(ContractReceiveError),
+    Receive(#[source] ContractReceiveError),
     /// Waiting for a command failed.
     #[error("cannot wait for a torque command: {0}")]
-    Wait(ContractWaitError),
+    Wait(#[source] ContractWaitError),
 }
 
 /// Counters of a [`DriveServer`], for logs and the conformance check.
@@ -85,7 +65,7 @@ pub enum DriveServerError {
 pub struct DriveServerStats {
     /// Commands received (accepted or rejected).
     pub commands: u64,
-    /// States published, including handshake repetitions.
+    /// States published, including handshake repetitions and idle republications.
     pub states_published: u64,
     /// Periods advanced (calls of [`Drive::apply_torque`]).
     pub periods: u64,
@@ -101,10 +81,14 @@ pub struct DriveServerStats {
     pub fault_resets: u64,
     /// Lockstep: handshake repetitions of state 0.
     pub handshake_repeats: u64,
+    /// Lockstep: republications of the newest state while idle after the first command.
+    pub idle_republished: u64,
     /// Lockstep: commands whose `answers_seq` was not the last published state's `seq`.
     pub out_of_sequence_commands: u64,
-    /// Code of the last [`super::DriveFault`] reported by the drive (0: none).
+    /// Code of the last [`DriveFault`] reported by the drive (0: none).
     pub last_drive_fault_code: u32,
+    /// Drive method calls that returned a [`DriveFault`].
+    pub drive_faults: u64,
 }
 
 /// What one [`DriveServer::lockstep_step`] did.
@@ -115,10 +99,14 @@ pub enum LockstepOutcome {
         /// `seq` of the published state.
         seq: u64,
     },
-    /// No command yet; state 0 was republished (start-up handshake).
+    /// No command yet; state 0 was republished (start-up handshake) if it was due.
     AwaitingFirstCommand,
-    /// No command within the timeout; nothing was published.
-    Idle,
+    /// No command within the timeout after the first one; the newest state was republished if
+    /// it was due (`republished`).
+    Idle {
+        /// Whether the newest state was republished.
+        republished: bool,
+    },
     /// No command for `watchdog_ms` while enabled: torque is off, state `seq` with
     /// `WATCHDOG_TRIPPED` was published.
     WatchdogTripped {
@@ -132,9 +120,13 @@ pub enum LockstepOutcome {
 pub struct DriveServer<D: Drive> {
     drive: D,
     endpoint: DriveEndpoint,
-    config: DriveServerConfig,
+    clock: DriveClock,
+    period_ns: u64,
+    tau_limit_nm: [f64; MAX_DOF],
     dof: usize,
     watchdog_ns: u64,
+    republish_ns: u64,
+    last_publish_ns: u64,
     state: JointState,
     started: bool,
     first_command_seen: bool,
@@ -149,8 +141,7 @@ pub struct DriveServer<D: Drive> {
 impl<D: Drive> core::fmt::Debug for DriveServer<D> {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         f.debug_struct("DriveServer")
-            .field("drive", &self.drive.name())
-            .field("config", &self.config)
+            .field("description", self.endpoint.description())
             .field("seq", &self.state.seq)
             .field("enabled", &self.enabled)
             .field("latched", &self.latched)
@@ -160,47 +151,32 @@ impl<D: Drive> core::fmt::Debug for DriveServer<D> {
 }
 
 impl<D: Drive> DriveServer<D> {
-    /// Wraps `drive` behind `endpoint`. Checks the dof and the configuration; publishes nothing
-    /// yet.
-    pub fn new(
-        drive: D,
-        endpoint: DriveEndpoint,
-        config: DriveServerConfig,
-    ) -> Result<Self, DriveServerError> {
-        let dof = drive.dof();
-        if dof == 0 || dof > MAX_DOF {
-            return Err(DriveServerError::DofOutOfRange { dof });
-        }
-        if config.period_ns == 0 {
-            return Err(DriveServerError::InvalidConfig {
-                reason: "period_ns must be positive",
+    /// Wraps `drive` behind `endpoint`, with the period, watchdog, torque limits and clock of
+    /// the description the endpoint published; refuses a drive whose dof differs from it.
+    /// Publishes nothing yet.
+    pub fn new(drive: D, endpoint: DriveEndpoint) -> Result<Self, DriveServerError> {
+        let description = *endpoint.description();
+        let dof = description.dof();
+        if drive.dof() != dof {
+            return Err(DriveServerError::DofMismatch {
+                drive: drive.dof(),
+                described: dof,
             });
         }
-        if config.watchdog_ms == 0 {
-            return Err(DriveServerError::InvalidConfig {
-                reason: "watchdog_ms must be positive",
-            });
-        }
-        if config.handshake_interval_ms == 0 {
-            return Err(DriveServerError::InvalidConfig {
-                reason: "handshake_interval_ms must be positive",
-            });
-        }
-        if !config.tau_limit_nm[..dof]
-            .iter()
-            .all(|l| l.is_finite() && *l > 0.0)
-        {
-            return Err(DriveServerError::InvalidConfig {
-                reason: "tau_limit_nm must be finite and positive for every joint",
-            });
-        }
-        let state = JointState::zeroed(dof).map_err(|_| DriveServerError::DofOutOfRange { dof })?;
+        let state = JointState::zeroed(dof).map_err(|_| DriveServerError::DofMismatch {
+            drive: drive.dof(),
+            described: dof,
+        })?;
         Ok(Self {
             drive,
-            endpoint,
-            config,
+            clock: description.clock().unwrap_or(DriveClock::Lockstep),
+            period_ns: description.period_ns,
+            tau_limit_nm: description.tau_limit_nm,
             dof,
-            watchdog_ns: config.watchdog_ms.saturating_mul(1_000_000),
+            watchdog_ns: description.watchdog_ms.saturating_mul(1_000_000),
+            republish_ns: REPUBLISH_INTERVAL_MS * 1_000_000,
+            last_publish_ns: 0,
+            endpoint,
             state,
             started: false,
             first_command_seen: false,
@@ -211,6 +187,21 @@ impl<D: Drive> DriveServer<D> {
             last_command_ns: 0,
             stats: DriveServerStats::default(),
         })
+    }
+
+    /// How the drive's time advances (from its description).
+    pub fn clock(&self) -> DriveClock {
+        self.clock
+    }
+
+    /// The drive's period [ns] (from its description).
+    pub fn period_ns(&self) -> u64 {
+        self.period_ns
+    }
+
+    /// True once the first command has arrived.
+    pub fn first_command_seen(&self) -> bool {
+        self.first_command_seen
     }
 
     /// The served drive.
@@ -258,11 +249,15 @@ impl<D: Drive> DriveServer<D> {
     }
 
     /// One lockstep iteration: waits up to `timeout` for a command; on a command advances one
-    /// period and publishes the new state; before the first command republishes state 0.
+    /// period and publishes the new state. Without one, trips the watchdog if due (publishing
+    /// the trip at once), else republishes the newest state if the last publication is
+    /// [`REPUBLISH_INTERVAL_MS`] old (state 0 before the first command). Call it with a timeout
+    /// of at most [`REPUBLISH_INTERVAL_MS`].
     pub fn lockstep_step(
         &mut self,
         timeout: Duration,
     ) -> Result<LockstepOutcome, DriveServerError> {
+        self.expect_clock(DriveClock::Lockstep)?;
         self.start(monotonic_now_ns())?;
         let command = match self.endpoint.wait_for_command(timeout) {
             Ok(c) => c,
@@ -277,16 +272,17 @@ impl<D: Drive> DriveServer<D> {
                 }
                 self.period_bits = 0;
                 self.process_command(&cmd, now);
-                self.check_drive_fault();
-                self.advance();
+                self.advance(now);
                 self.publish(now, true)?;
                 Ok(LockstepOutcome::Advanced {
                     seq: self.state.seq,
                 })
             }
             None if !self.first_command_seen => {
-                self.stats.handshake_repeats += 1;
-                self.publish(now, false)?;
+                if self.republish_due(now) {
+                    self.stats.handshake_repeats += 1;
+                    self.publish(now, false)?;
+                }
                 Ok(LockstepOutcome::AwaitingFirstCommand)
             }
             None => {
@@ -297,29 +293,13 @@ impl<D: Drive> DriveServer<D> {
                         seq: self.state.seq,
                     });
                 }
-                Ok(LockstepOutcome::Idle)
+                let republished = self.republish_due(now);
+                if republished {
+                    self.republish()?;
+                }
+                Ok(LockstepOutcome::Idle { republished })
             }
         }
-    }
-
-    /// Serves in lockstep until `stop` is set, then calls [`Self::shutdown`]. Wakes at least
-    /// every 20 ms to check `stop` and the watchdog.
-    pub fn serve_lockstep(
-        &mut self,
-        stop: &AtomicBool,
-    ) -> Result<DriveServerStats, DriveServerError> {
-        let handshake = Duration::from_millis(self.config.handshake_interval_ms);
-        let watchdog = Duration::from_millis(self.config.watchdog_ms);
-        while !stop.load(Ordering::Relaxed) {
-            let timeout = if self.first_command_seen {
-                watchdog.min(MAX_IDLE_WAIT)
-            } else {
-                handshake.min(MAX_IDLE_WAIT)
-            };
-            self.lockstep_step(timeout)?;
-        }
-        self.shutdown(monotonic_now_ns())?;
-        Ok(self.stats)
     }
 
     /// One free-running period at `now_ns` (`CLOCK_MONOTONIC` [ns], from the caller's timer):
@@ -327,6 +307,7 @@ impl<D: Drive> DriveServer<D> {
     /// checks the watchdog, advances the drive one period and publishes the new state.
     /// Returns the published state's `seq`.
     pub fn tick(&mut self, now_ns: u64) -> Result<u64, DriveServerError> {
+        self.expect_clock(DriveClock::FreeRunning)?;
         if !self.started {
             // The first tick publishes state 0 and starts the clock: the initial state is a
             // sample like any other in free-running mode.
@@ -350,8 +331,7 @@ impl<D: Drive> DriveServer<D> {
             }
         }
         self.check_watchdog(now_ns);
-        self.check_drive_fault();
-        self.advance();
+        self.advance(now_ns);
         self.publish(now_ns, true)?;
         Ok(self.state.seq)
     }
@@ -382,7 +362,7 @@ impl<D: Drive> DriveServer<D> {
                             self.latched = 0;
                             self.stats.fault_resets += 1;
                         }
-                        Err(fault) => self.stats.last_drive_fault_code = fault.code,
+                        Err(fault) => self.note_fault(fault),
                     }
                 }
                 self.go_safe();
@@ -397,9 +377,7 @@ impl<D: Drive> DriveServer<D> {
                     match self.drive.enable() {
                         Ok(()) => self.enabled = true,
                         Err(fault) => {
-                            self.stats.last_drive_fault_code = fault.code;
-                            self.latched |= status::DRIVE_FAULT;
-                            self.go_safe();
+                            self.latch_fault(fault);
                             return;
                         }
                     }
@@ -408,7 +386,7 @@ impl<D: Drive> DriveServer<D> {
                 for (j, (out, cmd_tau)) in
                     self.tau[..self.dof].iter_mut().zip(cmd.tau()).enumerate()
                 {
-                    let limit = self.config.tau_limit_nm[j];
+                    let limit = self.tau_limit_nm[j];
                     *out = cmd_tau.clamp(-limit, limit);
                     clamped |= *out != *cmd_tau;
                 }
@@ -437,38 +415,97 @@ impl<D: Drive> DriveServer<D> {
         false
     }
 
-    fn check_drive_fault(&mut self) {
-        if let Some(fault) = self.drive.fault() {
-            self.stats.last_drive_fault_code = fault.code;
-            if self.latched & status::DRIVE_FAULT == 0 {
+    /// Records a fault the drive returned (its code and the count).
+    fn note_fault(&mut self, fault: DriveFault) {
+        self.stats.last_drive_fault_code = fault.code;
+        self.stats.drive_faults += 1;
+    }
+
+    /// A fault the drive returned: latch `DRIVE_FAULT` and turn torque off.
+    fn latch_fault(&mut self, fault: DriveFault) {
+        self.note_fault(fault);
+        self.latched |= status::DRIVE_FAULT;
+        self.go_safe();
+    }
+
+    fn go_safe(&mut self) {
+        let was_enabled = self.enabled;
+        self.enabled = false;
+        self.tau = [0.0; MAX_DOF];
+        if was_enabled {
+            if let Err(fault) = self.drive.disable() {
+                self.note_fault(fault);
                 self.latched |= status::DRIVE_FAULT;
-                self.go_safe();
             }
         }
     }
 
-    fn go_safe(&mut self) {
-        if self.enabled {
-            self.drive.disable();
+    fn expect_clock(&self, served: DriveClock) -> Result<(), DriveServerError> {
+        if self.clock != served {
+            return Err(DriveServerError::WrongClock {
+                described: self.clock,
+                served,
+            });
         }
-        self.enabled = false;
-        self.tau = [0.0; MAX_DOF];
+        Ok(())
     }
 
-    fn advance(&mut self) {
+    fn time(&self, now_ns: u64) -> CycleTime {
+        CycleTime {
+            now_ns,
+            period_ns: self.period_ns,
+        }
+    }
+
+    fn republish_due(&self, now_ns: u64) -> bool {
+        now_ns.saturating_sub(self.last_publish_ns) >= self.republish_ns
+    }
+
+    /// The newest state again, unchanged (same `seq` and stamp): readers that opened after it
+    /// was first written take it, the others drop it as already seen.
+    fn republish(&mut self) -> Result<(), DriveServerError> {
+        self.endpoint
+            .publish_state(&self.state)
+            .map_err(DriveServerError::Send)?;
+        self.last_publish_ns = monotonic_now_ns();
+        self.stats.idle_republished += 1;
+        self.stats.states_published += 1;
+        Ok(())
+    }
+
+    /// Applies the period's torque (zero unless enabled) through [`Drive::write`].
+    fn advance(&mut self, now_ns: u64) {
         if !self.enabled {
             self.tau = [0.0; MAX_DOF];
         }
-        self.drive
-            .apply_torque(&self.tau[..self.dof], self.config.period_ns);
+        let time = self.time(now_ns);
+        let written = self.drive.write(&time, &self.tau[..self.dof]);
         self.stats.periods += 1;
-        self.state.tau_applied = self.tau;
+        match written {
+            Ok(()) => self.state.tau_applied = self.tau,
+            Err(fault) => {
+                if self.latched & status::DRIVE_FAULT == 0 {
+                    self.latch_fault(fault);
+                } else {
+                    self.note_fault(fault);
+                }
+                // What the device did with the torque is unknown; from now on it is zero.
+                self.state.tau_applied = [0.0; MAX_DOF];
+            }
+        }
     }
 
     fn publish(&mut self, now_ns: u64, new_seq: bool) -> Result<(), DriveServerError> {
         let dof = self.dof;
+        let time = self.time(now_ns);
         let (q, qd) = (&mut self.state.q, &mut self.state.qd);
-        self.drive.read_state(&mut q[..dof], &mut qd[..dof]);
+        if let Err(fault) = self.drive.read(&time, &mut q[..dof], &mut qd[..dof]) {
+            if self.latched & status::DRIVE_FAULT == 0 {
+                self.latch_fault(fault);
+            } else {
+                self.note_fault(fault);
+            }
+        }
         if new_seq && self.stats.states_published > 0 {
             self.state.seq += 1;
         }
@@ -484,6 +521,7 @@ impl<D: Drive> DriveServer<D> {
         self.endpoint
             .publish_state(&self.state)
             .map_err(DriveServerError::Send)?;
+        self.last_publish_ns = now_ns;
         self.stats.states_published += 1;
         Ok(())
     }

@@ -1,7 +1,7 @@
 //! The simulated arm behind plant-sim: any [`ArmDynamics`] (the two-link arm with the config's true
 //! parameters) integrated with classical RK4 under zero-order-hold torque, as a [`Drive`].
 //!
-//! One [`Drive::apply_torque`] call advances the arm by exactly one period with
+//! One [`Drive::write`] call advances the arm by exactly one period with
 //! [`Rk4::step`]`(model, state, tau, period_ns / 1e9, substeps)`: the same call, with the same
 //! `dt` expression and sub-steps, as the in-process closed loop ([`crate::sim::run_sim`]), so the
 //! states are bit-identical to `halc sim` for the same torques.
@@ -10,11 +10,11 @@
 //! the arm is *braked* by default: it holds its position with zero velocity, as a real arm's
 //! holding brakes would; [`SimArm::with_brake`]`(false)` lets it move freely under zero torque
 //! instead. A non-finite state (the dynamics blew up) is reported as
-//! [`SIM_FAULT_NON_FINITE_STATE`] and cannot be reset.
+//! [`SIM_FAULT_NON_FINITE_STATE`] (by the write that produced it) and cannot be reset.
 
 use std::num::NonZeroU32;
 
-use super::{Drive, DriveFault};
+use super::{CycleTime, Drive, DriveFault};
 use crate::config::{ArmModelKind, PlantConfig};
 use crate::model::{ArmDynamics, ArmState, PlantModel, Rk4};
 
@@ -87,6 +87,13 @@ impl<M: ArmDynamics> SimArm<M> {
         self.brake && self.braked
     }
 
+    /// The fault of a non-finite state, if the state is not finite.
+    pub fn fault(&self) -> Option<DriveFault> {
+        (!self.state_is_finite()).then_some(DriveFault {
+            code: SIM_FAULT_NON_FINITE_STATE,
+        })
+    }
+
     fn state_is_finite(&self) -> bool {
         self.state
             .q
@@ -97,42 +104,42 @@ impl<M: ArmDynamics> SimArm<M> {
 }
 
 impl<M: ArmDynamics> Drive for SimArm<M> {
-    fn name(&self) -> &str {
-        "sim-arm"
-    }
-
     fn dof(&self) -> usize {
         self.model.dof()
     }
 
-    fn read_state(&mut self, q: &mut [f64], qd: &mut [f64]) {
+    fn read(&mut self, _time: &CycleTime, q: &mut [f64], qd: &mut [f64]) -> Result<(), DriveFault> {
         q.copy_from_slice(self.state.q.as_slice());
         qd.copy_from_slice(self.state.qd.as_slice());
+        Ok(())
     }
 
-    fn apply_torque(&mut self, tau: &[f64], period_ns: u64) {
+    fn write(&mut self, time: &CycleTime, tau: &[f64]) -> Result<(), DriveFault> {
         if self.is_braked() {
             self.state.qd.fill(0.0);
-            return;
+        } else {
+            // The same `dt` expression as `LoopConfig::period_s`, which the in-process sim uses.
+            let dt_s = time.period_ns as f64 / 1e9;
+            self.rk4
+                .step(&self.model, &mut self.state, tau, dt_s, self.substeps);
         }
-        // The same `dt` expression as `LoopConfig::period_s`, which the in-process sim uses.
-        let dt_s = period_ns as f64 / 1e9;
-        self.rk4
-            .step(&self.model, &mut self.state, tau, dt_s, self.substeps);
+        match self.fault() {
+            Some(fault) => Err(fault),
+            None => Ok(()),
+        }
     }
 
     fn enable(&mut self) -> Result<(), DriveFault> {
-        if !self.state_is_finite() {
-            return Err(DriveFault {
-                code: SIM_FAULT_NON_FINITE_STATE,
-            });
+        if let Some(fault) = self.fault() {
+            return Err(fault);
         }
         self.braked = false;
         Ok(())
     }
 
-    fn disable(&mut self) {
+    fn disable(&mut self) -> Result<(), DriveFault> {
         self.braked = true;
+        Ok(())
     }
 
     fn fault_reset(&mut self) -> Result<(), DriveFault> {
@@ -140,12 +147,6 @@ impl<M: ArmDynamics> Drive for SimArm<M> {
             Some(fault) => Err(fault),
             None => Ok(()),
         }
-    }
-
-    fn fault(&self) -> Option<DriveFault> {
-        (!self.state_is_finite()).then_some(DriveFault {
-            code: SIM_FAULT_NON_FINITE_STATE,
-        })
     }
 }
 
@@ -170,6 +171,13 @@ mod tests {
         (cycles, out.final_state)
     }
 
+    fn at(period_ns: u64) -> CycleTime {
+        CycleTime {
+            now_ns: 0,
+            period_ns,
+        }
+    }
+
     fn assert_bits(a: &ArmState, b: &ArmState, k: usize) {
         for j in 0..2 {
             assert_eq!(a.q[j].to_bits(), b.q[j].to_bits(), "q[{j}] at cycle {k}");
@@ -187,7 +195,7 @@ mod tests {
         let period_ns = config.control_loop.period_ns;
         for (k, (state, tau)) in cycles.iter().enumerate() {
             assert_bits(arm.state(), state, k);
-            arm.apply_torque(tau, period_ns);
+            arm.write(&at(period_ns), tau).unwrap();
         }
         assert_bits(arm.state(), &final_state, cycles.len());
         // The run moved the arm: the comparison is not of two resting states.
@@ -210,7 +218,7 @@ mod tests {
         assert_eq!(arm.substeps().get(), 4);
         arm.enable().unwrap();
         for tau in &taus {
-            arm.apply_torque(tau, config.control_loop.period_ns);
+            arm.write(&at(config.control_loop.period_ns), tau).unwrap();
         }
         assert_bits(arm.state(), &out.final_state, taus.len());
     }
@@ -222,7 +230,7 @@ mod tests {
         config.plant.qd0_rad_s = vec![0.125, 1.0];
         let mut arm = SimArm::from_config(config.robot.model, &config.plant);
         let (mut q, mut qd) = ([0.0; 2], [0.0; 2]);
-        arm.read_state(&mut q, &mut qd);
+        arm.read(&at(1_000_000), &mut q, &mut qd).unwrap();
         assert_eq!((q, qd), ([0.25, -0.5], [0.125, 1.0]));
         assert_eq!(arm.dof(), 2);
     }
@@ -235,8 +243,8 @@ mod tests {
         let mut braked = SimArm::from_config(config.robot.model, &start);
         let mut free = SimArm::from_config(config.robot.model, &start).with_brake(false);
         for _ in 0..100 {
-            braked.apply_torque(&[0.0, 0.0], 1_000_000);
-            free.apply_torque(&[0.0, 0.0], 1_000_000);
+            braked.write(&at(1_000_000), &[0.0, 0.0]).unwrap();
+            free.write(&at(1_000_000), &[0.0, 0.0]).unwrap();
         }
         assert!(braked.is_braked());
         assert_eq!(braked.state().q.as_slice(), &[0.3, 0.2]);
@@ -245,11 +253,11 @@ mod tests {
 
         // Enabling releases the brake; disabling engages it again and stops the arm.
         braked.enable().unwrap();
-        braked.apply_torque(&[0.0, 0.0], 1_000_000);
+        braked.write(&at(1_000_000), &[0.0, 0.0]).unwrap();
         assert!(braked.state().q[0] < 0.3);
-        braked.disable();
+        braked.disable().unwrap();
         let held = braked.state().q.clone();
-        braked.apply_torque(&[1.0, 1.0], 1_000_000);
+        braked.write(&at(1_000_000), &[1.0, 1.0]).unwrap();
         assert_eq!(braked.state().q, held);
         assert_eq!(braked.state().qd.amax(), 0.0);
     }
@@ -266,6 +274,7 @@ mod tests {
         assert_eq!(arm.fault(), fault);
         assert_eq!(arm.fault_reset().err(), fault);
         assert_eq!(arm.enable().err(), fault);
+        assert_eq!(arm.write(&at(1_000_000), &[0.0, 0.0]).err(), fault);
         assert!(SimArm::from_config(config.robot.model, &config.plant)
             .fault()
             .is_none());

@@ -1,25 +1,24 @@
 //! A second, independent drive implementation proving the seam: [`BridgeDrive`] implements
 //! [`Drive`] by talking to a device over the byte framing of [`wire`] (any `Read + Write`
-//! stream: a Unix socket here, a serial line on hardware), and [`FakeDevice`] is the device: a
-//! separate process (or thread) integrating a simple per-joint model.
+//! stream: a Unix socket here, a serial line on hardware).
 //!
-//! The [`DriveServer`](super::DriveServer) in front of the bridge does everything the contract
-//! requires (handshake, watchdog, validation, clamping, latching); the bridge only moves torques
-//! and encoder readings across the link and turns link or device trouble into
-//! [`DriveFault`]s (codes in [`fault_code`]). Each exchange is one request and one reply with
-//! fixed buffers; the caller bounds it by the stream's read timeout.
+//! The drive runner and the [`DriveServer`](super::DriveServer) in front of the bridge do
+//! everything the contract requires (description, handshake, watchdog, validation, clamping,
+//! latching, recording); the bridge only moves torques and encoder readings across the link and
+//! returns link or device trouble as [`DriveFault`]s (codes in [`fault_code`]). Each exchange is
+//! one request and one reply with fixed buffers; the caller bounds it by the stream's read
+//! timeout.
 //!
-//! Run as two processes with `examples/fake_serial_device.rs` and
-//! `examples/serial_drive_bridge.rs`; see `docs/drive-interface.md`.
+//! `examples/serial_drive_bridge.rs` is the bridge process (the device-specific part: the link
+//! and this drive, on [`super::run_drive`]); the fake device it talks to in the tests and the
+//! demo lives with the tests (`tests/device_support/`). See `docs/drive-interface.md`.
 
 pub mod wire;
 
 use std::io::{Read, Write};
 
-use crate::contract::MAX_DOF;
-
-use super::{Drive, DriveFault};
-use wire::{kind, nack, DeviceState, Frame, WireError, PROTOCOL_VERSION};
+use super::{CycleTime, Drive, DriveFault};
+use wire::{kind, DeviceState, Frame, WireError, PROTOCOL_VERSION};
 
 /// Fault codes reported by the bridge ([`DriveFault::code`]). Codes below 0x1000 come from the
 /// device.
@@ -148,23 +147,27 @@ fn request(link: &mut (impl Read + Write), frame: &Frame) -> Result<Frame, WireE
 }
 
 impl<S: Read + Write> Drive for BridgeDrive<S> {
-    fn name(&self) -> &str {
-        "serial-bridge"
-    }
-
     fn dof(&self) -> usize {
         self.state.dof
     }
 
-    fn read_state(&mut self, q: &mut [f64], qd: &mut [f64]) {
+    /// The encoder readings of the last exchange; a link fault makes them unusable.
+    fn read(&mut self, _time: &CycleTime, q: &mut [f64], qd: &mut [f64]) -> Result<(), DriveFault> {
         let dof = self.state.dof;
         q.copy_from_slice(&self.state.q[..dof]);
         qd.copy_from_slice(&self.state.qd[..dof]);
+        match self.link_fault {
+            Some(code) => Err(DriveFault { code }),
+            None => Ok(()),
+        }
     }
 
-    fn apply_torque(&mut self, tau: &[f64], period_ns: u64) {
+    /// One `SET_TORQUE` exchange; the reply is the device's state after the period. A link
+    /// fault stays until a successful `fault_reset`; a device fault is reported while the
+    /// device reports it.
+    fn write(&mut self, time: &CycleTime, tau: &[f64]) -> Result<(), DriveFault> {
         let mut frame = Frame::new(kind::SET_TORQUE);
-        frame.push_u64(period_ns).push(&[tau.len() as u8]);
+        frame.push_u64(time.period_ns).push(&[tau.len() as u8]);
         for t in tau {
             frame.push_f64(*t);
         }
@@ -173,6 +176,11 @@ impl<S: Read + Write> Drive for BridgeDrive<S> {
             Ok(state) if state.dof == self.state.dof => self.state = state,
             Ok(_) => self.link_fault = Some(fault_code::LINK_PROTOCOL),
             Err(e) => self.link_fault = Some(fault_code::of(e)),
+        }
+        match (self.link_fault, self.state.fault_code) {
+            (Some(code), _) => Err(DriveFault { code }),
+            (None, 0) => Ok(()),
+            (None, code) => Err(DriveFault { code }),
         }
     }
 
@@ -183,10 +191,11 @@ impl<S: Read + Write> Drive for BridgeDrive<S> {
         }
     }
 
-    fn disable(&mut self) {
-        if let Err(code) = self.command(kind::DISABLE) {
+    fn disable(&mut self) -> Result<(), DriveFault> {
+        self.command(kind::DISABLE).map(drop).map_err(|code| {
             self.link_fault = Some(code);
-        }
+            DriveFault { code }
+        })
     }
 
     fn fault_reset(&mut self) -> Result<(), DriveFault> {
@@ -198,280 +207,5 @@ impl<S: Read + Write> Drive for BridgeDrive<S> {
             }
             Ok(code) | Err(code) => Err(DriveFault { code }),
         }
-    }
-
-    fn fault(&self) -> Option<DriveFault> {
-        match (self.link_fault, self.state.fault_code) {
-            (Some(code), _) => Some(DriveFault { code }),
-            (None, 0) => None,
-            (None, code) => Some(DriveFault { code }),
-        }
-    }
-}
-
-/// Parameters of the fake device's per-joint model `I qdd = tau - b qd`.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct DeviceModel {
-    /// Joint inertia [kg m^2].
-    pub inertia_kgm2: f64,
-    /// Viscous damping [Nm s/rad].
-    pub damping_nms_rad: f64,
-    /// Speed beyond which the device faults ([`fault_code::DEVICE_OVERSPEED`]) [rad/s].
-    pub max_speed_rad_s: f64,
-}
-
-impl Default for DeviceModel {
-    fn default() -> Self {
-        Self {
-            inertia_kgm2: 0.05,
-            damping_nms_rad: 0.1,
-            max_speed_rad_s: 50.0,
-        }
-    }
-}
-
-/// The fake device: answers [`wire`] requests and integrates [`DeviceModel`] per joint. Torque
-/// is applied only while enabled and not faulted.
-#[derive(Debug, Clone)]
-pub struct FakeDevice {
-    model: DeviceModel,
-    state: DeviceState,
-    frames: u64,
-}
-
-impl FakeDevice {
-    /// A device with `dof` joints at rest at `q = 0`.
-    pub fn new(dof: usize, model: DeviceModel) -> Self {
-        assert!((1..=MAX_DOF).contains(&dof), "dof {dof} out of range");
-        Self {
-            model,
-            state: DeviceState {
-                dof,
-                enabled: false,
-                fault_code: 0,
-                q: [0.0; MAX_DOF],
-                qd: [0.0; MAX_DOF],
-            },
-            frames: 0,
-        }
-    }
-
-    /// The current state.
-    pub fn state(&self) -> &DeviceState {
-        &self.state
-    }
-
-    /// Requests answered so far.
-    pub fn frames(&self) -> u64 {
-        self.frames
-    }
-
-    /// Answers requests on `link` until the peer closes it; returns the requests answered.
-    /// A malformed request is answered with `NACK`; other link errors end serving.
-    pub fn serve(&mut self, link: &mut (impl Read + Write)) -> Result<u64, WireError> {
-        loop {
-            let reply = match Frame::read_from(link) {
-                Ok(request) => self.answer(&request),
-                Err(WireError::Closed) => return Ok(self.frames),
-                Err(WireError::Crc) => nack_frame(nack::CRC),
-                Err(WireError::Length(_)) => nack_frame(nack::BAD_LENGTH),
-                Err(e) => return Err(e),
-            };
-            self.frames += 1;
-            reply.write_to(link)?;
-            link.flush()?;
-        }
-    }
-
-    /// The reply to one request.
-    pub fn answer(&mut self, request: &Frame) -> Frame {
-        match request.kind {
-            kind::HELLO if request.payload().is_empty() => {
-                let mut f = Frame::new(kind::HELLO_ACK);
-                f.push(&[PROTOCOL_VERSION, self.state.dof as u8]);
-                f
-            }
-            kind::READ_STATE if request.payload().is_empty() => self.state.to_frame(),
-            kind::SET_TORQUE => match self.set_torque(request) {
-                Some(()) => self.state.to_frame(),
-                None => nack_frame(nack::BAD_LENGTH),
-            },
-            kind::ENABLE if request.payload().is_empty() => {
-                if self.state.fault_code == 0 {
-                    self.state.enabled = true;
-                }
-                ack(self.state.fault_code)
-            }
-            kind::DISABLE if request.payload().is_empty() => {
-                self.state.enabled = false;
-                ack(0)
-            }
-            kind::RESET if request.payload().is_empty() => {
-                self.state.fault_code = 0;
-                self.state.enabled = false;
-                ack(0)
-            }
-            kind::HELLO | kind::READ_STATE | kind::ENABLE | kind::DISABLE | kind::RESET => {
-                nack_frame(nack::BAD_LENGTH)
-            }
-            _ => nack_frame(nack::UNKNOWN_KIND),
-        }
-    }
-
-    fn set_torque(&mut self, request: &Frame) -> Option<()> {
-        let mut r = request.reader();
-        let period_ns = r.u64()?;
-        let dof = r.u8()? as usize;
-        if dof != self.state.dof {
-            return None;
-        }
-        let mut tau = [0.0; MAX_DOF];
-        for t in tau.iter_mut().take(dof) {
-            *t = r.f64()?;
-        }
-        if !r.is_empty() {
-            return None;
-        }
-        if !self.state.enabled || self.state.fault_code != 0 {
-            tau = [0.0; MAX_DOF];
-        }
-        const SUBSTEPS: u32 = 4;
-        let h = period_ns as f64 * 1e-9 / f64::from(SUBSTEPS);
-        let m = self.model;
-        for _ in 0..SUBSTEPS {
-            let joints = self.state.q.iter_mut().zip(self.state.qd.iter_mut());
-            for ((q, qd), tau) in joints.zip(&tau).take(dof) {
-                let qdd = (tau - m.damping_nms_rad * *qd) / m.inertia_kgm2;
-                *qd += qdd * h;
-                *q += *qd * h;
-            }
-        }
-        if self.state.qd[..dof]
-            .iter()
-            .any(|v| v.abs() > m.max_speed_rad_s)
-        {
-            self.state.fault_code = fault_code::DEVICE_OVERSPEED;
-            self.state.enabled = false;
-        }
-        Some(())
-    }
-}
-
-fn ack(code: u32) -> Frame {
-    let mut f = Frame::new(kind::ACK);
-    f.push_u32(code);
-    f
-}
-
-fn nack_frame(reason: u8) -> Frame {
-    let mut f = Frame::new(kind::NACK);
-    f.push(&[reason]);
-    f
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use std::os::unix::net::UnixStream;
-    use std::time::Duration;
-
-    fn pair(dof: usize) -> (BridgeDrive<UnixStream>, std::thread::JoinHandle<FakeDevice>) {
-        let (a, mut b) = UnixStream::pair().unwrap();
-        a.set_read_timeout(Some(Duration::from_secs(2))).unwrap();
-        let device = std::thread::spawn(move || {
-            let mut d = FakeDevice::new(dof, DeviceModel::default());
-            d.serve(&mut b).unwrap();
-            d
-        });
-        (BridgeDrive::connect(a, dof).unwrap(), device)
-    }
-
-    #[test]
-    fn the_bridge_moves_the_device_only_while_enabled() {
-        let (mut bridge, device) = pair(2);
-        assert_eq!(bridge.dof(), 2);
-        bridge.apply_torque(&[1.0, -1.0], 1_000_000);
-        assert_eq!(
-            bridge.device_state().qd[..2],
-            [0.0, 0.0],
-            "disabled: no motion"
-        );
-        bridge.enable().unwrap();
-        bridge.apply_torque(&[1.0, -1.0], 1_000_000);
-        let (mut q, mut qd) = ([0.0; 2], [0.0; 2]);
-        bridge.read_state(&mut q, &mut qd);
-        assert!(qd[0] > 0.0 && qd[1] < 0.0, "{qd:?}");
-        assert!(bridge.fault().is_none());
-        bridge.disable();
-        drop(bridge);
-        let device = device.join().unwrap();
-        assert_eq!(device.frames(), 6);
-        assert!(!device.state().enabled);
-    }
-
-    #[test]
-    fn overspeed_faults_the_device_and_a_reset_clears_it() {
-        let (mut bridge, device) = pair(1);
-        bridge.enable().unwrap();
-        for _ in 0..200 {
-            bridge.apply_torque(&[100.0], 1_000_000);
-        }
-        assert_eq!(
-            bridge.fault(),
-            Some(DriveFault {
-                code: fault_code::DEVICE_OVERSPEED
-            })
-        );
-        assert!(
-            bridge.enable().is_err(),
-            "a faulted device refuses to enable"
-        );
-        bridge.fault_reset().unwrap();
-        assert!(bridge.fault().is_none());
-        bridge.enable().unwrap();
-        drop(bridge);
-        device.join().unwrap();
-    }
-
-    #[test]
-    fn a_silent_or_closed_device_becomes_a_link_fault() {
-        let (a, b) = UnixStream::pair().unwrap();
-        a.set_read_timeout(Some(Duration::from_millis(50))).unwrap();
-        let err = BridgeDrive::connect(a, 1).unwrap_err();
-        assert_eq!(err, BridgeError::Link(WireError::Timeout));
-        drop(b);
-
-        let (mut bridge, device) = pair(1);
-        drop(device); // the device thread keeps serving until the bridge closes...
-        let (a, b) = UnixStream::pair().unwrap();
-        drop(b); // ...so swap in a dead link
-        bridge.link = a;
-        bridge.apply_torque(&[0.0], 1_000_000);
-        assert_eq!(
-            bridge.fault(),
-            Some(DriveFault {
-                code: fault_code::LINK_CLOSED
-            })
-        );
-    }
-
-    #[test]
-    fn a_device_with_another_dof_is_refused_at_connect() {
-        let (a, mut b) = UnixStream::pair().unwrap();
-        a.set_read_timeout(Some(Duration::from_secs(2))).unwrap();
-        let device = std::thread::spawn(move || {
-            FakeDevice::new(3, DeviceModel::default())
-                .serve(&mut b)
-                .unwrap()
-        });
-        let err = BridgeDrive::connect(a, 2).unwrap_err();
-        assert_eq!(
-            err,
-            BridgeError::Dof {
-                got: 3,
-                expected: 2
-            }
-        );
-        device.join().unwrap();
     }
 }
