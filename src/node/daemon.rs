@@ -15,6 +15,16 @@
 //! A drive that stops in order (its last state carries `STOPPING` and no fault bit) ends the run
 //! in order too ([`StopCause::DriveStopped`], exit 0).
 //!
+//! The drive's description: after the drive's first state and before the first command the
+//! controller reads the drive's [`DriveDescription`]. An invalid one is
+//! [`ControllerError::Description`]; one that contradicts the config (dof, joint names, period)
+//! is [`ControllerError::DriveMismatch`], listing every difference; `--fast` against a
+//! free-running drive is [`ControllerError::FastNeedsLockstep`]. No command is sent in these
+//! cases. The time base is the drive's clock: with a lockstep drive trajectory time counts
+//! commands, with a free-running one loop slots, whatever the config's `[plant] clock` says; the
+//! log's stored config carries the drive's clock (what report, plot and replay read) and the
+//! description's fields as `drive_*` metadata.
+//!
 //! Two pacing modes:
 //! - real time: the loop sleeps to absolute 1 kHz deadlines ([`MonotonicClock`]); a state that has
 //!   not arrived by the slot is a stale cycle (counted, nothing recomputed, no command sent);
@@ -29,12 +39,14 @@ use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use super::cycle::{ControlCycle, CycleStop};
+use super::drive_check::{check_drive, DriveMismatch};
 use crate::contract::{
-    cleanup_dead_nodes, status, ContractOpenError, ContractSendError, ContractWaitError,
-    ControllerEndpoint, JointState,
+    cleanup_dead_nodes, status, ContractOpenError, ContractReceiveError, ContractSendError,
+    ContractWaitError, ControllerEndpoint, DescriptionError, DriveClock, DriveDescription,
+    JointState,
 };
 use crate::control::LawConfigError;
-use crate::experiment::{recorder_options, rt_settings, Experiment};
+use crate::experiment::{plant_clock, recorder_options, rt_settings, Experiment};
 use crate::record::{
     cycle_flags, event_code, severity, ControllerCycleRecord, EventRecord, LogLayout, RecordStats,
     RecordWriteError, RecordWriter, Recorder, RunMetadata,
@@ -223,15 +235,37 @@ pub enum ControllerError {
         /// The names of the fault bits.
         names: String,
     },
-    /// The first state has the wrong number of joints.
-    #[error("the drive of robot `{robot}` has {got} joints; the config's arm has {expected}")]
-    DofMismatch {
+    /// The drive's description could not be read.
+    #[error("cannot read the description of the drive of robot `{robot}`: {source}")]
+    ReadDescription {
         /// Robot name.
         robot: String,
-        /// Joints the drive reports.
-        got: usize,
-        /// Joints the config's model has.
-        expected: usize,
+        /// The contract's error.
+        source: ContractReceiveError,
+    },
+    /// The drive's description is invalid (names the field).
+    #[error("the drive of robot `{robot}` published an invalid description: {source}")]
+    Description {
+        /// Robot name.
+        robot: String,
+        /// What is wrong.
+        source: DescriptionError,
+    },
+    /// The drive's description contradicts the config (dof, joint names, period).
+    #[error(transparent)]
+    DriveMismatch(#[from] DriveMismatch),
+    /// `--fast` against a free-running drive: fast mode waits for a lockstep drive's answer.
+    #[error(
+        "--fast needs a lockstep drive, but the drive '{drive}' of robot `{robot}` is \
+         free-running (it ticks on its own clock every {period_ns} ns): run without --fast"
+    )]
+    FastNeedsLockstep {
+        /// Robot name.
+        robot: String,
+        /// The drive's name.
+        drive: String,
+        /// The drive's period [ns].
+        period_ns: u64,
     },
     /// Waiting for the first state failed.
     #[error("waiting for the drive's first state: {0}")]
@@ -255,24 +289,14 @@ pub fn run_controller(
     opts: &ControllerOptions,
     stop: &AtomicBool,
 ) -> Result<ControllerReport, ControllerError> {
-    let experiment = &opts.experiment;
-    let config = &experiment.config;
-    let robot = config.robot.name.as_str();
-    let settings = experiment.loop_settings()?;
-    let mut cycle = ControlCycle::new(experiment)?;
+    let robot = opts.experiment.config.robot.name.as_str();
+    let settings = opts.experiment.loop_settings()?;
 
     // Set-up that allocates, spawns and logs: all before the loop.
     match cleanup_dead_nodes() {
         Ok(report) => tracing::debug!(?report, "iceoryx2 dead-node clean-up"),
         Err(e) => tracing::warn!("iceoryx2 dead-node clean-up failed: {e}"),
     }
-    let (mut recorder, writer) = match &opts.log_path {
-        Some(path) => {
-            let (rec, handle) = spawn_recorder(path, opts, experiment)?;
-            (Some(rec), Some(handle))
-        }
-        None => (None, None),
-    };
     tracing::info!(
         robot,
         "waiting up to {:?} for the drive",
@@ -285,21 +309,31 @@ pub fn run_controller(
             robot: robot.to_owned(),
             waited_ms: opts.drive_timeout.as_millis(),
         })?;
-    if first.dof() != cycle.dof() {
-        let torque_off = cycle.torque_off(first.seq);
-        let _ = endpoint.publish_command(&torque_off);
-        return Err(ControllerError::DofMismatch {
-            robot: robot.to_owned(),
-            got: first.dof(),
-            expected: cycle.dof(),
-        });
-    }
+    // The drive wrote its description before this state: read it before the first command.
+    let description =
+        endpoint
+            .description()
+            .map_err(|source| ControllerError::ReadDescription {
+                robot: robot.to_owned(),
+                source,
+            })?;
+    let experiment = &drive_experiment(opts, &description)?;
+    let config = &experiment.config;
+    let mut cycle = ControlCycle::new(experiment)?;
     tracing::info!(
         robot,
         seq = first.seq,
         status = format_args!("{:#06x}", first.status),
-        "drive announced its first state"
+        drive = %description,
+        "drive announced its description and first state"
     );
+    let (mut recorder, writer) = match &opts.log_path {
+        Some(path) => {
+            let (rec, handle) = spawn_recorder(path, opts, experiment, &description)?;
+            (Some(rec), Some(handle))
+        }
+        None => (None, None),
+    };
     let first = if first.status & status::FAULT_MASK != 0 {
         reset_latched_faults(
             robot,
@@ -522,19 +556,87 @@ fn reset_latched_faults(
     Ok(next)
 }
 
+/// The experiment this run executes against the drive of `description`: the configured one,
+/// with the drive's clock as the time base. Refuses an invalid description, one that
+/// contradicts the config, and `--fast` against a free-running drive; nothing has been sent to
+/// the drive when it does.
+fn drive_experiment(
+    opts: &ControllerOptions,
+    description: &DriveDescription,
+) -> Result<Experiment, ControllerError> {
+    let configured = &opts.experiment;
+    let robot = &configured.config.robot.name;
+    description
+        .validate()
+        .map_err(|source| ControllerError::Description {
+            robot: robot.clone(),
+            source,
+        })?;
+    check_drive(description, &configured.config)?;
+    let clock = description.clock().unwrap_or(DriveClock::Lockstep);
+    if opts.fast && clock == DriveClock::FreeRunning {
+        return Err(ControllerError::FastNeedsLockstep {
+            robot: robot.clone(),
+            drive: description.drive_name().to_owned(),
+            period_ns: description.period_ns,
+        });
+    }
+    let mut experiment = configured.clone();
+    let drive_clock = plant_clock(clock);
+    if experiment.config.plant.clock != drive_clock {
+        tracing::warn!(
+            robot = %robot,
+            "the drive is {clock}, the config's plant.clock says {:?}: the controller takes \
+             its time base from the drive (trajectory time counts {})",
+            experiment.config.plant.clock,
+            match clock {
+                DriveClock::Lockstep => "commands",
+                DriveClock::FreeRunning => "loop slots",
+            }
+        );
+        experiment.config.plant.clock = drive_clock;
+    }
+    Ok(experiment)
+}
+
 fn spawn_recorder(
     path: &Path,
     opts: &ControllerOptions,
     experiment: &Experiment,
+    description: &DriveDescription,
 ) -> Result<(Recorder<ControllerCycleRecord>, crate::record::WriterHandle), ControllerError> {
     let layout = LogLayout::new(experiment.dof(), experiment.parameter_count())
         .expect("validated configs fit the record capacities");
-    let mut meta = RunMetadata::new(opts.config_toml.clone(), layout);
+    // The stored config is the one in effect: if the drive's clock is not the config's, it
+    // carries the drive's, the time base every reader of the log (report, plot, replay) uses.
+    let config_toml = if experiment.config.plant.clock == opts.experiment.config.plant.clock {
+        opts.config_toml.clone()
+    } else {
+        experiment
+            .config
+            .to_toml_string()
+            .unwrap_or_else(|_| opts.config_toml.clone())
+    };
+    let mut meta = RunMetadata::new(config_toml, layout);
     meta.extra.insert(
         "mode".into(),
         if opts.fast { "fast" } else { "realtime" }.into(),
     );
-    let options = recorder_options(&opts.experiment.config.record);
+    let clock = description.clock().unwrap_or(DriveClock::Lockstep);
+    meta.extra.extend([
+        ("drive".to_owned(), description.to_string()),
+        ("drive_name".to_owned(), description.drive_name().to_owned()),
+        ("drive_clock".to_owned(), clock.as_str().to_owned()),
+        (
+            "drive_period_ns".to_owned(),
+            description.period_ns.to_string(),
+        ),
+        (
+            "drive_watchdog_ms".to_owned(),
+            description.watchdog_ms.to_string(),
+        ),
+    ]);
+    let options = recorder_options(&experiment.config.record);
     Ok(RecordWriter::spawn::<ControllerCycleRecord>(
         path, options, meta,
     )?)

@@ -1,13 +1,16 @@
 //! The controller process (`halc run`, and the controller side of `halc launch`).
 //!
 //! - [`cycle`]: one control cycle as a pure function (shared with `halc replay`);
-//! - [`daemon`]: the process around it: contract, periodic loop, recorder, safe stop.
+//! - [`daemon`]: the process around it: contract, periodic loop, recorder, safe stop;
+//! - [`drive_check`]: the drive's description against the config, before the first command.
 
 pub mod cycle;
 pub mod daemon;
+pub mod drive_check;
 
 pub use cycle::{ControlCycle, CycleOutput, CycleStop};
 pub use daemon::{
     controller_log_path, run_controller, ControllerError, ControllerOptions, ControllerReport,
     StopCause,
 };
+pub use drive_check::{check_drive, Difference, DriveMismatch};
