@@ -23,8 +23,10 @@ use iceoryx2::service::port_factory::{blackboard as bb_factory, event as event_f
 
 use super::error::{ContractOpenError, ContractReceiveError};
 
-/// Longest accepted robot name (bytes).
-pub const MAX_ROBOT_NAME_LEN: usize = 64;
+/// Longest accepted robot name (bytes): the same limit as the config's `robot.name`, so every
+/// entry point (config, plant-sim, `halc run`, `halc conformance --robot`, a drive bridge)
+/// accepts the same names.
+pub const MAX_ROBOT_NAME_LEN: usize = 32;
 
 /// Event id a drive notifies after publishing a [`super::JointState`] and a controller after
 /// publishing a [`super::TorqueCommand`].
@@ -66,7 +68,7 @@ pub fn service_names(robot: &str) -> Result<ServiceNames, ContractOpenError> {
         return Err(invalid("it is empty"));
     }
     if robot.len() > MAX_ROBOT_NAME_LEN {
-        return Err(invalid("it is longer than 64 bytes"));
+        return Err(invalid("it is longer than 32 bytes"));
     }
     if !robot
         .bytes()
@@ -508,13 +510,26 @@ mod tests {
 
     #[test]
     fn bad_robot_names_are_rejected_with_a_reason() {
-        for bad in ["", "a/b", "arm 1", "ä", &"x".repeat(65)] {
+        for bad in ["", "a/b", "arm 1", "ä", &"x".repeat(MAX_ROBOT_NAME_LEN + 1)] {
             let err = service_names(bad).unwrap_err();
             assert!(
                 matches!(err, ContractOpenError::InvalidRobotName { .. }),
                 "{bad:?}: {err}"
             );
         }
+    }
+
+    #[test]
+    fn the_contract_and_the_config_accept_the_same_robot_names() {
+        let config = |name: &str| {
+            crate::config::Config::from_toml_str(&format!("[robot]\nname = \"{name}\"\n"), "t")
+        };
+        let longest = "r".repeat(MAX_ROBOT_NAME_LEN);
+        assert!(service_names(&longest).is_ok());
+        assert!(config(&longest).is_ok());
+        let longer = "r".repeat(MAX_ROBOT_NAME_LEN + 1);
+        assert!(service_names(&longer).is_err());
+        assert!(config(&longer).is_err());
     }
 
     #[test]
