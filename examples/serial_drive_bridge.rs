@@ -84,7 +84,7 @@ fn main() -> anyhow::Result<()> {
         config.plant.clock
     };
     let description = drive_description(&config, "serial-bridge", clock)?;
-    let mut runner = drive_runner_options(&config, "bridge");
+    let mut runner = drive_runner_options(&config, "serial-bridge");
     if config.record.enabled && !args.no_record {
         let dir = args.out_dir.unwrap_or_else(|| config.record.dir.clone());
         let stem = args

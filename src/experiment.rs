@@ -244,7 +244,7 @@ pub fn drive_description(
 
 /// The runner options of a drive process configured by `config`: its robot name, `[plant.rt]`,
 /// the `[loop]` status interval; no log (the caller names the file), no period limit. `label`
-/// names the status line (`"plant"`, `"bridge"`).
+/// names the process in its log lines and status line (`"plant-sim"`, `"serial-bridge"`).
 pub fn drive_runner_options(config: &Config, label: &str) -> RunnerOptions {
     let mut opts = RunnerOptions::new(&config.robot.name, label);
     opts.rt = rt_settings(&config.plant.rt);

@@ -145,7 +145,7 @@ pub fn run_plant(opts: PlantOptions, stop: &AtomicBool) -> Result<PlantReport, P
         }
     };
     let description = opts.description().map_err(PlantError::Description)?;
-    let mut runner = drive_runner_options(config, "plant");
+    let mut runner = drive_runner_options(config, "plant-sim");
     runner.max_periods = max_periods;
     runner.stop_when_controller_leaves = opts.stop_when_controller_leaves;
     runner.test_serving_hook = opts.test_serving_hook;

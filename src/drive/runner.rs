@@ -86,7 +86,7 @@ pub struct DriveLog {
 pub struct RunnerOptions {
     /// Robot name: the services are `halc/<robot>/...`.
     pub robot: String,
-    /// Label of the status line, e.g. `"plant"` or `"bridge"`.
+    /// Name of the drive process in its log lines and status line, e.g. `"plant-sim"`.
     pub label: String,
     /// RT set-up of the serving thread.
     pub rt: RtSettings,
