@@ -50,8 +50,8 @@ impl ControllerEndpointBuilder {
     }
 
     /// Opens the drive's services once; [`ContractOpenError::ServiceNotFound`] if the drive is
-    /// not (yet) there, [`ContractOpenError::NoDescription`] (with `waited_ms` 0) if its
-    /// services exist without a description.
+    /// not (yet) there. A drive in the middle of its start has `joint_state` but not yet
+    /// `drive_description`: that is `ServiceNotFound` for the description service too.
     pub fn open(&self) -> Result<ControllerEndpoint, ContractOpenError> {
         let names = service_names(&self.robot)?;
         cleanup_dead_nodes()?;
@@ -77,18 +77,11 @@ impl ControllerEndpointBuilder {
         // drive's handshake repeats state 0 until the first command.
         let seen =
             read_newest(&state_entry).map_err(|e| port_error(&names.joint_state, "reader", e))?;
-        // The drive writes its description before it creates `joint_state`; without one, this is
-        // a drive starting right now or one that never publishes a description.
+        // The drive creates the description right after `joint_state` and before any state; if
+        // it is missing, the drive is starting right now (or never publishes one, which
+        // `wait_for_drive` tells apart by waiting).
         let description_service =
-            match open_blackboard::<DriveDescription>(&node, &names.drive_description) {
-                Err(ContractOpenError::ServiceNotFound { .. }) => {
-                    return Err(ContractOpenError::NoDescription {
-                        robot: names.robot.clone(),
-                        waited_ms: 0,
-                    })
-                }
-                other => other?,
-            };
+            open_blackboard::<DriveDescription>(&node, &names.drive_description)?;
         let description_reader = description_service
             .reader_builder()
             .create()
@@ -173,29 +166,25 @@ impl ControllerEndpointBuilder {
     }
 
     /// Retries [`Self::open`] while the drive's services (or its description) do not exist, for
-    /// at most `timeout`; then fails with [`ContractOpenError::DriveNotFound`] (or
-    /// [`ContractOpenError::NoDescription`]). Other errors return at once.
+    /// at most `timeout`; then fails with [`ContractOpenError::DriveNotFound`], or with
+    /// [`ContractOpenError::NoDescription`] if only the description was missing. Other errors
+    /// return at once.
     pub fn wait_for_drive(
         &self,
         timeout: Duration,
     ) -> Result<ControllerEndpoint, ContractOpenError> {
         let start = Instant::now();
+        let description = service_names(&self.robot)?.drive_description.to_string();
         loop {
             match self.open() {
-                Err(ContractOpenError::ServiceNotFound { .. }) => {
+                Err(ContractOpenError::ServiceNotFound { service }) => {
                     if start.elapsed() >= timeout {
-                        return Err(ContractOpenError::DriveNotFound {
-                            robot: self.robot.clone(),
-                            waited_ms: start.elapsed().as_millis() as u64,
-                        });
-                    }
-                    std::thread::sleep(DRIVE_POLL_INTERVAL);
-                }
-                Err(ContractOpenError::NoDescription { robot, .. }) => {
-                    if start.elapsed() >= timeout {
-                        return Err(ContractOpenError::NoDescription {
-                            robot,
-                            waited_ms: start.elapsed().as_millis() as u64,
+                        let robot = self.robot.clone();
+                        let waited_ms = start.elapsed().as_millis() as u64;
+                        return Err(if service == description {
+                            ContractOpenError::NoDescription { robot, waited_ms }
+                        } else {
+                            ContractOpenError::DriveNotFound { robot, waited_ms }
                         });
                     }
                     std::thread::sleep(DRIVE_POLL_INTERVAL);

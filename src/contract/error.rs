@@ -54,8 +54,9 @@ pub enum ContractOpenError {
         /// How long it waited [ms].
         waited_ms: u64,
     },
-    /// The drive's services exist but its description does not (after `wait_for_drive`'s
-    /// timeout): the drive does not publish one before its first state.
+    /// The drive's services exist but its description does not, after `wait_for_drive`'s
+    /// timeout: the drive does not publish one before its first state. (A single `open` of a
+    /// drive caught in the middle of its start reports `ServiceNotFound` for the description.)
     #[error(
         "the drive of robot '{robot}' created its services but no drive description \
          (halc/{robot}/drive_description) within {waited_ms} ms: a drive publishes its \
