@@ -2,7 +2,8 @@
 //! runner, a thin CLI edge over [`halc::plant::run_plant`].
 //!
 //! Exit codes: 0 after an orderly stop (SIGINT / SIGTERM, `--duration` reached), 1 on a runtime
-//! failure (e.g. another plant-sim already serves the robot), 2 on a usage or config error.
+//! failure (e.g. another plant-sim already serves the robot), 2 on a usage or config error (a
+//! config that does not make a valid drive description included).
 //! A second SIGINT / SIGTERM exits at once with 130; the log stays readable up to its last
 //! written chunk. SIGUSR1 asks for the same orderly stop but is never counted as a second
 //! signal: `halc launch` makes it plant-sim's parent-death signal (`PR_SET_PDEATHSIG`), which
@@ -12,7 +13,7 @@ use anyhow::Context as _;
 use clap::{Parser, ValueEnum};
 use halc::config::{Config, ConfigError, PlantClock, BUILT_IN_ORIGIN};
 use halc::drive::install_stop_signals;
-use halc::plant::{run_plant, PlantOptions};
+use halc::plant::{run_plant, PlantError, PlantOptions};
 use std::io::IsTerminal as _;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -135,7 +136,15 @@ fn main() -> ExitCode {
         Err(err) => {
             // `{:#}` keeps anyhow's context chain on one line.
             eprintln!("error: {err:#}");
-            if err.chain().any(|cause| cause.is::<ConfigError>()) {
+            // A config that describes no valid drive (e.g. a joint name over 31 bytes) is a
+            // config error too.
+            let config_error = |cause: &(dyn std::error::Error + 'static)| {
+                cause.is::<ConfigError>()
+                    || cause
+                        .downcast_ref::<PlantError>()
+                        .is_some_and(|e| matches!(e, PlantError::Description(_)))
+            };
+            if err.chain().any(config_error) {
                 ExitCode::from(EXIT_USAGE)
             } else {
                 ExitCode::from(EXIT_FAILURE)
