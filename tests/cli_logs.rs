@@ -2,17 +2,15 @@
 //! crashed logs give the report with a warning (exit 0), and empty, cut, foreign or non-MCAP files
 //! exit 2 with one line naming the file, never a panic.
 
-mod log_support;
-
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::sync::OnceLock;
 
+use crate::log_support::*;
 use halc::control::ControllerKind;
-use log_support::*;
 
 fn halc(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_halc"))
+    Command::new(crate::support::halc_path())
         .args(args)
         .env_remove("RUST_LOG")
         .output()
@@ -159,7 +157,7 @@ fn plot_writes_its_figures_next_to_the_log_by_default() {
     assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
     let listed: Vec<String> = text(&out.stdout).lines().map(str::to_string).collect();
     assert_eq!(listed.len(), 10, "{listed:?}");
-    for stem in halc::plot::FIGURE_STEMS {
+    for stem in halc_tools::plot::FIGURE_STEMS {
         for ext in ["png", "svg"] {
             let file = dir.join("run-7-plots").join(format!("{stem}.{ext}"));
             assert!(file.is_file(), "{}", file.display());

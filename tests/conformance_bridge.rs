@@ -11,9 +11,6 @@
 //! The fake device process is this test binary re-executed on the ignored test
 //! `child_fake_device_helper`: nothing else to build or link.
 
-mod device_support;
-mod support;
-
 use std::os::unix::net::UnixStream;
 use std::path::PathBuf;
 use std::process::{Command, Stdio};
@@ -21,7 +18,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{mpsc, Arc};
 use std::time::Duration;
 
-use device_support::{connect, DeviceModel, DeviceProcess, FakeDevice};
+use crate::device_support::{self, connect, DeviceModel, DeviceProcess, FakeDevice};
+use crate::support::{self, *};
 use halc::config::{Config, PlantClock, Scheduler};
 use halc::contract::{
     status, ControllerEndpoint, DriveClock, DriveDescription, DriveEndpoint, TorqueCommand,
@@ -31,7 +29,6 @@ use halc::drive::bridge::{fault_code, BridgeDrive, BridgeError};
 use halc::drive::conformance::{self, check, CheckOutcome, ConformanceOptions};
 use halc::drive::{run_drive, CycleTime, Drive, DriveFault, DriveServer, RunnerOptions};
 use halc::record::LogReader;
-use support::*;
 
 const DOF: usize = 2;
 const PERIOD_NS: u64 = 1_000_000;
@@ -46,13 +43,17 @@ fn child_fake_device_helper() {
 }
 
 fn device() -> DeviceProcess {
-    DeviceProcess::start("child_fake_device_helper", DOF)
+    DeviceProcess::start(
+        &support::test_name(module_path!(), "child_fake_device_helper"),
+        DOF,
+    )
 }
 
 /// The bridge example's binary, next to `halc` under `examples/`.
 fn bridge_example_path() -> PathBuf {
-    let halc = PathBuf::from(env!("CARGO_BIN_EXE_halc"));
-    let path = halc.with_file_name("examples").join("serial_drive_bridge");
+    let path = support::halc_path()
+        .with_file_name("examples")
+        .join("serial_drive_bridge");
     assert!(
         path.is_file(),
         "{} is missing: run `cargo build --workspace --bins --examples` first (scripts/test does)",

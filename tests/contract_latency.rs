@@ -3,7 +3,7 @@
 //! sleep-polling at 1 ms on both sides. Prints the distribution; asserts only the accounting
 //! (every command answered, in order), never a latency bound: the machine is shared.
 //!
-//! Run with `cargo test --test contract_latency -- --nocapture` to see the figures.
+//! Run with `cargo test --test tests contract_latency -- --nocapture` to see the figures.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{mpsc, Arc};
@@ -15,6 +15,8 @@ use halc::contract::{
 };
 use halc::drive::runner::LOCKSTEP_POLL;
 use halc::drive::{CycleTime, Drive, DriveFault, DriveServer};
+
+use crate::support;
 
 struct Still;
 
@@ -101,6 +103,7 @@ fn measure(tag: &str, wait: WaitStrategy, round_trips: u64) -> Vec<Duration> {
 
 #[test]
 fn round_trip_latency_with_events_and_with_polling_is_measured_and_every_command_answered() {
+    let _timing = support::timing_lock();
     let events = measure("events", WaitStrategy::Events, 2_000);
     let polling = measure(
         "polling",

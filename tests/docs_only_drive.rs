@@ -7,21 +7,19 @@
 //! republishes its newest state" leaves the second controller without a state: that is the
 //! failure the rule is there for.
 
-mod support;
-
 use std::num::NonZeroU32;
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use crate::support::*;
 use halc::config::{Config, PlantClock};
 use halc::contract::{
     mode, status, DriveClock, DriveDescription, DriveEndpoint, JointState, MAX_DOF,
 };
 use halc::experiment::Experiment;
 use halc::model::{ArmState, Rk4};
-use support::*;
 
 /// "While no fresh command arrives, a lockstep drive republishes its newest state unchanged
 /// (same `seq`, same `stamp_ns`) every 5 ms."

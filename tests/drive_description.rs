@@ -10,12 +10,11 @@
 //! - an invalid description (dof 0, a non-UTF-8 joint name, another contract version) is refused
 //!   naming the field.
 
-mod support;
-
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
+use crate::support::*;
 use halc::config::{Config, PlantClock};
 use halc::contract::{
     open_or_create_blackboard, open_or_create_event, reader_entry, service_names, status,
@@ -24,7 +23,6 @@ use halc::contract::{
 };
 use halc::record::LogReader;
 use iceoryx2::prelude::*;
-use support::*;
 
 /// plant-sim on `config` with `clock`, logging to `<dir>/plant-plant.mcap`.
 fn plant(config: &Path, dir: &Path, clock: &str) -> Child {
@@ -86,6 +84,8 @@ fn entry<'a>(entries: &'a std::collections::BTreeMap<String, String>, key: &str)
 
 #[test]
 fn a_lockstep_drive_under_a_config_saying_realtime_gives_the_lockstep_time_base() {
+    // A real-time run that must not fault, and stalls timed by this thread.
+    let _timing = timing_lock();
     let dir = tempfile::tempdir().unwrap();
     let robot = unique_robot("ls-under-rt");
     let duration_s = 3.0;
@@ -148,6 +148,8 @@ fn a_lockstep_drive_under_a_config_saying_realtime_gives_the_lockstep_time_base(
 
 #[test]
 fn a_free_running_drive_under_a_config_saying_lockstep_gives_the_wall_time_base_and_refuses_fast() {
+    // Two real-time processes that must not fault.
+    let _timing = timing_lock();
     let dir = tempfile::tempdir().unwrap();
     let robot = unique_robot("rt-under-ls");
     let config = write_config(dir.path(), "cfg", &robot, |c| {

@@ -4,13 +4,11 @@
 //! clear error and the plant never sees a command. Needs root (to create the user and to run a
 //! process as it); otherwise the test prints why it did not run and passes.
 
-mod faults_support;
-
 use std::os::unix::fs::{MetadataExt as _, PermissionsExt as _};
 use std::path::Path;
 use std::process::Command;
 
-use faults_support::*;
+use crate::faults_support::*;
 
 const TEST_USER: &str = "halc-fault-test";
 
@@ -47,9 +45,9 @@ fn test_user() -> Result<u32, String> {
     id(TEST_USER).ok_or_else(|| format!("{TEST_USER} has no uid after useradd"))
 }
 
-/// Mode bits of `path` that give access to the group or others.
-fn shared_bits(path: &Path) -> u32 {
-    std::fs::metadata(path).unwrap().permissions().mode() & 0o077
+/// Mode bits of a file (its `meta`) that give access to the group or others.
+fn shared_bits(meta: &std::fs::Metadata) -> u32 {
+    meta.permissions().mode() & 0o077
 }
 
 #[test]
@@ -68,6 +66,12 @@ fn another_local_user_cannot_open_the_robots_services_and_the_plant_sees_no_comm
     let config = robust_config(&robot);
     let cfg = write(dir.path(), "cfg", &config);
     std::fs::set_permissions(&cfg, std::fs::Permissions::from_mode(0o644)).unwrap();
+    // The build's halc, reachable for the other user wherever the checkout is (a clone in a
+    // `mktemp -d` directory is closed to others): a hard link (or a copy) in `dir`.
+    let exe = dir.path().join("halc");
+    std::fs::hard_link(halc_exe(), &exe)
+        .or_else(|_| std::fs::copy(halc_exe(), &exe).map(drop))
+        .unwrap();
     let mut plant = spawn_plant(dir.path(), &cfg, "pp", &[]);
     wait_until("the plant's services exist", SOON, || {
         plant.stderr().contains("plant-sim serving")
@@ -84,7 +88,12 @@ fn another_local_user_cannot_open_the_robots_services_and_the_plant_sees_no_comm
     for entry in std::fs::read_dir("/dev/shm").unwrap() {
         let path = entry.unwrap().path();
         let name = path.file_name().unwrap().to_string_lossy().into_owned();
-        let meta = std::fs::metadata(&path).unwrap();
+        // The other tests of the harness process create and remove services meanwhile: a file
+        // gone since the listing is not there to check.
+        let meta = match std::fs::metadata(&path) {
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => continue,
+            meta => meta.unwrap(),
+        };
         if !name.starts_with("iox2_") || meta.uid() != 0 {
             continue;
         }
@@ -92,7 +101,7 @@ fn another_local_user_cannot_open_the_robots_services_and_the_plant_sees_no_comm
             // A node counter only (0666 in iceoryx2 0.10): no service data.
             continue;
         }
-        assert_eq!(shared_bits(&path), 0, "{} is shared", path.display());
+        assert_eq!(shared_bits(&meta), 0, "{} is shared", path.display());
         checked += 1;
     }
     assert!(
@@ -102,7 +111,7 @@ fn another_local_user_cannot_open_the_robots_services_and_the_plant_sees_no_comm
 
     let out = Command::new("runuser")
         .args(["-u", TEST_USER, "--"])
-        .arg(halc_exe())
+        .arg(&exe)
         .args(["run", "--fast", "--no-record", "--drive-timeout", "3"])
         .arg("--config")
         .arg(&cfg)

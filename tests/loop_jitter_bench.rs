@@ -1,15 +1,14 @@
 //! `halc bench --quick` runs end to end (debug build, under a minute) and writes a Markdown file
 //! with every section of `BENCHMARKS.md`, the machine description and figures in each section.
 
-mod support;
-
 use std::time::Duration;
 
-use halc::bench::SECTION_HEADINGS;
-use support::*;
+use crate::support::*;
+use halc_tools::bench::SECTION_HEADINGS;
 
 #[test]
 fn a_quick_bench_writes_a_markdown_file_with_every_section_and_its_figures() {
+    let _timing = timing_lock();
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("bench.md");
     let json = dir.path().join("bench.json");

@@ -3,16 +3,15 @@
 //! ring content, and the reader says the file was not finalised.
 //!
 //! The writer process is this test binary itself, re-run with `--ignored --exact` on the
-//! helper `sigkill_probe_records_at_1khz_until_killed` and the log path in
+//! helper `record_sigkill::sigkill_probe_records_at_1khz_until_killed` and the log path in
 //! `HALC_RECORD_PROBE_PATH` (without it the helper returns at once).
-
-mod record_support;
 
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
+use crate::record_support::*;
+use crate::support;
 use halc::record::{CycleRecord, LogReader, PlantCycleRecord, RecordWriter, RecorderOptions};
-use record_support::*;
 
 const PROBE: &str = "sigkill_probe_records_at_1khz_until_killed";
 const PERIOD_NS: u64 = 1_000_000;
@@ -77,7 +76,7 @@ fn kill_probe_after(role: &str, run: Duration) -> (u64, std::path::PathBuf, temp
         .args([
             "--ignored",
             "--exact",
-            PROBE,
+            &support::test_name(module_path!(), PROBE),
             "--nocapture",
             "--test-threads=1",
         ])
@@ -134,6 +133,7 @@ fn check_recovered(role: &str, stamps_ns: &[(u64, u64)], kill_ns: u64, log: &Log
 
 #[test]
 fn a_sigkilled_controller_recorder_loses_at_most_the_last_chunk() {
+    let _timing = support::timing_lock();
     let (kill_ns, path, _dir) = kill_probe_after("controller", Duration::from_secs(3));
     let log = LogReader::open(&path).unwrap();
     let cycles = log.controller_cycles().unwrap();
@@ -143,6 +143,7 @@ fn a_sigkilled_controller_recorder_loses_at_most_the_last_chunk() {
 
 #[test]
 fn a_sigkilled_plant_recorder_loses_at_most_the_last_chunk() {
+    let _timing = support::timing_lock();
     let (kill_ns, path, _dir) = kill_probe_after("plant", Duration::from_secs(3));
     let log = LogReader::open(&path).unwrap();
     let cycles: &[PlantCycleRecord] = log.plant_cycles().unwrap();

@@ -2,22 +2,20 @@
 //! the summary equals `run_sim`'s exactly (same code on the same doubles), the timing equals
 //! `LoopStats` over the same timings, and crashed, summary-less, faulted and plant logs.
 
-mod log_support;
-
 use std::sync::OnceLock;
 
+use crate::log_support::*;
 use halc::control::ControllerKind;
 use halc::record::{
     cycle_flags, event_code, severity, EventRecord, LogLayout, LogReader, PlantCycleRecord,
     RecordWriter, RecorderOptions, RunMetadata,
 };
-use halc::report::{report_log, LogReport, RunReport};
 use halc::rt::{LoopStats, RtObtained};
-use log_support::*;
+use halc_tools::report::{report_log, LogReport, RunReport};
 
 struct Shared {
     path: std::path::PathBuf,
-    log: halc::report::SimLog,
+    log: SimLog,
 }
 
 /// One 12 s hybrid paper run, written once for the tests of this file.
@@ -30,7 +28,7 @@ fn shared() -> &'static Shared {
     })
 }
 
-fn controller(report: LogReport) -> halc::report::ControllerLogReport {
+fn controller(report: LogReport) -> halc_tools::report::ControllerLogReport {
     match report {
         LogReport::Controller(r) => r,
         LogReport::Plant(_) => panic!("a controller log reads as a plant log"),
@@ -242,12 +240,12 @@ fn the_text_report_lists_every_period_and_the_timing() {
 #[test]
 fn cycles_flagged_fault_or_approach_stay_out_of_the_summary_but_count_in_the_timing() {
     let mut r = halc::record::ControllerCycleRecord::zeroed(2, 5);
-    assert!(halc::report::counts_in_summary(&r));
+    assert!(halc_tools::report::counts_in_summary(&r));
     r.flags = cycle_flags::FAULT;
-    assert!(!halc::report::counts_in_summary(&r));
+    assert!(!halc_tools::report::counts_in_summary(&r));
     r.flags = cycle_flags::APPROACH | cycle_flags::STALE | cycle_flags::DEADLINE_MISS;
-    assert!(!halc::report::counts_in_summary(&r));
-    let t = halc::report::cycle_timing(&r);
+    assert!(!halc_tools::report::counts_in_summary(&r));
+    let t = halc_tools::report::cycle_timing(&r);
     assert!(t.stale && !t.deadline_met);
 }
 
@@ -290,4 +288,17 @@ fn reports_on_randomly_damaged_logs_never_panic() {
     }
     assert_eq!(ok + refused, 150);
     assert!(ok > 0 && refused > 0, "{ok} read, {refused} refused");
+}
+
+#[test]
+fn synthetic_timing_is_plausible_and_misses_some_deadlines() {
+    let timings: Vec<_> = (0..20_000)
+        .map(|k| synthetic_timing(k, 0, 1_000_000, 500_000))
+        .collect();
+    assert!(timings.iter().all(|t| t.lateness_ns < 1_000_000
+        && t.publish_ns == t.slot_start_ns + t.lateness_ns + t.compute_ns));
+    let misses = timings.iter().filter(|t| !t.deadline_met).count();
+    assert!((1..100).contains(&misses), "{misses} misses");
+    let st = LoopStats::from_timings(1_000_000, &timings);
+    assert!(st.lateness_us().p50 > 20.0 && st.lateness_us().p50 < 50.0);
 }

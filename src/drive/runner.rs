@@ -742,32 +742,30 @@ fn fault_text(code: u32) -> EventText {
 
 /// The stop flag of a drive process, set by SIGINT, SIGTERM or SIGUSR1 (an orderly stop: the
 /// runner turns torque off, publishes a last `STOPPING` state and finalises its log). A second
-/// SIGINT / SIGTERM exits at once with 130; SIGUSR1 never counts as a second signal (`halc
-/// launch` makes it plant-sim's parent-death signal, which Linux may deliver more than once).
-/// Install once per process, before [`run_drive`].
+/// SIGINT / SIGTERM writes `<label>: second signal, exiting at once` to stderr and exits at once
+/// with 130; SIGUSR1 never counts as a second signal (`halc launch` makes it plant-sim's
+/// parent-death signal, which Linux may deliver more than once). Install once per process,
+/// before [`run_drive`]. The handlers only touch atomics and call `write(2)` / `_exit(2)`
+/// (async-signal-safe), so no signal thread and no dependency beyond libc.
 pub fn install_stop_signals(label: &'static str) -> std::io::Result<&'static AtomicBool> {
-    let signals = AtomicU32::new(0);
-    ctrlc::set_handler(move || {
-        if signals.fetch_add(1, Ordering::Relaxed) == 0 {
-            STOP.store(true, Ordering::SeqCst);
-            tracing::info!("stop requested; stopping in order (a second signal exits at once)");
-        } else {
-            eprintln!("{label}: second signal, exiting at once");
-            std::process::exit(EXIT_FORCED);
+    let _ = LABEL.set(label);
+    for (signal, handler) in [
+        (libc::SIGINT, on_stop_or_exit as extern "C" fn(libc::c_int)),
+        (libc::SIGTERM, on_stop_or_exit),
+        (libc::SIGUSR1, on_stop),
+    ] {
+        // SAFETY: a zeroed sigaction with an empty mask and a plain handler is valid; the
+        // handlers are async-signal-safe (atomics, write(2), _exit(2)).
+        let rc = unsafe {
+            let mut action: libc::sigaction = core::mem::zeroed();
+            action.sa_sigaction = handler as libc::sighandler_t;
+            action.sa_flags = libc::SA_RESTART;
+            libc::sigemptyset(&mut action.sa_mask);
+            libc::sigaction(signal, &action, core::ptr::null_mut())
+        };
+        if rc != 0 {
+            return Err(std::io::Error::last_os_error());
         }
-    })
-    .map_err(|e| {
-        std::io::Error::other(format!("cannot install the SIGINT/SIGTERM handler: {e}"))
-    })?;
-    // SAFETY: installs a handler that only stores to an atomic (async-signal-safe).
-    let previous = unsafe {
-        libc::signal(
-            libc::SIGUSR1,
-            on_stop_signal as extern "C" fn(libc::c_int) as libc::sighandler_t,
-        )
-    };
-    if previous == libc::SIG_ERR {
-        return Err(std::io::Error::last_os_error());
     }
     Ok(&STOP)
 }
@@ -778,9 +776,31 @@ pub const EXIT_FORCED: i32 = 130;
 /// The stop flag [`install_stop_signals`] hands out.
 static STOP: AtomicBool = AtomicBool::new(false);
 
-extern "C" fn on_stop_signal(_signal: libc::c_int) {
-    // Async-signal-safe: one atomic store.
+/// SIGINT / SIGTERM received so far.
+static SIGNALS: AtomicU32 = AtomicU32::new(0);
+
+/// The process name of the second-signal message.
+static LABEL: std::sync::OnceLock<&'static str> = std::sync::OnceLock::new();
+
+/// SIGUSR1: an orderly stop, idempotent.
+extern "C" fn on_stop(_signal: libc::c_int) {
     STOP.store(true, Ordering::SeqCst);
+}
+
+/// SIGINT / SIGTERM: the first an orderly stop, the second an exit at once.
+extern "C" fn on_stop_or_exit(_signal: libc::c_int) {
+    if SIGNALS.fetch_add(1, Ordering::SeqCst) == 0 {
+        STOP.store(true, Ordering::SeqCst);
+        return;
+    }
+    let write = |bytes: &[u8]| {
+        // SAFETY: write(2) on stderr with a valid buffer is async-signal-safe.
+        unsafe { libc::write(libc::STDERR_FILENO, bytes.as_ptr().cast(), bytes.len()) };
+    };
+    write(LABEL.get().copied().unwrap_or("drive").as_bytes());
+    write(b": second signal, exiting at once\n");
+    // SAFETY: _exit(2) is async-signal-safe; the log stays readable up to its last chunk.
+    unsafe { libc::_exit(EXIT_FORCED) };
 }
 
 #[cfg(test)]

@@ -3,7 +3,9 @@
 //! `run_sim`, signals, a second plant for one robot, realtime mode, the watchdog, reconnects
 //! and the plant log read back with `record::LogReader`.
 //!
-//! Every test uses its own robot name (pid + tag) and a temporary config and log directory.
+//! The binary is the one `cargo build --workspace --bins` puts next to `halc`
+//! ([`support::plant_sim_path`]). Every test uses its own robot name (pid + tag) and a temporary
+//! config and log directory.
 //! Timing bounds are generous (the machine is shared): the tests count and check accounting.
 
 use std::fs::File;
@@ -18,6 +20,8 @@ use halc::experiment::Experiment;
 use halc::model::{ArmDynamics, ArmState};
 use halc::record::{event_code, LogReader, PlantCycleRecord};
 use halc::sim::{run_sim, SimCycle};
+
+use crate::support;
 
 const WAIT: Duration = Duration::from_secs(20);
 
@@ -70,7 +74,7 @@ impl Setup {
 
     fn spawn_named(&self, stem: &str, args: &[&str]) -> Plant {
         let stderr_path = self.dir.path().join(format!("{stem}.stderr"));
-        let child = Command::new(env!("CARGO_BIN_EXE_plant-sim"))
+        let child = Command::new(support::plant_sim_path())
             .arg("--config")
             .arg(&self.config_path)
             .args(["--log-name", stem])
@@ -197,7 +201,7 @@ fn summary(log: &LogReader) -> serde_json::Value {
 
 #[test]
 fn help_exits_zero_and_lists_the_options() {
-    let out = Command::new(env!("CARGO_BIN_EXE_plant-sim"))
+    let out = Command::new(support::plant_sim_path())
         .arg("--help")
         .output()
         .unwrap();
@@ -220,7 +224,7 @@ fn a_bad_config_exits_2_with_one_line_naming_the_key_and_a_bad_argument_exits_2(
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("bad.toml");
     std::fs::write(&path, "[plant]\nwatchdog_ms = 0\n").unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_plant-sim"))
+    let out = Command::new(support::plant_sim_path())
         .arg("--config")
         .arg(&path)
         .current_dir(dir.path())
@@ -234,7 +238,7 @@ fn a_bad_config_exits_2_with_one_line_naming_the_key_and_a_bad_argument_exits_2(
         "{err}"
     );
 
-    let out = Command::new(env!("CARGO_BIN_EXE_plant-sim"))
+    let out = Command::new(support::plant_sim_path())
         .args(["--clock", "sideways"])
         .current_dir(dir.path())
         .output()
@@ -400,6 +404,8 @@ fn a_second_plant_sim_for_the_same_robot_exits_1_naming_the_robot_and_the_first_
 
 #[test]
 fn realtime_mode_publishes_every_period_and_logs_one_record_per_period() {
+    // It counts the states received in 2 s of wall time.
+    let _timing = support::timing_lock();
     let setup = Setup::new("rt", "");
     let mut plant = setup.spawn(&["--clock", "realtime"]);
     let mut ctrl = setup.connect();
@@ -475,6 +481,8 @@ fn realtime_mode_publishes_every_period_and_logs_one_record_per_period() {
 
 #[test]
 fn a_silent_controller_trips_the_watchdog_fault_bit_in_the_states_and_an_event_in_the_log() {
+    // A 30 ms watchdog: a longer stall of this thread between two round trips trips it early.
+    let _timing = support::timing_lock();
     let setup = Setup::new("wd", "watchdog_ms = 30");
     let mut plant = setup.spawn(&[]);
     let mut ctrl = setup.connect();
