@@ -67,7 +67,7 @@ pub struct DriveServerStats {
     pub commands: u64,
     /// States published, including handshake repetitions and idle republications.
     pub states_published: u64,
-    /// Periods advanced (calls of [`Drive::apply_torque`]).
+    /// Periods advanced (calls of [`Drive::write`]).
     pub periods: u64,
     /// Free-running: periods without a fresh command (the previous torque was held).
     pub missed_periods: u64,
