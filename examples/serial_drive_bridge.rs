@@ -15,6 +15,7 @@
 //! halc conformance --robot paper-arm                     # or: halc run --config config/paper.toml
 //! ```
 
+use std::io::IsTerminal as _;
 use std::os::unix::net::UnixStream;
 use std::path::PathBuf;
 use std::time::Duration;
@@ -61,6 +62,7 @@ fn main() -> anyhow::Result<()> {
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
         )
         .with_writer(std::io::stderr)
+        .with_ansi(std::io::stderr().is_terminal())
         .init();
     halc::contract::init_iceoryx2_logging();
     let args = Args::parse();

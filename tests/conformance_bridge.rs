@@ -75,14 +75,20 @@ fn bridge_config(dir: &std::path::Path, robot: &str, edit: impl FnOnce(&mut Conf
     })
 }
 
+/// A child process killed on drop (a failed assertion must not leave it running).
+struct Killed(std::process::Child);
+
+impl Drop for Killed {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
 /// Starts the bridge example on `config` against `device`, logging to `<dir>/bridge-bridge.mcap`.
-fn spawn_bridge(
-    config: &std::path::Path,
-    device: &DeviceProcess,
-    dir: &std::path::Path,
-) -> std::process::Child {
+fn spawn_bridge(config: &std::path::Path, device: &DeviceProcess, dir: &std::path::Path) -> Killed {
     device.wait_until_listening();
-    Command::new(bridge_example_path())
+    let child = Command::new(bridge_example_path())
         .arg("--config")
         .arg(config)
         .arg("--device")
@@ -95,15 +101,16 @@ fn spawn_bridge(
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()
-        .unwrap()
+        .unwrap();
+    Killed(child)
 }
 
 /// SIGINT to the bridge; its exit status and stderr.
-fn stop_bridge(mut bridge: std::process::Child) -> (Option<std::process::ExitStatus>, String) {
-    signal(&bridge, libc::SIGINT);
-    let status = wait_status(&mut bridge, Duration::from_secs(30));
+fn stop_bridge(mut bridge: Killed) -> (Option<std::process::ExitStatus>, String) {
+    signal(&bridge.0, libc::SIGINT);
+    let status = wait_status(&mut bridge.0, Duration::from_secs(30));
     let mut stderr = String::new();
-    if let Some(mut err) = bridge.stderr.take() {
+    if let Some(mut err) = bridge.0.stderr.take() {
         use std::io::Read as _;
         let _ = err.read_to_string(&mut stderr);
     }

@@ -24,25 +24,37 @@ use halc::contract::{
 use halc::record::LogReader;
 use iceoryx2::prelude::*;
 
+/// A child process killed on drop (a failed assertion must not leave it running).
+struct Killed(Child);
+
+impl Drop for Killed {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
 /// plant-sim on `config` with `clock`, logging to `<dir>/plant-plant.mcap`.
-fn plant(config: &Path, dir: &Path, clock: &str) -> Child {
-    Command::new(plant_sim_path())
-        .arg("--config")
-        .arg(config)
-        .args(["--clock", clock, "--log-name", "plant", "--out-dir"])
-        .arg(dir)
-        .env("RUST_LOG", "warn")
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap()
+fn plant(config: &Path, dir: &Path, clock: &str) -> Killed {
+    Killed(
+        Command::new(plant_sim_path())
+            .arg("--config")
+            .arg(config)
+            .args(["--clock", clock, "--log-name", "plant", "--out-dir"])
+            .arg(dir)
+            .env("RUST_LOG", "warn")
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    )
 }
 
 /// Stops plant-sim in order and returns its log's final summary.
-fn stop_plant(mut plant: Child, dir: &Path) -> serde_json::Value {
-    signal(&plant, libc::SIGTERM);
-    let status = wait_status(&mut plant, Duration::from_secs(30));
+fn stop_plant(mut plant: Killed, dir: &Path) -> serde_json::Value {
+    signal(&plant.0, libc::SIGTERM);
+    let status = wait_status(&mut plant.0, Duration::from_secs(30));
     assert!(status.is_some_and(|s| s.success()), "plant-sim: {status:?}");
     let log = LogReader::open(dir.join("plant-plant.mcap")).unwrap();
     serde_json::from_str(log.summary_json().expect("final summary")).unwrap()
@@ -101,7 +113,7 @@ fn a_lockstep_drive_under_a_config_saying_realtime_gives_the_lockstep_time_base(
     // timeout): the controller's slots go on while the lockstep drive does not advance. Only
     // a time base counting commands keeps plant and trajectory together across them.
     let stalls = std::thread::spawn({
-        let pid = plant.id() as libc::pid_t;
+        let pid = plant.0.id() as libc::pid_t;
         move || {
             for _ in 0..2 {
                 std::thread::sleep(Duration::from_millis(1200));
