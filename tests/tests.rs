@@ -11,6 +11,7 @@
 //! the tests run this binary on one test with `--exact module::test`.
 
 mod alloc_support;
+mod device_support;
 mod faults_support;
 mod log_support;
 mod record_support;
@@ -29,6 +30,8 @@ mod contract_endpoints;
 mod contract_latency;
 mod contract_no_alloc;
 mod cycle_no_alloc;
+mod docs_only_drive;
+mod drive_description;
 mod faults_bad_command;
 mod faults_bad_state;
 mod faults_kill;

@@ -1,6 +1,6 @@
-//! The controller-side endpoint: reads the newest fresh [`JointState`] from the `joint_state`
-//! blackboard (waiting for state events with a timeout), writes [`TorqueCommand`]s into the
-//! `torque_command` blackboard plus a wake-up event.
+//! The controller-side endpoint: reads the drive's [`DriveDescription`] and the newest fresh
+//! [`JointState`] from the `joint_state` blackboard (waiting for state events with a timeout),
+//! writes [`TorqueCommand`]s into the `torque_command` blackboard plus a wake-up event.
 //!
 //! The controller only opens services: the drive creates them. [`ControllerEndpointBuilder::
 //! wait_for_drive`] retries the open for a bounded time so the controller may start first.
@@ -16,6 +16,7 @@ use iceoryx2::port::reader::{BlackboardValue, EntryHandle, Reader};
 use iceoryx2::port::writer::{Writer, WriterCreateError};
 use iceoryx2::prelude::*;
 
+use super::description::DriveDescription;
 use super::error::{ContractOpenError, ContractReceiveError, ContractSendError, ContractWaitError};
 use super::messages::{JointState, TorqueCommand};
 use super::services::{
@@ -49,7 +50,8 @@ impl ControllerEndpointBuilder {
     }
 
     /// Opens the drive's services once; [`ContractOpenError::ServiceNotFound`] if the drive is
-    /// not (yet) there.
+    /// not (yet) there. A drive in the middle of its start has `joint_state` but not yet
+    /// `drive_description`: that is `ServiceNotFound` for the description service too.
     pub fn open(&self) -> Result<ControllerEndpoint, ContractOpenError> {
         let names = service_names(&self.robot)?;
         cleanup_dead_nodes()?;
@@ -75,6 +77,17 @@ impl ControllerEndpointBuilder {
         // drive's handshake repeats state 0 until the first command.
         let seen =
             read_newest(&state_entry).map_err(|e| port_error(&names.joint_state, "reader", e))?;
+        // The drive creates the description right after `joint_state` and before any state; if
+        // it is missing, the drive is starting right now (or never publishes one, which
+        // `wait_for_drive` tells apart by waiting).
+        let description_service =
+            open_blackboard::<DriveDescription>(&node, &names.drive_description)?;
+        let description_reader = description_service
+            .reader_builder()
+            .create()
+            .map_err(|e| port_error(&names.drive_description, "reader", e))?;
+        let description_entry =
+            reader_entry::<DriveDescription>(&names.drive_description, &description_reader)?;
         let state_ready = open_event(&node, &names.joint_state_ready)?;
         let command_ready = open_event(&node, &names.torque_command_ready)?;
 
@@ -130,6 +143,9 @@ impl ControllerEndpointBuilder {
             .create()
             .map_err(|e| port_error(&names.torque_command_ready, "notifier", e))?;
         Ok(ControllerEndpoint {
+            description_entry,
+            _description_reader: description_reader,
+            _description_service: description_service,
             state_entry,
             last_state_value: Some(seen),
             _state_reader: state_reader,
@@ -149,20 +165,26 @@ impl ControllerEndpointBuilder {
         })
     }
 
-    /// Retries [`Self::open`] while the drive's services do not exist, for at most `timeout`;
-    /// then fails with [`ContractOpenError::DriveNotFound`]. Other errors return at once.
+    /// Retries [`Self::open`] while the drive's services (or its description) do not exist, for
+    /// at most `timeout`; then fails with [`ContractOpenError::DriveNotFound`], or with
+    /// [`ContractOpenError::NoDescription`] if only the description was missing. Other errors
+    /// return at once.
     pub fn wait_for_drive(
         &self,
         timeout: Duration,
     ) -> Result<ControllerEndpoint, ContractOpenError> {
         let start = Instant::now();
+        let description = service_names(&self.robot)?.drive_description.to_string();
         loop {
             match self.open() {
-                Err(ContractOpenError::ServiceNotFound { .. }) => {
+                Err(ContractOpenError::ServiceNotFound { service }) => {
                     if start.elapsed() >= timeout {
-                        return Err(ContractOpenError::DriveNotFound {
-                            robot: self.robot.clone(),
-                            waited_ms: start.elapsed().as_millis() as u64,
+                        let robot = self.robot.clone();
+                        let waited_ms = start.elapsed().as_millis() as u64;
+                        return Err(if service == description {
+                            ContractOpenError::NoDescription { robot, waited_ms }
+                        } else {
+                            ContractOpenError::DriveNotFound { robot, waited_ms }
                         });
                     }
                     std::thread::sleep(DRIVE_POLL_INTERVAL);
@@ -187,6 +209,9 @@ fn port_error(
 
 /// The controller side of the contract. Not `Send`: create it on the thread that uses it.
 pub struct ControllerEndpoint {
+    description_entry: EntryHandle<ipc::Service, ContractKey, DriveDescription>,
+    _description_reader: Reader<ipc::Service, ContractKey>,
+    _description_service: BlackboardService,
     state_entry: EntryHandle<ipc::Service, ContractKey, JointState>,
     /// The last state value taken (its generation marks what is new).
     last_state_value: Option<BlackboardValue<JointState>>,
@@ -244,6 +269,13 @@ impl ControllerEndpoint {
     /// The iceoryx2 node (for dead-node checks off the real-time path).
     pub fn node(&self) -> &Node<ipc::Service> {
         &self.node
+    }
+
+    /// The drive's description as it is now. The drive writes it before its first state, so
+    /// read it after [`Self::wait_for_state`] returned a state (before the first command) and
+    /// check it with [`DriveDescription::validate`].
+    pub fn description(&self) -> Result<DriveDescription, ContractReceiveError> {
+        read_newest(&self.description_entry).map(|value| *value)
     }
 
     /// The newest state, if one was written since the last call (the first time: since the

@@ -23,8 +23,10 @@ use iceoryx2::service::port_factory::{blackboard as bb_factory, event as event_f
 
 use super::error::{ContractOpenError, ContractReceiveError};
 
-/// Longest accepted robot name (bytes).
-pub const MAX_ROBOT_NAME_LEN: usize = 64;
+/// Longest accepted robot name (bytes): the same limit as the config's `robot.name`, so every
+/// entry point (config, plant-sim, `halc run`, `halc conformance --robot`, a drive bridge)
+/// accepts the same names.
+pub const MAX_ROBOT_NAME_LEN: usize = 32;
 
 /// Event id a drive notifies after publishing a [`super::JointState`] and a controller after
 /// publishing a [`super::TorqueCommand`].
@@ -36,7 +38,7 @@ pub const EVENT_PEER_DEAD: usize = 2;
 /// Largest event id used by the contract.
 pub const EVENT_ID_MAX: usize = 3;
 
-/// The four iceoryx2 service names of one robot.
+/// The five iceoryx2 service names of one robot.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ServiceNames {
     /// The robot name they were derived from.
@@ -49,6 +51,9 @@ pub struct ServiceNames {
     pub joint_state_ready: ServiceName,
     /// `halc/<robot>/torque_command_ready` (event: a new command was published).
     pub torque_command_ready: ServiceName,
+    /// `halc/<robot>/drive_description` (blackboard, one [`super::DriveDescription`] entry,
+    /// written once by the drive before its first state).
+    pub drive_description: ServiceName,
 }
 
 /// Derives the service names of `robot`; the only place the naming scheme lives.
@@ -63,7 +68,7 @@ pub fn service_names(robot: &str) -> Result<ServiceNames, ContractOpenError> {
         return Err(invalid("it is empty"));
     }
     if robot.len() > MAX_ROBOT_NAME_LEN {
-        return Err(invalid("it is longer than 64 bytes"));
+        return Err(invalid("it is longer than 32 bytes"));
     }
     if !robot
         .bytes()
@@ -83,6 +88,7 @@ pub fn service_names(robot: &str) -> Result<ServiceNames, ContractOpenError> {
         torque_command: name("torque_command")?,
         joint_state_ready: name("joint_state_ready")?,
         torque_command_ready: name("torque_command_ready")?,
+        drive_description: name("drive_description")?,
     })
 }
 
@@ -92,7 +98,8 @@ pub type ContractKey = u64;
 /// The key of the single entry of each blackboard.
 pub const ENTRY_KEY: ContractKey = 0;
 
-/// Settings of both blackboard services (`joint_state`, `torque_command`).
+/// Settings of the three blackboard services (`joint_state`, `torque_command`,
+/// `drive_description`).
 ///
 /// iceoryx2 fixes the number of writers of a blackboard at one, which is what makes a second
 /// drive (or controller) for the same robot fail.
@@ -104,7 +111,8 @@ pub struct BlackboardSettings {
     pub max_nodes: usize,
 }
 
-/// The settings both sides request for `joint_state` and `torque_command`.
+/// The settings both sides request for `joint_state`, `torque_command` and
+/// `drive_description`.
 pub const fn blackboard_settings() -> BlackboardSettings {
     BlackboardSettings {
         max_readers: 4,
@@ -494,17 +502,34 @@ mod tests {
             n.torque_command_ready.as_str(),
             "halc/arm-2_a/torque_command_ready"
         );
+        assert_eq!(
+            n.drive_description.as_str(),
+            "halc/arm-2_a/drive_description"
+        );
     }
 
     #[test]
     fn bad_robot_names_are_rejected_with_a_reason() {
-        for bad in ["", "a/b", "arm 1", "ä", &"x".repeat(65)] {
+        for bad in ["", "a/b", "arm 1", "ä", &"x".repeat(MAX_ROBOT_NAME_LEN + 1)] {
             let err = service_names(bad).unwrap_err();
             assert!(
                 matches!(err, ContractOpenError::InvalidRobotName { .. }),
                 "{bad:?}: {err}"
             );
         }
+    }
+
+    #[test]
+    fn the_contract_and_the_config_accept_the_same_robot_names() {
+        let config = |name: &str| {
+            crate::config::Config::from_toml_str(&format!("[robot]\nname = \"{name}\"\n"), "t")
+        };
+        let longest = "r".repeat(MAX_ROBOT_NAME_LEN);
+        assert!(service_names(&longest).is_ok());
+        assert!(config(&longest).is_ok());
+        let longer = "r".repeat(MAX_ROBOT_NAME_LEN + 1);
+        assert!(service_names(&longer).is_err());
+        assert!(config(&longer).is_err());
     }
 
     #[test]
