@@ -97,8 +97,13 @@ fn the_whole_controller_cycle_and_the_whole_drive_cycle_never_allocate_or_free()
     let mut round_trips = 0u64;
     let mut before = (0, 0);
     for k in 0..WARM_UP + MEASURED {
-        if k == WARM_UP {
+        if k + 1 == WARM_UP {
+            // One command early: the drive reads the flag before it waits for a command, so
+            // only a flag set before command WARM_UP - 1 is published is sure to be seen by the
+            // step that serves command WARM_UP (set later, that step could go uncounted).
             measuring.store(true, Ordering::Relaxed);
+        }
+        if k == WARM_UP {
             before = alloc_support::counts();
             alloc_support::arm(true);
         }
