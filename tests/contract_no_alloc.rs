@@ -150,10 +150,9 @@ fn the_whole_controller_cycle_and_the_whole_drive_cycle_never_allocate_or_free()
     assert_eq!(last.last_command_seq, WARM_UP + MEASURED);
     assert_eq!(stats.commands, WARM_UP + MEASURED);
     assert_eq!(stats.out_of_sequence_commands, 0);
-    // The step taking the first measured command may have begun before the window opened
-    // (the controller opens it while the drive already waits), so one step can go uncounted.
+    // The drive's window opens one command early (see above), so every measured step counts.
     assert!(
-        counted_steps + 1 >= MEASURED,
+        counted_steps >= MEASURED,
         "the drive was measured for {counted_steps} steps"
     );
     assert_eq!(
