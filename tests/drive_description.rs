@@ -60,6 +60,24 @@ fn stop_plant(mut plant: Killed, dir: &Path) -> serde_json::Value {
     serde_json::from_str(log.summary_json().expect("final summary")).unwrap()
 }
 
+/// `halc run --fast --no-record` on `config`, against a drive this test plays, with piped output.
+fn spawn_fast_run(config: &Path) -> std::process::Child {
+    let mut cmd = halc();
+    cmd.args([
+        "run",
+        "--fast",
+        "--no-record",
+        "--drive-timeout",
+        "60",
+        "--config",
+    ])
+    .arg(config)
+    .stdin(Stdio::null())
+    .stdout(Stdio::piped())
+    .stderr(Stdio::piped());
+    cmd.spawn().unwrap()
+}
+
 /// `halc run` on `config` with `args`, logging to `<dir>/run-controller.mcap`.
 fn run(config: &Path, dir: &Path, args: &[&str]) -> std::process::Output {
     let mut cmd = halc();
@@ -240,20 +258,7 @@ fn a_drive_with_another_dof_is_refused_before_any_command() {
     let drive = DriveEndpoint::create(&robot, &three).unwrap();
     let mut state = JointState::zeroed(3).unwrap();
     state.status = status::AWAITING_FIRST_COMMAND | status::DISABLED | status::TORQUE_OFF;
-    let mut cmd = halc();
-    cmd.args([
-        "run",
-        "--fast",
-        "--no-record",
-        "--drive-timeout",
-        "60",
-        "--config",
-    ])
-    .arg(&config)
-    .stdin(Stdio::null())
-    .stdout(Stdio::piped())
-    .stderr(Stdio::piped());
-    let mut child = cmd.spawn().unwrap();
+    let mut child = spawn_fast_run(&config);
     // The handshake: state 0 every 5 ms until the controller gives up.
     while child.try_wait().unwrap().is_none() {
         drive.publish_state(&state).unwrap();
@@ -373,20 +378,7 @@ fn an_invalid_description_is_refused_naming_the_field_before_any_command() {
         let drive = HandMadeDrive::new(&robot, description);
         let mut state = JointState::zeroed(2).unwrap();
         state.status = status::AWAITING_FIRST_COMMAND | status::DISABLED | status::TORQUE_OFF;
-        let mut cmd = halc();
-        cmd.args([
-            "run",
-            "--fast",
-            "--no-record",
-            "--drive-timeout",
-            "60",
-            "--config",
-        ])
-        .arg(&config)
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped());
-        let mut child = cmd.spawn().unwrap();
+        let mut child = spawn_fast_run(&config);
         while child.try_wait().unwrap().is_none() {
             drive.publish(&state);
             std::thread::sleep(Duration::from_millis(5));

@@ -526,15 +526,7 @@ mod tests {
         v: &Vector2,
         a: &Vector2,
     ) -> DMatrix<f64> {
-        let mut y = DMatrix::zeros(2, 5);
-        arm.regressor_into(
-            q.as_slice(),
-            qd.as_slice(),
-            v.as_slice(),
-            a.as_slice(),
-            &mut y,
-        );
-        y
+        arm.regressor(q.as_slice(), qd.as_slice(), v.as_slice(), a.as_slice())
     }
 
     #[test]

@@ -22,7 +22,7 @@ mod two_link;
 pub use dynamics::{forward_dynamics, kinetic_energy, ArmState, DynamicsWorkspace, Rk4};
 pub use two_link::{TwoLinkArm, TwoLinkParams};
 
-use nalgebra::DMatrix;
+use nalgebra::{DMatrix, DVector};
 
 /// What the controller knows of an arm: joints, the parameter layout and the regressor.
 pub trait RegressorModel {
@@ -39,6 +39,13 @@ pub trait RegressorModel {
     /// `Y theta = M(q) a + C(q, qd) v + G(q)` for the arm's true `theta`. `y` must have that
     /// shape. Uses only what a controller knows (kinematics, gravity), never `theta`.
     fn regressor_into(&self, q: &[f64], qd: &[f64], v: &[f64], a: &[f64], y: &mut DMatrix<f64>);
+
+    /// [`Self::regressor_into`] a new matrix (allocates; for set-up, tools and tests).
+    fn regressor(&self, q: &[f64], qd: &[f64], v: &[f64], a: &[f64]) -> DMatrix<f64> {
+        let mut y = DMatrix::zeros(self.dof(), self.parameter_count());
+        self.regressor_into(q, qd, v, a, &mut y);
+        y
+    }
 }
 
 /// What only a plant knows: the true rigid-arm dynamics `M(q) qdd + C(q, qd) qd + G(q) = tau`.
@@ -59,6 +66,29 @@ pub trait ArmDynamics {
 
     /// The true parameter vector in the layout of the matching [`RegressorModel`].
     fn true_parameters(&self) -> Vec<f64>;
+
+    /// [`Self::mass_matrix_into`] a new matrix (allocates; for set-up, tools and tests).
+    fn mass_matrix(&self, q: &[f64]) -> DMatrix<f64> {
+        let n = ArmDynamics::dof(self);
+        let mut m = DMatrix::zeros(n, n);
+        self.mass_matrix_into(q, &mut m);
+        m
+    }
+
+    /// [`Self::coriolis_into`] a new matrix (allocates; for set-up, tools and tests).
+    fn coriolis(&self, q: &[f64], qd: &[f64]) -> DMatrix<f64> {
+        let n = ArmDynamics::dof(self);
+        let mut c = DMatrix::zeros(n, n);
+        self.coriolis_into(q, qd, &mut c);
+        c
+    }
+
+    /// [`Self::gravity_into`] a new vector (allocates; for set-up, tools and tests).
+    fn gravity(&self, q: &[f64]) -> DVector<f64> {
+        let mut g = DVector::zeros(ArmDynamics::dof(self));
+        self.gravity_into(q, g.as_mut_slice());
+        g
+    }
 }
 
 /// The controller-side models halc ships, chosen from `[robot] model`.

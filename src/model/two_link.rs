@@ -192,22 +192,17 @@ mod tests {
         DVector::from_fn(2, |_, _| rng.gen_range(-scale..scale))
     }
 
+    // The trait's allocating forms on nalgebra vectors, for readable identities below.
     fn mass(arm: &TwoLinkArm, q: &DVector<f64>) -> DMatrix<f64> {
-        let mut m = DMatrix::zeros(2, 2);
-        arm.mass_matrix_into(q.as_slice(), &mut m);
-        m
+        arm.mass_matrix(q.as_slice())
     }
 
     fn coriolis(arm: &TwoLinkArm, q: &DVector<f64>, qd: &DVector<f64>) -> DMatrix<f64> {
-        let mut c = DMatrix::zeros(2, 2);
-        arm.coriolis_into(q.as_slice(), qd.as_slice(), &mut c);
-        c
+        arm.coriolis(q.as_slice(), qd.as_slice())
     }
 
     fn gravity(arm: &TwoLinkArm, q: &DVector<f64>) -> DVector<f64> {
-        let mut g = DVector::zeros(2);
-        arm.gravity_into(q.as_slice(), g.as_mut_slice());
-        g
+        arm.gravity(q.as_slice())
     }
 
     fn regressor(
@@ -217,15 +212,7 @@ mod tests {
         v: &DVector<f64>,
         a: &DVector<f64>,
     ) -> DMatrix<f64> {
-        let mut y = DMatrix::zeros(2, 5);
-        arm.regressor_into(
-            q.as_slice(),
-            qd.as_slice(),
-            v.as_slice(),
-            a.as_slice(),
-            &mut y,
-        );
-        y
+        arm.regressor(q.as_slice(), qd.as_slice(), v.as_slice(), a.as_slice())
     }
 
     fn theta(arm: &TwoLinkArm) -> DVector<f64> {
