@@ -196,6 +196,9 @@ bad_configs! {
     a_negative_plant_gravity_is_rejected:
         Replace("# Gravity along -Y [m/s^2].\ngravity_m_s2 = 9.81\n\n[plant.rt]", "gravity_m_s2 = -1.0\n\n[plant.rt]")
         => "plant.two_link.gravity_m_s2", "must be >= 0, got -1";
+    a_joint_name_longer_than_the_description_field_is_rejected:
+        Replace("name = \"joint1\"", "name = \"a-joint-name-of-thirty-two-bytes\"")
+        => "trajectory.joint[0].name", "must be at most 31 bytes";
     the_former_controller_l1_m_key_is_unknown:
         Replace("beta = 0.5\n", "beta = 0.5\nl1_m = 0.4\n") => "controller.l1_m", "unknown key";
     the_former_plant_mass_key_is_unknown:

@@ -13,6 +13,7 @@ use super::{
     RecordConfig, RobotConfig, RtConfig, RunConfig, SafetyConfig, TrajectoryConfig, TwoLinkNominal,
     TwoLinkPlant,
 };
+use crate::contract::MAX_NAME_LEN;
 use crate::trajectory::{SegmentSpec, ShapeSpec};
 
 /// The length of every `[plant.two_link]` vector and what its entries are.
@@ -385,6 +386,17 @@ fn trajectory(
         let key = format!("trajectory.joint[{j}]");
         if joint.name.trim().is_empty() {
             return Err(check.invalid(format!("{key}.name"), "must not be empty"));
+        }
+        if joint.name.len() > MAX_NAME_LEN {
+            return Err(check.invalid(
+                format!("{key}.name"),
+                format!(
+                    "must be at most {MAX_NAME_LEN} bytes (the drive description's joint-name \
+                     field), got {} bytes: {:?}",
+                    joint.name.len(),
+                    joint.name
+                ),
+            ));
         }
         if !names.insert(joint.name.as_str()) {
             return Err(check.invalid(
