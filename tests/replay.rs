@@ -42,10 +42,7 @@ fn rewrite(from: &Path, to: &Path, edit: impl Fn(&mut [ControllerCycleRecord])) 
     let (mut rec, handle) =
         RecordWriter::spawn::<ControllerCycleRecord>(to, RecorderOptions::default(), meta).unwrap();
     for r in records {
-        while rec.free_slots() == 0 {
-            std::thread::sleep(Duration::from_micros(100));
-        }
-        assert!(rec.push(r));
+        assert!(rec.push_waiting(r));
     }
     drop(rec);
     handle
@@ -163,10 +160,7 @@ fn a_plant_log_re_simulates_identically_and_a_changed_torque_is_found() {
         RecordWriter::spawn::<PlantCycleRecord>(&changed, RecorderOptions::default(), meta)
             .unwrap();
     for r in records {
-        while rec.free_slots() == 0 {
-            std::thread::sleep(Duration::from_micros(100));
-        }
-        assert!(rec.push(r));
+        assert!(rec.push_waiting(r));
     }
     drop(rec);
     handle.finish(None).unwrap();

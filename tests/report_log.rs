@@ -185,10 +185,7 @@ fn a_plant_log_reports_steps_commands_misses_and_watchdog_trips() {
             s.status = halc::contract::status::WATCHDOG_TRIPPED;
         }
         s.command_seq = seq;
-        while rec.free_slots() == 0 {
-            std::thread::sleep(std::time::Duration::from_millis(1));
-        }
-        assert!(rec.push(s));
+        assert!(rec.push_waiting(s));
         if seq == 1020 {
             assert!(rec.push_event(EventRecord::new(
                 s.stamp_ns,
@@ -245,7 +242,7 @@ fn cycles_flagged_fault_or_approach_stay_out_of_the_summary_but_count_in_the_tim
     assert!(!halc_tools::report::counts_in_summary(&r));
     r.flags = cycle_flags::APPROACH | cycle_flags::STALE | cycle_flags::DEADLINE_MISS;
     assert!(!halc_tools::report::counts_in_summary(&r));
-    let t = halc_tools::report::cycle_timing(&r);
+    let t = r.timing();
     assert!(t.stale && !t.deadline_met);
 }
 

@@ -654,14 +654,7 @@ impl<D: Drive> Serving<D> {
         let state = *self.server.last_state();
         let lockstep = self.clock_mode == clock_mode::LOCKSTEP;
         if let Some(recorder) = self.recorder.as_mut() {
-            if lockstep {
-                // Lockstep is not real time: the log must be complete, so wait for the writer
-                // rather than drop (the free-running tick never waits).
-                while recorder.free_slots() == 0 {
-                    std::thread::sleep(Duration::from_micros(100));
-                }
-            }
-            recorder.push(PlantCycleRecord {
+            let record = PlantCycleRecord {
                 seq: state.seq,
                 dof: state.dof as u8,
                 stamp_ns: state.stamp_ns,
@@ -674,7 +667,14 @@ impl<D: Drive> Serving<D> {
                 status: state.status,
                 wake_ns,
                 lateness_ns,
-            });
+            };
+            if lockstep {
+                // Lockstep is not real time: the log must be complete, so wait for the writer
+                // rather than drop (the free-running tick never waits).
+                recorder.push_waiting(record);
+            } else {
+                recorder.push(record);
+            }
         }
     }
 

@@ -32,13 +32,14 @@
 //!   bounded) for the drive's answer to the previous command, so a lockstep plant sets the pace.
 
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use super::cycle::{ControlCycle, CycleStop};
+use super::control_loop::{LoopParts, LoopRun};
+use super::cycle::ControlCycle;
 use super::drive_check::{check_drive, DriveMismatch};
 use crate::contract::{
     cleanup_dead_nodes, status, ContractOpenError, ContractReceiveError, ContractSendError,
@@ -48,13 +49,13 @@ use crate::contract::{
 use crate::control::LawConfigError;
 use crate::experiment::{plant_clock, recorder_options, rt_settings, Experiment};
 use crate::record::{
-    cycle_flags, event_code, severity, ControllerCycleRecord, EventRecord, LogLayout, RecordStats,
+    event_code, severity, ControllerCycleRecord, EventRecord, LogLayout, RecordStats,
     RecordWriteError, RecordWriter, Recorder, RunMetadata,
 };
 use crate::rt::{
-    apply_rt_settings, prefault_stack, spawn_status_reporter, Clock, CycleTiming, LoopSettings,
-    LoopSettingsError, MissFault, MonotonicClock, NoSleepClock, PeriodicLoop, RtObtained,
-    RtSetupError, StatusCounters, TimingSummary, DEFAULT_PREFAULT_STACK_BYTES,
+    apply_rt_settings, prefault_stack, spawn_status_reporter, LoopSettings, LoopSettingsError,
+    MonotonicClock, NoSleepClock, PeriodicLoop, RtObtained, RtSetupError, StatusCounters,
+    TimingSummary, DEFAULT_PREFAULT_STACK_BYTES,
 };
 use crate::summary::{RunSummary, SummaryBuilder};
 
@@ -403,7 +404,8 @@ pub fn run_controller(
         let now = crate::rt::monotonic_now_ns();
         let k = stop_cause.cycle().unwrap_or(outcome.next_k);
         let (code, sev) = stop_event(&stop_cause);
-        rec.push_event(EventRecord::new(
+        // After the loop: waiting is fine, and the stop must reach the log.
+        rec.push_event_waiting(EventRecord::new(
             now,
             k,
             code,
@@ -422,7 +424,7 @@ pub fn run_controller(
         } else {
             severity::FAULT
         };
-        rec.push_event(EventRecord::new(now, k, event_code::OTHER, sev, &text));
+        rec.push_event_waiting(EventRecord::new(now, k, event_code::OTHER, sev, &text));
     }
     if let StopCause::Fault { k, .. }
     | StopCause::Misses { k, .. }
@@ -640,284 +642,6 @@ fn spawn_recorder(
     Ok(RecordWriter::spawn::<ControllerCycleRecord>(
         path, options, meta,
     )?)
-}
-
-/// How the loop ended, as seen from inside it.
-struct LoopOutcome {
-    cause: StopCause,
-    /// The loop's next cycle index when it ended.
-    next_k: u64,
-    /// Sequence number of the last state seen (the torque-off answers it).
-    last_seq: u64,
-    /// Tracking cycle at which a fault stopped the run (for the summary's fault time).
-    fault_t_cycle: Option<u64>,
-}
-
-/// What the loop works on, borrowed from the set-up.
-struct LoopParts<'a> {
-    cycle: &'a mut ControlCycle,
-    endpoint: &'a mut ControllerEndpoint,
-    recorder: &'a mut Option<Recorder<ControllerCycleRecord>>,
-    summary: &'a mut SummaryBuilder,
-}
-
-/// The loop's fixed inputs.
-struct LoopRun<'a> {
-    cycles: u64,
-    state_timeout: u64,
-    dt_s: f64,
-    fast: bool,
-    counters: &'a StatusCounters,
-    stop: &'a AtomicBool,
-    hook: Option<fn(&ControllerCycleRecord)>,
-}
-
-impl LoopRun<'_> {
-    /// The real-time loop. Nothing here allocates, locks or logs.
-    fn drive<C: Clock>(
-        &self,
-        lp: &mut PeriodicLoop<C>,
-        parts: &mut LoopParts<'_>,
-        first: JointState,
-    ) -> LoopOutcome {
-        let LoopParts {
-            cycle,
-            endpoint,
-            recorder,
-            summary,
-        } = parts;
-        let mut pending: Option<JointState> = Some(first);
-        let mut last_state = first;
-        let mut stale_run: u64 = 0;
-        let mut tracking_cycles: u64 = 0;
-        let status_window = ((1.0 / self.dt_s).round() as u64).max(1);
-        let mut window_max: f64 = 0.0;
-        let mut last_window_max: f64 = f64::NAN;
-        let wait = Duration::from_nanos(lp.settings().period_ns * self.state_timeout.max(1))
-            .max(Duration::from_millis(500));
-        let period_ns = lp.settings().period_ns;
-        let outcome = |cause: StopCause, last_seq, fault_t_cycle| LoopOutcome {
-            next_k: cause.cycle().map_or(0, |k| k + 1),
-            cause,
-            last_seq,
-            fault_t_cycle,
-        };
-        loop {
-            if self.stop.load(Ordering::Relaxed) {
-                return outcome(
-                    StopCause::Interrupted { k: lp.next_k() },
-                    last_state.seq,
-                    None,
-                );
-            }
-            if tracking_cycles >= self.cycles {
-                return LoopOutcome {
-                    next_k: lp.next_k(),
-                    ..outcome(StopCause::Completed, last_state.seq, None)
-                };
-            }
-            // Fast mode waits for the drive before the slot starts, so waiting is not compute.
-            // One wait covers at least the state timeout: if it ends without a state, the run
-            // stops at once (below), instead of waiting `state_timeout` times.
-            let mut fast_wait_expired = false;
-            if self.fast && pending.is_none() {
-                match endpoint.wait_for_state(wait) {
-                    Ok(state) => {
-                        fast_wait_expired = state.is_none();
-                        pending = state;
-                    }
-                    Err(e) => {
-                        return outcome(
-                            StopCause::Ipc {
-                                k: lp.next_k(),
-                                message: e.to_string(),
-                            },
-                            last_state.seq,
-                            None,
-                        )
-                    }
-                }
-            }
-            let tick = lp.next_tick();
-            cycle.skipped(tick.skipped_before);
-            if !self.fast {
-                // The newest state wins over one announced before the loop started.
-                match endpoint.receive_state() {
-                    Ok(state) => pending = state.or(pending),
-                    Err(e) => {
-                        return outcome(
-                            StopCause::Ipc {
-                                k: tick.k,
-                                message: e.to_string(),
-                            },
-                            last_state.seq,
-                            None,
-                        )
-                    }
-                }
-            }
-            let (mut record, published) = match pending.take() {
-                Some(state)
-                    if state.status & status::STOPPING != 0
-                        && state.status & status::FAULT_MASK == 0 =>
-                {
-                    return outcome(
-                        StopCause::DriveStopped {
-                            k: tick.k,
-                            seq: state.seq,
-                        },
-                        state.seq,
-                        None,
-                    );
-                }
-                Some(state) => {
-                    stale_run = 0;
-                    last_state = state;
-                    match cycle.step(tick.k, &state) {
-                        Ok(out) => {
-                            let mut command = out.command;
-                            command.stamp_ns = lp.now_ns();
-                            if let Err(e) = endpoint.publish_command(&command) {
-                                return outcome(
-                                    StopCause::Ipc {
-                                        k: tick.k,
-                                        message: e.to_string(),
-                                    },
-                                    state.seq,
-                                    None,
-                                );
-                            }
-                            let mut record = out.record;
-                            record.command_stamp_ns = command.stamp_ns;
-                            if out.tracking {
-                                let k_track = out.k_tracking;
-                                // Samples come in order inside the configured duration.
-                                let _ = summary.push(&out.summary_sample(self.dt_s, k_track));
-                                tracking_cycles = k_track + 1;
-                                // The status line shows the worst error of the last
-                                // second, not of the whole run.
-                                if k_track % status_window == 0 {
-                                    last_window_max = window_max;
-                                    window_max = 0.0;
-                                }
-                                for e in &record.error[..usize::from(record.dof)] {
-                                    window_max = window_max.max(e.abs());
-                                }
-                            }
-                            (record, true)
-                        }
-                        Err(stop) => {
-                            let k_track =
-                                cycle.tracking_start().map(|k0| tick.k.saturating_sub(k0));
-                            return outcome(
-                                StopCause::Fault {
-                                    k: tick.k,
-                                    fault: stop.kind().to_owned(),
-                                    message: stop_message(&stop),
-                                },
-                                state.seq,
-                                k_track.or(Some(0)),
-                            );
-                        }
-                    }
-                }
-                None => {
-                    // Slots the loop skipped count too: the timeout is in periods of wall time.
-                    stale_run += 1 + tick.skipped_before;
-                    lp.note_stale();
-                    (cycle.stale(tick.k, &last_state), false)
-                }
-            };
-            let publish_ns = lp.now_ns();
-            let timing = lp.complete(&tick, publish_ns);
-            let t = match &timing {
-                Ok(t) => *t,
-                Err(fault) => fault.timing,
-            };
-            fill_timing(&mut record, &t, published, lp.settings().deadline_ns);
-            if let Some(hook) = self.hook {
-                hook(&record);
-            }
-            if let Some(rec) = recorder.as_mut() {
-                if self.fast {
-                    // Not real time: the log must be complete, so wait for the writer.
-                    while rec.free_slots() == 0 {
-                        std::thread::sleep(Duration::from_micros(100));
-                    }
-                }
-                rec.push(record);
-            }
-            self.counters.publish(lp.stats(), &t);
-            self.counters.set_user(last_window_max);
-            if let Err(fault) = timing {
-                return outcome(
-                    StopCause::Misses {
-                        k: tick.k,
-                        message: miss_message(&fault),
-                    },
-                    last_state.seq,
-                    Some(tracking_cycles),
-                );
-            }
-            if stale_run >= self.state_timeout || fast_wait_expired {
-                // Off the fast path: the run is over either way.
-                let drive_alive = endpoint.drive_alive();
-                let waited_ms = if fast_wait_expired {
-                    wait.as_millis() as u64
-                } else {
-                    stale_run * period_ns / 1_000_000
-                };
-                return outcome(
-                    StopCause::StateTimeout {
-                        k: tick.k,
-                        cycles: stale_run,
-                        waited_ms,
-                        drive_alive,
-                    },
-                    last_state.seq,
-                    Some(tracking_cycles),
-                );
-            }
-        }
-    }
-}
-
-fn fill_timing(
-    record: &mut ControllerCycleRecord,
-    t: &CycleTiming,
-    published: bool,
-    deadline_ns: u64,
-) {
-    record.slot_start_ns = t.slot_start_ns;
-    record.wake_ns = t.wake_ns;
-    record.publish_ns = t.publish_ns;
-    record.lateness_ns = t.lateness_ns as i64;
-    record.compute_ns = t.compute_ns;
-    record.skipped_before = t.skipped_before.min(u64::from(u32::MAX)) as u32;
-    if !t.deadline_met {
-        record.flags |= cycle_flags::DEADLINE_MISS;
-    }
-    if t.lateness_ns > deadline_ns {
-        record.flags |= cycle_flags::LATE;
-    }
-    if t.stale {
-        record.flags |= cycle_flags::STALE;
-    }
-    if t.skipped_before > 0 {
-        record.flags |= cycle_flags::SKIPPED;
-    }
-    if !published {
-        record.publish_ns = t.publish_ns;
-    }
-}
-
-// Formatting happens only on the way out of the loop, after the last cycle.
-fn stop_message(stop: &CycleStop) -> String {
-    stop.to_string()
-}
-
-fn miss_message(fault: &MissFault) -> String {
-    fault.to_string()
 }
 
 /// The default log file of a controller run in `dir` with file stem `stem`.

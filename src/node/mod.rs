@@ -1,9 +1,11 @@
 //! The controller process (`halc run`, and the controller side of `halc launch`).
 //!
 //! - [`cycle`]: one control cycle as a pure function (shared with `halc replay`);
-//! - [`daemon`]: the process around it: contract, periodic loop, recorder, safe stop;
+//! - [`daemon`]: the process around it: set-up, contract, recorder, safe stop;
+//! - `control_loop`: the real-time loop the daemon runs, slot by slot;
 //! - [`drive_check`]: the drive's description against the config, before the first command.
 
+mod control_loop;
 pub mod cycle;
 pub mod daemon;
 pub mod drive_check;

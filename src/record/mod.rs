@@ -63,6 +63,7 @@ mod reader;
 mod records;
 mod ring;
 mod schema;
+mod timing;
 mod writer;
 
 pub use encode::{decode_cycle, decode_event, encode_cycle, encode_event, CdrError};

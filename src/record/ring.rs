@@ -5,6 +5,7 @@
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
+use std::time::Duration;
 
 use super::records::EventRecord;
 
@@ -100,6 +101,38 @@ impl<R: Copy + Send + 'static> Recorder<R> {
         }
     }
 
+    /// Hands one cycle record to the writer, waiting while the ring is full: for the runs that
+    /// are not real time (lockstep, `--fast`, replay, tools), whose log must be complete.
+    /// Returns `false` (and counts a drop) only if the writer thread has stopped on an error.
+    pub fn push_waiting(&mut self, rec: R) -> bool {
+        self.push_entry_waiting(Entry::Cycle(rec))
+    }
+
+    /// [`Recorder::push_waiting`] for an event.
+    pub fn push_event_waiting(&mut self, ev: EventRecord) -> bool {
+        self.push_entry_waiting(Entry::Event(ev))
+    }
+
+    fn push_entry_waiting(&mut self, mut entry: Entry<R>) -> bool {
+        loop {
+            match self.producer.push(entry) {
+                Ok(()) => return true,
+                Err(rtrb::PushError::Full(back)) => {
+                    if self.shared.writer_failed.load(Ordering::Relaxed) {
+                        let counter = match back {
+                            Entry::Cycle(_) => &self.shared.dropped_cycles,
+                            Entry::Event(_) => &self.shared.dropped_events,
+                        };
+                        counter.fetch_add(1, Ordering::Relaxed);
+                        return false;
+                    }
+                    entry = back;
+                    std::thread::sleep(Duration::from_micros(100));
+                }
+            }
+        }
+    }
+
     /// Free slots in the ring right now.
     pub fn free_slots(&self) -> usize {
         self.producer.slots()
@@ -143,5 +176,36 @@ mod tests {
         assert!(matches!(c.pop(), Ok(Entry::Cycle(1))));
         assert!(rec.push(4));
         assert_eq!(rec.free_slots(), 0);
+    }
+
+    #[test]
+    fn a_waiting_push_waits_for_the_writer_and_gives_up_only_when_it_failed() {
+        let shared = Arc::new(Shared::default());
+        let (p, mut c) = rtrb::RingBuffer::<Entry<u32>>::new(1);
+        let mut rec = Recorder::new(p, shared.clone());
+        assert!(rec.push(1));
+        let drain = std::thread::spawn(move || {
+            std::thread::sleep(Duration::from_millis(20));
+            let first = c.pop().ok();
+            while c.is_empty() {
+                std::thread::yield_now();
+            }
+            (first, c)
+        });
+        assert!(rec.push_waiting(2), "waits until the consumer makes room");
+        let (first, mut c) = drain.join().unwrap();
+        assert!(matches!(first, Some(Entry::Cycle(1))));
+        assert!(matches!(c.pop(), Ok(Entry::Cycle(2))));
+        assert!(rec.push(3));
+        shared.writer_failed.store(true, Ordering::Relaxed);
+        assert!(!rec.push_waiting(4));
+        assert!(!rec.push_event_waiting(EventRecord::new(0, 0, 0, 0, "x")));
+        assert_eq!(
+            rec.dropped(),
+            DropCounts {
+                cycles: 1,
+                events: 1
+            }
+        );
     }
 }

@@ -87,10 +87,7 @@ pub fn plant_log(path: &Path, steps: u64) {
         s.stamp_ns = 1_000_000_000 + seq * 1_000_000;
         s.wake_ns = s.stamp_ns;
         s.fresh_command = true;
-        while rec.free_slots() == 0 {
-            std::thread::sleep(std::time::Duration::from_millis(1));
-        }
-        assert!(rec.push(s));
+        assert!(rec.push_waiting(s));
     }
     handle.finish(None).unwrap();
 }

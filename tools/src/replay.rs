@@ -215,10 +215,7 @@ pub fn replay_log(path: &Path, opts: &ReplayOptions) -> Result<ReplayReport, Rep
         copy_loop_fields(&mut replayed, recorded);
         if let Some((rec, _)) = writer.as_mut() {
             // The writer thread drains as we go; a full ring would drop, so wait for room.
-            while rec.free_slots() == 0 {
-                std::thread::yield_now();
-            }
-            rec.push(replayed);
+            rec.push_waiting(replayed);
         }
         match first_difference(recorded, &replayed) {
             None => report.identical += 1,

@@ -6,7 +6,7 @@
 //!   the daemon), over the trajectory of the config stored in the log (via [`Config::from_toml_str`]
 //!   and [`Experiment::new`]), fed one sample per recorded cycle that [`counts_in_summary`];
 //! - the `"timing"` object with [`LoopStats::record_cycle`] over the [`CycleTiming`] of every
-//!   recorded cycle ([`cycle_timing`]) and [`LoopStats::summary`] with the RT settings stored in the
+//!   recorded cycle ([`ControllerCycleRecord::timing`]) and [`LoopStats::summary`] with the RT settings stored in the
 //!   log's metadata.
 //!
 //! The result is a [`RunReport`], the object `halc launch --json` prints. Two values cannot be
@@ -27,9 +27,9 @@ use halc::contract::status;
 use halc::experiment::{Experiment, ExperimentError};
 use halc::record::{
     clock_mode, cycle_flags, event_code, severity, ControllerCycleRecord, EventRecord, LogReader,
-    PlantCycleRecord, ReadReport, RecordReadError, Role,
+    ReadReport, RecordReadError, Role,
 };
-use halc::rt::{CycleTiming, LoopStats, Percentiles, RtObtained, TimingSummary};
+use halc::rt::{LoopStats, Percentiles, RtObtained, TimingSummary};
 use halc::summary::{CycleSample, FaultSummary, RunSummary, SummaryBuilder};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
@@ -271,22 +271,6 @@ pub fn cycle_sample(record: &ControllerCycleRecord, k_tracking: u64, dt_s: f64) 
     }
 }
 
-/// A record's loop timing, as the periodic loop measured it (negative lateness, only possible
-/// with fake clocks, reads as 0).
-pub fn cycle_timing(record: &ControllerCycleRecord) -> CycleTiming {
-    CycleTiming {
-        k: record.cycle,
-        slot_start_ns: record.slot_start_ns,
-        wake_ns: record.wake_ns,
-        publish_ns: record.publish_ns,
-        lateness_ns: u64::try_from(record.lateness_ns).unwrap_or(0),
-        compute_ns: record.compute_ns,
-        deadline_met: record.flags & cycle_flags::DEADLINE_MISS == 0,
-        skipped_before: u64::from(record.skipped_before),
-        stale: record.flags & cycle_flags::STALE != 0,
-    }
-}
-
 fn controller_report(log: &LogReader) -> Result<ControllerLogReport, ReportError> {
     let path = log.path().to_path_buf();
     let layout = log.layout();
@@ -324,7 +308,7 @@ fn controller_report(log: &LogReader) -> Result<ControllerLogReport, ReportError
     let mut control_k = 0u64;
     let mut first_tracking: Option<u64> = None;
     for record in cycles {
-        stats.record_cycle(&cycle_timing(record));
+        stats.record_cycle(&record.timing());
         let k_time = if lockstep { control_k } else { record.cycle };
         if record.flags & cycle_flags::STALE == 0 {
             control_k += 1;
@@ -518,7 +502,7 @@ fn plant_report(log: &LogReader) -> Result<PlantLogReport, ReportError> {
         tripped = trip;
         fault_steps += u64::from(s.status & status::FAULT_MASK != 0);
         clamped += u64::from(s.status & status::TORQUE_CLAMPED != 0);
-        stats.record_cycle(&plant_timing(s));
+        stats.record_cycle(&s.timing());
     }
     let span = (last.seq - first.seq + 1).max(steps.len() as u64);
     let count = |sev: u8| log.events().iter().filter(|e| e.severity == sev).count() as u64;
@@ -548,21 +532,6 @@ fn plant_report(log: &LogReader) -> Result<PlantLogReport, ReportError> {
         complete: log.report().complete,
         warnings,
     })
-}
-
-fn plant_timing(s: &PlantCycleRecord) -> CycleTiming {
-    let lateness_ns = u64::try_from(s.lateness_ns).unwrap_or(0);
-    CycleTiming {
-        k: s.seq,
-        slot_start_ns: s.wake_ns.saturating_sub(lateness_ns),
-        wake_ns: s.wake_ns,
-        publish_ns: s.stamp_ns,
-        lateness_ns,
-        compute_ns: s.stamp_ns.saturating_sub(s.wake_ns),
-        deadline_met: true,
-        skipped_before: 0,
-        stale: !s.fresh_command,
-    }
 }
 
 // ----- text output -----
