@@ -63,6 +63,7 @@ mod reader;
 mod records;
 mod ring;
 mod schema;
+mod stored_config;
 mod timing;
 mod writer;
 
@@ -80,6 +81,7 @@ pub use schema::{
     ChannelSpec, ControllerChannel, CycleRecord, FieldDifference, FieldVisitor, LogLayout,
     MessageTimes, PlantChannel, Role, LOG_FORMAT_VERSION, MESSAGE_ENCODING, SCHEMA_ENCODING,
 };
+pub use stored_config::LogConfigError;
 pub use writer::{
     segment_path, RecordStats, RecordWriteError, RecordWriter, RecorderOptions, Rotation,
     RunMetadata, WriterHandle, CONFIG_ATTACHMENT_NAME, FINAL_METADATA_NAME, MAX_CHUNK_BYTES,

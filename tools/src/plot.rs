@@ -29,7 +29,7 @@ use plotters::prelude::*;
 use plotters::style::FontStyle;
 use thiserror::Error;
 
-use crate::report::{stored_experiment, ReportError};
+use crate::report::ReportError;
 
 /// The embedded font (DejaVu Sans 2.37, Bitstream Vera + Arev licence).
 static FONT_TTF: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
@@ -111,7 +111,7 @@ pub fn plot_reader(log: &LogReader, out_dir: &Path) -> Result<Vec<PathBuf>, Plot
             path: log.path().to_path_buf(),
         });
     }
-    let experiment = stored_experiment(log)?;
+    let experiment = log.experiment(None).map_err(ReportError::from)?;
     let cycles = log.controller_cycles().map_err(ReportError::from)?;
     if cycles.is_empty() {
         return Err(ReportError::NoCycles {

@@ -8,15 +8,15 @@
 
 use std::path::{Path, PathBuf};
 
-use halc::config::{Config, ConfigError};
+use halc::config::Config;
 use halc::contract::{JointState, MAX_DOF};
-use halc::experiment::{Experiment, ExperimentError};
+use halc::experiment::ExperimentError;
 use halc::node::{ControlCycle, CycleStop};
-use halc::record::LogReader;
 use halc::record::{
-    cycle_flags, first_difference, ControllerCycleRecord, FieldDifference, LogLayout,
-    RecordReadError, RecordWriteError, RecordWriter, RecorderOptions, Role, RunMetadata,
+    cycle_flags, first_difference, ControllerCycleRecord, FieldDifference, RecordReadError,
+    RecordWriteError, RecordWriter, RecorderOptions, Role, RunMetadata,
 };
+use halc::record::{LogConfigError, LogReader};
 use serde::Serialize;
 use thiserror::Error;
 
@@ -43,35 +43,12 @@ pub enum ReplayError {
         /// The file.
         path: PathBuf,
     },
-    /// The log holds no config.
-    #[error("{path}: the log has no stored config (halc.run metadata is missing)")]
-    NoConfig {
-        /// The file.
-        path: PathBuf,
-    },
-    /// The stored (or given) config is invalid.
+    /// The log's config, or the experiment for its arrays, cannot be had.
     #[error("{0}")]
-    Config(#[from] ConfigError),
+    LogConfig(#[from] LogConfigError),
     /// The config could not build an experiment.
     #[error("{0}")]
     Experiment(#[from] ExperimentError),
-    /// The log's arrays do not fit the arm of the config it is replayed with.
-    #[error(
-        "{path}: the log has {dof} joints and {n_params} parameters; the config's arm has \
-         {expected_dof} and {expected_params}"
-    )]
-    Layout {
-        /// The file.
-        path: PathBuf,
-        /// Joints in the log.
-        dof: usize,
-        /// Parameters in the log.
-        n_params: usize,
-        /// Joints of the config's arm.
-        expected_dof: usize,
-        /// Parameters of the config's arm.
-        expected_params: usize,
-    },
     /// The what-if output could not be written.
     #[error("{0}")]
     Write(#[from] RecordWriteError),
@@ -141,34 +118,17 @@ pub fn replay_log(path: &Path, opts: &ReplayOptions) -> Result<ReplayReport, Rep
         });
     }
     let layout = log.layout();
-    let stored_toml = log.config_toml().ok_or_else(|| ReplayError::NoConfig {
-        path: path.to_path_buf(),
-    })?;
-    let origin = format!("{} (stored config)", path.display());
-    let stored = Config::from_toml_str(stored_toml, &origin)?;
     let what_if = opts.config.is_some();
-    let config = opts.config.clone().unwrap_or(stored);
-    let experiment = Experiment::new(&config)?;
-    let (dof, params) = (experiment.dof(), experiment.parameter_count());
-    if layout.dof != dof || layout.n_params != params {
-        return Err(ReplayError::Layout {
-            path: path.to_path_buf(),
-            dof: layout.dof,
-            n_params: layout.n_params,
-            expected_dof: dof,
-            expected_params: params,
-        });
-    }
+    let experiment = log.experiment(opts.config.as_ref())?;
     let mut cycle = ControlCycle::new(&experiment).map_err(ExperimentError::from)?;
     let records = log.controller_cycles()?;
 
     let mut writer = match &opts.out {
         Some(out) => {
-            let meta = RunMetadata::new(
-                config.to_toml_string().unwrap_or_default(),
-                LogLayout::new(dof, params).expect("the log's layout fits"),
+            let mut meta = RunMetadata::new(
+                experiment.config.to_toml_string().unwrap_or_default(),
+                layout,
             );
-            let mut meta = meta;
             meta.extra
                 .insert("replay_of".into(), path.display().to_string());
             meta.extra.insert("what_if".into(), what_if.to_string());
@@ -315,12 +275,7 @@ pub fn replay_plant_log(path: &Path) -> Result<PlantReplayReport, ReplayError> {
             path: path.to_path_buf(),
         });
     }
-    let stored_toml = log.config_toml().ok_or_else(|| ReplayError::NoConfig {
-        path: path.to_path_buf(),
-    })?;
-    let config =
-        Config::from_toml_str(stored_toml, &format!("{} (stored config)", path.display()))?;
-    let experiment = Experiment::new(&config)?;
+    let experiment = log.experiment(None)?;
     let arm = experiment.plant_model();
     let dof = experiment.dof();
     let mut rk4 = Rk4::new(dof);

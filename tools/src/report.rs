@@ -22,12 +22,10 @@
 use std::fmt;
 use std::path::{Path, PathBuf};
 
-use halc::config::{Config, ConfigError};
 use halc::contract::status;
-use halc::experiment::{Experiment, ExperimentError};
 use halc::record::{
-    clock_mode, cycle_flags, event_code, severity, ControllerCycleRecord, EventRecord, LogReader,
-    ReadReport, RecordReadError, Role,
+    clock_mode, cycle_flags, event_code, severity, ControllerCycleRecord, EventRecord,
+    LogConfigError, LogReader, ReadReport, RecordReadError, Role,
 };
 use halc::rt::{LoopStats, Percentiles, RtObtained, TimingSummary};
 use halc::summary::{CycleSample, FaultSummary, RunSummary, SummaryBuilder};
@@ -52,45 +50,9 @@ pub enum ReportError {
     /// The log could not be read at all (missing, empty, not MCAP, foreign, destroyed).
     #[error(transparent)]
     Read(#[from] RecordReadError),
-    /// The `halc.run` metadata (with the run's config) is not in the log.
-    #[error("{path}: the run metadata with the config is missing")]
-    NoConfig {
-        /// The log.
-        path: PathBuf,
-    },
-    /// The config stored in the log is not a valid config of this halc version.
-    #[error("{path}: the stored config is invalid: {source}")]
-    Config {
-        /// The log.
-        path: PathBuf,
-        /// Why the config was refused.
-        source: Box<ConfigError>,
-    },
-    /// The stored config could not be turned into an experiment.
-    #[error("{path}: the stored config cannot be run: {source}")]
-    Experiment {
-        /// The log.
-        path: PathBuf,
-        /// Why the experiment could not be built.
-        source: Box<ExperimentError>,
-    },
-    /// The log's array sizes are not those of the arm its stored config describes.
-    #[error(
-        "{path}: the log has dof={dof}, n_params={n_params}; its config's arm has \
-         dof={expected_dof}, n_params={expected_params}"
-    )]
-    Layout {
-        /// The log.
-        path: PathBuf,
-        /// Joints in the log.
-        dof: usize,
-        /// Parameters in the log.
-        n_params: usize,
-        /// Joints of the stored config's arm.
-        expected_dof: usize,
-        /// Parameters of the stored config's arm.
-        expected_params: usize,
-    },
+    /// The log's config, or the experiment for its arrays, cannot be had.
+    #[error("{0}")]
+    LogConfig(#[from] LogConfigError),
     /// The log holds no complete cycle.
     #[error("{path}: the log holds no complete cycle, nothing to report")]
     NoCycles {
@@ -232,23 +194,6 @@ pub fn read_warnings(report: &ReadReport) -> Vec<String> {
     out
 }
 
-/// The validated config and experiment stored in a log.
-pub fn stored_experiment(log: &LogReader) -> Result<Experiment, ReportError> {
-    let path = log.path().to_path_buf();
-    let text = log
-        .config_toml()
-        .ok_or_else(|| ReportError::NoConfig { path: path.clone() })?;
-    let origin = format!("{} (stored config)", path.display());
-    let config = Config::from_toml_str(text, &origin).map_err(|source| ReportError::Config {
-        path: path.clone(),
-        source: Box::new(source),
-    })?;
-    Experiment::new(&config).map_err(|source| ReportError::Experiment {
-        path,
-        source: Box::new(source),
-    })
-}
-
 /// The cycles that enter the per-period summary: those the control law produced, i.e. all but
 /// the torque-off cycles after a fault ([`cycle_flags::FAULT`]), the move to the start
 /// ([`cycle_flags::APPROACH`]) and the stale cycles that computed nothing
@@ -273,18 +218,8 @@ pub fn cycle_sample(record: &ControllerCycleRecord, k_tracking: u64, dt_s: f64) 
 
 fn controller_report(log: &LogReader) -> Result<ControllerLogReport, ReportError> {
     let path = log.path().to_path_buf();
-    let layout = log.layout();
-    let experiment = stored_experiment(log)?;
-    let (dof, params) = (experiment.dof(), experiment.parameter_count());
-    if layout.dof != dof || layout.n_params != params {
-        return Err(ReportError::Layout {
-            path,
-            dof: layout.dof,
-            n_params: layout.n_params,
-            expected_dof: dof,
-            expected_params: params,
-        });
-    }
+    let experiment = log.experiment(None)?;
+    let params = experiment.parameter_count();
     let cycles = log.controller_cycles()?;
     if cycles.is_empty() {
         return Err(ReportError::NoCycles { path });
@@ -473,8 +408,8 @@ fn plant_report(log: &LogReader) -> Result<PlantLogReport, ReportError> {
     if !log.report().complete {
         warnings.push("the log was not finalised (the plant did not stop normally)".to_string());
     }
-    let period_ns = match stored_experiment(log) {
-        Ok(e) => e.config.control_loop.period_ns,
+    let period_ns = match log.stored_config() {
+        Ok(c) => c.control_loop.period_ns,
         Err(e) => {
             warnings.push(format!("{e}; lateness histogram assumes a 1 ms period"));
             1_000_000

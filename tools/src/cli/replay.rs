@@ -52,9 +52,7 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<ExitCode> {
         Err(
             e @ (ReplayError::Read(_)
             | ReplayError::NotAControllerLog { .. }
-            | ReplayError::NoConfig { .. }
-            | ReplayError::Layout { .. }
-            | ReplayError::Config(_)),
+            | ReplayError::LogConfig(_)),
         ) => {
             eprintln!("error: {e}");
             return Ok(ExitCode::from(EXIT_USAGE));
@@ -122,8 +120,7 @@ fn run_plant(args: &ReplayArgs) -> anyhow::Result<ExitCode> {
         Err(
             e @ (ReplayError::Read(_)
             | ReplayError::NotAPlantLog { .. }
-            | ReplayError::NoConfig { .. }
-            | ReplayError::Config(_)),
+            | ReplayError::LogConfig(_)),
         ) => {
             eprintln!("error: {e}");
             return Ok(ExitCode::from(EXIT_USAGE));
