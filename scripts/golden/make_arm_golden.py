@@ -90,11 +90,12 @@ def two_link_urdf(p: dict) -> str:
         links.append(
             f"""  <link name="link{i + 1}">
     <!-- thin link along its own +X: mass m{i + 1}, centre of mass at lc{i + 1} on +X, inertia I{i + 1} about
-         the centre of mass around Z (and Y; 0 around the rod's own X axis) -->
+         the centre of mass around Z (and Y); 1e-6 around the rod's own X axis, where an ideal thin rod
+         has 0, so that the inertia is positive definite (a planar arm about Z never feels it) -->
     <inertial>
       <origin xyz="{r(p['lc'][i])} 0 0" rpy="0 0 0"/>
       <mass value="{r(p['m'][i])}"/>
-      <inertia ixx="0" ixy="0" ixz="0" iyy="{r(p['I'][i])}" iyz="0" izz="{r(p['I'][i])}"/>
+      <inertia ixx="1e-06" ixy="0" ixz="0" iyy="{r(p['I'][i])}" iyz="0" izz="{r(p['I'][i])}"/>
     </inertial>
   </link>"""
         )

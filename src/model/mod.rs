@@ -16,8 +16,10 @@
 // Numeric kernels over several same-length vectors read best indexed by joint.
 #![allow(clippy::needless_range_loop)]
 
+pub mod chain;
 mod dynamics;
 mod two_link;
+pub mod urdf;
 
 pub use dynamics::{forward_dynamics, kinetic_energy, ArmState, DynamicsWorkspace, Rk4};
 pub use two_link::{TwoLinkArm, TwoLinkParams};

@@ -1,0 +1,208 @@
+//! URDF chains against golden values from Pinocchio 4.1.0 (`scripts/golden/make_arm_golden.py`,
+//! `tests/fixtures/arms/*.golden.json`): the parameters Pinocchio lumps, inverse dynamics, `M`,
+//! `g`, the Christoffel `C`, the regressor, and the Slotine-Li regressor with independent
+//! `v`, `a`; plus the identities that hold whatever the data (`Mdot - 2C` skew).
+
+use std::path::PathBuf;
+
+use halc::model::urdf::load_urdf;
+use halc::model::ArmDynamics as _;
+use halc::model::{chain::Chain, RegressorModel as _};
+use nalgebra::{DMatrix, Vector3};
+use serde::Deserialize;
+
+#[derive(Deserialize)]
+struct Golden {
+    urdf: String,
+    gravity: [f64; 3],
+    joints: Vec<String>,
+    parameters: Vec<f64>,
+    states: Vec<GoldenState>,
+}
+
+#[derive(Deserialize)]
+#[allow(non_snake_case)]
+struct GoldenState {
+    q: Vec<f64>,
+    qd: Vec<f64>,
+    qdd: Vec<f64>,
+    v: Vec<f64>,
+    a: Vec<f64>,
+    tau: Vec<f64>,
+    M: Vec<Vec<f64>>,
+    g: Vec<f64>,
+    C: Vec<Vec<f64>>,
+    Y: Vec<Vec<f64>>,
+    Y_ref_times_pi: Vec<f64>,
+    Y_sl: Vec<Vec<f64>>,
+}
+
+fn arms_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/arms")
+}
+
+fn golden(stem: &str) -> (Golden, Chain) {
+    let text = std::fs::read_to_string(arms_dir().join(format!("{stem}.golden.json"))).unwrap();
+    let g: Golden = serde_json::from_str(&text).unwrap();
+    let arm = load_urdf(&arms_dir().join(&g.urdf), Vector3::from(g.gravity)).unwrap();
+    (g, arm.chain)
+}
+
+/// `|x - y| <= tol * max(1, |y|)` entry by entry.
+fn close(what: &str, x: &[f64], y: &[f64], tol: f64) {
+    assert_eq!(x.len(), y.len(), "{what}: lengths");
+    for (i, (a, b)) in x.iter().zip(y).enumerate() {
+        assert!(
+            (a - b).abs() <= tol * b.abs().max(1.0),
+            "{what}[{i}]: {a} vs golden {b} (diff {:e})",
+            (a - b).abs()
+        );
+    }
+}
+
+fn rows(m: &DMatrix<f64>) -> Vec<f64> {
+    m.row_iter()
+        .flat_map(|r| r.iter().copied().collect::<Vec<_>>())
+        .collect()
+}
+
+fn flat(m: &[Vec<f64>]) -> Vec<f64> {
+    m.iter().flatten().copied().collect()
+}
+
+fn check_arm(stem: &str) {
+    let (g, chain) = golden(stem);
+    let n = chain.dof();
+    let names: Vec<&str> = chain.joints().iter().map(|j| j.name.as_str()).collect();
+    assert_eq!(names, g.joints, "{stem}: joint order");
+    close(
+        &format!("{stem} pi"),
+        &chain.parameters(),
+        &g.parameters,
+        1e-12,
+    );
+    let mut tau = vec![0.0; n];
+    let mut m = DMatrix::zeros(n, n);
+    let mut c = DMatrix::zeros(n, n);
+    let mut gr = vec![0.0; n];
+    let mut y = DMatrix::zeros(n, 10 * n);
+    let mut y_ref_pi = vec![0.0; n];
+    for (k, s) in g.states.iter().enumerate() {
+        let at = |what: &str| format!("{stem} state {k} {what}");
+        chain.inverse_dynamics_into(&s.q, &s.qd, &s.qdd, &mut tau);
+        close(&at("tau"), &tau, &s.tau, 1e-9);
+        chain.mass_matrix_into(&s.q, &mut m);
+        close(&at("M"), &rows(&m), &flat(&s.M), 1e-9);
+        chain.gravity_into(&s.q, &mut gr);
+        close(&at("g"), &gr, &s.g, 1e-9);
+        chain.coriolis_into(&s.q, &s.qd, &mut c);
+        close(&at("C"), &rows(&c), &flat(&s.C), 1e-9);
+        chain.regressor_into(&s.q, &s.qd, &s.qd, &s.qdd, &mut y);
+        close(&at("Y"), &rows(&y), &flat(&s.Y), 1e-9);
+        chain.regressor_into(&s.q, &s.qd, &s.v, &s.a, &mut y);
+        close(&at("Y_sl"), &rows(&y), &flat(&s.Y_sl), 1e-9);
+        let pi = nalgebra::DVector::from_column_slice(&chain.parameters());
+        close(
+            &at("Y_sl pi"),
+            (&y * pi).as_slice(),
+            &s.Y_ref_times_pi,
+            1e-9,
+        );
+        chain.reference_torque_into(&s.q, &s.qd, &s.v, &s.a, true, &mut y_ref_pi);
+        close(&at("M a + C v + g"), &y_ref_pi, &s.Y_ref_times_pi, 1e-9);
+    }
+}
+
+#[test]
+fn ur5_dynamics_and_regressors_equal_pinocchio() {
+    check_arm("ur5_robot");
+}
+
+#[test]
+fn panda_dynamics_and_regressors_equal_pinocchio() {
+    check_arm("panda_arm");
+}
+
+#[test]
+fn the_two_link_urdf_equals_pinocchio_and_the_analytic_paper_arm() {
+    check_arm("two_link_paper");
+    let (g, chain) = golden("two_link_paper");
+    let config = halc::config::Config::paper_default();
+    let halc::model::PlantModel::TwoLink(analytic) =
+        halc::experiment::plant_model(config.robot.model, &config.plant);
+    let mut m = DMatrix::zeros(2, 2);
+    let mut c = DMatrix::zeros(2, 2);
+    let mut gr = vec![0.0; 2];
+    for s in &g.states {
+        chain.mass_matrix_into(&s.q, &mut m);
+        close("M", &rows(&m), &rows(&analytic.mass_matrix(&s.q)), 1e-12);
+        chain.coriolis_into(&s.q, &s.qd, &mut c);
+        close(
+            "C",
+            &rows(&c),
+            &rows(&analytic.coriolis(&s.q, &s.qd)),
+            1e-12,
+        );
+        chain.gravity_into(&s.q, &mut gr);
+        close("g", &gr, analytic.gravity(&s.q).as_slice(), 1e-12);
+        let y5 = analytic.regressor(&s.q, &s.qd, &s.v, &s.a);
+        let theta = nalgebra::DVector::from_vec(analytic.true_parameters());
+        let mut t = vec![0.0; 2];
+        chain.reference_torque_into(&s.q, &s.qd, &s.v, &s.a, true, &mut t);
+        close("Y theta", (&y5 * theta).as_slice(), &t, 1e-12);
+    }
+}
+
+/// `Mdot - 2 C` is skew-symmetric (Mdot by central differences along qd).
+#[test]
+fn mdot_minus_two_c_is_skew_on_the_seven_joint_arm() {
+    let (g, chain) = golden("panda_arm");
+    let n = chain.dof();
+    let h = 1e-6;
+    for s in g.states.iter().take(5) {
+        let qp: Vec<f64> = s.q.iter().zip(&s.qd).map(|(q, v)| q + h * v).collect();
+        let qm: Vec<f64> = s.q.iter().zip(&s.qd).map(|(q, v)| q - h * v).collect();
+        let (mut mp, mut mm, mut c) = (
+            DMatrix::zeros(n, n),
+            DMatrix::zeros(n, n),
+            DMatrix::zeros(n, n),
+        );
+        chain.mass_matrix_into(&qp, &mut mp);
+        chain.mass_matrix_into(&qm, &mut mm);
+        chain.coriolis_into(&s.q, &s.qd, &mut c);
+        let n_mat = (mp - mm) / (2.0 * h) - &c * 2.0;
+        let skew = &n_mat + n_mat.transpose();
+        assert!(
+            skew.amax() < 1e-6,
+            "Mdot - 2C + its transpose: {}",
+            skew.amax()
+        );
+    }
+}
+
+/// Every per-cycle function of a chain runs without allocating, for 1 to 7 joints.
+#[test]
+fn chain_dynamics_and_regressor_make_no_allocation_for_every_arm_size() {
+    for stem in ["two_link_paper", "ur5_robot", "panda_arm"] {
+        let (g, chain) = golden(stem);
+        let n = chain.dof();
+        let s = &g.states[0];
+        let (mut m, mut c, mut y) = (
+            DMatrix::zeros(n, n),
+            DMatrix::zeros(n, n),
+            DMatrix::zeros(n, 10 * n),
+        );
+        let (mut tau, mut gr) = (vec![0.0; n], vec![0.0; n]);
+        let (allocs, deallocs, ()) = crate::alloc_support::count(|| {
+            for _ in 0..100 {
+                chain.inverse_dynamics_into(&s.q, &s.qd, &s.qdd, &mut tau);
+                chain.mass_matrix_into(&s.q, &mut m);
+                chain.coriolis_into(&s.q, &s.qd, &mut c);
+                chain.gravity_into(&s.q, &mut gr);
+                chain.regressor_into(&s.q, &s.qd, &s.v, &s.a, &mut y);
+                chain.reference_torque_into(&s.q, &s.qd, &s.v, &s.a, true, &mut tau);
+            }
+        });
+        assert_eq!((allocs, deallocs), (0, 0), "{stem}");
+    }
+}
