@@ -206,3 +206,37 @@ fn chain_dynamics_and_regressor_make_no_allocation_for_every_arm_size() {
         assert_eq!((allocs, deallocs), (0, 0), "{stem}");
     }
 }
+
+#[derive(Deserialize)]
+struct BaseCount {
+    base_parameter_count: Count,
+}
+
+#[derive(Deserialize)]
+struct Count {
+    count: usize,
+}
+
+/// The numerically found base parameters: as many as Pinocchio's regressor has rank, and the
+/// base regressor (the independent columns) times `beta` reproduces `M a + C v + g`.
+#[test]
+fn base_parameters_have_pinocchios_rank_and_reproduce_the_torques() {
+    use halc::model::chain::BaseParameters;
+    for stem in ["two_link_paper", "ur5_robot", "panda_arm"] {
+        let (g, chain) = golden(stem);
+        let text = std::fs::read_to_string(arms_dir().join(format!("{stem}.golden.json"))).unwrap();
+        let expected: BaseCount = serde_json::from_str(&text).unwrap();
+        let base = BaseParameters::of(&chain);
+        assert_eq!(base.count(), expected.base_parameter_count.count, "{stem}");
+        let beta = nalgebra::DVector::from_vec(base.from_standard(&chain.parameters()));
+        let n = chain.dof();
+        let mut y = DMatrix::zeros(n, 10 * n);
+        for s in &g.states {
+            chain.regressor_into(&s.q, &s.qd, &s.v, &s.a, &mut y);
+            let y_base = y.select_columns(&base.independent);
+            close(stem, (y_base * &beta).as_slice(), &s.Y_ref_times_pi, 1e-9);
+        }
+        let names = base.describe(&chain.parameter_names());
+        assert_eq!(names.len(), base.count());
+    }
+}

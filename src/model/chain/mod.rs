@@ -20,8 +20,10 @@
 // Kernels over joints read best indexed.
 #![allow(clippy::needless_range_loop)]
 
+mod base;
 mod spatial;
 
+pub use base::BaseParameters;
 pub use spatial::{momentum_regressor, BodyInertia, Force, Motion, Placement, BODY_PARAMETERS};
 
 use nalgebra::{DMatrix, Rotation3, Unit, Vector3};
@@ -286,6 +288,17 @@ impl Chain {
         let n = self.dof();
         let zero = [0.0; MAX_CHAIN_JOINTS];
         self.reference_torque_into(q, &zero[..n], &zero[..n], &zero[..n], true, g);
+    }
+
+    /// Names of the standard parameters (10 per joint), e.g. `m[2]`, `m c_x[2]`, `I_xy[2]`
+    /// (joint numbers from 1).
+    pub fn parameter_names(&self) -> Vec<String> {
+        const NAMES: [&str; BODY_PARAMETERS] = [
+            "m", "m c_x", "m c_y", "m c_z", "I_xx", "I_xy", "I_yy", "I_xz", "I_yz", "I_zz",
+        ];
+        (1..=self.dof())
+            .flat_map(|j| NAMES.iter().map(move |n| format!("{n}[{j}]")))
+            .collect()
     }
 
     /// Writes the Slotine-Li regressor `Y(q, qd, v, a)` (dof x 10 dof) with
