@@ -21,7 +21,6 @@ use crate::drive::{DriveLog, RunnerOptions};
 use crate::model::{ArmState, ControllerModel, PlantModel, TwoLinkArm, TwoLinkParams};
 use crate::record::{RecorderOptions, Rotation};
 use crate::rt::{LoopSettings, LoopSettingsError, RtSettings, SchedPolicy};
-use crate::sim::SimSetup;
 use crate::trajectory::{Trajectory, TrajectoryError};
 
 /// The control law over the configured arm model.
@@ -150,20 +149,6 @@ impl Experiment {
         NonZeroU32::new(self.config.plant.substeps).unwrap_or(NonZeroU32::MIN)
     }
 
-    /// The in-process closed loop of this experiment (`halc sim`).
-    pub fn sim_setup(&self) -> Result<SimSetup<PlantModel, ControllerModel>, ExperimentError> {
-        Ok(SimSetup {
-            plant: self.plant_model(),
-            initial: self.plant_initial_state(),
-            substeps: self.substeps(),
-            law: self.law()?,
-            trajectory: self.trajectory.clone(),
-            dt_s: self.dt_s(),
-            duration_s: self.config.run.duration_s,
-            joint_names: self.joint_names(),
-        })
-    }
-
     /// The controller's periodic-loop settings.
     pub fn loop_settings(&self) -> Result<LoopSettings, LoopSettingsError> {
         let l = &self.config.control_loop;
@@ -286,19 +271,14 @@ pub fn recorder_options(record: &RecordConfig) -> RecorderOptions {
 mod tests {
     use super::*;
     use crate::control::{ControllerKind, LearningFilter};
-    use crate::sim::paper_setup;
+    use crate::sim::paper_experiment;
 
     #[test]
-    fn the_paper_config_builds_the_same_setup_as_the_built_in_paper_experiment() {
+    fn the_paper_config_is_the_built_in_paper_experiment() {
         let experiment = Experiment::new(&Config::paper_default()).unwrap();
-        let built = experiment.sim_setup().unwrap();
-        let paper = paper_setup(ControllerKind::Hybrid, LearningFilter::ZeroPhase3).unwrap();
-        assert_eq!(built.plant, paper.plant);
-        assert_eq!(built.initial, paper.initial);
-        assert_eq!(built.dt_s, paper.dt_s);
-        assert_eq!(built.duration_s, paper.duration_s);
-        assert_eq!(built.law.config(), paper.law.config());
-        assert_eq!(built.joint_names, paper.joint_names);
+        let paper = paper_experiment(ControllerKind::Hybrid, LearningFilter::ZeroPhase3).unwrap();
+        assert_eq!(experiment.config, paper.config);
+        assert_eq!(experiment.law_config, paper.law_config);
         assert_eq!(experiment.cycles(), 120_000);
     }
 

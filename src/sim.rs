@@ -1,134 +1,103 @@
-//! The in-process closed loop behind `halc sim` and the paper tests: law + trajectory + RK4 plant.
+//! The in-process closed loop behind `halc sim` and the paper tests: the daemon's
+//! [`ControlCycle`] against the simulated arm ([`SimArm`] behind a [`LocalDrive`]), lockstep.
 //!
-//! Cycle `k` at trajectory time `t = k dt`: sample the trajectory, step the law on the plant's state,
-//! hand the cycle to an observer, feed the summary, then integrate the plant over one period under the
-//! held torque. No IPC, no sleeping, no allocation per cycle. A control fault stops the run and is
-//! reported in the outcome (never a panic, never NaN).
-
-use std::num::NonZeroU32;
+//! Cycle `k`: the drive's state `k` goes to [`ControlCycle::step`], a tracking cycle feeds the
+//! summary, the observer sees the cycle, and the command advances the arm one period. This is
+//! `halc launch --fast` without the IPC: the same states (`seq`, status bits, the drive's torque
+//! clamping), the same records (loop timing zero), the same start-up (track, move to the start or
+//! refuse) and the same stops, reported as the daemon reports them. No sleeping, no allocation
+//! per cycle.
 
 use nalgebra::DVector;
 use thiserror::Error;
 
-use crate::config::Config;
-use crate::control::{ControlFault, ControlOutput, ControllerKind, HybridLaw, LearningFilter};
-use crate::experiment::{Experiment, ExperimentError};
-use crate::model::{ArmDynamics, ArmState, ControllerModel, PlantModel, RegressorModel, Rk4};
+use crate::config::{Config, PlantClock};
+use crate::contract::DescriptionError;
+use crate::control::{ControllerKind, LawConfigError, LearningFilter};
+use crate::drive::{DriveServerError, LocalDrive, SimArm};
+use crate::experiment::{drive_description, Experiment, ExperimentError};
+use crate::model::{ArmDynamics as _, ArmState};
+use crate::node::{ControlCycle, CycleOutput, CycleStop};
+use crate::plant::PLANT_DRIVE_NAME;
+use crate::record::ControllerCycleRecord;
 use crate::summary::{CycleSample, RunSummary, SummaryBuilder};
-use crate::trajectory::{Desired, Trajectory};
 
-/// Everything a closed-loop run needs. `Pl` is the plant (true arm), `M` the law's model.
-#[derive(Debug, Clone)]
-pub struct SimSetup<Pl, M> {
-    /// The simulated arm, with the true parameters.
-    pub plant: Pl,
-    /// The plant's state at `t = 0`.
-    pub initial: ArmState,
-    /// RK4 sub-steps per control period.
-    pub substeps: NonZeroU32,
-    /// The control law (its config holds the controller kind and gains).
-    pub law: HybridLaw<M>,
-    /// The desired trajectory.
-    pub trajectory: Trajectory,
-    /// Control period [s]; must equal the law's and the trajectory's.
-    pub dt_s: f64,
-    /// Run length [s]; the run has `round(duration_s / dt_s)` cycles.
-    pub duration_s: f64,
-    /// Joint names for the summary.
-    pub joint_names: Vec<String>,
-}
-
-/// Why a [`SimSetup`] cannot run.
+/// Why a run could not start.
 #[derive(Debug, Clone, PartialEq, Error)]
-pub enum SimSetupError {
-    /// The setup's, the law's and the trajectory's control periods differ.
-    #[error(
-        "control periods differ: setup {setup_s} s, law {law_s} s, trajectory {trajectory_s} s"
-    )]
-    DtMismatch {
-        /// The setup's period [s].
-        setup_s: f64,
-        /// The law's period [s].
-        law_s: f64,
-        /// The trajectory's period [s].
-        trajectory_s: f64,
-    },
-    /// The duration is not positive and finite.
+pub enum SimError {
+    /// The run length is not positive and finite.
     #[error("duration {duration_s} s must be positive and finite")]
     InvalidDuration {
         /// The offending duration [s].
         duration_s: f64,
     },
-    /// The setup's joint counts disagree (plant, law, trajectory, initial state, names).
-    #[error(
-        "joint counts differ: plant {plant}, law {law}, trajectory {trajectory}, initial state \
-         {initial}, names {names}"
-    )]
-    DofMismatch {
-        /// The plant's dof.
-        plant: usize,
-        /// The law's dof.
-        law: usize,
-        /// The trajectory's dof.
-        trajectory: usize,
-        /// The initial state's dof.
-        initial: usize,
-        /// The number of joint names.
-        names: usize,
-    },
+    /// The control law refused its configuration.
+    #[error("controller: {0}")]
+    Law(#[from] LawConfigError),
+    /// The config does not describe a valid drive.
+    #[error("drive description: {0}")]
+    Description(#[from] DescriptionError),
+    /// The simulated arm does not fit its description.
+    #[error(transparent)]
+    Drive(#[from] DriveServerError),
 }
 
-/// One completed control cycle, as the observer sees it (borrowed from the loop's buffers).
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// One completed cycle, as the observer sees it.
+#[derive(Debug, Clone, Copy)]
 pub struct SimCycle<'a> {
-    /// Cycle index.
+    /// Cycle index (approach cycles included).
     pub k: u64,
-    /// Trajectory time `k dt` [s].
-    pub t_s: f64,
-    /// The plant state the law measured.
-    pub state: &'a ArmState,
-    /// The desired motion.
-    pub desired: &'a Desired,
-    /// What the law produced (its `u` is what the plant receives).
-    pub output: &'a ControlOutput,
+    /// What [`ControlCycle::step`] produced: the command and the cycle's record.
+    pub output: &'a CycleOutput,
+    /// The arm's true state the cycle measured.
+    pub plant: &'a ArmState,
+    /// Control period [s].
+    pub dt_s: f64,
 }
 
 impl SimCycle<'_> {
-    /// This cycle as a summary sample (borrowing the output's vectors).
-    pub fn summary_sample(&self) -> CycleSample<'_> {
-        CycleSample {
-            k: self.k,
-            t_s: self.t_s,
-            error: self.output.error.as_slice(),
-            u_a: self.output.u_a.as_slice(),
-            u_l: self.output.u_l.as_slice(),
-            u_pd: self.output.u_pd.as_slice(),
-        }
+    /// The cycle's record, as the daemon logs it (loop-timing fields zero).
+    pub fn record(&self) -> &ControllerCycleRecord {
+        &self.output.record
+    }
+
+    /// Trajectory time [s] of a tracking cycle (`None` during the approach to `q_d(0)`).
+    pub fn t_s(&self) -> Option<f64> {
+        self.output
+            .tracking
+            .then(|| self.output.k_tracking as f64 * self.dt_s)
+    }
+
+    /// The summary sample of a tracking cycle.
+    pub fn summary_sample(&self) -> Option<CycleSample<'_>> {
+        self.output
+            .tracking
+            .then(|| self.output.summary_sample(self.dt_s, self.output.k_tracking))
     }
 }
 
-/// The fault that stopped a run.
+/// The stop that ended a run early.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SimFault {
-    /// The faulted cycle.
+    /// The cycle that stopped.
     pub k: u64,
-    /// Its trajectory time [s].
+    /// Trajectory time of the stop [s] (0 before tracking started), as the daemon reports it.
     pub t_s: f64,
-    /// What the law reported.
-    pub fault: ControlFault,
+    /// Why.
+    pub stop: CycleStop,
 }
 
 impl SimFault {
-    /// `tracking_error`, `non_finite`, ... (see [`ControlFault::kind_str`]).
+    /// `tracking_error`, `state_out_of_range`, `not_at_start`, ... ([`CycleStop::kind`]).
     pub fn kind(&self) -> &'static str {
-        self.fault.kind_str()
+        self.stop.kind()
     }
 }
 
 /// The result of a run.
 #[derive(Debug, Clone)]
 pub struct SimOutcome {
-    /// Cycles that produced a torque.
+    /// Tracking cycles run (the summary's `cycles`).
     pub cycles: u64,
     /// Why the run stopped early, if it did.
     pub fault: Option<SimFault>,
@@ -142,91 +111,70 @@ pub struct SimOutcome {
     pub final_state: ArmState,
 }
 
-/// Run the closed loop, calling `observer` once per completed cycle.
-pub fn run_sim<Pl, M>(
-    setup: SimSetup<Pl, M>,
+/// Runs `experiment` (`[run] duration_s` of tracking after any approach), calling `observer`
+/// once per completed cycle.
+pub fn run_sim(
+    experiment: &Experiment,
     observer: &mut impl FnMut(&SimCycle<'_>),
-) -> Result<SimOutcome, SimSetupError>
-where
-    Pl: ArmDynamics,
-    M: RegressorModel,
-{
-    let SimSetup {
-        plant,
-        initial,
-        substeps,
-        mut law,
-        trajectory,
-        dt_s,
-        duration_s,
-        joint_names,
-    } = setup;
-    let law_s = law.config().dt_s;
-    let trajectory_s = trajectory.dt_s();
-    if law_s != dt_s || trajectory_s != dt_s {
-        return Err(SimSetupError::DtMismatch {
-            setup_s: dt_s,
-            law_s,
-            trajectory_s,
-        });
-    }
+) -> Result<SimOutcome, SimError> {
+    let config = &experiment.config;
+    let duration_s = config.run.duration_s;
     if !(duration_s.is_finite() && duration_s > 0.0) {
-        return Err(SimSetupError::InvalidDuration { duration_s });
+        return Err(SimError::InvalidDuration { duration_s });
     }
-    let dof = plant.dof();
-    if [
-        law.dof(),
-        trajectory.dof(),
-        initial.dof(),
-        joint_names.len(),
-    ]
-    .iter()
-    .any(|&n| n != dof)
-    {
-        return Err(SimSetupError::DofMismatch {
-            plant: dof,
-            law: law.dof(),
-            trajectory: trajectory.dof(),
-            initial: initial.dof(),
-            names: joint_names.len(),
-        });
-    }
-    let kind: ControllerKind = law.config().kind;
-    let mut summary = SummaryBuilder::for_trajectory(&trajectory, &joint_names, kind, duration_s);
-    let total = (duration_s / dt_s).round() as u64;
-    let mut state = initial;
-    let mut desired = Desired::zeros(dof);
-    let mut rk4 = Rk4::new(dof);
+    // The in-process arm is a lockstep drive: trajectory time counts commands.
+    let mut lockstep = experiment.clone();
+    lockstep.config.plant.clock = PlantClock::Lockstep;
+    let mut cycle = ControlCycle::new(&lockstep)?;
+    let description = drive_description(config, PLANT_DRIVE_NAME, PlantClock::Lockstep)?;
+    let period_ns = description.period_ns;
+    let arm = SimArm::from_config(config.robot.model, &config.plant);
+    let mut drive = LocalDrive::new(arm, &description)?;
+    let dt_s = experiment.dt_s();
+    let mut summary = SummaryBuilder::for_trajectory(
+        &experiment.trajectory,
+        &experiment.joint_names(),
+        config.controller.kind,
+        duration_s,
+    );
+    let total = experiment.cycles();
+    let mut state = *drive.start(0);
+    let mut tracking_cycles = 0;
     let mut fault = None;
-    for k in 0..total {
-        let t_s = k as f64 * dt_s;
-        trajectory.sample_into(t_s, &mut desired);
-        let output = match law.step(state.q.as_slice(), state.qd.as_slice(), &desired) {
+    let mut k = 0u64;
+    while tracking_cycles < total {
+        let out = match cycle.step(k, &state) {
             Ok(out) => out,
-            Err(f) => {
-                fault = Some(SimFault { k, t_s, fault: f });
+            Err(stop) => {
+                // As the daemon: the fault's time is the trajectory time of the cycle.
+                let k_track = cycle.tracking_start().map_or(0, |k0| k.saturating_sub(k0));
+                fault = Some(SimFault {
+                    k,
+                    t_s: k_track as f64 * dt_s,
+                    stop,
+                });
                 break;
             }
         };
-        let cycle = SimCycle {
+        if out.tracking {
+            // Samples come in order inside the configured duration.
+            let _ = summary.push(&out.summary_sample(dt_s, out.k_tracking));
+            tracking_cycles = out.k_tracking + 1;
+        }
+        observer(&SimCycle {
             k,
-            t_s,
-            state: &state,
-            desired: &desired,
-            output,
-        };
-        observer(&cycle);
-        // Windows cover [0, total) by construction, so a sample in order is always accepted.
-        summary
-            .push(&cycle.summary_sample())
-            .expect("sim samples lie inside the trajectory's period windows");
-        rk4.step(&plant, &mut state, output.u.as_slice(), dt_s, substeps);
+            output: &out,
+            plant: drive.drive().state(),
+            dt_s,
+        });
+        k += 1;
+        state = *drive.step(&out.command, k * period_ns);
     }
     if let Some(f) = &fault {
-        summary.set_fault(f.kind(), f.t_s, f.fault.to_string());
+        summary.set_fault(f.kind(), f.t_s, f.stop.to_string());
     }
-    let theta_hat = law.theta_hat().clone();
-    let theta_true = plant.true_parameters();
+    let theta_hat = cycle.theta_hat().clone();
+    let theta_true = drive.drive().model().true_parameters();
     let summary = summary.finish(theta_hat.as_slice(), theta_true.as_slice());
     Ok(SimOutcome {
         cycles: summary.cycles,
@@ -234,36 +182,46 @@ where
         summary,
         theta_hat,
         theta_true,
-        final_state: state,
+        final_state: drive.drive().state().clone(),
     })
 }
 
 /// The paper's experiment (`config/paper.toml`, [`Config::paper_default`]) with controller
-/// `kind` and learning filter `filter`: the same set-up `halc sim` builds from that file.
-pub fn paper_setup(
+/// `kind` and learning filter `filter`: what `halc sim` runs from that file.
+pub fn paper_experiment(
     kind: ControllerKind,
     filter: LearningFilter,
-) -> Result<SimSetup<PlantModel, ControllerModel>, ExperimentError> {
+) -> Result<Experiment, ExperimentError> {
     let mut config = Config::paper_default();
     config.controller.kind = kind;
     config.controller.learning_filter = filter;
-    Experiment::new(&config)?.sim_setup()
+    Experiment::new(&config)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::config::StartupPolicy;
+    use crate::record::cycle_flags;
+
+    fn paper(kind: ControllerKind, duration_s: f64) -> Experiment {
+        let mut experiment = paper_experiment(kind, LearningFilter::ZeroPhase3).unwrap();
+        experiment.config.run.duration_s = duration_s;
+        experiment
+    }
 
     #[test]
     fn a_short_run_reports_every_cycle_to_the_observer_and_the_summary() {
-        let mut setup = paper_setup(ControllerKind::Hybrid, LearningFilter::ZeroPhase3).unwrap();
-        setup.duration_s = 5.0;
         let mut seen = 0u64;
         let mut last_k = None;
-        let out = run_sim(setup, &mut |c: &SimCycle<'_>| {
+        let out = run_sim(&paper(ControllerKind::Hybrid, 5.0), &mut |c: &SimCycle<'_>| {
             seen += 1;
             last_k = Some(c.k);
-            assert_eq!(c.t_s, c.k as f64 * 1e-3);
+            assert_eq!(c.t_s(), Some(c.k as f64 * 1e-3));
+            let r = c.record();
+            assert_eq!((r.cycle, r.state_seq, r.command_seq), (c.k, c.k, c.k + 1));
+            assert_eq!(&r.q[..2], c.plant.q.as_slice());
+            assert_eq!((r.slot_start_ns, r.publish_ns, r.compute_ns), (0, 0, 0));
         })
         .unwrap();
         assert_eq!((seen, out.cycles, last_k), (5000, 5000, Some(4999)));
@@ -274,28 +232,46 @@ mod tests {
     }
 
     #[test]
-    fn a_tight_error_limit_stops_the_run_with_a_reported_fault() {
-        let mut setup = paper_setup(ControllerKind::Pd, LearningFilter::ZeroPhase3).unwrap();
-        setup.duration_s = 10.0;
-        let mut cfg = setup.law.config().clone();
-        cfg.error_limit_rad = DVector::from_vec(vec![0.01, 1.0]);
-        setup.law = HybridLaw::new(setup.law.model().clone(), cfg).unwrap();
-        let out = run_sim(setup, &mut |_: &SimCycle<'_>| {}).unwrap();
+    fn a_tight_error_limit_stops_the_run_with_the_daemons_fault() {
+        let mut experiment = paper(ControllerKind::Pd, 10.0);
+        experiment.law_config.error_limit_rad = DVector::from_vec(vec![0.01, 1.0]);
+        let out = run_sim(&experiment, &mut |_: &SimCycle<'_>| {}).unwrap();
         let fault = out.fault.expect("the run must fault");
         assert_eq!(fault.kind(), "tracking_error");
         assert_eq!(out.cycles, fault.k);
         let f = out.summary.fault.unwrap();
         assert_eq!((f.kind.as_str(), f.t_s), ("tracking_error", fault.t_s));
+        assert_eq!(f.message, fault.stop.to_string());
         assert!(f.message.contains("joint index 0"), "{}", f.message);
     }
 
     #[test]
-    fn mismatched_periods_are_refused() {
-        let mut setup = paper_setup(ControllerKind::Pd, LearningFilter::ZeroPhase3).unwrap();
-        setup.dt_s = 2e-3;
+    fn away_from_the_start_it_moves_there_first_or_refuses() {
+        let mut experiment = paper(ControllerKind::Hybrid, 1.0);
+        experiment.config.plant.q0_rad = vec![0.3, -0.2];
+        experiment.config.safety.move_time_s = 0.5;
+        let mut approach = 0;
+        let out = run_sim(&experiment, &mut |c: &SimCycle<'_>| {
+            approach += u64::from(c.record().flags & cycle_flags::APPROACH != 0);
+        })
+        .unwrap();
+        assert!(out.fault.is_none());
+        assert_eq!((approach, out.cycles), (500, 1000));
+
+        experiment.config.safety.startup = StartupPolicy::Refuse;
+        let out = run_sim(&experiment, &mut |_: &SimCycle<'_>| panic!("no cycle")).unwrap();
+        let fault = out.fault.unwrap();
+        assert_eq!((fault.kind(), fault.k, fault.t_s), ("not_at_start", 0, 0.0));
+        assert_eq!(out.cycles, 0);
+        assert_eq!(out.final_state.q.as_slice(), &[0.3, -0.2]);
+    }
+
+    #[test]
+    fn a_bad_duration_is_refused() {
+        let experiment = paper(ControllerKind::Pd, f64::NAN);
         assert!(matches!(
-            run_sim(setup, &mut |_: &SimCycle<'_>| {}),
-            Err(SimSetupError::DtMismatch { .. })
+            run_sim(&experiment, &mut |_: &SimCycle<'_>| {}),
+            Err(SimError::InvalidDuration { .. })
         ));
     }
 }

@@ -5,7 +5,7 @@ use halc::config::Config;
 use halc::control::{ControllerKind, LearningFilter};
 use halc::experiment::{ArmLaw, Experiment};
 use halc::model::{ArmState, Rk4};
-use halc::sim::{paper_setup, run_sim, SimCycle};
+use halc::sim::{paper_experiment, run_sim, SimCycle};
 use halc::trajectory::Desired;
 
 use crate::alloc_support::count;
@@ -60,9 +60,10 @@ fn ten_thousand_hybrid_steps_after_warm_up_make_no_allocation() {
 fn sim_cycles_make_no_allocation() {
     // Allocation happens only in set-up and at the end: a run twice as long allocates the same.
     let allocs_for = |duration_s: f64| {
-        let mut setup = paper_setup(ControllerKind::Hybrid, LearningFilter::ZeroPhase3).unwrap();
-        setup.duration_s = duration_s;
-        let (allocs, _, out) = count(move || run_sim(setup, &mut |_: &SimCycle<'_>| {}));
+        let mut experiment =
+            paper_experiment(ControllerKind::Hybrid, LearningFilter::ZeroPhase3).unwrap();
+        experiment.config.run.duration_s = duration_s;
+        let (allocs, _, out) = count(|| run_sim(&experiment, &mut |_: &SimCycle<'_>| {}));
         assert!(out.unwrap().fault.is_none());
         allocs
     };

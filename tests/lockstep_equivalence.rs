@@ -1,22 +1,15 @@
 //! Two real processes (plant-sim + controller over iceoryx2, lockstep, `--fast`) give results
-//! bit-identical to the in-process `halc sim`: the IPC layer does not change the numerics.
+//! bit-identical to the in-process `halc sim`, which runs the same control cycle against the
+//! same simulated arm: the IPC layer changes neither the numerics nor the records.
 
 use std::time::Duration;
 
 use crate::support::*;
 use halc::config::Config;
-use halc::control::ControlOutput;
 use halc::experiment::Experiment;
 use halc::model::ArmState;
-use halc::record::LogReader;
+use halc::record::{ControllerCycleRecord, LogReader};
 use halc::sim::{run_sim, SimCycle};
-
-/// A sim cycle kept for comparison after the run.
-struct Kept {
-    k: u64,
-    state: ArmState,
-    output: ControlOutput,
-}
 
 #[test]
 fn a_two_process_lockstep_run_is_bit_identical_to_the_in_process_sim() {
@@ -37,13 +30,9 @@ fn a_two_process_lockstep_run_is_bit_identical_to_the_in_process_sim() {
     // The same experiment in-process, keeping every cycle.
     let config = Config::load(&config_path).unwrap();
     let experiment = Experiment::new(&config).unwrap();
-    let mut cycles = Vec::new();
-    let outcome = run_sim(experiment.sim_setup().unwrap(), &mut |c: &SimCycle<'_>| {
-        cycles.push(Kept {
-            k: c.k,
-            state: c.state.clone(),
-            output: c.output.clone(),
-        })
+    let mut cycles: Vec<(ArmState, ControllerCycleRecord)> = Vec::new();
+    let outcome = run_sim(&experiment, &mut |c: &SimCycle<'_>| {
+        cycles.push((c.plant.clone(), *c.record()))
     })
     .unwrap();
     assert!(outcome.fault.is_none());
@@ -66,33 +55,16 @@ fn a_two_process_lockstep_run_is_bit_identical_to_the_in_process_sim() {
     let log = LogReader::open(dir.path().join("eq-controller.mcap")).unwrap();
     assert!(log.report().complete, "{:?}", log.report().warnings);
     let records = log.controller_cycles().unwrap();
-    assert_eq!(records.len(), cycles.len());
-    for (r, c) in records.iter().zip(&cycles) {
-        assert_eq!(r.cycle, c.k);
+    // Every field but the loop timing, bit for bit: the state received, the torque sent, the
+    // law's terms, the sequence numbers and the flags.
+    let sim_records: Vec<ControllerCycleRecord> = cycles.iter().map(|(_, r)| *r).collect();
+    assert_records_equal("launch --fast vs sim", &records, &sim_records);
+    for (r, (state, _)) in records.iter().zip(&cycles) {
+        assert_eq!(r.state_seq, r.cycle, "state k answers command k - 1");
         for j in 0..2 {
-            assert_eq!(
-                r.q[j].to_bits(),
-                c.state.q[j].to_bits(),
-                "q[{j}] at cycle {}",
-                c.k
-            );
-            assert_eq!(
-                r.qd[j].to_bits(),
-                c.state.qd[j].to_bits(),
-                "qd[{j}] at cycle {}",
-                c.k
-            );
-            assert_eq!(
-                r.tau[j].to_bits(),
-                c.output.u[j].to_bits(),
-                "tau[{j}] at cycle {}",
-                c.k
-            );
-            assert_eq!(r.u_a[j].to_bits(), c.output.u_a[j].to_bits());
-            assert_eq!(r.u_l[j].to_bits(), c.output.u_l[j].to_bits());
-            assert_eq!(r.error[j].to_bits(), c.output.error[j].to_bits());
+            assert_eq!(r.q[j].to_bits(), state.q[j].to_bits(), "q[{j}] at {}", r.cycle);
+            assert_eq!(r.qd[j].to_bits(), state.qd[j].to_bits(), "qd[{j}] at {}", r.cycle);
         }
-        assert_eq!(r.state_seq, c.k, "state k answers command k - 1");
     }
 
     // Plant log: the true states it integrated are the sim's states (state 0, the initial one,
@@ -104,17 +76,16 @@ fn a_two_process_lockstep_run_is_bit_identical_to_the_in_process_sim() {
         "{} plant records",
         states.len()
     );
-    for c in cycles.iter().skip(1) {
+    for (k, (state, _)) in cycles.iter().enumerate().skip(1) {
         let p = states
             .iter()
-            .find(|p| p.seq == c.k)
-            .unwrap_or_else(|| panic!("no plant record with seq {}", c.k));
+            .find(|p| p.seq == k as u64)
+            .unwrap_or_else(|| panic!("no plant record with seq {k}"));
         for j in 0..2 {
             assert_eq!(
                 p.q[j].to_bits(),
-                c.state.q[j].to_bits(),
-                "plant q[{j}] at {}",
-                c.k
+                state.q[j].to_bits(),
+                "plant q[{j}] at {k}"
             );
         }
     }

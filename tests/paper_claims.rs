@@ -1,5 +1,5 @@
 //! The paper's claims, checked on the in-process closed loop with the paper's set-up built in Rust
-//! (`halc::sim::paper_setup`: paper gains, 1 ms, zero-phase-3 learning filter, 120 s, zero initial
+//! (`halc::sim::paper_experiment`: paper gains, 1 ms, zero-phase-3 learning filter, 120 s, zero initial
 //! state, theta_hat(0) = 0). Each of the five runs (four controllers, plus hybrid unfiltered) happens
 //! once per test binary, in a `OnceLock` cell; the tests share the outcomes.
 //!
@@ -9,7 +9,7 @@
 use std::sync::OnceLock;
 
 use halc::control::{ControllerKind, LearningFilter};
-use halc::sim::{paper_setup, run_sim, SimCycle, SimOutcome};
+use halc::sim::{paper_experiment, run_sim, SimCycle, SimOutcome};
 use halc::summary::{PeriodSummary, RunSummary};
 
 /// One run's outcome plus the max |error| per joint over [10, 14) s (not a period window).
@@ -32,14 +32,15 @@ fn run(kind: ControllerKind, filter: LearningFilter) -> &'static Run {
     };
     assert!(filter == LearningFilter::ZeroPhase3 || kind == ControllerKind::Hybrid);
     cell.get_or_init(|| {
-        let setup = paper_setup(kind, filter).expect("the paper set-up is valid");
+        let experiment = paper_experiment(kind, filter).expect("the paper set-up is valid");
         let mut max_error_10_14 = [0.0f64; 2];
         let mut any_non_finite = false;
         let started = std::time::Instant::now();
-        let outcome = run_sim(setup, &mut |c: &SimCycle<'_>| {
-            any_non_finite |= !c.output.u.iter().all(|x| x.is_finite());
-            if (10.0..14.0).contains(&c.t_s) {
-                for (m, e) in max_error_10_14.iter_mut().zip(c.output.error.iter()) {
+        let outcome = run_sim(&experiment, &mut |c: &SimCycle<'_>| {
+            let r = c.record();
+            any_non_finite |= !r.tau[..2].iter().all(|x| x.is_finite());
+            if c.t_s().is_some_and(|t| (10.0..14.0).contains(&t)) {
+                for (m, e) in max_error_10_14.iter_mut().zip(&r.error[..2]) {
                     *m = m.max(e.abs());
                 }
             }

@@ -259,8 +259,8 @@ fn lockstep_over_iceoryx2_gives_states_bit_identical_to_run_sim_for_2000_cycles(
     // The reference: the in-process closed loop.
     let experiment = Experiment::new(&config).unwrap();
     let mut reference = Vec::new();
-    let out = run_sim(experiment.sim_setup().unwrap(), &mut |c: &SimCycle<'_>| {
-        reference.push((c.state.clone(), c.output.u.clone()));
+    let out = run_sim(&experiment, &mut |c: &SimCycle<'_>| {
+        reference.push((c.plant.clone(), c.record().tau[..2].to_vec()));
     })
     .unwrap();
     assert_eq!(out.cycles, CYCLES);

@@ -156,7 +156,16 @@ fn a_faulted_run_reports_the_fault_from_the_final_summary_or_from_its_event() {
     assert_eq!(reader.events().len(), 1);
     assert_eq!(reader.events()[0].code, event_code::CONTROL_FAULT);
     let r = controller(report_log(&path).unwrap());
-    assert_eq!(r.report.summary.fault, Some(fault));
+    let from_event = r.report.summary.fault.expect("the fault event is read");
+    assert_eq!((&from_event.kind, from_event.t_s), (&fault.kind, fault.t_s));
+    // The event keeps the first EVENT_TEXT_CAPACITY bytes of `<kind>: <message>`.
+    assert!(
+        fault.message.starts_with(&from_event.message),
+        "{} / {}",
+        from_event.message,
+        fault.message
+    );
+    assert!(from_event.message.starts_with("control fault at cycle "));
     assert_eq!(r.report.summary.joints, log.outcome.summary.joints);
 }
 

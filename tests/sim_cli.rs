@@ -63,8 +63,10 @@ fn library_summary(overrides: &Overrides) -> RunSummary {
         .unwrap()
         .with_overrides(overrides)
         .unwrap();
-    let setup = Experiment::new(&config).unwrap().sim_setup().unwrap();
-    run_sim(setup, &mut |_: &SimCycle<'_>| {}).unwrap().summary
+    let experiment = Experiment::new(&config).unwrap();
+    run_sim(&experiment, &mut |_: &SimCycle<'_>| {})
+        .unwrap()
+        .summary
 }
 
 /// The summary as `halc sim --json` prints it: one line.

@@ -22,7 +22,8 @@ pub use runner::{
     RunnerSummary, StopReason,
 };
 pub use server::{
-    DriveServer, DriveServerError, DriveServerStats, LockstepOutcome, REPUBLISH_INTERVAL_MS,
+    DriveServer, DriveServerError, DriveServerStats, LocalDrive, LockstepOutcome,
+    REPUBLISH_INTERVAL_MS,
 };
 pub use sim_arm::{SimArm, SIM_FAULT_NON_FINITE_STATE};
 

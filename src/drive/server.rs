@@ -19,7 +19,7 @@ use core::time::Duration;
 
 use crate::contract::{
     mode, monotonic_now_ns, status, ContractReceiveError, ContractSendError, ContractWaitError,
-    DriveClock, DriveEndpoint, JointState, TorqueCommand, MAX_DOF,
+    DriveClock, DriveDescription, DriveEndpoint, JointState, TorqueCommand, MAX_DOF,
 };
 
 use super::{CycleTime, Drive, DriveFault};
@@ -115,20 +115,19 @@ pub enum LockstepOutcome {
     },
 }
 
-/// Runs a [`Drive`] behind the contract. Not `Send` (the endpoint is not): build it on the
-/// thread that serves.
-pub struct DriveServer<D: Drive> {
+/// A [`Drive`] served in process, without IPC: the drive server's command handling
+/// (validation, enable, clamping, fault latch, watchdog) and state building (`seq`, status
+/// bits, `tau_applied`). [`DriveServer`] publishes its states; the in-process sim
+/// ([`crate::sim::run_sim`]) hands them to the controller's cycle directly.
+pub struct LocalDrive<D: Drive> {
     drive: D,
-    endpoint: DriveEndpoint,
-    clock: DriveClock,
     period_ns: u64,
     tau_limit_nm: [f64; MAX_DOF],
     dof: usize,
     watchdog_ns: u64,
-    republish_ns: u64,
-    last_publish_ns: u64,
     state: JointState,
-    started: bool,
+    /// A state has been built (the next new one gets the next `seq`).
+    any_state: bool,
     first_command_seen: bool,
     enabled: bool,
     latched: u32,
@@ -138,10 +137,9 @@ pub struct DriveServer<D: Drive> {
     stats: DriveServerStats,
 }
 
-impl<D: Drive> core::fmt::Debug for DriveServer<D> {
+impl<D: Drive> core::fmt::Debug for LocalDrive<D> {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
-        f.debug_struct("DriveServer")
-            .field("description", self.endpoint.description())
+        f.debug_struct("LocalDrive")
             .field("seq", &self.state.seq)
             .field("enabled", &self.enabled)
             .field("latched", &self.latched)
@@ -150,35 +148,27 @@ impl<D: Drive> core::fmt::Debug for DriveServer<D> {
     }
 }
 
-impl<D: Drive> DriveServer<D> {
-    /// Wraps `drive` behind `endpoint`, with the period, watchdog, torque limits and clock of
-    /// the description the endpoint published; refuses a drive whose dof differs from it.
-    /// Publishes nothing yet.
-    pub fn new(drive: D, endpoint: DriveEndpoint) -> Result<Self, DriveServerError> {
-        let description = *endpoint.description();
+impl<D: Drive> LocalDrive<D> {
+    /// `drive` with the period, watchdog and torque limits of `description`; refuses a drive
+    /// whose dof differs from it.
+    pub fn new(drive: D, description: &DriveDescription) -> Result<Self, DriveServerError> {
         let dof = description.dof();
-        if drive.dof() != dof {
-            return Err(DriveServerError::DofMismatch {
-                drive: drive.dof(),
-                described: dof,
-            });
-        }
-        let state = JointState::zeroed(dof).map_err(|_| DriveServerError::DofMismatch {
+        let mismatch = DriveServerError::DofMismatch {
             drive: drive.dof(),
             described: dof,
-        })?;
+        };
+        if drive.dof() != dof {
+            return Err(mismatch);
+        }
+        let state = JointState::zeroed(dof).map_err(|_| mismatch)?;
         Ok(Self {
             drive,
-            clock: description.clock().unwrap_or(DriveClock::Lockstep),
             period_ns: description.period_ns,
             tau_limit_nm: description.tau_limit_nm,
             dof,
             watchdog_ns: description.watchdog_ms.saturating_mul(1_000_000),
-            republish_ns: REPUBLISH_INTERVAL_MS * 1_000_000,
-            last_publish_ns: 0,
-            endpoint,
             state,
-            started: false,
+            any_state: false,
             first_command_seen: false,
             enabled: false,
             latched: 0,
@@ -189,34 +179,35 @@ impl<D: Drive> DriveServer<D> {
         })
     }
 
-    /// How the drive's time advances (from its description).
-    pub fn clock(&self) -> DriveClock {
-        self.clock
+    /// State 0 (read from the drive, disabled, awaiting the first command): call once, first.
+    pub fn start(&mut self, now_ns: u64) -> &JointState {
+        self.build_state(now_ns, false);
+        self.stats.states_published += 1;
+        &self.state
     }
 
-    /// The drive's period [ns] (from its description).
-    pub fn period_ns(&self) -> u64 {
-        self.period_ns
+    /// One lockstep period: applies `command`, advances the drive one period and returns the
+    /// new state (as [`DriveServer::lockstep_step`] publishes it).
+    pub fn step(&mut self, command: &TorqueCommand, now_ns: u64) -> &JointState {
+        self.apply_lockstep(command, now_ns);
+        self.build_state(now_ns, true);
+        self.stats.states_published += 1;
+        &self.state
     }
 
-    /// True once the first command has arrived.
-    pub fn first_command_seen(&self) -> bool {
-        self.first_command_seen
+    /// The newest state.
+    pub fn state(&self) -> &JointState {
+        &self.state
     }
 
-    /// The served drive.
+    /// The drive.
     pub fn drive(&self) -> &D {
         &self.drive
     }
 
-    /// The served drive, mutable (e.g. to inject a fault in a test).
+    /// The drive, mutable (e.g. to inject a fault in a test).
     pub fn drive_mut(&mut self) -> &mut D {
         &mut self.drive
-    }
-
-    /// The contract endpoint.
-    pub fn endpoint(&self) -> &DriveEndpoint {
-        &self.endpoint
     }
 
     /// The counters.
@@ -224,125 +215,20 @@ impl<D: Drive> DriveServer<D> {
         self.stats
     }
 
-    /// The last published state (its `status` bits describe the server's state).
-    pub fn last_state(&self) -> &JointState {
-        &self.state
-    }
-
     /// True while the drive is enabled (applying commanded torque).
     pub fn is_enabled(&self) -> bool {
         self.enabled
     }
 
-    /// Consumes the server and returns the drive.
+    /// True once the first command has arrived.
+    pub fn first_command_seen(&self) -> bool {
+        self.first_command_seen
+    }
+
+    /// Consumes it and returns the drive.
     pub fn into_drive(self) -> D {
         self.drive
     }
-
-    /// Publishes state 0 once (both modes call it implicitly on first use).
-    pub fn start(&mut self, now_ns: u64) -> Result<(), DriveServerError> {
-        if !self.started {
-            self.started = true;
-            self.publish(now_ns, false)?;
-        }
-        Ok(())
-    }
-
-    /// One lockstep iteration: waits up to `timeout` for a command; on a command advances one
-    /// period and publishes the new state. Without one, trips the watchdog if due (publishing
-    /// the trip at once), else republishes the newest state if the last publication is
-    /// [`REPUBLISH_INTERVAL_MS`] old (state 0 before the first command). Call it with a timeout
-    /// of at most [`REPUBLISH_INTERVAL_MS`].
-    pub fn lockstep_step(
-        &mut self,
-        timeout: Duration,
-    ) -> Result<LockstepOutcome, DriveServerError> {
-        self.expect_clock(DriveClock::Lockstep)?;
-        self.start(monotonic_now_ns())?;
-        let command = match self.endpoint.wait_for_command(timeout) {
-            Ok(c) => c,
-            Err(ContractWaitError::Interrupted) => None,
-            Err(e) => return Err(DriveServerError::Wait(e)),
-        };
-        let now = monotonic_now_ns();
-        match command {
-            Some(cmd) => {
-                if cmd.answers_seq != self.state.seq {
-                    self.stats.out_of_sequence_commands += 1;
-                }
-                self.period_bits = 0;
-                self.process_command(&cmd, now);
-                self.advance(now);
-                self.publish(now, true)?;
-                Ok(LockstepOutcome::Advanced {
-                    seq: self.state.seq,
-                })
-            }
-            None if !self.first_command_seen => {
-                if self.republish_due(now) {
-                    self.stats.handshake_repeats += 1;
-                    self.publish(now, false)?;
-                }
-                Ok(LockstepOutcome::AwaitingFirstCommand)
-            }
-            None => {
-                if self.check_watchdog(now) {
-                    self.period_bits = 0;
-                    self.publish(now, true)?;
-                    return Ok(LockstepOutcome::WatchdogTripped {
-                        seq: self.state.seq,
-                    });
-                }
-                let republished = self.republish_due(now);
-                if republished {
-                    self.republish()?;
-                }
-                Ok(LockstepOutcome::Idle { republished })
-            }
-        }
-    }
-
-    /// One free-running period at `now_ns` (`CLOCK_MONOTONIC` [ns], from the caller's timer):
-    /// applies the newest command or holds the previous torque (counting a missed period),
-    /// checks the watchdog, advances the drive one period and publishes the new state.
-    /// Returns the published state's `seq`.
-    pub fn tick(&mut self, now_ns: u64) -> Result<u64, DriveServerError> {
-        self.expect_clock(DriveClock::FreeRunning)?;
-        if !self.started {
-            // The first tick publishes state 0 and starts the clock: the initial state is a
-            // sample like any other in free-running mode.
-            self.start(now_ns)?;
-            return Ok(self.state.seq);
-        }
-        self.period_bits = 0;
-        match self
-            .endpoint
-            .receive_command()
-            .map_err(DriveServerError::Receive)?
-        {
-            Some(cmd) => self.process_command(&cmd, now_ns),
-            None => {
-                if self.first_command_seen {
-                    self.stats.missed_periods += 1;
-                    if self.enabled {
-                        self.period_bits |= status::STALE_COMMAND;
-                    }
-                }
-            }
-        }
-        self.check_watchdog(now_ns);
-        self.advance(now_ns);
-        self.publish(now_ns, true)?;
-        Ok(self.state.seq)
-    }
-
-    /// Orderly stop: torque off ([`Drive::disable`]), then one last state with `STOPPING`.
-    pub fn shutdown(&mut self, now_ns: u64) -> Result<(), DriveServerError> {
-        self.go_safe();
-        self.period_bits = status::STOPPING;
-        self.publish(now_ns, true)
-    }
-
     fn process_command(&mut self, cmd: &TorqueCommand, now_ns: u64) {
         self.first_command_seen = true;
         self.last_command_ns = now_ns;
@@ -440,14 +326,14 @@ impl<D: Drive> DriveServer<D> {
         }
     }
 
-    fn expect_clock(&self, served: DriveClock) -> Result<(), DriveServerError> {
-        if self.clock != served {
-            return Err(DriveServerError::WrongClock {
-                described: self.clock,
-                served,
-            });
+    /// A lockstep command: counted, applied, and one period advanced.
+    fn apply_lockstep(&mut self, command: &TorqueCommand, now_ns: u64) {
+        if command.answers_seq != self.state.seq {
+            self.stats.out_of_sequence_commands += 1;
         }
-        Ok(())
+        self.period_bits = 0;
+        self.process_command(command, now_ns);
+        self.advance(now_ns);
     }
 
     fn time(&self, now_ns: u64) -> CycleTime {
@@ -455,22 +341,6 @@ impl<D: Drive> DriveServer<D> {
             now_ns,
             period_ns: self.period_ns,
         }
-    }
-
-    fn republish_due(&self, now_ns: u64) -> bool {
-        now_ns.saturating_sub(self.last_publish_ns) >= self.republish_ns
-    }
-
-    /// The newest state again, unchanged (same `seq` and stamp): readers that opened after it
-    /// was first written take it, the others drop it as already seen.
-    fn republish(&mut self) -> Result<(), DriveServerError> {
-        self.endpoint
-            .publish_state(&self.state)
-            .map_err(DriveServerError::Send)?;
-        self.last_publish_ns = monotonic_now_ns();
-        self.stats.idle_republished += 1;
-        self.stats.states_published += 1;
-        Ok(())
     }
 
     /// Applies the period's torque (zero unless enabled) through [`Drive::write`].
@@ -495,7 +365,9 @@ impl<D: Drive> DriveServer<D> {
         }
     }
 
-    fn publish(&mut self, now_ns: u64, new_seq: bool) -> Result<(), DriveServerError> {
+    /// Reads the drive into the state and sets `seq` (the next one if `new_seq` and a state
+    /// was built before), the stamp and the status bits.
+    fn build_state(&mut self, now_ns: u64, new_seq: bool) {
         let dof = self.dof;
         let time = self.time(now_ns);
         let (q, qd) = (&mut self.state.q, &mut self.state.qd);
@@ -506,9 +378,10 @@ impl<D: Drive> DriveServer<D> {
                 self.note_fault(fault);
             }
         }
-        if new_seq && self.stats.states_published > 0 {
+        if new_seq && self.any_state {
             self.state.seq += 1;
         }
+        self.any_state = true;
         self.state.stamp_ns = now_ns;
         let mut bits = self.latched | self.period_bits;
         if !self.enabled {
@@ -518,11 +391,230 @@ impl<D: Drive> DriveServer<D> {
             bits |= status::AWAITING_FIRST_COMMAND;
         }
         self.state.status = bits;
+    }
+}
+
+/// Runs a [`Drive`] behind the contract. Not `Send` (the endpoint is not): build it on the
+/// thread that serves.
+pub struct DriveServer<D: Drive> {
+    local: LocalDrive<D>,
+    endpoint: DriveEndpoint,
+    clock: DriveClock,
+    republish_ns: u64,
+    last_publish_ns: u64,
+    started: bool,
+}
+
+impl<D: Drive> core::fmt::Debug for DriveServer<D> {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("DriveServer")
+            .field("description", self.endpoint.description())
+            .field("seq", &self.local.state.seq)
+            .field("enabled", &self.local.enabled)
+            .field("latched", &self.local.latched)
+            .field("stats", &self.local.stats)
+            .finish_non_exhaustive()
+    }
+}
+
+impl<D: Drive> DriveServer<D> {
+    /// Wraps `drive` behind `endpoint`, with the period, watchdog, torque limits and clock of
+    /// the description the endpoint published; refuses a drive whose dof differs from it.
+    /// Publishes nothing yet.
+    pub fn new(drive: D, endpoint: DriveEndpoint) -> Result<Self, DriveServerError> {
+        let description = *endpoint.description();
+        Ok(Self {
+            local: LocalDrive::new(drive, &description)?,
+            clock: description.clock().unwrap_or(DriveClock::Lockstep),
+            republish_ns: REPUBLISH_INTERVAL_MS * 1_000_000,
+            last_publish_ns: 0,
+            endpoint,
+            started: false,
+        })
+    }
+
+    /// How the drive's time advances (from its description).
+    pub fn clock(&self) -> DriveClock {
+        self.clock
+    }
+
+    /// The drive's period [ns] (from its description).
+    pub fn period_ns(&self) -> u64 {
+        self.local.period_ns
+    }
+
+    /// True once the first command has arrived.
+    pub fn first_command_seen(&self) -> bool {
+        self.local.first_command_seen
+    }
+
+    /// The served drive.
+    pub fn drive(&self) -> &D {
+        &self.local.drive
+    }
+
+    /// The served drive, mutable (e.g. to inject a fault in a test).
+    pub fn drive_mut(&mut self) -> &mut D {
+        &mut self.local.drive
+    }
+
+    /// The contract endpoint.
+    pub fn endpoint(&self) -> &DriveEndpoint {
+        &self.endpoint
+    }
+
+    /// The counters.
+    pub fn stats(&self) -> DriveServerStats {
+        self.local.stats
+    }
+
+    /// The last published state (its `status` bits describe the server's state).
+    pub fn last_state(&self) -> &JointState {
+        &self.local.state
+    }
+
+    /// True while the drive is enabled (applying commanded torque).
+    pub fn is_enabled(&self) -> bool {
+        self.local.enabled
+    }
+
+    /// Consumes the server and returns the drive.
+    pub fn into_drive(self) -> D {
+        self.local.drive
+    }
+
+    /// Publishes state 0 once (both modes call it implicitly on first use).
+    pub fn start(&mut self, now_ns: u64) -> Result<(), DriveServerError> {
+        if !self.started {
+            self.started = true;
+            self.publish(now_ns, false)?;
+        }
+        Ok(())
+    }
+
+    /// One lockstep iteration: waits up to `timeout` for a command; on a command advances one
+    /// period and publishes the new state. Without one, trips the watchdog if due (publishing
+    /// the trip at once), else republishes the newest state if the last publication is
+    /// [`REPUBLISH_INTERVAL_MS`] old (state 0 before the first command). Call it with a timeout
+    /// of at most [`REPUBLISH_INTERVAL_MS`].
+    pub fn lockstep_step(
+        &mut self,
+        timeout: Duration,
+    ) -> Result<LockstepOutcome, DriveServerError> {
+        self.expect_clock(DriveClock::Lockstep)?;
+        self.start(monotonic_now_ns())?;
+        let command = match self.endpoint.wait_for_command(timeout) {
+            Ok(c) => c,
+            Err(ContractWaitError::Interrupted) => None,
+            Err(e) => return Err(DriveServerError::Wait(e)),
+        };
+        let now = monotonic_now_ns();
+        match command {
+            Some(cmd) => {
+                self.local.apply_lockstep(&cmd, now);
+                self.publish(now, true)?;
+                Ok(LockstepOutcome::Advanced {
+                    seq: self.local.state.seq,
+                })
+            }
+            None if !self.local.first_command_seen => {
+                if self.republish_due(now) {
+                    self.local.stats.handshake_repeats += 1;
+                    self.publish(now, false)?;
+                }
+                Ok(LockstepOutcome::AwaitingFirstCommand)
+            }
+            None => {
+                if self.local.check_watchdog(now) {
+                    self.local.period_bits = 0;
+                    self.publish(now, true)?;
+                    return Ok(LockstepOutcome::WatchdogTripped {
+                        seq: self.local.state.seq,
+                    });
+                }
+                let republished = self.republish_due(now);
+                if republished {
+                    self.republish()?;
+                }
+                Ok(LockstepOutcome::Idle { republished })
+            }
+        }
+    }
+
+    /// One free-running period at `now_ns` (`CLOCK_MONOTONIC` [ns], from the caller's timer):
+    /// applies the newest command or holds the previous torque (counting a missed period),
+    /// checks the watchdog, advances the drive one period and publishes the new state.
+    /// Returns the published state's `seq`.
+    pub fn tick(&mut self, now_ns: u64) -> Result<u64, DriveServerError> {
+        self.expect_clock(DriveClock::FreeRunning)?;
+        if !self.started {
+            // The first tick publishes state 0 and starts the clock: the initial state is a
+            // sample like any other in free-running mode.
+            self.start(now_ns)?;
+            return Ok(self.local.state.seq);
+        }
+        self.local.period_bits = 0;
+        match self
+            .endpoint
+            .receive_command()
+            .map_err(DriveServerError::Receive)?
+        {
+            Some(cmd) => self.local.process_command(&cmd, now_ns),
+            None => {
+                if self.local.first_command_seen {
+                    self.local.stats.missed_periods += 1;
+                    if self.local.enabled {
+                        self.local.period_bits |= status::STALE_COMMAND;
+                    }
+                }
+            }
+        }
+        self.local.check_watchdog(now_ns);
+        self.local.advance(now_ns);
+        self.publish(now_ns, true)?;
+        Ok(self.local.state.seq)
+    }
+
+    /// Orderly stop: torque off ([`Drive::disable`]), then one last state with `STOPPING`.
+    pub fn shutdown(&mut self, now_ns: u64) -> Result<(), DriveServerError> {
+        self.local.go_safe();
+        self.local.period_bits = status::STOPPING;
+        self.publish(now_ns, true)
+    }
+
+    fn expect_clock(&self, served: DriveClock) -> Result<(), DriveServerError> {
+        if self.clock != served {
+            return Err(DriveServerError::WrongClock {
+                described: self.clock,
+                served,
+            });
+        }
+        Ok(())
+    }
+
+    fn republish_due(&self, now_ns: u64) -> bool {
+        now_ns.saturating_sub(self.last_publish_ns) >= self.republish_ns
+    }
+
+    /// The newest state again, unchanged (same `seq` and stamp): readers that opened after it
+    /// was first written take it, the others drop it as already seen.
+    fn republish(&mut self) -> Result<(), DriveServerError> {
         self.endpoint
-            .publish_state(&self.state)
+            .publish_state(&self.local.state)
+            .map_err(DriveServerError::Send)?;
+        self.last_publish_ns = monotonic_now_ns();
+        self.local.stats.idle_republished += 1;
+        self.local.stats.states_published += 1;
+        Ok(())
+    }
+
+    fn publish(&mut self, now_ns: u64, new_seq: bool) -> Result<(), DriveServerError> {
+        self.local.build_state(now_ns, new_seq);
+        self.endpoint
+            .publish_state(&self.local.state)
             .map_err(DriveServerError::Send)?;
         self.last_publish_ns = now_ns;
-        self.stats.states_published += 1;
+        self.local.stats.states_published += 1;
         Ok(())
     }
 }

@@ -3,8 +3,8 @@
 //!
 //! One [`Drive::write`] call advances the arm by exactly one period with
 //! [`Rk4::step`]`(model, state, tau, period_ns / 1e9, substeps)`: the same call, with the same
-//! `dt` expression and sub-steps, as the in-process closed loop ([`crate::sim::run_sim`]), so the
-//! states are bit-identical to `halc sim` for the same torques.
+//! `dt` expression and sub-steps, in plant-sim as in `halc sim` ([`crate::sim::run_sim`], which
+//! serves this arm in process), so their states are bit-identical for the same torques.
 //!
 //! While disabled (before the first `ENABLED` command, after torque-off, a fault or the watchdog)
 //! the arm is *braked* by default: it holds its position with zero velocity, as a real arm's
@@ -162,10 +162,10 @@ mod tests {
     fn in_process(seconds: f64) -> (Vec<(ArmState, [f64; 2])>, ArmState) {
         let mut config = Config::paper_default();
         config.run.duration_s = seconds;
-        let setup = Experiment::new(&config).unwrap().sim_setup().unwrap();
+        let experiment = Experiment::new(&config).unwrap();
         let mut cycles = Vec::new();
-        let out = run_sim(setup, &mut |c: &SimCycle<'_>| {
-            cycles.push((c.state.clone(), [c.output.u[0], c.output.u[1]]));
+        let out = run_sim(&experiment, &mut |c: &SimCycle<'_>| {
+            cycles.push((c.plant.clone(), [c.record().tau[0], c.record().tau[1]]));
         })
         .unwrap();
         (cycles, out.final_state)
@@ -207,11 +207,11 @@ mod tests {
         let mut config = Config::paper_default();
         config.run.duration_s = 1.0;
         config.plant.substeps = 4;
-        let setup = Experiment::new(&config).unwrap().sim_setup().unwrap();
-        assert_eq!(setup.substeps.get(), 4);
+        let experiment = Experiment::new(&config).unwrap();
+        assert_eq!(experiment.substeps().get(), 4);
         let mut taus = Vec::new();
-        let out = run_sim(setup, &mut |c: &SimCycle<'_>| {
-            taus.push([c.output.u[0], c.output.u[1]]);
+        let out = run_sim(&experiment, &mut |c: &SimCycle<'_>| {
+            taus.push([c.record().tau[0], c.record().tau[1]]);
         })
         .unwrap();
         let mut arm = SimArm::from_config(config.robot.model, &config.plant);

@@ -48,7 +48,7 @@ use crate::contract::{
 use crate::control::LawConfigError;
 use crate::experiment::{plant_clock, recorder_options, rt_settings, Experiment};
 use crate::record::{
-    cycle_flags, event_code, severity, ControllerCycleRecord, EventRecord, LogLayout, RecordStats,
+    event_code, severity, ControllerCycleRecord, EventRecord, LogLayout, RecordStats,
     RecordWriteError, RecordWriter, Recorder, RunMetadata,
 };
 use crate::rt::{
@@ -888,27 +888,7 @@ fn fill_timing(
     published: bool,
     deadline_ns: u64,
 ) {
-    record.slot_start_ns = t.slot_start_ns;
-    record.wake_ns = t.wake_ns;
-    record.publish_ns = t.publish_ns;
-    record.lateness_ns = t.lateness_ns as i64;
-    record.compute_ns = t.compute_ns;
-    record.skipped_before = t.skipped_before.min(u64::from(u32::MAX)) as u32;
-    if !t.deadline_met {
-        record.flags |= cycle_flags::DEADLINE_MISS;
-    }
-    if t.lateness_ns > deadline_ns {
-        record.flags |= cycle_flags::LATE;
-    }
-    if t.stale {
-        record.flags |= cycle_flags::STALE;
-    }
-    if t.skipped_before > 0 {
-        record.flags |= cycle_flags::SKIPPED;
-    }
-    if !published {
-        record.publish_ns = t.publish_ns;
-    }
+    record.set_timing(t, published, deadline_ns);
 }
 
 // Formatting happens only on the way out of the loop, after the last cycle.

@@ -4,6 +4,8 @@
 //! [`MAX_DOF`] joints and [`MAX_PARAMS`] parameters; the `dof` / `n_params` fields say how many
 //! entries are used. Entries beyond them are not recorded.
 
+use crate::rt::CycleTiming;
+
 /// Joint capacity of every record (the same as `contract::MAX_DOF`).
 pub const MAX_DOF: usize = 8;
 /// Parameter capacity of `theta_hat` in [`ControllerCycleRecord`].
@@ -194,6 +196,33 @@ impl ControllerCycleRecord {
             compute_ns: 0,
             flags: 0,
             skipped_before: 0,
+        }
+    }
+
+    /// Stamps the loop timing of the cycle `t` (its time fields and the `DEADLINE_MISS`,
+    /// `LATE` (lateness beyond `deadline_ns`), `STALE` and `SKIPPED` flags); `published` says
+    /// whether the cycle sent a command.
+    pub fn set_timing(&mut self, t: &CycleTiming, published: bool, deadline_ns: u64) {
+        self.slot_start_ns = t.slot_start_ns;
+        self.wake_ns = t.wake_ns;
+        self.publish_ns = t.publish_ns;
+        self.lateness_ns = t.lateness_ns as i64;
+        self.compute_ns = t.compute_ns;
+        self.skipped_before = t.skipped_before.min(u64::from(u32::MAX)) as u32;
+        if !t.deadline_met {
+            self.flags |= cycle_flags::DEADLINE_MISS;
+        }
+        if t.lateness_ns > deadline_ns {
+            self.flags |= cycle_flags::LATE;
+        }
+        if t.stale {
+            self.flags |= cycle_flags::STALE;
+        }
+        if t.skipped_before > 0 {
+            self.flags |= cycle_flags::SKIPPED;
+        }
+        if !published {
+            self.publish_ns = t.publish_ns;
         }
     }
 }

@@ -6,15 +6,14 @@
 use std::path::{Path, PathBuf};
 
 use halc::config::{Config, Overrides};
-use halc::contract::mode;
 use halc::control::ControllerKind;
-use halc::experiment::{Experiment, ExperimentError};
+use halc::experiment::Experiment;
 use halc::record::{
     cycle_flags, event_code, severity, ControllerCycleRecord, EventRecord, LogLayout, RecordStats,
     RecordWriteError, RecordWriter, Recorder, RecorderOptions, RunMetadata,
 };
 use halc::rt::{CycleTiming, LoopStats, RtObtained};
-use halc::sim::{run_sim, SimCycle, SimOutcome, SimSetupError};
+use halc::sim::{run_sim, SimCycle, SimError, SimOutcome};
 use halc::summary::RunSummary;
 use halc_tools::report::RunReport;
 use thiserror::Error;
@@ -100,12 +99,9 @@ pub fn plant_log(path: &Path, steps: u64) {
 /// Why a sim log could not be written.
 #[derive(Debug, Error)]
 pub enum SimLogError {
-    /// The experiment's sim set-up was refused.
-    #[error("cannot set up the sim: {0}")]
-    Experiment(#[from] ExperimentError),
-    /// The sim refused its set-up.
+    /// The sim could not start.
     #[error("cannot run the sim: {0}")]
-    Sim(#[from] SimSetupError),
+    Sim(#[from] SimError),
     /// The config could not be serialised for the log.
     #[error("cannot serialise the config: {0}")]
     ConfigToml(#[from] toml::ser::Error),
@@ -169,8 +165,8 @@ pub fn write_sim_log(experiment: &Experiment, path: &Path) -> Result<SimLog, Sim
 /// Runs `experiment` in-process ([`run_sim`]) and pushes one [`ControllerCycleRecord`] per cycle
 /// through the real [`RecordWriter`] (waiting for ring space, so nothing is dropped). Loop timing
 /// is synthetic but plausible and deterministic: slots every period from `t0_ns`, lateness
-/// 20-50 us with rare spikes, compute 8-20 us, deadline flags from the configured deadline. A
-/// control fault is logged as a fault event `<kind>: <message>`.
+/// 20-50 us with rare spikes, compute 8-20 us, deadline and `LATE` flags from the configured
+/// deadline. A fault is logged as a fault event `<kind>: <message>`.
 pub fn write_sim_log_with(
     experiment: &Experiment,
     path: &Path,
@@ -199,17 +195,22 @@ pub fn write_sim_log_with(
         let timing = synthetic_timing(c.k, t0_ns, period_ns, deadline_ns);
         stats.record_cycle(&timing);
         timings.push(timing);
-        let mut record = sim_cycle_record(c, &timing);
+        // The daemon's record of the cycle, stamped with the synthetic timing as the daemon
+        // stamps its own.
+        let mut record = *c.record();
+        record.set_timing(&timing, true, deadline_ns);
+        record.state_stamp_ns = timing.slot_start_ns;
+        record.command_stamp_ns = timing.publish_ns;
         if c.k + 1 == total {
             record.flags |= cycle_flags::LAST;
         }
         wait_for_space(&recorder);
         recorder.push(record);
     };
-    let outcome = run_sim(experiment.sim_setup()?, &mut observer)?;
+    let outcome = run_sim(experiment, &mut observer)?;
     if let Some(fault) = &outcome.fault {
         let stamp = t0_ns + fault.k * period_ns;
-        let text = format!("{}: {}", fault.kind(), fault.fault);
+        let text = format!("{}: {}", fault.kind(), fault.stop);
         wait_for_space(&recorder);
         recorder.push_event(EventRecord::new(
             stamp,
@@ -253,56 +254,6 @@ fn wait_for_space<R: Copy + Send + 'static>(recorder: &Recorder<R>) {
         std::thread::sleep(std::time::Duration::from_micros(200));
     }
 }
-
-/// The record of one sim cycle with the given timing (what the daemon records for a cycle).
-pub fn sim_cycle_record(c: &SimCycle<'_>, timing: &CycleTiming) -> ControllerCycleRecord {
-    let mut r = ControllerCycleRecord::zeroed(c.state.dof(), c.output.theta_hat.len());
-    r.cycle = c.k;
-    r.state_seq = c.k;
-    r.state_stamp_ns = timing.slot_start_ns;
-    r.command_seq = c.k;
-    r.answers_seq = c.k;
-    r.command_stamp_ns = timing.publish_ns;
-    r.mode = mode::ENABLED as u8;
-    r.saturated_mask = c.output.saturated_mask;
-    let copy = |dst: &mut [f64], src: &[f64]| dst[..src.len()].copy_from_slice(src);
-    copy(&mut r.q, c.state.q.as_slice());
-    copy(&mut r.qd, c.state.qd.as_slice());
-    copy(&mut r.tau, c.output.u.as_slice());
-    copy(&mut r.u_a, c.output.u_a.as_slice());
-    copy(&mut r.u_l, c.output.u_l.as_slice());
-    copy(&mut r.u_pd, c.output.u_pd.as_slice());
-    copy(&mut r.q_d, c.desired.q.as_slice());
-    copy(&mut r.qd_d, c.desired.qd.as_slice());
-    copy(&mut r.qdd_d, c.desired.qdd.as_slice());
-    copy(&mut r.error, c.output.error.as_slice());
-    copy(&mut r.s, c.output.s.as_slice());
-    copy(&mut r.theta_hat, c.output.theta_hat.as_slice());
-    r.slot_start_ns = timing.slot_start_ns;
-    r.wake_ns = timing.wake_ns;
-    r.publish_ns = timing.publish_ns;
-    r.lateness_ns = timing.lateness_ns as i64;
-    r.compute_ns = timing.compute_ns;
-    r.skipped_before = timing.skipped_before as u32;
-    let mut flags = 0;
-    if timing.lateness_ns > LATE_THRESHOLD_NS {
-        flags |= cycle_flags::LATE;
-    }
-    if !timing.deadline_met {
-        flags |= cycle_flags::DEADLINE_MISS;
-    }
-    if timing.stale {
-        flags |= cycle_flags::STALE;
-    }
-    if c.output.saturated_mask != 0 {
-        flags |= cycle_flags::SATURATED;
-    }
-    r.flags = flags;
-    r
-}
-
-/// Lateness above which the synthetic timing marks a cycle [`cycle_flags::LATE`] [ns].
-const LATE_THRESHOLD_NS: u64 = 100_000;
 
 /// Deterministic, plausible timing of cycle `k` (a hash of `k`, no state).
 pub fn synthetic_timing(k: u64, t0_ns: u64, period_ns: u64, deadline_ns: u64) -> CycleTiming {

@@ -206,3 +206,39 @@ pub fn in_own_process(module: &str, name: &str) -> bool {
     );
     false
 }
+
+/// `r` without what only a live loop knows: the loop timing, the state's and the command's
+/// stamps and the timing flags. What is left is what `halc sim` records for the same cycle.
+pub fn without_loop_timing(r: &halc::record::ControllerCycleRecord) -> halc::record::ControllerCycleRecord {
+    use halc::record::cycle_flags;
+    let mut r = *r;
+    r.state_stamp_ns = 0;
+    r.command_stamp_ns = 0;
+    r.slot_start_ns = 0;
+    r.wake_ns = 0;
+    r.publish_ns = 0;
+    r.lateness_ns = 0;
+    r.compute_ns = 0;
+    r.skipped_before = 0;
+    r.flags &= !(cycle_flags::LATE
+        | cycle_flags::DEADLINE_MISS
+        | cycle_flags::STALE
+        | cycle_flags::SKIPPED
+        | cycle_flags::LAST);
+    r
+}
+
+/// Asserts that the controller log's records are, cycle by cycle and but for the loop timing,
+/// the records `halc sim` produced (`sim`); `what` names the comparison.
+pub fn assert_records_equal(
+    what: &str,
+    log: &[halc::record::ControllerCycleRecord],
+    sim: &[halc::record::ControllerCycleRecord],
+) {
+    assert_eq!(log.len(), sim.len(), "{what}: record counts differ");
+    for (r, s) in log.iter().zip(sim) {
+        let (r, s) = (without_loop_timing(r), without_loop_timing(s));
+        // Bit for bit: the Debug form prints every f64 with round-trip precision.
+        assert_eq!(format!("{r:?}"), format!("{s:?}"), "{what}: cycle {}", s.cycle);
+    }
+}

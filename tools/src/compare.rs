@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 use halc::config::{Config, ConfigError, Overrides};
 use halc::control::ControllerKind;
 use halc::experiment::{Experiment, ExperimentError};
-use halc::sim::{run_sim, SimCycle, SimSetupError};
+use halc::sim::{run_sim, SimCycle, SimError};
 use halc::summary::{FaultSummary, SummaryBuilder};
 use halc::trajectory::PeriodWindow;
 use serde::Serialize;
@@ -54,13 +54,13 @@ pub enum CompareError {
         /// Why.
         source: Box<ExperimentError>,
     },
-    /// The sim refused its set-up.
+    /// The sim could not start.
     #[error("controller {controller}: {source}")]
     Sim {
         /// The controller.
         controller: ControllerKind,
         /// Why.
-        source: SimSetupError,
+        source: SimError,
     },
     /// A comparison thread panicked.
     #[error("the run of controller {controller} panicked")]
@@ -175,12 +175,6 @@ fn run_one(
         controller,
         source: Box::new(source),
     })?;
-    let setup = experiment
-        .sim_setup()
-        .map_err(|source| CompareError::Experiment {
-            controller,
-            source: Box::new(source),
-        })?;
     let duration_s = config.run.duration_s;
     let names = experiment.joint_names();
     let whole_run = vec![PeriodWindow {
@@ -197,11 +191,13 @@ fn run_one(
             .collect(),
     );
     let mut observer = |c: &SimCycle<'_>| {
-        // The window covers every cycle of the run, so a sample in order is always accepted.
-        let _ = overall.push(&c.summary_sample());
+        // The window covers every tracking cycle, so a sample in order is always accepted.
+        if let Some(sample) = c.summary_sample() {
+            let _ = overall.push(&sample);
+        }
     };
     let outcome =
-        run_sim(setup, &mut observer).map_err(|source| CompareError::Sim { controller, source })?;
+        run_sim(&experiment, &mut observer).map_err(|source| CompareError::Sim { controller, source })?;
     let cycles_run = outcome.cycles;
     let overall = overall.finish(&[], &[]);
     let joints = outcome

@@ -14,7 +14,7 @@ use halc::config::{Config, PlantClock};
 use halc::experiment::{Experiment, ExperimentError};
 use halc::record::{LogReader, RecordReadError};
 use halc::rt::TimingSummary;
-use halc::sim::{run_sim, SimSetupError};
+use halc::sim::{run_sim, SimError};
 use serde::Serialize;
 use thiserror::Error;
 
@@ -26,9 +26,9 @@ pub enum RunError {
     /// The experiment could not be built from the config.
     #[error("{0}")]
     Experiment(#[from] ExperimentError),
-    /// The in-process sim refused its set-up.
+    /// The in-process sim could not start.
     #[error("{0}")]
-    Sim(#[from] SimSetupError),
+    Sim(#[from] SimError),
     /// The in-process sim faulted.
     #[error("the in-process sim faulted: {0}")]
     SimFault(String),
@@ -103,9 +103,8 @@ impl Speed {
 /// Runs the experiment of `config` in-process (`halc sim`) and times it.
 pub fn sim_speed(config: &Config) -> Result<Speed, RunError> {
     let experiment = Experiment::new(config)?;
-    let setup = experiment.sim_setup()?;
     let started = Instant::now();
-    let outcome = run_sim(setup, &mut |_| {})?;
+    let outcome = run_sim(&experiment, &mut |_| {})?;
     let wall_s = started.elapsed().as_secs_f64();
     if let Some(f) = outcome.fault {
         return Err(RunError::SimFault(format!("{} at {} s", f.kind(), f.t_s)));

@@ -1,9 +1,11 @@
-//! `halc sim`: the in-process closed loop (law + simulated arm), no IPC, no sleeping.
+//! `halc sim`: the daemon's control cycle against the in-process simulated arm, lockstep, no
+//! IPC, no sleeping ([`halc::sim::run_sim`]): the numbers of `halc launch --fast`, start-up
+//! (move to the start or refuse) and stops included.
 //!
-//! Builds the run through [`Experiment`], runs [`halc::sim::run_sim`] and prints the
-//! [`RunSummary`]: a per-period table by default, or exactly one JSON object on stdout with
-//! `--json`. A run that ends with a control fault still prints its summary, names the fault on
-//! stderr in one line and exits 1.
+//! Prints the [`RunSummary`]: a per-period table by default, or exactly one JSON object on
+//! stdout with `--json`. A run that stops early (control fault, state beyond the safety limits,
+//! not at the start with `safety.startup = "refuse"`) still prints its summary, names the fault
+//! on stderr in one line and exits 1.
 
 use std::io::Write;
 use std::process::ExitCode;
@@ -46,16 +48,13 @@ impl SimArgs {
 
 /// Runs the simulation described by `config` (overrides already applied) and prints its summary.
 ///
-/// Exit code 0 for a clean run, 1 when the run ended with a control fault (the summary is still
-/// printed; the fault is named on stderr).
+/// Exit code 0 for a clean run, 1 when the run stopped early (the summary is still printed; the
+/// fault is named on stderr).
 pub fn run(config: &Config, args: &SimArgs) -> anyhow::Result<ExitCode> {
     let experiment = Experiment::new(config).context("cannot build the experiment")?;
-    let setup = experiment
-        .sim_setup()
-        .context("cannot build the simulation")?;
     let started = Instant::now();
     let outcome =
-        run_sim(setup, &mut |_: &SimCycle<'_>| {}).context("cannot run the simulation")?;
+        run_sim(&experiment, &mut |_: &SimCycle<'_>| {}).context("cannot run the simulation")?;
     let wall = started.elapsed();
     let summary = &outcome.summary;
 
