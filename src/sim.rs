@@ -65,14 +65,15 @@ impl SimCycle<'_> {
     pub fn t_s(&self) -> Option<f64> {
         self.output
             .tracking
-            .then(|| self.output.k_tracking as f64 * self.dt_s)
+            .then_some(self.output.k_tracking as f64 * self.dt_s)
     }
 
     /// The summary sample of a tracking cycle.
     pub fn summary_sample(&self) -> Option<CycleSample<'_>> {
-        self.output
-            .tracking
-            .then(|| self.output.summary_sample(self.dt_s, self.output.k_tracking))
+        self.output.tracking.then(|| {
+            self.output
+                .summary_sample(self.dt_s, self.output.k_tracking)
+        })
     }
 }
 
@@ -214,7 +215,9 @@ mod tests {
     fn a_short_run_reports_every_cycle_to_the_observer_and_the_summary() {
         let mut seen = 0u64;
         let mut last_k = None;
-        let out = run_sim(&paper(ControllerKind::Hybrid, 5.0), &mut |c: &SimCycle<'_>| {
+        let out = run_sim(&paper(ControllerKind::Hybrid, 5.0), &mut |c: &SimCycle<
+            '_,
+        >| {
             seen += 1;
             last_k = Some(c.k);
             assert_eq!(c.t_s(), Some(c.k as f64 * 1e-3));

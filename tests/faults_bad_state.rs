@@ -209,3 +209,36 @@ fn a_watchdog_and_rejection_fault_stops_the_controller_naming_every_fault_bit() 
         "drive_fault",
     );
 }
+
+#[test]
+fn a_state_beyond_the_q_limit_stops_halc_sim_with_the_fault_launch_fast_reports() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut config = robust_config(&unique_robot("sim-qlim"));
+    config.run.duration_s = 3.0;
+    // Joint 2 of the paper trajectory reaches about 1.36 rad within its 3 s period.
+    config.safety.q_limit_rad = vec![3.5, 0.8];
+    let cfg = write(dir.path(), "cfg", &config);
+    let run = sim_and_launch_fast(dir.path(), &cfg, "ql");
+    assert_eq!(
+        run.codes,
+        (Some(1), Some(1)),
+        "{}\n{}",
+        run.sim.output(),
+        run.launch.output()
+    );
+    let (fault, stop) = (&run.json.0["fault"], &run.json.1["stop"]);
+    assert_eq!(fault["kind"], "state_out_of_range");
+    assert_eq!(stop["fault"], "state_out_of_range");
+    assert_eq!(fault["message"], stop["message"]);
+    let message = fault["message"].as_str().unwrap();
+    assert!(
+        message.starts_with("joint 1 q [rad] = 0.80") && message.contains("safety limit 0.8"),
+        "{message}"
+    );
+    let k = stop["k"].as_u64().unwrap();
+    assert!(
+        message.contains(&format!("at cycle {k} (state {k})")),
+        "{message}"
+    );
+    assert_eq!(run.json.0["cycles"].as_u64(), Some(k));
+}

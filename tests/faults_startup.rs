@@ -1,14 +1,17 @@
 //! Activation while the arm is not at `q_d(0)` (issue 7, row 8): with `safety.startup =
 //! "refuse"` the run does not start and nothing but torque-off reaches the drive; with
 //! `"move-to-start"` the arm is moved along a quintic under PD first, with no jump: the torque
-//! stays bounded and changes smoothly, also into tracking.
+//! stays bounded and changes smoothly, also into tracking. `halc sim` runs the same cycle, so
+//! it takes either start-up path exactly as `halc launch --fast` does.
 
 use crate::faults_support::*;
+use crate::support::assert_records_equal;
 use halc::config::{Config, StartupPolicy};
 use halc::contract::status;
 use halc::experiment::Experiment;
 use halc::model::ArmDynamics as _;
 use halc::record::{cycle_flags, event_code, ControllerCycleRecord};
+use halc::sim::{run_sim, SimCycle};
 
 /// The plant starts here, 0.6 rad and 0.5 rad away from `q_d(0) = (0, 0)`.
 const Q0: [f64; 2] = [0.6, -0.5];
@@ -204,5 +207,79 @@ fn move_to_start_with_a_model_estimate_compensates_gravity_during_the_approach()
     assert!(
         model.iter().any(|r| r.u_a[0] != 0.0),
         "the model term is recorded as u_a"
+    );
+}
+
+#[test]
+fn halc_sim_moves_to_the_start_exactly_as_launch_fast_does_cycle_by_cycle() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = away_from_start(&unique_robot("sim-mts"), StartupPolicy::MoveToStart);
+    let cfg = write(dir.path(), "cfg", &config);
+    let run = sim_and_launch_fast(dir.path(), &cfg, "mts");
+    assert_eq!(
+        run.codes,
+        (Some(0), Some(0)),
+        "{}\n{}",
+        run.sim.output(),
+        run.launch.output()
+    );
+    assert_eq!(run.json.0["cycles"], 2_000);
+    assert!(run.json.0["fault"].is_null());
+
+    // Record by record: the controller log against what the in-process run's observer sees.
+    let mut sim = Vec::new();
+    let out = run_sim(&Experiment::new(&config).unwrap(), &mut |c: &SimCycle<
+        '_,
+    >| {
+        sim.push(*c.record())
+    })
+    .unwrap();
+    assert!(out.fault.is_none());
+    let approach = sim
+        .iter()
+        .filter(|r| r.flags & cycle_flags::APPROACH != 0)
+        .count();
+    assert_eq!((approach, sim.len()), (2_000, 4_000));
+    let log = complete_log(&controller_log(dir.path(), "mts"));
+    assert_records_equal(
+        "launch --fast vs sim, move to start",
+        log.controller_cycles().unwrap(),
+        &sim,
+    );
+}
+
+#[test]
+fn with_refuse_halc_sim_refuses_with_the_message_and_exit_code_of_launch_fast() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = away_from_start(&unique_robot("sim-refuse"), StartupPolicy::Refuse);
+    let cfg = write(dir.path(), "cfg", &config);
+    let run = sim_and_launch_fast(dir.path(), &cfg, "rf");
+    assert_eq!(
+        run.codes,
+        (Some(1), Some(1)),
+        "{}\n{}",
+        run.sim.output(),
+        run.launch.output()
+    );
+    let fault = &run.json.0["fault"];
+    assert_eq!(fault["kind"], "not_at_start");
+    assert_eq!(
+        (fault["t_s"].as_f64(), run.json.0["cycles"].as_u64()),
+        (Some(0.0), Some(0))
+    );
+    let message = fault["message"].as_str().unwrap();
+    assert_eq!(run.json.1["stop"]["message"], message);
+    assert!(
+        message.starts_with("the arm is not at the trajectory's start: joint 0 is at 0.6000 rad"),
+        "{message}"
+    );
+    let (sim_err, launch_err) = (run.sim.stderr(), run.launch.stderr());
+    assert!(
+        launch_err.contains(&format!("error: {message}")),
+        "{launch_err}"
+    );
+    assert!(
+        sim_err.contains(&format!("fault: not_at_start at t = 0.000 s: {message}")),
+        "{sim_err}"
     );
 }

@@ -322,3 +322,50 @@ pub fn unique_robot(tag: &str) -> String {
         N.fetch_add(1, Ordering::Relaxed)
     )
 }
+
+/// `halc sim --json` and `halc launch --fast --json` (log stem `stem`) of the config at `cfg`,
+/// both run to their end.
+pub struct SimAndLaunch {
+    /// The `halc sim` process, ended.
+    pub sim: Proc,
+    /// The `halc launch --fast` process, ended.
+    pub launch: Proc,
+    /// Their exit codes (sim, launch).
+    pub codes: (Option<i32>, Option<i32>),
+    /// Their JSON objects on stdout (sim, launch).
+    pub json: (serde_json::Value, serde_json::Value),
+}
+
+/// Runs `halc sim` and `halc launch --fast` of `cfg` (see [`SimAndLaunch`]) and asserts that
+/// the summary keys both print are equal, bit for bit (`theta_true` is the sim's only).
+pub fn sim_and_launch_fast(dir: &Path, cfg: &Path, stem: &str) -> SimAndLaunch {
+    let mut sim_cmd = halc_cmd(&["sim", "--json", "--config"]);
+    sim_cmd.arg(cfg);
+    let mut sim = Proc::spawn(sim_cmd, dir, &format!("{stem}-halc-sim"));
+    let mut launch = spawn_launch(dir, cfg, stem, &["--fast", "--json"]);
+    let codes = (sim.wait(SOON).code(), launch.wait(SOON).code());
+    let parse = |p: &Proc| -> serde_json::Value {
+        serde_json::from_str(&p.stdout()).unwrap_or_else(|e| panic!("{e}\n{}", p.output()))
+    };
+    let json = (parse(&sim), parse(&launch));
+    for key in [
+        "controller",
+        "period_s",
+        "duration_s",
+        "cycles",
+        "fault",
+        "joints",
+        "theta_hat",
+    ] {
+        assert_eq!(
+            json.0[key], json.1[key],
+            "`{key}` differs: sim vs launch --fast"
+        );
+    }
+    SimAndLaunch {
+        sim,
+        launch,
+        codes,
+        json,
+    }
+}

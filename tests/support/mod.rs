@@ -209,7 +209,9 @@ pub fn in_own_process(module: &str, name: &str) -> bool {
 
 /// `r` without what only a live loop knows: the loop timing, the state's and the command's
 /// stamps and the timing flags. What is left is what `halc sim` records for the same cycle.
-pub fn without_loop_timing(r: &halc::record::ControllerCycleRecord) -> halc::record::ControllerCycleRecord {
+pub fn without_loop_timing(
+    r: &halc::record::ControllerCycleRecord,
+) -> halc::record::ControllerCycleRecord {
     use halc::record::cycle_flags;
     let mut r = *r;
     r.state_stamp_ns = 0;
@@ -239,6 +241,11 @@ pub fn assert_records_equal(
     for (r, s) in log.iter().zip(sim) {
         let (r, s) = (without_loop_timing(r), without_loop_timing(s));
         // Bit for bit: the Debug form prints every f64 with round-trip precision.
-        assert_eq!(format!("{r:?}"), format!("{s:?}"), "{what}: cycle {}", s.cycle);
+        assert_eq!(
+            format!("{r:?}"),
+            format!("{s:?}"),
+            "{what}: cycle {}",
+            s.cycle
+        );
     }
 }

@@ -196,8 +196,8 @@ fn run_one(
             let _ = overall.push(&sample);
         }
     };
-    let outcome =
-        run_sim(&experiment, &mut observer).map_err(|source| CompareError::Sim { controller, source })?;
+    let outcome = run_sim(&experiment, &mut observer)
+        .map_err(|source| CompareError::Sim { controller, source })?;
     let cycles_run = outcome.cycles;
     let overall = overall.finish(&[], &[]);
     let joints = outcome
