@@ -11,7 +11,7 @@
 //! - [`control`]: the control law (hybrid and comparison variants); pure, allocation-free.
 //! - [`config`]: the TOML schema and its validation.
 //! - [`experiment`]: the one mapping from a validated config to law, trajectory, plant and loop.
-//! - [`sim`]: the in-process closed loop (`halc sim`).
+//! - [`sim`]: `halc sim`, the daemon's control cycle against the in-process simulated arm.
 //! - [`summary`]: per-period metrics, the same code for runs and for logs.
 //! - [`rt`]: clocks, the absolute-deadline periodic loop, RT set-up, timing statistics.
 //! - [`contract`]: the iceoryx2 message types and service settings shared by controller and drive.

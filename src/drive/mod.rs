@@ -7,7 +7,8 @@
 //! version, dof, finiteness), torque clamping, the fault latch and the status bits. The runner
 //! owns the process around it: the periodic loop or lockstep serving (per the drive's
 //! described clock), RT set-up, the MCAP log, events, the status line and the stop flag. A
-//! `Drive` only reads its state and applies a torque for one period. See `docs/contract.md`
+//! `Drive` only reads its state and applies a torque for one period. [`LocalDrive`] is the
+//! server's logic without the endpoint, for `halc sim`. See `docs/contract.md`
 //! for the protocol and `docs/drive-interface.md` for writing a new drive.
 //! [`conformance::run`] checks any running drive against the contract.
 
