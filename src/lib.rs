@@ -11,6 +11,7 @@
 //! - [`control`]: the control law (hybrid and comparison variants); pure, allocation-free.
 //! - [`config`]: the TOML schema and its validation.
 //! - [`experiment`]: the one mapping from a validated config to law, trajectory, plant and loop.
+//! - [`fault`]: the kinds of fault that stop a run.
 //! - [`sim`]: the in-process closed loop (`halc sim`).
 //! - [`summary`]: per-period metrics, the same code for runs and for logs.
 //! - [`rt`]: clocks, the absolute-deadline periodic loop, RT set-up, timing statistics.
@@ -25,6 +26,7 @@ pub mod contract;
 pub mod control;
 pub mod drive;
 pub mod experiment;
+pub mod fault;
 pub mod model;
 pub mod node;
 pub mod plant;

@@ -13,6 +13,7 @@ use thiserror::Error;
 use crate::config::Config;
 use crate::control::{ControlFault, ControlOutput, ControllerKind, HybridLaw, LearningFilter};
 use crate::experiment::{Experiment, ExperimentError};
+use crate::fault::FaultKind;
 use crate::model::{ArmDynamics, ArmState, ControllerModel, PlantModel, RegressorModel, Rk4};
 use crate::summary::{CycleSample, RunSummary, SummaryBuilder};
 use crate::trajectory::{Desired, Trajectory};
@@ -119,9 +120,9 @@ pub struct SimFault {
 }
 
 impl SimFault {
-    /// `tracking_error`, `non_finite`, ... (see [`ControlFault::kind_str`]).
-    pub fn kind(&self) -> &'static str {
-        self.fault.kind_str()
+    /// `tracking_error`, `non_finite`, ... (see [`ControlFault::kind`]).
+    pub fn kind(&self) -> FaultKind {
+        self.fault.kind()
     }
 }
 
@@ -282,7 +283,7 @@ mod tests {
         setup.law = HybridLaw::new(setup.law.model().clone(), cfg).unwrap();
         let out = run_sim(setup, &mut |_: &SimCycle<'_>| {}).unwrap();
         let fault = out.fault.expect("the run must fault");
-        assert_eq!(fault.kind(), "tracking_error");
+        assert_eq!(fault.kind(), FaultKind::TrackingError);
         assert_eq!(out.cycles, fault.k);
         let f = out.summary.fault.unwrap();
         assert_eq!((f.kind.as_str(), f.t_s), ("tracking_error", fault.t_s));

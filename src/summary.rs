@@ -17,6 +17,7 @@ use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use crate::control::ControllerKind;
+use crate::fault::FaultKind;
 use crate::trajectory::{PeriodWindow, Trajectory};
 
 /// The run summary (`halc sim --json`).
@@ -47,8 +48,8 @@ pub struct RunSummary {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FaultSummary {
-    /// Machine-readable kind, e.g. `tracking_error`, `non_finite` (see
-    /// [`crate::control::ControlFault::kind_str`]).
+    /// Machine-readable kind: a [`FaultKind`] name (`tracking_error`, `state_timeout`, ...) for
+    /// runs; for a plant log's report, the lower-case name of its first fault event's code.
     pub kind: String,
     /// Trajectory time of the faulted cycle [s].
     pub t_s: f64,
@@ -281,12 +282,17 @@ impl SummaryBuilder {
     }
 
     /// Record the fault that stopped the run.
-    pub fn set_fault(&mut self, kind: &str, t_s: f64, message: String) {
+    pub fn set_fault(&mut self, kind: FaultKind, t_s: f64, message: String) {
         self.fault = Some(FaultSummary {
-            kind: kind.to_owned(),
+            kind: kind.as_str().to_owned(),
             t_s,
             message,
         });
+    }
+
+    /// Record a fault as read back (from a log's summary or events).
+    pub fn set_fault_summary(&mut self, fault: FaultSummary) {
+        self.fault = Some(fault);
     }
 
     /// The summary. Windows that received no sample (after an early stop) are left out.
@@ -438,7 +444,7 @@ mod tests {
         let mut b = builder();
         push(&mut b, 0, [0.1, 0.1]).unwrap();
         push(&mut b, 1, [0.1, 0.1]).unwrap();
-        b.set_fault("tracking_error", 1.0, "joint 0: too far".into());
+        b.set_fault(FaultKind::TrackingError, 1.0, "joint 0: too far".into());
         let s = b.finish(&[], &[]);
         assert_eq!(s.joints[0].periods.len(), 1);
         assert_eq!(s.joints[1].periods.len(), 1);

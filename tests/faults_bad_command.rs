@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use crate::faults_support::*;
 use halc::contract::{status, ControllerEndpoint, JointState, TorqueCommand};
-use halc::record::event_code;
+use halc::record::EventCode;
 
 /// A lockstep test controller: every command gets exactly one new state.
 struct TestController {
@@ -155,7 +155,7 @@ fn nan_inf_wrong_dof_and_wrong_version_commands_are_rejected_with_torque_off_and
     let rejections: Vec<_> = log
         .events()
         .iter()
-        .filter(|e| e.code == event_code::COMMAND_REJECTED)
+        .filter(|e| e.code() == Some(EventCode::CommandRejected))
         .map(|e| e.text().to_owned())
         .collect();
     assert_eq!(rejections.len(), 6, "{rejections:#?}");
@@ -173,7 +173,7 @@ fn nan_inf_wrong_dof_and_wrong_version_commands_are_rejected_with_torque_off_and
         assert!(rejections[i].contains(needle), "{i}: {}", rejections[i]);
         assert!(rejections[i].contains("torque off until FAULT_RESET"));
     }
-    find_event(&log, event_code::TORQUE_CLAMPED, "clamped");
+    find_event(&log, EventCode::TorqueClamped, "clamped");
     let records = log.plant_cycles().unwrap();
     let latched = records
         .iter()

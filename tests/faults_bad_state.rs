@@ -10,7 +10,7 @@ use crate::faults_support::*;
 use halc::config::{Config, PlantClock};
 use halc::contract::{mode, status, DriveEndpoint, JointState, TorqueCommand};
 use halc::experiment::Experiment;
-use halc::record::event_code;
+use halc::record::EventCode;
 
 /// The cycle (= state seq) at which the bad state is sent.
 const INJECT_AT: u64 = 300;
@@ -79,7 +79,7 @@ fn run_against_test_drive(tag: &str, inject: impl Fn(&mut JointState)) -> Outcom
 impl Outcome {
     /// Asserts the safe stop at `INJECT_AT` and that every message contains `needle`; returns
     /// the stderr.
-    fn assert_safe_stop(&self, event: u32, needle: &str, kind: &str) -> String {
+    fn assert_safe_stop(&self, event: EventCode, needle: &str, kind: &str) -> String {
         let last = self.commands.last().unwrap();
         assert_eq!(
             last.mode,
@@ -117,7 +117,7 @@ impl Outcome {
         let log = complete_log(&controller_log(self.dir.path(), self.run_stem()));
         let ev = find_event(&log, event, needle);
         assert_eq!(ev.cycle, INJECT_AT);
-        let off = find_event(&log, event_code::OTHER, "torque-off sent");
+        let off = find_event(&log, EventCode::Other, "torque-off sent");
         assert!(off.text().contains(&format!("answers state {INJECT_AT}")));
         let records = log.controller_cycles().unwrap();
         assert_eq!(
@@ -137,7 +137,7 @@ impl Outcome {
 fn a_nan_position_stops_the_controller_naming_the_joint_and_value() {
     let out = run_against_test_drive("nan-q", |s| s.q[1] = f64::NAN);
     out.assert_safe_stop(
-        event_code::STATE_OUT_OF_RANGE,
+        EventCode::StateOutOfRange,
         "joint 1 q [rad] is NaN",
         "invalid_state",
     );
@@ -147,7 +147,7 @@ fn a_nan_position_stops_the_controller_naming_the_joint_and_value() {
 fn an_infinite_velocity_stops_the_controller_naming_the_joint_and_value() {
     let out = run_against_test_drive("inf-qd", |s| s.qd[0] = f64::NEG_INFINITY);
     out.assert_safe_stop(
-        event_code::STATE_OUT_OF_RANGE,
+        EventCode::StateOutOfRange,
         "joint 0 qd [rad/s] is -inf",
         "invalid_state",
     );
@@ -157,7 +157,7 @@ fn an_infinite_velocity_stops_the_controller_naming_the_joint_and_value() {
 fn a_position_beyond_the_safety_limit_stops_the_controller_naming_joint_value_and_limit() {
     let out = run_against_test_drive("far-q", |s| s.q[0] = 3.75);
     out.assert_safe_stop(
-        event_code::STATE_OUT_OF_RANGE,
+        EventCode::StateOutOfRange,
         "joint 0 q [rad] = 3.7500 is beyond the safety limit 3.5",
         "state_out_of_range",
     );
@@ -167,7 +167,7 @@ fn a_position_beyond_the_safety_limit_stops_the_controller_naming_joint_value_an
 fn a_velocity_beyond_the_safety_limit_stops_the_controller_naming_joint_value_and_limit() {
     let out = run_against_test_drive("fast-qd", |s| s.qd[1] = -31.5);
     out.assert_safe_stop(
-        event_code::STATE_OUT_OF_RANGE,
+        EventCode::StateOutOfRange,
         "joint 1 qd [rad/s] = -31.5000 is beyond the safety limit 30",
         "state_out_of_range",
     );
@@ -177,7 +177,7 @@ fn a_velocity_beyond_the_safety_limit_stops_the_controller_naming_joint_value_an
 fn a_state_with_a_wrong_dof_stops_the_controller() {
     let out = run_against_test_drive("dof", |s| s.dof = 3);
     out.assert_safe_stop(
-        event_code::STATE_OUT_OF_RANGE,
+        EventCode::StateOutOfRange,
         "it has dof 3, the arm has 2",
         "invalid_state",
     );
@@ -189,7 +189,7 @@ fn a_drive_fault_bit_stops_the_controller_naming_the_bit() {
         s.status = status::DRIVE_FAULT | status::TORQUE_OFF | status::DISABLED;
     });
     out.assert_safe_stop(
-        event_code::PLANT_FAULT,
+        EventCode::PlantFault,
         "the drive reported fault DRIVE_FAULT (status 0x0038)",
         "drive_fault",
     );
@@ -204,7 +204,7 @@ fn a_watchdog_and_rejection_fault_stops_the_controller_naming_every_fault_bit() 
             | status::TORQUE_OFF;
     });
     out.assert_safe_stop(
-        event_code::PLANT_FAULT,
+        EventCode::PlantFault,
         "fault WATCHDOG_TRIPPED|COMMAND_REJECTED|REJECTED_NON_FINITE",
         "drive_fault",
     );

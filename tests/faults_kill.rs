@@ -7,7 +7,7 @@ use std::time::Duration;
 use crate::faults_support::*;
 use halc::config::PlantClock;
 use halc::contract::status;
-use halc::record::{cycle_flags, event_code, ControllerCycleRecord, PlantCycleRecord};
+use halc::record::{cycle_flags, ControllerCycleRecord, EventCode, PlantCycleRecord};
 
 /// The record after which the controller saw no fresh state again, and the stale run after it.
 fn last_fresh(records: &[ControllerCycleRecord]) -> (&ControllerCycleRecord, usize) {
@@ -75,11 +75,11 @@ fn a_sigkilled_plant_is_detected_within_state_timeout_cycles_and_the_controller_
     assert_eq!(json["fault"]["kind"], "state_timeout");
     let ev = find_event(
         &log,
-        event_code::PEER_DEAD,
+        EventCode::PeerDead,
         &format!("state timeout at cycle {stop_k}"),
     );
     assert_eq!(ev.cycle, stop_k);
-    let off = find_event(&log, event_code::OTHER, "torque-off sent");
+    let off = find_event(&log, EventCode::Other, "torque-off sent");
     assert_eq!(off.cycle, stop_k);
 }
 
@@ -118,8 +118,8 @@ fn a_plant_sigkilled_under_halc_launch_fast_stops_the_controller_naming_the_sign
         err.contains(&format!("(500 ms) at cycle {stop_k}")),
         "{err}"
     );
-    find_event(&log, event_code::PEER_DEAD, &format!("cycle {stop_k}"));
-    find_event(&log, event_code::OTHER, "torque-off sent");
+    find_event(&log, EventCode::PeerDead, &format!("cycle {stop_k}"));
+    find_event(&log, EventCode::Other, "torque-off sent");
     // The killed plant's log is not finalised but readable up to its last chunk.
     let plant = halc::record::LogReader::open(plant_log(dir.path(), "kl")).unwrap();
     assert!(!plant.report().complete);
@@ -223,7 +223,7 @@ fn sigkilled_controller_trips_the_watchdog(clock: PlantClock, tag: &str) {
         0,
         "the last record is the STOPPING state"
     );
-    let ev = find_event(&log, event_code::WATCHDOG_TRIP, "watchdog");
+    let ev = find_event(&log, EventCode::WatchdogTrip, "watchdog");
     assert_eq!(ev.cycle, trip.seq);
     let summary = plant_summary(&log);
     assert_eq!(summary["watchdog_trips"], 1);

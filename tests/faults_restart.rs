@@ -3,7 +3,7 @@
 //! iceoryx2 resources.
 
 use crate::faults_support::*;
-use halc::record::event_code;
+use halc::record::EventCode;
 
 /// A short run against the already running plant completes (exit 0, complete log).
 fn assert_next_run_completes(dir: &std::path::Path, cfg: &std::path::Path, stem: &str) -> Proc {
@@ -60,7 +60,7 @@ fn after_halc_run_is_sigkilled_the_next_halc_run_resets_the_watchdog_fault_and_r
     let log = complete_log(&controller_log(dir.path(), "c2"));
     find_event(
         &log,
-        event_code::FAULT_RESET,
+        EventCode::FaultReset,
         "drive had latched WATCHDOG_TRIPPED",
     );
 
@@ -70,8 +70,8 @@ fn after_halc_run_is_sigkilled_the_next_halc_run_resets_the_watchdog_fault_and_r
     let summary = plant_summary(&plant_log);
     assert_eq!(summary["watchdog_trips"], 1);
     assert_eq!(summary["fault_resets"], 1);
-    find_event(&plant_log, event_code::WATCHDOG_TRIP, "watchdog");
-    find_event(&plant_log, event_code::FAULT_RESET, "fault reset");
+    find_event(&plant_log, EventCode::WatchdogTrip, "watchdog");
+    find_event(&plant_log, EventCode::FaultReset, "fault reset");
 }
 
 #[test]

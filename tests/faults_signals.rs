@@ -6,12 +6,12 @@ use std::time::Duration;
 
 use crate::faults_support::*;
 use halc::contract::status;
-use halc::record::{event_code, LogReader};
+use halc::record::{EventCode, LogReader};
 
 /// The controller's last command was torque-off, the plant applied it, and the plant's last
 /// record is its own orderly STOPPING state.
 fn assert_stopped_in_order(controller: &LogReader, plant: &LogReader) {
-    let off = find_event(controller, event_code::OTHER, "torque-off sent");
+    let off = find_event(controller, EventCode::Other, "torque-off sent");
     let records = plant.plant_cycles().unwrap();
     let last = records.last().expect("plant records");
     let stopping = status::STOPPING | status::TORQUE_OFF | status::DISABLED;
@@ -46,7 +46,7 @@ fn assert_stopped_in_order(controller: &LogReader, plant: &LogReader) {
     let summary = plant_summary(plant);
     assert_eq!(summary["watchdog_trips"], 0, "the controller stopped first");
     assert_eq!(summary["stop_reason"], "signal");
-    find_event(plant, event_code::STOP_REQUESTED, "stop requested (signal)");
+    find_event(plant, EventCode::StopRequested, "stop requested (signal)");
 }
 
 fn signal_to_launch_stops_both_in_order(sig: i32, tag: &str) {
@@ -68,7 +68,7 @@ fn signal_to_launch_stops_both_in_order(sig: i32, tag: &str) {
     let plant = complete_log(&plant_log(dir.path(), tag));
     find_event(
         &controller,
-        event_code::STOP_REQUESTED,
+        EventCode::StopRequested,
         "stopped by signal at cycle",
     );
     assert_stopped_in_order(&controller, &plant);
@@ -129,7 +129,7 @@ fn sigterm_to_plant_sim_under_halc_run_ends_the_run_in_order_with_exit_0() {
     let plant_log = complete_log(&plant_log(dir.path(), tag));
     let ev = find_event(
         &controller,
-        event_code::STOP_REQUESTED,
+        EventCode::StopRequested,
         "the drive stopped in order",
     );
     // The controller stopped at the cycle after its last recorded one: the STOPPING state.

@@ -8,7 +8,7 @@ use halc::config::{Config, StartupPolicy};
 use halc::contract::status;
 use halc::experiment::Experiment;
 use halc::model::ArmDynamics as _;
-use halc::record::{cycle_flags, event_code, ControllerCycleRecord};
+use halc::record::{cycle_flags, ControllerCycleRecord, EventCode};
 
 /// The plant starts here, 0.6 rad and 0.5 rad away from `q_d(0) = (0, 0)`.
 const Q0: [f64; 2] = [0.6, -0.5];
@@ -40,7 +40,7 @@ fn refuse_stops_before_enabling_with_a_message_and_only_torque_off_reaches_the_p
     assert!(controller.controller_cycles().unwrap().is_empty());
     find_event(
         &controller,
-        event_code::CONTROL_FAULT,
+        EventCode::ControlFault,
         "the arm is not at the trajectory's start",
     );
     let plant = complete_log(&plant_log(dir.path(), "rf"));

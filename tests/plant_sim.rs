@@ -18,7 +18,7 @@ use halc::config::Config;
 use halc::contract::{mode, status, ControllerEndpoint, JointState, TorqueCommand};
 use halc::experiment::Experiment;
 use halc::model::{ArmDynamics, ArmState};
-use halc::record::{event_code, LogReader, PlantCycleRecord};
+use halc::record::{EventCode, LogReader, PlantCycleRecord};
 use halc::sim::{run_sim, SimCycle};
 
 use crate::support;
@@ -375,7 +375,7 @@ fn sigterm_stops_in_order_with_exit_0_a_stopping_state_and_a_complete_log() {
     assert_eq!(cycles.last().unwrap().seq, COMMANDS + 1);
     assert_ne!(cycles.last().unwrap().status & status::STOPPING, 0);
     let last_event = log.events().last().expect("events");
-    assert_eq!(last_event.code, event_code::STOP_REQUESTED);
+    assert_eq!(last_event.code(), Some(EventCode::StopRequested));
     let sum = summary(&log);
     assert_eq!(sum["commands"], COMMANDS);
     assert_eq!(sum["periods"], COMMANDS);
@@ -524,7 +524,7 @@ fn a_silent_controller_trips_the_watchdog_fault_bit_in_the_states_and_an_event_i
     let events: Vec<_> = log
         .events()
         .iter()
-        .filter(|e| e.code == event_code::WATCHDOG_TRIP)
+        .filter(|e| e.code() == Some(EventCode::WatchdogTrip))
         .collect();
     assert_eq!(events.len(), 1);
     assert_eq!(events[0].cycle, 51);
@@ -550,7 +550,7 @@ fn a_rejected_command_turns_torque_off_with_its_reason_in_the_log() {
     let ev = log
         .events()
         .iter()
-        .find(|e| e.code == event_code::COMMAND_REJECTED)
+        .find(|e| e.code() == Some(EventCode::CommandRejected))
         .expect("rejection event");
     assert_eq!(ev.cycle, 2);
     assert!(ev.text().contains("non-finite"), "{}", ev.text());

@@ -6,7 +6,7 @@ use std::time::Duration;
 
 use crate::record_support::*;
 use halc::record::{
-    event_code, severity, ControllerCycleRecord, EventRecord, RecordWriter, RecorderOptions,
+    ControllerCycleRecord, EventCode, EventRecord, RecordWriter, RecorderOptions, Severity,
 };
 
 use crate::alloc_support;
@@ -42,8 +42,8 @@ fn pushing_records_and_events_does_not_allocate_even_when_the_ring_is_full() {
             let ev = EventRecord::new(
                 r.wake_ns,
                 k as u64,
-                event_code::OTHER,
-                severity::INFO,
+                EventCode::Other,
+                Severity::Info,
                 "tick",
             );
             rec.push_event(ev);

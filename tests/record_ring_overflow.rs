@@ -6,8 +6,8 @@ use std::time::{Duration, Instant};
 use crate::record_support::*;
 use crate::support;
 use halc::record::{
-    event_code, severity, ControllerCycleRecord, EventRecord, LogReader, RecordWriter,
-    RecorderOptions,
+    ControllerCycleRecord, EventCode, EventRecord, LogReader, RecordWriter, RecorderOptions,
+    Severity,
 };
 
 #[test]
@@ -49,7 +49,7 @@ fn a_ring_filled_faster_than_the_writer_drains_counts_drops_and_never_blocks() {
             std::hint::spin_loop();
         }
     }
-    let ev = EventRecord::new(1, n, event_code::OTHER, severity::INFO, "end");
+    let ev = EventRecord::new(1, n, EventCode::Other, Severity::Info, "end");
     let event_ok = rec.push_event(ev);
     let producer_time = start.elapsed();
     println!(

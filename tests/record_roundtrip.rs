@@ -7,9 +7,9 @@ use std::time::Instant;
 
 use crate::record_support::*;
 use halc::record::{
-    event_code, first_difference, severity, topics, Channel as _, ControllerCycleRecord,
-    CycleRecord, EventRecord, LogReader, PlantCycleRecord, RecordWriteError, RecordWriter,
-    RecorderOptions, Rotation, CONFIG_ATTACHMENT_NAME,
+    first_difference, topics, Channel as _, ControllerCycleRecord, CycleRecord, EventCode,
+    EventRecord, LogReader, PlantCycleRecord, RecordWriteError, RecordWriter, RecorderOptions,
+    Rotation, Severity, CONFIG_ATTACHMENT_NAME,
 };
 
 const SUMMARY_JSON: &str = r#"{"periods":[{"rms_error":[0.1,0.2]}]}"#;
@@ -42,8 +42,8 @@ fn write_controller_log(
             let ev = EventRecord::new(
                 r.wake_ns,
                 k,
-                event_code::TORQUE_CLAMPED,
-                severity::WARNING,
+                EventCode::TorqueClamped,
+                Severity::Warning,
                 &format!("clamped joint {} at cycle {k}", k % 2),
             );
             assert!(rec.push_event(ev));
@@ -188,8 +188,8 @@ fn plant_records_round_trip_bit_for_bit_with_the_largest_dof() {
     let trip = EventRecord::new(
         9,
         1999,
-        event_code::WATCHDOG_TRIP,
-        severity::FAULT,
+        EventCode::WatchdogTrip,
+        Severity::Fault,
         "watchdog",
     );
     assert!(rec.push_event(trip));

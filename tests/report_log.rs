@@ -7,8 +7,8 @@ use std::sync::OnceLock;
 use crate::log_support::*;
 use halc::control::ControllerKind;
 use halc::record::{
-    cycle_flags, event_code, severity, EventRecord, LogLayout, LogReader, PlantCycleRecord,
-    RecordWriter, RecorderOptions, RunMetadata,
+    cycle_flags, EventCode, EventRecord, LogLayout, LogReader, PlantCycleRecord, RecordWriter,
+    RecorderOptions, RunMetadata, Severity,
 };
 use halc::rt::{LoopStats, RtObtained};
 use halc_tools::report::{report_log, LogReport, RunReport};
@@ -154,7 +154,7 @@ fn a_faulted_run_reports_the_fault_from_the_final_summary_or_from_its_event() {
     let (path, _) = sim_log(&experiment, &dir, "events-only.mcap", false);
     let reader = LogReader::open(&path).unwrap();
     assert_eq!(reader.events().len(), 1);
-    assert_eq!(reader.events()[0].code, event_code::CONTROL_FAULT);
+    assert_eq!(reader.events()[0].code(), Some(EventCode::ControlFault));
     let r = controller(report_log(&path).unwrap());
     assert_eq!(r.report.summary.fault, Some(fault));
     assert_eq!(r.report.summary.joints, log.outcome.summary.joints);
@@ -193,8 +193,8 @@ fn a_plant_log_reports_steps_commands_misses_and_watchdog_trips() {
             assert!(rec.push_event(EventRecord::new(
                 s.stamp_ns,
                 seq,
-                event_code::WATCHDOG_TRIP,
-                severity::FAULT,
+                EventCode::WatchdogTrip,
+                Severity::Fault,
                 "watchdog_trip: no command for 20 ms"
             )));
         }

@@ -34,6 +34,7 @@ mod docs_only_drive;
 mod drive_description;
 mod faults_bad_command;
 mod faults_bad_state;
+mod faults_event_codes;
 mod faults_kill;
 mod faults_logs;
 mod faults_permissions;

@@ -18,6 +18,7 @@ use thiserror::Error;
 
 use super::memory::LearningMemory;
 use super::{ControllerKind, LearningFilter};
+use crate::fault::FaultKind;
 use crate::model::{mat_tr_vec_into, mat_vec_into, RegressorModel};
 use crate::trajectory::Desired;
 
@@ -141,13 +142,13 @@ pub enum ControlFault {
 }
 
 impl ControlFault {
-    /// A short machine-readable name: `tracking_error`, `non_finite`, `invalid_period`, `memory_capacity`.
-    pub fn kind_str(&self) -> &'static str {
+    /// The fault's kind (`tracking_error`, `non_finite`, `invalid_period`, `memory_capacity`).
+    pub fn kind(&self) -> FaultKind {
         match self {
-            ControlFault::TrackingError { .. } => "tracking_error",
-            ControlFault::NonFinite { .. } => "non_finite",
-            ControlFault::InvalidPeriod { .. } => "invalid_period",
-            ControlFault::MemoryCapacity { .. } => "memory_capacity",
+            ControlFault::TrackingError { .. } => FaultKind::TrackingError,
+            ControlFault::NonFinite { .. } => FaultKind::NonFinite,
+            ControlFault::InvalidPeriod { .. } => FaultKind::InvalidPeriod,
+            ControlFault::MemoryCapacity { .. } => FaultKind::MemoryCapacity,
         }
     }
 }
@@ -632,7 +633,7 @@ mod tests {
             }
             other => panic!("expected a tracking error, got {other:?}"),
         }
-        assert_eq!(err.kind_str(), "tracking_error");
+        assert_eq!(err.kind(), FaultKind::TrackingError);
         assert_eq!(l.theta_hat(), &DVector::<f64>::zeros(5));
     }
 

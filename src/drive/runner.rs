@@ -53,8 +53,8 @@ use crate::contract::{
     DriveEndpoint,
 };
 use crate::record::{
-    clock_mode, event_code, severity, EventRecord, LogLayout, PlantCycleRecord, RecordStats,
-    RecordWriteError, RecordWriter, Recorder, RecorderOptions, RunMetadata, WriterHandle,
+    clock_mode, EventCode, EventRecord, LogLayout, PlantCycleRecord, RecordStats, RecordWriteError,
+    RecordWriter, Recorder, RecorderOptions, RunMetadata, Severity, WriterHandle,
     EVENT_TEXT_CAPACITY,
 };
 use crate::rt::{
@@ -357,7 +357,7 @@ pub fn run_drive<D: Drive>(
     };
     let started = Instant::now();
     let start_ns = monotonic_now_ns();
-    serving.event(start_ns, event_code::OTHER, severity::INFO, "drive started");
+    serving.event(start_ns, EventCode::Other, Severity::Info, "drive started");
     if let Some(hook) = opts.test_serving_hook {
         hook(true);
     }
@@ -378,8 +378,8 @@ pub fn run_drive<D: Drive>(
     let elapsed_s = started.elapsed().as_secs_f64();
     serving.event(
         stop_ns,
-        event_code::STOP_REQUESTED,
-        severity::INFO,
+        EventCode::StopRequested,
+        Severity::Info,
         match &served {
             Ok(StopReason::Signal) => "stop requested (signal): torque off",
             Ok(StopReason::Duration) => "duration reached: torque off",
@@ -607,16 +607,16 @@ impl<D: Drive> Serving<D> {
         if s.watchdog_trips > prev.watchdog_trips {
             self.event(
                 stamp,
-                event_code::WATCHDOG_TRIP,
-                severity::FAULT,
+                EventCode::WatchdogTrip,
+                Severity::Fault,
                 "watchdog: no fresh command for watchdog_ms; torque off until FAULT_RESET",
             );
         }
         if s.rejected_commands > prev.rejected_commands {
             self.event(
                 stamp,
-                event_code::COMMAND_REJECTED,
-                severity::FAULT,
+                EventCode::CommandRejected,
+                Severity::Fault,
                 rejection_text(state.status),
             );
         }
@@ -624,28 +624,23 @@ impl<D: Drive> Serving<D> {
             self.clamp_reported = true;
             self.event(
                 stamp,
-                event_code::TORQUE_CLAMPED,
-                severity::WARNING,
+                EventCode::TorqueClamped,
+                Severity::Warning,
                 "torque clamped to the drive's tau_limit_nm (first time; all are counted)",
             );
         }
         if s.fault_resets > prev.fault_resets {
             self.event(
                 stamp,
-                event_code::FAULT_RESET,
-                severity::INFO,
+                EventCode::FaultReset,
+                Severity::Info,
                 "fault reset: latched faults cleared, torque off until ENABLED",
             );
         }
         let prev_status = core::mem::replace(&mut self.prev_status, state.status);
         if state.status & status::DRIVE_FAULT != 0 && prev_status & status::DRIVE_FAULT == 0 {
             let text = fault_text(s.last_drive_fault_code);
-            self.event(
-                stamp,
-                event_code::PLANT_FAULT,
-                severity::FAULT,
-                text.as_str(),
-            );
+            self.event(stamp, EventCode::PlantFault, Severity::Fault, text.as_str());
         }
     }
 
@@ -678,7 +673,7 @@ impl<D: Drive> Serving<D> {
         }
     }
 
-    fn event(&mut self, stamp_ns: u64, code: u32, severity: u8, text: &str) {
+    fn event(&mut self, stamp_ns: u64, code: EventCode, severity: Severity, text: &str) {
         let cycle = self.server.last_state().seq;
         if let Some(recorder) = self.recorder.as_mut() {
             recorder.push_event(EventRecord::new(stamp_ns, cycle, code, severity, text));

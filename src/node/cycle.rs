@@ -29,6 +29,7 @@ use crate::config::StartupPolicy;
 use crate::contract::{mode, status, JointState, TorqueCommand, MAX_DOF};
 use crate::control::{ControlFault, ControlOutput};
 use crate::experiment::{ArmLaw, Experiment};
+use crate::fault::FaultKind;
 use crate::model::RegressorModel as _;
 use crate::record::{cycle_flags, ControllerCycleRecord};
 use crate::summary::CycleSample;
@@ -106,14 +107,14 @@ pub enum CycleStop {
 }
 
 impl CycleStop {
-    /// A short machine-readable name (`fault.kind` in summaries).
-    pub fn kind(&self) -> &'static str {
+    /// The fault's kind (`fault.kind` in summaries).
+    pub fn kind(&self) -> FaultKind {
         match self {
-            CycleStop::Control { fault, .. } => fault.kind_str(),
-            CycleStop::DriveFault { .. } => "drive_fault",
-            CycleStop::InvalidState { .. } => "invalid_state",
-            CycleStop::StateOutOfRange { .. } => "state_out_of_range",
-            CycleStop::NotAtStart { .. } => "not_at_start",
+            CycleStop::Control { fault, .. } => fault.kind(),
+            CycleStop::DriveFault { .. } => FaultKind::DriveFault,
+            CycleStop::InvalidState { .. } => FaultKind::InvalidState,
+            CycleStop::StateOutOfRange { .. } => FaultKind::StateOutOfRange,
+            CycleStop::NotAtStart { .. } => FaultKind::NotAtStart,
         }
     }
 }

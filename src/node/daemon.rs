@@ -47,9 +47,10 @@ use crate::contract::{
 };
 use crate::control::LawConfigError;
 use crate::experiment::{plant_clock, recorder_options, rt_settings, Experiment};
+use crate::fault::FaultKind;
 use crate::record::{
-    cycle_flags, event_code, severity, ControllerCycleRecord, EventRecord, LogLayout, RecordStats,
-    RecordWriteError, RecordWriter, Recorder, RunMetadata,
+    cycle_flags, ControllerCycleRecord, EventCode, EventRecord, LogLayout, RecordStats,
+    RecordWriteError, RecordWriter, Recorder, RunMetadata, Severity,
 };
 use crate::rt::{
     apply_rt_settings, prefault_stack, spawn_status_reporter, Clock, CycleTiming, LoopSettings,
@@ -101,7 +102,7 @@ pub enum StopCause {
         /// The cycle.
         k: u64,
         /// `CycleStop::kind`.
-        fault: String,
+        fault: FaultKind,
         /// The full message.
         message: String,
     },
@@ -153,6 +154,50 @@ impl StopCause {
             | StopCause::StateTimeout { k, .. }
             | StopCause::Ipc { k, .. } => Some(*k),
         }
+    }
+
+    /// The fault that ended the run (`None` for an orderly end).
+    pub fn fault_kind(&self) -> Option<FaultKind> {
+        match self {
+            StopCause::Fault { fault, .. } => Some(*fault),
+            StopCause::Misses { .. } => Some(FaultKind::DeadlineMisses),
+            StopCause::StateTimeout { .. } => Some(FaultKind::StateTimeout),
+            StopCause::Ipc { .. } => Some(FaultKind::Ipc),
+            StopCause::Completed
+            | StopCause::Interrupted { .. }
+            | StopCause::DriveStopped { .. } => None,
+        }
+    }
+
+    /// The code and severity of the event that records how the run ended: the one mapping from
+    /// stop causes to event codes.
+    pub fn event(&self) -> (EventCode, Severity) {
+        let code = match self {
+            StopCause::Completed
+            | StopCause::Interrupted { .. }
+            | StopCause::DriveStopped { .. } => {
+                return (EventCode::StopRequested, Severity::Info);
+            }
+            StopCause::StateTimeout {
+                drive_alive: false, ..
+            } => EventCode::PeerDead,
+            StopCause::Fault { fault, .. } => match fault {
+                FaultKind::DriveFault => EventCode::PlantFault,
+                FaultKind::InvalidState | FaultKind::StateOutOfRange => EventCode::StateOutOfRange,
+                FaultKind::TrackingError
+                | FaultKind::NonFinite
+                | FaultKind::InvalidPeriod
+                | FaultKind::MemoryCapacity
+                | FaultKind::NotAtStart
+                | FaultKind::DeadlineMisses => EventCode::ControlFault,
+                FaultKind::StateTimeout => EventCode::StateTimeout,
+                FaultKind::Ipc => EventCode::Other,
+            },
+            StopCause::Misses { .. } => EventCode::ControlFault,
+            StopCause::StateTimeout { .. } => EventCode::StateTimeout,
+            StopCause::Ipc { .. } => EventCode::Other,
+        };
+        (code, Severity::Fault)
     }
 
     /// One line for the operator.
@@ -402,7 +447,7 @@ pub fn run_controller(
     if let Some(rec) = recorder.as_mut() {
         let now = crate::rt::monotonic_now_ns();
         let k = stop_cause.cycle().unwrap_or(outcome.next_k);
-        let (code, sev) = stop_event(&stop_cause);
+        let (code, sev) = stop_cause.event();
         rec.push_event(EventRecord::new(
             now,
             k,
@@ -418,11 +463,11 @@ pub fn run_controller(
             Err(e) => format!("torque-off NOT sent: {e}"),
         };
         let sev = if sent.is_ok() {
-            severity::INFO
+            Severity::Info
         } else {
-            severity::FAULT
+            Severity::Fault
         };
-        rec.push_event(EventRecord::new(now, k, event_code::OTHER, sev, &text));
+        rec.push_event(EventRecord::new(now, k, EventCode::Other, sev, &text));
     }
     if let StopCause::Fault { k, .. }
     | StopCause::Misses { k, .. }
@@ -431,12 +476,8 @@ pub fn run_controller(
     {
         tracing::error!(cycle = k, "controller stopping: {}", stop_cause.describe());
     }
-    if let Some(k) = outcome.fault_t_cycle {
-        summary.set_fault(
-            fault_kind(&stop_cause),
-            k as f64 * experiment.dt_s(),
-            stop_cause.describe(),
-        );
+    if let (Some(k), Some(kind)) = (outcome.fault_t_cycle, stop_cause.fault_kind()) {
+        summary.set_fault(kind, k as f64 * experiment.dt_s(), stop_cause.describe());
     }
     // The controller never knows the arm's true parameters (a real drive has none to tell).
     let run_summary = summary.finish(cycle.theta_hat().as_slice(), &[]);
@@ -456,40 +497,6 @@ pub fn run_controller(
     }
     sent?;
     Ok(report)
-}
-
-fn fault_kind(cause: &StopCause) -> &str {
-    match cause {
-        StopCause::Fault { fault, .. } => fault,
-        StopCause::Misses { .. } => "deadline_misses",
-        StopCause::StateTimeout { .. } => "state_timeout",
-        StopCause::Ipc { .. } => "ipc",
-        StopCause::Completed | StopCause::Interrupted { .. } | StopCause::DriveStopped { .. } => {
-            "none"
-        }
-    }
-}
-
-/// The event code and severity of the event that records how a run ended.
-fn stop_event(cause: &StopCause) -> (u32, u8) {
-    match cause {
-        StopCause::Completed | StopCause::Interrupted { .. } | StopCause::DriveStopped { .. } => {
-            (event_code::STOP_REQUESTED, severity::INFO)
-        }
-        StopCause::Fault { fault, .. } => match fault.as_str() {
-            "drive_fault" => (event_code::PLANT_FAULT, severity::FAULT),
-            "invalid_state" | "state_out_of_range" => {
-                (event_code::STATE_OUT_OF_RANGE, severity::FAULT)
-            }
-            _ => (event_code::CONTROL_FAULT, severity::FAULT),
-        },
-        StopCause::Misses { .. } => (event_code::CONTROL_FAULT, severity::FAULT),
-        StopCause::StateTimeout {
-            drive_alive: false, ..
-        } => (event_code::PEER_DEAD, severity::FAULT),
-        StopCause::StateTimeout { .. } => (event_code::STATE_TIMEOUT, severity::FAULT),
-        StopCause::Ipc { .. } => (event_code::OTHER, severity::FAULT),
-    }
 }
 
 /// The event text (at most [`crate::record::EVENT_TEXT_CAPACITY`] bytes are kept, so the cause
@@ -529,8 +536,8 @@ fn reset_latched_faults(
         rec.push_event(EventRecord::new(
             crate::rt::monotonic_now_ns(),
             0,
-            event_code::FAULT_RESET,
-            severity::WARNING,
+            EventCode::FaultReset,
+            Severity::Warning,
             &format!("start-up: drive had latched {names}; FAULT_RESET sent"),
         ));
     }
@@ -812,7 +819,7 @@ impl LoopRun<'_> {
                             return outcome(
                                 StopCause::Fault {
                                     k: tick.k,
-                                    fault: stop.kind().to_owned(),
+                                    fault: stop.kind(),
                                     message: stop_message(&stop),
                                 },
                                 state.seq,

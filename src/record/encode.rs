@@ -7,7 +7,7 @@
 use cdr::Encapsulation;
 use serde::{Deserialize, Serialize};
 
-use super::records::{EventRecord, EVENT_TEXT_CAPACITY};
+use super::records::{EventCode, EventRecord, Severity, EVENT_TEXT_CAPACITY};
 use super::schema::{visit_event, CycleRecord, FieldVisitor, LogLayout};
 
 /// A message could not be encoded or decoded.
@@ -238,7 +238,7 @@ pub fn encode_event(ev: &EventRecord, out: &mut Vec<u8>) -> Result<(), CdrError>
 
 /// Decodes an event message.
 pub fn decode_event(data: &[u8]) -> Result<EventRecord, CdrError> {
-    let mut e = EventRecord::new(0, 0, 0, 0, "");
+    let mut e = EventRecord::new(0, 0, EventCode::Other, Severity::Info, "");
     decode_with(data, |d| visit_event(&mut e, d))?;
     Ok(e)
 }
@@ -246,7 +246,7 @@ pub fn decode_event(data: &[u8]) -> Result<EventRecord, CdrError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::record::records::{event_code, severity, ControllerCycleRecord, PlantCycleRecord};
+    use crate::record::records::{ControllerCycleRecord, EventCode, PlantCycleRecord, Severity};
     use crate::record::schema::first_difference;
     use crate::record::{ControllerChannel, PlantChannel};
 
@@ -304,7 +304,7 @@ mod tests {
 
     #[test]
     fn events_round_trip_and_bad_strings_are_refused() {
-        let ev = EventRecord::new(7, 8, event_code::WATCHDOG_TRIP, severity::FAULT, "no cmd ✓");
+        let ev = EventRecord::new(7, 8, EventCode::WatchdogTrip, Severity::Fault, "no cmd ✓");
         let mut buf = Vec::new();
         encode_event(&ev, &mut buf).unwrap();
         assert_eq!(decode_event(&buf).unwrap(), ev);

@@ -67,11 +67,12 @@ mod writer;
 
 pub use encode::{decode_cycle, decode_event, encode_cycle, encode_event, CdrError};
 pub use reader::{
-    FinalInfo, LogCycles, LogReader, ReadReport, RecordReadError, RunInfo, RECORD_LENGTH_LIMIT,
+    EventTables, FinalInfo, LogCycles, LogReader, ReadReport, RecordReadError, RunInfo,
+    RECORD_LENGTH_LIMIT,
 };
 pub use records::{
-    clock_mode, cycle_flags, event_code, severity, ControllerCycleRecord, EventRecord,
-    PlantCycleRecord, EVENT_TEXT_CAPACITY, MAX_DOF, MAX_PARAMS,
+    clock_mode, cycle_flags, ControllerCycleRecord, EventCode, EventRecord, PlantCycleRecord,
+    Severity, EVENT_TEXT_CAPACITY, MAX_DOF, MAX_PARAMS,
 };
 pub use ring::{DropCounter, DropCounts, Recorder};
 pub use schema::{
@@ -81,6 +82,6 @@ pub use schema::{
 };
 pub use writer::{
     segment_path, RecordStats, RecordWriteError, RecordWriter, RecorderOptions, Rotation,
-    RunMetadata, WriterHandle, CONFIG_ATTACHMENT_NAME, FINAL_METADATA_NAME, MAX_CHUNK_BYTES,
-    RUN_METADATA_NAME,
+    RunMetadata, WriterHandle, CONFIG_ATTACHMENT_NAME, EVENT_CODES_METADATA_NAME,
+    FINAL_METADATA_NAME, MAX_CHUNK_BYTES, RUN_METADATA_NAME, SEVERITIES_METADATA_NAME,
 };

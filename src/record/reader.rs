@@ -24,7 +24,9 @@ use super::schema::{
     cycle_schema_text, event_schema_text, schema_names, CycleRecord, LogLayout, Role,
     MESSAGE_ENCODING, SCHEMA_ENCODING,
 };
-use super::writer::{FINAL_METADATA_NAME, RUN_METADATA_NAME};
+use super::writer::{
+    EVENT_CODES_METADATA_NAME, FINAL_METADATA_NAME, RUN_METADATA_NAME, SEVERITIES_METADATA_NAME,
+};
 
 /// Largest record (or decompressed chunk) the reader accepts [bytes].
 pub const RECORD_LENGTH_LIMIT: usize = 64 << 20;
@@ -154,6 +156,16 @@ pub struct FinalInfo {
     pub next_file: Option<String>,
 }
 
+/// The `halc.event_codes` and `halc.event_severities` metadata: the names of the event codes
+/// and severities as the writer knew them.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct EventTables {
+    /// Event code -> name (see [`super::EventCode::ALL`]).
+    pub codes: BTreeMap<u32, String>,
+    /// Severity -> name (see [`super::Severity::ALL`]).
+    pub severities: BTreeMap<u8, String>,
+}
+
 /// Cycles of either role.
 #[derive(Clone, Debug, PartialEq)]
 pub enum LogCycles {
@@ -171,6 +183,7 @@ pub struct LogReader {
     layout: LogLayout,
     run: Option<RunInfo>,
     final_info: Option<FinalInfo>,
+    event_tables: Option<EventTables>,
     cycles: LogCycles,
     events: Vec<EventRecord>,
     report: ReadReport,
@@ -258,6 +271,11 @@ impl LogReader {
     /// The `halc.final` metadata (only in finalised files).
     pub fn final_info(&self) -> Option<&FinalInfo> {
         self.final_info.as_ref()
+    }
+
+    /// The event code and severity names stored in the log (logs before the tables: `None`).
+    pub fn event_tables(&self) -> Option<&EventTables> {
+        self.event_tables.as_ref()
     }
 
     /// Drop counts written at finalisation (`None` for a crashed file).
@@ -576,6 +594,7 @@ struct Scan {
     assembly: Option<AnyAssembly>,
     run: Option<RunInfo>,
     final_info: Option<FinalInfo>,
+    event_tables: Option<EventTables>,
     header_library: Option<String>,
 }
 
@@ -596,6 +615,7 @@ impl Scan {
             assembly: None,
             run: None,
             final_info: None,
+            event_tables: None,
             header_library: None,
         }
     }
@@ -919,6 +939,20 @@ impl Scan {
                 segment: num("segment") as u32,
                 entries: m.metadata.clone(),
             });
+        } else if m.name == EVENT_CODES_METADATA_NAME {
+            let tables = self.event_tables.get_or_insert_with(EventTables::default);
+            for (name, code) in &m.metadata {
+                if let Ok(code) = code.parse() {
+                    tables.codes.insert(code, name.clone());
+                }
+            }
+        } else if m.name == SEVERITIES_METADATA_NAME {
+            let tables = self.event_tables.get_or_insert_with(EventTables::default);
+            for (name, code) in &m.metadata {
+                if let Ok(code) = code.parse() {
+                    tables.severities.insert(code, name.clone());
+                }
+            }
         } else if m.name == FINAL_METADATA_NAME {
             self.final_info = Some(FinalInfo {
                 dropped: DropCounts {
@@ -1000,6 +1034,7 @@ impl Scan {
             layout,
             run: self.run,
             final_info: self.final_info,
+            event_tables: self.event_tables,
             cycles,
             events,
             report: self.report,

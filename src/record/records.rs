@@ -41,40 +41,133 @@ pub mod clock_mode {
     pub const REALTIME: u8 = 1;
 }
 
-/// Values of [`EventRecord::severity`].
-pub mod severity {
+/// How serious an [`EventRecord`] is (its `severity` byte in the log).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, PartialOrd, Ord)]
+#[repr(u8)]
+pub enum Severity {
     /// Informational (start, stop, reset).
-    pub const INFO: u8 = 0;
+    #[default]
+    Info = 0,
     /// Something unusual that did not stop the run.
-    pub const WARNING: u8 = 1;
+    Warning = 1,
     /// A fault: the process went to a safe state.
-    pub const FAULT: u8 = 2;
+    Fault = 2,
 }
 
-/// Well-known values of [`EventRecord::code`]. Owners of other modules may add codes here.
-pub mod event_code {
+impl Severity {
+    /// Every severity, in code order.
+    pub const ALL: [Severity; 3] = [Severity::Info, Severity::Warning, Severity::Fault];
+
+    /// The value stored in the log.
+    pub const fn code(self) -> u8 {
+        self as u8
+    }
+
+    /// The name used in logs and docs, e.g. `"FAULT"`.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Severity::Info => "INFO",
+            Severity::Warning => "WARNING",
+            Severity::Fault => "FAULT",
+        }
+    }
+
+    /// The severity stored as `code` (`None` for a value this version does not know).
+    pub const fn from_code(code: u8) -> Option<Self> {
+        match code {
+            0 => Some(Severity::Info),
+            1 => Some(Severity::Warning),
+            2 => Some(Severity::Fault),
+            _ => None,
+        }
+    }
+}
+
+impl core::fmt::Display for Severity {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// What an [`EventRecord`] reports (its `code` in the log). The values are stable: logs of
+/// every version read the same. The table is in every log (`halc.event_codes`) and in
+/// `docs/fault-model.md`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, PartialOrd, Ord)]
+#[repr(u32)]
+pub enum EventCode {
     /// Anything without a more specific code.
-    pub const OTHER: u32 = 0;
+    #[default]
+    Other = 0,
     /// The plant's command watchdog tripped (no fresh command for `watchdog_ms`).
-    pub const WATCHDOG_TRIP: u32 = 1;
+    WatchdogTrip = 1,
     /// A command was rejected (non-finite, wrong dof, wrong contract version).
-    pub const COMMAND_REJECTED: u32 = 2;
+    CommandRejected = 2,
     /// A torque was clamped to its configured limit.
-    pub const TORQUE_CLAMPED: u32 = 3;
+    TorqueClamped = 3,
     /// The controller received no state for `state_timeout` cycles.
-    pub const STATE_TIMEOUT: u32 = 4;
+    StateTimeout = 4,
     /// The peer process was detected dead.
-    pub const PEER_DEAD: u32 = 5;
+    PeerDead = 5,
     /// The plant reported a fault bit.
-    pub const PLANT_FAULT: u32 = 6;
+    PlantFault = 6,
     /// A state was non-finite or out of the configured range.
-    pub const STATE_OUT_OF_RANGE: u32 = 7;
+    StateOutOfRange = 7,
     /// The control law reported a fault.
-    pub const CONTROL_FAULT: u32 = 8;
+    ControlFault = 8,
     /// An orderly stop was requested (SIGINT / SIGTERM / end of run).
-    pub const STOP_REQUESTED: u32 = 9;
+    StopRequested = 9,
     /// A fault was reset / the drive was re-enabled.
-    pub const FAULT_RESET: u32 = 10;
+    FaultReset = 10,
+}
+
+impl EventCode {
+    /// Every code, in code order.
+    pub const ALL: [EventCode; 11] = [
+        EventCode::Other,
+        EventCode::WatchdogTrip,
+        EventCode::CommandRejected,
+        EventCode::TorqueClamped,
+        EventCode::StateTimeout,
+        EventCode::PeerDead,
+        EventCode::PlantFault,
+        EventCode::StateOutOfRange,
+        EventCode::ControlFault,
+        EventCode::StopRequested,
+        EventCode::FaultReset,
+    ];
+
+    /// The value stored in the log.
+    pub const fn code(self) -> u32 {
+        self as u32
+    }
+
+    /// The name used in logs and docs, e.g. `"WATCHDOG_TRIP"`.
+    pub const fn name(self) -> &'static str {
+        match self {
+            EventCode::Other => "OTHER",
+            EventCode::WatchdogTrip => "WATCHDOG_TRIP",
+            EventCode::CommandRejected => "COMMAND_REJECTED",
+            EventCode::TorqueClamped => "TORQUE_CLAMPED",
+            EventCode::StateTimeout => "STATE_TIMEOUT",
+            EventCode::PeerDead => "PEER_DEAD",
+            EventCode::PlantFault => "PLANT_FAULT",
+            EventCode::StateOutOfRange => "STATE_OUT_OF_RANGE",
+            EventCode::ControlFault => "CONTROL_FAULT",
+            EventCode::StopRequested => "STOP_REQUESTED",
+            EventCode::FaultReset => "FAULT_RESET",
+        }
+    }
+
+    /// The code stored as `code` (`None` for a value this version does not know).
+    pub fn from_code(code: u32) -> Option<Self> {
+        Self::ALL.into_iter().find(|c| c.code() == code)
+    }
+}
+
+impl core::fmt::Display for EventCode {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(self.name())
+    }
 }
 
 /// Everything the controller saw, computed and sent in one cycle `k`.
@@ -259,10 +352,10 @@ pub struct EventRecord {
     pub stamp_ns: u64,
     /// The cycle / step it happened in.
     pub cycle: u64,
-    /// An [`event_code`] value.
-    pub code: u32,
-    /// A [`severity`] value.
-    pub severity: u8,
+    /// An [`EventCode`] value as stored (kept raw: a newer writer's code still reads).
+    pub(crate) code: u32,
+    /// A [`Severity`] value as stored.
+    pub(crate) severity: u8,
     len: u8,
     text: [u8; EVENT_TEXT_CAPACITY],
 }
@@ -270,7 +363,7 @@ pub struct EventRecord {
 impl EventRecord {
     /// Builds an event; `text` is cut to [`EVENT_TEXT_CAPACITY`] bytes at a character boundary.
     /// Does not allocate.
-    pub fn new(stamp_ns: u64, cycle: u64, code: u32, severity: u8, text: &str) -> Self {
+    pub fn new(stamp_ns: u64, cycle: u64, code: EventCode, severity: Severity, text: &str) -> Self {
         let mut end = text.len().min(EVENT_TEXT_CAPACITY);
         while !text.is_char_boundary(end) {
             end -= 1;
@@ -280,11 +373,36 @@ impl EventRecord {
         Self {
             stamp_ns,
             cycle,
-            code,
-            severity,
+            code: code.code(),
+            severity: severity.code(),
             len: end as u8,
             text: buf,
         }
+    }
+
+    /// The event's code (`None` for a code this version does not know; see [`Self::raw_code`]).
+    pub fn code(&self) -> Option<EventCode> {
+        EventCode::from_code(self.code)
+    }
+
+    /// The code as stored in the log.
+    pub fn raw_code(&self) -> u32 {
+        self.code
+    }
+
+    /// The event's severity (`None` for a value this version does not know).
+    pub fn severity(&self) -> Option<Severity> {
+        Severity::from_code(self.severity)
+    }
+
+    /// The severity as stored in the log.
+    pub fn raw_severity(&self) -> u8 {
+        self.severity
+    }
+
+    /// The code's name, `"unknown"` for a code this version does not know.
+    pub fn code_name(&self) -> &'static str {
+        self.code().map_or("unknown", EventCode::name)
     }
 
     /// The event text.
@@ -305,11 +423,32 @@ mod tests {
     #[test]
     fn event_text_is_cut_at_a_character_boundary() {
         let long = "é".repeat(60); // 120 bytes
-        let ev = EventRecord::new(1, 2, event_code::OTHER, severity::INFO, &long);
+        let ev = EventRecord::new(1, 2, EventCode::Other, Severity::Info, &long);
         assert_eq!(ev.text().len(), 96);
         assert!(ev.text().chars().all(|c| c == 'é'));
-        let short = EventRecord::new(1, 2, event_code::WATCHDOG_TRIP, severity::FAULT, "trip");
+        let short = EventRecord::new(1, 2, EventCode::WatchdogTrip, Severity::Fault, "trip");
         assert_eq!(short.text(), "trip");
+    }
+
+    #[test]
+    fn event_codes_and_severities_round_trip_through_their_values() {
+        for (i, c) in EventCode::ALL.into_iter().enumerate() {
+            assert_eq!(c.code(), i as u32, "{c}: ALL is in code order without gaps");
+            assert_eq!(EventCode::from_code(c.code()), Some(c));
+        }
+        assert_eq!(EventCode::WatchdogTrip.code(), 1);
+        assert_eq!(EventCode::FaultReset.code(), 10);
+        assert_eq!(EventCode::from_code(11), None);
+        for s in Severity::ALL {
+            assert_eq!(Severity::from_code(s.code()), Some(s));
+        }
+        assert_eq!(Severity::Fault.code(), 2);
+        let ev = EventRecord::new(0, 0, EventCode::PeerDead, Severity::Fault, "");
+        assert_eq!(
+            (ev.code(), ev.severity()),
+            (Some(EventCode::PeerDead), Some(Severity::Fault))
+        );
+        assert_eq!(ev.code_name(), "PEER_DEAD");
     }
 
     #[test]

@@ -132,7 +132,13 @@ mod tests {
         assert!(rec.push(1));
         assert!(rec.push(2));
         assert!(!rec.push(3));
-        assert!(!rec.push_event(EventRecord::new(0, 0, 0, 0, "x")));
+        assert!(!rec.push_event(EventRecord::new(
+            0,
+            0,
+            Default::default(),
+            Default::default(),
+            "x"
+        )));
         assert_eq!(
             rec.dropped(),
             DropCounts {

@@ -4,7 +4,8 @@
 //! schema, encoder and decoder cannot drift apart.
 
 use super::records::{
-    ControllerCycleRecord, EventRecord, PlantCycleRecord, EVENT_TEXT_CAPACITY, MAX_DOF, MAX_PARAMS,
+    ControllerCycleRecord, EventCode, EventRecord, PlantCycleRecord, Severity, EVENT_TEXT_CAPACITY,
+    MAX_DOF, MAX_PARAMS,
 };
 
 /// Topic names of both logs.
@@ -517,7 +518,7 @@ pub fn cycle_schema_text<R: CycleRecord>(channel: R::Channel, layout: LogLayout)
 /// The ros2msg schema text of the events channels.
 pub fn event_schema_text() -> String {
     let mut s = SchemaText::default();
-    let mut e = EventRecord::new(0, 0, 0, 0, "");
+    let mut e = EventRecord::new(0, 0, EventCode::Other, Severity::Info, "");
     let Ok(()) = visit_event(&mut e, &mut s);
     s.finish()
 }

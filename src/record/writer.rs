@@ -18,7 +18,7 @@ use mcap::records::{MessageHeader, Metadata};
 use mcap::{Attachment, McapError};
 
 use super::encode::{encode_cycle, encode_event, CdrError};
-use super::records::EventRecord;
+use super::records::{EventCode, EventRecord, Severity};
 use super::ring::{DropCounter, DropCounts, Entry, Recorder, Shared};
 use super::schema::Channel as _;
 use super::schema::{
@@ -30,6 +30,11 @@ use super::schema::{
 pub const RUN_METADATA_NAME: &str = "halc.run";
 /// Name of the metadata record written when a file is finalised.
 pub const FINAL_METADATA_NAME: &str = "halc.final";
+/// Name of the metadata record with the event code table (name -> code, [`EventCode::ALL`]),
+/// written when a file is opened.
+pub const EVENT_CODES_METADATA_NAME: &str = "halc.event_codes";
+/// Name of the metadata record with the event severity table (name -> code, [`Severity::ALL`]).
+pub const SEVERITIES_METADATA_NAME: &str = "halc.event_severities";
 /// Name of the attachment holding the resolved config.
 pub const CONFIG_ATTACHMENT_NAME: &str = "config.toml";
 
@@ -448,6 +453,22 @@ impl Segment {
         mcap.write_metadata(&Metadata {
             name: RUN_METADATA_NAME.into(),
             metadata: run,
+        })
+        .map_err(mcap_err)?;
+        mcap.write_metadata(&Metadata {
+            name: EVENT_CODES_METADATA_NAME.into(),
+            metadata: EventCode::ALL
+                .into_iter()
+                .map(|c| (c.name().to_owned(), c.code().to_string()))
+                .collect(),
+        })
+        .map_err(mcap_err)?;
+        mcap.write_metadata(&Metadata {
+            name: SEVERITIES_METADATA_NAME.into(),
+            metadata: Severity::ALL
+                .into_iter()
+                .map(|s| (s.name().to_owned(), s.code().to_string()))
+                .collect(),
         })
         .map_err(mcap_err)?;
         mcap.attach(&Attachment {

@@ -9,7 +9,7 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 use halc::config::{Config, Scheduler};
-use halc::record::{EventRecord, LogReader};
+use halc::record::{EventCode, EventRecord, LogReader};
 
 /// Generous bound for anything a process should do "soon" on a loaded machine.
 pub const SOON: Duration = Duration::from_secs(60);
@@ -262,22 +262,23 @@ pub fn complete_log(path: &Path) -> LogReader {
         path.display(),
         log.report().warnings
     );
+    crate::faults_event_codes::assert_event_tables(&log);
     log
 }
 
 /// The events of a log as `(code, cycle, text)`, for assertions and failure messages.
-pub fn events(log: &LogReader) -> Vec<(u32, u64, String)> {
+pub fn events(log: &LogReader) -> Vec<(&'static str, u64, String)> {
     log.events()
         .iter()
-        .map(|e: &EventRecord| (e.code, e.cycle, e.text().to_owned()))
+        .map(|e: &EventRecord| (e.code_name(), e.cycle, e.text().to_owned()))
         .collect()
 }
 
 /// The one event with `code` whose text contains `needle`; panics listing all events otherwise.
-pub fn find_event<'a>(log: &'a LogReader, code: u32, needle: &str) -> &'a EventRecord {
+pub fn find_event<'a>(log: &'a LogReader, code: EventCode, needle: &str) -> &'a EventRecord {
     log.events()
         .iter()
-        .find(|e| e.code == code && e.text().contains(needle))
+        .find(|e| e.code() == Some(code) && e.text().contains(needle))
         .unwrap_or_else(|| {
             panic!(
                 "no event with code {code} containing {needle:?} in {}: {:#?}",

@@ -10,8 +10,8 @@ use halc::contract::mode;
 use halc::control::ControllerKind;
 use halc::experiment::{Experiment, ExperimentError};
 use halc::record::{
-    cycle_flags, event_code, severity, ControllerCycleRecord, EventRecord, LogLayout, RecordStats,
-    RecordWriteError, RecordWriter, Recorder, RecorderOptions, RunMetadata,
+    cycle_flags, ControllerCycleRecord, EventCode, EventRecord, LogLayout, RecordStats,
+    RecordWriteError, RecordWriter, Recorder, RecorderOptions, RunMetadata, Severity,
 };
 use halc::rt::{CycleTiming, LoopStats, RtObtained};
 use halc::sim::{run_sim, SimCycle, SimOutcome, SimSetupError};
@@ -214,8 +214,8 @@ pub fn write_sim_log_with(
         recorder.push_event(EventRecord::new(
             stamp,
             fault.k,
-            event_code::CONTROL_FAULT,
-            severity::FAULT,
+            EventCode::ControlFault,
+            Severity::Fault,
             &text,
         ));
     }

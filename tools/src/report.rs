@@ -26,8 +26,8 @@ use halc::config::{Config, ConfigError};
 use halc::contract::status;
 use halc::experiment::{Experiment, ExperimentError};
 use halc::record::{
-    clock_mode, cycle_flags, event_code, severity, ControllerCycleRecord, EventRecord, LogReader,
-    PlantCycleRecord, ReadReport, RecordReadError, Role,
+    clock_mode, cycle_flags, ControllerCycleRecord, EventCode, EventRecord, LogReader,
+    PlantCycleRecord, ReadReport, RecordReadError, Role, Severity,
 };
 use halc::rt::{CycleTiming, LoopStats, Percentiles, RtObtained, TimingSummary};
 use halc::summary::{CycleSample, FaultSummary, RunSummary, SummaryBuilder};
@@ -354,8 +354,8 @@ fn controller_report(log: &LogReader) -> Result<ControllerLogReport, ReportError
         Some(s) => s.fault.clone(),
         None => fault_from_events(log.events(), dt_s),
     };
-    if let Some(f) = &fault {
-        builder.set_fault(&f.kind, f.t_s, f.message.clone());
+    if let Some(f) = fault {
+        builder.set_fault_summary(f);
     }
     let theta_hat: Vec<f64> = match final_summary.as_ref().and_then(|s| s.theta_hat.clone()) {
         Some(theta) if theta.len() == params => theta,
@@ -439,26 +439,11 @@ fn rt_obtained(log: &LogReader, warnings: &mut Vec<String>) -> RtObtained {
     }
 }
 
-/// The name of an [`event_code`] value, as a fault kind.
-pub fn event_code_name(code: u32) -> &'static str {
-    match code {
-        event_code::WATCHDOG_TRIP => "watchdog_trip",
-        event_code::COMMAND_REJECTED => "command_rejected",
-        event_code::TORQUE_CLAMPED => "torque_clamped",
-        event_code::STATE_TIMEOUT => "state_timeout",
-        event_code::PEER_DEAD => "peer_dead",
-        event_code::PLANT_FAULT => "plant_fault",
-        event_code::STATE_OUT_OF_RANGE => "state_out_of_range",
-        event_code::CONTROL_FAULT => "control_fault",
-        event_code::STOP_REQUESTED => "stop_requested",
-        event_code::FAULT_RESET => "fault_reset",
-        _ => "other",
-    }
-}
-
 /// The first fault event as a fault summary (see the module docs for how its text is read).
 pub fn fault_from_events(events: &[EventRecord], dt_s: f64) -> Option<FaultSummary> {
-    let ev = events.iter().find(|e| e.severity == severity::FAULT)?;
+    let ev = events
+        .iter()
+        .find(|e| e.severity() == Some(Severity::Fault))?;
     let text = ev.text();
     let (kind, message) = match text.split_once(": ") {
         Some((kind, rest))
@@ -469,7 +454,13 @@ pub fn fault_from_events(events: &[EventRecord], dt_s: f64) -> Option<FaultSumma
         {
             (kind.to_string(), rest.to_string())
         }
-        _ => (event_code_name(ev.code).to_string(), text.to_string()),
+        _ => (
+            ev.code()
+                .unwrap_or(EventCode::Other)
+                .name()
+                .to_ascii_lowercase(),
+            text.to_string(),
+        ),
     };
     Some(FaultSummary {
         kind,
@@ -521,7 +512,12 @@ fn plant_report(log: &LogReader) -> Result<PlantLogReport, ReportError> {
         stats.record_cycle(&plant_timing(s));
     }
     let span = (last.seq - first.seq + 1).max(steps.len() as u64);
-    let count = |sev: u8| log.events().iter().filter(|e| e.severity == sev).count() as u64;
+    let count = |sev: Severity| {
+        log.events()
+            .iter()
+            .filter(|e| e.severity() == Some(sev))
+            .count() as u64
+    };
     let figures = PlantFigures {
         role: Role::Plant.as_str().to_string(),
         clock_mode: match first.clock_mode {
@@ -539,8 +535,8 @@ fn plant_report(log: &LogReader) -> Result<PlantLogReport, ReportError> {
         watchdog_trips: trips,
         fault_steps,
         clamped_steps: clamped,
-        warning_events: count(severity::WARNING),
-        fault_events: count(severity::FAULT),
+        warning_events: count(Severity::Warning),
+        fault_events: count(Severity::Fault),
         lateness_us: stats.lateness_us(),
     };
     Ok(PlantLogReport {
@@ -711,10 +707,9 @@ mod tests {
 
     #[test]
     fn a_fault_event_text_with_a_kind_prefix_gives_that_kind() {
-        let ev = |text: &str| {
-            EventRecord::new(5, 1500, event_code::STATE_TIMEOUT, severity::FAULT, text)
-        };
-        let info = EventRecord::new(1, 2, event_code::STOP_REQUESTED, severity::INFO, "x: y");
+        let ev =
+            |text: &str| EventRecord::new(5, 1500, EventCode::StateTimeout, Severity::Fault, text);
+        let info = EventRecord::new(1, 2, EventCode::StopRequested, Severity::Info, "x: y");
         let f = fault_from_events(&[info, ev("tracking_error: joint 0 too far")], 1e-3).unwrap();
         assert_eq!(f.kind, "tracking_error");
         assert_eq!(f.message, "joint 0 too far");
