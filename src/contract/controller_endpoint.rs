@@ -17,7 +17,9 @@ use iceoryx2::port::writer::{Writer, WriterCreateError};
 use iceoryx2::prelude::*;
 
 use super::description::DriveDescription;
-use super::error::{ContractOpenError, ContractReceiveError, ContractSendError, ContractWaitError};
+use super::error::{
+    ContractOpenError, ContractReceiveError, ContractSendError, ContractWaitError, PortError,
+};
 use super::messages::{JointState, TorqueCommand};
 use super::services::{
     check_writer_entry, cleanup_dead_nodes, open_blackboard, open_event, read_newest, reader_entry,
@@ -198,12 +200,12 @@ impl ControllerEndpointBuilder {
 fn port_error(
     service: &ServiceName,
     port: &'static str,
-    e: impl core::fmt::Debug,
+    e: impl Into<PortError>,
 ) -> ContractOpenError {
     ContractOpenError::PortCreation {
         service: service.to_string(),
         port,
-        reason: format!("{e:?}"),
+        source: e.into(),
     }
 }
 

@@ -22,7 +22,9 @@ use iceoryx2::port::writer::{Writer, WriterCreateError};
 use iceoryx2::prelude::*;
 
 use super::description::DriveDescription;
-use super::error::{ContractOpenError, ContractReceiveError, ContractSendError, ContractWaitError};
+use super::error::{
+    ContractOpenError, ContractReceiveError, ContractSendError, ContractWaitError, PortError,
+};
 use super::messages::{JointState, TorqueCommand};
 use super::services::{
     check_writer_entry, cleanup_dead_nodes, open_or_create_blackboard, open_or_create_event,
@@ -136,13 +138,7 @@ impl DriveEndpointBuilder {
                         }
                     }
                 }
-                Err(e) => {
-                    return Err(ContractOpenError::PortCreation {
-                        service: names.joint_state.to_string(),
-                        port: "writer",
-                        reason: format!("{e:?}"),
-                    })
-                }
+                Err(e) => return Err(port_error(&names.joint_state, "writer", e)),
             }
         }
     }
@@ -151,12 +147,12 @@ impl DriveEndpointBuilder {
 fn port_error(
     service: &ServiceName,
     port: &'static str,
-    e: impl core::fmt::Debug,
+    e: impl Into<PortError>,
 ) -> ContractOpenError {
     ContractOpenError::PortCreation {
         service: service.to_string(),
         port,
-        reason: format!("{e:?}"),
+        source: e.into(),
     }
 }
 

@@ -5,9 +5,10 @@
 //! never allocates.
 
 use iceoryx2::node::{NodeCreationFailure, NodeListFailure};
-use iceoryx2::port::listener::ListenerWaitError;
-use iceoryx2::port::notifier::NotifierNotifyError;
-use iceoryx2::port::writer::EntryHandleMutError;
+use iceoryx2::port::listener::{ListenerCreateError, ListenerWaitError};
+use iceoryx2::port::notifier::{NotifierCreateError, NotifierNotifyError};
+use iceoryx2::port::reader::ReaderCreateError;
+use iceoryx2::port::writer::{EntryHandleMutError, WriterCreateError};
 use iceoryx2::service::builder::blackboard::{BlackboardCreateError, BlackboardOpenError};
 use iceoryx2::service::builder::event::EventOpenOrCreateError;
 
@@ -155,16 +156,39 @@ pub enum ContractOpenError {
         /// The iceoryx2 failure.
         source: EventOpenOrCreateError,
     },
-    /// A port (publisher, subscriber, notifier, listener) could not be created.
-    #[error("cannot create the {port} port of '{service}': {reason}")]
+    /// A port (reader, writer, notifier, listener) could not be created.
+    #[error("cannot create the {port} port of '{service}': {source}")]
     PortCreation {
         /// Service name.
         service: String,
         /// Port kind.
         port: &'static str,
         /// The iceoryx2 failure.
-        reason: String,
+        source: PortError,
     },
+}
+
+/// The iceoryx2 failure behind [`ContractOpenError::PortCreation`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum PortError {
+    /// A blackboard reader.
+    #[error(transparent)]
+    Reader(#[from] ReaderCreateError),
+    /// A blackboard writer.
+    #[error(transparent)]
+    Writer(#[from] WriterCreateError),
+    /// The write handle of a blackboard entry.
+    #[error(transparent)]
+    Entry(#[from] EntryHandleMutError),
+    /// The first read of a blackboard entry.
+    #[error(transparent)]
+    Read(#[from] ContractReceiveError),
+    /// An event listener.
+    #[error(transparent)]
+    Listener(#[from] ListenerCreateError),
+    /// An event notifier.
+    #[error(transparent)]
+    Notifier(#[from] NotifierCreateError),
 }
 
 fn pid_suffix(pid: Option<i32>) -> String {
@@ -179,14 +203,14 @@ fn pid_suffix(pid: Option<i32>) -> String {
 pub enum ContractSendError {
     /// The message is invalid (checked before sending).
     #[error("invalid message: {0}")]
-    InvalidMessage(MessageError),
+    InvalidMessage(#[source] MessageError),
     /// The write handle of the blackboard entry could not be taken (only if a killed writer
     /// left it taken; checked at open).
     #[error("blackboard write failed: {0}")]
-    Write(EntryHandleMutError),
+    Write(#[source] EntryHandleMutError),
     /// The wake-up event could not be sent.
     #[error("notify failed: {0}")]
-    Notify(NotifierNotifyError),
+    Notify(#[source] NotifierNotifyError),
 }
 
 /// Why the newest sample could not be received.
@@ -206,10 +230,10 @@ pub enum ContractReceiveError {
 pub enum ContractWaitError {
     /// Reading the newest sample failed.
     #[error("receive failed: {0}")]
-    Receive(ContractReceiveError),
+    Receive(#[source] ContractReceiveError),
     /// The event listener failed.
     #[error("event wait failed: {0}")]
-    Listener(ListenerWaitError),
+    Listener(#[source] ListenerWaitError),
     /// A signal (SIGINT/SIGTERM) interrupted the wait; the caller should check its stop flag.
     #[error("wait interrupted by a signal")]
     Interrupted,
@@ -227,5 +251,29 @@ impl From<ListenerWaitError> for ContractWaitError {
             ListenerWaitError::InterruptSignal => ContractWaitError::Interrupted,
             e => ContractWaitError::Listener(e),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::error::Error as _;
+
+    #[test]
+    fn iceoryx2_errors_are_kept_as_sources() {
+        let e = ContractSendError::Notify(NotifierNotifyError::EventIdOutOfBounds);
+        assert!(e.source().unwrap().is::<NotifierNotifyError>());
+        let e = ContractOpenError::PortCreation {
+            service: "halc/r/joint_state".into(),
+            port: "reader",
+            source: ReaderCreateError::ExceedsMaxSupportedReaders.into(),
+        };
+        assert_eq!(
+            e.to_string(),
+            "cannot create the reader port of 'halc/r/joint_state': \
+             ReaderCreateError::ExceedsMaxSupportedReaders"
+        );
+        // `PortError` is transparent: the chain goes straight to the iceoryx2 error.
+        assert!(e.source().unwrap().source().is_none());
     }
 }

@@ -34,7 +34,9 @@ pub use description::{
 pub use drive_endpoint::{
     DriveEndpoint, DriveEndpointBuilder, DEFAULT_OPEN_ATTEMPTS, DEFAULT_RETRY_DELAY,
 };
-pub use error::{ContractOpenError, ContractReceiveError, ContractSendError, ContractWaitError};
+pub use error::{
+    ContractOpenError, ContractReceiveError, ContractSendError, ContractWaitError, PortError,
+};
 pub use logging::init_iceoryx2_logging;
 pub use messages::{
     mode, status, JointState, MessageError, TorqueCommand, CONTRACT_VERSION, MAX_DOF,

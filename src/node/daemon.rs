@@ -35,7 +35,7 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 use thiserror::Error;
 
 use super::cycle::{ControlCycle, CycleStop};
@@ -80,7 +80,7 @@ pub struct ControllerOptions {
 }
 
 /// Why a run ended.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum StopCause {
     /// All configured cycles ran.
@@ -129,9 +129,31 @@ pub enum StopCause {
     Ipc {
         /// The cycle.
         k: u64,
-        /// The error.
-        message: String,
+        /// The error (`message` in JSON: its text).
+        #[serde(rename = "message", serialize_with = "serialize_display")]
+        error: IpcFault,
     },
+}
+
+/// The IPC failure that stopped a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum IpcFault {
+    /// Publishing a command failed.
+    #[error("publishing the command failed: {0}")]
+    Send(#[source] ContractSendError),
+    /// Waiting for a state failed (fast mode).
+    #[error("waiting for a state failed: {0}")]
+    Wait(#[source] ContractWaitError),
+    /// Reading the newest state failed.
+    #[error("receiving the state failed: {0}")]
+    Receive(#[source] ContractReceiveError),
+}
+
+fn serialize_display<S: serde::Serializer>(
+    value: &impl core::fmt::Display,
+    serializer: S,
+) -> Result<S::Ok, S::Error> {
+    serializer.collect_str(value)
 }
 
 impl StopCause {
@@ -224,13 +246,13 @@ impl StopCause {
                     "gone (its node is dead or closed)"
                 }
             ),
-            StopCause::Ipc { k, message } => format!("IPC failure at cycle {k}: {message}"),
+            StopCause::Ipc { k, error } => format!("IPC failure at cycle {k}: {error}"),
         }
     }
 }
 
 /// What a controller run produced: the `halc sim` summary plus the loop's timing figures.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct ControllerReport {
     /// The per-period summary (same computation as `halc sim`).
     #[serde(flatten)]
@@ -737,7 +759,7 @@ impl LoopRun<'_> {
                         return outcome(
                             StopCause::Ipc {
                                 k: lp.next_k(),
-                                message: e.to_string(),
+                                error: IpcFault::Wait(e),
                             },
                             last_state.seq,
                             None,
@@ -755,7 +777,7 @@ impl LoopRun<'_> {
                         return outcome(
                             StopCause::Ipc {
                                 k: tick.k,
-                                message: e.to_string(),
+                                error: IpcFault::Receive(e),
                             },
                             last_state.seq,
                             None,
@@ -788,7 +810,7 @@ impl LoopRun<'_> {
                                 return outcome(
                                     StopCause::Ipc {
                                         k: tick.k,
-                                        message: e.to_string(),
+                                        error: IpcFault::Send(e),
                                     },
                                     state.seq,
                                     None,

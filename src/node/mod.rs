@@ -11,6 +11,6 @@ pub mod drive_check;
 pub use cycle::{ControlCycle, CycleOutput, CycleStop};
 pub use daemon::{
     controller_log_path, run_controller, ControllerError, ControllerOptions, ControllerReport,
-    StopCause,
+    IpcFault, StopCause,
 };
 pub use drive_check::{check_drive, Difference, DriveMismatch};
