@@ -9,8 +9,8 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use halc::contract::{
-    mode, status, ContractOpenError, DriveClock, DriveDescription, DriveEndpoint, JointState,
-    MAX_DOF,
+    CommandMode, ContractOpenError, DriveClock, DriveDescription, DriveEndpoint, JointState,
+    StatusWord, MAX_DOF,
 };
 use halc::drive::conformance::{self, check, CheckOutcome, ConformanceError, ConformanceOptions};
 use halc::drive::{run_drive, CycleTime, Drive, DriveFault, RunnerOptions};
@@ -205,20 +205,22 @@ fn hand_written_drive(robot: &str, defects: Defects) -> Running {
         };
         let endpoint = DriveEndpoint::create(&robot, &described(clock, PERIOD_NS)).unwrap();
         let mut state = JointState::zeroed(DOF).unwrap();
-        state.status = status::AWAITING_FIRST_COMMAND | status::DISABLED | status::TORQUE_OFF;
+        state.status =
+            StatusWord::AWAITING_FIRST_COMMAND | StatusWord::DISABLED | StatusWord::TORQUE_OFF;
         endpoint.publish_state(&state).unwrap();
         ready.send(()).unwrap();
         let watchdog = Duration::from_millis(WATCHDOG_MS);
-        let (mut enabled, mut latched, mut first) = (false, 0u32, false);
+        let (mut enabled, mut latched, mut first) = (false, StatusWord::EMPTY, false);
         let mut last_command = Instant::now();
-        let publish = |state: &mut JointState, enabled: bool, latched: u32, bits: u32| {
-            state.seq += 1;
-            state.status = latched | bits;
-            if !enabled {
-                state.status |= status::DISABLED | status::TORQUE_OFF;
-            }
-            endpoint.publish_state(state).unwrap();
-        };
+        let publish =
+            |state: &mut JointState, enabled: bool, latched: StatusWord, bits: StatusWord| {
+                state.seq += 1;
+                state.status = latched | bits;
+                if !enabled {
+                    state.status |= StatusWord::DISABLED | StatusWord::TORQUE_OFF;
+                }
+                endpoint.publish_state(state).unwrap();
+            };
         while !stop.load(Ordering::Relaxed) {
             match endpoint.wait_for_command(Duration::from_millis(5)).unwrap() {
                 Some(cmd) => {
@@ -229,27 +231,27 @@ fn hand_written_drive(robot: &str, defects: Defects) -> Running {
                     last_command = Instant::now();
                     state.last_command_seq = cmd.seq;
                     let mut tau = [0.0; MAX_DOF];
-                    let mut bits = 0;
+                    let mut bits = StatusWord::EMPTY;
                     match cmd.validate(DOF) {
                         Err(e) => {
-                            latched |= status::COMMAND_REJECTED | e.rejection_bit();
+                            latched |= StatusWord::COMMAND_REJECTED | e.rejection_bit();
                             enabled = false;
                         }
-                        Ok(()) => match cmd.mode {
-                            mode::FAULT_RESET => {
-                                latched = 0;
+                        Ok(()) => match cmd.mode() {
+                            Some(CommandMode::FaultReset) => {
+                                latched = StatusWord::EMPTY;
                                 enabled = false;
                             }
-                            mode::ENABLED if latched == 0 => {
+                            Some(CommandMode::Enabled) if latched.is_empty() => {
                                 enabled = true;
                                 for (out, want) in tau.iter_mut().zip(cmd.tau()) {
                                     *out = want.clamp(-LIMIT_NM, LIMIT_NM);
                                     if out != want {
-                                        bits |= status::TORQUE_CLAMPED;
+                                        bits |= StatusWord::TORQUE_CLAMPED;
                                     }
                                 }
                             }
-                            mode::ENABLED => {}
+                            Some(CommandMode::Enabled) => {}
                             _ if defects.ignore_torque_off => {
                                 // The defect: torque-off is treated like ENABLED.
                                 enabled = true;
@@ -274,13 +276,13 @@ fn hand_written_drive(robot: &str, defects: Defects) -> Running {
                     let due = last_command.elapsed() >= watchdog;
                     if !defects.never_trip
                         && enabled
-                        && latched & status::WATCHDOG_TRIPPED == 0
+                        && !latched.intersects(StatusWord::WATCHDOG_TRIPPED)
                         && due
                     {
-                        latched |= status::WATCHDOG_TRIPPED;
+                        latched |= StatusWord::WATCHDOG_TRIPPED;
                         enabled = false;
                         state.tau_applied = [0.0; MAX_DOF];
-                        publish(&mut state, enabled, latched, 0);
+                        publish(&mut state, enabled, latched, StatusWord::EMPTY);
                     }
                 }
             }

@@ -22,7 +22,7 @@ use crate::device_support::{self, connect, DeviceModel, DeviceProcess, FakeDevic
 use crate::support::{self, *};
 use halc::config::{Config, PlantClock, Scheduler};
 use halc::contract::{
-    status, ControllerEndpoint, DriveClock, DriveDescription, DriveEndpoint, TorqueCommand,
+    ControllerEndpoint, DriveClock, DriveDescription, DriveEndpoint, StatusWord, TorqueCommand,
 };
 use halc::drive::bridge::wire::WireError;
 use halc::drive::bridge::{fault_code, BridgeDrive, BridgeError};
@@ -167,7 +167,11 @@ fn the_bridge_process_passes_halc_conformance_applies_its_rt_settings_and_record
     assert!(periods >= 300, "{periods} periods");
     let cycles = log.plant_cycles().unwrap();
     assert!(cycles.len() as u64 >= periods, "{} records", cycles.len());
-    assert_ne!(cycles.last().unwrap().status & status::STOPPING, 0);
+    assert!(cycles
+        .last()
+        .unwrap()
+        .status
+        .intersects(StatusWord::STOPPING));
     let rt: serde_json::Value =
         serde_json::from_str(&log.run_info().unwrap().rt_obtained_json).unwrap();
     assert_eq!(rt["policy"], "other", "{rt}");
@@ -302,7 +306,7 @@ fn a_device_killed_under_the_bridge_latches_drive_fault_with_the_link_code() {
     ctrl.publish_command(&cmd).unwrap();
     server.tick(PERIOD_NS).unwrap();
     let s = ctrl.receive_state().unwrap().unwrap();
-    assert_eq!(s.status & status::FAULT_MASK, 0);
+    assert!(!s.status.intersects(StatusWord::FAULT_MASK));
     assert_eq!(s.tau_applied(), &[0.1, 0.1]);
 
     device.child.kill().unwrap();
@@ -312,8 +316,12 @@ fn a_device_killed_under_the_bridge_latches_drive_fault_with_the_link_code() {
     server.tick(2 * PERIOD_NS).unwrap();
     // The failed exchange is reported by that period's write: its state carries the fault.
     let s = ctrl.receive_state().unwrap().unwrap();
-    assert_ne!(s.status & status::DRIVE_FAULT, 0, "{:#x}", s.status);
-    assert_ne!(s.status & status::TORQUE_OFF, 0);
+    assert!(
+        s.status.intersects(StatusWord::DRIVE_FAULT),
+        "{:#x}",
+        s.status
+    );
+    assert!(s.status.intersects(StatusWord::TORQUE_OFF));
     assert_eq!(s.tau_applied(), &[0.0, 0.0]);
     assert_eq!(
         server.stats().last_drive_fault_code,

@@ -7,9 +7,9 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 
 use halc::contract::{
-    mode, monotonic_now_ns, open_blackboard, open_or_create_blackboard, reader_entry,
-    service_names, status, ContractOpenError, ControllerEndpoint, DriveClock, DriveDescription,
-    DriveEndpoint, JointState, TorqueCommand, CONTRACT_VERSION, ENTRY_KEY, MAX_DOF,
+    monotonic_now_ns, open_blackboard, open_or_create_blackboard, reader_entry, service_names,
+    CommandMode, ContractOpenError, ControllerEndpoint, DriveClock, DriveDescription,
+    DriveEndpoint, JointState, StatusWord, TorqueCommand, CONTRACT_VERSION, ENTRY_KEY, MAX_DOF,
 };
 use halc::drive::runner::LOCKSTEP_POLL;
 use halc::drive::{CycleTime, Drive, DriveFault, DriveServer, DriveServerStats};
@@ -164,8 +164,8 @@ fn config(watchdog_ms: u64, limit: f64) -> ServerConfig {
 fn handshake(ctrl: &mut ControllerEndpoint) -> JointState {
     let s = ctrl.wait_for_state(WAIT).unwrap().expect("state 0");
     assert_eq!(s.seq, 0);
-    assert_ne!(s.status & status::AWAITING_FIRST_COMMAND, 0);
-    assert_ne!(s.status & status::DISABLED, 0);
+    assert!(s.status.intersects(StatusWord::AWAITING_FIRST_COMMAND));
+    assert!(s.status.intersects(StatusWord::DISABLED));
     s
 }
 
@@ -203,8 +203,10 @@ fn lockstep_round_trips_advance_the_drive_exactly_one_period_per_command() {
         assert_eq!(s.q(), q.as_slice(), "bit-identical positions at k={k}");
         assert_eq!(s.qd(), qd.as_slice());
         assert_eq!(s.tau_applied(), &tau);
-        assert_eq!(s.status & status::FAULT_MASK, 0);
-        assert_eq!(s.status & (status::DISABLED | status::TORQUE_OFF), 0);
+        assert!(!s.status.intersects(StatusWord::FAULT_MASK));
+        assert!(!s
+            .status
+            .intersects(StatusWord::DISABLED | StatusWord::TORQUE_OFF));
     }
     let (stats, drive) = server.stop();
     assert_eq!(stats.commands, 300);
@@ -235,7 +237,7 @@ fn the_handshake_repeats_state_zero_until_the_first_command_and_none_is_lost() {
     }
     let s1 = round_trip(&mut ctrl, &s0, enabled(&[1.0]));
     assert_eq!(s1.tau_applied(), &[1.0]);
-    assert_eq!(s1.status & status::AWAITING_FIRST_COMMAND, 0);
+    assert!(!s1.status.intersects(StatusWord::AWAITING_FIRST_COMMAND));
     let (stats, _) = server.stop();
     assert!(stats.handshake_repeats >= 2, "{stats:?}");
 }
@@ -252,24 +254,26 @@ fn watchdog_trips_without_commands_and_resumes_only_after_reset_then_enable() {
     // Go silent: the drive trips and publishes a state with the latched bit.
     let tripped = ctrl.wait_for_state(WAIT).unwrap().expect("watchdog state");
     assert_eq!(tripped.seq, s.seq + 1);
-    assert_ne!(tripped.status & status::WATCHDOG_TRIPPED, 0);
-    assert_ne!(tripped.status & status::TORQUE_OFF, 0);
+    assert!(tripped.status.intersects(StatusWord::WATCHDOG_TRIPPED));
+    assert!(tripped.status.intersects(StatusWord::TORQUE_OFF));
     s = tripped;
 
     // ENABLED alone does not resume.
     s = round_trip(&mut ctrl, &s, enabled(&[1.0, 1.0]));
-    assert_ne!(s.status & status::WATCHDOG_TRIPPED, 0);
+    assert!(s.status.intersects(StatusWord::WATCHDOG_TRIPPED));
     assert_eq!(s.tau_applied(), &[0.0, 0.0]);
 
     // FAULT_RESET clears the latch but leaves torque off.
     s = round_trip(&mut ctrl, &s, TorqueCommand::fault_reset(2).unwrap());
-    assert_eq!(s.status & status::FAULT_MASK, 0);
-    assert_ne!(s.status & status::DISABLED, 0);
+    assert!(!s.status.intersects(StatusWord::FAULT_MASK));
+    assert!(s.status.intersects(StatusWord::DISABLED));
     assert_eq!(s.tau_applied(), &[0.0, 0.0]);
 
     // Then ENABLED resumes.
     s = round_trip(&mut ctrl, &s, enabled(&[0.5, -0.5]));
-    assert_eq!(s.status & (status::FAULT_MASK | status::DISABLED), 0);
+    assert!(!s
+        .status
+        .intersects(StatusWord::FAULT_MASK | StatusWord::DISABLED));
     assert_eq!(s.tau_applied(), &[0.5, -0.5]);
 
     let (stats, drive) = server.stop();
@@ -297,31 +301,32 @@ fn nan_wrong_dof_and_wrong_version_commands_are_rejected_with_torque_off() {
     unknown_mode.mode = 42;
 
     let cases = [
-        (nan, status::REJECTED_NON_FINITE),
-        (wrong_dof, status::REJECTED_DOF),
-        (wrong_version, status::REJECTED_VERSION),
-        (unknown_mode, status::REJECTED_MODE),
+        (nan, StatusWord::REJECTED_NON_FINITE),
+        (wrong_dof, StatusWord::REJECTED_DOF),
+        (wrong_version, StatusWord::REJECTED_VERSION),
+        (unknown_mode, StatusWord::REJECTED_MODE),
     ];
     for (bad, detail) in cases {
         s = round_trip(&mut ctrl, &s, bad);
-        assert_ne!(s.status & status::COMMAND_REJECTED, 0);
-        assert_ne!(
-            s.status & detail,
-            0,
+        assert!(s.status.intersects(StatusWord::COMMAND_REJECTED));
+        assert!(
+            s.status.contains(detail),
             "detail bit {detail:#x} in {:#x}",
             s.status
         );
-        assert_ne!(s.status & status::TORQUE_OFF, 0);
+        assert!(s.status.intersects(StatusWord::TORQUE_OFF));
         assert_eq!(s.tau_applied(), &[0.0, 0.0]);
         assert!(s.tau_applied().iter().all(|t| t.is_finite()));
 
         // Good commands are ignored until reset.
         s = round_trip(&mut ctrl, &s, enabled(&[1.0, 1.0]));
-        assert_ne!(s.status & status::COMMAND_REJECTED, 0);
+        assert!(s.status.intersects(StatusWord::COMMAND_REJECTED));
         assert_eq!(s.tau_applied(), &[0.0, 0.0]);
 
         s = round_trip(&mut ctrl, &s, TorqueCommand::fault_reset(2).unwrap());
-        assert_eq!(s.status & (status::FAULT_MASK | status::REJECTED_MASK), 0);
+        assert!(!s
+            .status
+            .intersects(StatusWord::FAULT_MASK | StatusWord::REJECTED_MASK));
         s = round_trip(&mut ctrl, &s, enabled(&[1.0, 1.0]));
         assert_eq!(s.tau_applied(), &[1.0, 1.0]);
     }
@@ -340,13 +345,16 @@ fn torques_beyond_the_limit_are_clamped_and_flagged() {
     let mut s = handshake(&mut ctrl);
     s = round_trip(&mut ctrl, &s, enabled(&[5.0, -0.5]));
     assert_eq!(s.tau_applied(), &[2.0, -0.5]);
-    assert_ne!(s.status & status::TORQUE_CLAMPED, 0);
-    assert_eq!(s.status & status::FAULT_MASK, 0, "clamping is not a fault");
+    assert!(s.status.intersects(StatusWord::TORQUE_CLAMPED));
+    assert!(
+        !s.status.intersects(StatusWord::FAULT_MASK),
+        "clamping is not a fault"
+    );
     s = round_trip(&mut ctrl, &s, enabled(&[-3.0, -7.0]));
     assert_eq!(s.tau_applied(), &[-2.0, -1.0]);
     s = round_trip(&mut ctrl, &s, enabled(&[1.5, 0.5]));
     assert_eq!(s.tau_applied(), &[1.5, 0.5]);
-    assert_eq!(s.status & status::TORQUE_CLAMPED, 0);
+    assert!(!s.status.intersects(StatusWord::TORQUE_CLAMPED));
     let (stats, _) = server.stop();
     assert_eq!(stats.clamped_commands, 2);
 }
@@ -359,11 +367,10 @@ fn torque_off_mode_disables_and_enabled_re_enables() {
     let mut s = handshake(&mut ctrl);
     s = round_trip(&mut ctrl, &s, enabled(&[1.0]));
     s = round_trip(&mut ctrl, &s, TorqueCommand::torque_off(1).unwrap());
-    assert_ne!(s.status & status::TORQUE_OFF, 0);
-    assert_ne!(s.status & status::DISABLED, 0);
-    assert_eq!(
-        s.status & status::FAULT_MASK,
-        0,
+    assert!(s.status.intersects(StatusWord::TORQUE_OFF));
+    assert!(s.status.intersects(StatusWord::DISABLED));
+    assert!(
+        !s.status.intersects(StatusWord::FAULT_MASK),
         "torque-off is not a fault"
     );
     assert_eq!(s.tau_applied(), &[0.0]);
@@ -383,8 +390,8 @@ fn setting_the_stop_flag_publishes_a_last_stopping_state_with_torque_off() {
     let (stats, drive) = server.stop();
     let last = ctrl.wait_for_state(WAIT).unwrap().expect("stopping state");
     assert_eq!(last.seq, s.seq + 1);
-    assert_ne!(last.status & status::STOPPING, 0);
-    assert_ne!(last.status & status::TORQUE_OFF, 0);
+    assert!(last.status.intersects(StatusWord::STOPPING));
+    assert!(last.status.intersects(StatusWord::TORQUE_OFF));
     assert_eq!(stats.commands, 1);
     assert_eq!(drive.disables, 1);
 }
@@ -533,7 +540,7 @@ fn free_running_ticks_hold_the_last_torque_count_misses_and_trip_the_watchdog() 
 
     assert_eq!(server.tick(0).unwrap(), 0);
     let s0 = ctrl.receive_state().unwrap().expect("state 0");
-    assert_ne!(s0.status & status::AWAITING_FIRST_COMMAND, 0);
+    assert!(s0.status.intersects(StatusWord::AWAITING_FIRST_COMMAND));
 
     let mut cmd = enabled(&[3.0]);
     cmd.seq = 1;
@@ -541,20 +548,20 @@ fn free_running_ticks_hold_the_last_torque_count_misses_and_trip_the_watchdog() 
     assert_eq!(server.tick(ms).unwrap(), 1);
     let s1 = ctrl.receive_state().unwrap().unwrap();
     assert_eq!(s1.tau_applied(), &[3.0]);
-    assert_eq!(s1.status & status::STALE_COMMAND, 0);
+    assert!(!s1.status.intersects(StatusWord::STALE_COMMAND));
 
     // No fresh command: the torque is held, the period counted as missed.
     for k in 2..=5 {
         server.tick(k * ms).unwrap();
         let s = ctrl.receive_state().unwrap().unwrap();
         assert_eq!(s.tau_applied(), &[3.0], "zero-order hold at tick {k}");
-        assert_ne!(s.status & status::STALE_COMMAND, 0);
-        assert_eq!(s.status & status::WATCHDOG_TRIPPED, 0);
+        assert!(s.status.intersects(StatusWord::STALE_COMMAND));
+        assert!(!s.status.intersects(StatusWord::WATCHDOG_TRIPPED));
     }
     // 5 ms after the last command the watchdog trips: torque off, latched.
     server.tick(6 * ms).unwrap();
     let s = ctrl.receive_state().unwrap().unwrap();
-    assert_ne!(s.status & status::WATCHDOG_TRIPPED, 0);
+    assert!(s.status.intersects(StatusWord::WATCHDOG_TRIPPED));
     assert_eq!(s.tau_applied(), &[0.0]);
     let stats = server.stats();
     assert_eq!(stats.missed_periods, 5);
@@ -566,7 +573,7 @@ fn free_running_ticks_hold_the_last_torque_count_misses_and_trip_the_watchdog() 
     ctrl.publish_command(&reset).unwrap();
     server.tick(7 * ms).unwrap();
     let s = ctrl.receive_state().unwrap().unwrap();
-    assert_eq!(s.status & status::FAULT_MASK, 0);
+    assert!(!s.status.intersects(StatusWord::FAULT_MASK));
     let mut cmd = enabled(&[-1.0]);
     cmd.seq = 3;
     ctrl.publish_command(&cmd).unwrap();
@@ -590,7 +597,7 @@ fn only_the_newest_state_is_kept_for_a_slow_controller() {
     let s = ctrl.receive_state().unwrap().unwrap();
     assert_eq!(s.seq, 9);
     assert!(ctrl.receive_state().unwrap().is_none());
-    assert_eq!(mode::ENABLED, 1);
+    assert_eq!(CommandMode::Enabled.code(), 1);
 }
 
 /// Child-process helper for the restart test: serves a drive until killed.
@@ -748,8 +755,8 @@ fn an_idle_lockstep_drive_republishes_its_newest_state_for_a_controller_that_ope
         .unwrap()
         .expect("the newest state, republished");
     assert_eq!(again.seq, off.seq);
-    assert_ne!(again.status & status::DISABLED, 0);
-    assert_eq!(again.status & status::AWAITING_FIRST_COMMAND, 0);
+    assert!(again.status.intersects(StatusWord::DISABLED));
+    assert!(!again.status.intersects(StatusWord::AWAITING_FIRST_COMMAND));
     let next = round_trip(&mut second, &again, enabled(&[0.5]));
     assert_eq!(next.tau_applied(), &[0.5]);
     let (stats, _) = server.stop();
@@ -826,13 +833,12 @@ fn a_fault_returned_by_write_latches_drive_fault_in_that_periods_state_with_its_
     }
     let s = ctrl.receive_state().unwrap().unwrap();
     assert_eq!(s.seq, 3);
-    assert_ne!(
-        s.status & status::DRIVE_FAULT,
-        0,
+    assert!(
+        s.status.intersects(StatusWord::DRIVE_FAULT),
         "{}",
-        status::names(s.status)
+        (s.status).names()
     );
-    assert_ne!(s.status & status::TORQUE_OFF, 0);
+    assert!(s.status.intersects(StatusWord::TORQUE_OFF));
     assert_eq!(s.tau_applied(), &[0.0]);
     assert_eq!(server.stats().last_drive_fault_code, 0x4242);
     assert_eq!(server.stats().drive_faults, 1);

@@ -16,7 +16,7 @@ use std::time::{Duration, Instant};
 use crate::support::*;
 use halc::config::{Config, PlantClock};
 use halc::contract::{
-    mode, status, DriveClock, DriveDescription, DriveEndpoint, JointState, MAX_DOF,
+    CommandMode, DriveClock, DriveDescription, DriveEndpoint, JointState, StatusWord, MAX_DOF,
 };
 use halc::experiment::Experiment;
 use halc::model::{ArmState, Rk4};
@@ -52,11 +52,12 @@ fn docs_drive(config: &Config, stop: &AtomicBool, republish_when_idle: bool) -> 
     // then republishes the same state 0 every 5 ms until the first command arrives."
     let mut state =
         JointState::from_slices(arm.q.as_slice(), arm.qd.as_slice(), &vec![0.0; dof]).unwrap();
-    state.status = status::DISABLED | status::TORQUE_OFF | status::AWAITING_FIRST_COMMAND;
+    state.status =
+        StatusWord::DISABLED | StatusWord::TORQUE_OFF | StatusWord::AWAITING_FIRST_COMMAND;
     state.stamp_ns = halc::contract::monotonic_now_ns();
     endpoint.publish_state(&state).unwrap();
     let mut last_publish = Instant::now();
-    let (mut enabled, mut latched, mut first_seen) = (false, 0u32, false);
+    let (mut enabled, mut latched, mut first_seen) = (false, StatusWord::EMPTY, false);
     let mut last_command = Instant::now();
     let mut commands = 0u64;
 
@@ -66,10 +67,10 @@ fn docs_drive(config: &Config, stop: &AtomicBool, republish_when_idle: bool) -> 
             // `WATCHDOG_TRIPPED` latched, and (lockstep) one state published at once."
             if enabled && last_command.elapsed() >= watchdog {
                 enabled = false;
-                latched |= status::WATCHDOG_TRIPPED;
+                latched |= StatusWord::WATCHDOG_TRIPPED;
                 state.seq += 1;
                 state.tau_applied = [0.0; MAX_DOF];
-                state.status = latched | status::DISABLED | status::TORQUE_OFF;
+                state.status = latched | StatusWord::DISABLED | StatusWord::TORQUE_OFF;
                 endpoint.publish_state(&state).unwrap();
                 last_publish = Instant::now();
             } else if (!first_seen || republish_when_idle) && last_publish.elapsed() >= REPUBLISH {
@@ -83,30 +84,30 @@ fn docs_drive(config: &Config, stop: &AtomicBool, republish_when_idle: bool) -> 
         last_command = Instant::now();
         state.last_command_seq = cmd.seq;
         let mut tau = [0.0; MAX_DOF];
-        let mut bits = 0;
+        let mut bits = StatusWord::EMPTY;
         // "Command validation order: version, dof, mode, finiteness of `tau[..dof]`. A rejected
         // command means torque off at once."
         match cmd.validate(dof) {
             Err(e) => {
-                latched |= status::COMMAND_REJECTED | e.rejection_bit();
+                latched |= StatusWord::COMMAND_REJECTED | e.rejection_bit();
                 enabled = false;
             }
-            Ok(()) => match cmd.mode {
+            Ok(()) => match cmd.mode() {
                 // "`ENABLED`: if no fault is latched: enable (first time), apply `tau` clamped
                 // to the limits"; "while latched, `ENABLED` commands are ignored (zero torque)".
-                mode::ENABLED if latched == 0 => {
+                Some(CommandMode::Enabled) if latched.is_empty() => {
                     enabled = true;
                     for j in 0..dof {
                         tau[j] = cmd.tau[j].clamp(-limits[j], limits[j]);
                         if tau[j] != cmd.tau[j] {
-                            bits |= status::TORQUE_CLAMPED;
+                            bits |= StatusWord::TORQUE_CLAMPED;
                         }
                     }
                 }
-                mode::ENABLED => {}
+                Some(CommandMode::Enabled) => {}
                 // "`FAULT_RESET`: clear latched faults; stay disabled until the next `ENABLED`".
-                mode::FAULT_RESET => {
-                    latched = 0;
+                Some(CommandMode::FaultReset) => {
+                    latched = StatusWord::EMPTY;
                     enabled = false;
                 }
                 // "`TORQUE_OFF`: zero motor torque, disable; not a fault."
@@ -128,7 +129,7 @@ fn docs_drive(config: &Config, stop: &AtomicBool, republish_when_idle: bool) -> 
         state.tau_applied = tau;
         state.status = latched | bits;
         if !enabled {
-            state.status |= status::DISABLED | status::TORQUE_OFF;
+            state.status |= StatusWord::DISABLED | StatusWord::TORQUE_OFF;
         }
         endpoint.publish_state(&state).unwrap();
         last_publish = Instant::now();
@@ -137,7 +138,7 @@ fn docs_drive(config: &Config, stop: &AtomicBool, republish_when_idle: bool) -> 
     // `STOPPING | TORQUE_OFF | DISABLED`."
     state.seq += 1;
     state.tau_applied = [0.0; MAX_DOF];
-    state.status = latched | status::STOPPING | status::TORQUE_OFF | status::DISABLED;
+    state.status = latched | StatusWord::STOPPING | StatusWord::TORQUE_OFF | StatusWord::DISABLED;
     endpoint.publish_state(&state).unwrap();
     commands
 }

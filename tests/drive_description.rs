@@ -17,8 +17,8 @@ use std::time::Duration;
 use crate::support::*;
 use halc::config::{Config, PlantClock};
 use halc::contract::{
-    open_or_create_blackboard, open_or_create_event, reader_entry, service_names, status,
-    DriveClock, DriveDescription, DriveEndpoint, JointState, TorqueCommand, ENTRY_KEY,
+    open_or_create_blackboard, open_or_create_event, reader_entry, service_names, DriveClock,
+    DriveDescription, DriveEndpoint, JointState, StatusWord, TorqueCommand, ENTRY_KEY,
     EVENT_SAMPLE_READY,
 };
 use halc::record::LogReader;
@@ -257,7 +257,8 @@ fn a_drive_with_another_dof_is_refused_before_any_command() {
         .unwrap();
     let drive = DriveEndpoint::create(&robot, &three).unwrap();
     let mut state = JointState::zeroed(3).unwrap();
-    state.status = status::AWAITING_FIRST_COMMAND | status::DISABLED | status::TORQUE_OFF;
+    state.status =
+        StatusWord::AWAITING_FIRST_COMMAND | StatusWord::DISABLED | StatusWord::TORQUE_OFF;
     let mut child = spawn_fast_run(&config);
     // The handshake: state 0 every 5 ms until the controller gives up.
     while child.try_wait().unwrap().is_none() {
@@ -377,7 +378,8 @@ fn an_invalid_description_is_refused_naming_the_field_before_any_command() {
         let config = write_config(dir.path(), "cfg", &robot, |_| {});
         let drive = HandMadeDrive::new(&robot, description);
         let mut state = JointState::zeroed(2).unwrap();
-        state.status = status::AWAITING_FIRST_COMMAND | status::DISABLED | status::TORQUE_OFF;
+        state.status =
+            StatusWord::AWAITING_FIRST_COMMAND | StatusWord::DISABLED | StatusWord::TORQUE_OFF;
         let mut child = spawn_fast_run(&config);
         while child.try_wait().unwrap().is_none() {
             drive.publish(&state);

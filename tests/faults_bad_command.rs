@@ -7,7 +7,7 @@
 use std::time::Duration;
 
 use crate::faults_support::*;
-use halc::contract::{status, ControllerEndpoint, JointState, TorqueCommand};
+use halc::contract::{ControllerEndpoint, JointState, StatusWord, TorqueCommand};
 use halc::record::EventCode;
 
 /// A lockstep test controller: every command gets exactly one new state.
@@ -24,7 +24,7 @@ impl TestController {
             .wait_for_state(SOON)
             .unwrap()
             .expect("state 0 of the handshake");
-        assert_ne!(last.status & status::AWAITING_FIRST_COMMAND, 0);
+        assert!(last.status.intersects(StatusWord::AWAITING_FIRST_COMMAND));
         TestController {
             endpoint,
             seq: 0,
@@ -73,7 +73,9 @@ fn nan_inf_wrong_dof_and_wrong_version_commands_are_rejected_with_torque_off_and
     let mut ctl = TestController::connect(&robot);
 
     let s = ctl.enabled([0.5, 0.25]);
-    assert_eq!(s.status & (status::FAULT_MASK | status::DISABLED), 0);
+    assert!(!s
+        .status
+        .intersects(StatusWord::FAULT_MASK | StatusWord::DISABLED));
     assert_eq!(s.tau_applied(), &[0.5, 0.25]);
 
     let mut nan = good();
@@ -89,19 +91,19 @@ fn nan_inf_wrong_dof_and_wrong_version_commands_are_rejected_with_torque_off_and
     let mut unknown_mode = good();
     unknown_mode.mode = 7;
     let cases = [
-        ("NaN", nan, status::REJECTED_NON_FINITE),
-        ("+inf", inf, status::REJECTED_NON_FINITE),
-        ("-inf", neg_inf, status::REJECTED_NON_FINITE),
-        ("dof 3", dof, status::REJECTED_DOF),
-        ("version 2", version, status::REJECTED_VERSION),
-        ("mode 7", unknown_mode, status::REJECTED_MODE),
+        ("NaN", nan, StatusWord::REJECTED_NON_FINITE),
+        ("+inf", inf, StatusWord::REJECTED_NON_FINITE),
+        ("-inf", neg_inf, StatusWord::REJECTED_NON_FINITE),
+        ("dof 3", dof, StatusWord::REJECTED_DOF),
+        ("version 2", version, StatusWord::REJECTED_VERSION),
+        ("mode 7", unknown_mode, StatusWord::REJECTED_MODE),
     ];
     for (what, bad, detail) in cases {
         let rejected = ctl.send(bad);
-        let bits = status::COMMAND_REJECTED | detail | status::TORQUE_OFF | status::DISABLED;
-        assert_eq!(
-            rejected.status & bits,
-            bits,
+        let bits =
+            StatusWord::COMMAND_REJECTED | detail | StatusWord::TORQUE_OFF | StatusWord::DISABLED;
+        assert!(
+            rejected.status.contains(bits),
             "{what}: {:#x}",
             rejected.status
         );
@@ -113,7 +115,11 @@ fn nan_inf_wrong_dof_and_wrong_version_commands_are_rejected_with_torque_off_and
         // Latched: ENABLED is ignored (zero torque) and the bit stays in every state.
         for _ in 0..3 {
             let ignored = ctl.enabled([1.0, 1.0]);
-            assert_eq!(ignored.status & bits, bits, "{what}: {:#x}", ignored.status);
+            assert!(
+                ignored.status.contains(bits),
+                "{what}: {:#x}",
+                ignored.status
+            );
             assert_eq!(
                 ignored.tau_applied(),
                 &[0.0, 0.0],
@@ -121,10 +127,18 @@ fn nan_inf_wrong_dof_and_wrong_version_commands_are_rejected_with_torque_off_and
             );
         }
         let reset = ctl.reset();
-        assert_eq!(reset.status & status::FAULT_MASK, 0, "{what}: reset clears");
-        assert_ne!(reset.status & status::DISABLED, 0, "{what}: still disabled");
+        assert!(
+            !reset.status.intersects(StatusWord::FAULT_MASK),
+            "{what}: reset clears"
+        );
+        assert!(
+            reset.status.intersects(StatusWord::DISABLED),
+            "{what}: still disabled"
+        );
         let resumed = ctl.enabled([1.0, -1.0]);
-        assert_eq!(resumed.status & (status::FAULT_MASK | status::DISABLED), 0);
+        assert!(!resumed
+            .status
+            .intersects(StatusWord::FAULT_MASK | StatusWord::DISABLED));
         assert_eq!(
             resumed.tau_applied(),
             &[1.0, -1.0],
@@ -134,12 +148,12 @@ fn nan_inf_wrong_dof_and_wrong_version_commands_are_rejected_with_torque_off_and
 
     // Beyond the limit (50 Nm): clamped and flagged, not a fault.
     let clamped = ctl.enabled([100.0, -80.0]);
-    assert_ne!(clamped.status & status::TORQUE_CLAMPED, 0);
-    assert_eq!(clamped.status & status::FAULT_MASK, 0);
+    assert!(clamped.status.intersects(StatusWord::TORQUE_CLAMPED));
+    assert!(!clamped.status.intersects(StatusWord::FAULT_MASK));
     assert_eq!(clamped.tau_applied(), &[50.0, -50.0]);
     let off = ctl.send(TorqueCommand::torque_off(2).unwrap());
     assert_eq!(off.tau_applied(), &[0.0, 0.0]);
-    assert_eq!(off.status & status::FAULT_MASK, 0);
+    assert!(!off.status.intersects(StatusWord::FAULT_MASK));
 
     drop(ctl);
     plant.signal(libc::SIGTERM);
@@ -177,7 +191,7 @@ fn nan_inf_wrong_dof_and_wrong_version_commands_are_rejected_with_torque_off_and
     let records = log.plant_cycles().unwrap();
     let latched = records
         .iter()
-        .filter(|r| r.status & status::COMMAND_REJECTED != 0)
+        .filter(|r| r.status.intersects(StatusWord::COMMAND_REJECTED))
         .count();
     assert_eq!(
         latched,
@@ -186,7 +200,7 @@ fn nan_inf_wrong_dof_and_wrong_version_commands_are_rejected_with_torque_off_and
     );
     assert!(records
         .iter()
-        .filter(|r| r.status & status::COMMAND_REJECTED != 0)
+        .filter(|r| r.status.intersects(StatusWord::COMMAND_REJECTED))
         .all(|r| r.tau_applied[..2] == [0.0, 0.0]));
     let summary = plant_summary(&log);
     assert_eq!(summary["rejected_commands"], 6);

@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use crate::faults_support::*;
 use halc::config::{Config, PlantClock};
-use halc::contract::{mode, status, DriveEndpoint, JointState, TorqueCommand};
+use halc::contract::{CommandMode, DriveEndpoint, JointState, StatusWord, TorqueCommand};
 use halc::experiment::Experiment;
 use halc::record::EventCode;
 
@@ -43,7 +43,8 @@ fn run_against_test_drive(tag: &str, inject: impl Fn(&mut JointState)) -> Outcom
     let drive = DriveEndpoint::create(&robot, &description).unwrap();
     let mut run = spawn_run(dir.path(), &cfg, tag, &["--fast", "--json"]);
     let mut state = on_trajectory(0);
-    state.status = status::AWAITING_FIRST_COMMAND | status::DISABLED | status::TORQUE_OFF;
+    state.status =
+        StatusWord::AWAITING_FIRST_COMMAND | StatusWord::DISABLED | StatusWord::TORQUE_OFF;
     let mut commands = Vec::new();
     let start = Instant::now();
     loop {
@@ -61,7 +62,7 @@ fn run_against_test_drive(tag: &str, inject: impl Fn(&mut JointState)) -> Outcom
             continue;
         };
         commands.push(cmd);
-        if cmd.mode == mode::TORQUE_OFF {
+        if cmd.mode() == Some(CommandMode::TorqueOff) {
             break;
         }
         let seq = state.seq + 1;
@@ -82,8 +83,8 @@ impl Outcome {
     fn assert_safe_stop(&self, event: EventCode, needle: &str, kind: &str) -> String {
         let last = self.commands.last().unwrap();
         assert_eq!(
-            last.mode,
-            mode::TORQUE_OFF,
+            last.mode(),
+            Some(CommandMode::TorqueOff),
             "torque-off is the last command"
         );
         assert_eq!(last.tau(), &[0.0, 0.0]);
@@ -94,7 +95,7 @@ impl Outcome {
         let enabled = self
             .commands
             .iter()
-            .filter(|c| c.mode == mode::ENABLED)
+            .filter(|c| c.mode() == Some(CommandMode::Enabled))
             .count() as u64;
         assert_eq!(
             enabled, INJECT_AT,
@@ -103,7 +104,7 @@ impl Outcome {
         assert!(self
             .commands
             .iter()
-            .all(|c| c.mode != mode::ENABLED || c.answers_seq < INJECT_AT));
+            .all(|c| c.mode() != Some(CommandMode::Enabled) || c.answers_seq < INJECT_AT));
 
         let err = self.run.stderr();
         assert!(err.contains(needle), "{needle:?} in stderr:\n{err}");
@@ -186,7 +187,7 @@ fn a_state_with_a_wrong_dof_stops_the_controller() {
 #[test]
 fn a_drive_fault_bit_stops_the_controller_naming_the_bit() {
     let out = run_against_test_drive("drvflt", |s| {
-        s.status = status::DRIVE_FAULT | status::TORQUE_OFF | status::DISABLED;
+        s.status = StatusWord::DRIVE_FAULT | StatusWord::TORQUE_OFF | StatusWord::DISABLED;
     });
     out.assert_safe_stop(
         EventCode::PlantFault,
@@ -198,10 +199,10 @@ fn a_drive_fault_bit_stops_the_controller_naming_the_bit() {
 #[test]
 fn a_watchdog_and_rejection_fault_stops_the_controller_naming_every_fault_bit() {
     let out = run_against_test_drive("wdflt", |s| {
-        s.status = status::WATCHDOG_TRIPPED
-            | status::COMMAND_REJECTED
-            | status::REJECTED_NON_FINITE
-            | status::TORQUE_OFF;
+        s.status = StatusWord::WATCHDOG_TRIPPED
+            | StatusWord::COMMAND_REJECTED
+            | StatusWord::REJECTED_NON_FINITE
+            | StatusWord::TORQUE_OFF;
     });
     out.assert_safe_stop(
         EventCode::PlantFault,

@@ -6,7 +6,7 @@ use std::time::Duration;
 
 use crate::faults_support::*;
 use halc::config::PlantClock;
-use halc::contract::status;
+use halc::contract::StatusWord;
 use halc::record::{cycle_flags, ControllerCycleRecord, EventCode, PlantCycleRecord};
 
 /// The record after which the controller saw no fresh state again, and the stale run after it.
@@ -131,7 +131,7 @@ fn a_plant_sigkilled_under_halc_launch_fast_stops_the_controller_naming_the_sign
 fn watchdog_trip(records: &[PlantCycleRecord]) -> (&PlantCycleRecord, &PlantCycleRecord, f64) {
     let trip_i = records
         .iter()
-        .position(|r| r.status & status::WATCHDOG_TRIPPED != 0)
+        .position(|r| r.status.intersects(StatusWord::WATCHDOG_TRIPPED))
         .expect("a record with WATCHDOG_TRIPPED");
     let cmd = records[..trip_i]
         .iter()
@@ -193,8 +193,8 @@ fn sigkilled_controller_trips_the_watchdog(clock: PlantClock, tag: &str) {
         latency_ms < 250.0 + 1_000.0,
         "tripped {latency_ms} ms after the last command"
     );
-    let safe = status::WATCHDOG_TRIPPED | status::TORQUE_OFF | status::DISABLED;
-    assert_eq!(trip.status & safe, safe, "status {:#x}", trip.status);
+    let safe = StatusWord::WATCHDOG_TRIPPED | StatusWord::TORQUE_OFF | StatusWord::DISABLED;
+    assert!(trip.status.contains(safe), "status {:#x}", trip.status);
     assert!(trip.seq > cmd.seq);
     // Every record after the trip is safe: the fault bit stays latched, torque stays off. (The
     // lockstep trip state and the final STOPPING state advance nothing, so their tau_applied is
@@ -202,15 +202,14 @@ fn sigkilled_controller_trips_the_watchdog(clock: PlantClock, tag: &str) {
     // applies zero.)
     let after: Vec<_> = records.iter().filter(|r| r.seq >= trip.seq).collect();
     for r in &after {
-        assert_eq!(
-            r.status & safe,
-            safe,
+        assert!(
+            r.status.contains(safe),
             "seq {} status {:#x}",
             r.seq,
             r.status
         );
         let advanced = r.seq > trip.seq || clock == PlantClock::Realtime;
-        if advanced && r.status & status::STOPPING == 0 {
+        if advanced && !r.status.intersects(StatusWord::STOPPING) {
             assert_eq!(&r.tau_applied[..2], &[0.0, 0.0], "seq {}", r.seq);
         }
     }
@@ -218,9 +217,8 @@ fn sigkilled_controller_trips_the_watchdog(clock: PlantClock, tag: &str) {
         assert!(after.len() > 100, "the realtime plant ran on, safe");
     }
     let last = records.last().unwrap();
-    assert_ne!(
-        last.status & status::STOPPING,
-        0,
+    assert!(
+        last.status.intersects(StatusWord::STOPPING),
         "the last record is the STOPPING state"
     );
     let ev = find_event(&log, EventCode::WatchdogTrip, "watchdog");

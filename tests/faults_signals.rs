@@ -5,7 +5,7 @@
 use std::time::Duration;
 
 use crate::faults_support::*;
-use halc::contract::status;
+use halc::contract::StatusWord;
 use halc::record::{EventCode, LogReader};
 
 /// The controller's last command was torque-off, the plant applied it, and the plant's last
@@ -14,16 +14,10 @@ fn assert_stopped_in_order(controller: &LogReader, plant: &LogReader) {
     let off = find_event(controller, EventCode::Other, "torque-off sent");
     let records = plant.plant_cycles().unwrap();
     let last = records.last().expect("plant records");
-    let stopping = status::STOPPING | status::TORQUE_OFF | status::DISABLED;
-    assert_eq!(
-        last.status & stopping,
-        stopping,
-        "status {:#x}",
-        last.status
-    );
-    assert_eq!(
-        last.status & status::FAULT_MASK,
-        0,
+    let stopping = StatusWord::STOPPING | StatusWord::TORQUE_OFF | StatusWord::DISABLED;
+    assert!(last.status.contains(stopping), "status {:#x}", last.status);
+    assert!(
+        !last.status.intersects(StatusWord::FAULT_MASK),
         "no fault on the way out"
     );
     let applied = records
@@ -40,8 +34,12 @@ fn assert_stopped_in_order(controller: &LogReader, plant: &LogReader) {
         applied.command_seq,
         off.text()
     );
-    let safe = status::TORQUE_OFF | status::DISABLED;
-    assert_eq!(applied.status & safe, safe, "status {:#x}", applied.status);
+    let safe = StatusWord::TORQUE_OFF | StatusWord::DISABLED;
+    assert!(
+        applied.status.contains(safe),
+        "status {:#x}",
+        applied.status
+    );
     assert_eq!(&applied.tau_applied[..2], &[0.0, 0.0]);
     let summary = plant_summary(plant);
     assert_eq!(summary["watchdog_trips"], 0, "the controller stopped first");
@@ -166,10 +164,9 @@ fn a_second_signal_to_halc_launch_exits_at_once_and_both_logs_stay_readable() {
     let plant = complete_log(&plant_log(dir.path(), tag));
     assert_eq!(plant_summary(&plant)["stop_reason"], "signal");
     let last = plant.plant_cycles().unwrap().last().copied().unwrap();
-    let stopping = status::STOPPING | status::TORQUE_OFF | status::DISABLED;
-    assert_eq!(
-        last.status & stopping,
-        stopping,
+    let stopping = StatusWord::STOPPING | StatusWord::TORQUE_OFF | StatusWord::DISABLED;
+    assert!(
+        last.status.contains(stopping),
         "the plant ended with torque off"
     );
 }

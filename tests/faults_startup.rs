@@ -5,7 +5,7 @@
 
 use crate::faults_support::*;
 use halc::config::{Config, StartupPolicy};
-use halc::contract::status;
+use halc::contract::StatusWord;
 use halc::experiment::Experiment;
 use halc::model::ArmDynamics as _;
 use halc::record::{cycle_flags, ControllerCycleRecord, EventCode};
@@ -48,9 +48,8 @@ fn refuse_stops_before_enabling_with_a_message_and_only_torque_off_reaches_the_p
     assert_eq!(summary["commands"], 1, "only the torque-off");
     for r in plant.plant_cycles().unwrap() {
         assert_eq!(&r.tau_applied[..2], &[0.0, 0.0], "seq {}", r.seq);
-        assert_ne!(
-            r.status & status::DISABLED,
-            0,
+        assert!(
+            r.status.intersects(StatusWord::DISABLED),
             "never enabled (seq {})",
             r.seq
         );

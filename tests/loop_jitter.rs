@@ -376,9 +376,10 @@ fn check_plant_log(run: &Run, clock: PlantClock, facts: &ControllerFacts) -> (u6
         assert_eq!(w[1].seq, w[0].seq + 1, "[{label}] plant seq gap");
     }
     let (stopping, plant) = plant.split_last().expect("plant records");
-    assert_ne!(
-        stopping.status & halc::contract::status::STOPPING,
-        0,
+    assert!(
+        stopping
+            .status
+            .contains(halc::contract::StatusWord::STOPPING),
         "[{label}] the last plant record is the STOPPING state"
     );
 

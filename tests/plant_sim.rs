@@ -15,7 +15,7 @@ use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::{Duration, Instant};
 
 use halc::config::Config;
-use halc::contract::{mode, status, ControllerEndpoint, JointState, TorqueCommand};
+use halc::contract::{CommandMode, ControllerEndpoint, JointState, StatusWord, TorqueCommand};
 use halc::experiment::Experiment;
 use halc::model::{ArmDynamics, ArmState};
 use halc::record::{EventCode, LogReader, PlantCycleRecord};
@@ -155,7 +155,7 @@ impl Drop for Plant {
 fn handshake(ctrl: &mut ControllerEndpoint) -> JointState {
     let s = ctrl.wait_for_state(WAIT).unwrap().expect("state 0");
     assert_eq!(s.seq, 0);
-    assert_ne!(s.status & status::AWAITING_FIRST_COMMAND, 0);
+    assert!(s.status.intersects(StatusWord::AWAITING_FIRST_COMMAND));
     s
 }
 
@@ -284,9 +284,8 @@ fn lockstep_over_iceoryx2_gives_states_bit_identical_to_run_sim_for_2000_cycles(
             .clone();
         assert_bits(u.as_slice(), want_u.as_slice(), "u", k);
         s = round_trip(&mut ctrl, &s, TorqueCommand::enabled(u.as_slice()).unwrap());
-        assert_eq!(
-            s.status & status::FAULT_MASK,
-            0,
+        assert!(
+            !s.status.intersects(StatusWord::FAULT_MASK),
             "no fault at seq {}",
             s.seq
         );
@@ -309,7 +308,7 @@ fn lockstep_over_iceoryx2_gives_states_bit_identical_to_run_sim_for_2000_cycles(
 
     // The controller's last word, then the launcher's SIGTERM.
     let off = round_trip(&mut ctrl, &s, TorqueCommand::torque_off(2).unwrap());
-    assert_ne!(off.status & status::TORQUE_OFF, 0);
+    assert!(off.status.intersects(StatusWord::TORQUE_OFF));
     let exit = plant.stop();
     assert_eq!(exit.code(), Some(0), "{}", plant.stderr());
 
@@ -363,8 +362,8 @@ fn sigterm_stops_in_order_with_exit_0_a_stopping_state_and_a_complete_log() {
         .unwrap()
         .expect("the STOPPING state");
     assert_eq!(stopping.seq, s.seq + 1);
-    assert_ne!(stopping.status & status::STOPPING, 0);
-    assert_ne!(stopping.status & status::TORQUE_OFF, 0);
+    assert!(stopping.status.intersects(StatusWord::STOPPING));
+    assert!(stopping.status.intersects(StatusWord::TORQUE_OFF));
     assert_eq!(plant.wait().code(), Some(0), "{}", plant.stderr());
 
     let (log, cycles) = read_log(&setup.log_path("main"));
@@ -373,7 +372,11 @@ fn sigterm_stops_in_order_with_exit_0_a_stopping_state_and_a_complete_log() {
     // One record per command, plus the final STOPPING state.
     assert_eq!(cycles.len() as u64, COMMANDS + 1);
     assert_eq!(cycles.last().unwrap().seq, COMMANDS + 1);
-    assert_ne!(cycles.last().unwrap().status & status::STOPPING, 0);
+    assert!(cycles
+        .last()
+        .unwrap()
+        .status
+        .intersects(StatusWord::STOPPING));
     let last_event = log.events().last().expect("events");
     assert_eq!(last_event.code(), Some(EventCode::StopRequested));
     let sum = summary(&log);
@@ -459,7 +462,7 @@ fn realtime_mode_publishes_every_period_and_logs_one_record_per_period() {
     let missed = sum["missed_periods"].as_u64().unwrap();
     let stale_flagged = cycles
         .iter()
-        .filter(|r| r.status & status::STALE_COMMAND != 0)
+        .filter(|r| r.status.intersects(StatusWord::STALE_COMMAND))
         .count() as u64;
     assert!(
         fresh >= received / 2,
@@ -496,15 +499,15 @@ fn a_silent_controller_trips_the_watchdog_fault_bit_in_the_states_and_an_event_i
         .unwrap()
         .expect("the watchdog state");
     assert_eq!(tripped.seq, s.seq + 1);
-    assert_ne!(tripped.status & status::WATCHDOG_TRIPPED, 0);
-    assert_ne!(tripped.status & status::TORQUE_OFF, 0);
+    assert!(tripped.status.intersects(StatusWord::WATCHDOG_TRIPPED));
+    assert!(tripped.status.intersects(StatusWord::TORQUE_OFF));
     // Latched: an ENABLED command is ignored, the arm is braked.
     let after = round_trip(
         &mut ctrl,
         &tripped,
         TorqueCommand::enabled(&[1.0, 1.0]).unwrap(),
     );
-    assert_ne!(after.status & status::WATCHDOG_TRIPPED, 0);
+    assert!(after.status.intersects(StatusWord::WATCHDOG_TRIPPED));
     assert_eq!(after.tau_applied(), &[0.0, 0.0]);
     assert_eq!(after.q(), tripped.q());
     assert_eq!(plant.stop().code(), Some(0), "{}", plant.stderr());
@@ -519,8 +522,8 @@ fn a_silent_controller_trips_the_watchdog_fault_bit_in_the_states_and_an_event_i
     let trip = &cycles[50];
     assert_eq!(trip.seq, 51);
     assert!(!trip.fresh_command);
-    assert_ne!(trip.status & status::WATCHDOG_TRIPPED, 0);
-    assert_ne!(cycles[51].status & status::WATCHDOG_TRIPPED, 0);
+    assert!(trip.status.intersects(StatusWord::WATCHDOG_TRIPPED));
+    assert!(cycles[51].status.intersects(StatusWord::WATCHDOG_TRIPPED));
     let events: Vec<_> = log
         .events()
         .iter()
@@ -542,8 +545,8 @@ fn a_rejected_command_turns_torque_off_with_its_reason_in_the_log() {
     let mut nan = TorqueCommand::enabled(&[0.2, 0.1]).unwrap();
     nan.tau[0] = f64::NAN;
     s = round_trip(&mut ctrl, &s, nan);
-    assert_ne!(s.status & status::COMMAND_REJECTED, 0);
-    assert_ne!(s.status & status::REJECTED_NON_FINITE, 0);
+    assert!(s.status.intersects(StatusWord::COMMAND_REJECTED));
+    assert!(s.status.intersects(StatusWord::REJECTED_NON_FINITE));
     assert_eq!(s.tau_applied(), &[0.0, 0.0]);
     assert_eq!(plant.stop().code(), Some(0));
     let (log, _) = read_log(&setup.log_path("main"));
@@ -596,12 +599,12 @@ fn the_duration_limit_stops_the_plant_by_itself_after_whole_periods() {
     cmd.answers_seq = s.seq;
     ctrl.publish_command(&cmd).unwrap();
     let mut stopping = ctrl.wait_for_state(WAIT).unwrap().expect("answer");
-    if stopping.status & status::STOPPING == 0 {
+    if !stopping.status.intersects(StatusWord::STOPPING) {
         assert_eq!(stopping.seq, 50);
         stopping = ctrl.wait_for_state(WAIT).unwrap().expect("STOPPING");
     }
     assert_eq!(stopping.seq, 51);
-    assert_ne!(stopping.status & status::STOPPING, 0);
+    assert!(stopping.status.intersects(StatusWord::STOPPING));
     assert_eq!(plant.wait().code(), Some(0), "{}", plant.stderr());
     let path = setup.dir.path().join("elsewhere").join("main-plant.mcap");
     let (log, cycles) = read_log(&path);
@@ -616,9 +619,9 @@ fn with_no_record_nothing_is_written_and_the_mode_field_of_commands_is_honoured(
     let mut ctrl = setup.connect();
     let s = handshake(&mut ctrl);
     let mut connect_only = TorqueCommand::torque_off(2).unwrap();
-    connect_only.mode = mode::TORQUE_OFF;
+    connect_only.mode = CommandMode::TorqueOff.code();
     let s1 = round_trip(&mut ctrl, &s, connect_only);
-    assert_ne!(s1.status & status::DISABLED, 0);
+    assert!(s1.status.intersects(StatusWord::DISABLED));
     assert_eq!(s1.q(), s.q(), "a disabled arm is braked");
     assert_eq!(plant.stop().code(), Some(0));
     assert!(!setup.dir.path().join("runs").exists());

@@ -182,7 +182,7 @@ fn a_plant_log_reports_steps_commands_misses_and_watchdog_trips() {
         // Commands from step 10; none in 1000..1030: the watchdog trips at 1020 until a reset at 1500.
         s.fresh_command = seq >= 10 && !(1000..1030).contains(&seq);
         if (1020..1500).contains(&seq) {
-            s.status = halc::contract::status::WATCHDOG_TRIPPED;
+            s.status = halc::contract::StatusWord::WATCHDOG_TRIPPED;
         }
         s.command_seq = seq;
         while rec.free_slots() == 0 {

@@ -16,92 +16,234 @@ pub const MAX_DOF: usize = 8;
 /// (`::v1`) and is carried in every [`TorqueCommand`]; bump both together.
 pub const CONTRACT_VERSION: u32 = 1;
 
-/// Status and fault bits of [`JointState::status`].
+/// The status word of a [`JointState`]: status and fault bits.
 ///
-/// Bits in [`status::FAULT_MASK`] latch: they stay set in every published state until the
-/// controller sends [`mode::FAULT_RESET`] (and then [`mode::ENABLED`] to resume).
-pub mod status {
+/// Bits in [`StatusWord::FAULT_MASK`] latch: they stay set in every published state until the
+/// controller sends [`CommandMode::FaultReset`] (and then [`CommandMode::Enabled`] to resume).
+#[repr(C)] // one u32: the layout of a u32 (`#[derive(ZeroCopySend)]` requires repr(C))
+#[derive(Clone, Copy, Default, PartialEq, Eq, Hash, ZeroCopySend)]
+#[type_name("halc::StatusWord::v1")]
+pub struct StatusWord(u32);
+
+impl StatusWord {
+    /// No bit set.
+    pub const EMPTY: Self = Self(0);
     /// The command watchdog tripped: no fresh command within `watchdog_ms`. Latched.
-    pub const WATCHDOG_TRIPPED: u32 = 1 << 0;
+    pub const WATCHDOG_TRIPPED: Self = Self(1 << 0);
     /// A command was rejected (see the `REJECTED_*` detail bits). Latched.
-    pub const COMMAND_REJECTED: u32 = 1 << 1;
+    pub const COMMAND_REJECTED: Self = Self(1 << 1);
     /// The last applied command had at least one torque beyond the drive's limit; it was clamped.
-    pub const TORQUE_CLAMPED: u32 = 1 << 2;
+    pub const TORQUE_CLAMPED: Self = Self(1 << 2);
     /// The drive applied zero torque in the last period (disabled, faulted or torque-off mode).
-    pub const TORQUE_OFF: u32 = 1 << 3;
+    pub const TORQUE_OFF: Self = Self(1 << 3);
     /// The drive is not enabled: before the first `ENABLED` command, after `TORQUE_OFF`, after a
     /// fault reset, or while faulted.
-    pub const DISABLED: u32 = 1 << 4;
+    pub const DISABLED: Self = Self(1 << 4);
     /// The drive itself reports a fault (hardware, encoder, over-temperature, ...). Latched.
-    pub const DRIVE_FAULT: u32 = 1 << 5;
+    pub const DRIVE_FAULT: Self = Self(1 << 5);
     /// Free-running only: no fresh command arrived for the last period; the previous torque was
     /// held (zero-order hold).
-    pub const STALE_COMMAND: u32 = 1 << 6;
+    pub const STALE_COMMAND: Self = Self(1 << 6);
     /// Start-up handshake: the drive has not received any command yet and republishes this state.
-    pub const AWAITING_FIRST_COMMAND: u32 = 1 << 7;
+    pub const AWAITING_FIRST_COMMAND: Self = Self(1 << 7);
     /// The drive is shutting down; this is its last state.
-    pub const STOPPING: u32 = 1 << 8;
+    pub const STOPPING: Self = Self(1 << 8);
     /// Rejection detail: a torque was NaN or infinite.
-    pub const REJECTED_NON_FINITE: u32 = 1 << 9;
+    pub const REJECTED_NON_FINITE: Self = Self(1 << 9);
     /// Rejection detail: the command's `dof` differs from the drive's.
-    pub const REJECTED_DOF: u32 = 1 << 10;
-    /// Rejection detail: the command's `contract_version` differs from [`super::CONTRACT_VERSION`].
-    pub const REJECTED_VERSION: u32 = 1 << 11;
+    pub const REJECTED_DOF: Self = Self(1 << 10);
+    /// Rejection detail: the command's `contract_version` differs from [`CONTRACT_VERSION`].
+    pub const REJECTED_VERSION: Self = Self(1 << 11);
     /// Rejection detail: unknown `mode` value.
-    pub const REJECTED_MODE: u32 = 1 << 12;
+    pub const REJECTED_MODE: Self = Self(1 << 12);
     /// All latched fault bits: the controller must stop when any of them is set.
-    pub const FAULT_MASK: u32 = WATCHDOG_TRIPPED | COMMAND_REJECTED | DRIVE_FAULT;
+    pub const FAULT_MASK: Self =
+        Self(Self::WATCHDOG_TRIPPED.0 | Self::COMMAND_REJECTED.0 | Self::DRIVE_FAULT.0);
     /// All rejection detail bits.
-    pub const REJECTED_MASK: u32 =
-        REJECTED_NON_FINITE | REJECTED_DOF | REJECTED_VERSION | REJECTED_MODE;
+    pub const REJECTED_MASK: Self = Self(
+        Self::REJECTED_NON_FINITE.0
+            | Self::REJECTED_DOF.0
+            | Self::REJECTED_VERSION.0
+            | Self::REJECTED_MODE.0,
+    );
+    /// Every named bit with its name, in bit order.
+    pub const ALL: [(Self, &'static str); 13] = [
+        (Self::WATCHDOG_TRIPPED, "WATCHDOG_TRIPPED"),
+        (Self::COMMAND_REJECTED, "COMMAND_REJECTED"),
+        (Self::TORQUE_CLAMPED, "TORQUE_CLAMPED"),
+        (Self::TORQUE_OFF, "TORQUE_OFF"),
+        (Self::DISABLED, "DISABLED"),
+        (Self::DRIVE_FAULT, "DRIVE_FAULT"),
+        (Self::STALE_COMMAND, "STALE_COMMAND"),
+        (Self::AWAITING_FIRST_COMMAND, "AWAITING_FIRST_COMMAND"),
+        (Self::STOPPING, "STOPPING"),
+        (Self::REJECTED_NON_FINITE, "REJECTED_NON_FINITE"),
+        (Self::REJECTED_DOF, "REJECTED_DOF"),
+        (Self::REJECTED_VERSION, "REJECTED_VERSION"),
+        (Self::REJECTED_MODE, "REJECTED_MODE"),
+    ];
 
-    /// The names of the set status bits, e.g. `"WATCHDOG_TRIPPED|TORQUE_OFF"` (`"none"` for 0).
+    /// The word with these bits (unknown bits are kept).
+    pub const fn from_bits(bits: u32) -> Self {
+        Self(bits)
+    }
+
+    /// The raw bits, as on the wire.
+    pub const fn bits(self) -> u32 {
+        self.0
+    }
+
+    /// Mutable raw bits (the log schema visitor).
+    pub(crate) fn bits_mut(&mut self) -> &mut u32 {
+        &mut self.0
+    }
+
+    /// Both words' bits.
+    pub const fn union(self, other: Self) -> Self {
+        Self(self.0 | other.0)
+    }
+
+    /// True when every bit of `other` is set.
+    pub const fn contains(self, other: Self) -> bool {
+        self.0 & other.0 == other.0
+    }
+
+    /// True when any bit of `other` is set.
+    pub const fn intersects(self, other: Self) -> bool {
+        self.0 & other.0 != 0
+    }
+
+    /// True when no bit is set.
+    pub const fn is_empty(self) -> bool {
+        self.0 == 0
+    }
+
+    /// The latched fault bits that are set.
+    pub const fn faults(self) -> Self {
+        Self(self.0 & Self::FAULT_MASK.0)
+    }
+
+    /// The rejection detail bits that are set.
+    pub const fn rejections(self) -> Self {
+        Self(self.0 & Self::REJECTED_MASK.0)
+    }
+
+    /// The names of the set bits, e.g. `"WATCHDOG_TRIPPED|TORQUE_OFF"` (`"none"` for no bit).
     /// Allocates: for messages only, never in the loop.
-    pub fn names(bits: u32) -> String {
-        const NAMES: [(u32, &str); 13] = [
-            (WATCHDOG_TRIPPED, "WATCHDOG_TRIPPED"),
-            (COMMAND_REJECTED, "COMMAND_REJECTED"),
-            (TORQUE_CLAMPED, "TORQUE_CLAMPED"),
-            (TORQUE_OFF, "TORQUE_OFF"),
-            (DISABLED, "DISABLED"),
-            (DRIVE_FAULT, "DRIVE_FAULT"),
-            (STALE_COMMAND, "STALE_COMMAND"),
-            (AWAITING_FIRST_COMMAND, "AWAITING_FIRST_COMMAND"),
-            (STOPPING, "STOPPING"),
-            (REJECTED_NON_FINITE, "REJECTED_NON_FINITE"),
-            (REJECTED_DOF, "REJECTED_DOF"),
-            (REJECTED_VERSION, "REJECTED_VERSION"),
-            (REJECTED_MODE, "REJECTED_MODE"),
-        ];
-        let mut names: Vec<String> = NAMES
-            .iter()
-            .filter(|(bit, _)| bits & bit != 0)
-            .map(|(_, name)| (*name).to_owned())
-            .collect();
-        let unknown = NAMES.iter().fold(bits, |rest, (bit, _)| rest & !bit);
-        if unknown != 0 {
-            names.push(format!("unknown {unknown:#x}"));
-        }
-        if names.is_empty() {
-            "none".to_owned()
-        } else {
-            names.join("|")
-        }
+    pub fn names(self) -> String {
+        self.to_string()
     }
 }
 
-/// Values of [`TorqueCommand::mode`].
-pub mod mode {
-    /// Apply zero torque and disable the drive. Zero so that a zeroed command is safe.
-    pub const TORQUE_OFF: u32 = 0;
-    /// Enable the drive (if not faulted) and apply `tau` for one period.
-    pub const ENABLED: u32 = 1;
-    /// Clear latched faults; the drive stays disabled (zero torque) until the next `ENABLED`.
-    pub const FAULT_RESET: u32 = 2;
+impl core::fmt::Display for StatusWord {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        let mut first = true;
+        let mut sep = |f: &mut core::fmt::Formatter<'_>| {
+            let s = if first { "" } else { "|" };
+            first = false;
+            f.write_str(s)
+        };
+        for (bit, name) in Self::ALL {
+            if self.intersects(bit) {
+                sep(f)?;
+                f.write_str(name)?;
+            }
+        }
+        let unknown = Self::ALL
+            .iter()
+            .fold(self.0, |rest, (bit, _)| rest & !bit.0);
+        if unknown != 0 {
+            sep(f)?;
+            write!(f, "unknown {unknown:#x}")?;
+        }
+        if self.0 == 0 {
+            f.write_str("none")?;
+        }
+        Ok(())
+    }
+}
 
-    /// True when `mode` is one of the defined values.
-    pub const fn is_known(mode: u32) -> bool {
-        matches!(mode, TORQUE_OFF | ENABLED | FAULT_RESET)
+impl core::fmt::Debug for StatusWord {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        write!(f, "StatusWord({:#06x}: {self})", self.0)
+    }
+}
+
+impl core::fmt::LowerHex for StatusWord {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        core::fmt::LowerHex::fmt(&self.0, f)
+    }
+}
+
+impl core::ops::BitOr for StatusWord {
+    type Output = Self;
+    fn bitor(self, rhs: Self) -> Self {
+        self.union(rhs)
+    }
+}
+
+impl core::ops::BitOrAssign for StatusWord {
+    fn bitor_assign(&mut self, rhs: Self) {
+        self.0 |= rhs.0;
+    }
+}
+
+impl core::ops::BitAnd for StatusWord {
+    type Output = Self;
+    fn bitand(self, rhs: Self) -> Self {
+        Self(self.0 & rhs.0)
+    }
+}
+
+impl core::ops::Not for StatusWord {
+    type Output = Self;
+    fn not(self) -> Self {
+        Self(!self.0)
+    }
+}
+
+/// The mode of a [`TorqueCommand`] (its `mode` field on the wire).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[repr(u32)]
+pub enum CommandMode {
+    /// Apply zero torque and disable the drive. Zero so that a zeroed command is safe.
+    TorqueOff = 0,
+    /// Enable the drive (if not faulted) and apply `tau` for one period.
+    Enabled = 1,
+    /// Clear latched faults; the drive stays disabled (zero torque) until the next `Enabled`.
+    FaultReset = 2,
+}
+
+impl CommandMode {
+    /// Every mode, in code order.
+    pub const ALL: [CommandMode; 3] = [
+        CommandMode::TorqueOff,
+        CommandMode::Enabled,
+        CommandMode::FaultReset,
+    ];
+
+    /// The value on the wire.
+    pub const fn code(self) -> u32 {
+        self as u32
+    }
+
+    /// The mode of wire value `code` (`None` for an unknown value).
+    pub const fn from_code(code: u32) -> Option<Self> {
+        match code {
+            0 => Some(CommandMode::TorqueOff),
+            1 => Some(CommandMode::Enabled),
+            2 => Some(CommandMode::FaultReset),
+            _ => None,
+        }
+    }
+
+    /// The name used in docs, e.g. `"ENABLED"`.
+    pub const fn name(self) -> &'static str {
+        match self {
+            CommandMode::TorqueOff => "TORQUE_OFF",
+            CommandMode::Enabled => "ENABLED",
+            CommandMode::FaultReset => "FAULT_RESET",
+        }
     }
 }
 
@@ -146,7 +288,7 @@ pub enum MessageError {
         /// The version in the command.
         got: u32,
     },
-    /// The command mode is not one of [`mode`].
+    /// The command mode is not a [`CommandMode`].
     #[error("unknown command mode {mode}")]
     UnknownMode {
         /// The mode value in the command.
@@ -155,15 +297,15 @@ pub enum MessageError {
 }
 
 impl MessageError {
-    /// The `status::REJECTED_*` detail bit a drive reports for this error.
-    pub const fn rejection_bit(&self) -> u32 {
+    /// The `StatusWord::REJECTED_*` detail bit a drive reports for this error.
+    pub const fn rejection_bit(&self) -> StatusWord {
         match self {
-            MessageError::NonFinite { .. } => status::REJECTED_NON_FINITE,
-            MessageError::WrongVersion { .. } => status::REJECTED_VERSION,
-            MessageError::UnknownMode { .. } => status::REJECTED_MODE,
+            MessageError::NonFinite { .. } => StatusWord::REJECTED_NON_FINITE,
+            MessageError::WrongVersion { .. } => StatusWord::REJECTED_VERSION,
+            MessageError::UnknownMode { .. } => StatusWord::REJECTED_MODE,
             MessageError::DofOutOfRange { .. }
             | MessageError::LengthMismatch { .. }
-            | MessageError::WrongDof { .. } => status::REJECTED_DOF,
+            | MessageError::WrongDof { .. } => StatusWord::REJECTED_DOF,
         }
     }
 }
@@ -208,8 +350,8 @@ pub struct JointState {
     pub stamp_ns: u64,
     /// Number of joints used in the arrays.
     pub dof: u32,
-    /// [`status`] bits.
-    pub status: u32,
+    /// Status and fault bits.
+    pub status: StatusWord,
     /// Joint positions [rad]; entries `dof..` are zero.
     pub q: [f64; MAX_DOF],
     /// Joint velocities [rad/s]; entries `dof..` are zero.
@@ -228,7 +370,7 @@ impl JointState {
             seq: 0,
             stamp_ns: 0,
             dof: dof as u32,
-            status: 0,
+            status: StatusWord::EMPTY,
             q: [0.0; MAX_DOF],
             qd: [0.0; MAX_DOF],
             tau_applied: [0.0; MAX_DOF],
@@ -268,9 +410,9 @@ impl JointState {
         &self.tau_applied[..self.dof()]
     }
 
-    /// True when any latched fault bit ([`status::FAULT_MASK`]) is set.
+    /// True when any latched fault bit ([`StatusWord::FAULT_MASK`]) is set.
     pub fn has_fault(&self) -> bool {
-        self.status & status::FAULT_MASK != 0
+        self.status.intersects(StatusWord::FAULT_MASK)
     }
 
     /// Checks the dof against the receiver's and that `q`, `qd` and `tau_applied` are finite.
@@ -301,7 +443,7 @@ pub struct TorqueCommand {
     pub stamp_ns: u64,
     /// Number of joints used in `tau`.
     pub dof: u32,
-    /// One of the [`mode`] values.
+    /// A [`CommandMode`] code (kept raw: a drive must see and reject unknown values).
     pub mode: u32,
     /// Joint torques [Nm]; entries `dof..` are ignored and should be zero.
     pub tau: [f64; MAX_DOF],
@@ -313,44 +455,46 @@ pub struct TorqueCommand {
 
 impl TorqueCommand {
     /// A command with the given mode and zero torque for `dof` joints.
-    pub fn zero(dof: usize, mode: u32) -> Result<Self, MessageError> {
+    pub fn zero(dof: usize, mode: CommandMode) -> Result<Self, MessageError> {
         check_dof(dof)?;
-        if !mode::is_known(mode) {
-            return Err(MessageError::UnknownMode { mode });
-        }
         Ok(Self {
             seq: 0,
             answers_seq: 0,
             stamp_ns: 0,
             dof: dof as u32,
-            mode,
+            mode: mode.code(),
             tau: [0.0; MAX_DOF],
             contract_version: CONTRACT_VERSION,
             reserved: 0,
         })
     }
 
-    /// An [`mode::ENABLED`] command applying `tau` [Nm]; rejects non-finite torques.
+    /// An [`CommandMode::Enabled`] command applying `tau` [Nm]; rejects non-finite torques.
     pub fn enabled(tau: &[f64]) -> Result<Self, MessageError> {
-        let mut cmd = Self::zero(tau.len(), mode::ENABLED)?;
+        let mut cmd = Self::zero(tau.len(), CommandMode::Enabled)?;
         check_finite("tau", tau)?;
         copy_in(&mut cmd.tau, tau);
         Ok(cmd)
     }
 
-    /// A [`mode::TORQUE_OFF`] command for `dof` joints.
+    /// A [`CommandMode::TorqueOff`] command for `dof` joints.
     pub fn torque_off(dof: usize) -> Result<Self, MessageError> {
-        Self::zero(dof, mode::TORQUE_OFF)
+        Self::zero(dof, CommandMode::TorqueOff)
     }
 
-    /// A [`mode::FAULT_RESET`] command for `dof` joints.
+    /// A [`CommandMode::FaultReset`] command for `dof` joints.
     pub fn fault_reset(dof: usize) -> Result<Self, MessageError> {
-        Self::zero(dof, mode::FAULT_RESET)
+        Self::zero(dof, CommandMode::FaultReset)
     }
 
     /// The used joint count, clamped to [`MAX_DOF`] so slicing never panics on a corrupt message.
     pub fn dof(&self) -> usize {
         (self.dof as usize).min(MAX_DOF)
+    }
+
+    /// The command's mode (`None` for an unknown value).
+    pub fn mode(&self) -> Option<CommandMode> {
+        CommandMode::from_code(self.mode)
     }
 
     /// Torques of the used joints [Nm].
@@ -374,7 +518,7 @@ impl TorqueCommand {
             });
         }
         check_dof(expected_dof)?;
-        if !mode::is_known(self.mode) {
+        if self.mode().is_none() {
             return Err(MessageError::UnknownMode { mode: self.mode });
         }
         check_finite("tau", self.tau())
@@ -397,6 +541,7 @@ mod tests {
         assert_eq!(offset_of!(JointState, tau_applied), 152);
         assert_eq!(offset_of!(JointState, last_command_seq), 216);
         assert_eq!(size_of::<JointState>(), 224);
+        assert_eq!((size_of::<StatusWord>(), align_of::<StatusWord>()), (4, 4));
         assert_eq!(align_of::<JointState>(), 8);
     }
 
@@ -517,7 +662,7 @@ mod tests {
     }
 
     #[test]
-    fn torque_command_builders_reject_nan_and_unknown_modes() {
+    fn torque_command_builders_reject_nan_and_modes_round_trip() {
         assert_eq!(
             TorqueCommand::enabled(&[f64::NAN]),
             Err(MessageError::NonFinite {
@@ -525,17 +670,32 @@ mod tests {
                 joint: 0
             })
         );
-        assert_eq!(
-            TorqueCommand::zero(2, 9),
-            Err(MessageError::UnknownMode { mode: 9 })
-        );
+        for mode in CommandMode::ALL {
+            assert_eq!(CommandMode::from_code(mode.code()), Some(mode));
+        }
+        assert_eq!(CommandMode::from_code(3), None);
         let off = TorqueCommand::torque_off(3).unwrap();
-        assert_eq!(off.mode, mode::TORQUE_OFF);
+        assert_eq!((off.mode, off.mode()), (0, Some(CommandMode::TorqueOff)));
         assert_eq!(off.tau(), &[0.0; 3]);
         assert_eq!(
-            TorqueCommand::fault_reset(2).unwrap().mode,
-            mode::FAULT_RESET
+            TorqueCommand::fault_reset(2).unwrap().mode(),
+            Some(CommandMode::FaultReset)
         );
+    }
+
+    #[test]
+    fn status_words_name_their_bits() {
+        let s = StatusWord::WATCHDOG_TRIPPED | StatusWord::TORQUE_OFF;
+        assert_eq!(s.names(), "WATCHDOG_TRIPPED|TORQUE_OFF");
+        assert_eq!(StatusWord::EMPTY.names(), "none");
+        assert_eq!(
+            StatusWord::from_bits(1 << 20 | 1).names(),
+            "WATCHDOG_TRIPPED|unknown 0x100000"
+        );
+        assert!(s.contains(StatusWord::TORQUE_OFF) && !s.contains(StatusWord::FAULT_MASK));
+        assert_eq!(s.faults(), StatusWord::WATCHDOG_TRIPPED);
+        assert!(s.rejections().is_empty());
+        assert_eq!(format!("{s:#06x}"), "0x0009");
     }
 
     #[test]
@@ -563,7 +723,10 @@ mod tests {
             MessageError::UnknownMode { mode: 5 },
         ];
         for e in errors {
-            assert_ne!(e.rejection_bit() & status::REJECTED_MASK, 0, "{e}");
+            assert!(
+                e.rejection_bit().intersects(StatusWord::REJECTED_MASK),
+                "{e}"
+            );
         }
     }
 }

@@ -39,7 +39,7 @@ pub use error::{
 };
 pub use logging::init_iceoryx2_logging;
 pub use messages::{
-    mode, status, JointState, MessageError, TorqueCommand, CONTRACT_VERSION, MAX_DOF,
+    CommandMode, JointState, MessageError, StatusWord, TorqueCommand, CONTRACT_VERSION, MAX_DOF,
 };
 pub use services::{
     blackboard_settings, check_writer_entry, cleanup_dead_nodes, event_settings, open_blackboard,

@@ -42,9 +42,9 @@ use std::time::Instant;
 use serde::Serialize;
 
 use crate::contract::{
-    mode, monotonic_now_ns, status, ContractOpenError, ContractReceiveError, ContractSendError,
-    ContractWaitError, ControllerEndpoint, DriveClock, DriveDescription, JointState, TorqueCommand,
-    MAX_DOF,
+    monotonic_now_ns, CommandMode, ContractOpenError, ContractReceiveError, ContractSendError,
+    ContractWaitError, ControllerEndpoint, DriveClock, DriveDescription, JointState, StatusWord,
+    TorqueCommand, MAX_DOF,
 };
 
 /// Names of the checks, in the order they run.
@@ -370,7 +370,7 @@ pub fn run(robot: &str, opts: &ConformanceOptions) -> Result<ConformanceReport, 
     let mut probe = Probe::new(ctrl, opts, &description, first);
     let result = run_checks(&mut probe, &mut report);
     // Leave the drive safe whatever happened; a failure here does not hide the report.
-    let _ = probe.send(probe.command(mode::TORQUE_OFF, 0.0));
+    let _ = probe.send(probe.command(CommandMode::TorqueOff, 0.0));
     result.map(|()| report)
 }
 
@@ -430,18 +430,19 @@ fn run_checks(probe: &mut Probe, report: &mut ConformanceReport) -> Result<(), C
         );
     }
 
-    let mut nan = probe.command(mode::ENABLED, probe.opts.probe_torque_nm);
+    let mut nan = probe.command(CommandMode::Enabled, probe.opts.probe_torque_nm);
     nan.tau[0] = f64::NAN;
-    let reject_nan = probe.rejection(nan, status::REJECTED_NON_FINITE, "REJECTED_NON_FINITE")?;
+    let reject_nan =
+        probe.rejection(nan, StatusWord::REJECTED_NON_FINITE, "REJECTED_NON_FINITE")?;
     report.checks.push(result(check::REJECT_NAN, reject_nan));
 
-    let mut wrong = probe.command(mode::ENABLED, probe.opts.probe_torque_nm);
+    let mut wrong = probe.command(CommandMode::Enabled, probe.opts.probe_torque_nm);
     wrong.dof = if probe.dof < MAX_DOF {
         probe.dof as u32 + 1
     } else {
         probe.dof as u32 - 1
     };
-    let reject_dof = probe.rejection(wrong, status::REJECTED_DOF, "REJECTED_DOF")?;
+    let reject_dof = probe.rejection(wrong, StatusWord::REJECTED_DOF, "REJECTED_DOF")?;
     report
         .checks
         .push(result(check::REJECT_WRONG_DOF, reject_dof));
@@ -526,7 +527,7 @@ impl<'a> Probe<'a> {
     }
 
     /// A command of `mode` with `tau_nm` on every joint.
-    fn command(&self, mode: u32, tau_nm: f64) -> TorqueCommand {
+    fn command(&self, mode: CommandMode, tau_nm: f64) -> TorqueCommand {
         let mut cmd = TorqueCommand::zero(self.dof(), mode).expect("dof and mode are valid");
         cmd.tau[..self.dof()].fill(tau_nm);
         cmd
@@ -602,21 +603,30 @@ impl<'a> Probe<'a> {
 
     /// Brings the drive to enabled with zero torque (resetting a latched fault first).
     fn ensure_enabled(&mut self) -> Result<Result<(), String>, ConformanceError> {
-        let s = match self.exchange(self.command(mode::ENABLED, 0.0))? {
+        let s = match self.exchange(self.command(CommandMode::Enabled, 0.0))? {
             Ok(s) => s,
             Err(e) => return Ok(Err(format!("precondition (enable): {e}"))),
         };
-        if s.status & (status::FAULT_MASK | status::DISABLED) == 0 {
+        if !s
+            .status
+            .intersects(StatusWord::FAULT_MASK | StatusWord::DISABLED)
+        {
             return Ok(Ok(()));
         }
-        if let Err(e) = self.exchange(self.command(mode::FAULT_RESET, 0.0))? {
+        if let Err(e) = self.exchange(self.command(CommandMode::FaultReset, 0.0))? {
             return Ok(Err(format!("precondition (fault reset): {e}")));
         }
-        match self.exchange(self.command(mode::ENABLED, 0.0))? {
-            Ok(s) if s.status & (status::FAULT_MASK | status::DISABLED) == 0 => Ok(Ok(())),
+        match self.exchange(self.command(CommandMode::Enabled, 0.0))? {
+            Ok(s)
+                if !s
+                    .status
+                    .intersects(StatusWord::FAULT_MASK | StatusWord::DISABLED) =>
+            {
+                Ok(Ok(()))
+            }
             Ok(s) => Ok(Err(format!(
                 "precondition: cannot enable the drive (FAULT_RESET then ENABLED left status {})",
-                status::names(s.status)
+                (s.status).names()
             ))),
             Err(e) => Ok(Err(format!("precondition (enable): {e}"))),
         }
@@ -630,13 +640,14 @@ impl<'a> Probe<'a> {
                 self.opts.connect_timeout.as_millis()
             )));
         };
-        let required = status::AWAITING_FIRST_COMMAND | status::DISABLED | status::TORQUE_OFF;
-        if first.status & required != required || first.has_fault() {
+        let required =
+            StatusWord::AWAITING_FIRST_COMMAND | StatusWord::DISABLED | StatusWord::TORQUE_OFF;
+        if !first.status.contains(required) || first.has_fault() {
             return Ok(Err(format!(
                 "first state {} has status {}, expected AWAITING_FIRST_COMMAND|TORQUE_OFF|DISABLED \
                  and no fault",
                 first.seq,
-                status::names(first.status)
+                (first.status).names()
             )));
         }
         if let Err(e) = first.validate(self.dof()) {
@@ -656,7 +667,7 @@ impl<'a> Probe<'a> {
             }
             if let Some(s) = self.next_state(left)? {
                 fresh += 1;
-                if s.status & status::AWAITING_FIRST_COMMAND == 0 {
+                if !s.status.intersects(StatusWord::AWAITING_FIRST_COMMAND) {
                     return Ok(Err(format!(
                         "state {} dropped AWAITING_FIRST_COMMAND before any command",
                         s.seq
@@ -692,14 +703,17 @@ impl<'a> Probe<'a> {
             )));
         }
 
-        let s = match self.exchange(self.command(mode::ENABLED, 0.0))? {
+        let s = match self.exchange(self.command(CommandMode::Enabled, 0.0))? {
             Ok(s) => s,
             Err(e) => return Ok(Err(format!("first command: {e}"))),
         };
-        if s.status & (status::AWAITING_FIRST_COMMAND | status::DISABLED) != 0 || s.has_fault() {
+        if s.status
+            .intersects(StatusWord::AWAITING_FIRST_COMMAND | StatusWord::DISABLED)
+            || s.has_fault()
+        {
             return Ok(Err(format!(
                 "the answer to the first ENABLED command has status {}",
-                status::names(s.status)
+                (s.status).names()
             )));
         }
         Ok(Ok(format!(
@@ -721,10 +735,10 @@ impl<'a> Probe<'a> {
         let lockstep = self.clock == DriveClock::Lockstep;
         let mut latencies = Vec::with_capacity(cycles as usize);
         let (mut late, mut missed, mut faults) = (0u32, 0u32, 0u32);
-        let mut fault_bits = 0;
+        let mut fault_bits = StatusWord::EMPTY;
         for _ in 0..cycles {
             let answers = self.last.seq;
-            let (seq, sent) = self.send(self.command(mode::ENABLED, 0.0))?;
+            let (seq, sent) = self.send(self.command(CommandMode::Enabled, 0.0))?;
             match self.answer(seq)? {
                 Some(s) => {
                     let latency = sent.elapsed();
@@ -770,7 +784,7 @@ impl<'a> Probe<'a> {
             return Ok((
                 Err(format!(
                     "the drive reported {} during the timing check",
-                    status::names(fault_bits)
+                    fault_bits.names()
                 )),
                 Some(summary),
             ));
@@ -802,7 +816,7 @@ impl<'a> Probe<'a> {
             return Ok(Err(e));
         }
         let probe = self.opts.probe_torque_nm;
-        let s = match self.exchange(self.command(mode::TORQUE_OFF, probe))? {
+        let s = match self.exchange(self.command(CommandMode::TorqueOff, probe))? {
             Ok(s) => s,
             Err(e) => return Ok(Err(e)),
         };
@@ -812,29 +826,29 @@ impl<'a> Probe<'a> {
                 s.tau_applied()
             )));
         }
-        let need = status::TORQUE_OFF | status::DISABLED;
-        if s.status & need != need {
+        let need = StatusWord::TORQUE_OFF | StatusWord::DISABLED;
+        if !s.status.contains(need) {
             return Ok(Err(format!(
                 "TORQUE_OFF was answered with status {}, expected TORQUE_OFF|DISABLED",
-                status::names(s.status)
+                (s.status).names()
             )));
         }
         if s.has_fault() {
             return Ok(Err(format!(
                 "TORQUE_OFF latched a fault ({}); torque-off is not a fault",
-                status::names(s.status)
+                (s.status).names()
             )));
         }
         let expected = vec![probe; self.dof()];
-        match self.exchange(self.command(mode::ENABLED, probe))? {
-            Ok(s) if self.tau_is(&s, &expected) && s.status & need == 0 => Ok(Ok(format!(
+        match self.exchange(self.command(CommandMode::Enabled, probe))? {
+            Ok(s) if self.tau_is(&s, &expected) && !s.status.intersects(need) => Ok(Ok(format!(
                 "zero torque with TORQUE_OFF|DISABLED; ENABLED resumed with {probe} Nm"
             ))),
             Ok(s) => Ok(Err(format!(
                 "after TORQUE_OFF, ENABLED ({probe} Nm) was answered with tau_applied {:?} and \
                  status {}",
                 s.tau_applied(),
-                status::names(s.status)
+                (s.status).names()
             ))),
             Err(e) => Ok(Err(e)),
         }
@@ -844,7 +858,7 @@ impl<'a> Probe<'a> {
         if let Err(e) = self.ensure_enabled()? {
             return Ok(Err(e));
         }
-        let (seq, sent) = self.send(self.command(mode::ENABLED, 0.0))?;
+        let (seq, sent) = self.send(self.command(CommandMode::Enabled, 0.0))?;
         if self.answer(seq)?.is_none() {
             return Ok(Err(format!(
                 "no answer to command {seq} before going silent"
@@ -861,13 +875,13 @@ impl<'a> Probe<'a> {
                     bound.as_millis(),
                     self.watchdog_ms,
                     self.watchdog_slack_ms,
-                    status::names(self.last.status)
+                    (self.last.status).names()
                 )));
             }
             let Some(s) = self.next_state(left)? else {
                 continue;
             };
-            if s.status & status::WATCHDOG_TRIPPED == 0 {
+            if !s.status.intersects(StatusWord::WATCHDOG_TRIPPED) {
                 continue;
             }
             let after = sent.elapsed();
@@ -879,11 +893,11 @@ impl<'a> Probe<'a> {
                     self.watchdog_ms
                 )));
             }
-            if s.status & status::TORQUE_OFF == 0 || !self.tau_is_zero(&s) {
+            if !s.status.intersects(StatusWord::TORQUE_OFF) || !self.tau_is_zero(&s) {
                 return Ok(Err(format!(
                     "tripped after {after_ms:.1} ms but did not turn torque off (status {}, \
                      tau_applied {:?})",
-                    status::names(s.status),
+                    (s.status).names(),
                     s.tau_applied()
                 )));
             }
@@ -899,16 +913,16 @@ impl<'a> Probe<'a> {
         let probe = self.opts.probe_torque_nm;
         const COMMANDS: u32 = 3;
         for k in 0..COMMANDS {
-            let s = match self.exchange(self.command(mode::ENABLED, probe))? {
+            let s = match self.exchange(self.command(CommandMode::Enabled, probe))? {
                 Ok(s) => s,
                 Err(e) => return Ok(Err(e)),
             };
-            if s.status & status::WATCHDOG_TRIPPED == 0 || !self.tau_is_zero(&s) {
+            if !s.status.intersects(StatusWord::WATCHDOG_TRIPPED) || !self.tau_is_zero(&s) {
                 return Ok(Err(format!(
                     "ENABLED command {} of {COMMANDS} without FAULT_RESET was answered with status \
                      {} and tau_applied {:?}: the trip must latch",
                     k + 1,
-                    status::names(s.status),
+                    (s.status).names(),
                     s.tau_applied()
                 )));
             }
@@ -920,29 +934,29 @@ impl<'a> Probe<'a> {
 
     fn reset_recovery(&mut self) -> Result<Verdict, ConformanceError> {
         let probe = self.opts.probe_torque_nm;
-        let s = match self.exchange(self.command(mode::FAULT_RESET, probe))? {
+        let s = match self.exchange(self.command(CommandMode::FaultReset, probe))? {
             Ok(s) => s,
             Err(e) => return Ok(Err(e)),
         };
         if s.has_fault() {
             return Ok(Err(format!(
                 "FAULT_RESET left the fault bits set (status {})",
-                status::names(s.status)
+                (s.status).names()
             )));
         }
-        if s.status & status::DISABLED == 0 || !self.tau_is_zero(&s) {
+        if !s.status.intersects(StatusWord::DISABLED) || !self.tau_is_zero(&s) {
             return Ok(Err(format!(
                 "FAULT_RESET enabled the drive (status {}, tau_applied {:?}); it must stay \
                  disabled until ENABLED",
-                status::names(s.status),
+                (s.status).names(),
                 s.tau_applied()
             )));
         }
         let expected = vec![probe; self.dof()];
-        match self.exchange(self.command(mode::ENABLED, probe))? {
+        match self.exchange(self.command(CommandMode::Enabled, probe))? {
             Ok(s)
                 if !s.has_fault()
-                    && s.status & status::DISABLED == 0
+                    && !s.status.intersects(StatusWord::DISABLED)
                     && self.tau_is(&s, &expected) =>
             {
                 Ok(Ok(
@@ -951,7 +965,7 @@ impl<'a> Probe<'a> {
             }
             Ok(s) => Ok(Err(format!(
                 "ENABLED after FAULT_RESET was answered with status {} and tau_applied {:?}",
-                status::names(s.status),
+                (s.status).names(),
                 s.tau_applied()
             ))),
             Err(e) => Ok(Err(e)),
@@ -963,7 +977,7 @@ impl<'a> Probe<'a> {
     fn rejection(
         &mut self,
         bad: TorqueCommand,
-        detail: u32,
+        detail: StatusWord,
         detail_name: &str,
     ) -> Result<Verdict, ConformanceError> {
         if let Err(e) = self.ensure_enabled()? {
@@ -973,17 +987,17 @@ impl<'a> Probe<'a> {
             Ok(s) => s,
             Err(e) => return Ok(Err(e)),
         };
-        let need = status::COMMAND_REJECTED | detail;
+        let need = StatusWord::COMMAND_REJECTED | detail;
         let finite = s.tau_applied().iter().all(|t| t.is_finite());
-        if s.status & need != need
-            || s.status & status::TORQUE_OFF == 0
+        if !s.status.contains(need)
+            || !s.status.intersects(StatusWord::TORQUE_OFF)
             || !finite
             || !self.tau_is_zero(&s)
         {
             return Ok(Err(format!(
                 "answered with status {} and tau_applied {:?}; expected COMMAND_REJECTED|{detail_name} \
                  with torque off",
-                status::names(s.status),
+                (s.status).names(),
                 s.tau_applied()
             )));
         }
@@ -1000,7 +1014,7 @@ impl<'a> Probe<'a> {
             return Ok(Err(e));
         }
         let dof = self.dof();
-        let mut over = self.command(mode::ENABLED, 0.0);
+        let mut over = self.command(CommandMode::Enabled, 0.0);
         let mut expected = vec![0.0; dof];
         for j in 0..dof {
             let sign = if j % 2 == 0 { 1.0 } else { -1.0 };
@@ -1011,24 +1025,27 @@ impl<'a> Probe<'a> {
             Ok(s) => s,
             Err(e) => return Ok(Err(e)),
         };
-        if s.status & status::TORQUE_CLAMPED == 0 || !self.tau_is(&s, &expected) || s.has_fault() {
+        if !s.status.intersects(StatusWord::TORQUE_CLAMPED)
+            || !self.tau_is(&s, &expected)
+            || s.has_fault()
+        {
             return Ok(Err(format!(
                 "1.5 x the limit was answered with tau_applied {:?} and status {}; expected {:?} \
                  with TORQUE_CLAMPED and no fault",
                 s.tau_applied(),
-                status::names(s.status),
+                (s.status).names(),
                 expected
             )));
         }
         let probe = self.opts.probe_torque_nm;
-        match self.exchange(self.command(mode::ENABLED, probe))? {
-            Ok(s) if s.status & status::TORQUE_CLAMPED == 0 => Ok(Ok(format!(
+        match self.exchange(self.command(CommandMode::Enabled, probe))? {
+            Ok(s) if !s.status.intersects(StatusWord::TORQUE_CLAMPED) => Ok(Ok(format!(
                 "clamped to {:?} with TORQUE_CLAMPED; cleared for an in-limit command",
                 expected
             ))),
             Ok(s) => Ok(Err(format!(
                 "TORQUE_CLAMPED stayed set for an in-limit command (status {})",
-                status::names(s.status)
+                (s.status).names()
             ))),
             Err(e) => Ok(Err(e)),
         }

@@ -49,8 +49,8 @@ use thiserror::Error;
 use super::REPUBLISH_INTERVAL_MS;
 use super::{Drive, DriveServer, DriveServerError, DriveServerStats, LockstepOutcome};
 use crate::contract::{
-    cleanup_dead_nodes, monotonic_now_ns, status, ContractOpenError, DriveClock, DriveDescription,
-    DriveEndpoint,
+    cleanup_dead_nodes, monotonic_now_ns, ContractOpenError, DriveClock, DriveDescription,
+    DriveEndpoint, StatusWord,
 };
 use crate::record::{
     clock_mode, EventCode, EventRecord, LogLayout, PlantCycleRecord, RecordStats, RecordWriteError,
@@ -350,7 +350,7 @@ pub fn run_drive<D: Drive>(
             DriveClock::FreeRunning => clock_mode::REALTIME,
         },
         prev: DriveServerStats::default(),
-        prev_status: 0,
+        prev_status: StatusWord::EMPTY,
         clamp_reported: false,
         max_periods: opts.max_periods,
         stop_when_controller_leaves: opts.stop_when_controller_leaves,
@@ -502,7 +502,7 @@ struct Serving<D: Drive> {
     stats: LoopStats,
     clock_mode: u8,
     prev: DriveServerStats,
-    prev_status: u32,
+    prev_status: StatusWord,
     clamp_reported: bool,
     max_periods: Option<u64>,
     stop_when_controller_leaves: bool,
@@ -638,7 +638,9 @@ impl<D: Drive> Serving<D> {
             );
         }
         let prev_status = core::mem::replace(&mut self.prev_status, state.status);
-        if state.status & status::DRIVE_FAULT != 0 && prev_status & status::DRIVE_FAULT == 0 {
+        if state.status.intersects(StatusWord::DRIVE_FAULT)
+            && !prev_status.intersects(StatusWord::DRIVE_FAULT)
+        {
             let text = fault_text(s.last_drive_fault_code);
             self.event(stamp, EventCode::PlantFault, Severity::Fault, text.as_str());
         }
@@ -682,14 +684,14 @@ impl<D: Drive> Serving<D> {
 }
 
 /// The event text of a rejection, from the state's detail bits.
-fn rejection_text(bits: u32) -> &'static str {
-    if bits & status::REJECTED_VERSION != 0 {
+fn rejection_text(bits: StatusWord) -> &'static str {
+    if bits.intersects(StatusWord::REJECTED_VERSION) {
         "command rejected: wrong contract version; torque off until FAULT_RESET"
-    } else if bits & status::REJECTED_DOF != 0 {
+    } else if bits.intersects(StatusWord::REJECTED_DOF) {
         "command rejected: wrong dof; torque off until FAULT_RESET"
-    } else if bits & status::REJECTED_MODE != 0 {
+    } else if bits.intersects(StatusWord::REJECTED_MODE) {
         "command rejected: unknown mode; torque off until FAULT_RESET"
-    } else if bits & status::REJECTED_NON_FINITE != 0 {
+    } else if bits.intersects(StatusWord::REJECTED_NON_FINITE) {
         "command rejected: non-finite torque; torque off until FAULT_RESET"
     } else {
         "command rejected; torque off until FAULT_RESET"
@@ -812,10 +814,12 @@ mod tests {
 
     #[test]
     fn rejection_texts_name_the_reason() {
-        assert!(rejection_text(status::COMMAND_REJECTED | status::REJECTED_DOF).contains("dof"));
-        assert!(rejection_text(status::REJECTED_NON_FINITE).contains("non-finite"));
-        assert!(rejection_text(status::REJECTED_VERSION).contains("version"));
-        assert!(rejection_text(status::REJECTED_MODE).contains("mode"));
+        assert!(
+            rejection_text(StatusWord::COMMAND_REJECTED | StatusWord::REJECTED_DOF).contains("dof")
+        );
+        assert!(rejection_text(StatusWord::REJECTED_NON_FINITE).contains("non-finite"));
+        assert!(rejection_text(StatusWord::REJECTED_VERSION).contains("version"));
+        assert!(rejection_text(StatusWord::REJECTED_MODE).contains("mode"));
     }
 
     #[test]

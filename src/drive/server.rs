@@ -18,8 +18,8 @@
 use core::time::Duration;
 
 use crate::contract::{
-    mode, monotonic_now_ns, status, ContractReceiveError, ContractSendError, ContractWaitError,
-    DriveClock, DriveEndpoint, JointState, TorqueCommand, MAX_DOF,
+    monotonic_now_ns, CommandMode, ContractReceiveError, ContractSendError, ContractWaitError,
+    DriveClock, DriveEndpoint, JointState, StatusWord, TorqueCommand, MAX_DOF,
 };
 
 use super::{CycleTime, Drive, DriveFault};
@@ -131,8 +131,8 @@ pub struct DriveServer<D: Drive> {
     started: bool,
     first_command_seen: bool,
     enabled: bool,
-    latched: u32,
-    period_bits: u32,
+    latched: StatusWord,
+    period_bits: StatusWord,
     tau: [f64; MAX_DOF],
     last_command_ns: u64,
     stats: DriveServerStats,
@@ -181,8 +181,8 @@ impl<D: Drive> DriveServer<D> {
             started: false,
             first_command_seen: false,
             enabled: false,
-            latched: 0,
-            period_bits: 0,
+            latched: StatusWord::EMPTY,
+            period_bits: StatusWord::EMPTY,
             tau: [0.0; MAX_DOF],
             last_command_ns: 0,
             stats: DriveServerStats::default(),
@@ -270,7 +270,7 @@ impl<D: Drive> DriveServer<D> {
                 if cmd.answers_seq != self.state.seq {
                     self.stats.out_of_sequence_commands += 1;
                 }
-                self.period_bits = 0;
+                self.period_bits = StatusWord::EMPTY;
                 self.process_command(&cmd, now);
                 self.advance(now);
                 self.publish(now, true)?;
@@ -287,7 +287,7 @@ impl<D: Drive> DriveServer<D> {
             }
             None => {
                 if self.check_watchdog(now) {
-                    self.period_bits = 0;
+                    self.period_bits = StatusWord::EMPTY;
                     self.publish(now, true)?;
                     return Ok(LockstepOutcome::WatchdogTripped {
                         seq: self.state.seq,
@@ -314,7 +314,7 @@ impl<D: Drive> DriveServer<D> {
             self.start(now_ns)?;
             return Ok(self.state.seq);
         }
-        self.period_bits = 0;
+        self.period_bits = StatusWord::EMPTY;
         match self
             .endpoint
             .receive_command()
@@ -325,7 +325,7 @@ impl<D: Drive> DriveServer<D> {
                 if self.first_command_seen {
                     self.stats.missed_periods += 1;
                     if self.enabled {
-                        self.period_bits |= status::STALE_COMMAND;
+                        self.period_bits |= StatusWord::STALE_COMMAND;
                     }
                 }
             }
@@ -339,7 +339,7 @@ impl<D: Drive> DriveServer<D> {
     /// Orderly stop: torque off ([`Drive::disable`]), then one last state with `STOPPING`.
     pub fn shutdown(&mut self, now_ns: u64) -> Result<(), DriveServerError> {
         self.go_safe();
-        self.period_bits = status::STOPPING;
+        self.period_bits = StatusWord::STOPPING;
         self.publish(now_ns, true)
     }
 
@@ -350,16 +350,16 @@ impl<D: Drive> DriveServer<D> {
         self.stats.commands += 1;
         if let Err(e) = cmd.validate(self.dof) {
             self.stats.rejected_commands += 1;
-            self.latched |= status::COMMAND_REJECTED | e.rejection_bit();
+            self.latched |= StatusWord::COMMAND_REJECTED | e.rejection_bit();
             self.go_safe();
             return;
         }
-        match cmd.mode {
-            mode::FAULT_RESET => {
-                if self.latched != 0 {
+        match cmd.mode() {
+            Some(CommandMode::FaultReset) => {
+                if !self.latched.is_empty() {
                     match self.drive.fault_reset() {
                         Ok(()) => {
-                            self.latched = 0;
+                            self.latched = StatusWord::EMPTY;
                             self.stats.fault_resets += 1;
                         }
                         Err(fault) => self.note_fault(fault),
@@ -367,8 +367,8 @@ impl<D: Drive> DriveServer<D> {
                 }
                 self.go_safe();
             }
-            mode::ENABLED => {
-                if self.latched != 0 {
+            Some(CommandMode::Enabled) => {
+                if !self.latched.is_empty() {
                     // Faulted: commands are ignored until FAULT_RESET.
                     self.tau = [0.0; MAX_DOF];
                     return;
@@ -392,7 +392,7 @@ impl<D: Drive> DriveServer<D> {
                 }
                 if clamped {
                     self.stats.clamped_commands += 1;
-                    self.period_bits |= status::TORQUE_CLAMPED;
+                    self.period_bits |= StatusWord::TORQUE_CLAMPED;
                 }
             }
             // TORQUE_OFF (validate() admits only known modes).
@@ -404,11 +404,11 @@ impl<D: Drive> DriveServer<D> {
     /// now.
     fn check_watchdog(&mut self, now_ns: u64) -> bool {
         if self.enabled
-            && self.latched & status::WATCHDOG_TRIPPED == 0
+            && !self.latched.intersects(StatusWord::WATCHDOG_TRIPPED)
             && now_ns.saturating_sub(self.last_command_ns) >= self.watchdog_ns
         {
             self.stats.watchdog_trips += 1;
-            self.latched |= status::WATCHDOG_TRIPPED;
+            self.latched |= StatusWord::WATCHDOG_TRIPPED;
             self.go_safe();
             return true;
         }
@@ -424,7 +424,7 @@ impl<D: Drive> DriveServer<D> {
     /// A fault the drive returned: latch `DRIVE_FAULT` and turn torque off.
     fn latch_fault(&mut self, fault: DriveFault) {
         self.note_fault(fault);
-        self.latched |= status::DRIVE_FAULT;
+        self.latched |= StatusWord::DRIVE_FAULT;
         self.go_safe();
     }
 
@@ -435,7 +435,7 @@ impl<D: Drive> DriveServer<D> {
         if was_enabled {
             if let Err(fault) = self.drive.disable() {
                 self.note_fault(fault);
-                self.latched |= status::DRIVE_FAULT;
+                self.latched |= StatusWord::DRIVE_FAULT;
             }
         }
     }
@@ -484,7 +484,7 @@ impl<D: Drive> DriveServer<D> {
         match written {
             Ok(()) => self.state.tau_applied = self.tau,
             Err(fault) => {
-                if self.latched & status::DRIVE_FAULT == 0 {
+                if !self.latched.intersects(StatusWord::DRIVE_FAULT) {
                     self.latch_fault(fault);
                 } else {
                     self.note_fault(fault);
@@ -500,7 +500,7 @@ impl<D: Drive> DriveServer<D> {
         let time = self.time(now_ns);
         let (q, qd) = (&mut self.state.q, &mut self.state.qd);
         if let Err(fault) = self.drive.read(&time, &mut q[..dof], &mut qd[..dof]) {
-            if self.latched & status::DRIVE_FAULT == 0 {
+            if !self.latched.intersects(StatusWord::DRIVE_FAULT) {
                 self.latch_fault(fault);
             } else {
                 self.note_fault(fault);
@@ -512,10 +512,10 @@ impl<D: Drive> DriveServer<D> {
         self.state.stamp_ns = now_ns;
         let mut bits = self.latched | self.period_bits;
         if !self.enabled {
-            bits |= status::DISABLED | status::TORQUE_OFF;
+            bits |= StatusWord::DISABLED | StatusWord::TORQUE_OFF;
         }
         if !self.first_command_seen {
-            bits |= status::AWAITING_FIRST_COMMAND;
+            bits |= StatusWord::AWAITING_FIRST_COMMAND;
         }
         self.state.status = bits;
         self.endpoint

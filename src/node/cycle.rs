@@ -26,7 +26,7 @@ use nalgebra::DVector;
 use thiserror::Error;
 
 use crate::config::StartupPolicy;
-use crate::contract::{mode, status, JointState, TorqueCommand, MAX_DOF};
+use crate::contract::{CommandMode, JointState, StatusWord, TorqueCommand, MAX_DOF};
 use crate::control::{ControlFault, ControlOutput};
 use crate::experiment::{ArmLaw, Experiment};
 use crate::fault::FaultKind;
@@ -49,7 +49,7 @@ pub enum CycleStop {
     /// The drive reported a fault bit.
     #[error(
         "the drive reported fault {names} (status {status:#06x}) in state {seq} at cycle {k}",
-        names = status::names(*status & (status::FAULT_MASK | status::REJECTED_MASK))
+        names = (status.faults() | status.rejections()).names()
     )]
     DriveFault {
         /// The cycle.
@@ -57,7 +57,7 @@ pub enum CycleStop {
         /// The state's sequence number.
         seq: u64,
         /// The state's status word.
-        status: u32,
+        status: StatusWord,
     },
     /// A joint state with a wrong dof or a non-finite value.
     #[error("invalid joint state {seq} at cycle {k}: {reason}")]
@@ -339,7 +339,7 @@ impl ControlCycle {
         }
         let mut record = self.base_record(k, last_state);
         record.tau = self.last_tau;
-        record.mode = mode::ENABLED as u8;
+        record.mode = CommandMode::Enabled.code() as u8;
         record.flags |= cycle_flags::STALE;
         record
     }
@@ -464,7 +464,7 @@ impl ControlCycle {
     /// A `FAULT_RESET` command (answering state `answers_seq`): used once at start-up when the
     /// drive reports faults latched before this run.
     pub fn fault_reset(&mut self, answers_seq: u64) -> TorqueCommand {
-        let mut command = TorqueCommand::zero(self.dof, mode::FAULT_RESET)
+        let mut command = TorqueCommand::zero(self.dof, CommandMode::FaultReset)
             .expect("the arm's dof is within the contract's capacity");
         command.seq = self.next_command_seq;
         command.answers_seq = answers_seq;
@@ -474,7 +474,7 @@ impl ControlCycle {
 
     /// The torque-off command that ends every run (answering the last state seen).
     pub fn torque_off(&mut self, answers_seq: u64) -> TorqueCommand {
-        let mut command = TorqueCommand::zero(self.dof, mode::TORQUE_OFF)
+        let mut command = TorqueCommand::zero(self.dof, CommandMode::TorqueOff)
             .expect("the arm's dof is within the contract's capacity");
         command.seq = self.next_command_seq;
         command.answers_seq = answers_seq;
@@ -483,7 +483,7 @@ impl ControlCycle {
     }
 
     fn check_state(&self, k: u64, state: &JointState) -> Result<(), CycleStop> {
-        if state.status & status::FAULT_MASK != 0 {
+        if state.status.intersects(StatusWord::FAULT_MASK) {
             return Err(CycleStop::DriveFault {
                 k,
                 seq: state.seq,

@@ -41,9 +41,9 @@ use thiserror::Error;
 use super::cycle::{ControlCycle, CycleStop};
 use super::drive_check::{check_drive, DriveMismatch};
 use crate::contract::{
-    cleanup_dead_nodes, status, ContractOpenError, ContractReceiveError, ContractSendError,
+    cleanup_dead_nodes, ContractOpenError, ContractReceiveError, ContractSendError,
     ContractWaitError, ControllerEndpoint, DescriptionError, DriveClock, DriveDescription,
-    JointState,
+    JointState, StatusWord,
 };
 use crate::control::LawConfigError;
 use crate::experiment::{plant_clock, recorder_options, rt_settings, Experiment};
@@ -298,7 +298,7 @@ pub enum ControllerError {
         /// Robot name.
         robot: String,
         /// The status word after the reset.
-        status: u32,
+        status: StatusWord,
         /// The names of the fault bits.
         names: String,
     },
@@ -401,7 +401,7 @@ pub fn run_controller(
         }
         None => (None, None),
     };
-    let first = if first.status & status::FAULT_MASK != 0 {
+    let first = if first.status.intersects(StatusWord::FAULT_MASK) {
         reset_latched_faults(
             robot,
             &mut endpoint,
@@ -548,7 +548,7 @@ fn reset_latched_faults(
     first: JointState,
     timeout: Duration,
 ) -> Result<JointState, ControllerError> {
-    let names = status::names(first.status & (status::FAULT_MASK | status::REJECTED_MASK));
+    let names = (first.status.faults() | first.status.rejections()).names();
     tracing::warn!(
         robot,
         seq = first.seq,
@@ -572,13 +572,13 @@ fn reset_latched_faults(
             robot: robot.to_owned(),
             waited_ms: timeout.as_millis(),
         })?;
-    if next.status & status::FAULT_MASK != 0 {
+    if next.status.intersects(StatusWord::FAULT_MASK) {
         let torque_off = cycle.torque_off(next.seq);
         let _ = endpoint.publish_command(&torque_off);
         return Err(ControllerError::FaultNotCleared {
             robot: robot.to_owned(),
             status: next.status,
-            names: status::names(next.status & (status::FAULT_MASK | status::REJECTED_MASK)),
+            names: (next.status.faults() | next.status.rejections()).names(),
         });
     }
     tracing::info!(robot, seq = next.seq, "drive faults cleared");
@@ -787,8 +787,8 @@ impl LoopRun<'_> {
             }
             let (mut record, published) = match pending.take() {
                 Some(state)
-                    if state.status & status::STOPPING != 0
-                        && state.status & status::FAULT_MASK == 0 =>
+                    if state.status.intersects(StatusWord::STOPPING)
+                        && !state.status.intersects(StatusWord::FAULT_MASK) =>
                 {
                     return outcome(
                         StopCause::DriveStopped {

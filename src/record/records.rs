@@ -4,6 +4,8 @@
 //! [`MAX_DOF`] joints and [`MAX_PARAMS`] parameters; the `dof` / `n_params` fields say how many
 //! entries are used. Entries beyond them are not recorded.
 
+use crate::contract::StatusWord;
+
 /// Joint capacity of every record (the same as `contract::MAX_DOF`).
 pub const MAX_DOF: usize = 8;
 /// Parameter capacity of `theta_hat` in [`ControllerCycleRecord`].
@@ -192,7 +194,7 @@ pub struct ControllerCycleRecord {
     /// Joint velocities [rad/s].
     pub qd: [f64; MAX_DOF],
     /// Status bits of the joint state as received.
-    pub state_status: u32,
+    pub state_status: StatusWord,
 
     // The torque command as sent.
     /// Sequence number of the command.
@@ -264,7 +266,7 @@ impl ControllerCycleRecord {
             state_stamp_ns: 0,
             q: z,
             qd: z,
-            state_status: 0,
+            state_status: StatusWord::EMPTY,
             command_seq: 0,
             answers_seq: 0,
             command_stamp_ns: 0,
@@ -315,7 +317,7 @@ pub struct PlantCycleRecord {
     /// [`clock_mode`] value.
     pub clock_mode: u8,
     /// Status bits published with the state (fault bits etc.).
-    pub status: u32,
+    pub status: StatusWord,
     /// When the step started (realtime mode: the wake time) [ns].
     pub wake_ns: u64,
     /// Lateness of the step against its slot (0 in lockstep) [ns].
@@ -337,7 +339,7 @@ impl PlantCycleRecord {
             command_seq: 0,
             fresh_command: false,
             clock_mode: clock_mode::LOCKSTEP,
-            status: 0,
+            status: StatusWord::EMPTY,
             wake_ns: 0,
             lateness_ns: 0,
         }

@@ -306,7 +306,7 @@ impl CycleRecord for ControllerCycleRecord {
                 v.u64("state_stamp_ns", &mut self.state_stamp_ns)?;
                 v.f64s("q", &mut self.q[..n])?;
                 v.f64s("qd", &mut self.qd[..n])?;
-                v.u32("status", &mut self.state_status)
+                v.u32("status", self.state_status.bits_mut())
             }
             ControllerChannel::TorqueCommand => {
                 v.derived_time("stamp", self.publish_ns)?;
@@ -401,7 +401,7 @@ impl CycleRecord for PlantCycleRecord {
                 v.f64s("qd", &mut self.qd[..n])?;
                 v.f64s("tau_applied", &mut self.tau_applied[..n])?;
                 v.u64("command_seq", &mut self.command_seq)?;
-                v.u32("status", &mut self.status)
+                v.u32("status", self.status.bits_mut())
             }
             PlantChannel::Timing => {
                 v.derived_time("stamp", self.stamp_ns)?;

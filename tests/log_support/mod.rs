@@ -6,7 +6,7 @@
 use std::path::{Path, PathBuf};
 
 use halc::config::{Config, Overrides};
-use halc::contract::mode;
+use halc::contract::CommandMode;
 use halc::control::ControllerKind;
 use halc::experiment::{Experiment, ExperimentError};
 use halc::record::{
@@ -263,7 +263,7 @@ pub fn sim_cycle_record(c: &SimCycle<'_>, timing: &CycleTiming) -> ControllerCyc
     r.command_seq = c.k;
     r.answers_seq = c.k;
     r.command_stamp_ns = timing.publish_ns;
-    r.mode = mode::ENABLED as u8;
+    r.mode = CommandMode::Enabled.code() as u8;
     r.saturated_mask = c.output.saturated_mask;
     let copy = |dst: &mut [f64], src: &[f64]| dst[..src.len()].copy_from_slice(src);
     copy(&mut r.q, c.state.q.as_slice());

@@ -2,6 +2,7 @@
 //! awkward doubles, and a writer set-up.
 #![allow(dead_code)]
 
+use halc::contract::StatusWord;
 use halc::record::{
     cycle_flags, ControllerCycleRecord, LogLayout, PlantCycleRecord, RecorderOptions, RunMetadata,
 };
@@ -39,7 +40,7 @@ pub fn controller_record(
     r.cycle = k;
     r.state_seq = k + 1;
     r.state_stamp_ns = (t0_ns + k * 1_000_000).saturating_sub(20_000);
-    r.state_status = rng.gen();
+    r.state_status = StatusWord::from_bits(rng.gen());
     r.command_seq = k + 7;
     r.answers_seq = k + 1;
     r.mode = rng.gen();
@@ -79,7 +80,7 @@ pub fn plant_record(rng: &mut impl Rng, k: u64, dof: usize, t0_ns: u64) -> Plant
     r.command_seq = k.saturating_sub(1);
     r.fresh_command = rng.gen();
     r.clock_mode = rng.gen_range(0..2);
-    r.status = rng.gen();
+    r.status = StatusWord::from_bits(rng.gen());
     fill(rng, &mut r.q[..dof]);
     fill(rng, &mut r.qd[..dof]);
     fill(rng, &mut r.tau_applied[..dof]);

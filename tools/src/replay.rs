@@ -310,7 +310,7 @@ impl PlantReplayReport {
 /// and integrator (a disabled, braked arm holds its position instead), and the result must equal
 /// the recorded state bit for bit.
 pub fn replay_plant_log(path: &Path) -> Result<PlantReplayReport, ReplayError> {
-    use halc::contract::status;
+    use halc::contract::StatusWord;
     use halc::model::Rk4;
     let log = LogReader::open(path)?;
     if log.role() != Role::Plant {
@@ -337,11 +337,11 @@ pub fn replay_plant_log(path: &Path) -> Result<PlantReplayReport, ReplayError> {
         warnings: log.report().warnings.clone(),
     };
     for r in log.plant_cycles()? {
-        if r.status & status::STOPPING != 0 {
+        if r.status.intersects(StatusWord::STOPPING) {
             continue; // the last word, published without a period
         }
         report.records += 1;
-        let braked = r.status & status::DISABLED != 0;
+        let braked = r.status.intersects(StatusWord::DISABLED);
         if braked {
             state.qd.fill(0.0);
         } else {

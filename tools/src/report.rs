@@ -23,7 +23,7 @@ use std::fmt;
 use std::path::{Path, PathBuf};
 
 use halc::config::{Config, ConfigError};
-use halc::contract::status;
+use halc::contract::StatusWord;
 use halc::experiment::{Experiment, ExperimentError};
 use halc::record::{
     clock_mode, cycle_flags, ControllerCycleRecord, EventCode, EventRecord, LogReader,
@@ -502,13 +502,13 @@ fn plant_report(log: &LogReader) -> Result<PlantLogReport, ReportError> {
         } else if seen_command {
             missed += 1;
         }
-        let trip = s.status & status::WATCHDOG_TRIPPED != 0;
+        let trip = s.status.intersects(StatusWord::WATCHDOG_TRIPPED);
         if trip && !tripped {
             trips += 1;
         }
         tripped = trip;
-        fault_steps += u64::from(s.status & status::FAULT_MASK != 0);
-        clamped += u64::from(s.status & status::TORQUE_CLAMPED != 0);
+        fault_steps += u64::from(s.status.intersects(StatusWord::FAULT_MASK));
+        clamped += u64::from(s.status.intersects(StatusWord::TORQUE_CLAMPED));
         stats.record_cycle(&plant_timing(s));
     }
     let span = (last.seq - first.seq + 1).max(steps.len() as u64);
