@@ -16,6 +16,7 @@ use crate::contract::DescriptionError;
 use crate::control::{ControllerKind, LawConfigError, LearningFilter};
 use crate::drive::{DriveServerError, LocalDrive, SimArm};
 use crate::experiment::{drive_description, Experiment, ExperimentError};
+use crate::fault::FaultKind;
 use crate::model::{ArmDynamics as _, ArmState};
 use crate::node::{ControlCycle, CycleOutput, CycleStop};
 use crate::plant::PLANT_DRIVE_NAME;
@@ -90,7 +91,7 @@ pub struct SimFault {
 
 impl SimFault {
     /// `tracking_error`, `state_out_of_range`, `not_at_start`, ... ([`CycleStop::kind`]).
-    pub fn kind(&self) -> &'static str {
+    pub fn kind(&self) -> FaultKind {
         self.stop.kind()
     }
 }
@@ -240,7 +241,7 @@ mod tests {
         experiment.law_config.error_limit_rad = DVector::from_vec(vec![0.01, 1.0]);
         let out = run_sim(&experiment, &mut |_: &SimCycle<'_>| {}).unwrap();
         let fault = out.fault.expect("the run must fault");
-        assert_eq!(fault.kind(), "tracking_error");
+        assert_eq!(fault.kind(), FaultKind::TrackingError);
         assert_eq!(out.cycles, fault.k);
         let f = out.summary.fault.unwrap();
         assert_eq!((f.kind.as_str(), f.t_s), ("tracking_error", fault.t_s));
@@ -264,7 +265,10 @@ mod tests {
         experiment.config.safety.startup = StartupPolicy::Refuse;
         let out = run_sim(&experiment, &mut |_: &SimCycle<'_>| panic!("no cycle")).unwrap();
         let fault = out.fault.unwrap();
-        assert_eq!((fault.kind(), fault.k, fault.t_s), ("not_at_start", 0, 0.0));
+        assert_eq!(
+            (fault.kind(), fault.k, fault.t_s),
+            (FaultKind::NotAtStart, 0, 0.0)
+        );
         assert_eq!(out.cycles, 0);
         assert_eq!(out.final_state.q.as_slice(), &[0.3, -0.2]);
     }

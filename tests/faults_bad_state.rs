@@ -8,9 +8,9 @@ use std::time::{Duration, Instant};
 
 use crate::faults_support::*;
 use halc::config::{Config, PlantClock};
-use halc::contract::{mode, status, DriveEndpoint, JointState, TorqueCommand};
+use halc::contract::{CommandMode, DriveEndpoint, JointState, StatusWord, TorqueCommand};
 use halc::experiment::Experiment;
-use halc::record::event_code;
+use halc::record::EventCode;
 
 /// The cycle (= state seq) at which the bad state is sent.
 const INJECT_AT: u64 = 300;
@@ -43,7 +43,8 @@ fn run_against_test_drive(tag: &str, inject: impl Fn(&mut JointState)) -> Outcom
     let drive = DriveEndpoint::create(&robot, &description).unwrap();
     let mut run = spawn_run(dir.path(), &cfg, tag, &["--fast", "--json"]);
     let mut state = on_trajectory(0);
-    state.status = status::AWAITING_FIRST_COMMAND | status::DISABLED | status::TORQUE_OFF;
+    state.status =
+        StatusWord::AWAITING_FIRST_COMMAND | StatusWord::DISABLED | StatusWord::TORQUE_OFF;
     let mut commands = Vec::new();
     let start = Instant::now();
     loop {
@@ -61,7 +62,7 @@ fn run_against_test_drive(tag: &str, inject: impl Fn(&mut JointState)) -> Outcom
             continue;
         };
         commands.push(cmd);
-        if cmd.mode == mode::TORQUE_OFF {
+        if cmd.mode() == Some(CommandMode::TorqueOff) {
             break;
         }
         let seq = state.seq + 1;
@@ -79,11 +80,11 @@ fn run_against_test_drive(tag: &str, inject: impl Fn(&mut JointState)) -> Outcom
 impl Outcome {
     /// Asserts the safe stop at `INJECT_AT` and that every message contains `needle`; returns
     /// the stderr.
-    fn assert_safe_stop(&self, event: u32, needle: &str, kind: &str) -> String {
+    fn assert_safe_stop(&self, event: EventCode, needle: &str, kind: &str) -> String {
         let last = self.commands.last().unwrap();
         assert_eq!(
-            last.mode,
-            mode::TORQUE_OFF,
+            last.mode(),
+            Some(CommandMode::TorqueOff),
             "torque-off is the last command"
         );
         assert_eq!(last.tau(), &[0.0, 0.0]);
@@ -94,7 +95,7 @@ impl Outcome {
         let enabled = self
             .commands
             .iter()
-            .filter(|c| c.mode == mode::ENABLED)
+            .filter(|c| c.mode() == Some(CommandMode::Enabled))
             .count() as u64;
         assert_eq!(
             enabled, INJECT_AT,
@@ -103,7 +104,7 @@ impl Outcome {
         assert!(self
             .commands
             .iter()
-            .all(|c| c.mode != mode::ENABLED || c.answers_seq < INJECT_AT));
+            .all(|c| c.mode() != Some(CommandMode::Enabled) || c.answers_seq < INJECT_AT));
 
         let err = self.run.stderr();
         assert!(err.contains(needle), "{needle:?} in stderr:\n{err}");
@@ -117,7 +118,7 @@ impl Outcome {
         let log = complete_log(&controller_log(self.dir.path(), self.run_stem()));
         let ev = find_event(&log, event, needle);
         assert_eq!(ev.cycle, INJECT_AT);
-        let off = find_event(&log, event_code::OTHER, "torque-off sent");
+        let off = find_event(&log, EventCode::Other, "torque-off sent");
         assert!(off.text().contains(&format!("answers state {INJECT_AT}")));
         let records = log.controller_cycles().unwrap();
         assert_eq!(
@@ -137,7 +138,7 @@ impl Outcome {
 fn a_nan_position_stops_the_controller_naming_the_joint_and_value() {
     let out = run_against_test_drive("nan-q", |s| s.q[1] = f64::NAN);
     out.assert_safe_stop(
-        event_code::STATE_OUT_OF_RANGE,
+        EventCode::StateOutOfRange,
         "joint 1 q [rad] is NaN",
         "invalid_state",
     );
@@ -147,7 +148,7 @@ fn a_nan_position_stops_the_controller_naming_the_joint_and_value() {
 fn an_infinite_velocity_stops_the_controller_naming_the_joint_and_value() {
     let out = run_against_test_drive("inf-qd", |s| s.qd[0] = f64::NEG_INFINITY);
     out.assert_safe_stop(
-        event_code::STATE_OUT_OF_RANGE,
+        EventCode::StateOutOfRange,
         "joint 0 qd [rad/s] is -inf",
         "invalid_state",
     );
@@ -157,7 +158,7 @@ fn an_infinite_velocity_stops_the_controller_naming_the_joint_and_value() {
 fn a_position_beyond_the_safety_limit_stops_the_controller_naming_joint_value_and_limit() {
     let out = run_against_test_drive("far-q", |s| s.q[0] = 3.75);
     out.assert_safe_stop(
-        event_code::STATE_OUT_OF_RANGE,
+        EventCode::StateOutOfRange,
         "joint 0 q [rad] = 3.7500 is beyond the safety limit 3.5",
         "state_out_of_range",
     );
@@ -167,7 +168,7 @@ fn a_position_beyond_the_safety_limit_stops_the_controller_naming_joint_value_an
 fn a_velocity_beyond_the_safety_limit_stops_the_controller_naming_joint_value_and_limit() {
     let out = run_against_test_drive("fast-qd", |s| s.qd[1] = -31.5);
     out.assert_safe_stop(
-        event_code::STATE_OUT_OF_RANGE,
+        EventCode::StateOutOfRange,
         "joint 1 qd [rad/s] = -31.5000 is beyond the safety limit 30",
         "state_out_of_range",
     );
@@ -177,7 +178,7 @@ fn a_velocity_beyond_the_safety_limit_stops_the_controller_naming_joint_value_an
 fn a_state_with_a_wrong_dof_stops_the_controller() {
     let out = run_against_test_drive("dof", |s| s.dof = 3);
     out.assert_safe_stop(
-        event_code::STATE_OUT_OF_RANGE,
+        EventCode::StateOutOfRange,
         "it has dof 3, the arm has 2",
         "invalid_state",
     );
@@ -186,10 +187,10 @@ fn a_state_with_a_wrong_dof_stops_the_controller() {
 #[test]
 fn a_drive_fault_bit_stops_the_controller_naming_the_bit() {
     let out = run_against_test_drive("drvflt", |s| {
-        s.status = status::DRIVE_FAULT | status::TORQUE_OFF | status::DISABLED;
+        s.status = StatusWord::DRIVE_FAULT | StatusWord::TORQUE_OFF | StatusWord::DISABLED;
     });
     out.assert_safe_stop(
-        event_code::PLANT_FAULT,
+        EventCode::PlantFault,
         "the drive reported fault DRIVE_FAULT (status 0x0038)",
         "drive_fault",
     );
@@ -198,13 +199,13 @@ fn a_drive_fault_bit_stops_the_controller_naming_the_bit() {
 #[test]
 fn a_watchdog_and_rejection_fault_stops_the_controller_naming_every_fault_bit() {
     let out = run_against_test_drive("wdflt", |s| {
-        s.status = status::WATCHDOG_TRIPPED
-            | status::COMMAND_REJECTED
-            | status::REJECTED_NON_FINITE
-            | status::TORQUE_OFF;
+        s.status = StatusWord::WATCHDOG_TRIPPED
+            | StatusWord::COMMAND_REJECTED
+            | StatusWord::REJECTED_NON_FINITE
+            | StatusWord::TORQUE_OFF;
     });
     out.assert_safe_stop(
-        event_code::PLANT_FAULT,
+        EventCode::PlantFault,
         "fault WATCHDOG_TRIPPED|COMMAND_REJECTED|REJECTED_NON_FINITE",
         "drive_fault",
     );

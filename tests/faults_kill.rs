@@ -6,8 +6,8 @@ use std::time::Duration;
 
 use crate::faults_support::*;
 use halc::config::PlantClock;
-use halc::contract::status;
-use halc::record::{cycle_flags, event_code, ControllerCycleRecord, PlantCycleRecord};
+use halc::contract::StatusWord;
+use halc::record::{cycle_flags, ControllerCycleRecord, EventCode, PlantCycleRecord};
 
 /// The record after which the controller saw no fresh state again, and the stale run after it.
 fn last_fresh(records: &[ControllerCycleRecord]) -> (&ControllerCycleRecord, usize) {
@@ -75,11 +75,11 @@ fn a_sigkilled_plant_is_detected_within_state_timeout_cycles_and_the_controller_
     assert_eq!(json["fault"]["kind"], "state_timeout");
     let ev = find_event(
         &log,
-        event_code::PEER_DEAD,
+        EventCode::PeerDead,
         &format!("state timeout at cycle {stop_k}"),
     );
     assert_eq!(ev.cycle, stop_k);
-    let off = find_event(&log, event_code::OTHER, "torque-off sent");
+    let off = find_event(&log, EventCode::Other, "torque-off sent");
     assert_eq!(off.cycle, stop_k);
 }
 
@@ -118,8 +118,8 @@ fn a_plant_sigkilled_under_halc_launch_fast_stops_the_controller_naming_the_sign
         err.contains(&format!("(500 ms) at cycle {stop_k}")),
         "{err}"
     );
-    find_event(&log, event_code::PEER_DEAD, &format!("cycle {stop_k}"));
-    find_event(&log, event_code::OTHER, "torque-off sent");
+    find_event(&log, EventCode::PeerDead, &format!("cycle {stop_k}"));
+    find_event(&log, EventCode::Other, "torque-off sent");
     // The killed plant's log is not finalised but readable up to its last chunk.
     let plant = halc::record::LogReader::open(plant_log(dir.path(), "kl")).unwrap();
     assert!(!plant.report().complete);
@@ -131,7 +131,7 @@ fn a_plant_sigkilled_under_halc_launch_fast_stops_the_controller_naming_the_sign
 fn watchdog_trip(records: &[PlantCycleRecord]) -> (&PlantCycleRecord, &PlantCycleRecord, f64) {
     let trip_i = records
         .iter()
-        .position(|r| r.status & status::WATCHDOG_TRIPPED != 0)
+        .position(|r| r.status.intersects(StatusWord::WATCHDOG_TRIPPED))
         .expect("a record with WATCHDOG_TRIPPED");
     let cmd = records[..trip_i]
         .iter()
@@ -193,8 +193,8 @@ fn sigkilled_controller_trips_the_watchdog(clock: PlantClock, tag: &str) {
         latency_ms < 250.0 + 1_000.0,
         "tripped {latency_ms} ms after the last command"
     );
-    let safe = status::WATCHDOG_TRIPPED | status::TORQUE_OFF | status::DISABLED;
-    assert_eq!(trip.status & safe, safe, "status {:#x}", trip.status);
+    let safe = StatusWord::WATCHDOG_TRIPPED | StatusWord::TORQUE_OFF | StatusWord::DISABLED;
+    assert!(trip.status.contains(safe), "status {:#x}", trip.status);
     assert!(trip.seq > cmd.seq);
     // Every record after the trip is safe: the fault bit stays latched, torque stays off. (The
     // lockstep trip state and the final STOPPING state advance nothing, so their tau_applied is
@@ -202,15 +202,14 @@ fn sigkilled_controller_trips_the_watchdog(clock: PlantClock, tag: &str) {
     // applies zero.)
     let after: Vec<_> = records.iter().filter(|r| r.seq >= trip.seq).collect();
     for r in &after {
-        assert_eq!(
-            r.status & safe,
-            safe,
+        assert!(
+            r.status.contains(safe),
             "seq {} status {:#x}",
             r.seq,
             r.status
         );
         let advanced = r.seq > trip.seq || clock == PlantClock::Realtime;
-        if advanced && r.status & status::STOPPING == 0 {
+        if advanced && !r.status.intersects(StatusWord::STOPPING) {
             assert_eq!(&r.tau_applied[..2], &[0.0, 0.0], "seq {}", r.seq);
         }
     }
@@ -218,12 +217,11 @@ fn sigkilled_controller_trips_the_watchdog(clock: PlantClock, tag: &str) {
         assert!(after.len() > 100, "the realtime plant ran on, safe");
     }
     let last = records.last().unwrap();
-    assert_ne!(
-        last.status & status::STOPPING,
-        0,
+    assert!(
+        last.status.intersects(StatusWord::STOPPING),
         "the last record is the STOPPING state"
     );
-    let ev = find_event(&log, event_code::WATCHDOG_TRIP, "watchdog");
+    let ev = find_event(&log, EventCode::WatchdogTrip, "watchdog");
     assert_eq!(ev.cycle, trip.seq);
     let summary = plant_summary(&log);
     assert_eq!(summary["watchdog_trips"], 1);

@@ -5,25 +5,19 @@
 use std::time::Duration;
 
 use crate::faults_support::*;
-use halc::contract::status;
-use halc::record::{event_code, LogReader};
+use halc::contract::StatusWord;
+use halc::record::{EventCode, LogReader};
 
 /// The controller's last command was torque-off, the plant applied it, and the plant's last
 /// record is its own orderly STOPPING state.
 fn assert_stopped_in_order(controller: &LogReader, plant: &LogReader) {
-    let off = find_event(controller, event_code::OTHER, "torque-off sent");
+    let off = find_event(controller, EventCode::Other, "torque-off sent");
     let records = plant.plant_cycles().unwrap();
     let last = records.last().expect("plant records");
-    let stopping = status::STOPPING | status::TORQUE_OFF | status::DISABLED;
-    assert_eq!(
-        last.status & stopping,
-        stopping,
-        "status {:#x}",
-        last.status
-    );
-    assert_eq!(
-        last.status & status::FAULT_MASK,
-        0,
+    let stopping = StatusWord::STOPPING | StatusWord::TORQUE_OFF | StatusWord::DISABLED;
+    assert!(last.status.contains(stopping), "status {:#x}", last.status);
+    assert!(
+        !last.status.intersects(StatusWord::FAULT_MASK),
         "no fault on the way out"
     );
     let applied = records
@@ -40,13 +34,17 @@ fn assert_stopped_in_order(controller: &LogReader, plant: &LogReader) {
         applied.command_seq,
         off.text()
     );
-    let safe = status::TORQUE_OFF | status::DISABLED;
-    assert_eq!(applied.status & safe, safe, "status {:#x}", applied.status);
+    let safe = StatusWord::TORQUE_OFF | StatusWord::DISABLED;
+    assert!(
+        applied.status.contains(safe),
+        "status {:#x}",
+        applied.status
+    );
     assert_eq!(&applied.tau_applied[..2], &[0.0, 0.0]);
     let summary = plant_summary(plant);
     assert_eq!(summary["watchdog_trips"], 0, "the controller stopped first");
     assert_eq!(summary["stop_reason"], "signal");
-    find_event(plant, event_code::STOP_REQUESTED, "stop requested (signal)");
+    find_event(plant, EventCode::StopRequested, "stop requested (signal)");
 }
 
 fn signal_to_launch_stops_both_in_order(sig: i32, tag: &str) {
@@ -68,7 +66,7 @@ fn signal_to_launch_stops_both_in_order(sig: i32, tag: &str) {
     let plant = complete_log(&plant_log(dir.path(), tag));
     find_event(
         &controller,
-        event_code::STOP_REQUESTED,
+        EventCode::StopRequested,
         "stopped by signal at cycle",
     );
     assert_stopped_in_order(&controller, &plant);
@@ -129,7 +127,7 @@ fn sigterm_to_plant_sim_under_halc_run_ends_the_run_in_order_with_exit_0() {
     let plant_log = complete_log(&plant_log(dir.path(), tag));
     let ev = find_event(
         &controller,
-        event_code::STOP_REQUESTED,
+        EventCode::StopRequested,
         "the drive stopped in order",
     );
     // The controller stopped at the cycle after its last recorded one: the STOPPING state.
@@ -166,10 +164,9 @@ fn a_second_signal_to_halc_launch_exits_at_once_and_both_logs_stay_readable() {
     let plant = complete_log(&plant_log(dir.path(), tag));
     assert_eq!(plant_summary(&plant)["stop_reason"], "signal");
     let last = plant.plant_cycles().unwrap().last().copied().unwrap();
-    let stopping = status::STOPPING | status::TORQUE_OFF | status::DISABLED;
-    assert_eq!(
-        last.status & stopping,
-        stopping,
+    let stopping = StatusWord::STOPPING | StatusWord::TORQUE_OFF | StatusWord::DISABLED;
+    assert!(
+        last.status.contains(stopping),
         "the plant ended with torque off"
     );
 }

@@ -7,10 +7,10 @@
 use crate::faults_support::*;
 use crate::support::assert_records_equal;
 use halc::config::{Config, StartupPolicy};
-use halc::contract::status;
+use halc::contract::StatusWord;
 use halc::experiment::Experiment;
 use halc::model::ArmDynamics as _;
-use halc::record::{cycle_flags, event_code, ControllerCycleRecord};
+use halc::record::{cycle_flags, ControllerCycleRecord, EventCode};
 use halc::sim::{run_sim, SimCycle};
 
 /// The plant starts here, 0.6 rad and 0.5 rad away from `q_d(0) = (0, 0)`.
@@ -43,7 +43,7 @@ fn refuse_stops_before_enabling_with_a_message_and_only_torque_off_reaches_the_p
     assert!(controller.controller_cycles().unwrap().is_empty());
     find_event(
         &controller,
-        event_code::CONTROL_FAULT,
+        EventCode::ControlFault,
         "the arm is not at the trajectory's start",
     );
     let plant = complete_log(&plant_log(dir.path(), "rf"));
@@ -51,9 +51,8 @@ fn refuse_stops_before_enabling_with_a_message_and_only_torque_off_reaches_the_p
     assert_eq!(summary["commands"], 1, "only the torque-off");
     for r in plant.plant_cycles().unwrap() {
         assert_eq!(&r.tau_applied[..2], &[0.0, 0.0], "seq {}", r.seq);
-        assert_ne!(
-            r.status & status::DISABLED,
-            0,
+        assert!(
+            r.status.intersects(StatusWord::DISABLED),
             "never enabled (seq {})",
             r.seq
         );

@@ -7,8 +7,8 @@ use std::sync::OnceLock;
 use crate::log_support::*;
 use halc::control::ControllerKind;
 use halc::record::{
-    cycle_flags, event_code, severity, EventRecord, LogLayout, LogReader, PlantCycleRecord,
-    RecordWriter, RecorderOptions, RunMetadata,
+    cycle_flags, EventCode, EventRecord, LogLayout, LogReader, PlantCycleRecord, RecordWriter,
+    RecorderOptions, RunMetadata, Severity,
 };
 use halc::rt::{LoopStats, RtObtained};
 use halc_tools::report::{report_log, LogReport, RunReport};
@@ -154,7 +154,7 @@ fn a_faulted_run_reports_the_fault_from_the_final_summary_or_from_its_event() {
     let (path, _) = sim_log(&experiment, &dir, "events-only.mcap", false);
     let reader = LogReader::open(&path).unwrap();
     assert_eq!(reader.events().len(), 1);
-    assert_eq!(reader.events()[0].code, event_code::CONTROL_FAULT);
+    assert_eq!(reader.events()[0].code(), Some(EventCode::ControlFault));
     let r = controller(report_log(&path).unwrap());
     let from_event = r.report.summary.fault.expect("the fault event is read");
     assert_eq!((&from_event.kind, from_event.t_s), (&fault.kind, fault.t_s));
@@ -191,7 +191,7 @@ fn a_plant_log_reports_steps_commands_misses_and_watchdog_trips() {
         // Commands from step 10; none in 1000..1030: the watchdog trips at 1020 until a reset at 1500.
         s.fresh_command = seq >= 10 && !(1000..1030).contains(&seq);
         if (1020..1500).contains(&seq) {
-            s.status = halc::contract::status::WATCHDOG_TRIPPED;
+            s.status = halc::contract::StatusWord::WATCHDOG_TRIPPED;
         }
         s.command_seq = seq;
         assert!(rec.push_waiting(s));
@@ -199,8 +199,8 @@ fn a_plant_log_reports_steps_commands_misses_and_watchdog_trips() {
             assert!(rec.push_event(EventRecord::new(
                 s.stamp_ns,
                 seq,
-                event_code::WATCHDOG_TRIP,
-                severity::FAULT,
+                EventCode::WatchdogTrip,
+                Severity::Fault,
                 "watchdog_trip: no command for 20 ms"
             )));
         }

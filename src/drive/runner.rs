@@ -49,12 +49,12 @@ use thiserror::Error;
 use super::REPUBLISH_INTERVAL_MS;
 use super::{Drive, DriveServer, DriveServerError, DriveServerStats, LockstepOutcome};
 use crate::contract::{
-    cleanup_dead_nodes, monotonic_now_ns, status, ContractOpenError, DriveClock, DriveDescription,
-    DriveEndpoint,
+    cleanup_dead_nodes, monotonic_now_ns, ContractOpenError, DriveClock, DriveDescription,
+    DriveEndpoint, StatusWord,
 };
 use crate::record::{
-    clock_mode, event_code, severity, EventRecord, LogLayout, PlantCycleRecord, RecordStats,
-    RecordWriteError, RecordWriter, Recorder, RecorderOptions, RunMetadata, WriterHandle,
+    clock_mode, EventCode, EventRecord, LogLayout, PlantCycleRecord, RecordStats, RecordWriteError,
+    RecordWriter, Recorder, RecorderOptions, RunMetadata, Severity, WriterHandle,
     EVENT_TEXT_CAPACITY,
 };
 use crate::rt::{
@@ -350,14 +350,14 @@ pub fn run_drive<D: Drive>(
             DriveClock::FreeRunning => clock_mode::REALTIME,
         },
         prev: DriveServerStats::default(),
-        prev_status: 0,
+        prev_status: StatusWord::EMPTY,
         clamp_reported: false,
         max_periods: opts.max_periods,
         stop_when_controller_leaves: opts.stop_when_controller_leaves,
     };
     let started = Instant::now();
     let start_ns = monotonic_now_ns();
-    serving.event(start_ns, event_code::OTHER, severity::INFO, "drive started");
+    serving.event(start_ns, EventCode::Other, Severity::Info, "drive started");
     if let Some(hook) = opts.test_serving_hook {
         hook(true);
     }
@@ -378,8 +378,8 @@ pub fn run_drive<D: Drive>(
     let elapsed_s = started.elapsed().as_secs_f64();
     serving.event(
         stop_ns,
-        event_code::STOP_REQUESTED,
-        severity::INFO,
+        EventCode::StopRequested,
+        Severity::Info,
         match &served {
             Ok(StopReason::Signal) => "stop requested (signal): torque off",
             Ok(StopReason::Duration) => "duration reached: torque off",
@@ -502,7 +502,7 @@ struct Serving<D: Drive> {
     stats: LoopStats,
     clock_mode: u8,
     prev: DriveServerStats,
-    prev_status: u32,
+    prev_status: StatusWord,
     clamp_reported: bool,
     max_periods: Option<u64>,
     stop_when_controller_leaves: bool,
@@ -607,16 +607,16 @@ impl<D: Drive> Serving<D> {
         if s.watchdog_trips > prev.watchdog_trips {
             self.event(
                 stamp,
-                event_code::WATCHDOG_TRIP,
-                severity::FAULT,
+                EventCode::WatchdogTrip,
+                Severity::Fault,
                 "watchdog: no fresh command for watchdog_ms; torque off until FAULT_RESET",
             );
         }
         if s.rejected_commands > prev.rejected_commands {
             self.event(
                 stamp,
-                event_code::COMMAND_REJECTED,
-                severity::FAULT,
+                EventCode::CommandRejected,
+                Severity::Fault,
                 rejection_text(state.status),
             );
         }
@@ -624,28 +624,25 @@ impl<D: Drive> Serving<D> {
             self.clamp_reported = true;
             self.event(
                 stamp,
-                event_code::TORQUE_CLAMPED,
-                severity::WARNING,
+                EventCode::TorqueClamped,
+                Severity::Warning,
                 "torque clamped to the drive's tau_limit_nm (first time; all are counted)",
             );
         }
         if s.fault_resets > prev.fault_resets {
             self.event(
                 stamp,
-                event_code::FAULT_RESET,
-                severity::INFO,
+                EventCode::FaultReset,
+                Severity::Info,
                 "fault reset: latched faults cleared, torque off until ENABLED",
             );
         }
         let prev_status = core::mem::replace(&mut self.prev_status, state.status);
-        if state.status & status::DRIVE_FAULT != 0 && prev_status & status::DRIVE_FAULT == 0 {
+        if state.status.intersects(StatusWord::DRIVE_FAULT)
+            && !prev_status.intersects(StatusWord::DRIVE_FAULT)
+        {
             let text = fault_text(s.last_drive_fault_code);
-            self.event(
-                stamp,
-                event_code::PLANT_FAULT,
-                severity::FAULT,
-                text.as_str(),
-            );
+            self.event(stamp, EventCode::PlantFault, Severity::Fault, text.as_str());
         }
     }
 
@@ -678,7 +675,7 @@ impl<D: Drive> Serving<D> {
         }
     }
 
-    fn event(&mut self, stamp_ns: u64, code: u32, severity: u8, text: &str) {
+    fn event(&mut self, stamp_ns: u64, code: EventCode, severity: Severity, text: &str) {
         let cycle = self.server.last_state().seq;
         if let Some(recorder) = self.recorder.as_mut() {
             recorder.push_event(EventRecord::new(stamp_ns, cycle, code, severity, text));
@@ -687,14 +684,14 @@ impl<D: Drive> Serving<D> {
 }
 
 /// The event text of a rejection, from the state's detail bits.
-fn rejection_text(bits: u32) -> &'static str {
-    if bits & status::REJECTED_VERSION != 0 {
+fn rejection_text(bits: StatusWord) -> &'static str {
+    if bits.intersects(StatusWord::REJECTED_VERSION) {
         "command rejected: wrong contract version; torque off until FAULT_RESET"
-    } else if bits & status::REJECTED_DOF != 0 {
+    } else if bits.intersects(StatusWord::REJECTED_DOF) {
         "command rejected: wrong dof; torque off until FAULT_RESET"
-    } else if bits & status::REJECTED_MODE != 0 {
+    } else if bits.intersects(StatusWord::REJECTED_MODE) {
         "command rejected: unknown mode; torque off until FAULT_RESET"
-    } else if bits & status::REJECTED_NON_FINITE != 0 {
+    } else if bits.intersects(StatusWord::REJECTED_NON_FINITE) {
         "command rejected: non-finite torque; torque off until FAULT_RESET"
     } else {
         "command rejected; torque off until FAULT_RESET"
@@ -817,10 +814,12 @@ mod tests {
 
     #[test]
     fn rejection_texts_name_the_reason() {
-        assert!(rejection_text(status::COMMAND_REJECTED | status::REJECTED_DOF).contains("dof"));
-        assert!(rejection_text(status::REJECTED_NON_FINITE).contains("non-finite"));
-        assert!(rejection_text(status::REJECTED_VERSION).contains("version"));
-        assert!(rejection_text(status::REJECTED_MODE).contains("mode"));
+        assert!(
+            rejection_text(StatusWord::COMMAND_REJECTED | StatusWord::REJECTED_DOF).contains("dof")
+        );
+        assert!(rejection_text(StatusWord::REJECTED_NON_FINITE).contains("non-finite"));
+        assert!(rejection_text(StatusWord::REJECTED_VERSION).contains("version"));
+        assert!(rejection_text(StatusWord::REJECTED_MODE).contains("mode"));
     }
 
     #[test]

@@ -18,8 +18,8 @@
 use core::time::Duration;
 
 use crate::contract::{
-    mode, monotonic_now_ns, status, ContractReceiveError, ContractSendError, ContractWaitError,
-    DriveClock, DriveDescription, DriveEndpoint, JointState, TorqueCommand, MAX_DOF,
+    monotonic_now_ns, CommandMode, ContractReceiveError, ContractSendError, ContractWaitError,
+    DriveClock, DriveDescription, DriveEndpoint, JointState, StatusWord, TorqueCommand, MAX_DOF,
 };
 
 use super::{CycleTime, Drive, DriveFault};
@@ -130,8 +130,8 @@ pub struct LocalDrive<D: Drive> {
     any_state: bool,
     first_command_seen: bool,
     enabled: bool,
-    latched: u32,
-    period_bits: u32,
+    latched: StatusWord,
+    period_bits: StatusWord,
     tau: [f64; MAX_DOF],
     last_command_ns: u64,
     stats: DriveServerStats,
@@ -171,8 +171,8 @@ impl<D: Drive> LocalDrive<D> {
             any_state: false,
             first_command_seen: false,
             enabled: false,
-            latched: 0,
-            period_bits: 0,
+            latched: StatusWord::EMPTY,
+            period_bits: StatusWord::EMPTY,
             tau: [0.0; MAX_DOF],
             last_command_ns: 0,
             stats: DriveServerStats::default(),
@@ -236,16 +236,16 @@ impl<D: Drive> LocalDrive<D> {
         self.stats.commands += 1;
         if let Err(e) = cmd.validate(self.dof) {
             self.stats.rejected_commands += 1;
-            self.latched |= status::COMMAND_REJECTED | e.rejection_bit();
+            self.latched |= StatusWord::COMMAND_REJECTED | e.rejection_bit();
             self.go_safe();
             return;
         }
-        match cmd.mode {
-            mode::FAULT_RESET => {
-                if self.latched != 0 {
+        match cmd.mode() {
+            Some(CommandMode::FaultReset) => {
+                if !self.latched.is_empty() {
                     match self.drive.fault_reset() {
                         Ok(()) => {
-                            self.latched = 0;
+                            self.latched = StatusWord::EMPTY;
                             self.stats.fault_resets += 1;
                         }
                         Err(fault) => self.note_fault(fault),
@@ -253,8 +253,8 @@ impl<D: Drive> LocalDrive<D> {
                 }
                 self.go_safe();
             }
-            mode::ENABLED => {
-                if self.latched != 0 {
+            Some(CommandMode::Enabled) => {
+                if !self.latched.is_empty() {
                     // Faulted: commands are ignored until FAULT_RESET.
                     self.tau = [0.0; MAX_DOF];
                     return;
@@ -278,7 +278,7 @@ impl<D: Drive> LocalDrive<D> {
                 }
                 if clamped {
                     self.stats.clamped_commands += 1;
-                    self.period_bits |= status::TORQUE_CLAMPED;
+                    self.period_bits |= StatusWord::TORQUE_CLAMPED;
                 }
             }
             // TORQUE_OFF (validate() admits only known modes).
@@ -290,11 +290,11 @@ impl<D: Drive> LocalDrive<D> {
     /// now.
     fn check_watchdog(&mut self, now_ns: u64) -> bool {
         if self.enabled
-            && self.latched & status::WATCHDOG_TRIPPED == 0
+            && !self.latched.intersects(StatusWord::WATCHDOG_TRIPPED)
             && now_ns.saturating_sub(self.last_command_ns) >= self.watchdog_ns
         {
             self.stats.watchdog_trips += 1;
-            self.latched |= status::WATCHDOG_TRIPPED;
+            self.latched |= StatusWord::WATCHDOG_TRIPPED;
             self.go_safe();
             return true;
         }
@@ -310,7 +310,7 @@ impl<D: Drive> LocalDrive<D> {
     /// A fault the drive returned: latch `DRIVE_FAULT` and turn torque off.
     fn latch_fault(&mut self, fault: DriveFault) {
         self.note_fault(fault);
-        self.latched |= status::DRIVE_FAULT;
+        self.latched |= StatusWord::DRIVE_FAULT;
         self.go_safe();
     }
 
@@ -321,7 +321,7 @@ impl<D: Drive> LocalDrive<D> {
         if was_enabled {
             if let Err(fault) = self.drive.disable() {
                 self.note_fault(fault);
-                self.latched |= status::DRIVE_FAULT;
+                self.latched |= StatusWord::DRIVE_FAULT;
             }
         }
     }
@@ -331,7 +331,7 @@ impl<D: Drive> LocalDrive<D> {
         if command.answers_seq != self.state.seq {
             self.stats.out_of_sequence_commands += 1;
         }
-        self.period_bits = 0;
+        self.period_bits = StatusWord::EMPTY;
         self.process_command(command, now_ns);
         self.advance(now_ns);
     }
@@ -354,7 +354,7 @@ impl<D: Drive> LocalDrive<D> {
         match written {
             Ok(()) => self.state.tau_applied = self.tau,
             Err(fault) => {
-                if self.latched & status::DRIVE_FAULT == 0 {
+                if !self.latched.intersects(StatusWord::DRIVE_FAULT) {
                     self.latch_fault(fault);
                 } else {
                     self.note_fault(fault);
@@ -372,7 +372,7 @@ impl<D: Drive> LocalDrive<D> {
         let time = self.time(now_ns);
         let (q, qd) = (&mut self.state.q, &mut self.state.qd);
         if let Err(fault) = self.drive.read(&time, &mut q[..dof], &mut qd[..dof]) {
-            if self.latched & status::DRIVE_FAULT == 0 {
+            if !self.latched.intersects(StatusWord::DRIVE_FAULT) {
                 self.latch_fault(fault);
             } else {
                 self.note_fault(fault);
@@ -385,10 +385,10 @@ impl<D: Drive> LocalDrive<D> {
         self.state.stamp_ns = now_ns;
         let mut bits = self.latched | self.period_bits;
         if !self.enabled {
-            bits |= status::DISABLED | status::TORQUE_OFF;
+            bits |= StatusWord::DISABLED | StatusWord::TORQUE_OFF;
         }
         if !self.first_command_seen {
-            bits |= status::AWAITING_FIRST_COMMAND;
+            bits |= StatusWord::AWAITING_FIRST_COMMAND;
         }
         self.state.status = bits;
     }
@@ -526,7 +526,7 @@ impl<D: Drive> DriveServer<D> {
             }
             None => {
                 if self.local.check_watchdog(now) {
-                    self.local.period_bits = 0;
+                    self.local.period_bits = StatusWord::EMPTY;
                     self.publish(now, true)?;
                     return Ok(LockstepOutcome::WatchdogTripped {
                         seq: self.local.state.seq,
@@ -553,7 +553,7 @@ impl<D: Drive> DriveServer<D> {
             self.start(now_ns)?;
             return Ok(self.local.state.seq);
         }
-        self.local.period_bits = 0;
+        self.local.period_bits = StatusWord::EMPTY;
         match self
             .endpoint
             .receive_command()
@@ -564,7 +564,7 @@ impl<D: Drive> DriveServer<D> {
                 if self.local.first_command_seen {
                     self.local.stats.missed_periods += 1;
                     if self.local.enabled {
-                        self.local.period_bits |= status::STALE_COMMAND;
+                        self.local.period_bits |= StatusWord::STALE_COMMAND;
                     }
                 }
             }
@@ -578,7 +578,7 @@ impl<D: Drive> DriveServer<D> {
     /// Orderly stop: torque off ([`Drive::disable`]), then one last state with `STOPPING`.
     pub fn shutdown(&mut self, now_ns: u64) -> Result<(), DriveServerError> {
         self.local.go_safe();
-        self.local.period_bits = status::STOPPING;
+        self.local.period_bits = StatusWord::STOPPING;
         self.publish(now_ns, true)
     }
 

@@ -6,8 +6,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use super::cycle::{ControlCycle, CycleOutput};
-use super::daemon::StopCause;
-use crate::contract::{status, ControllerEndpoint, JointState};
+use super::daemon::{IpcFault, StopCause};
+use crate::contract::{ControllerEndpoint, JointState, StatusWord};
 use crate::record::{ControllerCycleRecord, Recorder};
 use crate::rt::{Clock, CycleTiming, MissFault, PeriodicLoop, StatusCounters, Tick};
 use crate::summary::SummaryBuilder;
@@ -194,7 +194,7 @@ impl LoopRun<'_> {
             Err(e) => Err(LoopOutcome::new(
                 StopCause::Ipc {
                     k: lp.next_k(),
-                    message: e.to_string(),
+                    error: IpcFault::Wait(e),
                 },
                 st.last_state.seq,
                 None,
@@ -215,7 +215,7 @@ impl LoopRun<'_> {
             Err(e) => Err(LoopOutcome::new(
                 StopCause::Ipc {
                     k: tick.k,
-                    message: e.to_string(),
+                    error: IpcFault::Receive(e),
                 },
                 st.last_state.seq,
                 None,
@@ -232,7 +232,9 @@ impl LoopRun<'_> {
         state: JointState,
         st: &mut LoopState,
     ) -> Flow<ControllerCycleRecord> {
-        if state.status & status::STOPPING != 0 && state.status & status::FAULT_MASK == 0 {
+        if state.status.intersects(StatusWord::STOPPING)
+            && !state.status.intersects(StatusWord::FAULT_MASK)
+        {
             return Err(LoopOutcome::new(
                 StopCause::DriveStopped {
                     k: tick.k,
@@ -254,7 +256,7 @@ impl LoopRun<'_> {
                 return Err(LoopOutcome::new(
                     StopCause::Fault {
                         k: tick.k,
-                        fault: stop.kind().to_owned(),
+                        fault: stop.kind(),
                         message: stop.to_string(),
                     },
                     state.seq,
@@ -268,7 +270,7 @@ impl LoopRun<'_> {
             return Err(LoopOutcome::new(
                 StopCause::Ipc {
                     k: tick.k,
-                    message: e.to_string(),
+                    error: IpcFault::Send(e),
                 },
                 state.seq,
                 None,

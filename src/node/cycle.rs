@@ -26,9 +26,10 @@ use nalgebra::DVector;
 use thiserror::Error;
 
 use crate::config::StartupPolicy;
-use crate::contract::{mode, status, JointState, TorqueCommand, MAX_DOF};
+use crate::contract::{CommandMode, JointState, StatusWord, TorqueCommand, MAX_DOF};
 use crate::control::{ControlFault, ControlOutput};
 use crate::experiment::{ArmLaw, Experiment};
+use crate::fault::FaultKind;
 use crate::model::RegressorModel as _;
 use crate::record::{cycle_flags, ControllerCycleRecord};
 use crate::summary::CycleSample;
@@ -48,7 +49,7 @@ pub enum CycleStop {
     /// The drive reported a fault bit.
     #[error(
         "the drive reported fault {names} (status {status:#06x}) in state {seq} at cycle {k}",
-        names = status::names(*status & (status::FAULT_MASK | status::REJECTED_MASK))
+        names = (status.faults() | status.rejections()).names()
     )]
     DriveFault {
         /// The cycle.
@@ -56,7 +57,7 @@ pub enum CycleStop {
         /// The state's sequence number.
         seq: u64,
         /// The state's status word.
-        status: u32,
+        status: StatusWord,
     },
     /// A joint state with a wrong dof or a non-finite value.
     #[error("invalid joint state {seq} at cycle {k}: {reason}")]
@@ -106,14 +107,14 @@ pub enum CycleStop {
 }
 
 impl CycleStop {
-    /// A short machine-readable name (`fault.kind` in summaries).
-    pub fn kind(&self) -> &'static str {
+    /// The fault's kind (`fault.kind` in summaries).
+    pub fn kind(&self) -> FaultKind {
         match self {
-            CycleStop::Control { fault, .. } => fault.kind_str(),
-            CycleStop::DriveFault { .. } => "drive_fault",
-            CycleStop::InvalidState { .. } => "invalid_state",
-            CycleStop::StateOutOfRange { .. } => "state_out_of_range",
-            CycleStop::NotAtStart { .. } => "not_at_start",
+            CycleStop::Control { fault, .. } => fault.kind(),
+            CycleStop::DriveFault { .. } => FaultKind::DriveFault,
+            CycleStop::InvalidState { .. } => FaultKind::InvalidState,
+            CycleStop::StateOutOfRange { .. } => FaultKind::StateOutOfRange,
+            CycleStop::NotAtStart { .. } => FaultKind::NotAtStart,
         }
     }
 }
@@ -338,7 +339,7 @@ impl ControlCycle {
         }
         let mut record = self.base_record(k, last_state);
         record.tau = self.last_tau;
-        record.mode = mode::ENABLED as u8;
+        record.mode = CommandMode::Enabled.code() as u8;
         record.flags |= cycle_flags::STALE;
         record
     }
@@ -463,7 +464,7 @@ impl ControlCycle {
     /// A `FAULT_RESET` command (answering state `answers_seq`): used once at start-up when the
     /// drive reports faults latched before this run.
     pub fn fault_reset(&mut self, answers_seq: u64) -> TorqueCommand {
-        let mut command = TorqueCommand::zero(self.dof, mode::FAULT_RESET)
+        let mut command = TorqueCommand::zero(self.dof, CommandMode::FaultReset)
             .expect("the arm's dof is within the contract's capacity");
         command.seq = self.next_command_seq;
         command.answers_seq = answers_seq;
@@ -473,7 +474,7 @@ impl ControlCycle {
 
     /// The torque-off command that ends every run (answering the last state seen).
     pub fn torque_off(&mut self, answers_seq: u64) -> TorqueCommand {
-        let mut command = TorqueCommand::zero(self.dof, mode::TORQUE_OFF)
+        let mut command = TorqueCommand::zero(self.dof, CommandMode::TorqueOff)
             .expect("the arm's dof is within the contract's capacity");
         command.seq = self.next_command_seq;
         command.answers_seq = answers_seq;
@@ -482,7 +483,7 @@ impl ControlCycle {
     }
 
     fn check_state(&self, k: u64, state: &JointState) -> Result<(), CycleStop> {
-        if state.status & status::FAULT_MASK != 0 {
+        if state.status.intersects(StatusWord::FAULT_MASK) {
             return Err(CycleStop::DriveFault {
                 k,
                 seq: state.seq,

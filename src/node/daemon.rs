@@ -35,22 +35,23 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 use thiserror::Error;
 
 use super::control_loop::{LoopParts, LoopRun};
 use super::cycle::ControlCycle;
 use super::drive_check::{check_drive, DriveMismatch};
 use crate::contract::{
-    cleanup_dead_nodes, status, ContractOpenError, ContractReceiveError, ContractSendError,
+    cleanup_dead_nodes, ContractOpenError, ContractReceiveError, ContractSendError,
     ContractWaitError, ControllerEndpoint, DescriptionError, DriveClock, DriveDescription,
-    JointState,
+    JointState, StatusWord,
 };
 use crate::control::LawConfigError;
 use crate::experiment::{plant_clock, recorder_options, rt_settings, Experiment};
+use crate::fault::FaultKind;
 use crate::record::{
-    event_code, severity, ControllerCycleRecord, EventRecord, LogLayout, RecordStats,
-    RecordWriteError, RecordWriter, Recorder, RunMetadata,
+    ControllerCycleRecord, EventCode, EventRecord, LogLayout, RecordStats, RecordWriteError,
+    RecordWriter, Recorder, RunMetadata, Severity,
 };
 use crate::rt::{
     apply_rt_settings, prefault_stack, spawn_status_reporter, LoopSettings, LoopSettingsError,
@@ -80,7 +81,7 @@ pub struct ControllerOptions {
 }
 
 /// Why a run ended.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum StopCause {
     /// All configured cycles ran.
@@ -102,7 +103,7 @@ pub enum StopCause {
         /// The cycle.
         k: u64,
         /// `CycleStop::kind`.
-        fault: String,
+        fault: FaultKind,
         /// The full message.
         message: String,
     },
@@ -129,9 +130,31 @@ pub enum StopCause {
     Ipc {
         /// The cycle.
         k: u64,
-        /// The error.
-        message: String,
+        /// The error (`message` in JSON: its text).
+        #[serde(rename = "message", serialize_with = "serialize_display")]
+        error: IpcFault,
     },
+}
+
+/// The IPC failure that stopped a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum IpcFault {
+    /// Publishing a command failed.
+    #[error("publishing the command failed: {0}")]
+    Send(#[source] ContractSendError),
+    /// Waiting for a state failed (fast mode).
+    #[error("waiting for a state failed: {0}")]
+    Wait(#[source] ContractWaitError),
+    /// Reading the newest state failed.
+    #[error("receiving the state failed: {0}")]
+    Receive(#[source] ContractReceiveError),
+}
+
+fn serialize_display<S: serde::Serializer>(
+    value: &impl core::fmt::Display,
+    serializer: S,
+) -> Result<S::Ok, S::Error> {
+    serializer.collect_str(value)
 }
 
 impl StopCause {
@@ -154,6 +177,50 @@ impl StopCause {
             | StopCause::StateTimeout { k, .. }
             | StopCause::Ipc { k, .. } => Some(*k),
         }
+    }
+
+    /// The fault that ended the run (`None` for an orderly end).
+    pub fn fault_kind(&self) -> Option<FaultKind> {
+        match self {
+            StopCause::Fault { fault, .. } => Some(*fault),
+            StopCause::Misses { .. } => Some(FaultKind::DeadlineMisses),
+            StopCause::StateTimeout { .. } => Some(FaultKind::StateTimeout),
+            StopCause::Ipc { .. } => Some(FaultKind::Ipc),
+            StopCause::Completed
+            | StopCause::Interrupted { .. }
+            | StopCause::DriveStopped { .. } => None,
+        }
+    }
+
+    /// The code and severity of the event that records how the run ended: the one mapping from
+    /// stop causes to event codes.
+    pub fn event(&self) -> (EventCode, Severity) {
+        let code = match self {
+            StopCause::Completed
+            | StopCause::Interrupted { .. }
+            | StopCause::DriveStopped { .. } => {
+                return (EventCode::StopRequested, Severity::Info);
+            }
+            StopCause::StateTimeout {
+                drive_alive: false, ..
+            } => EventCode::PeerDead,
+            StopCause::Fault { fault, .. } => match fault {
+                FaultKind::DriveFault => EventCode::PlantFault,
+                FaultKind::InvalidState | FaultKind::StateOutOfRange => EventCode::StateOutOfRange,
+                FaultKind::TrackingError
+                | FaultKind::NonFinite
+                | FaultKind::InvalidPeriod
+                | FaultKind::MemoryCapacity
+                | FaultKind::NotAtStart
+                | FaultKind::DeadlineMisses => EventCode::ControlFault,
+                FaultKind::StateTimeout => EventCode::StateTimeout,
+                FaultKind::Ipc => EventCode::Other,
+            },
+            StopCause::Misses { .. } => EventCode::ControlFault,
+            StopCause::StateTimeout { .. } => EventCode::StateTimeout,
+            StopCause::Ipc { .. } => EventCode::Other,
+        };
+        (code, Severity::Fault)
     }
 
     /// One line for the operator.
@@ -180,13 +247,13 @@ impl StopCause {
                     "gone (its node is dead or closed)"
                 }
             ),
-            StopCause::Ipc { k, message } => format!("IPC failure at cycle {k}: {message}"),
+            StopCause::Ipc { k, error } => format!("IPC failure at cycle {k}: {error}"),
         }
     }
 }
 
 /// What a controller run produced: the `halc sim` summary plus the loop's timing figures.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct ControllerReport {
     /// The per-period summary (same computation as `halc sim`).
     #[serde(flatten)]
@@ -232,7 +299,7 @@ pub enum ControllerError {
         /// Robot name.
         robot: String,
         /// The status word after the reset.
-        status: u32,
+        status: StatusWord,
         /// The names of the fault bits.
         names: String,
     },
@@ -335,7 +402,7 @@ pub fn run_controller(
         }
         None => (None, None),
     };
-    let first = if first.status & status::FAULT_MASK != 0 {
+    let first = if first.status.intersects(StatusWord::FAULT_MASK) {
         reset_latched_faults(
             robot,
             &mut endpoint,
@@ -403,7 +470,7 @@ pub fn run_controller(
     if let Some(rec) = recorder.as_mut() {
         let now = crate::rt::monotonic_now_ns();
         let k = stop_cause.cycle().unwrap_or(outcome.next_k);
-        let (code, sev) = stop_event(&stop_cause);
+        let (code, sev) = stop_cause.event();
         // After the loop: waiting is fine, and the stop must reach the log.
         rec.push_event_waiting(EventRecord::new(
             now,
@@ -420,11 +487,11 @@ pub fn run_controller(
             Err(e) => format!("torque-off NOT sent: {e}"),
         };
         let sev = if sent.is_ok() {
-            severity::INFO
+            Severity::Info
         } else {
-            severity::FAULT
+            Severity::Fault
         };
-        rec.push_event_waiting(EventRecord::new(now, k, event_code::OTHER, sev, &text));
+        rec.push_event_waiting(EventRecord::new(now, k, EventCode::Other, sev, &text));
     }
     if let StopCause::Fault { k, .. }
     | StopCause::Misses { k, .. }
@@ -433,12 +500,8 @@ pub fn run_controller(
     {
         tracing::error!(cycle = k, "controller stopping: {}", stop_cause.describe());
     }
-    if let Some(k) = outcome.fault_t_cycle {
-        summary.set_fault(
-            fault_kind(&stop_cause),
-            k as f64 * experiment.dt_s(),
-            stop_cause.describe(),
-        );
+    if let (Some(k), Some(kind)) = (outcome.fault_t_cycle, stop_cause.fault_kind()) {
+        summary.set_fault(kind, k as f64 * experiment.dt_s(), stop_cause.describe());
     }
     // The controller never knows the arm's true parameters (a real drive has none to tell).
     let run_summary = summary.finish(cycle.theta_hat().as_slice(), &[]);
@@ -458,40 +521,6 @@ pub fn run_controller(
     }
     sent?;
     Ok(report)
-}
-
-fn fault_kind(cause: &StopCause) -> &str {
-    match cause {
-        StopCause::Fault { fault, .. } => fault,
-        StopCause::Misses { .. } => "deadline_misses",
-        StopCause::StateTimeout { .. } => "state_timeout",
-        StopCause::Ipc { .. } => "ipc",
-        StopCause::Completed | StopCause::Interrupted { .. } | StopCause::DriveStopped { .. } => {
-            "none"
-        }
-    }
-}
-
-/// The event code and severity of the event that records how a run ended.
-fn stop_event(cause: &StopCause) -> (u32, u8) {
-    match cause {
-        StopCause::Completed | StopCause::Interrupted { .. } | StopCause::DriveStopped { .. } => {
-            (event_code::STOP_REQUESTED, severity::INFO)
-        }
-        StopCause::Fault { fault, .. } => match fault.as_str() {
-            "drive_fault" => (event_code::PLANT_FAULT, severity::FAULT),
-            "invalid_state" | "state_out_of_range" => {
-                (event_code::STATE_OUT_OF_RANGE, severity::FAULT)
-            }
-            _ => (event_code::CONTROL_FAULT, severity::FAULT),
-        },
-        StopCause::Misses { .. } => (event_code::CONTROL_FAULT, severity::FAULT),
-        StopCause::StateTimeout {
-            drive_alive: false, ..
-        } => (event_code::PEER_DEAD, severity::FAULT),
-        StopCause::StateTimeout { .. } => (event_code::STATE_TIMEOUT, severity::FAULT),
-        StopCause::Ipc { .. } => (event_code::OTHER, severity::FAULT),
-    }
 }
 
 /// The event text (at most [`crate::record::EVENT_TEXT_CAPACITY`] bytes are kept, so the cause
@@ -521,7 +550,7 @@ fn reset_latched_faults(
     first: JointState,
     timeout: Duration,
 ) -> Result<JointState, ControllerError> {
-    let names = status::names(first.status & (status::FAULT_MASK | status::REJECTED_MASK));
+    let names = (first.status.faults() | first.status.rejections()).names();
     tracing::warn!(
         robot,
         seq = first.seq,
@@ -531,8 +560,8 @@ fn reset_latched_faults(
         rec.push_event(EventRecord::new(
             crate::rt::monotonic_now_ns(),
             0,
-            event_code::FAULT_RESET,
-            severity::WARNING,
+            EventCode::FaultReset,
+            Severity::Warning,
             &format!("start-up: drive had latched {names}; FAULT_RESET sent"),
         ));
     }
@@ -545,13 +574,13 @@ fn reset_latched_faults(
             robot: robot.to_owned(),
             waited_ms: timeout.as_millis(),
         })?;
-    if next.status & status::FAULT_MASK != 0 {
+    if next.status.intersects(StatusWord::FAULT_MASK) {
         let torque_off = cycle.torque_off(next.seq);
         let _ = endpoint.publish_command(&torque_off);
         return Err(ControllerError::FaultNotCleared {
             robot: robot.to_owned(),
             status: next.status,
-            names: status::names(next.status & (status::FAULT_MASK | status::REJECTED_MASK)),
+            names: (next.status.faults() | next.status.rejections()).names(),
         });
     }
     tracing::info!(robot, seq = next.seq, "drive faults cleared");

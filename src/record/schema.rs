@@ -4,7 +4,8 @@
 //! schema, encoder and decoder cannot drift apart.
 
 use super::records::{
-    ControllerCycleRecord, EventRecord, PlantCycleRecord, EVENT_TEXT_CAPACITY, MAX_DOF, MAX_PARAMS,
+    ControllerCycleRecord, EventCode, EventRecord, PlantCycleRecord, Severity, EVENT_TEXT_CAPACITY,
+    MAX_DOF, MAX_PARAMS,
 };
 
 /// Topic names of both logs.
@@ -305,7 +306,7 @@ impl CycleRecord for ControllerCycleRecord {
                 v.u64("state_stamp_ns", &mut self.state_stamp_ns)?;
                 v.f64s("q", &mut self.q[..n])?;
                 v.f64s("qd", &mut self.qd[..n])?;
-                v.u32("status", &mut self.state_status)
+                v.u32("status", self.state_status.bits_mut())
             }
             ControllerChannel::TorqueCommand => {
                 v.derived_time("stamp", self.publish_ns)?;
@@ -400,7 +401,7 @@ impl CycleRecord for PlantCycleRecord {
                 v.f64s("qd", &mut self.qd[..n])?;
                 v.f64s("tau_applied", &mut self.tau_applied[..n])?;
                 v.u64("command_seq", &mut self.command_seq)?;
-                v.u32("status", &mut self.status)
+                v.u32("status", self.status.bits_mut())
             }
             PlantChannel::Timing => {
                 v.derived_time("stamp", self.stamp_ns)?;
@@ -517,7 +518,7 @@ pub fn cycle_schema_text<R: CycleRecord>(channel: R::Channel, layout: LogLayout)
 /// The ros2msg schema text of the events channels.
 pub fn event_schema_text() -> String {
     let mut s = SchemaText::default();
-    let mut e = EventRecord::new(0, 0, 0, 0, "");
+    let mut e = EventRecord::new(0, 0, EventCode::Other, Severity::Info, "");
     let Ok(()) = visit_event(&mut e, &mut s);
     s.finish()
 }
