@@ -149,10 +149,9 @@ pub fn run_sim(
             Ok(out) => out,
             Err(stop) => {
                 // As the daemon: the fault's time is the trajectory time of the cycle.
-                let k_track = cycle.tracking_start().map_or(0, |k0| k.saturating_sub(k0));
                 fault = Some(SimFault {
                     k,
-                    t_s: k_track as f64 * dt_s,
+                    t_s: cycle.tracking_cycle_at(k) as f64 * dt_s,
                     stop,
                 });
                 break;

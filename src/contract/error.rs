@@ -10,7 +10,7 @@ use iceoryx2::port::notifier::{NotifierCreateError, NotifierNotifyError};
 use iceoryx2::port::reader::ReaderCreateError;
 use iceoryx2::port::writer::{EntryHandleMutError, WriterCreateError};
 use iceoryx2::service::builder::blackboard::{BlackboardCreateError, BlackboardOpenError};
-use iceoryx2::service::builder::event::EventOpenOrCreateError;
+use iceoryx2::service::builder::event::{EventOpenError, EventOpenOrCreateError};
 
 use super::description::DescriptionError;
 use super::messages::MessageError;
@@ -93,7 +93,8 @@ pub enum ContractOpenError {
         /// Service name.
         service: String,
         /// Which setting differs.
-        reason: String,
+        #[source]
+        reason: SettingsMismatch,
     },
     /// The service's files belong to another user or are not accessible.
     #[error("insufficient permissions to open service '{service}' (it belongs to another user?)")]
@@ -189,6 +190,25 @@ pub enum PortError {
     /// An event notifier.
     #[error(transparent)]
     Notifier(#[from] NotifierCreateError),
+}
+
+/// How an existing service's settings differ from the contract's.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SettingsMismatch {
+    /// iceoryx2 refused to open the blackboard with the contract's settings.
+    #[error("{0}")]
+    Blackboard(BlackboardOpenError),
+    /// iceoryx2 refused to open the event service with the contract's settings.
+    #[error("{0}")]
+    Event(EventOpenError),
+    /// The service opened, but its settings are not the contract's.
+    #[error("existing {have}, required {want}")]
+    Differs {
+        /// The service's settings.
+        have: String,
+        /// The contract's.
+        want: String,
+    },
 }
 
 fn pid_suffix(pid: Option<i32>) -> String {

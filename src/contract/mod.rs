@@ -36,6 +36,7 @@ pub use drive_endpoint::{
 };
 pub use error::{
     ContractOpenError, ContractReceiveError, ContractSendError, ContractWaitError, PortError,
+    SettingsMismatch,
 };
 pub use logging::init_iceoryx2_logging;
 pub use messages::{

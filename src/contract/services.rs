@@ -21,7 +21,7 @@ use iceoryx2::service::builder::blackboard::{BlackboardCreateError, BlackboardOp
 use iceoryx2::service::builder::event::EventOpenOrCreateError;
 use iceoryx2::service::port_factory::{blackboard as bb_factory, event as event_factory};
 
-use super::error::{ContractOpenError, ContractReceiveError};
+use super::error::{ContractOpenError, ContractReceiveError, SettingsMismatch};
 
 /// Longest accepted robot name (bytes): the same limit as the config's `robot.name`, so every
 /// entry point (config, plant-sim, `halc run`, `halc conformance --robot`, a drive bridge)
@@ -182,7 +182,7 @@ fn map_blackboard_open_error<T: ZeroCopySend>(
         | BlackboardOpenError::IncompatibleMessagingPattern => {
             ContractOpenError::IncompatibleSettings {
                 service,
-                reason: format!("{e:?}"),
+                reason: SettingsMismatch::Blackboard(e),
             }
         }
         source => ContractOpenError::BlackboardOpen { service, source },
@@ -215,7 +215,7 @@ fn map_event_error(service: &ServiceName, e: EventOpenOrCreateError) -> Contract
             | EventOpenError::IncompatibleMessagingPattern),
         ) => ContractOpenError::IncompatibleSettings {
             service,
-            reason: format!("{open:?}"),
+            reason: SettingsMismatch::Event(open),
         },
         other => ContractOpenError::Event {
             service,
@@ -237,7 +237,10 @@ fn verify_blackboard(
     if have != want {
         return Err(ContractOpenError::IncompatibleSettings {
             service: name.to_string(),
-            reason: format!("existing {have:?}, required {want:?}"),
+            reason: SettingsMismatch::Differs {
+                have: format!("{have:?}"),
+                want: format!("{want:?}"),
+            },
         });
     }
     Ok(())
@@ -258,7 +261,10 @@ fn verify_event(name: &ServiceName, service: &EventService) -> Result<(), Contra
     if have != want {
         return Err(ContractOpenError::IncompatibleSettings {
             service: name.to_string(),
-            reason: format!("existing {have:?}, required {want:?}"),
+            reason: SettingsMismatch::Differs {
+                have: format!("{have:?}"),
+                want: format!("{want:?}"),
+            },
         });
     }
     Ok(())

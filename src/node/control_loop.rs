@@ -249,10 +249,6 @@ impl LoopRun<'_> {
         let out = match parts.cycle.step(tick.k, &state) {
             Ok(out) => out,
             Err(stop) => {
-                let k_track = parts
-                    .cycle
-                    .tracking_start()
-                    .map(|k0| tick.k.saturating_sub(k0));
                 return Err(LoopOutcome::new(
                     StopCause::Fault {
                         k: tick.k,
@@ -260,7 +256,7 @@ impl LoopRun<'_> {
                         message: stop.to_string(),
                     },
                     state.seq,
-                    k_track.or(Some(0)),
+                    Some(parts.cycle.tracking_cycle_at(tick.k)),
                 ));
             }
         };

@@ -286,6 +286,12 @@ impl ControlCycle {
         self.tracking_start
     }
 
+    /// The trajectory cycle index of loop cycle `k` (0 before tracking starts): the time a fault
+    /// at `k` is reported at.
+    pub fn tracking_cycle_at(&self, k: u64) -> u64 {
+        self.tracking_start.map_or(0, |k0| k.saturating_sub(k0))
+    }
+
     /// Decides the start-up from the first state: track at once, approach first, or refuse.
     /// Called by [`Self::step`] on the first cycle (with its `k`); public so a daemon can refuse
     /// before it enables the drive (an approach planned here starts at cycle 0).
