@@ -6,7 +6,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use super::cycle::{ControlCycle, CycleOutput};
-use super::daemon::{IpcFault, StopCause};
+use super::stop::{IpcFault, StopCause};
 use crate::contract::{ControllerEndpoint, JointState, StatusWord};
 use crate::record::{ControllerCycleRecord, Recorder};
 use crate::rt::{Clock, CycleTiming, MissFault, PeriodicLoop, StatusCounters, Tick};

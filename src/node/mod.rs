@@ -3,16 +3,18 @@
 //! - [`cycle`]: one control cycle as a pure function (shared with `halc replay`);
 //! - [`daemon`]: the process around it: set-up, contract, recorder, safe stop;
 //! - `control_loop`: the real-time loop the daemon runs, slot by slot;
+//! - `stop`: how a run ended ([`StopCause`]) and the event that records it;
 //! - [`drive_check`]: the drive's description against the config, before the first command.
 
 mod control_loop;
 pub mod cycle;
 pub mod daemon;
 pub mod drive_check;
+mod stop;
 
 pub use cycle::{ControlCycle, CycleOutput, CycleStop};
 pub use daemon::{
     controller_log_path, run_controller, ControllerError, ControllerOptions, ControllerReport,
-    IpcFault, StopCause,
 };
 pub use drive_check::{check_drive, Difference, DriveMismatch};
+pub use stop::{IpcFault, StopCause};
