@@ -111,6 +111,13 @@ pub struct Chain {
     gravity: Vector3<f64>,
 }
 
+/// Which argument of `M a + C v` a unit vector goes into.
+#[derive(Clone, Copy)]
+enum UnitArgument {
+    Velocity,
+    Acceleration,
+}
+
 /// Quantities of one body in one pass (stack-allocated per call).
 #[derive(Clone, Copy, Default)]
 struct BodyPass {
@@ -250,35 +257,39 @@ impl Chain {
         self.reference_torque_into(q, qd, qd, qdd, true, tau);
     }
 
-    /// `M(q)` (symmetric; the lower triangle computed, mirrored).
+    /// `M(q)`: column `k` is `M e_k` (no velocity, no gravity). Mirrored from the lower
+    /// triangle, so it is exactly symmetric.
     pub fn mass_matrix_into(&self, q: &[f64], m: &mut DMatrix<f64>) {
-        let n = self.dof();
         let zero = [0.0; MAX_CHAIN_JOINTS];
-        let mut unit = [0.0; MAX_CHAIN_JOINTS];
-        let mut col = [0.0; MAX_CHAIN_JOINTS];
-        for k in 0..n {
-            unit[k] = 1.0;
-            self.reference_torque_into(q, &zero[..n], &zero[..n], &unit[..n], false, &mut col[..n]);
-            unit[k] = 0.0;
-            for j in k..n {
-                m[(j, k)] = col[j];
-                m[(k, j)] = col[j];
+        self.unit_columns_into(q, &zero[..self.dof()], UnitArgument::Acceleration, m);
+        for k in 0..self.dof() {
+            for j in k + 1..self.dof() {
+                m[(k, j)] = m[(j, k)];
             }
         }
     }
 
-    /// The Christoffel-consistent Coriolis matrix `C(q, qd)`.
+    /// The Christoffel-consistent Coriolis matrix `C(q, qd)`: column `k` is `C e_k`.
     pub fn coriolis_into(&self, q: &[f64], qd: &[f64], c: &mut DMatrix<f64>) {
+        self.unit_columns_into(q, qd, UnitArgument::Velocity, c);
+    }
+
+    /// Columns `k` of `M a + C v` (no gravity) with a unit vector `e_k` as `a` or as `v`.
+    fn unit_columns_into(&self, q: &[f64], qd: &[f64], unit: UnitArgument, out: &mut DMatrix<f64>) {
         let n = self.dof();
         let zero = [0.0; MAX_CHAIN_JOINTS];
-        let mut unit = [0.0; MAX_CHAIN_JOINTS];
+        let mut e = [0.0; MAX_CHAIN_JOINTS];
         let mut col = [0.0; MAX_CHAIN_JOINTS];
         for k in 0..n {
-            unit[k] = 1.0;
-            self.reference_torque_into(q, qd, &unit[..n], &zero[..n], false, &mut col[..n]);
-            unit[k] = 0.0;
+            e[k] = 1.0;
+            let (v, a) = match unit {
+                UnitArgument::Velocity => (&e[..n], &zero[..n]),
+                UnitArgument::Acceleration => (&zero[..n], &e[..n]),
+            };
+            self.reference_torque_into(q, qd, v, a, false, &mut col[..n]);
+            e[k] = 0.0;
             for j in 0..n {
-                c[(j, k)] = col[j];
+                out[(j, k)] = col[j];
             }
         }
     }
