@@ -1,7 +1,12 @@
 //! A [`Chain`] from a URDF: the movable joints (revolute, continuous, prismatic) in depth-first
 //! order from the root (joints in file order at each link; the order Pinocchio uses for serial
 //! chains); links on fixed joints lumped into the moving body before them (links fixed to the
-//! root belong to the base and are dropped); visual and collision geometry ignored.
+//! root belong to the base and are dropped); visual and collision geometry ignored. The XML is
+//! read with roxmltree ([`xml`]), so every problem names its element and line.
+
+mod xml;
+
+pub use xml::{ElementProblem, XmlError};
 
 use std::collections::{HashMap, HashSet};
 use std::path::{Path, PathBuf};
@@ -52,9 +57,9 @@ pub enum UrdfError {
     Parse {
         /// Where the text came from.
         origin: String,
-        /// The parser's error.
+        /// The XML or element problem.
         #[source]
-        source: urdf_rs::UrdfError,
+        source: XmlError,
     },
     /// A structural or physical problem, naming the element.
     #[error("{origin}: {problem}")]
@@ -195,7 +200,7 @@ pub fn load_urdf(path: &Path, gravity: Vector3<f64>) -> Result<UrdfArm, UrdfErro
 
 /// [`load_urdf`] of a URDF's text; `origin` names it in errors.
 pub fn parse_urdf(text: &str, origin: &str, gravity: Vector3<f64>) -> Result<UrdfArm, UrdfError> {
-    let robot = urdf_rs::read_from_string(text).map_err(|source| UrdfError::Parse {
+    let robot = xml::read_robot(text).map_err(|source| UrdfError::Parse {
         origin: origin.to_owned(),
         source,
     })?;
@@ -205,8 +210,8 @@ pub fn parse_urdf(text: &str, origin: &str, gravity: Vector3<f64>) -> Result<Urd
     })
 }
 
-fn pose(p: &urdf_rs::Pose) -> Option<Placement> {
-    let (xyz, rpy) = (p.xyz.0, p.rpy.0);
+fn pose(p: &xml::Pose) -> Option<Placement> {
+    let (xyz, rpy) = (p.xyz, p.rpy);
     if xyz.iter().chain(rpy.iter()).any(|v| !v.is_finite()) {
         return None;
     }
@@ -216,14 +221,15 @@ fn pose(p: &urdf_rs::Pose) -> Option<Placement> {
     })
 }
 
-/// A link's inertial in its own frame, `None` if it has none (all zero).
-fn link_inertia(link: &urdf_rs::Link) -> Result<Option<BodyInertia>, UrdfProblem> {
-    let inertial = &link.inertial;
-    let i = &inertial.inertia;
-    let m = inertial.mass.value;
-    let tensor = Matrix3::new(
-        i.ixx, i.ixy, i.ixz, i.ixy, i.iyy, i.iyz, i.ixz, i.iyz, i.izz,
-    );
+/// A link's inertial in its own frame, `None` if it has none (or an all-zero one: a massless
+/// frame).
+fn link_inertia(link: &xml::Link) -> Result<Option<BodyInertia>, UrdfProblem> {
+    let Some(inertial) = &link.inertial else {
+        return Ok(None);
+    };
+    let [ixx, ixy, ixz, iyy, iyz, izz] = inertial.inertia;
+    let m = inertial.mass;
+    let tensor = Matrix3::new(ixx, ixy, ixz, ixy, iyy, iyz, ixz, iyz, izz);
     if m == 0.0 && tensor.iter().all(|v| *v == 0.0) {
         return Ok(None);
     }
@@ -263,8 +269,8 @@ fn link_inertia(link: &urdf_rs::Link) -> Result<Option<BodyInertia>, UrdfProblem
     Ok(Some(BodyInertia::from_mass_com_inertia(m, &at.trans, &i_c)))
 }
 
-fn build(robot: &urdf_rs::Robot, gravity: Vector3<f64>) -> Result<UrdfArm, UrdfProblem> {
-    let mut links: HashMap<&str, &urdf_rs::Link> = HashMap::new();
+fn build(robot: &xml::Robot, gravity: Vector3<f64>) -> Result<UrdfArm, UrdfProblem> {
+    let mut links: HashMap<&str, &xml::Link> = HashMap::new();
     for l in &robot.links {
         if links.insert(l.name.as_str(), l).is_some() {
             return Err(UrdfProblem::Duplicate {
@@ -275,7 +281,7 @@ fn build(robot: &urdf_rs::Robot, gravity: Vector3<f64>) -> Result<UrdfArm, UrdfP
     }
     let mut names = HashSet::new();
     let mut parent_of: HashMap<&str, &str> = HashMap::new();
-    let mut children: HashMap<&str, Vec<&urdf_rs::Joint>> = HashMap::new();
+    let mut children: HashMap<&str, Vec<&xml::Joint>> = HashMap::new();
     for j in &robot.joints {
         if !names.insert(j.name.as_str()) {
             return Err(UrdfProblem::Duplicate {
@@ -283,7 +289,7 @@ fn build(robot: &urdf_rs::Robot, gravity: Vector3<f64>) -> Result<UrdfArm, UrdfP
                 name: j.name.clone(),
             });
         }
-        for (role, link) in [("parent", &j.parent.link), ("child", &j.child.link)] {
+        for (role, link) in [("parent", &j.parent), ("child", &j.child)] {
             if !links.contains_key(link.as_str()) {
                 return Err(UrdfProblem::UnknownLink {
                     joint: j.name.clone(),
@@ -292,14 +298,14 @@ fn build(robot: &urdf_rs::Robot, gravity: Vector3<f64>) -> Result<UrdfArm, UrdfP
                 });
             }
         }
-        if let Some(first) = parent_of.insert(j.child.link.as_str(), j.name.as_str()) {
+        if let Some(first) = parent_of.insert(j.child.as_str(), j.name.as_str()) {
             return Err(UrdfProblem::TwoParents {
-                link: j.child.link.clone(),
+                link: j.child.clone(),
                 first: first.to_owned(),
                 second: j.name.clone(),
             });
         }
-        children.entry(j.parent.link.as_str()).or_default().push(j);
+        children.entry(j.parent.as_str()).or_default().push(j);
     }
     let roots: Vec<String> = robot
         .links
@@ -350,8 +356,8 @@ fn build(robot: &urdf_rs::Robot, gravity: Vector3<f64>) -> Result<UrdfArm, UrdfP
 
 /// The depth-first walk from the root that numbers the movable joints.
 struct Walk<'a> {
-    links: &'a HashMap<&'a str, &'a urdf_rs::Link>,
-    children: &'a HashMap<&'a str, Vec<&'a urdf_rs::Joint>>,
+    links: &'a HashMap<&'a str, &'a xml::Link>,
+    children: &'a HashMap<&'a str, Vec<&'a xml::Joint>>,
     joints: Vec<ChainJoint>,
     /// The child link of each movable joint.
     body_links: Vec<String>,
@@ -386,35 +392,31 @@ impl<'a> Walk<'a> {
                 name: j.name.clone(),
             })?;
             let origin = at.then(&origin);
-            if j.mimic.is_some() {
+            if j.mimic {
                 return Err(UrdfProblem::Mimic {
                     joint: j.name.clone(),
                 });
             }
-            let (kind, position) = match j.joint_type {
-                urdf_rs::JointType::Fixed => {
-                    self.visit(j.child.link.as_str(), body, origin, true)?;
+            let (kind, position) = match j.kind.as_str() {
+                "fixed" => {
+                    self.visit(j.child.as_str(), body, origin, true)?;
                     continue;
                 }
-                urdf_rs::JointType::Revolute => {
-                    (JointKind::Revolute, Some((j.limit.lower, j.limit.upper)))
-                }
-                urdf_rs::JointType::Continuous => (JointKind::Revolute, None),
-                urdf_rs::JointType::Prismatic => {
-                    (JointKind::Prismatic, Some((j.limit.lower, j.limit.upper)))
-                }
-                ref other => {
+                "revolute" => (JointKind::Revolute, Some((j.limit.lower, j.limit.upper))),
+                "continuous" => (JointKind::Revolute, None),
+                "prismatic" => (JointKind::Prismatic, Some((j.limit.lower, j.limit.upper))),
+                other => {
                     return Err(UrdfProblem::JointType {
                         joint: j.name.clone(),
-                        kind: format!("{other:?}").to_lowercase(),
+                        kind: other.to_owned(),
                     })
                 }
             };
-            let axis = Vector3::from(j.axis.xyz.0);
+            let axis = Vector3::from(j.axis);
             if !(axis.iter().all(|v| v.is_finite()) && axis.norm() > 0.0) {
                 return Err(UrdfProblem::Axis {
                     joint: j.name.clone(),
-                    axis: j.axis.xyz.0,
+                    axis: j.axis,
                 });
             }
             let positive = |v: f64| (v.is_finite() && v > 0.0).then_some(v);
@@ -431,14 +433,9 @@ impl<'a> Walk<'a> {
                 origin,
                 inertia: BodyInertia([0.0; super::chain::BODY_PARAMETERS]),
             });
-            self.body_links.push(j.child.link.clone());
+            self.body_links.push(j.child.clone());
             let index = self.joints.len() - 1;
-            self.visit(
-                j.child.link.as_str(),
-                Some(index),
-                Placement::identity(),
-                false,
-            )?;
+            self.visit(j.child.as_str(), Some(index), Placement::identity(), false)?;
         }
         Ok(())
     }
