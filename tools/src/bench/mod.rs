@@ -81,13 +81,14 @@ impl BenchScale {
     /// The full benchmark (a few minutes) or the quick one (under a minute in debug).
     pub fn new(quick: bool) -> Self {
         if quick {
+            // Enough samples for every figure to exist (the test suite runs it), no more.
             Self {
-                lateness_samples: 2_000,
+                lateness_samples: 1_000,
                 tuned_cyclictest: false,
-                round_trips: 2_000,
+                round_trips: 1_000,
                 compute_cycles: 10_000,
-                speed_duration_s: 4.0,
-                realtime_duration_s: 2.0,
+                speed_duration_s: 2.0,
+                realtime_duration_s: 1.0,
             }
         } else {
             Self {
