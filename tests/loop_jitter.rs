@@ -190,19 +190,11 @@ fn check_summary(run: &Run) {
     );
 }
 
-/// The loop timing of a controller log record, as the loop measured it.
+/// The loop timing of a controller log record, as the loop measured it (a real clock never
+/// wakes early, so the recorded lateness is never negative).
 fn timing_of(r: &ControllerCycleRecord) -> CycleTiming {
-    CycleTiming {
-        k: r.cycle,
-        slot_start_ns: r.slot_start_ns,
-        wake_ns: r.wake_ns,
-        publish_ns: r.publish_ns,
-        lateness_ns: u64::try_from(r.lateness_ns).expect("a real clock never wakes early"),
-        compute_ns: r.compute_ns,
-        deadline_met: r.flags & cycle_flags::DEADLINE_MISS == 0,
-        skipped_before: u64::from(r.skipped_before),
-        stale: r.flags & cycle_flags::STALE != 0,
-    }
+    assert!(r.lateness_ns >= 0, "cycle {} woke early", r.cycle);
+    r.timing()
 }
 
 /// What the controller log says, for the plant-side checks.
