@@ -240,3 +240,133 @@ fn base_parameters_have_pinocchios_rank_and_reproduce_the_torques() {
         assert_eq!(names.len(), base.count());
     }
 }
+
+/// The controller's URDF model: `Y_base(q, qd, v, a) beta_nominal = M a + C v + g`.
+#[test]
+fn the_base_regressor_model_reproduces_the_torques_with_its_nominal_parameters() {
+    use halc::model::chain::UrdfRegressor;
+    for stem in ["ur5_robot", "panda_arm"] {
+        let (g, chain) = golden(stem);
+        let n = chain.dof();
+        let model = UrdfRegressor::new(chain);
+        let beta = nalgebra::DVector::from_vec(model.nominal_parameters());
+        assert_eq!(model.parameter_names().len(), model.parameter_count());
+        let mut y = DMatrix::zeros(n, model.parameter_count());
+        let (allocs, _, ()) = crate::alloc_support::count(|| {
+            model.regressor_into(
+                &g.states[0].q,
+                &g.states[0].qd,
+                &g.states[0].v,
+                &g.states[0].a,
+                &mut y,
+            )
+        });
+        assert_eq!(allocs, 0, "{stem}: the base regressor allocates");
+        for s in &g.states {
+            model.regressor_into(&s.q, &s.qd, &s.v, &s.a, &mut y);
+            close(stem, (&y * &beta).as_slice(), &s.Y_ref_times_pi, 1e-9);
+        }
+    }
+}
+
+/// In process, on the UR5 with a 2 kg payload only the plant knows: the hybrid law (adaptation
+/// through the base regressor + learning + PD) tracks a per-joint periodic trajectory better in
+/// its last period than PD alone, and its cycles allocate nothing.
+#[test]
+fn on_the_ur5_with_an_unknown_payload_the_hybrid_law_beats_pd_and_allocates_nothing() {
+    use halc::control::{ControllerKind, HybridLaw, LawConfig};
+    use halc::model::chain::{UrdfPlant, UrdfRegressor};
+    use halc::model::{ArmState, Rk4};
+    use halc::trajectory::{Desired, SegmentSpec, ShapeSpec, Trajectory};
+    use nalgebra::{DVector, Matrix3};
+    use std::num::NonZeroU32;
+
+    let path = arms_dir().join("ur5_robot.urdf");
+    let gravity = Vector3::new(0.0, 0.0, -9.81);
+    let nominal = load_urdf(&path, gravity).unwrap();
+    let mut truth = load_urdf(&path, gravity).unwrap();
+    truth
+        .add_payload(
+            "tool0",
+            2.0,
+            Vector3::new(0.0, 0.0, 0.05),
+            Matrix3::from_diagonal_element(0.004),
+        )
+        .unwrap();
+    let controller = UrdfRegressor::new(nominal.chain);
+    let plant = UrdfPlant::new(truth.chain, &controller);
+    let n = 6;
+    let dt = 1e-3;
+    let period = 4.0;
+    let centre = [0.0, -1.2, 1.2, -1.5, -1.5, 0.0];
+    let segments: Vec<Vec<SegmentSpec>> = (0..n)
+        .map(|j| {
+            vec![SegmentSpec::new(
+                0.0,
+                period,
+                ShapeSpec::Fourier {
+                    offset: centre[j],
+                    cos: vec![],
+                    sin: vec![0.3, 0.1],
+                },
+            )]
+        })
+        .collect();
+    let trajectory = Trajectory::new(&segments, dt).unwrap();
+    let paper = halc::config::Config::paper_default();
+    let k = DVector::from_vec(vec![60.0, 60.0, 30.0, 10.0, 10.0, 5.0]);
+    let run = |kind: ControllerKind| -> (f64, u64) {
+        let p = controller.parameter_count();
+        let cfg = LawConfig {
+            kind,
+            dt_s: dt,
+            alpha: DVector::from_element(n, 5.0),
+            k: k.clone(),
+            k_l: &k * 0.95,
+            k_a: DVector::from_element(p, 0.01),
+            beta: paper.controller.beta,
+            filter: paper.controller.learning_filter,
+            torque_limit_nm: DVector::from_element(n, f64::INFINITY),
+            error_limit_rad: DVector::from_element(n, f64::INFINITY),
+            theta_hat0: DVector::from_vec(controller.nominal_parameters()),
+            memory_capacity: trajectory.memory_capacity(),
+        };
+        let mut law = HybridLaw::new(controller.clone(), cfg).unwrap();
+        let mut desired = Desired::zeros(n);
+        trajectory.sample_into(0.0, &mut desired);
+        let mut state = ArmState::from_slices(desired.q.as_slice(), desired.qd.as_slice());
+        let mut rk4 = Rk4::new(n);
+        let substeps = NonZeroU32::new(1).unwrap();
+        let cycles = (3.0 * period / dt) as u64;
+        let mut last_period_max = 0.0f64;
+        let mut allocs_after_warm_up = 0;
+        for k in 0..cycles {
+            let mut step = || {
+                trajectory.sample_into(k as f64 * dt, &mut desired);
+                let out = law
+                    .step(state.q.as_slice(), state.qd.as_slice(), &desired)
+                    .unwrap();
+                rk4.step(&plant, &mut state, out.u.as_slice(), dt, substeps);
+            };
+            if k > 10 {
+                allocs_after_warm_up += crate::alloc_support::count(&mut step).0;
+            } else {
+                step();
+            }
+            if k as f64 * dt >= 2.0 * period {
+                for j in 0..n {
+                    last_period_max = last_period_max.max((state.q[j] - desired.q[j]).abs());
+                }
+            }
+        }
+        (last_period_max, allocs_after_warm_up)
+    };
+    let (pd, pd_allocs) = run(ControllerKind::Pd);
+    let (hybrid, hybrid_allocs) = run(ControllerKind::Hybrid);
+    println!("UR5 + 2 kg payload, third period max |e|: pd {pd:.2e} rad, hybrid {hybrid:.2e} rad");
+    assert_eq!((pd_allocs, hybrid_allocs), (0, 0));
+    assert!(
+        hybrid.is_finite() && hybrid < 0.5 * pd,
+        "hybrid {hybrid} vs pd {pd}"
+    );
+}

@@ -21,12 +21,17 @@
 #![allow(clippy::needless_range_loop)]
 
 mod base;
+mod models;
 mod spatial;
 
 pub use base::BaseParameters;
+pub use models::{UrdfPlant, UrdfRegressor};
 pub use spatial::{momentum_regressor, BodyInertia, Force, Motion, Placement, BODY_PARAMETERS};
 
 use nalgebra::{DMatrix, Rotation3, Unit, Vector3};
+
+/// In a column map of [`Chain::regressor_columns_into`]: the column is left out.
+pub const DROPPED_COLUMN: usize = usize::MAX;
 
 /// The most joints a chain may have (the contract's maximum).
 pub const MAX_CHAIN_JOINTS: usize = 8;
@@ -322,8 +327,22 @@ impl Chain {
         a: &[f64],
         y: &mut DMatrix<f64>,
     ) {
+        debug_assert_eq!(y.shape(), (self.dof(), BODY_PARAMETERS * self.dof()));
+        self.regressor_columns_into(q, qd, v, a, None, y);
+    }
+
+    /// The columns of `Y(q, qd, v, a)` that `columns` keeps: `columns[c]` is the column of `y`
+    /// that standard column `c` goes to, [`DROPPED_COLUMN`] to leave it out; `None` keeps all.
+    pub fn regressor_columns_into(
+        &self,
+        q: &[f64],
+        qd: &[f64],
+        v: &[f64],
+        a: &[f64],
+        columns: Option<&[usize]>,
+        y: &mut DMatrix<f64>,
+    ) {
         let n = self.dof();
-        debug_assert_eq!(y.shape(), (n, BODY_PARAMETERS * n));
         y.fill(0.0);
         let pass = self.forward(q, qd, v, a, true);
         for i in 0..n {
@@ -341,11 +360,18 @@ impl Chain {
                         .scaled(0.5),
                 );
             }
+            let target = |c: usize| match columns {
+                None => BODY_PARAMETERS * i + c,
+                Some(map) => map[BODY_PARAMETERS * i + c],
+            };
             // Body i's force reaches joint i and every ancestor.
             let mut j = i;
             loop {
                 for c in 0..BODY_PARAMETERS {
-                    y[(j, BODY_PARAMETERS * i + c)] = pass[j].s.dot(&cols[c]);
+                    let t = target(c);
+                    if t != DROPPED_COLUMN {
+                        y[(j, t)] = pass[j].s.dot(&cols[c]);
+                    }
                 }
                 let (Some(p), Some(x)) = (self.joints[j].parent, pass[j].x) else {
                     break;

@@ -38,6 +38,74 @@ pub struct UrdfArm {
     pub limits: Vec<JointLimits>,
     /// Links lumped into a moving body: `(link, joint of the body)`.
     pub lumped: Vec<(String, String)>,
+    /// Every link's body (`None`: the fixed base) and its frame in that body's frame.
+    pub link_frames: Vec<(String, Option<usize>, Placement)>,
+}
+
+/// Why a payload cannot be attached.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum PayloadError {
+    /// No link of that name.
+    #[error("payload: the URDF has no link `{0}`")]
+    UnknownLink(String),
+    /// The link belongs to the fixed base: a payload there does not move.
+    #[error("payload: link `{0}` is fixed to the base, so a payload on it has no effect")]
+    OnBase(String),
+    /// The mass or inertia is not physical.
+    #[error("payload: {0}")]
+    Inertia(UrdfProblem),
+}
+
+impl UrdfArm {
+    /// Attaches a rigid payload to `link`: mass `mass_kg`, centre of mass `com_m` in the link's
+    /// frame and inertia `inertia_c` about it (in the link's frame).
+    pub fn add_payload(
+        &mut self,
+        link: &str,
+        mass_kg: f64,
+        com_m: Vector3<f64>,
+        inertia_c: Matrix3<f64>,
+    ) -> Result<(), PayloadError> {
+        let (_, body, at) = self
+            .link_frames
+            .iter()
+            .find(|(name, _, _)| name == link)
+            .ok_or_else(|| PayloadError::UnknownLink(link.to_owned()))?;
+        let body = body.ok_or_else(|| PayloadError::OnBase(link.to_owned()))?;
+        let tensor = [
+            inertia_c[(0, 0)],
+            inertia_c[(0, 1)],
+            inertia_c[(0, 2)],
+            inertia_c[(1, 1)],
+            inertia_c[(1, 2)],
+            inertia_c[(2, 2)],
+        ];
+        let payload = link_inertia(&xml::Link {
+            name: format!("{link} payload"),
+            inertial: Some(xml::Inertial {
+                origin: xml::Pose {
+                    xyz: com_m.into(),
+                    rpy: [0.0; 3],
+                },
+                mass: mass_kg,
+                inertia: tensor,
+            }),
+        })
+        .map_err(PayloadError::Inertia)?
+        .ok_or_else(|| {
+            PayloadError::Inertia(UrdfProblem::Mass {
+                link: link.to_owned(),
+                mass: mass_kg,
+            })
+        })?;
+        let mut pi = self.chain.parameters();
+        let placed = payload.in_parent(at);
+        for (p, add) in pi[10 * body..10 * body + 10].iter_mut().zip(placed.0) {
+            *p += add;
+        }
+        self.chain.set_parameters(&pi);
+        Ok(())
+    }
 }
 
 /// Why a URDF cannot be used.
@@ -324,6 +392,7 @@ fn build(robot: &xml::Robot, gravity: Vector3<f64>) -> Result<UrdfArm, UrdfProbl
         body_links: Vec::new(),
         limits: Vec::new(),
         lumped: Vec::new(),
+        link_frames: Vec::new(),
         visited: HashSet::new(),
     };
     walk.visit(root, None, Placement::identity(), false)?;
@@ -351,6 +420,7 @@ fn build(robot: &xml::Robot, gravity: Vector3<f64>) -> Result<UrdfArm, UrdfProbl
         chain,
         limits: walk.limits,
         lumped: walk.lumped,
+        link_frames: walk.link_frames,
     })
 }
 
@@ -363,6 +433,7 @@ struct Walk<'a> {
     body_links: Vec<String>,
     limits: Vec<JointLimits>,
     lumped: Vec<(String, String)>,
+    link_frames: Vec<(String, Option<usize>, Placement)>,
     visited: HashSet<&'a str>,
 }
 
@@ -378,6 +449,7 @@ impl<'a> Walk<'a> {
     ) -> Result<(), UrdfProblem> {
         // Each link has at most one parent joint (checked), so no link is reached twice.
         self.visited.insert(link);
+        self.link_frames.push((link.to_owned(), body, at));
         if let (Some(b), Some(inertia)) = (body, link_inertia(self.links[link])?) {
             let joint = &mut self.joints[b];
             joint.inertia = joint.inertia.plus(&inertia.in_parent(&at));
