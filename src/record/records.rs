@@ -8,8 +8,10 @@ use crate::contract::StatusWord;
 
 /// Joint capacity of every record (the same as `contract::MAX_DOF`).
 pub const MAX_DOF: usize = 8;
-/// Parameter capacity of `theta_hat` in [`ControllerCycleRecord`].
-pub const MAX_PARAMS: usize = 16;
+/// Parameter capacity of `theta_hat` in [`ControllerCycleRecord`]: the base parameters of any
+/// arm of up to [`MAX_DOF`] joints (a 7-joint arm has about 43, each further revolute joint adds
+/// at most 7).
+pub const MAX_PARAMS: usize = 64;
 /// Capacity of the text of an [`EventRecord`] [bytes of UTF-8].
 pub const EVENT_TEXT_CAPACITY: usize = 96;
 
@@ -455,7 +457,7 @@ mod tests {
 
     #[test]
     fn zeroed_records_clamp_their_sizes_to_the_capacities() {
-        let r = ControllerCycleRecord::zeroed(20, 40);
+        let r = ControllerCycleRecord::zeroed(20, MAX_PARAMS + 10);
         assert_eq!((r.dof, r.n_params), (MAX_DOF as u8, MAX_PARAMS as u8));
         assert_eq!(PlantCycleRecord::zeroed(9).dof, MAX_DOF as u8);
     }
