@@ -370,3 +370,67 @@ fn on_the_ur5_with_an_unknown_payload_the_hybrid_law_beats_pd_and_allocates_noth
         "hybrid {hybrid} vs pd {pd}"
     );
 }
+
+#[derive(Deserialize)]
+struct GoldenEnergy {
+    energy: Vec<EnergyState>,
+}
+
+#[derive(Deserialize)]
+struct EnergyState {
+    q: Vec<f64>,
+    qd: Vec<f64>,
+    kinetic: f64,
+    potential: f64,
+}
+
+/// Kinetic and potential energy equal Pinocchio's, and the simulated arm under zero torque
+/// conserves their sum: RK4 over 2 s at 1 kHz on the 6- and 7-joint arms.
+#[test]
+fn energies_equal_pinocchio_and_the_unactuated_plant_conserves_them() {
+    use halc::model::{kinetic_energy, ArmState, DynamicsWorkspace, Rk4};
+    use std::num::NonZeroU32;
+    for stem in ["ur5_robot", "panda_arm", "two_link_paper"] {
+        let (_, chain) = golden(stem);
+        let text = std::fs::read_to_string(arms_dir().join(format!("{stem}.golden.json"))).unwrap();
+        let golden: GoldenEnergy = serde_json::from_str(&text).unwrap();
+        let n = chain.dof();
+        let mut m = DMatrix::zeros(n, n);
+        for e in &golden.energy {
+            chain.mass_matrix_into(&e.q, &mut m);
+            let qd = nalgebra::DVector::from_column_slice(&e.qd);
+            let kinetic = 0.5 * qd.dot(&(&m * &qd));
+            close(&format!("{stem} kinetic"), &[kinetic], &[e.kinetic], 1e-9);
+            close(
+                &format!("{stem} potential"),
+                &[chain.potential_energy(&e.q)],
+                &[e.potential],
+                1e-9,
+            );
+        }
+        let plant = halc::model::chain::UrdfPlant::new(
+            chain.clone(),
+            &halc::model::chain::UrdfRegressor::new(chain.clone()),
+        );
+        let start = &golden.energy[0];
+        let mut state = ArmState::from_slices(&start.q, &start.qd);
+        let mut ws = DynamicsWorkspace::new(n);
+        let mut energy = |s: &ArmState| {
+            kinetic_energy(&plant, &mut ws, s.q.as_slice(), s.qd.as_slice())
+                + chain.potential_energy(s.q.as_slice())
+        };
+        let e0 = energy(&state);
+        let mut rk4 = Rk4::new(n);
+        let zero = vec![0.0; n];
+        let mut worst = 0.0f64;
+        for _ in 0..2000 {
+            rk4.step(&plant, &mut state, &zero, 1e-3, NonZeroU32::new(1).unwrap());
+            worst = worst.max((energy(&state) - e0).abs());
+        }
+        println!("{stem}: energy {e0:.6} J, worst drift over 2 s {worst:.2e} J");
+        assert!(
+            worst < 1e-6 * e0.abs().max(1.0),
+            "{stem}: drift {worst} J of {e0} J"
+        );
+    }
+}

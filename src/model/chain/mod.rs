@@ -306,6 +306,20 @@ impl Chain {
         self.reference_torque_into(q, &zero[..n], &zero[..n], &zero[..n], true, g);
     }
 
+    /// The potential energy `-sum m_i g . c_i` [J] (zero at the base frame's origin), with the
+    /// centres of mass `c_i` in the base frame.
+    pub fn potential_energy(&self, q: &[f64]) -> f64 {
+        let mut world = [Placement::identity(); MAX_CHAIN_JOINTS];
+        let mut energy = 0.0;
+        for (i, joint) in self.joints.iter().enumerate() {
+            let parent = joint.parent.map_or(Placement::identity(), |p| world[p]);
+            world[i] = parent.then(&joint.placement(q[i]));
+            let com = world[i].point_to_parent(&joint.inertia.com());
+            energy -= joint.inertia.mass() * self.gravity.dot(&com);
+        }
+        energy
+    }
+
     /// Names of the standard parameters (10 per joint), e.g. `m[2]`, `m c_x[2]`, `I_xy[2]`
     /// (joint numbers from 1).
     pub fn parameter_names(&self) -> Vec<String> {
