@@ -9,15 +9,15 @@ use std::num::NonZeroU32;
 use std::path::PathBuf;
 use std::time::Duration;
 
-use nalgebra::DVector;
+use nalgebra::{DVector, Matrix3, Vector3};
 use thiserror::Error;
 
-use crate::config::{
-    ArmModelKind, Config, PlantClock, PlantConfig, RecordConfig, RtConfig, Scheduler,
-};
+use crate::config::{ArmModelKind, Config, PlantClock, RecordConfig, RtConfig, Scheduler};
 use crate::contract::{DescriptionError, DriveClock, DriveDescription};
 use crate::control::{HybridLaw, LawConfig, LawConfigError};
 use crate::drive::{DriveLog, RunnerOptions};
+use crate::model::chain::{UrdfPlant, UrdfRegressor};
+use crate::model::urdf::load_urdf;
 use crate::model::{ArmState, ControllerModel, PlantModel, TwoLinkArm, TwoLinkParams};
 use crate::record::{RecorderOptions, Rotation};
 use crate::rt::{LoopSettings, LoopSettingsError, RtSettings, SchedPolicy};
@@ -38,6 +38,14 @@ pub enum ExperimentError {
     /// The loop settings were refused by the rt module.
     #[error("loop: {0}")]
     Loop(#[from] LoopSettingsError),
+    /// A URDF the config names could not be loaded (it changed since validation?).
+    #[error("{key}: {message}")]
+    Urdf {
+        /// `robot.urdf.file` or `plant.urdf...`.
+        key: &'static str,
+        /// The loader's error.
+        message: String,
+    },
 }
 
 /// Everything a run needs, built once from a config.
@@ -49,6 +57,10 @@ pub struct Experiment {
     pub trajectory: Trajectory,
     /// The law's configuration (kind, gains, limits, memory sizes).
     pub law_config: LawConfig,
+    /// The controller's model of the arm, built once.
+    controller: ControllerModel,
+    /// The simulated arm's truth, built once.
+    plant: PlantModel,
 }
 
 impl Experiment {
@@ -71,10 +83,14 @@ impl Experiment {
             theta_hat0: DVector::from_column_slice(&c.theta_hat0),
             memory_capacity: trajectory.memory_capacity(),
         };
+        let controller = controller_model(config)?;
+        let plant = plant_model_with(config, &controller)?;
         let experiment = Self {
             config: config.clone(),
             trajectory,
             law_config,
+            controller,
+            plant,
         };
         // Build once so that every error surfaces here, not in the middle of a run.
         experiment.law()?;
@@ -99,7 +115,7 @@ impl Experiment {
 
     /// Number of parameters the controller estimates.
     pub fn parameter_count(&self) -> usize {
-        self.config.robot.model.parameter_count()
+        self.config.robot.parameter_count
     }
 
     /// Joint names, in joint order.
@@ -116,16 +132,7 @@ impl Experiment {
     /// two-link arm that is the link-1 length and gravity; the dynamic parameters are what the
     /// law estimates.
     pub fn controller_model(&self) -> ControllerModel {
-        match self.config.robot.model {
-            ArmModelKind::TwoLink => {
-                let known = &self.config.robot.two_link;
-                // Only l1 and g enter the regressor; the rest of the placeholder is never read.
-                let mut params = TwoLinkParams::paper();
-                params.l_m[0] = known.l1_m;
-                params.gravity_m_s2 = known.gravity_m_s2;
-                ControllerModel::TwoLink(TwoLinkArm::new(params))
-            }
-        }
+        self.controller.clone()
     }
 
     /// A fresh control law (zero learning memory, `theta_hat(0)` from config).
@@ -135,7 +142,7 @@ impl Experiment {
 
     /// The simulated arm with the plant's true parameters.
     pub fn plant_model(&self) -> PlantModel {
-        plant_model(self.config.robot.model, &self.config.plant)
+        self.plant.clone()
     }
 
     /// The plant's state at `t = 0`.
@@ -163,19 +170,80 @@ impl Experiment {
     }
 }
 
-/// The simulated arm of model `model` with the true parameters of `plant`.
-pub fn plant_model(model: ArmModelKind, plant: &PlantConfig) -> PlantModel {
-    match model {
-        ArmModelKind::TwoLink => {
-            let arm = &plant.two_link;
-            PlantModel::TwoLink(TwoLinkArm::new(TwoLinkParams {
+/// The controller's model of the arm (`[robot] model`): what the regressor may know. For the
+/// two-link arm that is the link-1 length and gravity; for a URDF arm its kinematics, from
+/// which the base parameters follow (its inertias are only the nominal `theta_hat0`).
+fn controller_model(config: &Config) -> Result<ControllerModel, ExperimentError> {
+    match (&config.robot.model, &config.robot.urdf) {
+        (ArmModelKind::TwoLink, _) => {
+            let known = &config.robot.two_link;
+            // Only l1 and g enter the regressor; the rest of the placeholder is never read.
+            let mut params = TwoLinkParams::paper();
+            params.l_m[0] = known.l1_m;
+            params.gravity_m_s2 = known.gravity_m_s2;
+            Ok(ControllerModel::TwoLink(TwoLinkArm::new(params)))
+        }
+        (ArmModelKind::Urdf, urdf) => {
+            let u = urdf.as_ref().ok_or(ExperimentError::Urdf {
+                key: "robot.urdf",
+                message: "missing".to_owned(),
+            })?;
+            let arm = load_urdf(&u.file, Vector3::from(u.gravity_m_s2)).map_err(|e| {
+                ExperimentError::Urdf {
+                    key: "robot.urdf.file",
+                    message: e.to_string(),
+                }
+            })?;
+            Ok(ControllerModel::Urdf(UrdfRegressor::new(arm.chain)))
+        }
+    }
+}
+
+/// The simulated arm of `config` (`[plant]`, with its payload), its true parameters in the
+/// controller's layout.
+pub fn plant_model(config: &Config) -> Result<PlantModel, ExperimentError> {
+    plant_model_with(config, &controller_model(config)?)
+}
+
+fn plant_model_with(
+    config: &Config,
+    controller: &ControllerModel,
+) -> Result<PlantModel, ExperimentError> {
+    match (controller, &config.plant.urdf) {
+        (ControllerModel::TwoLink(_), _) => {
+            let arm = &config.plant.two_link;
+            Ok(PlantModel::TwoLink(TwoLinkArm::new(TwoLinkParams {
                 m_kg: arm.m_kg,
                 l_m: arm.l_m,
                 lc_m: arm.lc_m,
                 inertia_kgm2: arm.inertia_kgm2,
                 gravity_m_s2: arm.gravity_m_s2,
-            }))
+            })))
         }
+        (ControllerModel::Urdf(regressor), Some(p)) => {
+            let failed = |key: &'static str| {
+                move |e: &dyn std::fmt::Display| ExperimentError::Urdf {
+                    key,
+                    message: e.to_string(),
+                }
+            };
+            let mut arm = load_urdf(&p.file, Vector3::from(p.gravity_m_s2))
+                .map_err(|e| failed("plant.urdf.file")(&e))?;
+            if let Some(pl) = &p.payload {
+                arm.add_payload(
+                    &pl.link,
+                    pl.mass_kg,
+                    Vector3::from(pl.com_m),
+                    Matrix3::from_diagonal(&Vector3::from(pl.inertia_kgm2)),
+                )
+                .map_err(|e| failed("plant.urdf.payload")(&e))?;
+            }
+            Ok(PlantModel::Urdf(UrdfPlant::new(arm.chain, regressor)))
+        }
+        (ControllerModel::Urdf(_), None) => Err(ExperimentError::Urdf {
+            key: "plant.urdf",
+            message: "missing".to_owned(),
+        }),
     }
 }
 

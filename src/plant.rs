@@ -117,6 +117,9 @@ pub enum PlantError {
     /// The config does not make a valid drive description (e.g. a joint name too long).
     #[error("the config does not describe a drive: {0}")]
     Description(#[source] DescriptionError),
+    /// The simulated arm could not be built (a URDF that no longer loads).
+    #[error("the simulated arm: {0}")]
+    Arm(#[source] crate::experiment::ExperimentError),
     /// The runner failed (services, RT set-up, log, serving).
     #[error(transparent)]
     Runner(#[from] RunnerError),
@@ -157,7 +160,7 @@ pub fn run_plant(opts: PlantOptions, stop: &AtomicBool) -> Result<PlantReport, P
             extra: Default::default(),
         });
     }
-    let arm = SimArm::from_config(config.robot.model, &config.plant);
+    let arm = SimArm::from_config(config).map_err(PlantError::Arm)?;
     Ok(run_drive(arm, &description, &runner, stop)?)
 }
 

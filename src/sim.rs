@@ -130,7 +130,11 @@ pub fn run_sim(
     let mut cycle = ControlCycle::new(&lockstep)?;
     let description = drive_description(config, PLANT_DRIVE_NAME, PlantClock::Lockstep)?;
     let period_ns = description.period_ns;
-    let arm = SimArm::from_config(config.robot.model, &config.plant);
+    let arm = SimArm::new(
+        experiment.plant_model(),
+        experiment.plant_initial_state(),
+        experiment.substeps(),
+    );
     let mut drive = LocalDrive::new(arm, &description)?;
     let dt_s = experiment.dt_s();
     let mut summary = SummaryBuilder::for_trajectory(

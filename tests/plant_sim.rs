@@ -412,7 +412,7 @@ fn realtime_mode_publishes_every_period_and_logs_one_record_per_period() {
     let setup = Setup::new("rt", "");
     let mut plant = setup.spawn(&["--clock", "realtime"]);
     let mut ctrl = setup.connect();
-    let arm = halc::experiment::plant_model(setup.config.robot.model, &setup.config.plant);
+    let arm = halc::experiment::plant_model(&setup.config).unwrap();
     let first = ctrl.wait_for_state(WAIT).unwrap().expect("a state");
     let (mut last, mut received, mut consecutive, mut command_seq) = (first.seq, 1u64, 0u64, 0);
     let started = Instant::now();

@@ -65,6 +65,7 @@ mod rt_real_clock;
 mod rt_setup;
 mod sim_cli;
 mod startup;
+mod urdf_arm;
 mod urdf_dynamics;
 
 /// With `autotests = false`, a file added to `tests/` is built only once it is declared above.

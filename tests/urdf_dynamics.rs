@@ -128,8 +128,10 @@ fn the_two_link_urdf_equals_pinocchio_and_the_analytic_paper_arm() {
     check_arm("two_link_paper");
     let (g, chain) = golden("two_link_paper");
     let config = halc::config::Config::paper_default();
-    let halc::model::PlantModel::TwoLink(analytic) =
-        halc::experiment::plant_model(config.robot.model, &config.plant);
+    let Ok(halc::model::PlantModel::TwoLink(analytic)) = halc::experiment::plant_model(&config)
+    else {
+        panic!("the paper config's plant is the two-link arm");
+    };
     let mut m = DMatrix::zeros(2, 2);
     let mut c = DMatrix::zeros(2, 2);
     let mut gr = vec![0.0; 2];

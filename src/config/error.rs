@@ -132,7 +132,7 @@ pub enum ConfigError {
         /// The required length.
         expected: usize,
         /// What the entries are, e.g. `one per joint of the two-link arm`.
-        per: &'static str,
+        per: String,
         /// The length given.
         got: usize,
     },

@@ -14,6 +14,7 @@
 //! The defaults are the paper's experiment; `config/paper.toml` spells them out with comments and
 //! [`Config::paper_default`] is the same configuration built in.
 
+mod arm;
 mod error;
 pub mod raw;
 mod validate;
@@ -40,36 +41,8 @@ pub const COMMAND_LINE_ORIGIN: &str = "command line";
 pub enum ArmModelKind {
     /// The planar two-link revolute arm in a vertical plane (2 joints, 5 parameters).
     TwoLink,
-}
-
-impl ArmModelKind {
-    /// Joints of the model: the length of every per-joint vector.
-    pub fn dof(self) -> usize {
-        match self {
-            ArmModelKind::TwoLink => 2,
-        }
-    }
-
-    /// Parameters of the model's regressor: the length of `k_a` and `theta_hat0`.
-    pub fn parameter_count(self) -> usize {
-        match self {
-            ArmModelKind::TwoLink => 5,
-        }
-    }
-
-    /// What a per-joint vector's entries are, for length errors.
-    pub(crate) fn per_joint(self) -> &'static str {
-        match self {
-            ArmModelKind::TwoLink => "one per joint of the two-link arm",
-        }
-    }
-
-    /// What a per-parameter vector's entries are, for length errors.
-    pub(crate) fn per_parameter(self) -> &'static str {
-        match self {
-            ArmModelKind::TwoLink => "one per parameter of the two-link regressor",
-        }
-    }
+    /// Any serial arm from a URDF (`[robot.urdf]`): its movable joints, its base parameters.
+    Urdf,
 }
 
 /// The Linux scheduling class requested for a real-time thread.
@@ -134,6 +107,46 @@ pub struct RobotConfig {
     pub model: ArmModelKind,
     /// `[robot.two_link]`: what the controller knows of the two-link arm.
     pub two_link: TwoLinkNominal,
+    /// `[robot.urdf]`: the controller's URDF (its nominal model), when `model = "urdf"`.
+    pub urdf: Option<UrdfRobotConfig>,
+    /// Joints of the arm (resolved from the model).
+    pub dof: usize,
+    /// Parameters the controller estimates (resolved from the model: 5 for the two-link arm,
+    /// the base-parameter count of a URDF arm).
+    pub parameter_count: usize,
+}
+
+/// `[robot.urdf]`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct UrdfRobotConfig {
+    /// The URDF file, resolved (relative paths from the config file's folder).
+    pub file: std::path::PathBuf,
+    /// Gravity in the URDF's root frame [m/s^2].
+    pub gravity_m_s2: [f64; 3],
+}
+
+/// `[plant.urdf]`: the simulated arm's truth when `model = "urdf"`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct UrdfPlantConfig {
+    /// The plant's URDF (default: the controller's), resolved.
+    pub file: std::path::PathBuf,
+    /// Gravity [m/s^2] (default: the controller's).
+    pub gravity_m_s2: [f64; 3],
+    /// A payload only the plant knows.
+    pub payload: Option<PayloadConfig>,
+}
+
+/// `[plant.urdf.payload]`: a rigid body fixed to a link.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PayloadConfig {
+    /// The link it is fixed to.
+    pub link: String,
+    /// Mass [kg]; > 0.
+    pub mass_kg: f64,
+    /// Centre of mass in the link's frame [m].
+    pub com_m: [f64; 3],
+    /// Principal moments about the centre of mass, along the link's axes [kg m^2].
+    pub inertia_kgm2: [f64; 3],
 }
 
 /// `[robot.two_link]`: the two-link arm as its controller knows it (the regressor's inputs).
@@ -303,6 +316,8 @@ pub struct JointTrajectory {
 pub struct PlantConfig {
     /// `[plant.two_link]`: the true two-link arm.
     pub two_link: TwoLinkPlant,
+    /// `[plant.urdf]`: the true URDF arm, when `robot.model = "urdf"`.
+    pub urdf: Option<UrdfPlantConfig>,
     /// RK4 sub-steps per control period; >= 1.
     pub substeps: u32,
     /// How the plant's time advances.
@@ -350,7 +365,7 @@ pub struct Overrides {
 impl Config {
     /// Joints of the configured arm.
     pub fn dof(&self) -> usize {
-        self.robot.model.dof()
+        self.robot.dof
     }
 
     /// Reads, parses and validates the TOML file at `path`; errors name the path as given.
@@ -360,7 +375,9 @@ impl Config {
             origin: origin.clone(),
             io,
         })?;
-        Self::from_toml_str(&text, &origin)
+        let mut raw = RawConfig::parse(&text, &origin)?;
+        raw.base_dir = path.parent().map(Path::to_path_buf);
+        Config::try_from(raw)
     }
 
     /// Parses and validates TOML text; `origin` (usually the file name) is named in errors.

@@ -25,6 +25,9 @@ pub struct RawConfig {
     /// Where the text came from (a file name), named in errors; not a key of the file.
     #[serde(skip)]
     pub origin: String,
+    /// The folder relative file names (`robot.urdf.file`) are resolved from; not a key.
+    #[serde(skip)]
+    pub base_dir: Option<std::path::PathBuf>,
     /// `[robot]`.
     pub robot: RawRobot,
     /// `[run]`.
@@ -68,6 +71,9 @@ pub struct RawRobot {
     pub model: ArmModelKind,
     /// `[robot.two_link]`: what the controller's regressor knows of the two-link arm.
     pub two_link: RawTwoLinkNominal,
+    /// `[robot.urdf]`: the controller's URDF, for `model = "urdf"`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub urdf: Option<RawUrdfRobot>,
 }
 
 impl Default for RawRobot {
@@ -76,8 +82,77 @@ impl Default for RawRobot {
             name: "paper-arm".to_owned(),
             model: ArmModelKind::TwoLink,
             two_link: RawTwoLinkNominal::default(),
+            urdf: None,
         }
     }
+}
+
+/// `[robot.urdf]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, expecting = "a [robot.urdf] table")]
+pub struct RawUrdfRobot {
+    /// The URDF file (relative to the config file's folder).
+    pub file: String,
+    /// [m/s^2] in the URDF's root frame.
+    #[serde(default = "default_urdf_gravity")]
+    pub gravity_m_s2: [f64; 3],
+}
+
+fn default_urdf_gravity() -> [f64; 3] {
+    [0.0, 0.0, -9.81]
+}
+
+/// `[plant.urdf]`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields, expecting = "a [plant.urdf] table")]
+pub struct RawUrdfPlant {
+    /// The plant's URDF (default: the controller's).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub file: Option<String>,
+    /// [m/s^2] (default: the controller's).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub gravity_m_s2: Option<[f64; 3]>,
+    /// `[plant.urdf.payload]`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub payload: Option<RawPayload>,
+}
+
+/// `[plant.urdf.payload]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, expecting = "a [plant.urdf.payload] table")]
+pub struct RawPayload {
+    /// The link it is fixed to.
+    pub link: String,
+    /// [kg].
+    pub mass_kg: f64,
+    /// [m] in the link's frame.
+    #[serde(default)]
+    pub com_m: [f64; 3],
+    /// Principal moments about the centre of mass [kg m^2].
+    #[serde(default)]
+    pub inertia_kgm2: [f64; 3],
+}
+
+/// A per-parameter vector, or one number for every parameter (a URDF arm's base-parameter count
+/// is only known once its URDF is read).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged, expecting = "a list of numbers or one number")]
+pub enum RawPerParameter {
+    /// One value per parameter.
+    Values(Vec<f64>),
+    /// The same value for all.
+    All(f64),
+}
+
+/// `controller.theta_hat0`: values, or `"zero"` / `"nominal"` (the base parameters of the
+/// controller's own URDF).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged, expecting = "a list of numbers, \"zero\" or \"nominal\"")]
+pub enum RawThetaHat0 {
+    /// Explicit values.
+    Values(Vec<f64>),
+    /// `"zero"` or `"nominal"`.
+    Named(String),
 }
 
 /// `[robot.two_link]`.
@@ -196,8 +271,8 @@ pub struct RawController {
     pub k: Vec<f64>,
     /// Per joint.
     pub k_l: Vec<f64>,
-    /// Per parameter.
-    pub k_a: Vec<f64>,
+    /// Per parameter, or one value for all.
+    pub k_a: RawPerParameter,
     /// Forgetting factor.
     pub beta: f64,
     /// The learning memory's filter.
@@ -208,8 +283,8 @@ pub struct RawController {
     pub torque_limit_nm: Vec<f64>,
     /// Per joint [rad].
     pub error_limit_rad: Vec<f64>,
-    /// Per parameter.
-    pub theta_hat0: Vec<f64>,
+    /// Per parameter, `"zero"` or `"nominal"`.
+    pub theta_hat0: RawThetaHat0,
 }
 
 impl Default for RawController {
@@ -219,13 +294,13 @@ impl Default for RawController {
             alpha: vec![3.0, 3.0],
             k: vec![3.0, 3.0],
             k_l: vec![2.9, 2.9],
-            k_a: vec![0.01; 5],
+            k_a: RawPerParameter::Values(vec![0.01; 5]),
             beta: 0.5,
             learning_filter: LearningFilter::ZeroPhase3,
             allow_unproven_gains: false,
             torque_limit_nm: vec![50.0, 50.0],
             error_limit_rad: vec![1.5, 1.5],
-            theta_hat0: vec![0.0; 5],
+            theta_hat0: RawThetaHat0::Values(vec![0.0; 5]),
         }
     }
 }
@@ -364,6 +439,9 @@ pub struct RawPlant {
     /// `[plant.two_link]`: the simulated two-link arm's true parameters (sub-tables last: TOML
     /// writes them after plain keys).
     pub two_link: RawTwoLinkPlant,
+    /// `[plant.urdf]`: the true URDF arm, for `robot.model = "urdf"`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub urdf: Option<RawUrdfPlant>,
     /// `[plant.rt]`.
     pub rt: RawRt,
 }
@@ -407,6 +485,7 @@ impl Default for RawPlant {
             watchdog_ms: 100,
             torque_limit_nm: vec![50.0, 50.0],
             two_link: RawTwoLinkPlant::default(),
+            urdf: None,
             rt: RawRt::default(),
         }
     }
@@ -492,6 +571,7 @@ impl From<&Config> for RawConfig {
     fn from(c: &Config) -> Self {
         RawConfig {
             origin: String::new(),
+            base_dir: None,
             robot: RawRobot {
                 name: c.robot.name.clone(),
                 model: c.robot.model,
@@ -499,6 +579,10 @@ impl From<&Config> for RawConfig {
                     l1_m: c.robot.two_link.l1_m,
                     gravity_m_s2: c.robot.two_link.gravity_m_s2,
                 },
+                urdf: c.robot.urdf.as_ref().map(|u| RawUrdfRobot {
+                    file: u.file.display().to_string(),
+                    gravity_m_s2: u.gravity_m_s2,
+                }),
             },
             run: RawRun {
                 duration_s: c.run.duration_s,
@@ -517,13 +601,13 @@ impl From<&Config> for RawConfig {
                 alpha: c.controller.alpha.to_vec(),
                 k: c.controller.k.to_vec(),
                 k_l: c.controller.k_l.to_vec(),
-                k_a: c.controller.k_a.to_vec(),
+                k_a: RawPerParameter::Values(c.controller.k_a.to_vec()),
                 beta: c.controller.beta,
                 learning_filter: c.controller.learning_filter,
                 allow_unproven_gains: c.controller.allow_unproven_gains,
                 torque_limit_nm: c.controller.torque_limit_nm.to_vec(),
                 error_limit_rad: c.controller.error_limit_rad.to_vec(),
-                theta_hat0: c.controller.theta_hat0.to_vec(),
+                theta_hat0: RawThetaHat0::Values(c.controller.theta_hat0.to_vec()),
             },
             safety: RawSafety {
                 q_limit_rad: c.safety.q_limit_rad.to_vec(),
@@ -557,6 +641,16 @@ impl From<&Config> for RawConfig {
                     inertia_kgm2: Some(c.plant.two_link.inertia_kgm2.to_vec()),
                     gravity_m_s2: c.plant.two_link.gravity_m_s2,
                 },
+                urdf: c.plant.urdf.as_ref().map(|u| RawUrdfPlant {
+                    file: Some(u.file.display().to_string()),
+                    gravity_m_s2: Some(u.gravity_m_s2),
+                    payload: u.payload.as_ref().map(|p| RawPayload {
+                        link: p.link.clone(),
+                        mass_kg: p.mass_kg,
+                        com_m: p.com_m,
+                        inertia_kgm2: p.inertia_kgm2,
+                    }),
+                }),
                 rt: RawRt::from(&c.plant.rt),
             },
             record: RawRecord {

@@ -7,11 +7,14 @@
 use std::collections::HashSet;
 use std::path::PathBuf;
 
-use super::raw::{RawConfig, RawJoint, RawRt, RawSegment, RawShape, RawTwoLinkPlant};
+use super::arm::{resolve_arm, resolve_plant_urdf, ResolvedArm};
+use super::raw::{
+    RawConfig, RawJoint, RawPerParameter, RawRt, RawSegment, RawShape, RawThetaHat0,
+    RawTwoLinkPlant,
+};
 use super::{
-    ArmModelKind, Config, ConfigError, ControllerConfig, JointTrajectory, LoopConfig, PlantConfig,
-    RecordConfig, RobotConfig, RtConfig, RunConfig, SafetyConfig, TrajectoryConfig, TwoLinkNominal,
-    TwoLinkPlant,
+    Config, ConfigError, ControllerConfig, JointTrajectory, LoopConfig, PlantConfig, RecordConfig,
+    RobotConfig, RtConfig, RunConfig, SafetyConfig, TrajectoryConfig, TwoLinkNominal, TwoLinkPlant,
 };
 use crate::contract::MAX_NAME_LEN;
 use crate::trajectory::{SegmentSpec, ShapeSpec};
@@ -28,7 +31,7 @@ const MAX_ROBOT_NAME: usize = 32;
 /// (which sets the length of per-joint and per-parameter vectors).
 struct Check<'a> {
     origin: &'a str,
-    model: ArmModelKind,
+    arm: &'a ResolvedArm,
 }
 
 impl Check<'_> {
@@ -102,7 +105,7 @@ impl Check<'_> {
         &self,
         key: &str,
         values: &[f64],
-        (len, per): (usize, &'static str),
+        (len, per): (usize, &str),
         check: fn(&Self, &str, f64) -> Result<f64, ConfigError>,
     ) -> Result<Vec<f64>, ConfigError> {
         if values.len() != len {
@@ -110,7 +113,7 @@ impl Check<'_> {
                 origin: self.origin.to_owned(),
                 key: key.to_owned(),
                 expected: len,
-                per,
+                per: per.to_owned(),
                 got: values.len(),
             });
         }
@@ -121,13 +124,13 @@ impl Check<'_> {
     }
 
     /// The model's joint count and what that means, for [`Self::vector`].
-    fn per_joint(&self) -> (usize, &'static str) {
-        (self.model.dof(), self.model.per_joint())
+    fn per_joint(&self) -> (usize, &str) {
+        (self.arm.dof, &self.arm.per_joint)
     }
 
     /// The model's parameter count and what that means, for [`Self::vector`].
-    fn per_parameter(&self) -> (usize, &'static str) {
-        (self.model.parameter_count(), self.model.per_parameter())
+    fn per_parameter(&self) -> (usize, &str) {
+        (self.arm.parameter_count, &self.arm.per_parameter)
     }
 
     fn joints_positive(&self, key: &str, values: &[f64]) -> Result<Vec<f64>, ConfigError> {
@@ -166,9 +169,10 @@ impl TryFrom<RawConfig> for Config {
     type Error = ConfigError;
 
     fn try_from(raw: RawConfig) -> Result<Self, ConfigError> {
+        let arm = resolve_arm(&raw)?;
         let check = Check {
             origin: &raw.origin,
-            model: raw.robot.model,
+            arm: &arm,
         };
         let robot = robot(&check, &raw)?;
         let run = RunConfig {
@@ -176,7 +180,7 @@ impl TryFrom<RawConfig> for Config {
         };
         let control_loop = control_loop(&check, &raw)?;
         let rt = rt(&check, "rt", &raw.rt, 80)?;
-        let controller = controller(&check, &raw, &joint_labels(&raw))?;
+        let controller = controller(&check, &raw, &joint_labels(&raw, &arm))?;
         let safety = safety(&check, &raw)?;
         let trajectory = trajectory(&check, &raw.trajectory.joint, &control_loop)?;
         let plant = plant(&check, &raw)?;
@@ -209,6 +213,9 @@ fn robot(check: &Check, raw: &RawConfig) -> Result<RobotConfig, ConfigError> {
     }
     let known = &raw.robot.two_link;
     Ok(RobotConfig {
+        urdf: check.arm.urdf.clone(),
+        dof: check.arm.dof,
+        parameter_count: check.arm.parameter_count,
         name: name.clone(),
         model: raw.robot.model,
         two_link: TwoLinkNominal {
@@ -289,8 +296,8 @@ fn rt(
 
 /// `index (name)` of each joint for messages about per-joint gains (the names are validated
 /// later, with the trajectory).
-fn joint_labels(raw: &RawConfig) -> Vec<String> {
-    (0..raw.robot.model.dof())
+fn joint_labels(raw: &RawConfig, arm: &ResolvedArm) -> Vec<String> {
+    (0..arm.dof)
         .map(|i| match raw.trajectory.joint.get(i) {
             Some(joint) => format!("{} ({})", i, joint.name),
             None => i.to_string(),
@@ -307,9 +314,13 @@ fn controller(
     let alpha = check.joints_positive("controller.alpha", &c.alpha)?;
     let k = check.joints_positive("controller.k", &c.k)?;
     let k_l = check.joints_positive("controller.k_l", &c.k_l)?;
+    let k_a = match &c.k_a {
+        RawPerParameter::Values(v) => v.clone(),
+        RawPerParameter::All(x) => vec![*x; check.arm.parameter_count],
+    };
     let k_a = check.vector(
         "controller.k_a",
-        &c.k_a,
+        &k_a,
         check.per_parameter(),
         Check::positive,
     )?;
@@ -345,13 +356,30 @@ fn controller(
         allow_unproven_gains: c.allow_unproven_gains,
         torque_limit_nm: check.joints_positive("controller.torque_limit_nm", &c.torque_limit_nm)?,
         error_limit_rad: check.joints_positive("controller.error_limit_rad", &c.error_limit_rad)?,
-        theta_hat0: check.vector(
-            "controller.theta_hat0",
-            &c.theta_hat0,
-            check.per_parameter(),
-            Check::finite,
-        )?,
+        theta_hat0: theta_hat0(check, &c.theta_hat0)?,
     })
+}
+
+/// `controller.theta_hat0`: values, `"zero"`, or `"nominal"` (a URDF arm's own base parameters).
+fn theta_hat0(check: &Check, raw: &RawThetaHat0) -> Result<Vec<f64>, ConfigError> {
+    let key = "controller.theta_hat0";
+    match raw {
+        RawThetaHat0::Values(v) => check.vector(key, v, check.per_parameter(), Check::finite),
+        RawThetaHat0::Named(name) if name == "zero" => Ok(vec![0.0; check.arm.parameter_count]),
+        RawThetaHat0::Named(name) if name == "nominal" => {
+            check.arm.nominal.clone().ok_or_else(|| {
+                check.invalid(
+                    key,
+                    "\"nominal\" is the base parameters of the controller's URDF: it needs \
+                 robot.model = \"urdf\"",
+                )
+            })
+        }
+        RawThetaHat0::Named(other) => Err(check.invalid(
+            key,
+            format!("must be a list of numbers, \"zero\" or \"nominal\", got {other:?}"),
+        )),
+    }
 }
 
 fn safety(check: &Check, raw: &RawConfig) -> Result<SafetyConfig, ConfigError> {
@@ -376,7 +404,7 @@ fn trajectory(
             origin: check.origin.to_owned(),
             key: "trajectory.joint".to_owned(),
             expected: dof,
-            per,
+            per: per.to_owned(),
             got: joints.len(),
         });
     }
@@ -403,6 +431,18 @@ fn trajectory(
                 format!("{key}.name"),
                 format!("must be unique, got {:?} twice", joint.name),
             ));
+        }
+        if let Some(urdf_names) = &check.arm.joint_names {
+            if joint.name != urdf_names[j] {
+                return Err(check.invalid(
+                    format!("{key}.name"),
+                    format!(
+                        "must be the URDF's joint {j}, {:?} (the trajectory lists the movable \
+                         joints in the URDF's order), got {:?}",
+                        urdf_names[j], joint.name
+                    ),
+                ));
+            }
         }
         if joint.segment.is_empty() {
             return Err(check.invalid(
@@ -509,6 +549,7 @@ fn plant(check: &Check, raw: &RawConfig) -> Result<PlantConfig, ConfigError> {
     let p = &raw.plant;
     Ok(PlantConfig {
         two_link: two_link_plant(check, &p.two_link)?,
+        urdf: resolve_plant_urdf(raw, check.arm)?,
         substeps: check.at_least_one("plant.substeps", p.substeps)?,
         clock: p.clock,
         q0_rad: check.joints_finite("plant.q0_rad", &p.q0_rad)?,

@@ -15,7 +15,8 @@
 use std::num::NonZeroU32;
 
 use super::{CycleTime, Drive, DriveFault};
-use crate::config::{ArmModelKind, PlantConfig};
+use crate::config::Config;
+use crate::experiment::ExperimentError;
 use crate::model::{ArmDynamics, ArmState, PlantModel, Rk4};
 
 /// [`DriveFault::code`] of a simulated arm whose state is no longer finite.
@@ -33,16 +34,17 @@ pub struct SimArm<M = PlantModel> {
 }
 
 impl SimArm {
-    /// The arm `model` of `[plant]`: true parameters, initial state `q0_rad` / `qd0_rad_s`,
-    /// `substeps` RK4 steps per period; braked while disabled.
-    pub fn from_config(model: ArmModelKind, plant: &PlantConfig) -> Self {
+    /// The arm of `[plant]`: true parameters (and payload), initial state `q0_rad` /
+    /// `qd0_rad_s`, `substeps` RK4 steps per period; braked while disabled.
+    pub fn from_config(config: &Config) -> Result<Self, ExperimentError> {
+        let plant = &config.plant;
         let initial = ArmState::from_slices(&plant.q0_rad, &plant.qd0_rad_s);
         let substeps = NonZeroU32::new(plant.substeps).unwrap_or(NonZeroU32::MIN);
-        Self::new(
-            crate::experiment::plant_model(model, plant),
+        Ok(Self::new(
+            crate::experiment::plant_model(config)?,
             initial,
             substeps,
-        )
+        ))
     }
 }
 
@@ -190,7 +192,7 @@ mod tests {
         let (cycles, final_state) = in_process(5.0);
         assert_eq!(cycles.len(), 5000);
         let config = Config::paper_default();
-        let mut arm = SimArm::from_config(config.robot.model, &config.plant);
+        let mut arm = SimArm::from_config(&config).unwrap();
         arm.enable().unwrap();
         let period_ns = config.control_loop.period_ns;
         for (k, (state, tau)) in cycles.iter().enumerate() {
@@ -214,7 +216,7 @@ mod tests {
             taus.push([c.record().tau[0], c.record().tau[1]]);
         })
         .unwrap();
-        let mut arm = SimArm::from_config(config.robot.model, &config.plant);
+        let mut arm = SimArm::from_config(&config).unwrap();
         assert_eq!(arm.substeps().get(), 4);
         arm.enable().unwrap();
         for tau in &taus {
@@ -228,7 +230,7 @@ mod tests {
         let mut config = Config::paper_default();
         config.plant.q0_rad = vec![0.25, -0.5];
         config.plant.qd0_rad_s = vec![0.125, 1.0];
-        let mut arm = SimArm::from_config(config.robot.model, &config.plant);
+        let mut arm = SimArm::from_config(&config).unwrap();
         let (mut q, mut qd) = ([0.0; 2], [0.0; 2]);
         arm.read(&at(1_000_000), &mut q, &mut qd).unwrap();
         assert_eq!((q, qd), ([0.25, -0.5], [0.125, 1.0]));
@@ -237,11 +239,10 @@ mod tests {
 
     #[test]
     fn a_disabled_arm_is_braked_and_a_free_one_falls_under_gravity() {
-        let config = Config::paper_default();
-        let mut start = config.plant.clone();
-        start.q0_rad = vec![0.3, 0.2];
-        let mut braked = SimArm::from_config(config.robot.model, &start);
-        let mut free = SimArm::from_config(config.robot.model, &start).with_brake(false);
+        let mut config = Config::paper_default();
+        config.plant.q0_rad = vec![0.3, 0.2];
+        let mut braked = SimArm::from_config(&config).unwrap();
+        let mut free = SimArm::from_config(&config).unwrap().with_brake(false);
         for _ in 0..100 {
             braked.write(&at(1_000_000), &[0.0, 0.0]).unwrap();
             free.write(&at(1_000_000), &[0.0, 0.0]).unwrap();
@@ -264,10 +265,9 @@ mod tests {
 
     #[test]
     fn a_non_finite_state_is_a_fault_that_cannot_be_reset_or_enabled() {
-        let config = Config::paper_default();
-        let mut plant = config.plant.clone();
-        plant.q0_rad = vec![f64::NAN, 0.0];
-        let mut arm = SimArm::from_config(config.robot.model, &plant);
+        let mut config = Config::paper_default();
+        config.plant.q0_rad = vec![f64::NAN, 0.0];
+        let mut arm = SimArm::from_config(&config).unwrap();
         let fault = Some(DriveFault {
             code: SIM_FAULT_NON_FINITE_STATE,
         });
@@ -275,7 +275,8 @@ mod tests {
         assert_eq!(arm.fault_reset().err(), fault);
         assert_eq!(arm.enable().err(), fault);
         assert_eq!(arm.write(&at(1_000_000), &[0.0, 0.0]).err(), fault);
-        assert!(SimArm::from_config(config.robot.model, &config.plant)
+        assert!(SimArm::from_config(&Config::paper_default())
+            .unwrap()
             .fault()
             .is_none());
     }

@@ -98,27 +98,33 @@ pub trait ArmDynamics {
 pub enum ControllerModel {
     /// The paper's planar two-link arm with its 5 parameters.
     TwoLink(TwoLinkArm),
+    /// An arm from a URDF, through its base parameters.
+    Urdf(chain::UrdfRegressor),
 }
 
 impl RegressorModel for ControllerModel {
     fn dof(&self) -> usize {
         match self {
             ControllerModel::TwoLink(arm) => RegressorModel::dof(arm),
+            ControllerModel::Urdf(arm) => RegressorModel::dof(arm),
         }
     }
     fn parameter_count(&self) -> usize {
         match self {
             ControllerModel::TwoLink(arm) => arm.parameter_count(),
+            ControllerModel::Urdf(arm) => arm.parameter_count(),
         }
     }
     fn parameter_names(&self) -> Vec<String> {
         match self {
             ControllerModel::TwoLink(arm) => arm.parameter_names(),
+            ControllerModel::Urdf(arm) => arm.parameter_names(),
         }
     }
     fn regressor_into(&self, q: &[f64], qd: &[f64], v: &[f64], a: &[f64], y: &mut DMatrix<f64>) {
         match self {
             ControllerModel::TwoLink(arm) => arm.regressor_into(q, qd, v, a, y),
+            ControllerModel::Urdf(arm) => arm.regressor_into(q, qd, v, a, y),
         }
     }
 }
@@ -128,32 +134,39 @@ impl RegressorModel for ControllerModel {
 pub enum PlantModel {
     /// The paper's planar two-link arm.
     TwoLink(TwoLinkArm),
+    /// An arm from a URDF (with the payload only the plant knows).
+    Urdf(chain::UrdfPlant),
 }
 
 impl ArmDynamics for PlantModel {
     fn dof(&self) -> usize {
         match self {
             PlantModel::TwoLink(arm) => ArmDynamics::dof(arm),
+            PlantModel::Urdf(arm) => ArmDynamics::dof(arm),
         }
     }
     fn mass_matrix_into(&self, q: &[f64], m: &mut DMatrix<f64>) {
         match self {
             PlantModel::TwoLink(arm) => arm.mass_matrix_into(q, m),
+            PlantModel::Urdf(arm) => arm.mass_matrix_into(q, m),
         }
     }
     fn coriolis_into(&self, q: &[f64], qd: &[f64], c: &mut DMatrix<f64>) {
         match self {
             PlantModel::TwoLink(arm) => arm.coriolis_into(q, qd, c),
+            PlantModel::Urdf(arm) => arm.coriolis_into(q, qd, c),
         }
     }
     fn gravity_into(&self, q: &[f64], g: &mut [f64]) {
         match self {
             PlantModel::TwoLink(arm) => arm.gravity_into(q, g),
+            PlantModel::Urdf(arm) => arm.gravity_into(q, g),
         }
     }
     fn true_parameters(&self) -> Vec<f64> {
         match self {
             PlantModel::TwoLink(arm) => arm.true_parameters(),
+            PlantModel::Urdf(arm) => arm.true_parameters(),
         }
     }
 }
