@@ -66,6 +66,7 @@ mod rt_setup;
 mod sim_cli;
 mod startup;
 mod urdf_dynamics;
+mod urdf_subset;
 
 /// With `autotests = false`, a file added to `tests/` is built only once it is declared above.
 #[test]

@@ -3,6 +3,11 @@
 //! chains); links on fixed joints lumped into the moving body before them (links fixed to the
 //! root belong to the base and are dropped); visual and collision geometry ignored. The XML is
 //! read with roxmltree ([`xml`]), so every problem names its element and line.
+//!
+//! [`UrdfOptions`] may select a subset of the movable joints (`[robot] joints`): the chain is
+//! then the selected joints, still in depth-first order (not the order of the list), and every
+//! other movable joint is a fixed joint at its held position (default 0), its motion at that
+//! position part of the placement of what it carries.
 
 mod xml;
 
@@ -38,6 +43,16 @@ pub struct UrdfArm {
     pub limits: Vec<JointLimits>,
     /// Links lumped into a moving body: `(link, joint of the body)`.
     pub lumped: Vec<(String, String)>,
+}
+
+/// Which movable joints form the chain, and where the others are held.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct UrdfOptions {
+    /// The controlled joints (`None`: every movable joint). The chain keeps the URDF's
+    /// depth-first order whatever the order of this list.
+    pub joints: Option<Vec<String>>,
+    /// Positions [rad or m] of movable joints left out of `joints` (unlisted ones: 0).
+    pub held: Vec<(String, f64)>,
 }
 
 /// Why a URDF cannot be used.
@@ -184,6 +199,57 @@ pub enum UrdfProblem {
         /// The name.
         name: String,
     },
+    /// A selected joint that is not a movable joint of the URDF.
+    #[error("joints: `{joint}` is not a movable joint of the URDF (movable joints: {})", movable.join(", "))]
+    UnknownJoint {
+        /// The name given.
+        joint: String,
+        /// The movable joints, in file order.
+        movable: Vec<String>,
+    },
+    /// An empty selection.
+    #[error("joints: the list is empty (select at least one movable joint)")]
+    NoJointSelected,
+    /// A joint selected twice.
+    #[error("joints: `{joint}` is selected twice")]
+    SelectedTwice {
+        /// The joint.
+        joint: String,
+    },
+    /// A held position for a joint that is not a movable joint.
+    #[error("held position for `{joint}`: not a movable joint of the URDF (movable joints: {})", movable.join(", "))]
+    HeldUnknown {
+        /// The name given.
+        joint: String,
+        /// The movable joints, in file order.
+        movable: Vec<String>,
+    },
+    /// A held position for a joint that is controlled.
+    #[error(
+        "held position for `{joint}`: the joint is selected (controlled), so it cannot be held"
+    )]
+    HeldSelected {
+        /// The joint.
+        joint: String,
+    },
+    /// Two held positions for one joint.
+    #[error("held position for `{joint}` is given twice")]
+    HeldTwice {
+        /// The joint.
+        joint: String,
+    },
+    /// A held position outside the joint's limits (or not finite).
+    #[error("held position {position} of `{joint}` is outside its limits [{lower}, {upper}]")]
+    HeldOutsideLimits {
+        /// The joint.
+        joint: String,
+        /// The position given.
+        position: f64,
+        /// The lower limit (-inf for a continuous joint).
+        lower: f64,
+        /// The upper limit (inf for a continuous joint).
+        upper: f64,
+    },
     /// The chain is empty or too long.
     #[error("{0}")]
     Chain(ChainError),
@@ -191,20 +257,39 @@ pub enum UrdfProblem {
 
 /// Reads the URDF at `path`, with `gravity` [m/s^2] in the root link's frame.
 pub fn load_urdf(path: &Path, gravity: Vector3<f64>) -> Result<UrdfArm, UrdfError> {
+    load_urdf_with(path, gravity, &UrdfOptions::default())
+}
+
+/// [`load_urdf`] with a joint subset and held positions.
+pub fn load_urdf_with(
+    path: &Path,
+    gravity: Vector3<f64>,
+    options: &UrdfOptions,
+) -> Result<UrdfArm, UrdfError> {
     let text = std::fs::read_to_string(path).map_err(|source| UrdfError::Read {
         path: path.to_path_buf(),
         source,
     })?;
-    parse_urdf(&text, &path.display().to_string(), gravity)
+    parse_urdf_with(&text, &path.display().to_string(), gravity, options)
 }
 
 /// [`load_urdf`] of a URDF's text; `origin` names it in errors.
 pub fn parse_urdf(text: &str, origin: &str, gravity: Vector3<f64>) -> Result<UrdfArm, UrdfError> {
+    parse_urdf_with(text, origin, gravity, &UrdfOptions::default())
+}
+
+/// [`parse_urdf`] with a joint subset and held positions.
+pub fn parse_urdf_with(
+    text: &str,
+    origin: &str,
+    gravity: Vector3<f64>,
+    options: &UrdfOptions,
+) -> Result<UrdfArm, UrdfError> {
     let robot = xml::read_robot(text).map_err(|source| UrdfError::Parse {
         origin: origin.to_owned(),
         source,
     })?;
-    build(&robot, gravity).map_err(|problem| UrdfError::Invalid {
+    build(&robot, gravity, options).map_err(|problem| UrdfError::Invalid {
         origin: origin.to_owned(),
         problem,
     })
@@ -269,7 +354,105 @@ fn link_inertia(link: &xml::Link) -> Result<Option<BodyInertia>, UrdfProblem> {
     Ok(Some(BodyInertia::from_mass_com_inertia(m, &at.trans, &i_c)))
 }
 
-fn build(robot: &xml::Robot, gravity: Vector3<f64>) -> Result<UrdfArm, UrdfProblem> {
+fn is_movable(kind: &str) -> bool {
+    matches!(kind, "revolute" | "continuous" | "prismatic")
+}
+
+/// The held position of every movable joint that `options` leaves out of the chain.
+fn held_positions<'a>(
+    robot: &'a xml::Robot,
+    options: &UrdfOptions,
+) -> Result<HashMap<&'a str, f64>, UrdfProblem> {
+    let movable: Vec<&xml::Joint> = robot
+        .joints
+        .iter()
+        .filter(|j| is_movable(&j.kind))
+        .collect();
+    let movable_names = || movable.iter().map(|j| j.name.clone()).collect::<Vec<_>>();
+    let selected: HashSet<&str> = match &options.joints {
+        None => movable.iter().map(|j| j.name.as_str()).collect(),
+        Some(list) => {
+            if list.is_empty() {
+                return Err(UrdfProblem::NoJointSelected);
+            }
+            let mut selected = HashSet::new();
+            for name in list {
+                if !movable.iter().any(|j| j.name == *name) {
+                    return Err(UrdfProblem::UnknownJoint {
+                        joint: name.clone(),
+                        movable: movable_names(),
+                    });
+                }
+                if !selected.insert(name.as_str()) {
+                    return Err(UrdfProblem::SelectedTwice {
+                        joint: name.clone(),
+                    });
+                }
+            }
+            selected
+        }
+    };
+    let mut held: HashMap<&str, f64> = movable
+        .iter()
+        .filter(|j| !selected.contains(j.name.as_str()))
+        .map(|j| (j.name.as_str(), 0.0))
+        .collect();
+    let mut given = HashSet::new();
+    for (name, position) in &options.held {
+        let Some(joint) = movable.iter().find(|j| j.name == *name) else {
+            return Err(UrdfProblem::HeldUnknown {
+                joint: name.clone(),
+                movable: movable_names(),
+            });
+        };
+        if selected.contains(name.as_str()) {
+            return Err(UrdfProblem::HeldSelected {
+                joint: name.clone(),
+            });
+        }
+        if !given.insert(name.as_str()) {
+            return Err(UrdfProblem::HeldTwice {
+                joint: name.clone(),
+            });
+        }
+        // Limits as the chain reports them: none for a continuous joint or an empty range.
+        let (lower, upper) = match (joint.kind.as_str(), joint.limit) {
+            ("continuous", _) => (f64::NEG_INFINITY, f64::INFINITY),
+            (_, l) if l.lower < l.upper => (l.lower, l.upper),
+            _ => (f64::NEG_INFINITY, f64::INFINITY),
+        };
+        if !(position.is_finite() && lower <= *position && *position <= upper) {
+            return Err(UrdfProblem::HeldOutsideLimits {
+                joint: name.clone(),
+                position: *position,
+                lower,
+                upper,
+            });
+        }
+        held.insert(joint.name.as_str(), *position);
+    }
+    Ok(held)
+}
+
+/// A joint's motion at position `q` (rotation about or translation along `axis`).
+fn joint_motion(kind: JointKind, axis: &Unit<Vector3<f64>>, q: f64) -> Placement {
+    match kind {
+        JointKind::Revolute => Placement {
+            rot: *Rotation3::from_axis_angle(axis, q).matrix(),
+            trans: Vector3::zeros(),
+        },
+        JointKind::Prismatic => Placement {
+            rot: Matrix3::identity(),
+            trans: axis.into_inner() * q,
+        },
+    }
+}
+
+fn build(
+    robot: &xml::Robot,
+    gravity: Vector3<f64>,
+    options: &UrdfOptions,
+) -> Result<UrdfArm, UrdfProblem> {
     let mut links: HashMap<&str, &xml::Link> = HashMap::new();
     for l in &robot.links {
         if links.insert(l.name.as_str(), l).is_some() {
@@ -316,6 +499,7 @@ fn build(robot: &xml::Robot, gravity: Vector3<f64>) -> Result<UrdfArm, UrdfProbl
     let [root] = roots.as_slice() else {
         return Err(UrdfProblem::Root { roots });
     };
+    let held = held_positions(robot, options)?;
 
     let mut walk = Walk {
         links: &links,
@@ -325,6 +509,7 @@ fn build(robot: &xml::Robot, gravity: Vector3<f64>) -> Result<UrdfArm, UrdfProbl
         limits: Vec::new(),
         lumped: Vec::new(),
         visited: HashSet::new(),
+        held: &held,
     };
     walk.visit(root, None, Placement::identity(), false)?;
     if let Some(l) = robot
@@ -364,6 +549,8 @@ struct Walk<'a> {
     limits: Vec<JointLimits>,
     lumped: Vec<(String, String)>,
     visited: HashSet<&'a str>,
+    /// Movable joints outside the chain, with their positions.
+    held: &'a HashMap<&'a str, f64>,
 }
 
 impl<'a> Walk<'a> {
@@ -419,6 +606,12 @@ impl<'a> Walk<'a> {
                     axis: j.axis,
                 });
             }
+            let axis = Unit::new_normalize(axis);
+            if let Some(&q) = self.held.get(j.name.as_str()) {
+                let placed = origin.then(&joint_motion(kind, &axis, q));
+                self.visit(j.child.as_str(), body, placed, true)?;
+                continue;
+            }
             let positive = |v: f64| (v.is_finite() && v > 0.0).then_some(v);
             self.limits.push(JointLimits {
                 position: position.filter(|(lo, hi)| lo < hi),
@@ -428,7 +621,7 @@ impl<'a> Walk<'a> {
             self.joints.push(ChainJoint {
                 name: j.name.clone(),
                 kind,
-                axis: Unit::new_normalize(axis),
+                axis,
                 parent: body,
                 origin,
                 inertia: BodyInertia([0.0; super::chain::BODY_PARAMETERS]),
@@ -560,5 +753,149 @@ mod tests {
             err.to_string().starts_with("broken.urdf: not a valid URDF"),
             "{err}"
         );
+    }
+
+    fn three_joints(third_kind: &str) -> String {
+        urdf(&format!(
+            r#"<link name="base"/><link name="a">{LINK}</link><link name="b"><inertial><origin xyz="0.3 0.1 0" rpy="0 0 0"/><mass value="2"/><inertia ixx="0.1" ixy="0" ixz="0" iyy="0.2" iyz="0" izz="0.25"/></inertial></link><link name="c">{LINK}</link>{}<joint name="j2" type="revolute"><parent link="a"/><child link="b"/><origin xyz="0 0 0.5" rpy="0 0 0"/><axis xyz="1 0 0"/><limit lower="-1" upper="1" effort="10" velocity="2"/></joint><joint name="j3" type="{third_kind}"><parent link="b"/><child link="c"/><origin xyz="0.4 0 0" rpy="0 0 0"/><axis xyz="0 1 0"/><limit lower="-1" upper="1" effort="10" velocity="2"/></joint>"#,
+            joint("j1", "revolute", "base", "a"),
+        ))
+    }
+
+    fn with(text: &str, options: &UrdfOptions) -> Result<UrdfArm, UrdfError> {
+        parse_urdf_with(text, "t", Vector3::new(0.0, 0.0, -9.81), options)
+    }
+
+    fn close(a: &[f64], b: &[f64]) {
+        assert_eq!(a.len(), b.len());
+        for (i, (x, y)) in a.iter().zip(b).enumerate() {
+            assert!((x - y).abs() <= 1e-12, "[{i}]: {x} vs {y}");
+        }
+    }
+
+    #[test]
+    fn a_subset_keeps_the_depth_first_order_and_lumps_held_joints_at_their_position() {
+        let text = three_joints("revolute");
+        let options = UrdfOptions {
+            joints: Some(vec!["j3".into(), "j1".into()]),
+            held: vec![("j2".into(), 0.7)],
+        };
+        let arm = with(&text, &options).unwrap();
+        let names: Vec<&str> = arm.chain.joints().iter().map(|j| j.name.as_str()).collect();
+        assert_eq!(names, ["j1", "j3"], "depth-first, not the list's order");
+        assert_eq!(arm.chain.joints()[1].parent, Some(0));
+        assert_eq!(arm.lumped, vec![("b".to_owned(), "j1".to_owned())]);
+        assert_eq!(arm.limits.len(), 2);
+        // The same arm with j2 written as a fixed joint rotated by 0.7 about its x axis.
+        let fixed = text.replace(
+            r#"<joint name="j2" type="revolute"><parent link="a"/><child link="b"/><origin xyz="0 0 0.5" rpy="0 0 0"/>"#,
+            r#"<joint name="j2" type="fixed"><parent link="a"/><child link="b"/><origin xyz="0 0 0.5" rpy="0.7 0 0"/>"#,
+        );
+        assert_ne!(fixed, text);
+        let reference = with(&fixed, &UrdfOptions::default()).unwrap();
+        assert_eq!(reference.chain.dof(), 2);
+        close(&arm.chain.parameters(), &reference.chain.parameters());
+        let (o, r) = (
+            &arm.chain.joints()[1].origin,
+            &reference.chain.joints()[1].origin,
+        );
+        close(o.rot.as_slice(), r.rot.as_slice());
+        close(o.trans.as_slice(), r.trans.as_slice());
+        // Held at 0 by default: the placement is the joint's origin.
+        let at_zero = with(
+            &text,
+            &UrdfOptions {
+                joints: Some(vec!["j1".into(), "j3".into()]),
+                held: vec![],
+            },
+        )
+        .unwrap();
+        let unrotated = with(
+            &fixed.replace(r#"rpy="0.7 0 0""#, r#"rpy="0 0 0""#),
+            &UrdfOptions::default(),
+        )
+        .unwrap();
+        close(&at_zero.chain.parameters(), &unrotated.chain.parameters());
+    }
+
+    #[test]
+    fn a_held_prismatic_joint_translates_what_it_carries() {
+        let text = three_joints("prismatic");
+        let held = |q: f64| {
+            with(
+                &text,
+                &UrdfOptions {
+                    joints: Some(vec!["j1".into(), "j2".into()]),
+                    held: vec![("j3".into(), q)],
+                },
+            )
+            .unwrap()
+        };
+        let (at0, at1) = (held(0.0), held(0.5));
+        // Link c (1 kg) moves 0.5 m along y of b's frame: the first moment of j2's body changes
+        // by exactly 1 kg * 0.5 m along y.
+        let (p0, p1) = (at0.chain.parameters(), at1.chain.parameters());
+        assert!((p1[10] - p0[10]).abs() < 1e-15, "mass unchanged");
+        assert!(
+            (p1[12] - p0[12] - 0.5).abs() < 1e-12,
+            "{} {}",
+            p0[12],
+            p1[12]
+        );
+        assert_eq!(at1.lumped, vec![("c".to_owned(), "j2".to_owned())]);
+    }
+
+    #[test]
+    fn bad_subsets_and_held_positions_are_refused_naming_the_joint() {
+        let text = three_joints("continuous");
+        let opts = |joints: Option<&[&str]>, held: &[(&str, f64)]| UrdfOptions {
+            joints: joints.map(|j| j.iter().map(|s| s.to_string()).collect()),
+            held: held.iter().map(|(n, q)| (n.to_string(), *q)).collect(),
+        };
+        let cases = [
+            (
+                opts(Some(&["j1", "j9"]), &[]),
+                "joints: `j9` is not a movable joint of the URDF (movable joints: j1, j2, j3)",
+            ),
+            (
+                opts(Some(&["j1", "j1"]), &[]),
+                "joints: `j1` is selected twice",
+            ),
+            (
+                opts(Some(&["j1"]), &[("j1", 0.0)]),
+                "held position for `j1`: the joint is selected",
+            ),
+            (
+                opts(None, &[("j2", 0.0)]),
+                "held position for `j2`: the joint is selected",
+            ),
+            (
+                opts(Some(&["j1"]), &[("nope", 0.0)]),
+                "held position for `nope`: not a movable joint of the URDF (movable joints: j1, j2, j3)",
+            ),
+            (
+                opts(Some(&["j1"]), &[("j2", 1.5)]),
+                "held position 1.5 of `j2` is outside its limits [-1, 1]",
+            ),
+            (
+                opts(Some(&["j1"]), &[("j2", f64::NAN)]),
+                "held position NaN of `j2` is outside its limits",
+            ),
+            (
+                opts(Some(&["j1"]), &[("j2", 0.1), ("j2", 0.2)]),
+                "held position for `j2` is given twice",
+            ),
+            (opts(Some(&[]), &[]), "joints: the list is empty"),
+        ];
+        for (options, expected) in cases {
+            let err = with(&text, &options).unwrap_err().to_string();
+            assert!(
+                err.contains(expected),
+                "{err:?} should contain {expected:?}"
+            );
+        }
+        // A continuous joint has no limits to be outside of.
+        let arm = with(&text, &opts(Some(&["j1", "j2"]), &[("j3", 10.0)])).unwrap();
+        assert_eq!(arm.chain.dof(), 2);
     }
 }
