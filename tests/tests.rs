@@ -45,6 +45,7 @@ mod law_no_alloc;
 mod lockstep_equivalence;
 mod loop_jitter;
 mod loop_jitter_bench;
+mod model_cli;
 mod paper_claims;
 mod paper_fixture;
 mod plant_no_alloc;

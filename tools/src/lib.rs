@@ -6,6 +6,8 @@
 //! - [`replay`]: `halc replay`, recorded states fed back through the same control cycle.
 //! - [`report`], [`plot`], [`compare`]: log consumers (`halc report`, `halc plot`) and the
 //!   four-controller comparison (`halc compare`).
+//! - [`model`]: `halc model`, what halc makes of a URDF (structure, parameters, dynamics at
+//!   given states), to check it against another library.
 //! - [`bench`](mod@bench): `halc bench`, the benchmark against the machine's own limits
 //!   (`BENCHMARKS.md`).
 //!
@@ -15,6 +17,7 @@
 pub mod bench;
 pub mod compare;
 pub mod launch;
+pub mod model;
 pub mod plot;
 pub mod replay;
 pub mod report;

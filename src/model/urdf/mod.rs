@@ -239,12 +239,18 @@ pub enum UrdfProblem {
         joint: String,
     },
     /// A held position outside the joint's limits (or not finite).
-    #[error("held position {position} of `{joint}` is outside its limits [{lower}, {upper}]")]
+    #[error(
+        "held position {position}{} of `{joint}` is outside its limits [{lower}, {upper}]{}",
+        if *default { " (the default)" } else { "" },
+        if *default { ": give it a held position within them" } else { "" }
+    )]
     HeldOutsideLimits {
         /// The joint.
         joint: String,
-        /// The position given.
+        /// The position.
         position: f64,
+        /// Whether it is the default (0), not given.
+        default: bool,
         /// The lower limit (-inf for a continuous joint).
         lower: f64,
         /// The upper limit (inf for a continuous joint).
@@ -415,21 +421,28 @@ fn held_positions<'a>(
                 joint: name.clone(),
             });
         }
-        // Limits as the chain reports them: none for a continuous joint or an empty range.
+        held.insert(joint.name.as_str(), *position);
+    }
+    // Every held position, the default 0 included, within the joint's limits (none for a
+    // continuous joint or an empty range, as the chain reports them).
+    for joint in &movable {
+        let Some(&position) = held.get(joint.name.as_str()) else {
+            continue;
+        };
         let (lower, upper) = match (joint.kind.as_str(), joint.limit) {
             ("continuous", _) => (f64::NEG_INFINITY, f64::INFINITY),
             (_, l) if l.lower < l.upper => (l.lower, l.upper),
             _ => (f64::NEG_INFINITY, f64::INFINITY),
         };
-        if !(position.is_finite() && lower <= *position && *position <= upper) {
+        if !(position.is_finite() && lower <= position && position <= upper) {
             return Err(UrdfProblem::HeldOutsideLimits {
-                joint: name.clone(),
-                position: *position,
+                joint: joint.name.clone(),
+                position,
+                default: !given.contains(joint.name.as_str()),
                 lower,
                 upper,
             });
         }
-        held.insert(joint.name.as_str(), *position);
     }
     Ok(held)
 }
@@ -894,6 +907,19 @@ mod tests {
                 "{err:?} should contain {expected:?}"
             );
         }
+        // The default 0 must be within the limits too.
+        let shifted = three_joints("revolute").replace(
+            r#"<axis xyz="0 1 0"/><limit lower="-1" upper="1""#,
+            r#"<axis xyz="0 1 0"/><limit lower="0.5" upper="1""#,
+        );
+        let err = with(&shifted, &opts(Some(&["j1", "j2"]), &[]))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("held position 0 (the default) of `j3` is outside its limits [0.5, 1]: give it a held position"),
+            "{err}"
+        );
+        assert!(with(&shifted, &opts(Some(&["j1", "j2"]), &[("j3", 0.75)])).is_ok());
         // A continuous joint has no limits to be outside of.
         let arm = with(&text, &opts(Some(&["j1", "j2"]), &[("j3", 10.0)])).unwrap();
         assert_eq!(arm.chain.dof(), 2);

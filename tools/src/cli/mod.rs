@@ -8,6 +8,7 @@ mod check_config;
 pub mod compare;
 pub mod conformance;
 pub mod launch;
+pub mod model;
 pub mod plot;
 pub mod replay;
 pub mod report;
@@ -82,6 +83,8 @@ enum Command {
     Compare(compare::CompareArgs),
     /// Measure the loop, IPC, compute and run speed side by side with the machine's limits.
     Bench(bench::BenchArgs),
+    /// Inspect a URDF model or evaluate its dynamics, to check it against another library.
+    Model(model::ModelArgs),
 }
 
 const LOG_AFTER_HELP: &str = "\
@@ -227,6 +230,7 @@ pub fn run() -> anyhow::Result<ExitCode> {
             compare::run(&config, &args)
         }
         Command::Bench(args) => bench::run(&args),
+        Command::Model(args) => model::run(&args),
     }
 }
 
