@@ -45,6 +45,7 @@ mod law_no_alloc;
 mod lockstep_equivalence;
 mod loop_jitter;
 mod loop_jitter_bench;
+mod model_cli;
 mod paper_claims;
 mod paper_fixture;
 mod plant_no_alloc;
@@ -67,6 +68,7 @@ mod sim_cli;
 mod startup;
 mod urdf_arm;
 mod urdf_dynamics;
+mod urdf_subset;
 
 /// With `autotests = false`, a file added to `tests/` is built only once it is declared above.
 #[test]
