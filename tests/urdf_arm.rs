@@ -14,8 +14,17 @@ use crate::faults_support::{
 };
 use crate::support::halc_path;
 
+fn shipped(name: &str) -> Config {
+    Config::load(
+        &PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+            .join("config")
+            .join(name),
+    )
+    .unwrap()
+}
+
 fn ur5_config() -> Config {
-    Config::load(&PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("config/ur5.toml")).unwrap()
+    shipped("ur5.toml")
 }
 
 #[test]
@@ -53,18 +62,22 @@ fn the_ur5_config_runs_in_sim_and_launch_fast_bit_equal_and_replays_bit_exact() 
     );
 }
 
+/// The daemon's cycle, the in-process drive and the URDF plant allocate only at set-up: a run
+/// twice as long allocates the same, for the 6- and the 7-joint arm.
 #[test]
-fn sim_cycles_of_the_six_joint_arm_make_no_allocation() {
+fn sim_cycles_of_the_six_and_seven_joint_arms_make_no_allocation() {
     use crate::alloc_support::count;
-    let allocs_for = |duration_s: f64| {
-        let mut config = ur5_config();
-        config.run.duration_s = duration_s;
-        let experiment = Experiment::new(&config).unwrap();
-        let (allocs, _, out) = count(|| run_sim(&experiment, &mut |_: &SimCycle<'_>| {}));
-        assert!(out.unwrap().fault.is_none());
-        allocs
-    };
-    assert_eq!(allocs_for(1.0), allocs_for(2.0));
+    for name in ["ur5.toml", "panda.toml"] {
+        let allocs_for = |duration_s: f64| {
+            let mut config = shipped(name);
+            config.run.duration_s = duration_s;
+            let experiment = Experiment::new(&config).unwrap();
+            let (allocs, _, out) = count(|| run_sim(&experiment, &mut |_: &SimCycle<'_>| {}));
+            assert!(out.unwrap().fault.is_none(), "{name}");
+            allocs
+        };
+        assert_eq!(allocs_for(1.0), allocs_for(2.0), "{name}");
+    }
 }
 
 fn refused(dir: &Path, toml: &str) -> String {
