@@ -299,9 +299,15 @@ impl fmt::Display for Comparison {
             f,
             "final = the joint's last trajectory period; rms e over the whole run\n"
         )?;
+        // The joint column fits the longest name (URDF joints are long: `shoulder_lift_joint`).
+        let width = self
+            .controllers
+            .iter()
+            .flat_map(|row| row.joints.iter().map(|j| j.name.len()))
+            .fold(8, usize::max);
         writeln!(
             f,
-            "{:<10} {:<8} {:>15} {:>14} {:>13} {:>14} {:>14} {:>15}  fault",
+            "{:<10} {:<width$} {:>15} {:>14} {:>13} {:>14} {:>14} {:>15}  fault",
             "controller",
             "joint",
             "final period[s]",
@@ -320,7 +326,7 @@ impl fmt::Display for Comparison {
                 };
                 writeln!(
                     f,
-                    "{:<10} {:<8} {:>15} {:>14.4e} {:>13.4e} {:>14.4} {:>14.4} {:>15.4}  {}",
+                    "{:<10} {:<width$} {:>15} {:>14.4e} {:>13.4e} {:>14.4} {:>14.4} {:>15.4}  {}",
                     if i == 0 {
                         row.controller.to_string()
                     } else {
