@@ -1,6 +1,7 @@
 //! `halc model inspect` and `halc model eval` through the real binary, against the Pinocchio
 //! golden data of `tests/fixtures/arms/` (scripts/golden/README.md), and their errors.
 
+use crate::arm_support::{arms_dir, close, flat, golden, Golden};
 use crate::support;
 
 use std::path::{Path, PathBuf};
@@ -9,36 +10,6 @@ use std::process::{Command, Output};
 use serde::Deserialize;
 
 const REPO: &str = env!("CARGO_MANIFEST_DIR");
-
-#[derive(Deserialize)]
-struct Golden {
-    urdf: String,
-    joints: Vec<String>,
-    parameters: Vec<f64>,
-    base_parameter_count: Count,
-    states: Vec<GoldenState>,
-}
-
-#[derive(Deserialize)]
-struct Count {
-    count: usize,
-}
-
-#[derive(Deserialize)]
-#[allow(non_snake_case)]
-struct GoldenState {
-    q: Vec<f64>,
-    qd: Vec<f64>,
-    qdd: Vec<f64>,
-    v: Vec<f64>,
-    a: Vec<f64>,
-    tau: Vec<f64>,
-    M: Vec<Vec<f64>>,
-    g: Vec<f64>,
-    C: Vec<Vec<f64>>,
-    Y: Vec<Vec<f64>>,
-    Y_ref_times_pi: Vec<f64>,
-}
 
 #[derive(Deserialize)]
 struct Evaluation {
@@ -59,17 +30,8 @@ struct StateOutput {
     Y_ref: Option<Vec<Vec<f64>>>,
 }
 
-fn arms() -> PathBuf {
-    Path::new(REPO).join("tests/fixtures/arms")
-}
-
-fn golden(stem: &str) -> Golden {
-    let text = std::fs::read_to_string(arms().join(format!("{stem}.golden.json"))).unwrap();
-    serde_json::from_str(&text).unwrap()
-}
-
 fn urdf(stem: &str) -> String {
-    arms()
+    arms_dir()
         .join(format!("{stem}.urdf"))
         .to_string_lossy()
         .into_owned()
@@ -86,22 +48,6 @@ fn halc(args: &[&str]) -> Output {
 
 fn stderr(out: &Output) -> String {
     String::from_utf8_lossy(&out.stderr).into_owned()
-}
-
-/// `|x - y| <= tol * max(1, |y|)` entry by entry.
-fn close(what: &str, x: &[f64], y: &[f64], tol: f64) {
-    assert_eq!(x.len(), y.len(), "{what}: lengths");
-    for (i, (a, b)) in x.iter().zip(y).enumerate() {
-        assert!(
-            (a - b).abs() <= tol * b.abs().max(1.0),
-            "{what}[{i}]: {a} vs golden {b} (diff {:e})",
-            (a - b).abs()
-        );
-    }
-}
-
-fn flat(m: &[Vec<f64>]) -> Vec<f64> {
-    m.iter().flatten().copied().collect()
 }
 
 fn times(m: &[Vec<f64>], x: &[f64]) -> Vec<f64> {
@@ -134,7 +80,7 @@ fn write_states(dir: &Path, g: &Golden) -> PathBuf {
 
 fn eval_reproduces_the_golden_dynamics(stem: &str) {
     let g = golden(stem);
-    assert_eq!(urdf(stem), arms().join(&g.urdf).to_string_lossy());
+    assert_eq!(urdf(stem), arms_dir().join(&g.urdf).to_string_lossy());
     let dir = tempfile::tempdir().unwrap();
     let states = write_states(dir.path(), &g);
     let out = halc(&[

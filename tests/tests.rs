@@ -11,6 +11,7 @@
 //! the tests run this binary on one test with `--exact module::test`.
 
 mod alloc_support;
+mod arm_support;
 mod device_support;
 mod faults_support;
 mod log_support;

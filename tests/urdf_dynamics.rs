@@ -3,71 +3,23 @@
 //! `g`, the Christoffel `C`, the regressor, and the Slotine-Li regressor with independent
 //! `v`, `a`; plus the identities that hold whatever the data (`Mdot - 2C` skew).
 
-use std::path::PathBuf;
-
 use halc::model::urdf::load_urdf;
 use halc::model::ArmDynamics as _;
 use halc::model::{chain::Chain, RegressorModel as _};
 use nalgebra::{DMatrix, Vector3};
-use serde::Deserialize;
 
-#[derive(Deserialize)]
-struct Golden {
-    urdf: String,
-    gravity: [f64; 3],
-    joints: Vec<String>,
-    parameters: Vec<f64>,
-    states: Vec<GoldenState>,
-}
-
-#[derive(Deserialize)]
-#[allow(non_snake_case)]
-struct GoldenState {
-    q: Vec<f64>,
-    qd: Vec<f64>,
-    qdd: Vec<f64>,
-    v: Vec<f64>,
-    a: Vec<f64>,
-    tau: Vec<f64>,
-    M: Vec<Vec<f64>>,
-    g: Vec<f64>,
-    C: Vec<Vec<f64>>,
-    Y: Vec<Vec<f64>>,
-    Y_ref_times_pi: Vec<f64>,
-    Y_sl: Vec<Vec<f64>>,
-}
-
-fn arms_dir() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/arms")
-}
+use crate::arm_support::{arms_dir, close, flat, Golden};
 
 fn golden(stem: &str) -> (Golden, Chain) {
-    let text = std::fs::read_to_string(arms_dir().join(format!("{stem}.golden.json"))).unwrap();
-    let g: Golden = serde_json::from_str(&text).unwrap();
+    let g = crate::arm_support::golden(stem);
     let arm = load_urdf(&arms_dir().join(&g.urdf), Vector3::from(g.gravity)).unwrap();
     (g, arm.chain)
-}
-
-/// `|x - y| <= tol * max(1, |y|)` entry by entry.
-fn close(what: &str, x: &[f64], y: &[f64], tol: f64) {
-    assert_eq!(x.len(), y.len(), "{what}: lengths");
-    for (i, (a, b)) in x.iter().zip(y).enumerate() {
-        assert!(
-            (a - b).abs() <= tol * b.abs().max(1.0),
-            "{what}[{i}]: {a} vs golden {b} (diff {:e})",
-            (a - b).abs()
-        );
-    }
 }
 
 fn rows(m: &DMatrix<f64>) -> Vec<f64> {
     m.row_iter()
         .flat_map(|r| r.iter().copied().collect::<Vec<_>>())
         .collect()
-}
-
-fn flat(m: &[Vec<f64>]) -> Vec<f64> {
-    m.iter().flatten().copied().collect()
 }
 
 fn check_arm(stem: &str) {
@@ -209,16 +161,6 @@ fn chain_dynamics_and_regressor_make_no_allocation_for_every_arm_size() {
     }
 }
 
-#[derive(Deserialize)]
-struct BaseCount {
-    base_parameter_count: Count,
-}
-
-#[derive(Deserialize)]
-struct Count {
-    count: usize,
-}
-
 /// The numerically found base parameters: as many as Pinocchio's regressor has rank, and the
 /// base regressor (the independent columns) times `beta` reproduces `M a + C v + g`.
 #[test]
@@ -226,10 +168,8 @@ fn base_parameters_have_pinocchios_rank_and_reproduce_the_torques() {
     use halc::model::chain::BaseParameters;
     for stem in ["two_link_paper", "ur5_robot", "panda_arm"] {
         let (g, chain) = golden(stem);
-        let text = std::fs::read_to_string(arms_dir().join(format!("{stem}.golden.json"))).unwrap();
-        let expected: BaseCount = serde_json::from_str(&text).unwrap();
         let base = BaseParameters::of(&chain);
-        assert_eq!(base.count(), expected.base_parameter_count.count, "{stem}");
+        assert_eq!(base.count(), g.base_parameter_count.count, "{stem}");
         let beta = nalgebra::DVector::from_vec(base.from_standard(&chain.parameters()));
         let n = chain.dof();
         let mut y = DMatrix::zeros(n, 10 * n);
@@ -373,19 +313,6 @@ fn on_the_ur5_with_an_unknown_payload_the_hybrid_law_beats_pd_and_allocates_noth
     );
 }
 
-#[derive(Deserialize)]
-struct GoldenEnergy {
-    energy: Vec<EnergyState>,
-}
-
-#[derive(Deserialize)]
-struct EnergyState {
-    q: Vec<f64>,
-    qd: Vec<f64>,
-    kinetic: f64,
-    potential: f64,
-}
-
 /// Kinetic and potential energy equal Pinocchio's, and the simulated arm under zero torque
 /// conserves their sum: RK4 over 2 s at 1 kHz on the 6- and 7-joint arms.
 #[test]
@@ -393,9 +320,7 @@ fn energies_equal_pinocchio_and_the_unactuated_plant_conserves_them() {
     use halc::model::{kinetic_energy, ArmState, DynamicsWorkspace, Rk4};
     use std::num::NonZeroU32;
     for stem in ["ur5_robot", "panda_arm", "two_link_paper"] {
-        let (_, chain) = golden(stem);
-        let text = std::fs::read_to_string(arms_dir().join(format!("{stem}.golden.json"))).unwrap();
-        let golden: GoldenEnergy = serde_json::from_str(&text).unwrap();
+        let (golden, chain) = golden(stem);
         let n = chain.dof();
         let mut m = DMatrix::zeros(n, n);
         for e in &golden.energy {

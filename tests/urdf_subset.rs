@@ -2,39 +2,16 @@
 //! wrist held, has the full UR5's dynamics with the wrist at the held position and at rest
 //! (both chains are checked against Pinocchio in `urdf_dynamics.rs`).
 
-use std::path::PathBuf;
-
+use crate::arm_support::{arms_dir, close, golden};
 use halc::model::urdf::{load_urdf, load_urdf_with, UrdfOptions};
 use nalgebra::{DMatrix, DVector, Vector3};
-use serde::Deserialize;
-
-#[derive(Deserialize)]
-struct Golden {
-    gravity: [f64; 3],
-    states: Vec<State>,
-}
-
-#[derive(Deserialize)]
-struct State {
-    q: Vec<f64>,
-    qd: Vec<f64>,
-    qdd: Vec<f64>,
-    v: Vec<f64>,
-    a: Vec<f64>,
-}
 
 const ARM: [&str; 3] = ["shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint"];
 const WRIST: [&str; 3] = ["wrist_1_joint", "wrist_2_joint", "wrist_3_joint"];
 
-fn close(what: &str, x: &[f64], y: &[f64]) {
-    assert_eq!(x.len(), y.len(), "{what}: lengths");
-    for (i, (a, b)) in x.iter().zip(y).enumerate() {
-        assert!(
-            (a - b).abs() <= 1e-12 * b.abs().max(1.0),
-            "{what}[{i}]: {a} vs {b} (diff {:e})",
-            (a - b).abs()
-        );
-    }
+/// Both chains are halc's: only rounding may differ.
+fn same(what: &str, x: &[f64], y: &[f64]) {
+    close(what, x, y, 1e-12);
 }
 
 fn block(m: &DMatrix<f64>, n: usize) -> Vec<f64> {
@@ -47,10 +24,8 @@ fn block(m: &DMatrix<f64>, n: usize) -> Vec<f64> {
 /// The first three joints, then the same state with the wrist at `wrist` and at rest.
 #[test]
 fn the_ur5s_first_three_joints_equal_the_full_arm_with_the_wrist_held_at_rest() {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/arms");
-    let golden: Golden =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("ur5_robot.golden.json")).unwrap())
-            .unwrap();
+    let dir = arms_dir();
+    let golden = golden("ur5_robot");
     let urdf = dir.join("ur5_robot.urdf");
     let gravity = Vector3::from(golden.gravity);
     let full = load_urdf(&urdf, gravity).unwrap().chain;
@@ -89,20 +64,20 @@ fn the_ur5s_first_three_joints_equal_the_full_arm_with_the_wrist_held_at_rest() 
             let (q3, qd3, qdd3) = (&s.q[..3], &s.qd[..3], &s.qdd[..3]);
             full.inverse_dynamics_into(&q6, &qd6, &ext(&s.qdd, rest), &mut t6);
             sub.inverse_dynamics_into(q3, qd3, qdd3, &mut t3);
-            close(&at("tau"), &t3, &t6[..3]);
+            same(&at("tau"), &t3, &t6[..3]);
             full.mass_matrix_into(&q6, &mut m6);
             sub.mass_matrix_into(q3, &mut m3);
-            close(&at("M"), &block(&m3, 3), &block(&m6, 3));
+            same(&at("M"), &block(&m3, 3), &block(&m6, 3));
             full.gravity_into(&q6, &mut t6);
             sub.gravity_into(q3, &mut t3);
-            close(&at("g"), &t3, &t6[..3]);
+            same(&at("g"), &t3, &t6[..3]);
             full.coriolis_into(&q6, &qd6, &mut c6);
             sub.coriolis_into(q3, qd3, &mut c3);
-            close(&at("C"), &block(&c3, 3), &block(&c6, 3));
+            same(&at("C"), &block(&c3, 3), &block(&c6, 3));
             let (v6, a6) = (ext(&s.v, rest), ext(&s.a, rest));
             full.reference_torque_into(&q6, &qd6, &v6, &a6, true, &mut t6);
             sub.regressor_into(q3, qd3, &s.v[..3], &s.a[..3], &mut y3);
-            close(&at("Y_ref pi"), (&y3 * &pi3).as_slice(), &t6[..3]);
+            same(&at("Y_ref pi"), (&y3 * &pi3).as_slice(), &t6[..3]);
         }
     }
 }
