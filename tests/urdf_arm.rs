@@ -101,7 +101,8 @@ fn bad_urdf_configs_are_refused_naming_the_key() {
                 "../tests/fixtures/arms/ur5_robot.urdf",
                 &ur5.display().to_string(),
             );
-    let cases: Vec<(String, &str)> = vec![
+    let cases: Vec<(String, &str)> =
+        vec![
         (
             "[robot]\nmodel = \"urdf\"\n".to_owned(),
             "robot.urdf.file: missing required key",
@@ -125,6 +126,11 @@ fn bad_urdf_configs_are_refused_naming_the_key() {
         (
             text.replace("k_a = 0.01", "k_a = [0.01, 0.01]"),
             "controller.k_a: must have 36 entries (one per base parameter of ur5_robot.urdf)",
+        ),
+        (
+            // Elbow centred at 1.2 rad with amplitude 0.3 + 0.1: +-3.0 reaches past its +-pi limit.
+            text.replace("offset = 1.2\nsin = [0.3, 0.1]", "offset = 2.9\nsin = [0.3, 0.1]"),
+            "trajectory.joint[2]: reaches q_d = 3.2",
         ),
         (
             "[controller]\ntheta_hat0 = \"nominal\"\n".to_owned(),

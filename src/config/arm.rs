@@ -27,6 +27,8 @@ pub(super) struct ResolvedArm {
     pub joint_names: Option<Vec<String>>,
     /// The base parameters of the controller's URDF.
     pub nominal: Option<Vec<f64>>,
+    /// Each joint's position range from the URDF (`None`: continuous), for the trajectory check.
+    pub position_limits: Option<Vec<Option<(f64, f64)>>>,
 }
 
 fn invalid(origin: &str, key: &str, reason: impl Into<String>) -> ConfigError {
@@ -76,6 +78,7 @@ pub(super) fn resolve_arm(raw: &RawConfig) -> Result<ResolvedArm, ConfigError> {
                 urdf: None,
                 joint_names: None,
                 nominal: None,
+                position_limits: None,
             })
         }
         ArmModelKind::Urdf => {
@@ -91,6 +94,7 @@ pub(super) fn resolve_arm(raw: &RawConfig) -> Result<ResolvedArm, ConfigError> {
             let arm = load_urdf(&file, Vector3::from(g))
                 .map_err(|e| invalid(origin, "robot.urdf.file", e.to_string()))?;
             let names: Vec<String> = arm.chain.joints().iter().map(|j| j.name.clone()).collect();
+            let position_limits = arm.limits.iter().map(|l| l.position).collect();
             let model = UrdfRegressor::new(arm.chain);
             let parameter_count = model.parameter_count();
             if parameter_count > MAX_PARAMS {
@@ -118,6 +122,7 @@ pub(super) fn resolve_arm(raw: &RawConfig) -> Result<ResolvedArm, ConfigError> {
                 }),
                 joint_names: Some(names),
                 nominal: Some(model.nominal_parameters()),
+                position_limits: Some(position_limits),
             })
         }
     }

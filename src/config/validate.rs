@@ -17,7 +17,7 @@ use super::{
     RobotConfig, RtConfig, RunConfig, SafetyConfig, TrajectoryConfig, TwoLinkNominal, TwoLinkPlant,
 };
 use crate::contract::MAX_NAME_LEN;
-use crate::trajectory::{SegmentSpec, ShapeSpec};
+use crate::trajectory::{Desired, SegmentSpec, ShapeSpec, Trajectory};
 
 /// The length of every `[plant.two_link]` vector and what its entries are.
 const TWO_LINKS: (usize, &str) = (2, "one per link of the two-link arm");
@@ -183,6 +183,7 @@ impl TryFrom<RawConfig> for Config {
         let controller = controller(&check, &raw, &joint_labels(&raw, &arm))?;
         let safety = safety(&check, &raw)?;
         let trajectory = trajectory(&check, &raw.trajectory.joint, &control_loop)?;
+        trajectory_within_limits(&check, &trajectory, &control_loop, run.duration_s)?;
         let plant = plant(&check, &raw)?;
         let record = record(&check, &raw)?;
         Ok(Config {
@@ -380,6 +381,63 @@ fn theta_hat0(check: &Check, raw: &RawThetaHat0) -> Result<Vec<f64>, ConfigError
             format!("must be a list of numbers, \"zero\" or \"nominal\", got {other:?}"),
         )),
     }
+}
+
+/// A URDF arm's trajectory stays inside each joint's `<limit lower upper>` over the whole run
+/// (sampled at the control period, as the controller will).
+fn trajectory_within_limits(
+    check: &Check,
+    trajectory: &TrajectoryConfig,
+    control: &LoopConfig,
+    duration_s: f64,
+) -> Result<(), ConfigError> {
+    let Some(limits) = &check.arm.position_limits else {
+        return Ok(());
+    };
+    let dt_s = control.period_s();
+    // The trajectory module re-checks what `trajectory()` validated; its errors cannot occur.
+    let Ok(sampled) = Trajectory::new(&trajectory.segments(), dt_s) else {
+        return Ok(());
+    };
+    let mut desired = Desired::zeros(limits.len());
+    let cycles = (duration_s / dt_s).round() as u64;
+    let mut low = vec![(f64::INFINITY, 0.0); limits.len()];
+    let mut high = vec![(f64::NEG_INFINITY, 0.0); limits.len()];
+    for k in 0..cycles {
+        let t = k as f64 * dt_s;
+        sampled.sample_into(t, &mut desired);
+        for (j, q) in desired.q.iter().enumerate() {
+            if *q < low[j].0 {
+                low[j] = (*q, t);
+            }
+            if *q > high[j].0 {
+                high[j] = (*q, t);
+            }
+        }
+    }
+    for (j, range) in limits.iter().enumerate() {
+        let Some((lower, upper)) = range else {
+            continue;
+        };
+        for ((q, t), bound, side) in [(low[j], *lower, "lower"), (high[j], *upper, "upper")] {
+            let outside = if side == "lower" {
+                q < bound
+            } else {
+                q > bound
+            };
+            if outside {
+                return Err(check.invalid(
+                    format!("trajectory.joint[{j}]"),
+                    format!(
+                        "reaches q_d = {q:.4} rad at t = {t:.3} s, beyond the URDF's {side} \
+                         limit {bound} of joint {:?}",
+                        trajectory.joints[j].name
+                    ),
+                ));
+            }
+        }
+    }
+    Ok(())
 }
 
 fn safety(check: &Check, raw: &RawConfig) -> Result<SafetyConfig, ConfigError> {
