@@ -9,7 +9,7 @@ use std::num::NonZeroU32;
 use std::path::PathBuf;
 use std::time::Duration;
 
-use nalgebra::{DVector, Matrix3, Vector3};
+use nalgebra::DVector;
 use thiserror::Error;
 
 use crate::config::{ArmModelKind, Config, PlantClock, RecordConfig, RtConfig, Scheduler};
@@ -17,7 +17,6 @@ use crate::contract::{DescriptionError, DriveClock, DriveDescription};
 use crate::control::{HybridLaw, LawConfig, LawConfigError};
 use crate::drive::{DriveLog, RunnerOptions};
 use crate::model::chain::{UrdfPlant, UrdfRegressor};
-use crate::model::urdf::load_urdf;
 use crate::model::{ArmState, ControllerModel, PlantModel, TwoLinkArm, TwoLinkParams};
 use crate::record::{RecorderOptions, Rotation};
 use crate::rt::{LoopSettings, LoopSettingsError, RtSettings, SchedPolicy};
@@ -188,11 +187,9 @@ fn controller_model(config: &Config) -> Result<ControllerModel, ExperimentError>
                 key: "robot.urdf",
                 message: "missing".to_owned(),
             })?;
-            let arm = load_urdf(&u.file, Vector3::from(u.gravity_m_s2)).map_err(|e| {
-                ExperimentError::Urdf {
-                    key: "robot.urdf.file",
-                    message: e.to_string(),
-                }
+            let arm = u.load().map_err(|e| ExperimentError::Urdf {
+                key: "robot.urdf.file",
+                message: e.to_string(),
             })?;
             Ok(ControllerModel::Urdf(UrdfRegressor::new(arm.chain)))
         }
@@ -221,23 +218,10 @@ fn plant_model_with(
             })))
         }
         (ControllerModel::Urdf(regressor), Some(p)) => {
-            let failed = |key: &'static str| {
-                move |e: &dyn std::fmt::Display| ExperimentError::Urdf {
-                    key,
-                    message: e.to_string(),
-                }
-            };
-            let mut arm = load_urdf(&p.file, Vector3::from(p.gravity_m_s2))
-                .map_err(|e| failed("plant.urdf.file")(&e))?;
-            if let Some(pl) = &p.payload {
-                arm.add_payload(
-                    &pl.link,
-                    pl.mass_kg,
-                    Vector3::from(pl.com_m),
-                    Matrix3::from_diagonal(&Vector3::from(pl.inertia_kgm2)),
-                )
-                .map_err(|e| failed("plant.urdf.payload")(&e))?;
-            }
+            let arm = p.load().map_err(|e| ExperimentError::Urdf {
+                key: "plant.urdf",
+                message: e.to_string(),
+            })?;
             Ok(PlantModel::Urdf(UrdfPlant::new(arm.chain, regressor)))
         }
         (ControllerModel::Urdf(_), None) => Err(ExperimentError::Urdf {

@@ -9,7 +9,7 @@ use nalgebra::{Matrix3, Vector3};
 use super::raw::RawConfig;
 use super::{ArmModelKind, ConfigError, PayloadConfig, UrdfPlantConfig, UrdfRobotConfig};
 use crate::model::chain::UrdfRegressor;
-use crate::model::urdf::load_urdf;
+use crate::model::urdf::{load_urdf, PayloadError, UrdfArm, UrdfError};
 use crate::model::RegressorModel as _;
 use crate::record::MAX_PARAMS;
 
@@ -89,9 +89,12 @@ pub(super) fn resolve_arm(raw: &RawConfig) -> Result<ResolvedArm, ConfigError> {
                     key: "robot.urdf.file".to_owned(),
                 });
             };
-            let file = resolve(raw.base_dir.as_deref(), &u.file);
-            let g = gravity(origin, "robot.urdf.gravity_m_s2", u.gravity_m_s2)?;
-            let arm = load_urdf(&file, Vector3::from(g))
+            let robot = UrdfRobotConfig {
+                file: resolve(raw.base_dir.as_deref(), &u.file),
+                gravity_m_s2: gravity(origin, "robot.urdf.gravity_m_s2", u.gravity_m_s2)?,
+            };
+            let arm = robot
+                .load()
                 .map_err(|e| invalid(origin, "robot.urdf.file", e.to_string()))?;
             let names: Vec<String> = arm.chain.joints().iter().map(|j| j.name.clone()).collect();
             let position_limits = arm.limits.iter().map(|l| l.position).collect();
@@ -107,8 +110,8 @@ pub(super) fn resolve_arm(raw: &RawConfig) -> Result<ResolvedArm, ConfigError> {
                     ),
                 ));
             }
-            let label = file.file_name().map_or_else(
-                || file.display().to_string(),
+            let label = robot.file.file_name().map_or_else(
+                || robot.file.display().to_string(),
                 |n| n.to_string_lossy().into(),
             );
             Ok(ResolvedArm {
@@ -116,10 +119,7 @@ pub(super) fn resolve_arm(raw: &RawConfig) -> Result<ResolvedArm, ConfigError> {
                 parameter_count,
                 per_joint: format!("one per movable joint of {label}: {}", names.join(", ")),
                 per_parameter: format!("one per base parameter of {label}"),
-                urdf: Some(UrdfRobotConfig {
-                    file,
-                    gravity_m_s2: g,
-                }),
+                urdf: Some(robot),
                 joint_names: Some(names),
                 nominal: Some(model.nominal_parameters()),
                 position_limits: Some(position_limits),
@@ -154,8 +154,32 @@ pub(super) fn resolve_plant_urdf(
         Some(g) => gravity(origin, "plant.urdf.gravity_m_s2", g)?,
         None => robot.gravity_m_s2,
     };
-    let mut plant = load_urdf(&file, Vector3::from(g))
-        .map_err(|e| invalid(origin, "plant.urdf.file", e.to_string()))?;
+    let payload = match &p.payload {
+        None => None,
+        Some(pl) if !(pl.mass_kg.is_finite() && pl.mass_kg > 0.0) => {
+            return Err(invalid(
+                origin,
+                "plant.urdf.payload.mass_kg",
+                format!("must be positive, got {}", pl.mass_kg),
+            ));
+        }
+        Some(pl) => Some(PayloadConfig {
+            link: pl.link.clone(),
+            mass_kg: pl.mass_kg,
+            com_m: pl.com_m,
+            inertia_kgm2: pl.inertia_kgm2,
+        }),
+    };
+    let resolved = UrdfPlantConfig {
+        file,
+        gravity_m_s2: g,
+        payload,
+    };
+    // Load it as the experiment will, so that every problem is a config error.
+    let plant = resolved.load().map_err(|e| match e {
+        PlantArmError::Urdf(e) => invalid(origin, "plant.urdf.file", e.to_string()),
+        PlantArmError::Payload(e) => invalid(origin, "plant.urdf.payload", e.to_string()),
+    })?;
     let plant_names: Vec<&str> = plant
         .chain
         .joints()
@@ -172,36 +196,41 @@ pub(super) fn resolve_plant_urdf(
             ),
         ));
     }
-    let payload = match &p.payload {
-        None => None,
-        Some(pl) => {
-            let key = "plant.urdf.payload";
-            if !(pl.mass_kg.is_finite() && pl.mass_kg > 0.0) {
-                return Err(invalid(
-                    origin,
-                    &format!("{key}.mass_kg"),
-                    format!("must be positive, got {}", pl.mass_kg),
-                ));
-            }
-            plant
-                .add_payload(
-                    &pl.link,
-                    pl.mass_kg,
-                    Vector3::from(pl.com_m),
-                    Matrix3::from_diagonal(&Vector3::from(pl.inertia_kgm2)),
-                )
-                .map_err(|e| invalid(origin, key, e.to_string()))?;
-            Some(PayloadConfig {
-                link: pl.link.clone(),
-                mass_kg: pl.mass_kg,
-                com_m: pl.com_m,
-                inertia_kgm2: pl.inertia_kgm2,
-            })
+    Ok(Some(resolved))
+}
+
+impl UrdfRobotConfig {
+    /// The controller's URDF arm (its nominal model).
+    pub fn load(&self) -> Result<UrdfArm, UrdfError> {
+        load_urdf(&self.file, Vector3::from(self.gravity_m_s2))
+    }
+}
+
+/// Why the plant's URDF arm cannot be built.
+#[derive(Debug, thiserror::Error)]
+pub enum PlantArmError {
+    /// The URDF.
+    #[error("{0}")]
+    Urdf(#[source] UrdfError),
+    /// The payload.
+    #[error("{0}")]
+    Payload(#[source] PayloadError),
+}
+
+impl UrdfPlantConfig {
+    /// The simulated arm's URDF with its payload attached.
+    pub fn load(&self) -> Result<UrdfArm, PlantArmError> {
+        let mut arm =
+            load_urdf(&self.file, Vector3::from(self.gravity_m_s2)).map_err(PlantArmError::Urdf)?;
+        if let Some(p) = &self.payload {
+            arm.add_payload(
+                &p.link,
+                p.mass_kg,
+                Vector3::from(p.com_m),
+                Matrix3::from_diagonal(&Vector3::from(p.inertia_kgm2)),
+            )
+            .map_err(PlantArmError::Payload)?;
         }
-    };
-    Ok(Some(UrdfPlantConfig {
-        file,
-        gravity_m_s2: g,
-        payload,
-    }))
+        Ok(arm)
+    }
 }

@@ -15,6 +15,7 @@
 //! [`Config::paper_default`] is the same configuration built in.
 
 mod arm;
+pub use arm::PlantArmError;
 mod error;
 pub mod raw;
 mod validate;

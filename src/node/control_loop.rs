@@ -145,7 +145,8 @@ impl LoopRun<'_> {
             return Err(LoopOutcome::new(
                 StopCause::Misses {
                     k: tick.k,
-                    message: miss_message(&fault),
+                    // Formatting only on the way out of the loop.
+                    message: fault.to_string(),
                 },
                 st.last_state.seq,
                 Some(st.tracking_cycles),
@@ -349,9 +350,4 @@ impl LoopRun<'_> {
             Some(st.tracking_cycles),
         ))
     }
-}
-
-// Formatting happens only on the way out of the loop, after the last cycle.
-fn miss_message(fault: &MissFault) -> String {
-    fault.to_string()
 }
