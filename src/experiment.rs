@@ -12,9 +12,11 @@ use std::time::Duration;
 use nalgebra::DVector;
 use thiserror::Error;
 
-use crate::config::{ArmModelKind, Config, PlantClock, RecordConfig, RtConfig, Scheduler};
+use crate::config::{
+    AdaptationGain, ArmModelKind, Config, PlantClock, RecordConfig, RtConfig, Scheduler,
+};
 use crate::contract::{DescriptionError, DriveClock, DriveDescription};
-use crate::control::{HybridLaw, LawConfig, LawConfigError};
+use crate::control::{normalized_adaptation_gains, HybridLaw, LawConfig, LawConfigError};
 use crate::drive::{DriveLog, RunnerOptions};
 use crate::model::chain::{UrdfPlant, UrdfRegressor};
 use crate::model::{ArmState, ControllerModel, PlantModel, TwoLinkArm, TwoLinkParams};
@@ -74,7 +76,7 @@ impl Experiment {
             alpha: DVector::from_column_slice(&c.alpha),
             k: DVector::from_column_slice(&c.k),
             k_l: DVector::from_column_slice(&c.k_l),
-            k_a: DVector::from_column_slice(&c.k_a),
+            k_a: DVector::zeros(0),
             beta: c.beta,
             filter: c.learning_filter,
             torque_limit_nm: DVector::from_column_slice(&c.torque_limit_nm),
@@ -84,6 +86,13 @@ impl Experiment {
         };
         let controller = controller_model(config)?;
         let plant = plant_model_with(config, &controller)?;
+        let mut law_config = law_config;
+        law_config.k_a = DVector::from_vec(match &c.k_a {
+            AdaptationGain::PerParameter(k_a) => k_a.clone(),
+            AdaptationGain::Normalized { rate } => {
+                normalized_adaptation_gains(&controller, &trajectory, dt_s, *rate)
+            }
+        });
         let experiment = Self {
             config: config.clone(),
             trajectory,

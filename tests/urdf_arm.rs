@@ -80,6 +80,39 @@ fn sim_cycles_of_the_six_and_seven_joint_arms_make_no_allocation() {
     }
 }
 
+/// The shipped 7-joint config's hybrid (normalised adaptation gains, the payload unknown to the
+/// controller) is below 1 mrad on every joint in the tenth period, and PD alone is far from it.
+/// (`docs/arms.md` has the 120 s table.)
+#[test]
+fn the_seven_joint_hybrid_converges_below_one_milliradian_where_pd_does_not() {
+    let final_max = |kind: halc::control::ControllerKind| {
+        let mut config = shipped("panda.toml");
+        config.run.duration_s = 40.0;
+        config.controller.kind = kind;
+        let experiment = Experiment::new(&config).unwrap();
+        let out = run_sim(&experiment, &mut |_: &SimCycle<'_>| {}).unwrap();
+        assert!(out.fault.is_none(), "{kind:?}: {:?}", out.fault);
+        out.summary
+            .joints
+            .iter()
+            .map(|j| {
+                let last = j.periods.last().unwrap();
+                assert_eq!((last.start_s, last.end_s), (36.0, 40.0));
+                last.max_abs_error
+            })
+            .collect::<Vec<_>>()
+    };
+    let hybrid = final_max(halc::control::ControllerKind::Hybrid);
+    assert!(hybrid.iter().all(|e| *e < 1e-3), "hybrid {hybrid:?}");
+    let pd = final_max(halc::control::ControllerKind::Pd);
+    let worst_pd = pd.iter().copied().fold(0.0, f64::max);
+    let worst_hybrid = hybrid.iter().copied().fold(0.0, f64::max);
+    assert!(
+        worst_pd > 20.0 * worst_hybrid,
+        "pd {pd:?} hybrid {hybrid:?}"
+    );
+}
+
 fn refused(dir: &Path, toml: &str) -> String {
     let path = dir.join("bad.toml");
     std::fs::write(&path, toml).unwrap();
@@ -101,8 +134,7 @@ fn bad_urdf_configs_are_refused_naming_the_key() {
                 "../tests/fixtures/arms/ur5_robot.urdf",
                 &ur5.display().to_string(),
             );
-    let cases: Vec<(String, &str)> =
-        vec![
+    let cases: Vec<(String, &str)> = vec![
         (
             "[robot]\nmodel = \"urdf\"\n".to_owned(),
             "robot.urdf.file: missing required key",
@@ -124,13 +156,24 @@ fn bad_urdf_configs_are_refused_naming_the_key() {
             "controller.theta_hat0: must be a list of numbers, \"zero\" or \"nominal\"",
         ),
         (
-            text.replace("k_a = 0.01", "k_a = [0.01, 0.01]"),
+            text.replace("k_a = { normalized = 1000.0 }", "k_a = [0.01, 0.01]"),
             "controller.k_a: must have 36 entries (one per base parameter of ur5_robot.urdf)",
         ),
         (
-            // Elbow centred at 1.2 rad with amplitude 0.3 + 0.1: +-3.0 reaches past its +-pi limit.
-            text.replace("offset = 1.2\nsin = [0.3, 0.1]", "offset = 2.9\nsin = [0.3, 0.1]"),
-            "trajectory.joint[2]: reaches q_d = 3.2",
+            text.replace("normalized = 1000.0", "normalized = -1.0"),
+            "controller.k_a.normalized: must be > 0, got -1",
+        ),
+        (
+            text.replace("normalized = 1000.0", "rate = 1000.0"),
+            "a list of numbers, one number or a table { normalized = RATE }",
+        ),
+        (
+            // Elbow centred at 1.2 rad with amplitude 0.4 + 0.1: at 2.9 it passes its +-pi limit.
+            text.replace(
+                "offset = 1.2\ncos = [-0.4, 0.0, 0.1]",
+                "offset = 2.9\ncos = [-0.4, 0.0, 0.1]",
+            ),
+            "trajectory.joint[2]: reaches q_d = 3.",
         ),
         (
             "[controller]\ntheta_hat0 = \"nominal\"\n".to_owned(),

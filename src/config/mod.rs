@@ -235,6 +235,19 @@ pub struct RtConfig {
     pub timer_slack_ns: Option<u64>,
 }
 
+/// `controller.k_a`: the diagonal adaptation gain.
+#[derive(Debug, Clone, PartialEq)]
+pub enum AdaptationGain {
+    /// One gain per parameter; each > 0.
+    PerParameter(Vec<f64>),
+    /// `{ normalized = RATE }`: per-parameter gains from the regressor along the trajectory
+    /// ([`crate::control::normalized_adaptation_gains`]); `rate` > 0 [Nm/(rad/s) per s].
+    Normalized {
+        /// The adaptation rate.
+        rate: f64,
+    },
+}
+
 /// `[controller]`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ControllerConfig {
@@ -246,8 +259,8 @@ pub struct ControllerConfig {
     pub k: Vec<f64>,
     /// Learning gain `K_l`, per joint [Nm s/rad]; > 0.
     pub k_l: Vec<f64>,
-    /// Adaptation gain `K_a` (diagonal), per parameter; > 0.
-    pub k_a: Vec<f64>,
+    /// Adaptation gain `K_a` (diagonal).
+    pub k_a: AdaptationGain,
     /// Forgetting factor `beta` of the learning law; in (0, 1).
     pub beta: f64,
     /// The filter `Q` on the learning memory.

@@ -12,8 +12,8 @@
 use serde::{Deserialize, Serialize};
 
 use super::{
-    error::from_deserialize_error, ArmModelKind, Config, ConfigError, PlantClock, RtConfig,
-    Scheduler, StartupPolicy,
+    error::from_deserialize_error, AdaptationGain, ArmModelKind, Config, ConfigError, PlantClock,
+    RtConfig, Scheduler, StartupPolicy,
 };
 use crate::control::{ControllerKind, LearningFilter};
 use crate::trajectory::{SegmentSpec, ShapeSpec};
@@ -133,15 +133,27 @@ pub struct RawPayload {
     pub inertia_kgm2: [f64; 3],
 }
 
-/// A per-parameter vector, or one number for every parameter (a URDF arm's base-parameter count
-/// is only known once its URDF is read).
+/// `controller.k_a`: per parameter, one value for all, or `{ normalized = RATE }`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(untagged, expecting = "a list of numbers or one number")]
-pub enum RawPerParameter {
+#[serde(
+    untagged,
+    expecting = "a list of numbers, one number or a table { normalized = RATE }"
+)]
+pub enum RawAdaptationGain {
     /// One value per parameter.
     Values(Vec<f64>),
     /// The same value for all.
     All(f64),
+    /// Normalised by the regressor along the trajectory.
+    Normalized(RawNormalizedGain),
+}
+
+/// `controller.k_a = { normalized = RATE }`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawNormalizedGain {
+    /// The adaptation rate [Nm/(rad/s) per s].
+    pub normalized: f64,
 }
 
 /// `controller.theta_hat0`: values, or `"zero"` / `"nominal"` (the base parameters of the
@@ -271,8 +283,8 @@ pub struct RawController {
     pub k: Vec<f64>,
     /// Per joint.
     pub k_l: Vec<f64>,
-    /// Per parameter, or one value for all.
-    pub k_a: RawPerParameter,
+    /// Per parameter, one value for all, or normalised.
+    pub k_a: RawAdaptationGain,
     /// Forgetting factor.
     pub beta: f64,
     /// The learning memory's filter.
@@ -294,7 +306,7 @@ impl Default for RawController {
             alpha: vec![3.0, 3.0],
             k: vec![3.0, 3.0],
             k_l: vec![2.9, 2.9],
-            k_a: RawPerParameter::Values(vec![0.01; 5]),
+            k_a: RawAdaptationGain::Values(vec![0.01; 5]),
             beta: 0.5,
             learning_filter: LearningFilter::ZeroPhase3,
             allow_unproven_gains: false,
@@ -601,7 +613,12 @@ impl From<&Config> for RawConfig {
                 alpha: c.controller.alpha.to_vec(),
                 k: c.controller.k.to_vec(),
                 k_l: c.controller.k_l.to_vec(),
-                k_a: RawPerParameter::Values(c.controller.k_a.to_vec()),
+                k_a: match &c.controller.k_a {
+                    AdaptationGain::PerParameter(v) => RawAdaptationGain::Values(v.clone()),
+                    AdaptationGain::Normalized { rate } => {
+                        RawAdaptationGain::Normalized(RawNormalizedGain { normalized: *rate })
+                    }
+                },
                 beta: c.controller.beta,
                 learning_filter: c.controller.learning_filter,
                 allow_unproven_gains: c.controller.allow_unproven_gains,

@@ -9,12 +9,13 @@ use std::path::PathBuf;
 
 use super::arm::{resolve_arm, resolve_plant_urdf, ResolvedArm};
 use super::raw::{
-    RawConfig, RawJoint, RawPerParameter, RawRt, RawSegment, RawShape, RawThetaHat0,
+    RawAdaptationGain, RawConfig, RawJoint, RawRt, RawSegment, RawShape, RawThetaHat0,
     RawTwoLinkPlant,
 };
 use super::{
-    Config, ConfigError, ControllerConfig, JointTrajectory, LoopConfig, PlantConfig, RecordConfig,
-    RobotConfig, RtConfig, RunConfig, SafetyConfig, TrajectoryConfig, TwoLinkNominal, TwoLinkPlant,
+    AdaptationGain, Config, ConfigError, ControllerConfig, JointTrajectory, LoopConfig,
+    PlantConfig, RecordConfig, RobotConfig, RtConfig, RunConfig, SafetyConfig, TrajectoryConfig,
+    TwoLinkNominal, TwoLinkPlant,
 };
 use crate::contract::MAX_NAME_LEN;
 use crate::trajectory::{Desired, SegmentSpec, ShapeSpec, Trajectory};
@@ -316,15 +317,26 @@ fn controller(
     let k = check.joints_positive("controller.k", &c.k)?;
     let k_l = check.joints_positive("controller.k_l", &c.k_l)?;
     let k_a = match &c.k_a {
-        RawPerParameter::Values(v) => v.clone(),
-        RawPerParameter::All(x) => vec![*x; check.arm.parameter_count],
+        RawAdaptationGain::Normalized(n) => {
+            let rate = check.finite("controller.k_a.normalized", n.normalized)?;
+            if rate <= 0.0 {
+                return Err(check.not_positive("controller.k_a.normalized", rate));
+            }
+            AdaptationGain::Normalized { rate }
+        }
+        RawAdaptationGain::Values(v) => AdaptationGain::PerParameter(check.vector(
+            "controller.k_a",
+            v,
+            check.per_parameter(),
+            Check::positive,
+        )?),
+        RawAdaptationGain::All(x) => AdaptationGain::PerParameter(check.vector(
+            "controller.k_a",
+            &vec![*x; check.arm.parameter_count],
+            check.per_parameter(),
+            Check::positive,
+        )?),
     };
-    let k_a = check.vector(
-        "controller.k_a",
-        &k_a,
-        check.per_parameter(),
-        Check::positive,
-    )?;
     let beta = check.finite("controller.beta", c.beta)?;
     if !(beta > 0.0 && beta < 1.0) {
         return Err(check.out_of_range("controller.beta", "in (0, 1)", beta));

@@ -4,9 +4,11 @@
 //! [`HybridLaw`] is generic over the regressor model ([`crate::model::RegressorModel`]); [`ControllerKind`]
 //! selects which of its parts (`U_a`, `U_l`, `U_pd`) are active.
 
+mod gains;
 mod kind;
 mod law;
 mod memory;
 
+pub use gains::{normalized_adaptation_gains, WEAK_COLUMN_FLOOR};
 pub use kind::{ControllerKind, LearningFilter};
 pub use law::{ControlFault, ControlOutput, HybridLaw, LawConfig, LawConfigError};

@@ -44,14 +44,34 @@ impl ArmState {
     }
 }
 
+/// Buffers for [`ArmDynamics::accelerating_torque_into`]'s default: `C`, `G` and `C qd`.
+#[derive(Debug, Clone)]
+pub struct BiasScratch {
+    /// `C(q, qd)`.
+    pub c: DMatrix<f64>,
+    /// `G(q)`.
+    pub g: Vec<f64>,
+    /// `C(q, qd) qd`.
+    pub c_qd: Vec<f64>,
+}
+
+impl BiasScratch {
+    /// Buffers for `dof` joints.
+    pub fn new(dof: usize) -> Self {
+        Self {
+            c: DMatrix::zeros(dof, dof),
+            g: vec![0.0; dof],
+            c_qd: vec![0.0; dof],
+        }
+    }
+}
+
 /// Buffers of one forward-dynamics evaluation for a `dof`-joint arm.
 #[derive(Debug, Clone)]
 pub struct DynamicsWorkspace {
     /// `M(q)`, then its Cholesky factor.
     m: DMatrix<f64>,
-    c: DMatrix<f64>,
-    g: Vec<f64>,
-    c_qd: Vec<f64>,
+    bias: BiasScratch,
     rhs: DVector<f64>,
 }
 
@@ -60,16 +80,14 @@ impl DynamicsWorkspace {
     pub fn new(dof: usize) -> Self {
         Self {
             m: DMatrix::zeros(dof, dof),
-            c: DMatrix::zeros(dof, dof),
-            g: vec![0.0; dof],
-            c_qd: vec![0.0; dof],
+            bias: BiasScratch::new(dof),
             rhs: DVector::zeros(dof),
         }
     }
 
     /// Number of joints the buffers are sized for.
     pub fn dof(&self) -> usize {
-        self.g.len()
+        self.rhs.len()
     }
 }
 
@@ -88,12 +106,7 @@ pub fn forward_dynamics(
 ) {
     let n = ws.dof();
     model.mass_matrix_into(q, &mut ws.m);
-    model.coriolis_into(q, qd, &mut ws.c);
-    model.gravity_into(q, &mut ws.g);
-    mat_vec_into(&ws.c, qd, &mut ws.c_qd);
-    for i in 0..n {
-        ws.rhs[i] = tau[i] - ws.c_qd[i] - ws.g[i];
-    }
+    model.accelerating_torque_into(q, qd, tau, &mut ws.bias, ws.rhs.as_mut_slice());
     // Cholesky takes the matrix by value and hands it back through `unpack`: the buffer is reused.
     let m = std::mem::replace(&mut ws.m, DMatrix::zeros(0, 0));
     match Cholesky::new(m) {
@@ -117,9 +130,10 @@ pub fn kinetic_energy(
     qd: &[f64],
 ) -> f64 {
     model.mass_matrix_into(q, &mut ws.m);
-    mat_vec_into(&ws.m, qd, &mut ws.c_qd);
+    let m_qd = &mut ws.bias.c_qd;
+    mat_vec_into(&ws.m, qd, m_qd);
     let mut acc = 0.0;
-    for (i, (v, m_qd)) in qd.iter().zip(&ws.c_qd).enumerate() {
+    for (i, (v, m_qd)) in qd.iter().zip(m_qd.iter()).enumerate() {
         acc = if i == 0 { v * m_qd } else { acc + v * m_qd };
     }
     0.5 * acc

@@ -21,7 +21,9 @@ mod dynamics;
 mod two_link;
 pub mod urdf;
 
-pub use dynamics::{forward_dynamics, kinetic_energy, ArmState, DynamicsWorkspace, Rk4};
+pub use dynamics::{
+    forward_dynamics, kinetic_energy, ArmState, BiasScratch, DynamicsWorkspace, Rk4,
+};
 pub use two_link::{TwoLinkArm, TwoLinkParams};
 
 use nalgebra::{DMatrix, DVector};
@@ -68,6 +70,25 @@ pub trait ArmDynamics {
 
     /// The true parameter vector in the layout of the matching [`RegressorModel`].
     fn true_parameters(&self) -> Vec<f64>;
+
+    /// Writes `tau - C(q, qd) qd - G(q)` [Nm], the torque left to accelerate the arm, into
+    /// `out`. The default builds `C` and `G` in `scratch`; a model with a cheaper route (one
+    /// Newton-Euler pass) overrides it.
+    fn accelerating_torque_into(
+        &self,
+        q: &[f64],
+        qd: &[f64],
+        tau: &[f64],
+        scratch: &mut BiasScratch,
+        out: &mut [f64],
+    ) {
+        self.coriolis_into(q, qd, &mut scratch.c);
+        self.gravity_into(q, &mut scratch.g);
+        mat_vec_into(&scratch.c, qd, &mut scratch.c_qd);
+        for i in 0..out.len() {
+            out[i] = tau[i] - scratch.c_qd[i] - scratch.g[i];
+        }
+    }
 
     /// [`Self::mass_matrix_into`] a new matrix (allocates; for set-up, tools and tests).
     fn mass_matrix(&self, q: &[f64]) -> DMatrix<f64> {
@@ -167,6 +188,19 @@ impl ArmDynamics for PlantModel {
         match self {
             PlantModel::TwoLink(arm) => arm.true_parameters(),
             PlantModel::Urdf(arm) => arm.true_parameters(),
+        }
+    }
+    fn accelerating_torque_into(
+        &self,
+        q: &[f64],
+        qd: &[f64],
+        tau: &[f64],
+        scratch: &mut BiasScratch,
+        out: &mut [f64],
+    ) {
+        match self {
+            PlantModel::TwoLink(arm) => arm.accelerating_torque_into(q, qd, tau, scratch, out),
+            PlantModel::Urdf(arm) => arm.accelerating_torque_into(q, qd, tau, scratch, out),
         }
     }
 }

@@ -116,13 +116,6 @@ pub struct Chain {
     gravity: Vector3<f64>,
 }
 
-/// Which argument of `M a + C v` a unit vector goes into.
-#[derive(Clone, Copy)]
-enum UnitArgument {
-    Velocity,
-    Acceleration,
-}
-
 /// Quantities of one body in one pass (stack-allocated per call).
 #[derive(Clone, Copy, Default)]
 struct BodyPass {
@@ -262,39 +255,57 @@ impl Chain {
         self.reference_torque_into(q, qd, qd, qdd, true, tau);
     }
 
-    /// `M(q)`: column `k` is `M e_k` (no velocity, no gravity). Mirrored from the lower
-    /// triangle, so it is exactly symmetric.
+    /// `M(q)` by the composite-rigid-body algorithm: body `i`'s subtree inertia `Ic_i` gives
+    /// `M[i][i] = S_i . Ic_i S_i`, and `Ic_i S_i` carried to each ancestor `j` gives `M[i][j]`.
+    /// Exactly symmetric (each off-diagonal pair is one number).
     pub fn mass_matrix_into(&self, q: &[f64], m: &mut DMatrix<f64>) {
-        let zero = [0.0; MAX_CHAIN_JOINTS];
-        self.unit_columns_into(q, &zero[..self.dof()], UnitArgument::Acceleration, m);
-        for k in 0..self.dof() {
-            for j in k + 1..self.dof() {
-                m[(k, j)] = m[(j, k)];
+        let n = self.dof();
+        let mut x = [Placement::identity(); MAX_CHAIN_JOINTS];
+        let mut composite = [BodyInertia([0.0; BODY_PARAMETERS]); MAX_CHAIN_JOINTS];
+        for (i, joint) in self.joints.iter().enumerate() {
+            x[i] = joint.placement(q[i]);
+            composite[i] = joint.inertia;
+        }
+        for i in (0..n).rev() {
+            if let Some(p) = self.joints[i].parent {
+                composite[p] = composite[p].plus(&composite[i].in_parent(&x[i]));
+            }
+        }
+        m.fill(0.0);
+        for i in 0..n {
+            let mut f = composite[i].apply(&self.joints[i].subspace());
+            m[(i, i)] = self.joints[i].subspace().dot(&f);
+            let mut j = i;
+            while let Some(p) = self.joints[j].parent {
+                f = x[j].force_to_parent(&f);
+                j = p;
+                let mij = self.joints[j].subspace().dot(&f);
+                m[(i, j)] = mij;
+                m[(j, i)] = mij;
             }
         }
     }
 
-    /// The Christoffel-consistent Coriolis matrix `C(q, qd)`: column `k` is `C e_k`.
-    pub fn coriolis_into(&self, q: &[f64], qd: &[f64], c: &mut DMatrix<f64>) {
-        self.unit_columns_into(q, qd, UnitArgument::Velocity, c);
+    /// `C(q, qd) qd + g(q)` in one Newton-Euler pass: the torque the arm needs at zero
+    /// acceleration.
+    pub fn bias_torque_into(&self, q: &[f64], qd: &[f64], h: &mut [f64]) {
+        let zero = [0.0; MAX_CHAIN_JOINTS];
+        self.reference_torque_into(q, qd, qd, &zero[..self.dof()], true, h);
     }
 
-    /// Columns `k` of `M a + C v` (no gravity) with a unit vector `e_k` as `a` or as `v`.
-    fn unit_columns_into(&self, q: &[f64], qd: &[f64], unit: UnitArgument, out: &mut DMatrix<f64>) {
+    /// The Christoffel-consistent Coriolis matrix `C(q, qd)`: column `k` is `C e_k` (`M a + C v`
+    /// with `a = 0`, `v = e_k`, no gravity).
+    pub fn coriolis_into(&self, q: &[f64], qd: &[f64], c: &mut DMatrix<f64>) {
         let n = self.dof();
         let zero = [0.0; MAX_CHAIN_JOINTS];
         let mut e = [0.0; MAX_CHAIN_JOINTS];
         let mut col = [0.0; MAX_CHAIN_JOINTS];
         for k in 0..n {
             e[k] = 1.0;
-            let (v, a) = match unit {
-                UnitArgument::Velocity => (&e[..n], &zero[..n]),
-                UnitArgument::Acceleration => (&zero[..n], &e[..n]),
-            };
-            self.reference_torque_into(q, qd, v, a, false, &mut col[..n]);
+            self.reference_torque_into(q, qd, &e[..n], &zero[..n], false, &mut col[..n]);
             e[k] = 0.0;
             for j in 0..n {
-                out[(j, k)] = col[j];
+                c[(j, k)] = col[j];
             }
         }
     }

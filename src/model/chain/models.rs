@@ -4,7 +4,7 @@
 use nalgebra::DMatrix;
 
 use super::{BaseParameters, Chain, DROPPED_COLUMN};
-use crate::model::{ArmDynamics, RegressorModel};
+use crate::model::{ArmDynamics, BiasScratch, RegressorModel};
 
 /// The controller's model of a chain: the regressor over its base parameters (the independent
 /// columns of the Slotine-Li regressor), computed from the kinematics alone.
@@ -115,5 +115,19 @@ impl ArmDynamics for UrdfPlant {
 
     fn true_parameters(&self) -> Vec<f64> {
         self.true_base.clone()
+    }
+
+    fn accelerating_torque_into(
+        &self,
+        q: &[f64],
+        qd: &[f64],
+        tau: &[f64],
+        _scratch: &mut BiasScratch,
+        out: &mut [f64],
+    ) {
+        self.chain.bias_torque_into(q, qd, out);
+        for (o, t) in out.iter_mut().zip(tau) {
+            *o = t - *o;
+        }
     }
 }
