@@ -52,6 +52,37 @@ fn a_quick_bench_writes_a_markdown_file_with_every_section_and_its_figures() {
         v["scale"]["compute_cycles"]
     );
     assert!(v["speed"]["sim"]["wall_s"].as_f64().unwrap() > 0.0);
+    assert_eq!(
+        v["compute"]["plant_step"]["n"],
+        v["scale"]["compute_cycles"]
+    );
+    // Section 7 from the checkout's configs: the paper arm, the UR5 and the Panda.
+    let rows = v["arms"]["rows"].as_array().unwrap();
+    let sizes: Vec<_> = rows
+        .iter()
+        .map(|r| {
+            (
+                r["dof"].as_u64().unwrap(),
+                r["parameters"].as_u64().unwrap(),
+            )
+        })
+        .collect();
+    assert_eq!(sizes, [(2, 5), (6, 36), (7, 43)]);
+    for row in rows {
+        assert_eq!(
+            row["compute"]["cycle_step"]["n"],
+            v["scale"]["compute_cycles"]
+        );
+        assert!(row["sim"]["wall_s"].as_f64().unwrap() > 0.0);
+    }
+    assert!(rows[0]["kernels"].is_null());
+    assert_eq!(
+        rows[2]["kernels"]["regressor_base"]["n"],
+        v["scale"]["compute_cycles"]
+    );
+    assert_eq!(v["arms"]["fast"]["dof"], 7);
+    assert_eq!(v["arms"]["fast"]["drops"][0], 0);
+    assert!(text.contains("## 7. Arm size"), "{text}");
     assert_eq!(v["recording"]["on"]["controller_drops"], 0);
     assert_eq!(v["recording"]["on"]["plant_drops"], 0);
     assert!(v["recording"]["off"]["plant_drops"].is_null());

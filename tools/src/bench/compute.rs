@@ -2,9 +2,10 @@
 //! paper experiment's closed loop (the arm integrated by the RK4 model between steps, untimed),
 //! with a warm-up and exact percentiles.
 //!
-//! Two figures: [`ControlCycle::step`] (what the daemon runs per cycle: state checks, start-up
-//! phase, trajectory sample, law, command) and [`halc::control::HybridLaw::step`] alone (the
-//! paper's law on a precomputed desired sample).
+//! Three figures: [`ControlCycle::step`] (what the daemon runs per cycle: state checks, start-up
+//! phase, trajectory sample, law, command), [`halc::control::HybridLaw::step`] alone (the law on
+//! a precomputed desired sample) and the plant's [`Rk4::step`] over one period (what plant-sim
+//! integrates per cycle), all on the same closed loop.
 
 use halc::contract::MAX_DOF;
 use halc::contract::{monotonic_now_ns, JointState, MessageError};
@@ -21,13 +22,15 @@ use super::dist::Distribution;
 /// Cycles run before measuring.
 pub const WARM_UP_CYCLES: u64 = 2_000;
 
-/// The two compute-time distributions.
+/// The compute-time distributions.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct ComputeTimes {
     /// `ControlCycle::step` [us].
     pub cycle_step: Distribution,
     /// `HybridLaw::step` [us].
     pub law_step: Distribution,
+    /// The plant's `Rk4::step` over one period, with the configured substeps [us].
+    pub plant_step: Distribution,
 }
 
 /// Why the micro-benchmark failed.
@@ -56,6 +59,7 @@ pub fn measure_compute(experiment: &Experiment, cycles: u64) -> Result<ComputeTi
     let substeps = experiment.substeps();
     let dt_s = experiment.dt_s();
     let mut times = Vec::with_capacity(cycles as usize);
+    let mut plant_times = Vec::with_capacity(cycles as usize);
 
     // The cycle, closed around the simulated arm.
     let mut cycle = ControlCycle::new(experiment)?;
@@ -74,7 +78,12 @@ pub fn measure_compute(experiment: &Experiment, cycles: u64) -> Result<ComputeTi
             times.push(t1 - t0);
         }
         let tau = out.command.tau;
+        let t0 = monotonic_now_ns();
         rk4.step(&model, &mut arm, &tau[..dof], dt_s, substeps);
+        let t1 = monotonic_now_ns();
+        if k >= WARM_UP_CYCLES {
+            plant_times.push(t1 - t0);
+        }
     }
     let cycle_step = Distribution::from_ns(&mut times);
 
@@ -99,5 +108,6 @@ pub fn measure_compute(experiment: &Experiment, cycles: u64) -> Result<ComputeTi
     Ok(ComputeTimes {
         cycle_step,
         law_step: Distribution::from_ns(&mut times),
+        plant_step: Distribution::from_ns(&mut plant_times),
     })
 }

@@ -11,7 +11,7 @@ use super::runs::RssSample;
 use super::{BenchReport, RealtimeRun};
 
 /// The section headings every `BENCHMARKS.md` has, in order.
-pub const SECTION_HEADINGS: [&str; 10] = [
+pub const SECTION_HEADINGS: [&str; 11] = [
     "## Machine",
     "## Summary",
     "## 1. Loop wake-up lateness: halc vs cyclictest",
@@ -20,6 +20,7 @@ pub const SECTION_HEADINGS: [&str; 10] = [
     "## 4. Simulated seconds per wall second",
     "## 5. Recording on vs off",
     "## 6. Resident memory over a real-time run",
+    "## 7. Arm size: 2, 6 and 7 joints",
     "## What limits these figures on this machine",
     "## Reproducing",
 ];
@@ -310,6 +311,7 @@ pub fn render_markdown(r: &BenchReport) -> String {
             "DROPS: the recorder cannot keep up at this speed (see section 4)"
         }
     );
+    arm_summary(&mut o, r);
     match &r.soak {
         Some(soak) => {
             let growth = |f: fn(&RssSample) -> u64| {
@@ -450,6 +452,12 @@ pub fn render_markdown(r: &BenchReport) -> String {
         "what the daemon runs per cycle",
     );
     dist_row(&mut o, "`HybridLaw::step`", &c.law_step, "the law alone");
+    dist_row(
+        &mut o,
+        "plant `Rk4::step`",
+        &c.plant_step,
+        "one period of the simulated arm (plant-sim's work per cycle)",
+    );
     let _ = writeln!(
         o,
         "\nAt p99 a cycle step uses {:.2}% of the {} us period and {:.2}% of the {} us deadline \
@@ -621,8 +629,10 @@ pub fn render_markdown(r: &BenchReport) -> String {
         }
     }
 
+    arm_section(&mut o, r);
+
     // Limits.
-    let _ = writeln!(o, "{}\n", SECTION_HEADINGS[8]);
+    let _ = writeln!(o, "{}\n", SECTION_HEADINGS[9]);
     let mut limits = Vec::new();
     limits.push(format!(
         "**{} CPUs, shared.** The controller, plant-sim, their recorder threads, the status \
@@ -674,7 +684,7 @@ pub fn render_markdown(r: &BenchReport) -> String {
     );
 
     // Reproducing.
-    let _ = writeln!(o, "{}\n", SECTION_HEADINGS[9]);
+    let _ = writeln!(o, "{}\n", SECTION_HEADINGS[10]);
     let _ =
         writeln!(
         o,
@@ -689,4 +699,137 @@ pub fn render_markdown(r: &BenchReport) -> String {
         if r.quick { 4 } else { ((r.wall_s / 60.0).ceil() as u64).max(1) }
     );
     o
+}
+
+fn arm_section(o: &mut String, r: &BenchReport) {
+    let a = &r.arms;
+    let _ = writeln!(o, "{}\n", SECTION_HEADINGS[8]);
+    let _ = writeln!(
+        o,
+        "Each arm's own config (the paper experiment; the shipped URDF arms with their payload), \
+         lockstep: the compute loop of section 3 ({} steps), the URDF kernels timed on {} states \
+         of the desired trajectory, and `halc sim` of {} s of trajectory time. Pinocchio's \
+         inverse dynamics of a 7-joint arm takes well under 1 us on a desktop CPU; the \
+         regressor-to-inverse-dynamics ratio is the machine-independent figure.\n",
+        r.scale.compute_cycles, r.scale.compute_cycles, r.scale.speed_duration_s
+    );
+    let _ = writeln!(
+        o,
+        "| arm | joints | parameters | `ControlCycle::step` p50 / p99 [us] | `HybridLaw::step` p50 / p99 [us] | plant `Rk4::step` p50 / p99 [us] | `halc sim` wall [s] |\n|---|---:|---:|---|---|---|---:|"
+    );
+    for row in &a.rows {
+        let c = &row.compute;
+        let _ = writeln!(
+            o,
+            "| {} | {} | {} | {} / {} | {} / {} | {} / {} | {:.2} ({:.0}x real time) |",
+            row.config,
+            row.dof,
+            row.parameters,
+            us(c.cycle_step.p50_us),
+            us(c.cycle_step.p99_us),
+            us(c.law_step.p50_us),
+            us(c.law_step.p99_us),
+            us(c.plant_step.p50_us),
+            us(c.plant_step.p99_us),
+            row.sim.wall_s,
+            row.sim.factor()
+        );
+    }
+    let _ = writeln!(
+        o,
+        "\n| arm | inverse dynamics (RNEA) p50 / p99 [us] | standard regressor (10 n columns) p50 / p99 [us] | base regressor p50 / p99 [us] | mass matrix (CRBA) p50 / p99 [us] | base regressor / RNEA at p50 |\n|---|---|---|---|---|---:|"
+    );
+    for row in &a.rows {
+        if let Some(k) = &row.kernels {
+            let pair = |d: &Distribution| format!("{} / {}", us(d.p50_us), us(d.p99_us));
+            let _ = writeln!(
+                o,
+                "| {} ({} joints) | {} | {} | {} | {} | {} |",
+                row.config,
+                row.dof,
+                pair(&k.inverse_dynamics),
+                pair(&k.regressor_standard),
+                pair(&k.regressor_base),
+                pair(&k.mass_matrix),
+                ratio(
+                    (k.inverse_dynamics.p50_us > 0.0)
+                        .then(|| k.regressor_base.p50_us / k.inverse_dynamics.p50_us)
+                )
+            );
+        }
+    }
+    match &a.fast {
+        Some(f) => {
+            let _ = writeln!(
+                o,
+                "\n`halc launch --fast` of {} ({} joints, two processes, recording): {:.1} s of \
+                 trajectory time in {:.2} s of wall time, {:.1}x real time (whole command); \
+                 record drops controller / plant: {} / {}.",
+                f.config,
+                f.dof,
+                f.speed.simulated_s,
+                f.speed.wall_s,
+                f.speed.factor(),
+                f.drops.0,
+                f.drops.1.map_or_else(|| "?".into(), |d| d.to_string())
+            );
+        }
+        None => {
+            let _ = writeln!(o, "\nNo URDF arm config was measured.");
+        }
+    }
+    if !a.skipped.is_empty() {
+        let _ = writeln!(
+            o,
+            "\nNot found (run `halc bench` from a checkout, or pass `--arm FILE`): {}.",
+            a.skipped.join(", ")
+        );
+    }
+    let _ = writeln!(o);
+}
+
+fn arm_summary(o: &mut String, r: &BenchReport) {
+    let rows = &r.arms.rows;
+    let (Some(paper), Some(largest)) = (rows.first(), rows.iter().max_by_key(|row| row.dof)) else {
+        return;
+    };
+    let joints: Vec<String> = rows.iter().map(|row| row.dof.to_string()).collect();
+    let p99: Vec<String> = rows
+        .iter()
+        .map(|row| us(row.compute.cycle_step.p99_us))
+        .collect();
+    let _ = writeln!(
+        o,
+        "| 7. `ControlCycle::step` p99 at {} joints [us] | {} | {} joints: {} | {} |",
+        joints.join(" / "),
+        p99.join(" / "),
+        paper.dof,
+        us(paper.compute.cycle_step.p99_us),
+        ratio(
+            (paper.compute.cycle_step.p99_us > 0.0)
+                .then(|| largest.compute.cycle_step.p99_us / paper.compute.cycle_step.p99_us)
+        )
+    );
+    let _ = writeln!(
+        o,
+        "| 7. `halc sim` of {} s at {} joints, wall [s] | {:.2} | {} joints: {:.2} | {} |",
+        largest.sim.simulated_s,
+        largest.dof,
+        largest.sim.wall_s,
+        paper.dof,
+        paper.sim.wall_s,
+        ratio((paper.sim.wall_s > 0.0).then(|| largest.sim.wall_s / paper.sim.wall_s))
+    );
+    if let Some(f) = &r.arms.fast {
+        let _ = writeln!(
+            o,
+            "| 7. `launch --fast` of {} s at {} joints, whole command [s] | {:.2} ({:.1}x real time) | `halc sim` of it: {:.2} | {} |",
+            f.speed.simulated_s,
+            f.dof,
+            f.speed.wall_s,
+            f.speed.factor(),
+            largest.sim.wall_s,
+            ratio((largest.sim.wall_s > 0.0).then(|| f.speed.wall_s / largest.sim.wall_s))
+        );
+    }
 }

@@ -12,11 +12,14 @@
 //! 4. simulated seconds per wall second: `halc sim` in-process and `halc launch --fast`
 //!    ([`runs`]);
 //! 5. loop lateness of a real-time `halc launch` with recording on vs off, and record drops;
-//! 6. optionally, resident memory of both processes over an N-minute real-time run.
+//! 6. optionally, resident memory of both processes over an N-minute real-time run;
+//! 7. what the arm's size costs: compute, plant step, URDF kernels and speed at 2, 6 and 7
+//!    joints ([`arms`]).
 //!
 //! [`run_bench`] measures and returns a [`BenchReport`]; [`render_markdown`] writes it up,
 //! including the machine ([`MachineInfo`]) and what limits the figures on it.
 
+pub mod arms;
 pub mod compute;
 pub mod dist;
 pub mod lateness;
@@ -56,6 +59,8 @@ pub struct BenchOptions {
     pub work_dir: PathBuf,
     /// Keep the runs' logs in `work_dir`.
     pub keep_runs: bool,
+    /// URDF arm configs for section 7 (empty: [`arms::DEFAULT_ARM_CONFIGS`] that exist).
+    pub arm_configs: Vec<PathBuf>,
     /// The CPU the lateness loops are pinned to (default: the last one).
     pub cpu: Option<usize>,
 }
@@ -209,6 +214,8 @@ pub struct BenchReport {
     pub recording: RecordingSection,
     /// 6. soak, if asked for.
     pub soak: Option<SoakSection>,
+    /// 7. arm size.
+    pub arms: arms::ArmSection,
 }
 
 /// Why the benchmark failed.
@@ -229,6 +236,14 @@ pub enum BenchError {
     /// A product run failed.
     #[error("{0}")]
     Run(#[from] RunError),
+    /// An arm config for section 7 could not be loaded.
+    #[error("arm config {path}: {message}")]
+    ArmConfig {
+        /// The file.
+        path: PathBuf,
+        /// The config error.
+        message: String,
+    },
     /// The work directory could not be created.
     #[error("cannot create {path}: {source}")]
     WorkDir {
@@ -259,6 +274,8 @@ pub fn run_bench(opts: &BenchOptions) -> Result<BenchReport, BenchError> {
         source,
     })?;
     let robot = format!("bench-{}", std::process::id());
+    // Loaded first: a bad --arm config fails before minutes of measuring.
+    let (arm_configs, arms_skipped) = arms::arm_configs(&opts.arm_configs)?;
     let config = runs::bench_config(&robot, scale.speed_duration_s, PlantClock::Lockstep);
     let experiment = Experiment::new(&config)?;
     let period_ns = config.control_loop.period_ns;
@@ -271,7 +288,7 @@ pub fn run_bench(opts: &BenchOptions) -> Result<BenchReport, BenchError> {
         priority: i32::from(config.rt.priority),
         cpu,
     };
-    tracing::info!(?setup, "1/6 loop lateness: halc");
+    tracing::info!(?setup, "1/7 loop lateness: halc");
     let halc = lateness::run_halc_loop(&setup)?;
     let (cyclictest, cyclictest_tuned) = match lateness::find_cyclictest() {
         None => {
@@ -279,10 +296,10 @@ pub fn run_bench(opts: &BenchOptions) -> Result<BenchReport, BenchError> {
             (Err(note.to_owned()), None)
         }
         Some(exe) => {
-            tracing::info!("1/6 loop lateness: cyclictest");
+            tracing::info!("1/7 loop lateness: cyclictest");
             let plain = lateness::run_cyclictest(&exe, &setup, false);
             let tuned = scale.tuned_cyclictest.then(|| {
-                tracing::info!("1/6 loop lateness: cyclictest with its system tuning");
+                tracing::info!("1/7 loop lateness: cyclictest with its system tuning");
                 lateness::run_cyclictest(&exe, &setup, true)
             });
             (plain, tuned)
@@ -298,17 +315,17 @@ pub fn run_bench(opts: &BenchOptions) -> Result<BenchReport, BenchError> {
     };
 
     // 2. Round trip: product harness, then bare ping-pong.
-    tracing::info!(round_trips = scale.round_trips, "2/6 round trip: product");
+    tracing::info!(round_trips = scale.round_trips, "2/7 round trip: product");
     let product = roundtrip::product_round_trip(&experiment, scale.round_trips)?;
-    tracing::info!("2/6 round trip: bare iceoryx2");
+    tracing::info!("2/7 round trip: bare iceoryx2");
     let bare = roundtrip::bare_ping_pong(scale.round_trips)?;
 
     // 3. Compute.
-    tracing::info!(cycles = scale.compute_cycles, "3/6 compute");
+    tracing::info!(cycles = scale.compute_cycles, "3/7 compute");
     let compute = compute::measure_compute(&experiment, scale.compute_cycles)?;
 
     // 4. Speed: in-process, then two-process lockstep with and without recording.
-    tracing::info!(duration_s = scale.speed_duration_s, "4/6 speed: halc sim");
+    tracing::info!(duration_s = scale.speed_duration_s, "4/7 speed: halc sim");
     let sim = runs::sim_speed(&config)?;
     let spec = |stem: &str, config, fast, record| LaunchSpec {
         halc: opts.halc_exe.clone(),
@@ -319,10 +336,10 @@ pub fn run_bench(opts: &BenchOptions) -> Result<BenchReport, BenchError> {
         record,
         rss_interval: None,
     };
-    tracing::info!("4/6 speed: halc launch --fast");
+    tracing::info!("4/7 speed: halc launch --fast");
     let fast_run = runs::launch_run(&spec("fast", config.clone(), true, true))?;
     let cross_process = runs::cross_process_cycle(&fast_run)?;
-    tracing::info!("4/6 speed: halc launch --fast --no-record");
+    tracing::info!("4/7 speed: halc launch --fast --no-record");
     let fast_bare = runs::launch_run(&spec("fast-norec", config.clone(), true, false))?;
     let fast_speed = |run: &LaunchRun| Speed {
         simulated_s: run.timing.cycles as f64 * period_ns as f64 / 1e9,
@@ -343,10 +360,10 @@ pub fn run_bench(opts: &BenchOptions) -> Result<BenchReport, BenchError> {
     let rt_config = runs::bench_config(&robot, scale.realtime_duration_s, PlantClock::Realtime);
     tracing::info!(
         duration_s = scale.realtime_duration_s,
-        "5/6 real time: recording on"
+        "5/7 real time: recording on"
     );
     let on = runs::launch_run(&spec("rt-rec", rt_config.clone(), false, true))?;
-    tracing::info!("5/6 real time: recording off");
+    tracing::info!("5/7 real time: recording off");
     let off = runs::launch_run(&spec("rt-norec", rt_config, false, false))?;
     let recording = RecordingSection {
         on: realtime_run(&on)?,
@@ -357,7 +374,7 @@ pub fn run_bench(opts: &BenchOptions) -> Result<BenchReport, BenchError> {
     let soak = match opts.soak_minutes {
         None => None,
         Some(minutes) => {
-            tracing::info!(minutes, "6/6 soak: resident memory of both processes");
+            tracing::info!(minutes, "6/7 soak: resident memory of both processes");
             let duration_s = minutes * 60.0;
             let interval = Duration::from_secs_f64((duration_s / 600.0).max(1.0));
             let mut s = spec(
@@ -375,6 +392,16 @@ pub fn run_bench(opts: &BenchOptions) -> Result<BenchReport, BenchError> {
             })
         }
     };
+
+    // 7. Arm size.
+    let arms = arms::measure_arms(
+        &config,
+        arm_configs,
+        arms_skipped,
+        scale.compute_cycles,
+        scale.speed_duration_s,
+        |stem, config| spec(stem, config, true, true),
+    )?;
 
     if !opts.keep_runs {
         let _ = std::fs::remove_dir_all(&opts.work_dir);
@@ -396,5 +423,6 @@ pub fn run_bench(opts: &BenchOptions) -> Result<BenchReport, BenchError> {
         speed,
         recording,
         soak,
+        arms,
     })
 }

@@ -30,6 +30,10 @@ pub struct BenchArgs {
     /// Keep the runs' configs and logs (in --work-dir) instead of deleting them
     #[arg(long)]
     pub keep_runs: bool,
+    /// A URDF arm config for the arm-size section (repeatable) [default: config/ur5.toml and
+    /// config/panda.toml where they exist]
+    #[arg(long = "arm", value_name = "FILE")]
+    pub arms: Vec<PathBuf>,
     /// Also write the raw figures as JSON to this file
     #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,
@@ -54,6 +58,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
         halc_exe,
         work_dir,
         keep_runs: args.keep_runs,
+        arm_configs: args.arms.clone(),
         cpu: args.cpu,
     };
     let report = run_bench(&opts)?;
