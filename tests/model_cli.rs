@@ -1,7 +1,8 @@
 //! `halc model inspect` and `halc model eval` through the real binary, against the Pinocchio
-//! golden data of `tests/fixtures/arms/` (scripts/golden/README.md), and their errors.
+//! golden data of `tests/fixtures/arms/` for the URDFs of `config/arms/`
+//! (scripts/golden/README.md), and their errors.
 
-use crate::arm_support::{arms_dir, close, flat, golden, Golden};
+use crate::arm_support::{arms_dir, close, flat, golden, repo_dir, Golden};
 use crate::support;
 
 use std::path::{Path, PathBuf};
@@ -80,7 +81,7 @@ fn write_states(dir: &Path, g: &Golden) -> PathBuf {
 
 fn eval_reproduces_the_golden_dynamics(stem: &str) {
     let g = golden(stem);
-    assert_eq!(urdf(stem), arms_dir().join(&g.urdf).to_string_lossy());
+    assert_eq!(urdf(stem), repo_dir().join(&g.urdf).to_string_lossy());
     let dir = tempfile::tempdir().unwrap();
     let states = write_states(dir.path(), &g);
     let out = halc(&[

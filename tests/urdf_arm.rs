@@ -92,13 +92,12 @@ fn refused(dir: &Path, toml: &str) -> String {
 #[test]
 fn bad_urdf_configs_are_refused_naming_the_key() {
     let dir = tempfile::tempdir().unwrap();
-    let fixtures = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/arms");
-    let ur5 = fixtures.join("ur5_robot.urdf");
+    let ur5 = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("config/arms/ur5_robot.urdf");
     let text =
         std::fs::read_to_string(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("config/ur5.toml"))
             .unwrap()
             .replace(
-                "../tests/fixtures/arms/ur5_robot.urdf",
+                "arms/ur5_robot.urdf",
                 &ur5.display().to_string(),
             );
     let cases: Vec<(String, &str)> =

@@ -1,18 +1,19 @@
 //! URDF chains against golden values from Pinocchio 4.1.0 (`scripts/golden/make_arm_golden.py`,
-//! `tests/fixtures/arms/*.golden.json`): the parameters Pinocchio lumps, inverse dynamics, `M`,
-//! `g`, the Christoffel `C`, the regressor, and the Slotine-Li regressor with independent
-//! `v`, `a`; plus the identities that hold whatever the data (`Mdot - 2C` skew).
+//! `tests/fixtures/arms/*.golden.json`, of `config/arms/*.urdf`): the parameters Pinocchio
+//! lumps, inverse dynamics, `M`, `g`, the Christoffel `C`, the regressor, and the Slotine-Li
+//! regressor with independent `v`, `a`; plus the identities that hold whatever the data
+//! (`Mdot - 2C` skew).
 
 use halc::model::urdf::load_urdf;
 use halc::model::ArmDynamics as _;
 use halc::model::{chain::Chain, RegressorModel as _};
 use nalgebra::{DMatrix, Vector3};
 
-use crate::arm_support::{arms_dir, close, flat, Golden};
+use crate::arm_support::{arms_dir, close, flat, repo_dir, Golden};
 
 fn golden(stem: &str) -> (Golden, Chain) {
     let g = crate::arm_support::golden(stem);
-    let arm = load_urdf(&arms_dir().join(&g.urdf), Vector3::from(g.gravity)).unwrap();
+    let arm = load_urdf(&repo_dir().join(&g.urdf), Vector3::from(g.gravity)).unwrap();
     (g, arm.chain)
 }
 

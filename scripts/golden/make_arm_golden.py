@@ -10,11 +10,12 @@ Usage (from the repository root; Python >= 3.11; nothing of this runs in halc's 
 
 Generated with: pin (Pinocchio) 4.1.0, example-robot-data 6.0.0, numpy 2.4.6, scipy 1.17.1, Python 3.11.7.
 
-It writes, in tests/fixtures/arms/:
-  - two_link_paper.urdf, the paper's planar two-link arm, from [plant.two_link] of config/paper.toml
-    (and checked here against the analytic model of src/model/two_link.rs);
-  - <stem>.golden.json for ur5_robot.urdf, panda_arm.urdf and two_link_paper.urdf.
-The URDFs of the UR5 and the Panda are copied from example-robot-data (see tests/fixtures/arms/README.md);
+It writes:
+  - config/arms/two_link_paper.urdf, the paper's planar two-link arm, from [plant.two_link] of
+    config/paper.toml (and checked here against the analytic model of src/model/two_link.rs);
+  - tests/fixtures/arms/<stem>.golden.json for config/arms/ur5_robot.urdf, panda_arm.urdf and
+    two_link_paper.urdf.
+The URDFs of the UR5 and the Panda are copied from example-robot-data (see config/arms/README.md);
 this script only reads them. Deterministic: fixed seeds, and the output is byte-identical between runs
 with the same package versions. Field meanings and conventions: scripts/golden/README.md.
 """
@@ -37,7 +38,8 @@ import scipy
 import scipy.linalg
 
 ROOT = Path(__file__).resolve().parents[2]
-ARMS_DIR = ROOT / "tests" / "fixtures" / "arms"
+ARMS_DIR = ROOT / "config" / "arms"  # the URDFs (shipped with the product)
+GOLDEN_DIR = ROOT / "tests" / "fixtures" / "arms"  # their golden data
 PAPER_TOML = ROOT / "config" / "paper.toml"
 
 SEED = 20260613  # one generator per arm: np.random.default_rng([SEED, arm_index])
@@ -427,7 +429,7 @@ def golden(index: int, urdf_name: str, gravity, n_states: int, paper: dict) -> d
         energy.append({"q": s["q"], "qd": s["qd"], "kinetic": float(ke), "potential": float(pe)})
 
     out = {
-        "urdf": urdf_name,
+        "urdf": str(path.relative_to(ROOT)),
         "generator": generator_info(),
         "gravity": tolist(model.gravity.linear),
         "dof": n,
@@ -505,7 +507,7 @@ def main() -> int:
         return 1
     for i, (urdf, gravity, n_states) in enumerate(ARMS):
         doc = golden(i, urdf, gravity, n_states, paper)
-        outputs[ARMS_DIR / (Path(urdf).stem + ".golden.json")] = dumps(doc) + "\n"
+        outputs[GOLDEN_DIR / (Path(urdf).stem + ".golden.json")] = dumps(doc) + "\n"
 
     status = 0
     for path, text in outputs.items():

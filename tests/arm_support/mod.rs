@@ -1,5 +1,6 @@
-//! The Pinocchio golden data of `tests/fixtures/arms/` (fields: scripts/golden/README.md), read
-//! once here for every test that checks a URDF model against it, and the comparison they share.
+//! The Pinocchio golden data of `tests/fixtures/arms/` for the URDFs of `config/arms/` (fields:
+//! scripts/golden/README.md), read once here for every test that checks a URDF model against it,
+//! and the comparison they share.
 
 use std::path::PathBuf;
 
@@ -8,7 +9,7 @@ use serde::Deserialize;
 /// One arm's golden file.
 #[derive(Deserialize)]
 pub struct Golden {
-    /// The URDF's file name, next to the golden file.
+    /// The URDF's path relative to the repository root (`config/arms/<stem>.urdf`).
     pub urdf: String,
     /// Gravity in the root frame [m/s^2].
     pub gravity: [f64; 3],
@@ -58,14 +59,21 @@ pub struct EnergyState {
     pub potential: f64,
 }
 
-/// `tests/fixtures/arms`.
+/// `config/arms`: the shipped URDFs.
 pub fn arms_dir() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/arms")
+    repo_dir().join("config/arms")
+}
+
+/// The repository root (what a golden file's `urdf` is relative to).
+pub fn repo_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
 /// The golden file of `stem` (`ur5_robot`, `panda_arm`, `two_link_paper`).
 pub fn golden(stem: &str) -> Golden {
-    let path = arms_dir().join(format!("{stem}.golden.json"));
+    let path = repo_dir()
+        .join("tests/fixtures/arms")
+        .join(format!("{stem}.golden.json"));
     serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap()
 }
 
