@@ -218,6 +218,59 @@ bad_configs! {
         Replace("startup = \"move-to-start\"", "startup = \"jump\"") => "safety.startup", "unknown value \"jump\"";
     a_zero_rotation_interval_is_rejected:
         Append("rotate_s = 0.0\n") => "record.rotate_s", "must be > 0, got 0";
+    joints_on_the_two_link_arm_are_rejected:
+        Replace("model = \"two-link\"\n", "model = \"two-link\"\njoints = [\"joint1\"]\n")
+        => "robot.joints", "is only read with robot.model = \"urdf\"";
+    held_positions_on_the_two_link_arm_are_rejected:
+        Replace("model = \"two-link\"\n", "model = \"two-link\"\nheld = { joint2 = 0.5 }\n")
+        => "robot.held", "is only read with robot.model = \"urdf\"";
+    both_forms_of_the_position_limits_are_rejected_naming_both_keys:
+        Replace("q_limit_rad = [3.5, 3.5]\n", "q_limit_rad = [3.5, 3.5]\nq_max_rad = [3.0, 3.0]\n")
+        => "safety.q_limit_rad", "cannot be given with safety.q_max_rad";
+    a_lower_position_bound_without_the_upper_is_rejected:
+        Replace("q_limit_rad = [3.5, 3.5]\n", "q_min_rad = [-3.5, -1.0]\n")
+        => "safety.q_max_rad", "is required with safety.q_min_rad";
+    an_empty_position_interval_is_rejected:
+        Replace("q_limit_rad = [3.5, 3.5]\n", "q_min_rad = [-3.5, 1.0]\nq_max_rad = [3.5, 1.0]\n")
+        => "safety.q_max_rad[1]", "must be above safety.q_min_rad[1] = 1, got 1";
+    a_position_interval_of_the_wrong_length_is_rejected:
+        Replace("q_limit_rad = [3.5, 3.5]\n", "q_min_rad = [-3.5]\nq_max_rad = [3.5, 1.0]\n")
+        => "safety.q_min_rad", "must have 2 entries";
+}
+
+#[test]
+fn an_asymmetric_position_interval_is_accepted_and_printed_as_the_interval() {
+    let text = PAPER.replacen(
+        "q_limit_rad = [3.5, 3.5]\n",
+        "q_min_rad = [-3.5, -inf]\nq_max_rad = [3.5, 1.0]\n",
+        1,
+    );
+    assert_ne!(text, PAPER);
+    let (_dir, path) = write_config("interval", &text);
+    let out = check_config(&path);
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("q_min_rad = [-3.5, -inf]\n"), "{stdout}");
+    assert!(stdout.contains("q_max_rad = [3.5, 1.0]\n"), "{stdout}");
+    assert!(!stdout.contains("q_limit_rad"), "{stdout}");
+}
+
+#[test]
+fn the_paper_config_is_printed_with_its_symmetric_position_limits() {
+    let (_dir, path) = write_config("paper", PAPER);
+    let out = check_config(&path);
+    assert_eq!(out.status.code(), Some(0));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        stdout.contains("[safety]\nq_limit_rad = [3.5, 3.5]\nqd_limit_rad_s = [30.0, 30.0]\n"),
+        "{stdout}"
+    );
+    assert!(!stdout.contains("q_min_rad"), "{stdout}");
 }
 
 fn line_of(text: &str, needle: &str) -> usize {

@@ -217,7 +217,8 @@ fn a_state_beyond_the_q_limit_stops_halc_sim_with_the_fault_launch_fast_reports(
     let mut config = robust_config(&unique_robot("sim-qlim"));
     config.run.duration_s = 3.0;
     // Joint 2 of the paper trajectory reaches about 1.36 rad within its 3 s period.
-    config.safety.q_limit_rad = vec![3.5, 0.8];
+    config.safety.q_min_rad = vec![-3.5, -0.8];
+    config.safety.q_max_rad = vec![3.5, 0.8];
     let cfg = write(dir.path(), "cfg", &config);
     let run = sim_and_launch_fast(dir.path(), &cfg, "ql");
     assert_eq!(

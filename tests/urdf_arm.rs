@@ -1,13 +1,20 @@
 //! A URDF arm through the whole product (issue 13, first slice): `config/ur5.toml` (6 joints, a
 //! payload only the plant knows) runs in `halc sim` and across two processes in
 //! `halc launch --fast` with bit-equal summaries, its controller log replays bit-exactly, its
-//! cycles allocate nothing, and bad URDF configs are refused naming the key.
+//! cycles allocate nothing, and bad URDF configs are refused naming the key; a joint subset
+//! (`[robot] joints`, `held`) runs the same way; the limits default to the URDF's `<limit>`s, and
+//! the position check is an interval per joint.
 
 use std::path::{Path, PathBuf};
 
+use halc::config::raw::{RawConfig, RawPerParameter, RawThetaHat0};
 use halc::config::Config;
 use halc::experiment::Experiment;
+use halc::model::chain::UrdfRegressor;
+use halc::model::urdf::{load_urdf_with, UrdfOptions};
+use halc::model::RegressorModel as _;
 use halc::sim::{run_sim, SimCycle};
+use nalgebra::Vector3;
 
 use crate::faults_support::{
     complete_log, controller_log, sim_and_launch_fast, unique_robot, write,
@@ -96,10 +103,7 @@ fn bad_urdf_configs_are_refused_naming_the_key() {
     let text =
         std::fs::read_to_string(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("config/ur5.toml"))
             .unwrap()
-            .replace(
-                "arms/ur5_robot.urdf",
-                &ur5.display().to_string(),
-            );
+            .replace("arms/ur5_robot.urdf", &ur5.display().to_string());
     let cases: Vec<(String, &str)> =
         vec![
         (
@@ -143,4 +147,377 @@ fn bad_urdf_configs_are_refused_naming_the_key() {
             "{message:?} should contain {expected:?}"
         );
     }
+}
+
+const UR5_ARM: [&str; 3] = ["shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint"];
+
+fn arm_urdf(name: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("config/arms")
+        .join(name)
+}
+
+/// `config` with every limit left to its default (a URDF arm's `<limit>`s).
+fn without_limits(config: &Config) -> RawConfig {
+    let mut raw = RawConfig::from(config);
+    raw.origin = "t.toml".to_owned();
+    raw.controller.torque_limit_nm = None;
+    raw.safety.q_limit_rad = None;
+    raw.safety.q_min_rad = None;
+    raw.safety.q_max_rad = None;
+    raw.safety.qd_limit_rad_s = None;
+    raw.plant.torque_limit_nm = None;
+    raw
+}
+
+/// `config/ur5.toml` with only its first three joints controlled (`[robot] joints`), the first
+/// two wrist joints held at -1.5 rad and the third at its default 0 (`[robot] held`): every
+/// per-joint vector cut to the three joints, the limits left to the URDF's, the estimate
+/// started at the subset's own nominal parameters.
+fn ur5_subset() -> RawConfig {
+    let ur5 = ur5_config();
+    let mut raw = without_limits(&ur5);
+    raw.robot.joints = Some(UR5_ARM.map(str::to_owned).to_vec());
+    raw.robot.held = Some(
+        [("wrist_1_joint", -1.5), ("wrist_2_joint", -1.5)]
+            .into_iter()
+            .map(|(j, q)| (j.to_owned(), q))
+            .collect(),
+    );
+    let c = &mut raw.controller;
+    for v in [&mut c.alpha, &mut c.k, &mut c.k_l, &mut c.error_limit_rad] {
+        v.truncate(3);
+    }
+    c.k_a = RawPerParameter::All(ur5.controller.k_a[0]);
+    c.theta_hat0 = RawThetaHat0::Named("nominal".to_owned());
+    raw.trajectory.joint.truncate(3);
+    raw.plant.q0_rad.truncate(3);
+    raw.plant.qd0_rad_s.truncate(3);
+    raw
+}
+
+#[test]
+fn the_ur5_with_three_joints_controlled_and_the_wrist_held_runs_in_sim_and_launch_fast_and_replays()
+{
+    let dir = tempfile::tempdir().unwrap();
+    let mut raw = ur5_subset();
+    raw.robot.name = unique_robot("ur5sub");
+    raw.run.duration_s = 2.0;
+    let config = Config::try_from(raw).unwrap();
+    assert_eq!(config.dof(), 3);
+    let (robot, plant) = (
+        config.robot.urdf.as_ref().unwrap(),
+        config.plant.urdf.as_ref().unwrap(),
+    );
+    assert_eq!(
+        plant.selection, robot.selection,
+        "the plant is the same arm"
+    );
+    let options = UrdfOptions {
+        joints: Some(UR5_ARM.map(str::to_owned).to_vec()),
+        held: vec![
+            ("wrist_1_joint".to_owned(), -1.5),
+            ("wrist_2_joint".to_owned(), -1.5),
+        ],
+    };
+    assert_eq!(robot.selection, options);
+    let sub = load_urdf_with(
+        &arm_urdf("ur5_robot.urdf"),
+        Vector3::new(0.0, 0.0, -9.81),
+        &options,
+    )
+    .unwrap();
+    let n_params = UrdfRegressor::new(sub.chain).parameter_count();
+    assert_eq!(config.robot.parameter_count, n_params);
+    // The stored config (written resolved, as in a log) names the selection.
+    let text = config.to_toml_string().unwrap();
+    assert!(
+        text.contains(
+            "joints = [\"shoulder_pan_joint\", \"shoulder_lift_joint\", \"elbow_joint\"]"
+        ),
+        "{text}"
+    );
+    assert!(
+        text.contains("[robot.held]\nwrist_1_joint = -1.5\nwrist_2_joint = -1.5\n"),
+        "{text}"
+    );
+    let cfg = write(dir.path(), "ur5sub", &config);
+    let run = sim_and_launch_fast(dir.path(), &cfg, "ur5sub");
+    assert_eq!(
+        run.codes,
+        (Some(0), Some(0)),
+        "{}\n{}",
+        run.sim.output(),
+        run.launch.output()
+    );
+    assert_eq!(run.json.0["cycles"], 2_000);
+    let joints: Vec<&str> = run.json.0["joints"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|j| j["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(joints, UR5_ARM);
+    assert_eq!(run.json.0["theta_hat"].as_array().unwrap().len(), n_params);
+    // The log's stored config rebuilds the same experiment: the replay is bit-exact.
+    let log = controller_log(dir.path(), "ur5sub");
+    let reader = complete_log(&log);
+    assert_eq!(
+        (reader.layout().dof, reader.layout().n_params),
+        (3, n_params)
+    );
+    let stored = reader.stored_config().unwrap();
+    assert_eq!(stored.robot, config.robot);
+    assert_eq!(stored.plant.urdf, config.plant.urdf);
+    assert_eq!(stored.safety, config.safety);
+    assert_eq!(reader.experiment(None).unwrap().dof(), 3);
+    let out = std::process::Command::new(halc_path())
+        .arg("replay")
+        .arg(&log)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success() && stdout.contains("2000 cycles identical"),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// With no limit keys, a URDF arm's safety and torque limits are its `<limit>`s: the Panda's
+/// asymmetric position ranges as intervals (stored as `q_min_rad` / `q_max_rad`), the UR5's
+/// symmetric ones (stored as `q_limit_rad`), for the subset the selected joints' only.
+#[test]
+fn safety_and_torque_limits_default_to_the_urdfs_limits() {
+    let g = Vector3::new(0.0, 0.0, -9.81);
+    let cases = [
+        (
+            without_limits(&shipped("panda.toml")),
+            "panda_arm.urdf",
+            None,
+        ),
+        (without_limits(&ur5_config()), "ur5_robot.urdf", None),
+        (
+            ur5_subset(),
+            "ur5_robot.urdf",
+            Some(UrdfOptions {
+                joints: Some(UR5_ARM.map(str::to_owned).to_vec()),
+                held: vec![
+                    ("wrist_1_joint".to_owned(), -1.5),
+                    ("wrist_2_joint".to_owned(), -1.5),
+                ],
+            }),
+        ),
+    ];
+    for (raw, urdf, options) in cases {
+        let arm = load_urdf_with(&arm_urdf(urdf), g, &options.unwrap_or_default()).unwrap();
+        let config = Config::try_from(raw).unwrap();
+        let (lower, upper): (Vec<f64>, Vec<f64>) =
+            arm.limits.iter().map(|l| l.position.unwrap()).unzip();
+        let velocity: Vec<f64> = arm.limits.iter().map(|l| l.velocity.unwrap()).collect();
+        let effort: Vec<f64> = arm.limits.iter().map(|l| l.effort.unwrap()).collect();
+        assert_eq!(config.safety.q_min_rad, lower, "{urdf}");
+        assert_eq!(config.safety.q_max_rad, upper, "{urdf}");
+        assert_eq!(config.safety.qd_limit_rad_s, velocity, "{urdf}");
+        assert_eq!(config.controller.torque_limit_nm, effort, "{urdf}");
+        assert_eq!(config.plant.torque_limit_nm, effort, "{urdf}");
+        let text = config.to_toml_string().unwrap();
+        let symmetric = lower.iter().zip(&upper).all(|(lo, hi)| *lo == -hi);
+        assert_eq!(text.contains("q_limit_rad = "), symmetric, "{urdf}: {text}");
+        assert_eq!(text.contains("q_min_rad = "), !symmetric, "{urdf}: {text}");
+        let again = Config::from_toml_str(&text, "stored.toml").unwrap();
+        assert_eq!(
+            again, config,
+            "{urdf}: the stored config reproduces the run"
+        );
+    }
+    let panda = Config::try_from(without_limits(&shipped("panda.toml"))).unwrap();
+    assert_eq!(
+        (panda.safety.q_min_rad[3], panda.safety.q_max_rad[3]),
+        (-3.0718, -0.0698)
+    );
+}
+
+/// The Panda's joint 4 ranges over [-3.0718, -0.0698] (its URDF): a plant started at -0.05 rad
+/// is inside the symmetric |q| <= 3.0718 but beyond the interval's upper bound, so the first
+/// state stops the run, naming the bound; the symmetric form lets the same start run.
+#[test]
+fn a_panda_started_beyond_joint_4s_upper_bound_stops_at_once_naming_the_bound() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut raw = without_limits(&shipped("panda.toml"));
+    raw.robot.name = unique_robot("panda-q4");
+    raw.run.duration_s = 1.0;
+    raw.plant.q0_rad[3] = -0.05;
+    let config = Config::try_from(raw.clone()).unwrap();
+    let cfg = write(dir.path(), "panda-q4", &config);
+    let out = std::process::Command::new(halc_path())
+        .args(["sim", "--json", "--config"])
+        .arg(&cfg)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1), "{out:?}");
+    let json: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(json["fault"]["kind"], "state_out_of_range", "{json}");
+    let message = json["fault"]["message"].as_str().unwrap();
+    assert!(
+        message.starts_with(
+            "joint 3 q [rad] = -0.0500 is beyond the safety limit -0.0698 (upper bound) at cycle 0"
+        ),
+        "{message}"
+    );
+    // The symmetric form of the same magnitudes does not see it.
+    raw.safety.q_limit_rad = Some(vec![2.8973, 1.7628, 2.8973, 3.0718, 2.8973, 3.7525, 2.8973]);
+    let symmetric = Experiment::new(&Config::try_from(raw).unwrap()).unwrap();
+    let summary = run_sim(&symmetric, &mut |_: &SimCycle<'_>| {}).unwrap();
+    assert!(summary.fault.is_none(), "{:?}", summary.fault);
+}
+
+/// The UR5's URDF with `edit` applied, written to `dir`.
+fn edited_ur5_urdf(dir: &Path, name: &str, from: &str, to: &str) -> PathBuf {
+    let text = std::fs::read_to_string(arm_urdf("ur5_robot.urdf")).unwrap();
+    assert!(text.contains(from), "{from}");
+    let path = dir.join(name);
+    std::fs::write(&path, text.replacen(from, to, 1)).unwrap();
+    path
+}
+
+const ELBOW_LIMIT: &str =
+    r#"<limit effort="150.0" lower="-3.14159265359" upper="3.14159265359" velocity="3.15"/>"#;
+
+#[test]
+fn bad_joint_selections_and_limits_without_a_default_are_refused_naming_the_key() {
+    let dir = tempfile::tempdir().unwrap();
+    let refused = |raw: RawConfig| match Config::try_from(raw) {
+        Ok(_) => panic!("accepted"),
+        Err(e) => e.to_string(),
+    };
+    let held = |raw: &mut RawConfig, joint: &str, q: f64| {
+        raw.robot
+            .held
+            .get_or_insert_with(Default::default)
+            .insert(joint.to_owned(), q);
+    };
+    let no_velocity = edited_ur5_urdf(
+        dir.path(),
+        "no-velocity.urdf",
+        ELBOW_LIMIT,
+        &ELBOW_LIMIT.replace("velocity=\"3.15\"", "velocity=\"0\""),
+    );
+    let no_effort = edited_ur5_urdf(
+        dir.path(),
+        "no-effort.urdf",
+        ELBOW_LIMIT,
+        &ELBOW_LIMIT.replace("effort=\"150.0\"", "effort=\"0\""),
+    );
+    let mut cases: Vec<(RawConfig, [&str; 2])> = Vec::new();
+    let mut raw = ur5_subset();
+    raw.robot.joints.as_mut().unwrap()[2] = "elbow".to_owned();
+    cases.push((
+        raw,
+        [
+            "t.toml: robot.joints: ",
+            "joints: `elbow` is not a movable joint of the URDF",
+        ],
+    ));
+    let mut raw = ur5_subset();
+    raw.robot.joints.as_mut().unwrap()[1] = "shoulder_pan_joint".to_owned();
+    cases.push((
+        raw,
+        [
+            "t.toml: robot.joints: ",
+            "`shoulder_pan_joint` is selected twice",
+        ],
+    ));
+    let mut raw = ur5_subset();
+    held(&mut raw, "wrist_3_joint", 7.0);
+    cases.push((
+        raw,
+        [
+            "t.toml: robot.held: ",
+            "held position 7 of `wrist_3_joint` is outside its limits",
+        ],
+    ));
+    let mut raw = ur5_subset();
+    held(&mut raw, "elbow_joint", 0.5);
+    cases.push((
+        raw,
+        [
+            "t.toml: robot.held: ",
+            "held position for `elbow_joint`: the joint is selected",
+        ],
+    ));
+    let mut raw = without_limits(&ur5_config());
+    raw.robot.urdf.as_mut().unwrap().file = no_velocity.display().to_string();
+    raw.plant.urdf = None;
+    cases.push((
+        raw,
+        [
+            "t.toml: safety.qd_limit_rad_s: is required: ",
+            "the URDF gives joint \"elbow_joint\" no velocity limit",
+        ],
+    ));
+    let mut raw = without_limits(&ur5_config());
+    raw.robot.urdf.as_mut().unwrap().file = no_effort.display().to_string();
+    raw.plant.urdf = None;
+    cases.push((
+        raw,
+        [
+            "t.toml: controller.torque_limit_nm: is required: ",
+            "the URDF gives joint \"elbow_joint\" no effort limit",
+        ],
+    ));
+    // The plant's default comes from the plant's URDF.
+    let mut raw = without_limits(&ur5_config());
+    raw.controller.torque_limit_nm = Some(vec![150.0, 150.0, 150.0, 28.0, 28.0, 28.0]);
+    raw.plant.urdf.as_mut().unwrap().file = Some(no_effort.display().to_string());
+    cases.push((
+        raw,
+        [
+            "t.toml: plant.torque_limit_nm: is required: ",
+            "the URDF gives joint \"elbow_joint\" no effort limit",
+        ],
+    ));
+    // The plant's URDF is loaded with the controller's selection.
+    let mut raw = ur5_subset();
+    raw.plant.urdf.as_mut().unwrap().file = Some(arm_urdf("panda_arm.urdf").display().to_string());
+    cases.push((
+        raw,
+        [
+            "t.toml: plant.urdf.file: ",
+            "(loaded with robot.joints and robot.held)",
+        ],
+    ));
+    for (raw, expected) in cases {
+        let message = refused(raw);
+        for part in expected {
+            assert!(
+                message.contains(part),
+                "{message:?} should contain {part:?}"
+            );
+        }
+    }
+}
+
+/// A continuous joint has no position check unless one is configured: its interval is
+/// `(-inf, inf)`, stored as such.
+#[test]
+fn a_continuous_joint_has_no_default_position_limit() {
+    let dir = tempfile::tempdir().unwrap();
+    let continuous = edited_ur5_urdf(
+        dir.path(),
+        "continuous-elbow.urdf",
+        r#"<joint name="elbow_joint" type="revolute">"#,
+        r#"<joint name="elbow_joint" type="continuous">"#,
+    );
+    let mut raw = without_limits(&ur5_config());
+    raw.robot.urdf.as_mut().unwrap().file = continuous.display().to_string();
+    raw.plant.urdf = None;
+    let config = Config::try_from(raw).unwrap();
+    assert_eq!(config.safety.q_min_rad[2], f64::NEG_INFINITY);
+    assert_eq!(config.safety.q_max_rad[2], f64::INFINITY);
+    // The URDF's literal, not 2 pi.
+    assert_eq!(config.safety.q_max_rad[1].to_string(), "6.28318530718");
+    let text = config.to_toml_string().unwrap();
+    assert!(text.contains("q_min_rad = ["), "{text}");
+    assert_eq!(Config::from_toml_str(&text, "stored.toml").unwrap(), config);
 }

@@ -1,6 +1,7 @@
 //! The arm a config describes, resolved before the rest is validated: its joint and parameter
 //! counts (which set the lengths of per-joint and per-parameter vectors), and for a URDF arm the
-//! resolved files, the controller's joint names and its nominal base parameters.
+//! resolved files, the joint selection (`[robot] joints`, `held`), the controller's joint names,
+//! its nominal base parameters and its `<limit>`s (the defaults of the safety and torque limits).
 
 use std::path::{Path, PathBuf};
 
@@ -9,7 +10,9 @@ use nalgebra::{Matrix3, Vector3};
 use super::raw::RawConfig;
 use super::{ArmModelKind, ConfigError, PayloadConfig, UrdfPlantConfig, UrdfRobotConfig};
 use crate::model::chain::UrdfRegressor;
-use crate::model::urdf::{load_urdf, PayloadError, UrdfArm, UrdfError};
+use crate::model::urdf::{
+    load_urdf_with, JointLimits, PayloadError, UrdfArm, UrdfError, UrdfOptions, UrdfProblem,
+};
 use crate::model::RegressorModel as _;
 use crate::record::MAX_PARAMS;
 
@@ -27,8 +30,17 @@ pub(super) struct ResolvedArm {
     pub joint_names: Option<Vec<String>>,
     /// The base parameters of the controller's URDF.
     pub nominal: Option<Vec<f64>>,
-    /// Each joint's position range from the URDF (`None`: continuous), for the trajectory check.
-    pub position_limits: Option<Vec<Option<(f64, f64)>>>,
+    /// Each controlled joint's `<limit>` in the controller's URDF: the trajectory check and the
+    /// defaults of the safety limits and `controller.torque_limit_nm`.
+    pub limits: Option<Vec<JointLimits>>,
+}
+
+/// `[plant.urdf]` resolved, with the `<limit>`s of the plant's URDF (the default of
+/// `plant.torque_limit_nm`).
+#[derive(Debug, Clone)]
+pub(super) struct ResolvedPlantUrdf {
+    pub config: UrdfPlantConfig,
+    pub limits: Vec<JointLimits>,
 }
 
 fn invalid(origin: &str, key: &str, reason: impl Into<String>) -> ConfigError {
@@ -63,12 +75,19 @@ pub(super) fn resolve_arm(raw: &RawConfig) -> Result<ResolvedArm, ConfigError> {
     let origin = raw.origin.as_str();
     match raw.robot.model {
         ArmModelKind::TwoLink => {
-            if raw.robot.urdf.is_some() {
-                return Err(invalid(
-                    origin,
-                    "robot.urdf",
-                    "is only read with robot.model = \"urdf\"",
-                ));
+            for (key, given) in [
+                ("robot.urdf", raw.robot.urdf.is_some()),
+                ("robot.joints", raw.robot.joints.is_some()),
+                ("robot.held", raw.robot.held.is_some()),
+            ] {
+                if given {
+                    return Err(invalid(
+                        origin,
+                        key,
+                        "is only read with robot.model = \"urdf\" (the two-link arm has its two \
+                         joints)",
+                    ));
+                }
             }
             Ok(ResolvedArm {
                 dof: 2,
@@ -78,7 +97,7 @@ pub(super) fn resolve_arm(raw: &RawConfig) -> Result<ResolvedArm, ConfigError> {
                 urdf: None,
                 joint_names: None,
                 nominal: None,
-                position_limits: None,
+                limits: None,
             })
         }
         ArmModelKind::Urdf => {
@@ -92,13 +111,26 @@ pub(super) fn resolve_arm(raw: &RawConfig) -> Result<ResolvedArm, ConfigError> {
             let robot = UrdfRobotConfig {
                 file: resolve(raw.base_dir.as_deref(), &u.file),
                 gravity_m_s2: gravity(origin, "robot.urdf.gravity_m_s2", u.gravity_m_s2)?,
+                selection: UrdfOptions {
+                    joints: raw.robot.joints.clone(),
+                    held: raw
+                        .robot
+                        .held
+                        .iter()
+                        .flatten()
+                        .map(|(joint, q)| (joint.clone(), *q))
+                        .collect(),
+                },
             };
-            let arm = robot
-                .load()
-                .map_err(|e| invalid(origin, "robot.urdf.file", e.to_string()))?;
+            let arm = robot.load().map_err(|e| {
+                let key = match &e {
+                    UrdfError::Invalid { problem, .. } => selection_key(problem),
+                    _ => None,
+                };
+                invalid(origin, key.unwrap_or("robot.urdf.file"), e.to_string())
+            })?;
             let names: Vec<String> = arm.chain.joints().iter().map(|j| j.name.clone()).collect();
-            let position_limits = arm.limits.iter().map(|l| l.position).collect();
-            let model = UrdfRegressor::new(arm.chain);
+            let model = UrdfRegressor::new(arm.chain.clone());
             let parameter_count = model.parameter_count();
             if parameter_count > MAX_PARAMS {
                 return Err(invalid(
@@ -114,26 +146,46 @@ pub(super) fn resolve_arm(raw: &RawConfig) -> Result<ResolvedArm, ConfigError> {
                 || robot.file.display().to_string(),
                 |n| n.to_string_lossy().into(),
             );
+            let which = if robot.selection.joints.is_some() {
+                "controlled joint (robot.joints)"
+            } else {
+                "movable joint"
+            };
             Ok(ResolvedArm {
                 dof: names.len(),
                 parameter_count,
-                per_joint: format!("one per movable joint of {label}: {}", names.join(", ")),
+                per_joint: format!("one per {which} of {label}: {}", names.join(", ")),
                 per_parameter: format!("one per base parameter of {label}"),
                 urdf: Some(robot),
                 joint_names: Some(names),
                 nominal: Some(model.nominal_parameters()),
-                position_limits: Some(position_limits),
+                limits: Some(arm.limits),
             })
         }
     }
 }
 
+/// The config key of a problem with `[robot] joints` or `held` (`None`: another problem).
+fn selection_key(problem: &UrdfProblem) -> Option<&'static str> {
+    match problem {
+        UrdfProblem::UnknownJoint { .. }
+        | UrdfProblem::NoJointSelected
+        | UrdfProblem::SelectedTwice { .. } => Some("robot.joints"),
+        UrdfProblem::HeldUnknown { .. }
+        | UrdfProblem::HeldSelected { .. }
+        | UrdfProblem::HeldTwice { .. }
+        | UrdfProblem::HeldOutsideLimits { .. } => Some("robot.held"),
+        _ => None,
+    }
+}
+
 /// Resolves `[plant.urdf]` against the controller's URDF (the defaults) and checks that the
-/// plant's arm has the controller's joints and that its payload can be attached.
+/// plant's arm, loaded with the controller's joint selection, has the controller's joints and
+/// that its payload can be attached.
 pub(super) fn resolve_plant_urdf(
     raw: &RawConfig,
     arm: &ResolvedArm,
-) -> Result<Option<UrdfPlantConfig>, ConfigError> {
+) -> Result<Option<ResolvedPlantUrdf>, ConfigError> {
     let origin = raw.origin.as_str();
     let (Some(robot), Some(names)) = (&arm.urdf, &arm.joint_names) else {
         if raw.plant.urdf.is_some() {
@@ -173,11 +225,16 @@ pub(super) fn resolve_plant_urdf(
     let resolved = UrdfPlantConfig {
         file,
         gravity_m_s2: g,
+        selection: robot.selection.clone(),
         payload,
     };
     // Load it as the experiment will, so that every problem is a config error.
     let plant = resolved.load().map_err(|e| match e {
-        PlantArmError::Urdf(e) => invalid(origin, "plant.urdf.file", e.to_string()),
+        PlantArmError::Urdf(e) => invalid(
+            origin,
+            "plant.urdf.file",
+            format!("{e} (loaded with robot.joints and robot.held)"),
+        ),
         PlantArmError::Payload(e) => invalid(origin, "plant.urdf.payload", e.to_string()),
     })?;
     let plant_names: Vec<&str> = plant
@@ -196,13 +253,20 @@ pub(super) fn resolve_plant_urdf(
             ),
         ));
     }
-    Ok(Some(resolved))
+    Ok(Some(ResolvedPlantUrdf {
+        config: resolved,
+        limits: plant.limits,
+    }))
 }
 
 impl UrdfRobotConfig {
-    /// The controller's URDF arm (its nominal model).
+    /// The controller's URDF arm (its nominal model), with the configured joint selection.
     pub fn load(&self) -> Result<UrdfArm, UrdfError> {
-        load_urdf(&self.file, Vector3::from(self.gravity_m_s2))
+        load_urdf_with(
+            &self.file,
+            Vector3::from(self.gravity_m_s2),
+            &self.selection,
+        )
     }
 }
 
@@ -218,10 +282,14 @@ pub enum PlantArmError {
 }
 
 impl UrdfPlantConfig {
-    /// The simulated arm's URDF with its payload attached.
+    /// The simulated arm's URDF, with the controller's joint selection and its payload attached.
     pub fn load(&self) -> Result<UrdfArm, PlantArmError> {
-        let mut arm =
-            load_urdf(&self.file, Vector3::from(self.gravity_m_s2)).map_err(PlantArmError::Urdf)?;
+        let mut arm = load_urdf_with(
+            &self.file,
+            Vector3::from(self.gravity_m_s2),
+            &self.selection,
+        )
+        .map_err(PlantArmError::Urdf)?;
         if let Some(p) = &self.payload {
             arm.add_payload(
                 &p.link,

@@ -25,6 +25,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use crate::control::{ControllerKind, LearningFilter};
+use crate::model::urdf::UrdfOptions;
 use crate::trajectory::SegmentSpec;
 
 pub use error::ConfigError;
@@ -117,13 +118,16 @@ pub struct RobotConfig {
     pub parameter_count: usize,
 }
 
-/// `[robot.urdf]`.
+/// `[robot.urdf]` with `[robot] joints` and `held`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct UrdfRobotConfig {
     /// The URDF file, resolved (relative paths from the config file's folder).
     pub file: std::path::PathBuf,
     /// Gravity in the URDF's root frame [m/s^2].
     pub gravity_m_s2: [f64; 3],
+    /// `[robot] joints` and `held`: the controlled joints and the held positions of the others,
+    /// as given (the plant's URDF is loaded with the same).
+    pub selection: UrdfOptions,
 }
 
 /// `[plant.urdf]`: the simulated arm's truth when `model = "urdf"`.
@@ -133,6 +137,8 @@ pub struct UrdfPlantConfig {
     pub file: std::path::PathBuf,
     /// Gravity [m/s^2] (default: the controller's).
     pub gravity_m_s2: [f64; 3],
+    /// The controller's `[robot] joints` and `held` (the plant is the same arm).
+    pub selection: UrdfOptions,
     /// A payload only the plant knows.
     pub payload: Option<PayloadConfig>,
 }
@@ -254,7 +260,7 @@ pub struct ControllerConfig {
     pub learning_filter: LearningFilter,
     /// Run gains that violate the paper's sufficient condition (26) `K - K_l/(2 beta) > 0`.
     pub allow_unproven_gains: bool,
-    /// Torque saturation, per joint [Nm]; > 0.
+    /// Torque saturation, per joint [Nm]; > 0 (default: a URDF's `<limit effort>`).
     pub torque_limit_nm: Vec<f64>,
     /// Tracking-error limit that stops the run with a fault, per joint [rad]; > 0.
     pub error_limit_rad: Vec<f64>,
@@ -265,8 +271,13 @@ pub struct ControllerConfig {
 /// `[safety]`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SafetyConfig {
-    /// `|q|` above this stops the controller, per joint [rad]; > 0.
-    pub q_limit_rad: Vec<f64>,
+    /// `q` below this stops the controller, per joint [rad]; `-inf`: no lower bound. Resolved
+    /// from `q_limit_rad` (`-l`), `q_min_rad`, or a URDF's `<limit lower>`.
+    pub q_min_rad: Vec<f64>,
+    /// `q` above this stops the controller, per joint [rad]; `inf`: no upper bound;
+    /// `q_min_rad < q_max_rad`. Resolved from `q_limit_rad` (`l`), `q_max_rad`, or a URDF's
+    /// `<limit upper>`.
+    pub q_max_rad: Vec<f64>,
     /// `|qd|` above this stops the controller, per joint [rad/s]; > 0.
     pub qd_limit_rad_s: Vec<f64>,
     /// What to do when the arm is not at `q_d(0)` on activation.
@@ -329,7 +340,8 @@ pub struct PlantConfig {
     pub qd0_rad_s: Vec<f64>,
     /// No fresh command for this long means safe torque off [ms]; >= 1.
     pub watchdog_ms: u64,
-    /// Commands beyond these are clamped and flagged, per joint [Nm]; > 0.
+    /// Commands beyond these are clamped and flagged, per joint [Nm]; > 0 (default: the plant's
+    /// URDF's `<limit effort>`).
     pub torque_limit_nm: Vec<f64>,
     /// Real-time set-up of the plant's loop thread.
     pub rt: RtConfig,

@@ -2,12 +2,15 @@
 //!
 //! Every table is `deny_unknown_fields`, so a misspelt key is an error rather than a silently
 //! ignored line. Missing keys take the paper's values (the `Default` impls below are the single
-//! place those values live), so an empty file is the paper's experiment. Segments are parsed by
+//! place those values live, with the `TWO_LINK_*` limits that a URDF arm takes from its URDF
+//! instead), so an empty file is the paper's experiment. Segments are parsed by
 //! [`RawSegment`] (not by `trajectory::SegmentSpec`, whose internally tagged shape would need
 //! `flatten`, which disables unknown-key rejection) and converted during validation.
 //!
 //! The raw form is also what [`super::Config::to_toml_string`] serialises: `From<&Config>` writes
 //! every resolved value explicitly.
+
+use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
@@ -69,6 +72,13 @@ pub struct RawRobot {
     pub name: String,
     /// The arm model.
     pub model: ArmModelKind,
+    /// The URDF's controlled joints (absent: every movable joint); URDF arms only.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub joints: Option<Vec<String>>,
+    /// Positions [rad or m] of the URDF's movable joints left out of `joints` (absent ones: 0);
+    /// URDF arms only.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub held: Option<BTreeMap<String, f64>>,
     /// `[robot.two_link]`: what the controller's regressor knows of the two-link arm.
     pub two_link: RawTwoLinkNominal,
     /// `[robot.urdf]`: the controller's URDF, for `model = "urdf"`.
@@ -81,6 +91,8 @@ impl Default for RawRobot {
         RawRobot {
             name: "paper-arm".to_owned(),
             model: ArmModelKind::TwoLink,
+            joints: None,
+            held: None,
             two_link: RawTwoLinkNominal::default(),
             urdf: None,
         }
@@ -279,8 +291,10 @@ pub struct RawController {
     pub learning_filter: LearningFilter,
     /// Waive condition (26).
     pub allow_unproven_gains: bool,
-    /// Per joint [Nm].
-    pub torque_limit_nm: Vec<f64>,
+    /// Per joint [Nm]; absent: the two-link arm's [`TWO_LINK_TORQUE_LIMIT_NM`], a URDF arm's
+    /// `<limit effort>`s.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub torque_limit_nm: Option<Vec<f64>>,
     /// Per joint [rad].
     pub error_limit_rad: Vec<f64>,
     /// Per parameter, `"zero"` or `"nominal"`.
@@ -298,21 +312,39 @@ impl Default for RawController {
             beta: 0.5,
             learning_filter: LearningFilter::ZeroPhase3,
             allow_unproven_gains: false,
-            torque_limit_nm: vec![50.0, 50.0],
+            torque_limit_nm: None,
             error_limit_rad: vec![1.5, 1.5],
             theta_hat0: RawThetaHat0::Values(vec![0.0; 5]),
         }
     }
 }
 
-/// `[safety]`.
+/// The paper's two-link arm: `|q|` limit [rad] of both joints (`safety.q_limit_rad`).
+pub const TWO_LINK_Q_LIMIT_RAD: [f64; 2] = [3.5, 3.5];
+/// The paper's two-link arm: `|qd|` limit [rad/s] of both joints (`safety.qd_limit_rad_s`).
+pub const TWO_LINK_QD_LIMIT_RAD_S: [f64; 2] = [30.0, 30.0];
+/// The paper's two-link arm: torque limit [Nm] of both joints (`controller.torque_limit_nm`,
+/// `plant.torque_limit_nm`).
+pub const TWO_LINK_TORQUE_LIMIT_NM: [f64; 2] = [50.0, 50.0];
+
+/// `[safety]`. The limits absent take the two-link arm's constants above or a URDF arm's
+/// `<limit>`s; the position limits are one of two forms, `q_limit_rad` (`[-l, l]`) or
+/// `q_min_rad` with `q_max_rad`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields, expecting = "a [safety] table")]
 pub struct RawSafety {
-    /// Per joint [rad].
-    pub q_limit_rad: Vec<f64>,
+    /// Per joint [rad]: the interval `[-l, l]`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub q_limit_rad: Option<Vec<f64>>,
+    /// Per joint lower bound [rad] (`-inf`: none).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub q_min_rad: Option<Vec<f64>>,
+    /// Per joint upper bound [rad] (`inf`: none).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub q_max_rad: Option<Vec<f64>>,
     /// Per joint [rad/s].
-    pub qd_limit_rad_s: Vec<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub qd_limit_rad_s: Option<Vec<f64>>,
     /// Start-up policy.
     pub startup: StartupPolicy,
     /// [rad].
@@ -324,8 +356,10 @@ pub struct RawSafety {
 impl Default for RawSafety {
     fn default() -> Self {
         RawSafety {
-            q_limit_rad: vec![3.5, 3.5],
-            qd_limit_rad_s: vec![30.0, 30.0],
+            q_limit_rad: None,
+            q_min_rad: None,
+            q_max_rad: None,
+            qd_limit_rad_s: None,
             startup: StartupPolicy::MoveToStart,
             start_tolerance_rad: 0.01,
             move_time_s: 2.0,
@@ -434,8 +468,10 @@ pub struct RawPlant {
     pub qd0_rad_s: Vec<f64>,
     /// [ms].
     pub watchdog_ms: u64,
-    /// [Nm].
-    pub torque_limit_nm: Vec<f64>,
+    /// [Nm]; absent: the two-link arm's [`TWO_LINK_TORQUE_LIMIT_NM`], a URDF arm's
+    /// `<limit effort>`s (of the plant's URDF).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub torque_limit_nm: Option<Vec<f64>>,
     /// `[plant.two_link]`: the simulated two-link arm's true parameters (sub-tables last: TOML
     /// writes them after plain keys).
     pub two_link: RawTwoLinkPlant,
@@ -483,7 +519,7 @@ impl Default for RawPlant {
             q0_rad: vec![0.0, 0.0],
             qd0_rad_s: vec![0.0, 0.0],
             watchdog_ms: 100,
-            torque_limit_nm: vec![50.0, 50.0],
+            torque_limit_nm: None,
             two_link: RawTwoLinkPlant::default(),
             urdf: None,
             rt: RawRt::default(),
@@ -567,14 +603,32 @@ impl From<&SegmentSpec> for RawSegment {
 }
 
 impl From<&Config> for RawConfig {
-    /// Every resolved value written explicitly (the inertia and the priorities included).
+    /// Every resolved value written explicitly (the inertia and the priorities included); the
+    /// position limits as `q_limit_rad` when every joint's interval is a finite `[-l, l]`.
     fn from(c: &Config) -> Self {
+        let s = &c.safety;
+        let symmetric = s
+            .q_min_rad
+            .iter()
+            .zip(&s.q_max_rad)
+            .all(|(lo, hi)| hi.is_finite() && *lo == -*hi);
         RawConfig {
             origin: String::new(),
             base_dir: None,
             robot: RawRobot {
                 name: c.robot.name.clone(),
                 model: c.robot.model,
+                joints: c
+                    .robot
+                    .urdf
+                    .as_ref()
+                    .and_then(|u| u.selection.joints.clone()),
+                held: c
+                    .robot
+                    .urdf
+                    .as_ref()
+                    .filter(|u| !u.selection.held.is_empty())
+                    .map(|u| u.selection.held.iter().cloned().collect()),
                 two_link: RawTwoLinkNominal {
                     l1_m: c.robot.two_link.l1_m,
                     gravity_m_s2: c.robot.two_link.gravity_m_s2,
@@ -605,13 +659,15 @@ impl From<&Config> for RawConfig {
                 beta: c.controller.beta,
                 learning_filter: c.controller.learning_filter,
                 allow_unproven_gains: c.controller.allow_unproven_gains,
-                torque_limit_nm: c.controller.torque_limit_nm.to_vec(),
+                torque_limit_nm: Some(c.controller.torque_limit_nm.to_vec()),
                 error_limit_rad: c.controller.error_limit_rad.to_vec(),
                 theta_hat0: RawThetaHat0::Values(c.controller.theta_hat0.to_vec()),
             },
             safety: RawSafety {
-                q_limit_rad: c.safety.q_limit_rad.to_vec(),
-                qd_limit_rad_s: c.safety.qd_limit_rad_s.to_vec(),
+                q_limit_rad: symmetric.then(|| s.q_max_rad.clone()),
+                q_min_rad: (!symmetric).then(|| s.q_min_rad.clone()),
+                q_max_rad: (!symmetric).then(|| s.q_max_rad.clone()),
+                qd_limit_rad_s: Some(s.qd_limit_rad_s.clone()),
                 startup: c.safety.startup,
                 start_tolerance_rad: c.safety.start_tolerance_rad,
                 move_time_s: c.safety.move_time_s,
@@ -633,7 +689,7 @@ impl From<&Config> for RawConfig {
                 q0_rad: c.plant.q0_rad.to_vec(),
                 qd0_rad_s: c.plant.qd0_rad_s.to_vec(),
                 watchdog_ms: c.plant.watchdog_ms,
-                torque_limit_nm: c.plant.torque_limit_nm.to_vec(),
+                torque_limit_nm: Some(c.plant.torque_limit_nm.to_vec()),
                 two_link: RawTwoLinkPlant {
                     m_kg: c.plant.two_link.m_kg.to_vec(),
                     l_m: c.plant.two_link.l_m.to_vec(),

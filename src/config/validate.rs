@@ -9,14 +9,15 @@ use std::path::PathBuf;
 
 use super::arm::{resolve_arm, resolve_plant_urdf, ResolvedArm};
 use super::raw::{
-    RawConfig, RawJoint, RawPerParameter, RawRt, RawSegment, RawShape, RawThetaHat0,
-    RawTwoLinkPlant,
+    RawConfig, RawJoint, RawPerParameter, RawRt, RawSafety, RawSegment, RawShape, RawThetaHat0,
+    RawTwoLinkPlant, TWO_LINK_QD_LIMIT_RAD_S, TWO_LINK_Q_LIMIT_RAD, TWO_LINK_TORQUE_LIMIT_NM,
 };
 use super::{
     Config, ConfigError, ControllerConfig, JointTrajectory, LoopConfig, PlantConfig, RecordConfig,
     RobotConfig, RtConfig, RunConfig, SafetyConfig, TrajectoryConfig, TwoLinkNominal, TwoLinkPlant,
 };
 use crate::contract::MAX_NAME_LEN;
+use crate::model::urdf::JointLimits;
 use crate::trajectory::{Desired, SegmentSpec, ShapeSpec, Trajectory};
 
 /// The length of every `[plant.two_link]` vector and what its entries are.
@@ -139,6 +140,50 @@ impl Check<'_> {
 
     fn joints_finite(&self, key: &str, values: &[f64]) -> Result<Vec<f64>, ConfigError> {
         self.vector(key, values, self.per_joint(), Self::finite)
+    }
+
+    /// A per-joint limit (each > 0): as given, or the default, the two-link arm's `two_link` or
+    /// what `pick` takes from each joint's `<limit>` in `urdf` (a URDF arm). A joint whose URDF
+    /// gives none (`velocity="0"`, `effort="0"`, no `<limit>`) has no default: the key is then
+    /// required.
+    fn joint_limit(
+        &self,
+        key: &str,
+        given: Option<&[f64]>,
+        two_link: [f64; 2],
+        urdf: Option<&[JointLimits]>,
+        (attribute, pick): (&str, fn(&JointLimits) -> Option<f64>),
+    ) -> Result<Vec<f64>, ConfigError> {
+        if let Some(values) = given {
+            return self.joints_positive(key, values);
+        }
+        let Some(limits) = urdf else {
+            return Ok(two_link.to_vec());
+        };
+        limits
+            .iter()
+            .enumerate()
+            .map(|(j, limit)| {
+                pick(limit).ok_or_else(|| {
+                    self.invalid(
+                        key,
+                        format!(
+                            "is required: the URDF gives joint {} no {attribute} limit \
+                             (<limit {attribute}> 0 or absent), so there is no default",
+                            self.joint_name(j)
+                        ),
+                    )
+                })
+            })
+            .collect()
+    }
+
+    /// Joint `j`'s name in messages: the URDF's (quoted), or its index.
+    fn joint_name(&self, j: usize) -> String {
+        match &self.arm.joint_names {
+            Some(names) => format!("{:?}", names[j]),
+            None => j.to_string(),
+        }
     }
 
     /// `value` [s] as a whole number of control periods `dt` [s], or why it is not one.
@@ -355,7 +400,13 @@ fn controller(
         beta,
         learning_filter: c.learning_filter,
         allow_unproven_gains: c.allow_unproven_gains,
-        torque_limit_nm: check.joints_positive("controller.torque_limit_nm", &c.torque_limit_nm)?,
+        torque_limit_nm: check.joint_limit(
+            "controller.torque_limit_nm",
+            c.torque_limit_nm.as_deref(),
+            TWO_LINK_TORQUE_LIMIT_NM,
+            check.arm.limits.as_deref(),
+            EFFORT,
+        )?,
         error_limit_rad: check.joints_positive("controller.error_limit_rad", &c.error_limit_rad)?,
         theta_hat0: theta_hat0(check, &c.theta_hat0)?,
     })
@@ -391,7 +442,7 @@ fn trajectory_within_limits(
     control: &LoopConfig,
     duration_s: f64,
 ) -> Result<(), ConfigError> {
-    let Some(limits) = &check.arm.position_limits else {
+    let Some(limits) = &check.arm.limits else {
         return Ok(());
     };
     let dt_s = control.period_s();
@@ -415,8 +466,8 @@ fn trajectory_within_limits(
             }
         }
     }
-    for (j, range) in limits.iter().enumerate() {
-        let Some((lower, upper)) = range else {
+    for (j, limit) in limits.iter().enumerate() {
+        let Some((lower, upper)) = &limit.position else {
             continue;
         };
         for ((q, t), bound, side) in [(low[j], *lower, "lower"), (high[j], *upper, "upper")] {
@@ -440,15 +491,98 @@ fn trajectory_within_limits(
     Ok(())
 }
 
+/// A URDF `<limit effort>` (the torque limits' default).
+const EFFORT: (&str, fn(&JointLimits) -> Option<f64>) = ("effort", |l| l.effort);
+/// A URDF `<limit velocity>` (`safety.qd_limit_rad_s`'s default).
+const VELOCITY: (&str, fn(&JointLimits) -> Option<f64>) = ("velocity", |l| l.velocity);
+
 fn safety(check: &Check, raw: &RawConfig) -> Result<SafetyConfig, ConfigError> {
     let s = &raw.safety;
+    let (q_min_rad, q_max_rad) = position_limits(check, s)?;
     Ok(SafetyConfig {
-        q_limit_rad: check.joints_positive("safety.q_limit_rad", &s.q_limit_rad)?,
-        qd_limit_rad_s: check.joints_positive("safety.qd_limit_rad_s", &s.qd_limit_rad_s)?,
+        q_min_rad,
+        q_max_rad,
+        qd_limit_rad_s: check.joint_limit(
+            "safety.qd_limit_rad_s",
+            s.qd_limit_rad_s.as_deref(),
+            TWO_LINK_QD_LIMIT_RAD_S,
+            check.arm.limits.as_deref(),
+            VELOCITY,
+        )?,
         startup: s.startup,
         start_tolerance_rad: check.positive("safety.start_tolerance_rad", s.start_tolerance_rad)?,
         move_time_s: check.positive("safety.move_time_s", s.move_time_s)?,
     })
+}
+
+/// The position interval of each joint: `q_limit_rad` (`[-l, l]`), or `q_min_rad` with
+/// `q_max_rad`, or the default: the two-link arm's `[-3.5, 3.5]`, a URDF's `<limit lower upper>`
+/// (none for a continuous joint).
+fn position_limits(check: &Check, s: &RawSafety) -> Result<(Vec<f64>, Vec<f64>), ConfigError> {
+    match (&s.q_limit_rad, &s.q_min_rad, &s.q_max_rad) {
+        (Some(_), Some(_), _) | (Some(_), _, Some(_)) => {
+            let other = if s.q_min_rad.is_some() {
+                "safety.q_min_rad"
+            } else {
+                "safety.q_max_rad"
+            };
+            Err(check.invalid(
+                "safety.q_limit_rad",
+                format!(
+                    "cannot be given with {other}: give the symmetric q_limit_rad ([-l, l]) or \
+                     the interval q_min_rad, q_max_rad, not both"
+                ),
+            ))
+        }
+        (Some(l), None, None) => {
+            let l = check.joints_positive("safety.q_limit_rad", l)?;
+            Ok((l.iter().map(|x| -x).collect(), l))
+        }
+        (None, Some(_), None) | (None, None, Some(_)) => {
+            let (given, missing) = if s.q_min_rad.is_some() {
+                ("safety.q_min_rad", "safety.q_max_rad")
+            } else {
+                ("safety.q_max_rad", "safety.q_min_rad")
+            };
+            Err(check.invalid(
+                missing,
+                format!(
+                    "is required with {given} (the interval needs both bounds; -inf or inf for \
+                     none)"
+                ),
+            ))
+        }
+        (None, Some(lower), Some(upper)) => {
+            let number = |c: &Check, key: &str, v: f64| {
+                if v.is_nan() {
+                    Err(c.invalid(key, "must be a number (-inf or inf for no bound), got NaN"))
+                } else {
+                    Ok(v)
+                }
+            };
+            let lower = check.vector("safety.q_min_rad", lower, check.per_joint(), number)?;
+            let upper = check.vector("safety.q_max_rad", upper, check.per_joint(), number)?;
+            for (j, (lo, hi)) in lower.iter().zip(&upper).enumerate() {
+                if !(lo < hi && *lo < f64::INFINITY && *hi > f64::NEG_INFINITY) {
+                    return Err(check.invalid(
+                        format!("safety.q_max_rad[{j}]"),
+                        format!("must be above safety.q_min_rad[{j}] = {lo}, got {hi}"),
+                    ));
+                }
+            }
+            Ok((lower, upper))
+        }
+        (None, None, None) => Ok(match &check.arm.limits {
+            None => (
+                TWO_LINK_Q_LIMIT_RAD.iter().map(|l| -l).collect(),
+                TWO_LINK_Q_LIMIT_RAD.to_vec(),
+            ),
+            Some(limits) => limits
+                .iter()
+                .map(|l| l.position.unwrap_or((f64::NEG_INFINITY, f64::INFINITY)))
+                .unzip(),
+        }),
+    }
 }
 
 fn trajectory(
@@ -495,8 +629,8 @@ fn trajectory(
                 return Err(check.invalid(
                     format!("{key}.name"),
                     format!(
-                        "must be the URDF's joint {j}, {:?} (the trajectory lists the movable \
-                         joints in the URDF's order), got {:?}",
+                        "must be the URDF's joint {j}, {:?} (the trajectory lists the controlled \
+                         joints, robot.joints or every movable one, in the URDF's order), got {:?}",
                         urdf_names[j], joint.name
                     ),
                 ));
@@ -605,15 +739,23 @@ fn segment(
 
 fn plant(check: &Check, raw: &RawConfig) -> Result<PlantConfig, ConfigError> {
     let p = &raw.plant;
+    let two_link = two_link_plant(check, &p.two_link)?;
+    let urdf = resolve_plant_urdf(raw, check.arm)?;
     Ok(PlantConfig {
-        two_link: two_link_plant(check, &p.two_link)?,
-        urdf: resolve_plant_urdf(raw, check.arm)?,
+        two_link,
         substeps: check.at_least_one("plant.substeps", p.substeps)?,
         clock: p.clock,
         q0_rad: check.joints_finite("plant.q0_rad", &p.q0_rad)?,
         qd0_rad_s: check.joints_finite("plant.qd0_rad_s", &p.qd0_rad_s)?,
         watchdog_ms: check.at_least_one("plant.watchdog_ms", p.watchdog_ms)?,
-        torque_limit_nm: check.joints_positive("plant.torque_limit_nm", &p.torque_limit_nm)?,
+        torque_limit_nm: check.joint_limit(
+            "plant.torque_limit_nm",
+            p.torque_limit_nm.as_deref(),
+            TWO_LINK_TORQUE_LIMIT_NM,
+            urdf.as_ref().map(|u| &u.limits[..]),
+            EFFORT,
+        )?,
+        urdf: urdf.map(|u| u.config),
         rt: rt(check, "plant.rt", &p.rt, 79)?,
     })
 }

@@ -69,9 +69,9 @@ pub enum CycleStop {
         /// What is wrong.
         reason: String,
     },
-    /// A joint position or velocity beyond the configured safety limits.
+    /// A joint position outside its `[q_min, q_max]` or a velocity beyond its `|qd|` limit.
     #[error(
-        "joint {joint} {what} = {value:.4} is beyond the safety limit {limit} at cycle {k} \
+        "joint {joint} {what} = {value:.4} is beyond the safety limit {limit}{bound} at cycle {k} \
          (state {seq})"
     )]
     StateOutOfRange {
@@ -85,8 +85,10 @@ pub enum CycleStop {
         what: &'static str,
         /// The measured value.
         value: f64,
-        /// The limit.
+        /// The limit it is beyond (`q`: the bound itself, negative for a lower bound below 0).
         limit: f64,
+        /// Which bound.
+        bound: LimitBound,
     },
     /// The arm is away from the trajectory's start and the config says to refuse.
     #[error(
@@ -104,6 +106,28 @@ pub enum CycleStop {
         /// `safety.start_tolerance_rad`.
         tolerance: f64,
     },
+}
+
+/// The bound a [`CycleStop::StateOutOfRange`] state violated; displayed as the tail of the
+/// limit in the message (` (upper bound)`, ` (lower bound)`, nothing for `|qd|`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LimitBound {
+    /// `q < safety.q_min_rad` (or `-q_limit_rad`).
+    Lower,
+    /// `q > safety.q_max_rad` (or `q_limit_rad`).
+    Upper,
+    /// `|qd| > safety.qd_limit_rad_s`.
+    Magnitude,
+}
+
+impl std::fmt::Display for LimitBound {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            LimitBound::Lower => " (lower bound)",
+            LimitBound::Upper => " (upper bound)",
+            LimitBound::Magnitude => "",
+        })
+    }
 }
 
 impl CycleStop {
@@ -218,7 +242,8 @@ pub struct ControlCycle {
     trajectory: Trajectory,
     dt_s: f64,
     dof: usize,
-    q_limit: Vec<f64>,
+    q_min: Vec<f64>,
+    q_max: Vec<f64>,
     qd_limit: Vec<f64>,
     startup: StartupPolicy,
     start_tolerance_rad: f64,
@@ -250,7 +275,8 @@ impl ControlCycle {
             trajectory: experiment.trajectory.clone(),
             dt_s,
             dof,
-            q_limit: safety.q_limit_rad.clone(),
+            q_min: safety.q_min_rad.clone(),
+            q_max: safety.q_max_rad.clone(),
             qd_limit: safety.qd_limit_rad_s.clone(),
             startup: safety.startup,
             start_tolerance_rad: safety.start_tolerance_rad,
@@ -504,10 +530,34 @@ impl ControlCycle {
             });
         }
         for j in 0..self.dof {
-            for (what, value, limit) in [
-                ("q [rad]", state.q[j], self.q_limit[j]),
-                ("qd [rad/s]", state.qd[j], self.qd_limit[j]),
-            ] {
+            // Each value's finiteness, then its bounds (an infinite bound, a continuous joint's,
+            // never trips).
+            let q = state.q[j];
+            let qd = state.qd[j];
+            let checks = [
+                (
+                    "q [rad]",
+                    q,
+                    q < self.q_min[j],
+                    self.q_min[j],
+                    LimitBound::Lower,
+                ),
+                (
+                    "q [rad]",
+                    q,
+                    q > self.q_max[j],
+                    self.q_max[j],
+                    LimitBound::Upper,
+                ),
+                (
+                    "qd [rad/s]",
+                    qd,
+                    qd.abs() > self.qd_limit[j],
+                    self.qd_limit[j],
+                    LimitBound::Magnitude,
+                ),
+            ];
+            for (what, value, beyond, limit, bound) in checks {
                 if !value.is_finite() {
                     return Err(CycleStop::InvalidState {
                         k,
@@ -515,7 +565,7 @@ impl ControlCycle {
                         reason: format!("joint {j} {what} is {value}"),
                     });
                 }
-                if value.abs() > limit {
+                if beyond {
                     return Err(CycleStop::StateOutOfRange {
                         k,
                         seq: state.seq,
@@ -523,6 +573,7 @@ impl ControlCycle {
                         what,
                         value,
                         limit,
+                        bound,
                     });
                 }
             }

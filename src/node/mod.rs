@@ -12,7 +12,7 @@ pub mod daemon;
 pub mod drive_check;
 mod stop;
 
-pub use cycle::{ControlCycle, CycleOutput, CycleStop};
+pub use cycle::{ControlCycle, CycleOutput, CycleStop, LimitBound};
 pub use daemon::{
     controller_log_path, run_controller, ControllerError, ControllerOptions, ControllerReport,
 };
