@@ -156,7 +156,8 @@ fn plot_writes_its_figures_next_to_the_log_by_default() {
     let out = halc(&["plot", s(&log)]);
     assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
     let listed: Vec<String> = text(&out.stdout).lines().map(str::to_string).collect();
-    assert_eq!(listed.len(), 10, "{listed:?}");
+    // Two files per figure and the Foxglove layout.
+    assert_eq!(listed.len(), 11, "{listed:?}");
     for stem in halc_tools::plot::FIGURE_STEMS {
         for ext in ["png", "svg"] {
             let file = dir.join("run-7-plots").join(format!("{stem}.{ext}"));

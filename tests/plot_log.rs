@@ -64,7 +64,8 @@ fn every_figure_is_written_as_png_and_svg_with_its_size_and_is_not_blank() {
     let (log, _) = sim_log(&paper(ControllerKind::Hybrid, 8.0), &dir, "run.mcap", true);
     let out = dir.join("plots");
     let files = plot_log(&log, &out).unwrap();
-    assert_eq!(files.len(), 2 * FIGURE_STEMS.len());
+    assert_eq!(files.len(), 2 * FIGURE_STEMS.len() + 1);
+    assert_eq!(files.last(), Some(&out.join("foxglove-layout.json")));
     for stem in FIGURE_STEMS {
         let png = out.join(format!("{stem}.png"));
         let svg = out.join(format!("{stem}.svg"));

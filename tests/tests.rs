@@ -68,6 +68,7 @@ mod rt_setup;
 mod sim_cli;
 mod startup;
 mod urdf_arm;
+mod urdf_arm_sizes;
 mod urdf_dynamics;
 mod urdf_subset;
 

@@ -63,13 +63,23 @@ fn the_ur5_config_runs_in_sim_and_launch_fast_bit_equal_and_replays_bit_exact() 
 }
 
 /// The daemon's cycle, the in-process drive and the URDF plant allocate only at set-up: a run
-/// twice as long allocates the same, for the 6- and the 7-joint arm.
+/// twice as long allocates the same, for the 6- and the 7-joint arm and the tests' 1- and
+/// 8-joint arms (`tests/fixtures/`).
 #[test]
-fn sim_cycles_of_the_six_and_seven_joint_arms_make_no_allocation() {
+fn sim_cycles_of_the_one_six_seven_and_eight_joint_arms_make_no_allocation() {
     use crate::alloc_support::count;
-    for name in ["ur5.toml", "panda.toml"] {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let configs = [
+        "tests/fixtures/pendulum.toml",
+        "config/ur5.toml",
+        "config/panda.toml",
+        "tests/fixtures/eight_joint_arm.toml",
+    ]
+    .map(|file| root.join(file));
+    for path in configs {
+        let name = path.display();
         let allocs_for = |duration_s: f64| {
-            let mut config = shipped(name);
+            let mut config = Config::load(&path).unwrap();
             config.run.duration_s = duration_s;
             let experiment = Experiment::new(&config).unwrap();
             let (allocs, _, out) = count(|| run_sim(&experiment, &mut |_: &SimCycle<'_>| {}));

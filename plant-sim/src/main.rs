@@ -1,5 +1,6 @@
-//! `plant-sim`: the simulated two-link arm served over the halc iceoryx2 contract by the drive
-//! runner, a thin CLI edge over [`halc::plant::run_plant`].
+//! `plant-sim`: the simulated arm (the two-link arm or a URDF chain of 1 to 8 joints, as
+//! `[robot] model` says) served over the halc iceoryx2 contract by the drive runner, a thin CLI
+//! edge over [`halc::plant::run_plant`].
 //!
 //! Exit codes: 0 after an orderly stop (SIGINT / SIGTERM, `--duration` reached), 1 on a runtime
 //! failure (e.g. another plant-sim already serves the robot), 2 on a usage or config error (a

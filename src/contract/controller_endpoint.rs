@@ -15,6 +15,7 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::reader::{BlackboardValue, EntryHandle, Reader};
 use iceoryx2::port::writer::{Writer, WriterCreateError};
 use iceoryx2::prelude::*;
+use iceoryx2::service::builder::blackboard::BlackboardOpenError;
 
 use super::description::DriveDescription;
 use super::error::{
@@ -169,8 +170,10 @@ impl ControllerEndpointBuilder {
 
     /// Retries [`Self::open`] while the drive's services (or its description) do not exist, for
     /// at most `timeout`; then fails with [`ContractOpenError::DriveNotFound`], or with
-    /// [`ContractOpenError::NoDescription`] if only the description was missing. Other errors
-    /// return at once.
+    /// [`ContractOpenError::NoDescription`] if only the description was missing. A blackboard
+    /// caught while the drive creates it (iceoryx2 reports `HangsInCreation`, or, for a process
+    /// that may read files being written, as root can, `ServiceInCorruptedState`) is retried
+    /// too, and returned as it is once `timeout` has passed. Other errors return at once.
     pub fn wait_for_drive(
         &self,
         timeout: Duration,
@@ -191,6 +194,12 @@ impl ControllerEndpointBuilder {
                     }
                     std::thread::sleep(DRIVE_POLL_INTERVAL);
                 }
+                Err(ContractOpenError::BlackboardOpen {
+                    source:
+                        BlackboardOpenError::ServiceInCorruptedState
+                        | BlackboardOpenError::HangsInCreation,
+                    ..
+                }) if start.elapsed() < timeout => std::thread::sleep(DRIVE_POLL_INTERVAL),
                 other => return other,
             }
         }

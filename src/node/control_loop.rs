@@ -81,7 +81,8 @@ struct ErrorWindow {
 
 impl ErrorWindow {
     fn push(&mut self, k_tracking: u64, errors: &[f64]) {
-        if k_tracking % self.cycles == 0 {
+        // NaN (not 0) until the first full second has been tracked.
+        if k_tracking > 0 && k_tracking % self.cycles == 0 {
             self.last_max = self.running_max;
             self.running_max = 0.0;
         }

@@ -9,9 +9,12 @@ use crate::contract::StatusWord;
 /// Joint capacity of every record (the same as `contract::MAX_DOF`).
 pub const MAX_DOF: usize = 8;
 /// Parameter capacity of `theta_hat` in [`ControllerCycleRecord`]: the base parameters of any
-/// arm of up to [`MAX_DOF`] joints (a 7-joint arm has about 43, each further revolute joint adds
-/// at most 7).
+/// arm of up to [`MAX_DOF`] joints. A serial chain's first body has at most 3 (the inertia about
+/// its axis and the two first moments across it), every further body on a revolute joint at most
+/// 7 (of its 10, the mass, the first moment along the axis and one inertia combination regroup
+/// into the body before; a prismatic joint's body keeps fewer), so 8 joints need at most 52 (the Panda's 7 have 43, the tests' 8-joint arm 50).
 pub const MAX_PARAMS: usize = 64;
+const _: () = assert!(3 + 7 * (MAX_DOF - 1) <= MAX_PARAMS);
 /// Capacity of the text of an [`EventRecord`] [bytes of UTF-8].
 pub const EVENT_TEXT_CAPACITY: usize = 96;
 

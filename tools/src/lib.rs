@@ -5,7 +5,8 @@
 //! - [`launch`]: `halc launch`, plant-sim as a supervised child of the controller.
 //! - [`replay`]: `halc replay`, recorded states fed back through the same control cycle.
 //! - [`report`], [`plot`], [`compare`]: log consumers (`halc report`, `halc plot`) and the
-//!   four-controller comparison (`halc compare`).
+//!   four-controller comparison (`halc compare`); [`foxglove`], the Foxglove layout for a
+//!   log's joints (written by `halc plot`).
 //! - [`model`]: `halc model`, what halc makes of a URDF (structure, parameters, dynamics at
 //!   given states), to check it against another library.
 //! - [`bench`](mod@bench): `halc bench`, the benchmark against the machine's own limits
@@ -16,6 +17,7 @@
 
 pub mod bench;
 pub mod compare;
+pub mod foxglove;
 pub mod launch;
 pub mod model;
 pub mod plot;

@@ -11,6 +11,9 @@
 //! | `fig5_pd_input` | `U_pd` [Nm] (paper Fig. 5) |
 //! | `loop_lateness_histogram` | wake-up lateness and publish time after the slot start [us], log counts, deadline marked |
 //!
+//! and `foxglove-layout.json`, the Foxglove layout for the log's joints
+//! ([`crate::foxglove::foxglove_layout`]).
+//!
 //! Long runs are reduced to the minimum and maximum of each pixel column (in time order), so
 //! peaks survive. Text is rendered with DejaVu Sans (`assets/fonts/`, licence next to it),
 //! embedded in the binary and registered with plotters once.
@@ -75,6 +78,14 @@ pub enum PlotError {
     /// The embedded font was refused by the font rasteriser.
     #[error("the embedded font cannot be loaded")]
     Font,
+    /// A file other than a figure could not be written.
+    #[error("cannot write {path}: {source}")]
+    Write {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
     /// Drawing or writing a figure failed.
     #[error("cannot draw {path}: {message}")]
     Draw {
@@ -98,7 +109,8 @@ pub fn default_out_dir(log_path: &Path) -> PathBuf {
 }
 
 /// Reads the controller log at `path` and writes the figures (see the module docs) into
-/// `out_dir` (created if needed). Returns the files written, PNG then SVG per figure.
+/// `out_dir` (created if needed). Returns the files written, PNG then SVG per figure, then the
+/// Foxglove layout.
 pub fn plot_log(path: impl AsRef<Path>, out_dir: &Path) -> Result<Vec<PathBuf>, PlotError> {
     let log = LogReader::open(path).map_err(ReportError::from)?;
     plot_reader(&log, out_dir)
@@ -211,6 +223,14 @@ pub fn plot_reader(log: &LogReader, out_dir: &Path) -> Result<Vec<PathBuf>, Plot
     files.extend(save(out_dir, FIGURE_STEMS[4], HISTOGRAM_PX, &|root| {
         draw_histogram(root, &histogram)
     })?);
+    let layout = out_dir.join(crate::foxglove::LAYOUT_FILE);
+    let text = serde_json::to_string_pretty(&crate::foxglove::foxglove_layout(&names[..dof]))
+        .expect("a JSON value serialises");
+    std::fs::write(&layout, text + "\n").map_err(|source| PlotError::Write {
+        path: layout.clone(),
+        source,
+    })?;
+    files.push(layout);
     Ok(files)
 }
 
@@ -556,6 +576,8 @@ where
     Y: AsRangedCoord<Value = f64>,
     Y::CoordDescType: Ranged<ValueType = f64> + ValueFormatter<f64>,
 {
+    // Whole seconds for the paper's 120 s, tenths for a run of a few seconds.
+    let x_span = x.end - x.start;
     let mut chart = ChartBuilder::on(area)
         .caption(&panel.title, (FONT, 22).into_font().color(&BLACK))
         .margin(12)
@@ -568,7 +590,7 @@ where
         .y_desc(panel.y_label.as_str())
         .label_style((FONT, 16).into_font().color(&BLACK))
         .axis_desc_style((FONT, 18).into_font().color(&BLACK))
-        .x_label_formatter(&|v| format!("{v:.0}"))
+        .x_label_formatter(&|v| tick_label(*v, x_span))
         .y_label_formatter(y_format)
         .light_line_style(RGBColor(235, 235, 235))
         .bold_line_style(RGBColor(205, 205, 205))

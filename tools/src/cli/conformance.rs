@@ -50,7 +50,7 @@ pub fn run(args: &ConformanceArgs) -> anyhow::Result<ExitCode> {
     if args.json {
         println!("{}", serde_json::to_string(&report)?);
     } else {
-        print!("{report}");
+        println!("{report}");
     }
     if report.all_passed() {
         Ok(ExitCode::SUCCESS)
