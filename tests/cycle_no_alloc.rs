@@ -1,5 +1,6 @@
 //! The real controller cycle (control step, iceoryx2 receive + publish + notify, recorder
-//! hand-off, loop timing, status counters) neither allocates nor frees after warm-up.
+//! hand-off, loop timing, status counters) neither allocates nor frees after warm-up, for the
+//! paper's two-link arm and for URDF arms of 1 and 8 joints.
 //!
 //! A counting global allocator counts per thread while armed; the daemon's per-cycle hook arms
 //! it at cycle `WARM_UP` and disarms it at the last cycle, so exactly the steady-state cycles
@@ -40,12 +41,25 @@ fn hook(record: &ControllerCycleRecord) {
     }
 }
 
-fn run(fast: bool) -> (u64, u64, u64) {
+/// One run of the paper's arm (`arm` `None`) or of a test-only URDF arm of `tests/fixtures/`.
+fn run(arm: Option<&str>, fast: bool) -> (u64, u64, u64) {
     let dir = tempfile::tempdir().unwrap();
     let robot = unique_robot(if fast { "noalloc-fast" } else { "noalloc-rt" });
-    let config_path = write_config(dir.path(), "cfg", &robot, |c| {
-        c.run.duration_s = CYCLES as f64 * 1e-3;
-    });
+    let duration_s = CYCLES as f64 * 1e-3;
+    let config_path = match arm {
+        None => write_config(dir.path(), "cfg", &robot, |c| c.run.duration_s = duration_s),
+        Some(file) => {
+            let fixture = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("tests/fixtures")
+                .join(file);
+            let mut c = Config::load(&fixture).unwrap();
+            c.robot.name = robot.clone();
+            c.run.duration_s = duration_s;
+            let path = dir.path().join("cfg.toml");
+            std::fs::write(&path, c.to_toml_string().unwrap()).unwrap();
+            path
+        }
+    };
     let mut plant = Command::new(plant_sim_path())
         .arg("--config")
         .arg(&config_path)
@@ -98,9 +112,18 @@ fn steady_state_cycles_against_a_real_plant_neither_allocate_nor_free() {
     ) {
         return;
     }
-    for fast in [true, false] {
-        let (measured, allocs, frees) = run(fast);
-        println!("fast = {fast}: {measured} measured cycles, {allocs} allocations, {frees} frees");
+    // The paper's arm in both modes; the 1- and 8-joint URDF arms (the smallest and the
+    // largest the contract carries) in lockstep.
+    for (arm, fast) in [
+        (None, true),
+        (None, false),
+        (Some("pendulum.toml"), true),
+        (Some("eight_joint_arm.toml"), true),
+    ] {
+        let (measured, allocs, frees) = run(arm, fast);
+        println!(
+            "{arm:?}, fast = {fast}: {measured} measured cycles, {allocs} allocations, {frees} frees"
+        );
         // Slots skipped under load are not recorded, so allow for some; thousands remain.
         assert!(
             measured >= (CYCLES - WARM_UP) / 2,
@@ -109,7 +132,7 @@ fn steady_state_cycles_against_a_real_plant_neither_allocate_nor_free() {
         assert_eq!(
             (allocs, frees),
             (0, 0),
-            "fast = {fast}: the cycle allocated over {measured} cycles"
+            "{arm:?}, fast = {fast}: the cycle allocated over {measured} cycles"
         );
     }
 }

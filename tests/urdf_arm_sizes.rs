@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 
 use halc::config::{Config, PlantClock, Scheduler};
 use halc::experiment::Experiment;
-use halc::record::{ControllerCycleRecord, LogReader, MAX_PARAMS};
+use halc::record::{ControllerCycleRecord, MAX_PARAMS};
 use halc::sim::{run_sim, SimCycle};
 use halc_tools::plot::joint_figure_size;
 
@@ -286,7 +286,6 @@ fn through_every_tool(arm: &Arm) {
     assert_eq!(log.layout().dof, dof);
     assert!(log.controller_cycles().unwrap().len() as u64 >= CYCLES / 2);
     assert_eq!(complete_log(&plant_log(dir, &free_stem)).layout().dof, dof);
-    let _: &LogReader = &log;
 }
 
 #[test]

@@ -50,7 +50,8 @@
 //! | `/plant/timing` | `PlantTiming`: seq, stamp_ns, wake_ns, lateness_ns, fresh_command, clock_mode (+ lateness_us) | stamp / wake |
 //!
 //! Open a log in Foxglove with *Open local file*, then *Import layout* with
-//! `config/foxglove-layout.json`; in Python use `mcap` + `mcap-ros2-support`
+//! `config/foxglove-layout.json` (the paper's arm) or the `foxglove-layout.json` `halc plot`
+//! writes for the log's joints; in Python use `mcap` + `mcap-ros2-support`
 //! (`examples/plot_log.py`).
 //!
 //! # Reading
