@@ -29,11 +29,17 @@ pub enum FaultKind {
     StateTimeout,
     /// Publishing or waiting failed in the IPC layer.
     Ipc,
+    /// The commanded torque changed faster than `safety.torque_rate_limit_nm_s`.
+    TorqueRate,
+    /// A joint's command stayed clamped at its torque limit beyond `safety.saturation_limit_s`.
+    SustainedSaturation,
+    /// `|theta_hat|` passed `safety.theta_norm_limit`.
+    ParameterNorm,
 }
 
 impl FaultKind {
     /// Every kind.
-    pub const ALL: [FaultKind; 11] = [
+    pub const ALL: [FaultKind; 14] = [
         FaultKind::TrackingError,
         FaultKind::NonFinite,
         FaultKind::InvalidPeriod,
@@ -45,6 +51,9 @@ impl FaultKind {
         FaultKind::DeadlineMisses,
         FaultKind::StateTimeout,
         FaultKind::Ipc,
+        FaultKind::TorqueRate,
+        FaultKind::SustainedSaturation,
+        FaultKind::ParameterNorm,
     ];
 
     /// The machine-readable name, e.g. `"tracking_error"` (as serialised).
@@ -61,6 +70,9 @@ impl FaultKind {
             FaultKind::DeadlineMisses => "deadline_misses",
             FaultKind::StateTimeout => "state_timeout",
             FaultKind::Ipc => "ipc",
+            FaultKind::TorqueRate => "torque_rate",
+            FaultKind::SustainedSaturation => "sustained_saturation",
+            FaultKind::ParameterNorm => "parameter_norm",
         }
     }
 }

@@ -129,6 +129,18 @@ bad_configs! {
         Replace("k = [3.0, 3.0]", "k = [3.0, -3.0]") => "controller.k[1]", "must be > 0, got -3";
     a_zero_adaptation_gain_is_rejected:
         Replace("k_a = [0.01, 0.01,", "k_a = [0.01, 0.0,") => "controller.k_a[1]", "must be > 0, got 0";
+    a_zero_torque_rate_limit_is_rejected:
+        Replace("torque_rate_limit_nm_s = [5000.0, 5000.0]", "torque_rate_limit_nm_s = [0.0, 5000.0]")
+        => "safety.torque_rate_limit_nm_s[0]", "must be > 0, got 0";
+    a_torque_rate_limit_of_the_wrong_length_is_rejected:
+        Replace("torque_rate_limit_nm_s = [5000.0, 5000.0]", "torque_rate_limit_nm_s = [5000.0]")
+        => "safety.torque_rate_limit_nm_s", "must have 2 entries";
+    a_negative_saturation_limit_is_rejected:
+        Replace("saturation_limit_s = 0.5", "saturation_limit_s = -1.0")
+        => "safety.saturation_limit_s", "must be > 0, got -1";
+    a_nan_parameter_norm_limit_is_rejected:
+        Replace("# theta_norm_limit = 1.0", "theta_norm_limit = nan")
+        => "safety.theta_norm_limit", "must be finite, got NaN";
     a_nan_gain_is_rejected:
         Replace("alpha = [3.0, 3.0]", "alpha = [nan, 3.0]") => "controller.alpha[0]", "must be finite, got NaN";
     an_infinite_length_is_rejected:

@@ -238,7 +238,7 @@ fn at_120_s_the_hybrid_error_is_within_a_few_times_the_adaptive_error_and_still_
 }
 
 #[test]
-fn without_the_learning_filter_the_run_ends_with_a_tracking_error_fault() {
+fn without_the_learning_filter_the_run_ends_with_a_torque_rate_fault_before_40_s() {
     let r = run(ControllerKind::Hybrid, LearningFilter::None);
     let s = &r.outcome.summary;
     let fault = s
@@ -246,16 +246,19 @@ fn without_the_learning_filter_the_run_ends_with_a_tracking_error_fault() {
         .as_ref()
         .expect("the unfiltered law must fault at 1 kHz");
     eprintln!("unfiltered: fault at {} s: {}", fault.t_s, fault.message);
-    assert_eq!(fault.kind, "tracking_error");
-    assert!(s.cycles < 120_000);
+    // The torque-rate monitor (issue 14) stops it as the every-other-sample mode grows.
+    assert_eq!(fault.kind, "torque_rate");
+    assert!(fault.t_s < 40.0, "{}", fault.t_s);
+    assert!(s.cycles < 40_000);
     assert!(!r.any_non_finite);
     for j in &s.joints {
         for w in &j.periods {
             assert!(w.max_abs_error.is_finite() && w.rms_u_pd.is_finite());
         }
     }
-    // The instability sets in around 20-30 s: before, the run matches the filtered one; after, the
-    // every-other-sample mode shows as a much larger PD torque on joint 2.
+    // The instability sets in from about 15 s: before, the run matches the filtered one; in the
+    // last period before the stop the every-other-sample mode shows as a larger PD torque on
+    // joint 2 (docs/paper-experiment.md has the relaxed run that goes on to 114.8 s).
     let filtered = paper(ControllerKind::Hybrid);
     let upd = |s: &RunSummary, start: f64| {
         let w = periods(s, 1)
@@ -265,12 +268,12 @@ fn without_the_learning_filter_the_run_ends_with_a_tracking_error_fault() {
         w.rms_u_pd
     };
     eprintln!(
-        "joint2 rms U_pd [12,15): unfiltered {} filtered {}; [27,30): unfiltered {} filtered {}",
+        "joint2 rms U_pd [12,15): unfiltered {} filtered {}; [15,18): unfiltered {} filtered {}",
         upd(s, 12.0),
         upd(filtered, 12.0),
-        upd(s, 27.0),
-        upd(filtered, 27.0)
+        upd(s, 15.0),
+        upd(filtered, 15.0)
     );
-    assert!(upd(s, 12.0) < 2.0 * upd(filtered, 12.0));
-    assert!(upd(s, 27.0) > 10.0 * upd(filtered, 27.0));
+    assert!(upd(s, 12.0) < 1.2 * upd(filtered, 12.0));
+    assert!(upd(s, 15.0) > 1.5 * upd(filtered, 15.0));
 }

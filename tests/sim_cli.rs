@@ -169,23 +169,23 @@ fn the_controller_option_replaces_the_controller_in_the_summary() {
 }
 
 #[test]
-fn the_unfiltered_paper_law_exits_1_with_a_tracking_error_fault_and_no_nan() {
+fn the_unfiltered_paper_law_is_stopped_by_the_torque_rate_monitor_before_40_s_with_no_nan() {
     let out = halc(&["sim", "--config", "config/paper-unfiltered.toml", "--json"]);
     assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
     let value = single_json_object(&out);
     let text = stdout(&out);
     assert!(!text.contains("NaN") && !text.contains("inf"), "{text}");
     assert_no_nan_or_null_number(&value, "$");
-    assert_eq!(value["fault"]["kind"], "tracking_error");
+    assert_eq!(value["fault"]["kind"], "torque_rate");
     let t_s = value["fault"]["t_s"].as_f64().unwrap();
-    assert!((1.0..120.0).contains(&t_s), "fault at {t_s} s");
+    assert!((5.0..40.0).contains(&t_s), "fault at {t_s} s");
     let summary: RunSummary = serde_json::from_value(value).unwrap();
     assert!(summary.cycles < 120_000);
     let err = stderr(&out);
     let fault_lines: Vec<&str> = err.lines().filter(|l| l.starts_with("fault: ")).collect();
     assert_eq!(fault_lines.len(), 1, "{err}");
     assert!(
-        fault_lines[0].starts_with("fault: tracking_error at t = "),
+        fault_lines[0].starts_with("fault: torque_rate at t = "),
         "{err}"
     );
 }

@@ -38,6 +38,7 @@ mod faults_bad_state;
 mod faults_event_codes;
 mod faults_kill;
 mod faults_logs;
+mod faults_monitors;
 mod faults_permissions;
 mod faults_restart;
 mod faults_signals;

@@ -219,6 +219,7 @@ fn without_limits(config: &Config) -> RawConfig {
     raw.safety.q_min_rad = None;
     raw.safety.q_max_rad = None;
     raw.safety.qd_limit_rad_s = None;
+    raw.safety.torque_rate_limit_nm_s = None;
     raw.plant.torque_limit_nm = None;
     raw
 }

@@ -299,6 +299,13 @@ pub struct SafetyConfig {
     pub start_tolerance_rad: f64,
     /// Duration of the move to the start [s]; > 0.
     pub move_time_s: f64,
+    /// The commanded torque may change by at most this per second, per joint [Nm/s]; > 0.
+    /// Default: 100 times the joint's `controller.torque_limit_nm` per second.
+    pub torque_rate_limit_nm_s: Vec<f64>,
+    /// A joint's command may stay clamped at its torque limit at most this long [s]; > 0.
+    pub saturation_limit_s: f64,
+    /// `|theta_hat|` (Euclidean) above this stops the controller; `None`: no bound.
+    pub theta_norm_limit: Option<f64>,
 }
 
 /// `[trajectory]`: one entry per joint, in joint order.

@@ -363,7 +363,19 @@ pub struct RawSafety {
     pub start_tolerance_rad: f64,
     /// [s].
     pub move_time_s: f64,
+    /// Per joint [Nm/s].
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub torque_rate_limit_nm_s: Option<Vec<f64>>,
+    /// [s].
+    pub saturation_limit_s: f64,
+    /// Bound on `|theta_hat|`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub theta_norm_limit: Option<f64>,
 }
+
+/// The default torque-rate limit of a joint, per Nm of its `controller.torque_limit_nm` [1/s]:
+/// the full torque range in 10 ms.
+pub const DEFAULT_TORQUE_RATE_PER_S: f64 = 100.0;
 
 impl Default for RawSafety {
     fn default() -> Self {
@@ -375,6 +387,9 @@ impl Default for RawSafety {
             startup: StartupPolicy::MoveToStart,
             start_tolerance_rad: 0.01,
             move_time_s: 2.0,
+            torque_rate_limit_nm_s: None,
+            saturation_limit_s: 0.5,
+            theta_norm_limit: None,
         }
     }
 }
@@ -688,6 +703,9 @@ impl From<&Config> for RawConfig {
                 startup: c.safety.startup,
                 start_tolerance_rad: c.safety.start_tolerance_rad,
                 move_time_s: c.safety.move_time_s,
+                torque_rate_limit_nm_s: Some(c.safety.torque_rate_limit_nm_s.clone()),
+                saturation_limit_s: c.safety.saturation_limit_s,
+                theta_norm_limit: c.safety.theta_norm_limit,
             },
             trajectory: RawTrajectory {
                 joint: c

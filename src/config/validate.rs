@@ -10,7 +10,8 @@ use std::path::PathBuf;
 use super::arm::{resolve_arm, resolve_plant_urdf, ResolvedArm};
 use super::raw::{
     RawAdaptationGain, RawConfig, RawJoint, RawRt, RawSafety, RawSegment, RawShape, RawThetaHat0,
-    RawTwoLinkPlant, TWO_LINK_QD_LIMIT_RAD_S, TWO_LINK_Q_LIMIT_RAD, TWO_LINK_TORQUE_LIMIT_NM,
+    RawTwoLinkPlant, DEFAULT_TORQUE_RATE_PER_S, TWO_LINK_QD_LIMIT_RAD_S, TWO_LINK_Q_LIMIT_RAD,
+    TWO_LINK_TORQUE_LIMIT_NM,
 };
 use super::{
     AdaptationGain, Config, ConfigError, ControllerConfig, JointTrajectory, LoopConfig,
@@ -227,7 +228,7 @@ impl TryFrom<RawConfig> for Config {
         let control_loop = control_loop(&check, &raw)?;
         let rt = rt(&check, "rt", &raw.rt, 80)?;
         let controller = controller(&check, &raw, &joint_labels(&raw, &arm))?;
-        let safety = safety(&check, &raw)?;
+        let safety = safety(&check, &raw, &controller.torque_limit_nm)?;
         let trajectory = trajectory(&check, &raw.trajectory.joint, &control_loop)?;
         trajectory_within_limits(&check, &trajectory, &control_loop, run.duration_s)?;
         let plant = plant(&check, &raw)?;
@@ -508,7 +509,11 @@ const EFFORT: (&str, fn(&JointLimits) -> Option<f64>) = ("effort", |l| l.effort)
 /// A URDF `<limit velocity>` (`safety.qd_limit_rad_s`'s default).
 const VELOCITY: (&str, fn(&JointLimits) -> Option<f64>) = ("velocity", |l| l.velocity);
 
-fn safety(check: &Check, raw: &RawConfig) -> Result<SafetyConfig, ConfigError> {
+fn safety(
+    check: &Check,
+    raw: &RawConfig,
+    torque_limit_nm: &[f64],
+) -> Result<SafetyConfig, ConfigError> {
     let s = &raw.safety;
     let (q_min_rad, q_max_rad) = position_limits(check, s)?;
     Ok(SafetyConfig {
@@ -524,6 +529,18 @@ fn safety(check: &Check, raw: &RawConfig) -> Result<SafetyConfig, ConfigError> {
         startup: s.startup,
         start_tolerance_rad: check.positive("safety.start_tolerance_rad", s.start_tolerance_rad)?,
         move_time_s: check.positive("safety.move_time_s", s.move_time_s)?,
+        torque_rate_limit_nm_s: match &s.torque_rate_limit_nm_s {
+            Some(v) => check.joints_positive("safety.torque_rate_limit_nm_s", v)?,
+            None => torque_limit_nm
+                .iter()
+                .map(|l| l * DEFAULT_TORQUE_RATE_PER_S)
+                .collect(),
+        },
+        saturation_limit_s: check.positive("safety.saturation_limit_s", s.saturation_limit_s)?,
+        theta_norm_limit: s
+            .theta_norm_limit
+            .map(|v| check.positive("safety.theta_norm_limit", v))
+            .transpose()?,
     })
 }
 

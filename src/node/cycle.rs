@@ -25,6 +25,7 @@
 use nalgebra::DVector;
 use thiserror::Error;
 
+use super::monitor::{MonitorTrip, SafetyMonitors};
 use crate::config::StartupPolicy;
 use crate::contract::{CommandMode, JointState, StatusWord, TorqueCommand, MAX_DOF};
 use crate::control::{ControlFault, ControlOutput};
@@ -90,6 +91,14 @@ pub enum CycleStop {
         /// Which bound.
         bound: LimitBound,
     },
+    /// A safety monitor tripped on the cycle's command.
+    #[error("safety monitor at cycle {k}: {trip}")]
+    Monitor {
+        /// The cycle.
+        k: u64,
+        /// Which monitor, with its values.
+        trip: MonitorTrip,
+    },
     /// The arm is away from the trajectory's start and the config says to refuse.
     #[error(
         "the arm is not at the trajectory's start: joint {joint} is at {q:.4} rad, q_d(0) = \
@@ -139,6 +148,7 @@ impl CycleStop {
             CycleStop::InvalidState { .. } => FaultKind::InvalidState,
             CycleStop::StateOutOfRange { .. } => FaultKind::StateOutOfRange,
             CycleStop::NotAtStart { .. } => FaultKind::NotAtStart,
+            CycleStop::Monitor { trip, .. } => trip.kind(),
         }
     }
 }
@@ -262,6 +272,8 @@ pub struct ControlCycle {
     lockstep: bool,
     /// Cycles that computed a command so far.
     control_k: u64,
+    /// Torque rate, saturation and estimate bounds on every command.
+    monitors: SafetyMonitors,
 }
 
 impl ControlCycle {
@@ -289,6 +301,7 @@ impl ControlCycle {
             last_tau: [0.0; MAX_DOF],
             lockstep: experiment.config.plant.clock == crate::config::PlantClock::Lockstep,
             control_k: 0,
+            monitors: SafetyMonitors::new(safety, dof, dt_s),
         })
     }
 
@@ -469,6 +482,15 @@ impl ControlCycle {
         if record.saturated_mask != 0 {
             record.flags |= cycle_flags::SATURATED;
         }
+        let n_params = usize::from(record.n_params);
+        self.monitors
+            .check(
+                k,
+                &record.tau[..dof],
+                record.saturated_mask,
+                &record.theta_hat[..n_params],
+            )
+            .map_err(|trip| CycleStop::Monitor { k, trip })?;
         let mut command = TorqueCommand::enabled(&record.tau[..dof]).map_err(|e| {
             // Cannot happen for dof <= MAX_DOF; reported as a state problem for completeness.
             CycleStop::InvalidState {

@@ -10,6 +10,7 @@ mod control_loop;
 pub mod cycle;
 pub mod daemon;
 pub mod drive_check;
+pub mod monitor;
 mod stop;
 
 pub use cycle::{ControlCycle, CycleOutput, CycleStop, LimitBound};
@@ -17,4 +18,5 @@ pub use daemon::{
     controller_log_path, run_controller, ControllerError, ControllerOptions, ControllerReport,
 };
 pub use drive_check::{check_drive, Difference, DriveMismatch};
+pub use monitor::{MonitorTrip, SafetyMonitors};
 pub use stop::{IpcFault, StopCause};

@@ -142,6 +142,9 @@ impl StopCause {
                 | FaultKind::DeadlineMisses => EventCode::ControlFault,
                 FaultKind::StateTimeout => EventCode::StateTimeout,
                 FaultKind::Ipc => EventCode::Other,
+                FaultKind::TorqueRate
+                | FaultKind::SustainedSaturation
+                | FaultKind::ParameterNorm => EventCode::SafetyMonitor,
             },
             StopCause::Misses { .. } => EventCode::ControlFault,
             StopCause::StateTimeout { .. } => EventCode::StateTimeout,

@@ -125,11 +125,13 @@ pub enum EventCode {
     StopRequested = 9,
     /// A fault was reset / the drive was re-enabled.
     FaultReset = 10,
+    /// A safety monitor (torque rate, sustained saturation, parameter norm) stopped the run.
+    SafetyMonitor = 11,
 }
 
 impl EventCode {
     /// Every code, in code order.
-    pub const ALL: [EventCode; 11] = [
+    pub const ALL: [EventCode; 12] = [
         EventCode::Other,
         EventCode::WatchdogTrip,
         EventCode::CommandRejected,
@@ -141,6 +143,7 @@ impl EventCode {
         EventCode::ControlFault,
         EventCode::StopRequested,
         EventCode::FaultReset,
+        EventCode::SafetyMonitor,
     ];
 
     /// The value stored in the log.
@@ -162,6 +165,7 @@ impl EventCode {
             EventCode::ControlFault => "CONTROL_FAULT",
             EventCode::StopRequested => "STOP_REQUESTED",
             EventCode::FaultReset => "FAULT_RESET",
+            EventCode::SafetyMonitor => "SAFETY_MONITOR",
         }
     }
 
@@ -445,7 +449,8 @@ mod tests {
         }
         assert_eq!(EventCode::WatchdogTrip.code(), 1);
         assert_eq!(EventCode::FaultReset.code(), 10);
-        assert_eq!(EventCode::from_code(11), None);
+        assert_eq!(EventCode::SafetyMonitor.code(), 11);
+        assert_eq!(EventCode::from_code(12), None);
         for s in Severity::ALL {
             assert_eq!(Severity::from_code(s.code()), Some(s));
         }
