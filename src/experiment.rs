@@ -309,6 +309,7 @@ pub fn drive_log(config: &Config, path: PathBuf) -> Result<DriveLog, toml::ser::
         recorder: recorder_options(&config.record),
         config_toml: config.to_toml_string()?,
         extra: Default::default(),
+        urdfs: config.urdf_files().into_iter().cloned().collect(),
     })
 }
 

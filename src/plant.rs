@@ -158,6 +158,7 @@ pub fn run_plant(opts: PlantOptions, stop: &AtomicBool) -> Result<PlantReport, P
             recorder: recorder_options(&config.record),
             config_toml: opts.config_toml.clone(),
             extra: Default::default(),
+            urdfs: config.urdf_files().into_iter().cloned().collect(),
         });
     }
     let arm = SimArm::from_config(config).map_err(PlantError::Arm)?;

@@ -11,7 +11,7 @@ use super::raw::RawConfig;
 use super::{ArmModelKind, ConfigError, PayloadConfig, UrdfPlantConfig, UrdfRobotConfig};
 use crate::model::chain::UrdfRegressor;
 use crate::model::urdf::{
-    load_urdf_with, JointLimits, PayloadError, UrdfArm, UrdfError, UrdfOptions, UrdfProblem,
+    JointLimits, PayloadError, UrdfArm, UrdfError, UrdfOptions, UrdfProblem,
 };
 use crate::model::RegressorModel as _;
 use crate::record::MAX_PARAMS;
@@ -52,7 +52,7 @@ fn invalid(origin: &str, key: &str, reason: impl Into<String>) -> ConfigError {
 }
 
 /// `file` resolved against the config file's folder (the current directory for text without
-/// a file), made absolute so that a stored config names the same file.
+/// a file), made absolute so that a stored config names the same file (and its copy in a log).
 fn resolve(base: Option<&Path>, file: &str) -> PathBuf {
     let path = Path::new(file);
     let joined = match base {
@@ -108,8 +108,20 @@ pub(super) fn resolve_arm(raw: &RawConfig) -> Result<ResolvedArm, ConfigError> {
                     key: "robot.urdf.file".to_owned(),
                 });
             };
+            let path = resolve(raw.base_dir.as_deref(), &u.file);
+            let robot_key = |e: &UrdfError| {
+                let key = match e {
+                    UrdfError::Invalid { problem, .. } => selection_key(problem),
+                    _ => None,
+                };
+                key.unwrap_or("robot.urdf.file")
+            };
+            let file = raw
+                .urdf_source
+                .read(&path)
+                .map_err(|e| urdf_error(raw, robot_key(&e), &path, e))?;
             let robot = UrdfRobotConfig {
-                file: resolve(raw.base_dir.as_deref(), &u.file),
+                file,
                 gravity_m_s2: gravity(origin, "robot.urdf.gravity_m_s2", u.gravity_m_s2)?,
                 selection: UrdfOptions {
                     joints: raw.robot.joints.clone(),
@@ -122,13 +134,9 @@ pub(super) fn resolve_arm(raw: &RawConfig) -> Result<ResolvedArm, ConfigError> {
                         .collect(),
                 },
             };
-            let arm = robot.load().map_err(|e| {
-                let key = match &e {
-                    UrdfError::Invalid { problem, .. } => selection_key(problem),
-                    _ => None,
-                };
-                invalid(origin, key.unwrap_or("robot.urdf.file"), e.to_string())
-            })?;
+            let arm = robot
+                .load()
+                .map_err(|e| urdf_error(raw, robot_key(&e), &path, e))?;
             let names: Vec<String> = arm.chain.joints().iter().map(|j| j.name.clone()).collect();
             let model = UrdfRegressor::new(arm.chain.clone());
             let parameter_count = model.parameter_count();
@@ -142,8 +150,8 @@ pub(super) fn resolve_arm(raw: &RawConfig) -> Result<ResolvedArm, ConfigError> {
                     ),
                 ));
             }
-            let label = robot.file.file_name().map_or_else(
-                || robot.file.display().to_string(),
+            let label = path.file_name().map_or_else(
+                || path.display().to_string(),
                 |n| n.to_string_lossy().into(),
             );
             let which = if robot.selection.joints.is_some() {
@@ -162,6 +170,21 @@ pub(super) fn resolve_arm(raw: &RawConfig) -> Result<ResolvedArm, ConfigError> {
                 limits: Some(arm.limits),
             })
         }
+    }
+}
+
+/// A URDF problem as a config error at `key`: [`ConfigError::StoredUrdf`] when the text of
+/// `path` is a stored copy, so that a log's damaged copy is told apart from a bad config.
+fn urdf_error(raw: &RawConfig, key: &str, path: &Path, e: UrdfError) -> ConfigError {
+    if raw.urdf_source.has_copy(path) {
+        ConfigError::StoredUrdf {
+            origin: raw.origin.clone(),
+            key: key.to_owned(),
+            urdf: path.to_path_buf(),
+            source: Box::new(e),
+        }
+    } else {
+        invalid(&raw.origin, key, e.to_string())
     }
 }
 
@@ -198,10 +221,18 @@ pub(super) fn resolve_plant_urdf(
         return Ok(None);
     };
     let p = raw.plant.urdf.clone().unwrap_or_default();
-    let file = p.file.as_deref().map_or_else(
-        || robot.file.clone(),
+    let path = p.file.as_deref().map_or_else(
+        || robot.file.path().to_path_buf(),
         |f| resolve(raw.base_dir.as_deref(), f),
     );
+    // The controller's file is read once: both arms are built from the same text.
+    let file = if path == robot.file.path() {
+        robot.file.clone()
+    } else {
+        raw.urdf_source
+            .read(&path)
+            .map_err(|e| urdf_error(raw, "plant.urdf.file", &path, e))?
+    };
     let g = match p.gravity_m_s2 {
         Some(g) => gravity(origin, "plant.urdf.gravity_m_s2", g)?,
         None => robot.gravity_m_s2,
@@ -230,6 +261,9 @@ pub(super) fn resolve_plant_urdf(
     };
     // Load it as the experiment will, so that every problem is a config error.
     let plant = resolved.load().map_err(|e| match e {
+        PlantArmError::Urdf(e) if raw.urdf_source.has_copy(&path) => {
+            urdf_error(raw, "plant.urdf.file", &path, e)
+        }
         PlantArmError::Urdf(e) => invalid(
             origin,
             "plant.urdf.file",
@@ -262,11 +296,8 @@ pub(super) fn resolve_plant_urdf(
 impl UrdfRobotConfig {
     /// The controller's URDF arm (its nominal model), with the configured joint selection.
     pub fn load(&self) -> Result<UrdfArm, UrdfError> {
-        load_urdf_with(
-            &self.file,
-            Vector3::from(self.gravity_m_s2),
-            &self.selection,
-        )
+        self.file
+            .load_with(Vector3::from(self.gravity_m_s2), &self.selection)
     }
 }
 
@@ -284,12 +315,10 @@ pub enum PlantArmError {
 impl UrdfPlantConfig {
     /// The simulated arm's URDF, with the controller's joint selection and its payload attached.
     pub fn load(&self) -> Result<UrdfArm, PlantArmError> {
-        let mut arm = load_urdf_with(
-            &self.file,
-            Vector3::from(self.gravity_m_s2),
-            &self.selection,
-        )
-        .map_err(PlantArmError::Urdf)?;
+        let mut arm = self
+            .file
+            .load_with(Vector3::from(self.gravity_m_s2), &self.selection)
+            .map_err(PlantArmError::Urdf)?;
         if let Some(p) = &self.payload {
             arm.add_payload(
                 &p.link,

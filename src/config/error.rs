@@ -171,6 +171,19 @@ pub enum ConfigError {
         /// Why, including the value given.
         reason: String,
     },
+    /// A stored copy of a URDF (a log's, see [`super::UrdfSource::Stored`]) cannot be used.
+    #[error("{origin}: {key}: the stored copy of {}: {source}", urdf.display())]
+    StoredUrdf {
+        /// The config.
+        origin: String,
+        /// The key naming the file.
+        key: String,
+        /// The URDF file the copy is of.
+        urdf: std::path::PathBuf,
+        /// Why it cannot be used.
+        #[source]
+        source: Box<crate::model::urdf::UrdfError>,
+    },
 }
 
 /// `value` with at most 6 decimals and no trailing zeros (`-0.2`, not `-0.20000000000000018`).

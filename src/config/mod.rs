@@ -18,6 +18,7 @@ mod arm;
 pub use arm::PlantArmError;
 mod error;
 pub mod raw;
+mod urdf_source;
 mod validate;
 
 use std::path::{Path, PathBuf};
@@ -29,6 +30,7 @@ use crate::model::urdf::UrdfOptions;
 use crate::trajectory::SegmentSpec;
 
 pub use error::ConfigError;
+pub use urdf_source::{UrdfFile, UrdfSource};
 use raw::RawConfig;
 
 /// The origin named in errors about the built-in default configuration.
@@ -121,8 +123,8 @@ pub struct RobotConfig {
 /// `[robot.urdf]` with `[robot] joints` and `held`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct UrdfRobotConfig {
-    /// The URDF file, resolved (relative paths from the config file's folder).
-    pub file: std::path::PathBuf,
+    /// The URDF file, resolved (relative paths from the config file's folder), and its text.
+    pub file: UrdfFile,
     /// Gravity in the URDF's root frame [m/s^2].
     pub gravity_m_s2: [f64; 3],
     /// `[robot] joints` and `held`: the controlled joints and the held positions of the others,
@@ -133,8 +135,8 @@ pub struct UrdfRobotConfig {
 /// `[plant.urdf]`: the simulated arm's truth when `model = "urdf"`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct UrdfPlantConfig {
-    /// The plant's URDF (default: the controller's), resolved.
-    pub file: std::path::PathBuf,
+    /// The plant's URDF (default: the controller's), resolved, and its text.
+    pub file: UrdfFile,
     /// Gravity [m/s^2] (default: the controller's).
     pub gravity_m_s2: [f64; 3],
     /// The controller's `[robot] joints` and `held` (the plant is the same arm).
@@ -409,6 +411,33 @@ impl Config {
     /// Parses and validates TOML text; `origin` (usually the file name) is named in errors.
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, ConfigError> {
         Config::try_from(RawConfig::parse(text, origin)?)
+    }
+
+    /// [`Config::from_toml_str`] of a stored config (a log's), its URDF files read from `urdfs`
+    /// (see [`UrdfSource::Stored`]); a copy that cannot be used is a
+    /// [`ConfigError::StoredUrdf`].
+    pub fn from_stored_toml(
+        text: &str,
+        origin: &str,
+        urdfs: UrdfSource,
+    ) -> Result<Self, ConfigError> {
+        let mut raw = RawConfig::parse(text, origin)?;
+        raw.urdf_source = urdfs;
+        Config::try_from(raw)
+    }
+
+    /// The URDF files the config read (the controller's, then the plant's if it is another
+    /// file), each once.
+    pub fn urdf_files(&self) -> Vec<&UrdfFile> {
+        let mut files: Vec<&UrdfFile> = Vec::new();
+        let robot = self.robot.urdf.iter().map(|u| &u.file);
+        let plant = self.plant.urdf.iter().map(|u| &u.file);
+        for file in robot.chain(plant) {
+            if files.iter().all(|f| f.path() != file.path()) {
+                files.push(file);
+            }
+        }
+        files
     }
 
     /// The paper's experiment (identical to `config/paper.toml`).

@@ -16,7 +16,7 @@ use serde::{Deserialize, Serialize};
 
 use super::{
     error::from_deserialize_error, AdaptationGain, ArmModelKind, Config, ConfigError, PlantClock,
-    RtConfig, Scheduler, StartupPolicy,
+    RtConfig, Scheduler, StartupPolicy, UrdfSource,
 };
 use crate::control::{ControllerKind, LearningFilter};
 use crate::trajectory::{SegmentSpec, ShapeSpec};
@@ -31,6 +31,9 @@ pub struct RawConfig {
     /// The folder relative file names (`robot.urdf.file`) are resolved from; not a key.
     #[serde(skip)]
     pub base_dir: Option<std::path::PathBuf>,
+    /// Where the URDF files are read from; not a key.
+    #[serde(skip)]
+    pub urdf_source: UrdfSource,
     /// `[robot]`.
     pub robot: RawRobot,
     /// `[run]`.
@@ -627,6 +630,8 @@ impl From<&Config> for RawConfig {
         RawConfig {
             origin: String::new(),
             base_dir: None,
+            // The texts the config was resolved with, not the files as they are now.
+            urdf_source: UrdfSource::of(c.urdf_files()),
             robot: RawRobot {
                 name: c.robot.name.clone(),
                 model: c.robot.model,
@@ -646,7 +651,7 @@ impl From<&Config> for RawConfig {
                     gravity_m_s2: c.robot.two_link.gravity_m_s2,
                 },
                 urdf: c.robot.urdf.as_ref().map(|u| RawUrdfRobot {
-                    file: u.file.display().to_string(),
+                    file: u.file.path().display().to_string(),
                     gravity_m_s2: u.gravity_m_s2,
                 }),
             },
@@ -715,7 +720,7 @@ impl From<&Config> for RawConfig {
                     gravity_m_s2: c.plant.two_link.gravity_m_s2,
                 },
                 urdf: c.plant.urdf.as_ref().map(|u| RawUrdfPlant {
-                    file: Some(u.file.display().to_string()),
+                    file: Some(u.file.path().display().to_string()),
                     gravity_m_s2: Some(u.gravity_m_s2),
                     payload: u.payload.as_ref().map(|p| RawPayload {
                         link: p.link.clone(),

@@ -79,6 +79,9 @@ pub struct DriveLog {
     /// Further `halc.run` metadata entries (the runner adds robot, drive, clock, period,
     /// watchdog and pid).
     pub extra: BTreeMap<String, String>,
+    /// The URDF files the configuration read ([`crate::config::Config::urdf_files`]), attached
+    /// to the log with their exact text.
+    pub urdfs: Vec<crate::config::UrdfFile>,
 }
 
 /// How [`run_drive`] serves.
@@ -463,6 +466,7 @@ fn spawn_log(
     }
     let layout = LogLayout::new(description.dof(), 0).expect("a valid description fits the record");
     let mut meta = RunMetadata::new(log.config_toml.clone(), layout);
+    meta.urdfs = log.urdfs.clone();
     meta.rt_obtained_json = serde_json::to_string(rt).unwrap_or_else(|_| "{}".into());
     meta.extra = log.extra.clone();
     let clock = description.clock().unwrap_or(DriveClock::Lockstep);

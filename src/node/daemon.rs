@@ -461,7 +461,7 @@ fn spawn_recorder(
             .to_toml_string()
             .unwrap_or_else(|_| opts.config_toml.clone())
     };
-    let mut meta = RunMetadata::new(config_toml, layout);
+    let mut meta = RunMetadata::of_config(&experiment.config, config_toml, layout);
     meta.extra.insert(
         "mode".into(),
         if opts.fast { "fast" } else { "realtime" }.into(),

@@ -21,8 +21,11 @@
 //!
 //! Every file starts with the channel definitions in a small chunk of their own, then a
 //! `halc.run` metadata record (full resolved `config_toml`, crate version, git revision,
-//! host, `rt_obtained_json`, dof, n_params, `extra.*`) and the config as attachment
-//! `config.toml`.
+//! host, `rt_obtained_json`, dof, n_params, `extra.*`), the config as attachment
+//! `config.toml` and, for a URDF arm, the exact text of each URDF file the config read
+//! (the controller's and the plant's if another) as an attachment named by the absolute path
+//! the stored config names (media type [`URDF_MEDIA_TYPE`]). [`LogReader::stored_config`]
+//! resolves the config from those copies, so the log alone rebuilds the run's arms.
 //!
 //! # Rotation
 //! With [`RecorderOptions::rotate`] = [`Rotation::Every`]`(duration)` or
@@ -88,4 +91,5 @@ pub use writer::{
     segment_path, RecordStats, RecordWriteError, RecordWriter, RecorderOptions, Rotation,
     RunMetadata, WriterHandle, CONFIG_ATTACHMENT_NAME, EVENT_CODES_METADATA_NAME,
     FINAL_METADATA_NAME, MAX_CHUNK_BYTES, RUN_METADATA_NAME, SEVERITIES_METADATA_NAME,
+    URDF_MEDIA_TYPE,
 };

@@ -26,6 +26,7 @@ use super::schema::{
 };
 use super::writer::{
     EVENT_CODES_METADATA_NAME, FINAL_METADATA_NAME, RUN_METADATA_NAME, SEVERITIES_METADATA_NAME,
+    URDF_MEDIA_TYPE,
 };
 
 /// Largest record (or decompressed chunk) the reader accepts [bytes].
@@ -184,6 +185,7 @@ pub struct LogReader {
     run: Option<RunInfo>,
     final_info: Option<FinalInfo>,
     event_tables: Option<EventTables>,
+    urdfs: BTreeMap<PathBuf, Vec<u8>>,
     cycles: LogCycles,
     events: Vec<EventRecord>,
     report: ReadReport,
@@ -266,6 +268,12 @@ impl LogReader {
     /// The resolved config the run used, if the metadata survived.
     pub fn config_toml(&self) -> Option<&str> {
         self.run.as_ref().map(|r| r.config_toml.as_str())
+    }
+
+    /// The exact bytes of the URDF files the run's config read, by the absolute path the stored
+    /// config names (logs before the copies: empty).
+    pub fn embedded_urdfs(&self) -> &BTreeMap<PathBuf, Vec<u8>> {
+        &self.urdfs
     }
 
     /// The `halc.final` metadata (only in finalised files).
@@ -596,6 +604,7 @@ struct Scan {
     final_info: Option<FinalInfo>,
     event_tables: Option<EventTables>,
     header_library: Option<String>,
+    urdfs: BTreeMap<PathBuf, Vec<u8>>,
 }
 
 impl Scan {
@@ -617,6 +626,7 @@ impl Scan {
             final_info: None,
             event_tables: None,
             header_library: None,
+            urdfs: BTreeMap::new(),
         }
     }
 
@@ -661,6 +671,20 @@ impl Scan {
                 Err(e) => self
                     .report
                     .warn(format!("metadata record `{}` unreadable: {e}", index.name)),
+            }
+        }
+        for index in &summary.attachment_indexes {
+            if index.media_type != URDF_MEDIA_TYPE {
+                continue;
+            }
+            let read = checked_range(bytes, index.offset, index.length)
+                .ok_or(mcap::McapError::BadIndex)
+                .and_then(|_| mcap::read::attachment(bytes, index));
+            match read {
+                Ok(a) => self.add_attachment(&a.name, &a.media_type, &a.data),
+                Err(e) => self
+                    .report
+                    .warn(format!("attachment `{}` unreadable: {e}", index.name)),
             }
         }
         let mut chunks: Vec<_> = summary.chunk_indexes.iter().collect();
@@ -725,7 +749,12 @@ impl Scan {
             let body = &bytes[at + 9..end];
             match opcode {
                 op::CHUNK => self.read_chunk(&bytes[at..end], pos),
-                op::HEADER | op::METADATA | op::SCHEMA | op::CHANNEL | op::MESSAGE => {
+                op::HEADER
+                | op::METADATA
+                | op::SCHEMA
+                | op::CHANNEL
+                | op::MESSAGE
+                | op::ATTACHMENT => {
                     match mcap::parse_record(opcode, body) {
                         Ok(r) => self.handle_record(r),
                         Err(e) => self.report.warn(format!(
@@ -734,7 +763,7 @@ impl Scan {
                     }
                 }
                 op::DATA_END | op::FOOTER => break,
-                _ => {} // message indexes, attachments, ... are not needed
+                _ => {} // message indexes, statistics, ... are not needed
             }
             pos = end as u64;
         }
@@ -829,7 +858,19 @@ impl Scan {
             }
             Record::Message { header, data } => self.add_message(header.channel_id, &data),
             Record::Metadata(m) => self.add_metadata(m),
+            Record::Attachment { header, data, .. } => {
+                self.add_attachment(&header.name, &header.media_type, &data)
+            }
             _ => {}
+        }
+    }
+
+    /// Keeps a URDF copy (the first of each name: every rotation segment repeats them).
+    fn add_attachment(&mut self, name: &str, media_type: &str, data: &[u8]) {
+        if media_type == URDF_MEDIA_TYPE {
+            self.urdfs
+                .entry(PathBuf::from(name))
+                .or_insert_with(|| data.to_vec());
         }
     }
 
@@ -1035,6 +1076,7 @@ impl Scan {
             run: self.run,
             final_info: self.final_info,
             event_tables: self.event_tables,
+            urdfs: self.urdfs,
             cycles,
             events,
             report: self.report,

@@ -1,5 +1,10 @@
 //! The one way from a log back to what ran: its stored config, and the experiment that config
 //! (or a what-if config) builds for the log's arrays.
+//!
+//! A URDF arm's stored config is resolved from the copies of its URDF files the log carries
+//! ([`UrdfSource::Stored`]), not from the files as they are now: replay stays bit-exact after the
+//! file was edited, moved or deleted, or on another machine. Logs written before logs carried the
+//! copies fall back to the files.
 
 use std::path::PathBuf;
 
@@ -7,8 +12,9 @@ use thiserror::Error;
 
 use super::reader::LogReader;
 use super::schema::Role;
-use crate::config::{Config, ConfigError};
+use crate::config::{Config, ConfigError, UrdfSource};
 use crate::experiment::{Experiment, ExperimentError};
+use crate::model::urdf::UrdfError;
 
 /// Why a log's config or experiment cannot be had.
 #[derive(Debug, Error)]
@@ -27,6 +33,17 @@ pub enum LogConfigError {
         /// Why the config was refused.
         #[source]
         source: Box<ConfigError>,
+    },
+    /// A URDF copy the log carries cannot be used (not UTF-8, not a URDF, or not the config's arm).
+    #[error("{path}: the copy of {} stored in the log cannot be used: {source}", urdf.display())]
+    Urdf {
+        /// The log.
+        path: PathBuf,
+        /// The URDF file the copy is of.
+        urdf: PathBuf,
+        /// Why.
+        #[source]
+        source: Box<UrdfError>,
     },
     /// The config could not be turned into an experiment.
     #[error("{path}: the config cannot be run: {source}")]
@@ -57,17 +74,43 @@ pub enum LogConfigError {
 }
 
 impl LogReader {
-    /// The validated config the run stored in its `halc.run` metadata.
+    /// The validated config the run stored in its `halc.run` metadata, its URDF files read from
+    /// the copies in the log (the files on disk only for a log without them).
     pub fn stored_config(&self) -> Result<Config, LogConfigError> {
         let path = self.path().to_path_buf();
         let text = self
             .config_toml()
             .ok_or_else(|| LogConfigError::Missing { path: path.clone() })?;
         let origin = format!("{} (stored config)", path.display());
-        Config::from_toml_str(text, &origin).map_err(|source| LogConfigError::Config {
-            path,
-            source: Box::new(source),
-        })
+        let urdfs = self.embedded_urdfs();
+        for (urdf, copy) in urdfs {
+            match std::fs::read(urdf) {
+                Ok(now) if now == *copy => {}
+                Ok(_) => tracing::info!(
+                    "{}: {} differs from the copy stored in the log; the copy is used",
+                    path.display(),
+                    urdf.display()
+                ),
+                Err(_) => tracing::info!(
+                    "{}: {} cannot be read; the copy stored in the log is used",
+                    path.display(),
+                    urdf.display()
+                ),
+            }
+        }
+        Config::from_stored_toml(text, &origin, UrdfSource::Stored(urdfs.clone())).map_err(
+            |source| match source {
+                ConfigError::StoredUrdf { urdf, source, .. } => LogConfigError::Urdf {
+                    path,
+                    urdf,
+                    source,
+                },
+                source => LogConfigError::Config {
+                    path,
+                    source: Box::new(source),
+                },
+            },
+        )
     }
 
     /// The experiment of `config` (the stored one when `None`), refused when the log's arrays

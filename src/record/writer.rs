@@ -21,6 +21,7 @@ use super::encode::{encode_cycle, encode_event, CdrError};
 use super::records::{EventCode, EventRecord, Severity};
 use super::ring::{DropCounter, DropCounts, Entry, Recorder, Shared};
 use super::schema::Channel as _;
+use crate::config::{Config, UrdfFile};
 use super::schema::{
     cycle_schema_text, event_schema_text, schema_names, CycleRecord, LogLayout, LOG_FORMAT_VERSION,
     MESSAGE_ENCODING, SCHEMA_ENCODING,
@@ -37,6 +38,9 @@ pub const EVENT_CODES_METADATA_NAME: &str = "halc.event_codes";
 pub const SEVERITIES_METADATA_NAME: &str = "halc.event_severities";
 /// Name of the attachment holding the resolved config.
 pub const CONFIG_ATTACHMENT_NAME: &str = "config.toml";
+/// Media type of the attachments holding the URDF files the config read, each named by the
+/// absolute path the stored config names.
+pub const URDF_MEDIA_TYPE: &str = "application/xml";
 
 /// Largest `chunk_bytes` accepted (the reader accepts chunks up to
 /// [`super::RECORD_LENGTH_LIMIT`]) [bytes].
@@ -104,6 +108,9 @@ pub struct RunMetadata {
     pub rt_obtained_json: String,
     /// Free-form extra entries (stored as `extra.<key>`).
     pub extra: BTreeMap<String, String>,
+    /// The URDF files the config read ([`Config::urdf_files`]), attached with their exact
+    /// text so that the log alone rebuilds the run's arm.
+    pub urdfs: Vec<UrdfFile>,
 }
 
 impl RunMetadata {
@@ -118,6 +125,15 @@ impl RunMetadata {
             host: host_name(),
             rt_obtained_json: "{}".to_string(),
             extra: BTreeMap::new(),
+            urdfs: Vec::new(),
+        }
+    }
+
+    /// [`RunMetadata::new`] with the URDF files `config` read.
+    pub fn of_config(config: &Config, config_toml: String, layout: LogLayout) -> Self {
+        Self {
+            urdfs: config.urdf_files().into_iter().cloned().collect(),
+            ..Self::new(config_toml, layout)
         }
     }
 }
@@ -200,7 +216,8 @@ pub struct RecordWriter;
 
 impl RecordWriter {
     /// Creates `path` (and, with rotation, `<stem>-0001.mcap`, ... later), writes the schemas,
-    /// channels, the `halc.run` metadata and the `config.toml` attachment, and starts the
+    /// channels, the `halc.run` metadata, the `config.toml` attachment and one attachment per
+    /// URDF file ([`RunMetadata::urdfs`]), and starts the
     /// writer thread. Returns the real-time [`Recorder`] and the [`WriterHandle`].
     pub fn spawn<R: CycleRecord>(
         path: impl AsRef<Path>,
@@ -479,6 +496,16 @@ impl Segment {
             data: std::borrow::Cow::Borrowed(meta.config_toml.as_bytes()),
         })
         .map_err(mcap_err)?;
+        for urdf in &meta.urdfs {
+            mcap.attach(&Attachment {
+                log_time: now,
+                create_time: now,
+                name: urdf.path().display().to_string(),
+                media_type: URDF_MEDIA_TYPE.into(),
+                data: std::borrow::Cow::Borrowed(urdf.text().as_bytes()),
+            })
+            .map_err(mcap_err)?;
+        }
         mcap.flush().map_err(mcap_err)?;
 
         Ok(Self {

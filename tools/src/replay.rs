@@ -125,7 +125,8 @@ pub fn replay_log(path: &Path, opts: &ReplayOptions) -> Result<ReplayReport, Rep
 
     let mut writer = match &opts.out {
         Some(out) => {
-            let mut meta = RunMetadata::new(
+            let mut meta = RunMetadata::of_config(
+                &experiment.config,
                 experiment.config.to_toml_string().unwrap_or_default(),
                 layout,
             );
