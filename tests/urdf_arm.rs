@@ -3,16 +3,21 @@
 //! `halc launch --fast` with bit-equal summaries, its controller log replays bit-exactly, its
 //! cycles allocate nothing, and bad URDF configs are refused naming the key; a joint subset
 //! (`[robot] joints`, `held`) runs the same way; the limits default to the URDF's `<limit>`s, and
-//! the position check is an interval per joint.
+//! the position check is an interval per joint; a log carries its URDFs, so it replays after the
+//! files are edited or deleted.
 
 use std::path::{Path, PathBuf};
 
 use halc::config::raw::{RawConfig, RawThetaHat0};
-use halc::config::Config;
+use halc::config::{Config, UrdfFile};
 use halc::experiment::Experiment;
 use halc::model::chain::UrdfRegressor;
 use halc::model::urdf::{load_urdf_with, UrdfOptions};
 use halc::model::RegressorModel as _;
+use halc::record::{
+    ControllerCycleRecord, CycleRecord as _, LogConfigError, LogLayout, LogReader, RecordWriter,
+    RecorderOptions, RunMetadata,
+};
 use halc::sim::{run_sim, SimCycle};
 use nalgebra::Vector3;
 
@@ -573,4 +578,177 @@ fn a_continuous_joint_has_no_default_position_limit() {
     let text = config.to_toml_string().unwrap();
     assert!(text.contains("q_min_rad = ["), "{text}");
     assert_eq!(Config::from_toml_str(&text, "stored.toml").unwrap(), config);
+}
+
+/// What happens to a run's URDF files after the run.
+#[derive(Clone, Copy)]
+enum AfterTheRun {
+    Deleted,
+    Edited,
+}
+
+/// A UR5 run (`launch --fast`, 2 s) whose controller reads a copy of the UR5's URDF in `dir`
+/// and whose plant reads another copy with a heavier upper arm (so the logs carry two files);
+/// after the run both copies are deleted or edited, and the controller log still replays
+/// bit-exactly, the plant log re-simulates bit-exactly and `halc report` reads the log: the
+/// logs carry the URDFs' exact bytes and their stored config is built from those.
+fn a_ur5_log_outlives_its_urdfs(after: AfterTheRun) {
+    let dir = tempfile::tempdir().unwrap();
+    let original = std::fs::read(arm_urdf("ur5_robot.urdf")).unwrap();
+    let robot_urdf = dir.path().join("ur5_copy.urdf");
+    std::fs::write(&robot_urdf, &original).unwrap();
+    let plant_urdf = edited_ur5_urdf(
+        dir.path(),
+        "ur5_heavy.urdf",
+        r#"<mass value="8.393"/>"#,
+        r#"<mass value="8.9"/>"#,
+    );
+    let plant_original = std::fs::read(&plant_urdf).unwrap();
+    let mut raw = RawConfig::from(&ur5_config());
+    raw.robot.name = unique_robot("ur5copy");
+    raw.run.duration_s = 2.0;
+    raw.robot.urdf.as_mut().unwrap().file = robot_urdf.display().to_string();
+    raw.plant.urdf.as_mut().unwrap().file = Some(plant_urdf.display().to_string());
+    let config = Config::try_from(raw).unwrap();
+    let cfg = write(dir.path(), "ur5copy", &config);
+    let run = sim_and_launch_fast(dir.path(), &cfg, "ur5copy");
+    assert_eq!(
+        run.codes,
+        (Some(0), Some(0)),
+        "{}\n{}",
+        run.sim.output(),
+        run.launch.output()
+    );
+    let robot_path = std::path::absolute(&robot_urdf).unwrap();
+    let plant_path = std::path::absolute(&plant_urdf).unwrap();
+    match after {
+        AfterTheRun::Deleted => {
+            std::fs::remove_file(&robot_urdf).unwrap();
+            std::fs::remove_file(&plant_urdf).unwrap();
+        }
+        AfterTheRun::Edited => {
+            for path in [&robot_urdf, &plant_urdf] {
+                let text = std::fs::read_to_string(path).unwrap();
+                // The forearm: a moving link, so the edit changes both arms' dynamics.
+                assert!(text.contains(r#"<mass value="2.275"/>"#));
+                let edited =
+                    text.replacen(r#"<mass value="2.275"/>"#, r#"<mass value="3.5"/>"#, 1);
+                std::fs::write(path, edited).unwrap();
+            }
+        }
+    }
+
+    let controller = controller_log(dir.path(), "ur5copy");
+    let plant = crate::faults_support::plant_log(dir.path(), "ur5copy");
+    for log in [&controller, &plant] {
+        let reader = complete_log(log);
+        let embedded = reader.embedded_urdfs();
+        assert_eq!(
+            embedded.keys().collect::<Vec<_>>(),
+            [&robot_path, &plant_path],
+            "{}",
+            log.display()
+        );
+        assert!(embedded[&robot_path] == original, "the controller's URDF, byte for byte");
+        assert!(embedded[&plant_path] == plant_original, "the plant's URDF, byte for byte");
+        let stored = reader.stored_config().unwrap();
+        assert_eq!(stored.robot.urdf.unwrap().file.text().as_bytes(), original);
+        assert_eq!(stored.plant.urdf.unwrap().file.text().as_bytes(), plant_original);
+    }
+    let run_halc = |args: &[&str], log: &Path| {
+        let out = std::process::Command::new(halc_path())
+            .args(args)
+            .arg(log)
+            .output()
+            .unwrap();
+        let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+        assert!(
+            out.status.success(),
+            "halc {args:?}: {stdout}\n{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        stdout
+    };
+    let replayed = run_halc(&["replay"], &controller);
+    assert!(replayed.contains("2000 cycles identical"), "{replayed}");
+    let resimulated = run_halc(&["replay", "--plant"], &plant);
+    assert!(
+        resimulated.contains("plant states re-simulated identically"),
+        "{resimulated}"
+    );
+    let report = run_halc(&["report", "--json"], &controller);
+    let report: serde_json::Value = serde_json::from_str(&report).unwrap();
+    assert_eq!(report["cycles"], 2_000, "{report}");
+}
+
+#[test]
+fn a_ur5_log_replays_bit_exact_after_its_urdf_files_are_deleted() {
+    a_ur5_log_outlives_its_urdfs(AfterTheRun::Deleted);
+}
+
+#[test]
+fn a_ur5_log_replays_bit_exact_after_its_urdf_files_are_edited() {
+    a_ur5_log_outlives_its_urdfs(AfterTheRun::Edited);
+}
+
+/// A controller log of `config` written by the library with the given URDF copies (none: a
+/// log from before logs carried them).
+fn log_with_urdfs(path: &Path, config: &Config, urdfs: Vec<UrdfFile>) -> LogReader {
+    let layout = LogLayout::new(config.dof(), config.robot.parameter_count).unwrap();
+    let mut meta = RunMetadata::new(config.to_toml_string().unwrap(), layout);
+    meta.urdfs = urdfs;
+    let (rec, handle) =
+        RecordWriter::spawn::<ControllerCycleRecord>(path, RecorderOptions::default(), meta)
+            .unwrap();
+    let mut record = ControllerCycleRecord::blank(layout);
+    record.cycle = 0;
+    let mut rec = rec;
+    assert!(rec.push_waiting(record));
+    drop(rec);
+    handle.finish(None).unwrap();
+    LogReader::open(path).unwrap()
+}
+
+/// A log without URDF copies (older halc) reads its URDF from the path the config names; a log
+/// whose copy is not a URDF is refused naming the log and the URDF.
+#[test]
+fn a_log_without_urdf_copies_falls_back_to_the_file_and_a_bad_copy_is_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let urdf = dir.path().join("ur5_copy.urdf");
+    std::fs::copy(arm_urdf("ur5_robot.urdf"), &urdf).unwrap();
+    let mut raw = RawConfig::from(&ur5_config());
+    raw.robot.urdf.as_mut().unwrap().file = urdf.display().to_string();
+    raw.plant.urdf.as_mut().unwrap().file = None;
+    let config = Config::try_from(raw).unwrap();
+
+    let old = log_with_urdfs(&dir.path().join("old.mcap"), &config, Vec::new());
+    assert!(old.embedded_urdfs().is_empty());
+    assert_eq!(old.stored_config().unwrap(), config);
+    std::fs::remove_file(&urdf).unwrap();
+    let message = old.stored_config().unwrap_err().to_string();
+    assert!(
+        message.contains("cannot read the URDF") && message.contains("ur5_copy.urdf"),
+        "{message}"
+    );
+
+    let path = std::path::absolute(&urdf).unwrap();
+    let bad = log_with_urdfs(
+        &dir.path().join("bad.mcap"),
+        &config,
+        vec![UrdfFile::new(path.clone(), "<robot name=\"ur5\"><link")],
+    );
+    match bad.stored_config().unwrap_err() {
+        LogConfigError::Urdf {
+            path: log, urdf, ..
+        } => {
+            assert_eq!(log, dir.path().join("bad.mcap"));
+            assert_eq!(urdf, path);
+        }
+        other => panic!("{other}"),
+    }
+    let message = bad.stored_config().unwrap_err().to_string();
+    assert!(
+        message.contains("bad.mcap") && message.contains("ur5_copy.urdf"),
+        "{message}"
+    );
 }
