@@ -631,8 +631,7 @@ fn a_ur5_log_outlives_its_urdfs(after: AfterTheRun) {
                 let text = std::fs::read_to_string(path).unwrap();
                 // The forearm: a moving link, so the edit changes both arms' dynamics.
                 assert!(text.contains(r#"<mass value="2.275"/>"#));
-                let edited =
-                    text.replacen(r#"<mass value="2.275"/>"#, r#"<mass value="3.5"/>"#, 1);
+                let edited = text.replacen(r#"<mass value="2.275"/>"#, r#"<mass value="3.5"/>"#, 1);
                 std::fs::write(path, edited).unwrap();
             }
         }
@@ -649,11 +648,20 @@ fn a_ur5_log_outlives_its_urdfs(after: AfterTheRun) {
             "{}",
             log.display()
         );
-        assert!(embedded[&robot_path] == original, "the controller's URDF, byte for byte");
-        assert!(embedded[&plant_path] == plant_original, "the plant's URDF, byte for byte");
+        assert!(
+            embedded[&robot_path] == original,
+            "the controller's URDF, byte for byte"
+        );
+        assert!(
+            embedded[&plant_path] == plant_original,
+            "the plant's URDF, byte for byte"
+        );
         let stored = reader.stored_config().unwrap();
         assert_eq!(stored.robot.urdf.unwrap().file.text().as_bytes(), original);
-        assert_eq!(stored.plant.urdf.unwrap().file.text().as_bytes(), plant_original);
+        assert_eq!(
+            stored.plant.urdf.unwrap().file.text().as_bytes(),
+            plant_original
+        );
     }
     let run_halc = |args: &[&str], log: &Path| {
         let out = std::process::Command::new(halc_path())

@@ -10,9 +10,7 @@ use nalgebra::{Matrix3, Vector3};
 use super::raw::RawConfig;
 use super::{ArmModelKind, ConfigError, PayloadConfig, UrdfPlantConfig, UrdfRobotConfig};
 use crate::model::chain::UrdfRegressor;
-use crate::model::urdf::{
-    JointLimits, PayloadError, UrdfArm, UrdfError, UrdfOptions, UrdfProblem,
-};
+use crate::model::urdf::{JointLimits, PayloadError, UrdfArm, UrdfError, UrdfOptions, UrdfProblem};
 use crate::model::RegressorModel as _;
 use crate::record::MAX_PARAMS;
 

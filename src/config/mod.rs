@@ -30,8 +30,8 @@ use crate::model::urdf::UrdfOptions;
 use crate::trajectory::SegmentSpec;
 
 pub use error::ConfigError;
-pub use urdf_source::{UrdfFile, UrdfSource};
 use raw::RawConfig;
+pub use urdf_source::{UrdfFile, UrdfSource};
 
 /// The origin named in errors about the built-in default configuration.
 pub const BUILT_IN_ORIGIN: &str = "<built-in paper default>";

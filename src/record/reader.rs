@@ -754,14 +754,12 @@ impl Scan {
                 | op::SCHEMA
                 | op::CHANNEL
                 | op::MESSAGE
-                | op::ATTACHMENT => {
-                    match mcap::parse_record(opcode, body) {
-                        Ok(r) => self.handle_record(r),
-                        Err(e) => self.report.warn(format!(
-                            "record (opcode 0x{opcode:02x}) at byte {pos} unreadable: {e}"
-                        )),
-                    }
-                }
+                | op::ATTACHMENT => match mcap::parse_record(opcode, body) {
+                    Ok(r) => self.handle_record(r),
+                    Err(e) => self.report.warn(format!(
+                        "record (opcode 0x{opcode:02x}) at byte {pos} unreadable: {e}"
+                    )),
+                },
                 op::DATA_END | op::FOOTER => break,
                 _ => {} // message indexes, statistics, ... are not needed
             }

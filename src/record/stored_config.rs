@@ -100,11 +100,9 @@ impl LogReader {
         }
         Config::from_stored_toml(text, &origin, UrdfSource::Stored(urdfs.clone())).map_err(
             |source| match source {
-                ConfigError::StoredUrdf { urdf, source, .. } => LogConfigError::Urdf {
-                    path,
-                    urdf,
-                    source,
-                },
+                ConfigError::StoredUrdf { urdf, source, .. } => {
+                    LogConfigError::Urdf { path, urdf, source }
+                }
                 source => LogConfigError::Config {
                     path,
                     source: Box::new(source),

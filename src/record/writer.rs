@@ -21,11 +21,11 @@ use super::encode::{encode_cycle, encode_event, CdrError};
 use super::records::{EventCode, EventRecord, Severity};
 use super::ring::{DropCounter, DropCounts, Entry, Recorder, Shared};
 use super::schema::Channel as _;
-use crate::config::{Config, UrdfFile};
 use super::schema::{
     cycle_schema_text, event_schema_text, schema_names, CycleRecord, LogLayout, LOG_FORMAT_VERSION,
     MESSAGE_ENCODING, SCHEMA_ENCODING,
 };
+use crate::config::{Config, UrdfFile};
 
 /// Name of the metadata record written when a file is opened.
 pub const RUN_METADATA_NAME: &str = "halc.run";

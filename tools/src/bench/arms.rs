@@ -78,9 +78,12 @@ pub struct ArmSection {
     pub skipped: Vec<String>,
 }
 
+/// The configs to measure by label, and the default configs not found.
+pub type ArmConfigs = (Vec<(String, Config)>, Vec<String>);
+
 /// The configs to measure: `given`, or the defaults that exist (the others listed as skipped).
 /// A given config that cannot be loaded is an error.
-pub fn arm_configs(given: &[PathBuf]) -> Result<(Vec<(String, Config)>, Vec<String>), BenchError> {
+pub fn arm_configs(given: &[PathBuf]) -> Result<ArmConfigs, BenchError> {
     let mut found = Vec::new();
     let mut skipped = Vec::new();
     let load = |path: &Path| {
