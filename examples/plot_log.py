@@ -90,7 +90,7 @@ def main():
         ax.plot(t, y, linewidth=0.8)
         ax.set_ylabel(f"e{j + 1} [rad]")
         ax.grid(True, alpha=0.3)
-    axes[0][0].set_title("Tracking error e = q_d - q")
+    axes[0][0].set_title("Tracking error e = q - q_d")
     axes[-1][0].set_xlabel("time since first cycle [s]")
     fig.tight_layout()
     out = args.out or (args.log.rsplit(".", 1)[0] + "-error.png")

@@ -237,3 +237,61 @@ fn a_sigkilled_controller_trips_the_lockstep_plant_watchdog_within_watchdog_ms()
 fn a_sigkilled_controller_trips_the_realtime_plant_watchdog_within_watchdog_ms() {
     sigkilled_controller_trips_the_watchdog(PlantClock::Realtime, "kctl-rt");
 }
+
+/// `plant-sim --exit-with-controller`: a SIGKILLed controller leaves its command writer
+/// registered; plant-sim notices the dead node once the commands stop (off the serving
+/// thread), stops in order (torque off, log finalised) and exits 0.
+#[test]
+fn plant_sim_with_exit_with_controller_exits_in_order_after_its_controller_is_sigkilled() {
+    let dir = tempfile::tempdir().unwrap();
+    let tag = "kexit";
+    let mut config = robust_config(&unique_robot(tag));
+    config.run.duration_s = 600.0;
+    config.plant.watchdog_ms = 200;
+    let cfg = write(dir.path(), "cfg", &config);
+    let mut plant = spawn_plant(dir.path(), &cfg, tag, &["--exit-with-controller"]);
+    let mut run = spawn_run(dir.path(), &cfg, tag, &[]);
+    wait_for_cycles(&controller_log(dir.path(), tag), 500, &mut run);
+    run.signal(libc::SIGKILL);
+    run.wait(SOON);
+    let status = plant.wait(SOON);
+    assert_eq!(status.code(), Some(0), "{}", plant.output());
+    let log = complete_log(&plant_log(dir.path(), tag));
+    assert_eq!(plant_summary(&log)["stop_reason"], "controller-left");
+    find_event(&log, EventCode::StopRequested, "controller left");
+    let last = log.plant_cycles().unwrap().last().copied().unwrap();
+    assert!(last.status.contains(StatusWord::STOPPING | StatusWord::TORQUE_OFF));
+}
+
+/// A watchdog trip is logged on plant-sim's stderr when it happens (once per trip, from the
+/// monitor thread), not only counted in the summary.
+#[test]
+fn a_watchdog_trip_is_logged_on_plant_sims_stderr_when_it_happens() {
+    let dir = tempfile::tempdir().unwrap();
+    let tag = "ktrip";
+    let mut config = robust_config(&unique_robot(tag));
+    config.run.duration_s = 600.0;
+    config.plant.watchdog_ms = 200;
+    let cfg = write(dir.path(), "cfg", &config);
+    let mut plant = spawn_plant(dir.path(), &cfg, tag, &[]);
+    let mut run = spawn_run(dir.path(), &cfg, tag, &[]);
+    wait_for_cycles(&controller_log(dir.path(), tag), 500, &mut run);
+    run.signal(libc::SIGKILL);
+    run.wait(SOON);
+    // Still running (no --exit-with-controller): the line comes while it serves.
+    wait_until("plant-sim logs the watchdog trip", SOON, || {
+        plant.stderr().contains("watchdog tripped")
+    });
+    assert!(plant.running(), "{}", plant.output());
+    std::thread::sleep(Duration::from_millis(300));
+    plant.signal(libc::SIGINT);
+    assert_eq!(plant.wait(SOON).code(), Some(0), "{}", plant.output());
+    assert_eq!(
+        plant.stderr().matches("watchdog tripped").count(),
+        1,
+        "{}",
+        plant.output()
+    );
+    let log = complete_log(&plant_log(dir.path(), tag));
+    assert_eq!(plant_summary(&log)["watchdog_trips"], 1);
+}

@@ -200,3 +200,115 @@ fn a_second_signal_to_plant_sim_exits_at_once_and_its_log_stays_readable() {
     }
     complete_log(&controller_log(dir.path(), tag));
 }
+
+/// `halc launch --fast` waits for the drive in the event listener; a SIGINT / SIGTERM that
+/// lands in that wait (EINTR, before the signal thread has set the stop flag) is the requested
+/// stop too: exit 0, every time (it used to be `IPC failure ... wait interrupted by a signal`,
+/// exit 1, in about half the tries).
+#[test]
+fn sigint_or_sigterm_to_halc_launch_fast_is_a_clean_stop_every_time() {
+    for i in 0..8 {
+        let sig = if i % 2 == 0 {
+            libc::SIGINT
+        } else {
+            libc::SIGTERM
+        };
+        let dir = tempfile::tempdir().unwrap();
+        let tag = format!("fsig{i}");
+        let mut config = robust_config(&unique_robot(&tag));
+        config.run.duration_s = 600.0;
+        let cfg = write(dir.path(), "cfg", &config);
+        let mut launch = spawn_launch(dir.path(), &cfg, &tag, &["--fast"]);
+        wait_for_cycles(&controller_log(dir.path(), &tag), 300, &mut launch);
+        launch.signal(sig);
+        let status = launch.wait(SOON);
+        assert_eq!(status.code(), Some(0), "try {i}: {}", launch.output());
+        assert!(
+            launch.stdout().contains("stop: stopped by signal at cycle"),
+            "try {i}: {}",
+            launch.output()
+        );
+        let controller = complete_log(&controller_log(dir.path(), &tag));
+        find_event(&controller, EventCode::StopRequested, "stopped by signal");
+    }
+}
+
+/// A 0.5 s SIGSTOP of the controller: every slot up to the stop is either run or counted as
+/// skipped, in the JSON summary and in the log, and the stall shows as one run of skipped
+/// slots.
+#[test]
+fn a_sigstopped_controller_accounts_for_every_slot_of_the_stall() {
+    let dir = tempfile::tempdir().unwrap();
+    let tag = "stop-c";
+    let mut config = robust_config(&unique_robot(tag));
+    config.run.duration_s = 600.0;
+    let cfg = write(dir.path(), "cfg", &config);
+    let mut launch = spawn_launch(dir.path(), &cfg, tag, &["--json"]);
+    wait_for_cycles(&controller_log(dir.path(), tag), 1_000, &mut launch);
+    launch.signal(libc::SIGSTOP);
+    std::thread::sleep(Duration::from_millis(500));
+    launch.signal(libc::SIGCONT);
+    // Some cycles after the stall, then an orderly stop.
+    let before = log_cycles(&controller_log(dir.path(), tag));
+    wait_for_cycles(&controller_log(dir.path(), tag), before + 500, &mut launch);
+    launch.signal(libc::SIGINT);
+    assert_eq!(launch.wait(SOON).code(), Some(0), "{}", launch.output());
+    let json: serde_json::Value = serde_json::from_str(launch.stdout().trim())
+        .unwrap_or_else(|e| panic!("{e}\n{}", launch.output()));
+    let stop_k = json["stop"]["k"].as_u64().expect("stop.k");
+    let cycles = json["timing"]["cycles"].as_u64().unwrap();
+    let skipped = json["timing"]["skipped"].as_u64().unwrap();
+    assert_eq!(
+        cycles + skipped,
+        stop_k,
+        "slots 0..{stop_k}: {cycles} run + {skipped} skipped\n{}",
+        launch.output()
+    );
+    let log = complete_log(&controller_log(dir.path(), tag));
+    let records = log.controller_cycles().unwrap();
+    let logged_skips: u64 = records.iter().map(|r| u64::from(r.skipped_before)).sum();
+    assert_eq!(records.len() as u64, cycles, "one record per cycle run");
+    assert_eq!(logged_skips, skipped, "the log counts the same skips");
+    assert!(log.report().gaps.is_empty(), "{:?}", log.report().gaps);
+    // The stall: >= 400 ms of slots in one run (generous against scheduling noise).
+    let longest = records.iter().map(|r| r.skipped_before).max().unwrap();
+    assert!(longest >= 400, "longest skipped run {longest} slots");
+}
+
+/// SIGSTOP of plant-sim (lockstep), then SIGCONT: the plant applies the command that waited
+/// for it instead of tripping its watchdog. Twice: the run's next command (the run goes on),
+/// and the controller's TORQUE_OFF sent while the plant was stopped (the controller was
+/// stopped by SIGINT meanwhile, exit 0).
+#[test]
+fn a_plant_resuming_after_sigstop_applies_the_waiting_command_instead_of_tripping() {
+    let dir = tempfile::tempdir().unwrap();
+    let tag = "stop-p";
+    let mut config = robust_config(&unique_robot(tag));
+    config.run.duration_s = 600.0;
+    config.plant.watchdog_ms = 250;
+    let cfg = write(dir.path(), "cfg", &config);
+    let mut plant = spawn_plant(dir.path(), &cfg, tag, &[]);
+    let mut run = spawn_run(dir.path(), &cfg, tag, &["--fast"]);
+    let log = controller_log(dir.path(), tag);
+    wait_for_cycles(&log, 1_000, &mut run);
+    plant.signal(libc::SIGSTOP);
+    std::thread::sleep(Duration::from_millis(600));
+    plant.signal(libc::SIGCONT);
+    let before = log_cycles(&log);
+    wait_for_cycles(&log, before + 1_000, &mut run);
+    assert!(run.running(), "{}", run.output());
+    plant.signal(libc::SIGSTOP);
+    std::thread::sleep(Duration::from_millis(100));
+    run.signal(libc::SIGINT);
+    let status = run.wait(SOON);
+    std::thread::sleep(Duration::from_millis(400));
+    plant.signal(libc::SIGCONT);
+    assert_eq!(status.code(), Some(0), "{}", run.output());
+    // Give the plant time to take the torque-off, then past its watchdog.
+    std::thread::sleep(Duration::from_millis(500));
+    plant.signal(libc::SIGINT);
+    assert_eq!(plant.wait(SOON).code(), Some(0), "{}", plant.output());
+    let controller = complete_log(&log);
+    let plant_log = complete_log(&plant_log(dir.path(), tag));
+    assert_stopped_in_order(&controller, &plant_log);
+}

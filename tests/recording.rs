@@ -182,3 +182,79 @@ fn after_sigkill_of_either_process_its_log_is_readable_up_to_the_last_chunk() {
         assert!(lost <= 250, "{victim}: {lost} cycles lost after SIGKILL");
     }
 }
+
+/// A stall of the plant gives the controller stale cycles (no fresh state, nothing computed or
+/// sent). Their records keep `/controller/joint_state` (the state last received) and
+/// `/controller/loop_timing` (flag `stale`), but write no `/controller/torque_command` (nothing
+/// was sent) and no `/controller/state` (nothing was computed); the command topic ends with
+/// the TORQUE_OFF that was sent. `halc replay` of the log stays bit-exact.
+#[test]
+fn stale_cycles_write_no_command_and_no_state_and_the_command_topic_ends_with_the_torque_off() {
+    use crate::faults_support as fs;
+    use halc::contract::CommandMode;
+    use halc::record::{cycle_flags, EventCode};
+    let dir = tempfile::tempdir().unwrap();
+    let tag = "stale-rec";
+    let mut config = fs::robust_config(&fs::unique_robot(tag));
+    config.run.duration_s = 600.0;
+    let cfg = fs::write(dir.path(), "cfg", &config);
+    let mut plant = fs::spawn_plant(dir.path(), &cfg, tag, &[]);
+    let mut run = fs::spawn_run(dir.path(), &cfg, tag, &[]);
+    let path = fs::controller_log(dir.path(), tag);
+    fs::wait_for_cycles(&path, 500, &mut run);
+    plant.signal(libc::SIGSTOP);
+    std::thread::sleep(Duration::from_millis(150));
+    plant.signal(libc::SIGCONT);
+    let before = fs::log_cycles(&path);
+    fs::wait_for_cycles(&path, before + 300, &mut run);
+    run.signal(libc::SIGINT);
+    assert_eq!(run.wait(fs::SOON).code(), Some(0), "{}", run.output());
+    plant.signal(libc::SIGINT);
+    assert_eq!(plant.wait(fs::SOON).code(), Some(0), "{}", plant.output());
+
+    let log = fs::complete_log(&path);
+    let records = log.controller_cycles().unwrap();
+    let n = records.len() as u64;
+    let stale = records
+        .iter()
+        .filter(|r| r.flags & cycle_flags::STALE != 0)
+        .count() as u64;
+    assert!(stale >= 50, "the stall gave {stale} stale cycles");
+    let counts = channel_counts(&path);
+    assert_eq!(counts[topics::CONTROLLER_JOINT_STATE], n);
+    assert_eq!(counts[topics::CONTROLLER_LOOP_TIMING], n);
+    assert_eq!(counts[topics::CONTROLLER_STATE], n - stale, "no state on stale cycles");
+    assert_eq!(
+        counts[topics::CONTROLLER_TORQUE_COMMAND],
+        n - stale + 1,
+        "one command per fresh cycle, then the torque-off"
+    );
+    // What was sent: command seqs 1, 2, ... without a hole, then the torque-off.
+    let sent: Vec<u64> = records
+        .iter()
+        .filter(|r| r.flags & cycle_flags::STALE == 0)
+        .map(|r| r.command_seq)
+        .collect();
+    assert!(sent.windows(2).all(|w| w[1] == w[0] + 1), "command seqs");
+    let last = log.final_command().expect("the torque-off is recorded");
+    assert_eq!(last.mode, CommandMode::TorqueOff.code() as u8);
+    assert_eq!(last.command_seq, sent.last().unwrap() + 1);
+    assert!(last.cycle > records.last().unwrap().cycle);
+    assert!(last.tau[..2].iter().all(|t| *t == 0.0));
+    let off = fs::find_event(&log, EventCode::Other, "torque-off sent");
+    assert!(
+        off.text()
+            .contains(&format!("torque-off sent: command {} ", last.command_seq)),
+        "{:?}",
+        off.text()
+    );
+    // Stale records hold no invented command or controller state.
+    for r in records.iter().filter(|r| r.flags & cycle_flags::STALE != 0) {
+        assert_eq!(r.command_seq, 0);
+        assert!(r.tau.iter().chain(&r.q_d).chain(&r.theta_hat).all(|v| *v == 0.0));
+    }
+    let mut cmd = halc();
+    cmd.arg("replay").arg(&path);
+    let out = output_within(cmd, Duration::from_secs(120));
+    assert_exit(&out, 0);
+}

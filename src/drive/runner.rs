@@ -40,7 +40,8 @@
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
+use std::sync::Arc;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use serde::Serialize;
@@ -321,6 +322,14 @@ pub fn run_drive<D: Drive>(
     let counters = StatusCounters::with_user_label("missed_periods");
     let reporter = spawn_status_reporter(counters.clone(), opts.status_interval, &opts.label)
         .map_err(RunnerError::StatusReporter)?;
+    let shared = Arc::new(MonitorShared::default());
+    let monitor = spawn_monitor(
+        shared.clone(),
+        opts.label.clone(),
+        description.watchdog_ms,
+        opts.stop_when_controller_leaves,
+    )
+    .map_err(RunnerError::StatusReporter)?;
     let rt = apply_rt_settings(&opts.rt).map_err(RunnerError::Rt)?;
     prefault_stack(DEFAULT_PREFAULT_STACK_BYTES);
     let (recorder, writer) = match &opts.log {
@@ -352,6 +361,7 @@ pub fn run_drive<D: Drive>(
         prev: DriveServerStats::default(),
         prev_status: StatusWord::EMPTY,
         clamp_reported: false,
+        shared,
         max_periods: opts.max_periods,
         stop_when_controller_leaves: opts.stop_when_controller_leaves,
     };
@@ -388,6 +398,7 @@ pub fn run_drive<D: Drive>(
         },
     );
     reporter.stop();
+    monitor.stop();
     let dropped = serving
         .recorder
         .as_ref()
@@ -504,6 +515,8 @@ struct Serving<D: Drive> {
     prev: DriveServerStats,
     prev_status: StatusWord,
     clamp_reported: bool,
+    /// Counters for the monitor thread (atomics only).
+    shared: Arc<MonitorShared>,
     max_periods: Option<u64>,
     stop_when_controller_leaves: bool,
 }
@@ -603,6 +616,10 @@ impl<D: Drive> Serving<D> {
         self.record_state(fresh, wake_ns, lateness_ns);
         let prev = self.prev;
         self.prev = s;
+        self.shared.commands.store(s.commands, Ordering::Relaxed);
+        self.shared
+            .watchdog_trips
+            .store(s.watchdog_trips, Ordering::Relaxed);
         let stamp = state.stamp_ns;
         if s.watchdog_trips > prev.watchdog_trips {
             self.event(
@@ -681,6 +698,97 @@ impl<D: Drive> Serving<D> {
             recorder.push_event(EventRecord::new(stamp_ns, cycle, code, severity, text));
         }
     }
+}
+
+/// What the serving loop tells the monitor thread: plain atomics, stored after each period.
+#[derive(Debug, Default)]
+struct MonitorShared {
+    /// Commands received so far.
+    commands: AtomicU64,
+    /// Watchdog trips so far.
+    watchdog_trips: AtomicU64,
+    /// Set when serving ends: the monitor exits.
+    done: AtomicBool,
+}
+
+/// The monitor thread: everything the serving loop must not do itself.
+struct Monitor {
+    shared: Arc<MonitorShared>,
+    handle: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Monitor {
+    fn stop(mut self) {
+        self.shared.done.store(true, Ordering::Relaxed);
+        if let Some(handle) = self.handle.take() {
+            let _ = handle.join();
+        }
+    }
+}
+
+/// How often the monitor looks at the serving loop's counters.
+const MONITOR_POLL: Duration = Duration::from_millis(20);
+
+/// Spawns the monitor (a normal thread, started before the RT set-up): it logs each watchdog
+/// trip once on stderr (`tracing::warn!`) as it happens, and, with `check_controller`
+/// (`--exit-with-controller`), once the controller has been silent for the watchdog interval
+/// (at least 100 ms) it removes dead iceoryx2 nodes, so that a controller that was killed
+/// (SIGKILL: its command writer stays registered) loses its writer and the serving loop sees
+/// that the controller left. The node listing allocates and does I/O: it never runs on the
+/// serving thread.
+fn spawn_monitor(
+    shared: Arc<MonitorShared>,
+    label: String,
+    watchdog_ms: u64,
+    check_controller: bool,
+) -> std::io::Result<Monitor> {
+    let silence = Duration::from_millis(watchdog_ms.max(100));
+    let thread_shared = shared.clone();
+    let handle = std::thread::Builder::new()
+        .name(format!("{label}-monitor"))
+        .spawn(move || {
+            let shared = thread_shared;
+            let mut trips_logged = 0u64;
+            let mut commands = 0u64;
+            let mut last_command_at = Instant::now();
+            let mut last_check_at = Instant::now();
+            while !shared.done.load(Ordering::Relaxed) {
+                std::thread::sleep(MONITOR_POLL);
+                let trips = shared.watchdog_trips.load(Ordering::Relaxed);
+                if trips > trips_logged {
+                    tracing::warn!(
+                        trips,
+                        "{label}: watchdog tripped: no fresh command for {watchdog_ms} ms;                          torque off, WATCHDOG_TRIPPED latched until FAULT_RESET"
+                    );
+                    trips_logged = trips;
+                }
+                let now = Instant::now();
+                let c = shared.commands.load(Ordering::Relaxed);
+                if c != commands {
+                    (commands, last_command_at) = (c, now);
+                    continue;
+                }
+                if check_controller
+                    && commands > 0
+                    && now.duration_since(last_command_at) >= silence
+                    && now.duration_since(last_check_at) >= silence
+                {
+                    last_check_at = now;
+                    match cleanup_dead_nodes() {
+                        Ok(report) if report.cleaned > 0 => tracing::info!(
+                            cleaned = report.cleaned,
+                            "{label}: the controller is silent; removed dead iceoryx2 nodes"
+                        ),
+                        Ok(_) => {}
+                        Err(e) => tracing::warn!("{label}: cannot clean up dead nodes: {e}"),
+                    }
+                }
+            }
+        })?;
+    Ok(Monitor {
+        shared,
+        handle: Some(handle),
+    })
 }
 
 /// The event text of a rejection, from the state's detail bits.

@@ -504,8 +504,16 @@ impl<D: Drive> DriveServer<D> {
         self.expect_clock(DriveClock::Lockstep)?;
         self.start(monotonic_now_ns())?;
         let command = match self.endpoint.wait_for_command(timeout) {
-            Ok(c) => c,
-            Err(ContractWaitError::Interrupted) => None,
+            Ok(Some(c)) => Some(c),
+            // Timed out or interrupted (SIGCONT after a SIGSTOP, a stop signal): before the
+            // watchdog judges the silence, take the newest command that may be waiting. After
+            // a stall of this process the wait can end (EINTR, or a deadline passed while
+            // stopped) without looking at the command that arrived meanwhile: that command
+            // (often the controller's TORQUE_OFF) is applied, not tripped over.
+            Ok(None) | Err(ContractWaitError::Interrupted) => self
+                .endpoint
+                .receive_command()
+                .map_err(DriveServerError::Receive)?,
             Err(e) => return Err(DriveServerError::Wait(e)),
         };
         let now = monotonic_now_ns();

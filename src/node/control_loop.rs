@@ -3,11 +3,11 @@
 //! daemon, which sends the torque-off and logs the stop.
 
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use super::cycle::{ControlCycle, CycleOutput};
 use super::stop::{IpcFault, StopCause};
-use crate::contract::{ControllerEndpoint, JointState, StatusWord};
+use crate::contract::{ContractWaitError, ControllerEndpoint, JointState, StatusWord};
 use crate::record::{ControllerCycleRecord, Recorder};
 use crate::rt::{Clock, CycleTiming, MissFault, PeriodicLoop, StatusCounters, Tick};
 use crate::summary::SummaryBuilder;
@@ -187,20 +187,39 @@ impl LoopRun<'_> {
         if !self.fast || st.pending.is_some() {
             return Ok(());
         }
-        match endpoint.wait_for_state(st.fast_wait) {
-            Ok(state) => {
-                st.fast_wait_expired = state.is_none();
-                st.pending = state;
-                Ok(())
+        let deadline = Instant::now() + st.fast_wait;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            match endpoint.wait_for_state(left) {
+                Ok(state) => {
+                    st.fast_wait_expired = state.is_none();
+                    st.pending = state;
+                    return Ok(());
+                }
+                // A signal interrupted the wait. With the stop flag set it is the requested
+                // stop; otherwise (the flag is set by the signal thread a moment later, or
+                // the signal was another one, e.g. SIGCONT after SIGSTOP) the wait goes on
+                // for the time left, and the next slot's check sees the flag.
+                Err(ContractWaitError::Interrupted) => {
+                    if self.stop.load(Ordering::Relaxed) {
+                        return Err(LoopOutcome::new(
+                            StopCause::Interrupted { k: lp.next_k() },
+                            st.last_state.seq,
+                            None,
+                        ));
+                    }
+                }
+                Err(e) => {
+                    return Err(LoopOutcome::new(
+                        StopCause::Ipc {
+                            k: lp.next_k(),
+                            error: IpcFault::Wait(e),
+                        },
+                        st.last_state.seq,
+                        None,
+                    ))
+                }
             }
-            Err(e) => Err(LoopOutcome::new(
-                StopCause::Ipc {
-                    k: lp.next_k(),
-                    error: IpcFault::Wait(e),
-                },
-                st.last_state.seq,
-                None,
-            )),
         }
     }
 

@@ -364,16 +364,32 @@ impl ControlCycle {
 
     /// A cycle in which no fresh state arrived: nothing is computed and no command is sent
     /// (the drive holds the last torque); the learning memory advances one slot so it stays in
-    /// phase with trajectory time.
+    /// phase with trajectory time. The record carries the state last received and the
+    /// `STALE` flag; its command and controller-state fields stay zero and are not written to
+    /// the log (nothing was sent, nothing was computed).
     pub fn stale(&mut self, k: u64, last_state: &JointState) -> ControllerCycleRecord {
         if self.tracking_start.is_some() && !self.lockstep {
             self.law.skip_slots(1);
         }
         let mut record = self.base_record(k, last_state);
-        record.tau = self.last_tau;
-        record.mode = CommandMode::Enabled.code() as u8;
         record.flags |= cycle_flags::STALE;
         record
+    }
+
+    /// The log record of the final `command` (the torque-off sent after the loop), as cycle
+    /// `k` (the slot after the last one run): only its command fields and the `LAST` flag;
+    /// the log holds only its `/controller/torque_command` message.
+    pub fn final_command_record(&self, k: u64, command: &TorqueCommand) -> ControllerCycleRecord {
+        let mut r = ControllerCycleRecord::zeroed(self.dof, self.law.model().parameter_count());
+        r.cycle = k;
+        r.command_seq = command.seq;
+        r.answers_seq = command.answers_seq;
+        r.command_stamp_ns = command.stamp_ns;
+        r.publish_ns = command.stamp_ns;
+        r.mode = command.mode as u8;
+        r.tau[..self.dof].copy_from_slice(&command.tau[..self.dof]);
+        r.flags = cycle_flags::LAST;
+        r
     }
 
     /// Slots the loop skipped before cycle `k` (a stall): the learning memory advances with

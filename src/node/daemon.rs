@@ -274,9 +274,10 @@ pub fn run_controller(
         recorder: &mut recorder,
         summary: &mut summary,
     };
-    let (outcome, timing) = if opts.fast {
+    let (outcome, timing, end_k) = if opts.fast {
         let mut lp = PeriodicLoop::new(NoSleepClock, settings)?;
-        (run.drive(&mut lp, &mut parts, first), lp.summary(rt))
+        let outcome = run.drive(&mut lp, &mut parts, first);
+        (outcome, lp.summary(rt), lp.next_k())
     } else {
         let clock = MonotonicClock::with_spin_tail_ns(settings.spin_tail_ns);
         let mut lp = PeriodicLoop::new(clock, settings)?;
@@ -286,16 +287,23 @@ pub fn run_controller(
         let now = crate::rt::monotonic_now_ns();
         let origin = first.stamp_ns.wrapping_add(settings.period_ns / 2);
         lp.start_at(crate::rt::align_up_ns(now, origin, settings.period_ns));
-        (run.drive(&mut lp, &mut parts, first), lp.summary(rt))
+        let outcome = run.drive(&mut lp, &mut parts, first);
+        (outcome, lp.summary(rt), lp.next_k())
     };
     // The safe command first, before any logging or file work.
-    let torque_off = cycle.torque_off(outcome.last_seq);
+    let mut torque_off = cycle.torque_off(outcome.last_seq);
+    torque_off.stamp_ns = crate::rt::monotonic_now_ns();
     let sent = endpoint.publish_command(&torque_off);
     if let Some(reporter) = reporter {
         reporter.stop();
     }
     let stop_cause = outcome.cause;
     if let Some(rec) = recorder.as_mut() {
+        if sent.is_ok() {
+            // `/controller/torque_command` holds what was sent, ending with this torque-off
+            // (as the slot after the last one run, so it never shares a cycle with a record).
+            rec.push_waiting(cycle.final_command_record(end_k, &torque_off));
+        }
         let k = stop_cause.cycle().unwrap_or(outcome.next_k);
         record_stop(rec, &stop_cause, k, &torque_off, &sent);
     }

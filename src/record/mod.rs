@@ -49,6 +49,12 @@
 //! | `/plant/state` | `PlantState`: seq, q, qd, tau_applied, command_seq, status | stamp / stamp |
 //! | `/plant/timing` | `PlantTiming`: seq, stamp_ns, wake_ns, lateness_ns, fresh_command, clock_mode (+ lateness_us) | stamp / wake |
 //!
+//! A record holds true values or is not written: a stale controller cycle (no fresh state,
+//! nothing computed, nothing sent; flag `stale` in its loop timing) has its joint_state (the
+//! state last received) and loop_timing messages only, and the torque-off that ends every run
+//! is one last `/controller/torque_command` message (cycle: the slot after the last one run;
+//! [`LogReader::final_command`]), so that topic holds exactly the commands sent.
+//!
 //! Open a log in Foxglove with *Open local file*, then *Import layout* with
 //! `config/foxglove-layout.json` (the paper's arm) or the `foxglove-layout.json` `halc plot`
 //! writes for the log's joints; in Python use `mcap` + `mcap-ros2-support`
@@ -79,7 +85,7 @@ pub use records::{
 };
 pub use ring::{DropCounter, DropCounts, Recorder};
 pub use schema::{
-    cycle_schema_text, event_schema_text, first_difference, schema_names, topics, Channel,
+    cycle_schema_text, event_schema_text, first_difference, schema_names, topics, Assembled, Channel,
     ChannelSpec, ControllerChannel, CycleRecord, FieldDifference, FieldVisitor, LogLayout,
     MessageTimes, PlantChannel, Role, LOG_FORMAT_VERSION, MESSAGE_ENCODING, SCHEMA_ENCODING,
 };

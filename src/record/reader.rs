@@ -17,11 +17,11 @@ use mcap::sans_io::{
 };
 
 use super::encode::{decode_cycle, decode_event};
-use super::records::{ControllerCycleRecord, EventRecord, PlantCycleRecord};
+use super::records::{cycle_flags, ControllerCycleRecord, EventRecord, PlantCycleRecord};
 use super::ring::DropCounts;
 use super::schema::Channel as _;
 use super::schema::{
-    cycle_schema_text, event_schema_text, schema_names, CycleRecord, LogLayout, Role,
+    cycle_schema_text, event_schema_text, schema_names, Assembled, CycleRecord, LogLayout, Role,
     MESSAGE_ENCODING, SCHEMA_ENCODING,
 };
 use super::writer::{
@@ -185,6 +185,7 @@ pub struct LogReader {
     final_info: Option<FinalInfo>,
     event_tables: Option<EventTables>,
     cycles: LogCycles,
+    final_command: Option<ControllerCycleRecord>,
     events: Vec<EventRecord>,
     report: ReadReport,
 }
@@ -299,6 +300,13 @@ impl LogReader {
             LogCycles::Controller(c) => Ok(c),
             LogCycles::Plant(_) => Err(self.wrong_role(Role::Controller)),
         }
+    }
+
+    /// The controller's final command, the `TORQUE_OFF` sent after the last slot (its
+    /// `/controller/torque_command` message; flag `cycle_flags::LAST`): `None` in a plant log,
+    /// a log written before it was recorded, or one cut before the end.
+    pub fn final_command(&self) -> Option<&ControllerCycleRecord> {
+        self.final_command.as_ref()
     }
 
     /// The plant steps (sorted, complete ones only).
@@ -483,15 +491,15 @@ impl<R: CycleRecord> Assembly<R> {
         ok
     }
 
-    fn finish(self, report: &mut ReadReport) -> (Vec<R>, Vec<EventRecord>) {
-        let full: u8 = ((1u16 << R::CHANNELS.len()) - 1) as u8;
+    fn finish(self, report: &mut ReadReport) -> (Vec<R>, Option<R>, Vec<EventRecord>) {
         let mut out = Vec::with_capacity(self.cycles.len());
+        let mut final_command = None;
         let mut incomplete = 0u64;
         for (_, (rec, mask)) in self.cycles {
-            if mask == full {
-                out.push(rec);
-            } else {
-                incomplete += 1;
+            match rec.assembled(mask) {
+                Assembled::Cycle => out.push(rec),
+                Assembled::FinalCommand => final_command = Some(rec),
+                Assembled::Incomplete => incomplete += 1,
             }
         }
         if incomplete > 0 {
@@ -521,7 +529,7 @@ impl<R: CycleRecord> Assembly<R> {
                 report.gaps[0].0
             ));
         }
-        (out, self.events)
+        (out, final_command, self.events)
     }
 }
 
@@ -1018,14 +1026,18 @@ impl Scan {
         }
         let role = assembly.role();
         let layout = assembly.layout();
-        let (cycles, events) = match assembly {
+        let (cycles, final_command, events) = match assembly {
             AnyAssembly::Controller(a) => {
-                let (c, e) = a.finish(&mut self.report);
-                (LogCycles::Controller(c), e)
+                let (c, last, e) = a.finish(&mut self.report);
+                let last = last.map(|mut r| {
+                    r.flags |= cycle_flags::LAST;
+                    r
+                });
+                (LogCycles::Controller(c), last, e)
             }
             AnyAssembly::Plant(a) => {
-                let (c, e) = a.finish(&mut self.report);
-                (LogCycles::Plant(c), e)
+                let (c, _, e) = a.finish(&mut self.report);
+                (LogCycles::Plant(c), None, e)
             }
         };
         Ok(LogReader {
@@ -1036,6 +1048,7 @@ impl Scan {
             final_info: self.final_info,
             event_tables: self.event_tables,
             cycles,
+            final_command,
             events,
             report: self.report,
         })

@@ -210,6 +210,18 @@ pub trait FieldVisitor {
     ) -> Result<(), Self::Error>;
 }
 
+/// How the reader classifies the messages it found for one cycle number.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Assembled {
+    /// A complete cycle record.
+    Cycle,
+    /// The controller's final command (the `TORQUE_OFF` every run ends with), sent after the
+    /// last slot: only its `/controller/torque_command` message.
+    FinalCommand,
+    /// Messages missing: left out (and counted) by the reader.
+    Incomplete,
+}
+
 /// A per-cycle record type the writer and reader handle: its channels and their fields.
 ///
 /// Implemented by [`ControllerCycleRecord`] and [`PlantCycleRecord`].
@@ -233,6 +245,21 @@ pub trait CycleRecord: Copy + Send + 'static {
     /// loop's skipped slots); the reader does not count them as lost.
     fn skipped_before(&self) -> u64 {
         0
+    }
+    /// Whether this record has a message on `channel` (default: every channel). A record
+    /// holds true values or is not written: e.g. a stale controller cycle sent no command.
+    fn writes(&self, channel: Self::Channel) -> bool {
+        let _ = channel;
+        true
+    }
+    /// What the reader makes of a cycle whose messages on the channels of `mask` (bit `i`:
+    /// `CHANNELS[i]`) were found and decoded into `self` (default: complete with every channel).
+    fn assembled(&self, mask: u8) -> Assembled {
+        if u32::from(mask) == (1u32 << Self::CHANNELS.len()) - 1 {
+            Assembled::Cycle
+        } else {
+            Assembled::Incomplete
+        }
     }
     /// MCAP times of the message on `channel`.
     fn message_times(&self, channel: Self::Channel) -> MessageTimes;
@@ -273,6 +300,35 @@ impl CycleRecord for ControllerCycleRecord {
 
     fn skipped_before(&self) -> u64 {
         u64::from(self.skipped_before)
+    }
+
+    /// A stale cycle (no fresh state, nothing computed or sent) has no torque_command and no
+    /// state message; the final torque-off (`cycle_flags::LAST`) has only its torque_command.
+    fn writes(&self, channel: ControllerChannel) -> bool {
+        use super::records::cycle_flags as f;
+        match channel {
+            ControllerChannel::TorqueCommand => self.flags & f::STALE == 0,
+            ControllerChannel::State => self.flags & (f::STALE | f::LAST) == 0,
+            ControllerChannel::JointState | ControllerChannel::LoopTiming => {
+                self.flags & f::LAST == 0
+            }
+        }
+    }
+
+    fn assembled(&self, mask: u8) -> Assembled {
+        use super::records::cycle_flags as f;
+        const JS: u8 = 1 << 0;
+        const TC: u8 = 1 << 1;
+        const ST: u8 = 1 << 2;
+        const LT: u8 = 1 << 3;
+        match mask {
+            m if m == JS | TC | ST | LT => Assembled::Cycle,
+            m if m == JS | LT && self.flags & f::STALE != 0 => Assembled::Cycle,
+            TC if self.mode == crate::contract::CommandMode::TorqueOff.code() as u8 => {
+                Assembled::FinalCommand
+            }
+            _ => Assembled::Incomplete,
+        }
     }
 
     /// joint_state: logged at the wake-up that took it, published at the plant's stamp;

@@ -600,6 +600,9 @@ impl<R: CycleRecord> WriterThread<R> {
                     return Ok(());
                 }
                 for (c, &channel) in R::CHANNELS.iter().enumerate() {
+                    if !rec.writes(channel) {
+                        continue;
+                    }
                     encode_cycle(rec, channel, layout, &mut self.buf).map_err(|source| {
                         RecordWriteError::Encode {
                             topic: channel.spec().topic,
