@@ -6,7 +6,7 @@ use std::time::Duration;
 
 use crate::faults_support::*;
 use halc::contract::StatusWord;
-use halc::record::{EventCode, LogReader};
+use halc::record::{cycle_flags, EventCode, LogReader};
 
 /// The controller's last command was torque-off, the plant applied it, and the plant's last
 /// record is its own orderly STOPPING state.
@@ -233,26 +233,29 @@ fn sigint_or_sigterm_to_halc_launch_fast_is_a_clean_stop_every_time() {
     }
 }
 
-/// A 0.5 s SIGSTOP of the controller: every slot up to the stop is either run or counted as
-/// skipped, in the JSON summary and in the log, and the stall shows as one run of skipped
-/// slots.
+/// A 0.5 s SIGSTOP of the controller, longer than the plant's watchdog: on SIGCONT the first
+/// cycle skips the slots of the stall and stops on the drive's WATCHDOG_TRIPPED. Every slot up
+/// to and including that stop cycle is run or counted as skipped, in the JSON summary and in
+/// the log alike (the stop cycle's own skipped slots used to vanish: ~500 slots missing).
 #[test]
 fn a_sigstopped_controller_accounts_for_every_slot_of_the_stall() {
     let dir = tempfile::tempdir().unwrap();
     let tag = "stop-c";
     let mut config = robust_config(&unique_robot(tag));
     config.run.duration_s = 600.0;
+    config.plant.watchdog_ms = 100;
     let cfg = write(dir.path(), "cfg", &config);
     let mut launch = spawn_launch(dir.path(), &cfg, tag, &["--json"]);
     wait_for_cycles(&controller_log(dir.path(), tag), 1_000, &mut launch);
     launch.signal(libc::SIGSTOP);
     std::thread::sleep(Duration::from_millis(500));
     launch.signal(libc::SIGCONT);
-    // Some cycles after the stall, then an orderly stop.
-    let before = log_cycles(&controller_log(dir.path(), tag));
-    wait_for_cycles(&controller_log(dir.path(), tag), before + 500, &mut launch);
-    launch.signal(libc::SIGINT);
-    assert_eq!(launch.wait(SOON).code(), Some(0), "{}", launch.output());
+    assert_eq!(launch.wait(SOON).code(), Some(1), "{}", launch.output());
+    assert!(
+        launch.stderr().contains("WATCHDOG_TRIPPED"),
+        "{}",
+        launch.output()
+    );
     let json: serde_json::Value = serde_json::from_str(launch.stdout().trim())
         .unwrap_or_else(|e| panic!("{e}\n{}", launch.output()));
     let stop_k = json["stop"]["k"].as_u64().expect("stop.k");
@@ -260,8 +263,8 @@ fn a_sigstopped_controller_accounts_for_every_slot_of_the_stall() {
     let skipped = json["timing"]["skipped"].as_u64().unwrap();
     assert_eq!(
         cycles + skipped,
-        stop_k,
-        "slots 0..{stop_k}: {cycles} run + {skipped} skipped\n{}",
+        stop_k + 1,
+        "slots 0..={stop_k}: {cycles} run + {skipped} skipped\n{}",
         launch.output()
     );
     let log = complete_log(&controller_log(dir.path(), tag));
@@ -270,9 +273,13 @@ fn a_sigstopped_controller_accounts_for_every_slot_of_the_stall() {
     assert_eq!(records.len() as u64, cycles, "one record per cycle run");
     assert_eq!(logged_skips, skipped, "the log counts the same skips");
     assert!(log.report().gaps.is_empty(), "{:?}", log.report().gaps);
-    // The stall: >= 400 ms of slots in one run (generous against scheduling noise).
-    let longest = records.iter().map(|r| r.skipped_before).max().unwrap();
-    assert!(longest >= 400, "longest skipped run {longest} slots");
+    // The stop cycle is the last record: the state it judged, and the stall before it
+    // (>= 300 slots of the 500 ms, generous against scheduling noise).
+    let last = records.last().unwrap();
+    assert_eq!(last.cycle, stop_k);
+    assert_ne!(last.flags & cycle_flags::FAULT, 0);
+    assert!(last.state_status.intersects(StatusWord::WATCHDOG_TRIPPED));
+    assert!(last.skipped_before >= 300, "skipped {}", last.skipped_before);
 }
 
 /// SIGSTOP of plant-sim (lockstep), then SIGCONT: the plant applies the command that waited

@@ -34,6 +34,9 @@ impl LoopOutcome {
     }
 }
 
+/// Fast mode: the longest slice of a wait for the drive before the stop flag is looked at.
+const FAST_STOP_POLL: Duration = Duration::from_millis(10);
+
 /// `Err`: the loop ends with this outcome.
 type Flow<T = ()> = Result<T, LoopOutcome>;
 
@@ -132,13 +135,26 @@ impl LoopRun<'_> {
         self.wait_for_drive(lp, parts.endpoint, st)?;
         let tick = lp.next_tick();
         parts.cycle.skipped(tick.skipped_before);
-        self.receive(parts.endpoint, &tick, st)?;
-        let record = match st.pending.take() {
-            Some(state) => self.control(lp, parts, &tick, state, st)?,
-            None => {
-                st.stale_run += 1 + tick.skipped_before;
-                lp.note_stale();
-                parts.cycle.stale(tick.k, &st.last_state)
+        let record = match self.receive(parts.endpoint, &tick, st) {
+            Ok(()) => match st.pending.take() {
+                Some(state) => self.control(lp, parts, &tick, state, st),
+                None => {
+                    st.stale_run += 1 + tick.skipped_before;
+                    lp.note_stale();
+                    Ok(parts.cycle.stale(tick.k, &st.last_state))
+                }
+            },
+            Err(outcome) => Err(outcome),
+        };
+        let record = match record {
+            Ok(record) => record,
+            Err(outcome) => {
+                // The stop cycle was run (it received and judged its input): it and the slots
+                // skipped before it are accounted for like any cycle, in the statistics and in
+                // the log, so every slot up to the stop is run or counted skipped.
+                let record = parts.cycle.stop_record(tick.k, &st.last_state);
+                let _ = self.complete(lp, parts.recorder, &tick, record, st);
+                return Err(outcome);
             }
         };
         let timing = self.complete(lp, parts.recorder, &tick, record, st);
@@ -190,17 +206,20 @@ impl LoopRun<'_> {
         let deadline = Instant::now() + st.fast_wait;
         loop {
             let left = deadline.saturating_duration_since(Instant::now());
-            match endpoint.wait_for_state(left) {
-                Ok(state) => {
-                    st.fast_wait_expired = state.is_none();
-                    st.pending = state;
+            match endpoint.wait_for_state(left.min(FAST_STOP_POLL)) {
+                Ok(Some(state)) => {
+                    st.pending = Some(state);
                     return Ok(());
                 }
-                // A signal interrupted the wait. With the stop flag set it is the requested
-                // stop; otherwise (the flag is set by the signal thread a moment later, or
-                // the signal was another one, e.g. SIGCONT after SIGSTOP) the wait goes on
-                // for the time left, and the next slot's check sees the flag.
-                Err(ContractWaitError::Interrupted) => {
+                Ok(None) if left <= FAST_STOP_POLL => {
+                    st.fast_wait_expired = true;
+                    return Ok(());
+                }
+                // A slice without a state, or a signal interrupted the wait (EINTR). With the
+                // stop flag set this is the requested stop; the flag may be set by the signal
+                // thread a moment after the EINTR, or the signal was another one (SIGCONT
+                // after a SIGSTOP), so the wait goes on in slices that look at the flag.
+                Ok(None) | Err(ContractWaitError::Interrupted) => {
                     if self.stop.load(Ordering::Relaxed) {
                         return Err(LoopOutcome::new(
                             StopCause::Interrupted { k: lp.next_k() },
@@ -253,6 +272,7 @@ impl LoopRun<'_> {
         state: JointState,
         st: &mut LoopState,
     ) -> Flow<ControllerCycleRecord> {
+        st.last_state = state;
         if state.status.intersects(StatusWord::STOPPING)
             && !state.status.intersects(StatusWord::FAULT_MASK)
         {
@@ -266,7 +286,6 @@ impl LoopRun<'_> {
             ));
         }
         st.stale_run = 0;
-        st.last_state = state;
         let out = match parts.cycle.step(tick.k, &state) {
             Ok(out) => out,
             Err(stop) => {

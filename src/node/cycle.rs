@@ -376,6 +376,16 @@ impl ControlCycle {
         record
     }
 
+    /// The record of cycle `k` at which the run stopped (a fault, the drive's orderly stop, an
+    /// IPC failure) after its slot began: the state it judged (`state`, the last received)
+    /// and the `FAULT` flag; it computed and sent nothing (the torque-off follows), so like a
+    /// stale cycle it has no command and no controller state in the log.
+    pub fn stop_record(&self, k: u64, state: &JointState) -> ControllerCycleRecord {
+        let mut record = self.base_record(k, state);
+        record.flags |= cycle_flags::FAULT;
+        record
+    }
+
     /// The log record of the final `command` (the torque-off sent after the loop), as cycle
     /// `k` (the slot after the last one run): only its command fields and the `LAST` flag;
     /// the log holds only its `/controller/torque_command` message.

@@ -32,11 +32,15 @@ pub mod cycle_flags {
     pub const SATURATED: u32 = 1 << 3;
     /// One or more slots were skipped before this cycle (see `skipped_before`).
     pub const SKIPPED: u32 = 1 << 4;
-    /// The controller is in a fault / safe-stop state; the command is torque-off.
+    /// The cycle at which the run stopped after its slot began (a fault, the drive's orderly
+    /// stop, an IPC failure): it judged the state it carries and sent nothing (the torque-off
+    /// is the log's final command); recorded so that its slot and the slots skipped before it
+    /// are accounted for.
     pub const FAULT: u32 = 1 << 5;
     /// The controller is moving to the trajectory start (learning and adaptation not running).
     pub const APPROACH: u32 = 1 << 6;
-    /// This is the last cycle of the run (the final command was sent).
+    /// The final command of the run (the torque-off sent after the loop): only its
+    /// `/controller/torque_command` message is written (`LogReader::final_command`).
     pub const LAST: u32 = 1 << 7;
 }
 

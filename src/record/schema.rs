@@ -302,13 +302,14 @@ impl CycleRecord for ControllerCycleRecord {
         u64::from(self.skipped_before)
     }
 
-    /// A stale cycle (no fresh state, nothing computed or sent) has no torque_command and no
+    /// A stale cycle (no fresh state, nothing computed or sent) and the cycle a run stopped at
+    /// (`FAULT`: it judged its input, the torque-off follows) have no torque_command and no
     /// state message; the final torque-off (`cycle_flags::LAST`) has only its torque_command.
     fn writes(&self, channel: ControllerChannel) -> bool {
         use super::records::cycle_flags as f;
         match channel {
-            ControllerChannel::TorqueCommand => self.flags & f::STALE == 0,
-            ControllerChannel::State => self.flags & (f::STALE | f::LAST) == 0,
+            ControllerChannel::TorqueCommand => self.flags & (f::STALE | f::FAULT) == 0,
+            ControllerChannel::State => self.flags & (f::STALE | f::FAULT | f::LAST) == 0,
             ControllerChannel::JointState | ControllerChannel::LoopTiming => {
                 self.flags & f::LAST == 0
             }
@@ -323,7 +324,7 @@ impl CycleRecord for ControllerCycleRecord {
         const LT: u8 = 1 << 3;
         match mask {
             m if m == JS | TC | ST | LT => Assembled::Cycle,
-            m if m == JS | LT && self.flags & f::STALE != 0 => Assembled::Cycle,
+            m if m == JS | LT && self.flags & (f::STALE | f::FAULT) != 0 => Assembled::Cycle,
             TC if self.mode == crate::contract::CommandMode::TorqueOff.code() as u8 => {
                 Assembled::FinalCommand
             }

@@ -152,6 +152,11 @@ pub fn replay_log(path: &Path, opts: &ReplayOptions) -> Result<ReplayReport, Rep
     };
     let mut last_state: Option<JointState> = None;
     for recorded in records {
+        if recorded.flags & cycle_flags::FAULT != 0 {
+            // The cycle the run stopped at: it computed nothing to compare (the stop itself
+            // is in the log's events).
+            continue;
+        }
         report.cycles += 1;
         cycle.skipped(u64::from(recorded.skipped_before));
         let replayed = if recorded.flags & cycle_flags::STALE != 0 {
