@@ -250,7 +250,8 @@ fn plant_sim_with_exit_with_controller_exits_in_order_after_its_controller_is_si
     config.plant.watchdog_ms = 200;
     let cfg = write(dir.path(), "cfg", &config);
     let mut plant = spawn_plant(dir.path(), &cfg, tag, &["--exit-with-controller"]);
-    let mut run = spawn_run(dir.path(), &cfg, tag, &[]);
+    // `--fast`: nothing else in plant-sim then happens to clean the dead node up.
+    let mut run = spawn_run(dir.path(), &cfg, tag, &["--fast"]);
     wait_for_cycles(&controller_log(dir.path(), tag), 500, &mut run);
     run.signal(libc::SIGKILL);
     run.wait(SOON);
@@ -260,7 +261,9 @@ fn plant_sim_with_exit_with_controller_exits_in_order_after_its_controller_is_si
     assert_eq!(plant_summary(&log)["stop_reason"], "controller-left");
     find_event(&log, EventCode::StopRequested, "controller left");
     let last = log.plant_cycles().unwrap().last().copied().unwrap();
-    assert!(last.status.contains(StatusWord::STOPPING | StatusWord::TORQUE_OFF));
+    assert!(last
+        .status
+        .contains(StatusWord::STOPPING | StatusWord::TORQUE_OFF));
 }
 
 /// A watchdog trip is logged on plant-sim's stderr when it happens (once per trip, from the

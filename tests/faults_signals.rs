@@ -204,7 +204,8 @@ fn a_second_signal_to_plant_sim_exits_at_once_and_its_log_stays_readable() {
 /// `halc launch --fast` waits for the drive in the event listener; a SIGINT / SIGTERM that
 /// lands in that wait (EINTR, before the signal thread has set the stop flag) is the requested
 /// stop too: exit 0, every time (it used to be `IPC failure ... wait interrupted by a signal`,
-/// exit 1, in about half the tries).
+/// exit 1, in about half the tries). Every other try stalls plant-sim (SIGSTOP) first, so
+/// that the signal surely lands in the controller's wait; plant-sim resumes after it.
 #[test]
 fn sigint_or_sigterm_to_halc_launch_fast_is_a_clean_stop_every_time() {
     for i in 0..8 {
@@ -220,7 +221,18 @@ fn sigint_or_sigterm_to_halc_launch_fast_is_a_clean_stop_every_time() {
         let cfg = write(dir.path(), "cfg", &config);
         let mut launch = spawn_launch(dir.path(), &cfg, &tag, &["--fast"]);
         wait_for_cycles(&controller_log(dir.path(), &tag), 300, &mut launch);
+        let stalled = (i % 4 >= 2).then(|| child_pid(launch.pid()).expect("plant-sim child"));
+        if let Some(plant) = stalled {
+            // SAFETY: kill(2) on the test's own grandchild.
+            unsafe { libc::kill(plant, libc::SIGSTOP) };
+            std::thread::sleep(Duration::from_millis(50));
+        }
         launch.signal(sig);
+        if let Some(plant) = stalled {
+            std::thread::sleep(Duration::from_millis(50));
+            // SAFETY: as above.
+            unsafe { libc::kill(plant, libc::SIGCONT) };
+        }
         let status = launch.wait(SOON);
         assert_eq!(status.code(), Some(0), "try {i}: {}", launch.output());
         assert!(
@@ -279,7 +291,11 @@ fn a_sigstopped_controller_accounts_for_every_slot_of_the_stall() {
     assert_eq!(last.cycle, stop_k);
     assert_ne!(last.flags & cycle_flags::FAULT, 0);
     assert!(last.state_status.intersects(StatusWord::WATCHDOG_TRIPPED));
-    assert!(last.skipped_before >= 300, "skipped {}", last.skipped_before);
+    assert!(
+        last.skipped_before >= 300,
+        "skipped {}",
+        last.skipped_before
+    );
 }
 
 /// SIGSTOP of plant-sim (lockstep), then SIGCONT: the plant applies the command that waited

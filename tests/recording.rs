@@ -223,7 +223,11 @@ fn stale_cycles_write_no_command_and_no_state_and_the_command_topic_ends_with_th
     let counts = channel_counts(&path);
     assert_eq!(counts[topics::CONTROLLER_JOINT_STATE], n);
     assert_eq!(counts[topics::CONTROLLER_LOOP_TIMING], n);
-    assert_eq!(counts[topics::CONTROLLER_STATE], n - stale, "no state on stale cycles");
+    assert_eq!(
+        counts[topics::CONTROLLER_STATE],
+        n - stale,
+        "no state on stale cycles"
+    );
     assert_eq!(
         counts[topics::CONTROLLER_TORQUE_COMMAND],
         n - stale + 1,
@@ -251,7 +255,12 @@ fn stale_cycles_write_no_command_and_no_state_and_the_command_topic_ends_with_th
     // Stale records hold no invented command or controller state.
     for r in records.iter().filter(|r| r.flags & cycle_flags::STALE != 0) {
         assert_eq!(r.command_seq, 0);
-        assert!(r.tau.iter().chain(&r.q_d).chain(&r.theta_hat).all(|v| *v == 0.0));
+        assert!(r
+            .tau
+            .iter()
+            .chain(&r.q_d)
+            .chain(&r.theta_hat)
+            .all(|v| *v == 0.0));
     }
     let mut cmd = halc();
     cmd.arg("replay").arg(&path);

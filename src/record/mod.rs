@@ -85,8 +85,8 @@ pub use records::{
 };
 pub use ring::{DropCounter, DropCounts, Recorder};
 pub use schema::{
-    cycle_schema_text, event_schema_text, first_difference, schema_names, topics, Assembled, Channel,
-    ChannelSpec, ControllerChannel, CycleRecord, FieldDifference, FieldVisitor, LogLayout,
+    cycle_schema_text, event_schema_text, first_difference, schema_names, topics, Assembled,
+    Channel, ChannelSpec, ControllerChannel, CycleRecord, FieldDifference, FieldVisitor, LogLayout,
     MessageTimes, PlantChannel, Role, LOG_FORMAT_VERSION, MESSAGE_ENCODING, SCHEMA_ENCODING,
 };
 pub use stored_config::LogConfigError;
