@@ -78,9 +78,12 @@ pub struct ArmSection {
     pub skipped: Vec<String>,
 }
 
+/// Named arm configs to measure.
+pub type ArmConfigs = Vec<(String, Config)>;
+
 /// The configs to measure: `given`, or the defaults that exist (the others listed as skipped).
 /// A given config that cannot be loaded is an error.
-pub fn arm_configs(given: &[PathBuf]) -> Result<(Vec<(String, Config)>, Vec<String>), BenchError> {
+pub fn arm_configs(given: &[PathBuf]) -> Result<(ArmConfigs, Vec<String>), BenchError> {
     let mut found = Vec::new();
     let mut skipped = Vec::new();
     let load = |path: &Path| {
@@ -158,7 +161,7 @@ fn measure_kernels(experiment: &Experiment, samples: u64) -> Option<Kernels> {
 /// `arms`, with `cycles` compute samples and `duration_s` speed runs.
 pub fn measure_arms(
     paper: &Config,
-    arms: Vec<(String, Config)>,
+    arms: ArmConfigs,
     skipped: Vec<String>,
     cycles: u64,
     duration_s: f64,
