@@ -121,11 +121,23 @@ impl Outcome {
         let off = find_event(&log, EventCode::Other, "torque-off sent");
         assert!(off.text().contains(&format!("answers state {INJECT_AT}")));
         let records = log.controller_cycles().unwrap();
+        // The stop cycle is recorded with the state it refused (flag FAULT, no command), after
+        // the last enabled cycle; the log's final command is the torque-off.
+        let (stop, enabled) = records.split_last().unwrap();
+        assert_eq!(stop.cycle, INJECT_AT);
+        assert_ne!(stop.flags & halc::record::cycle_flags::FAULT, 0);
+        assert_eq!(stop.state_seq, INJECT_AT);
         assert_eq!(
-            records.last().unwrap().cycle,
+            enabled.last().unwrap().cycle,
             INJECT_AT - 1,
             "the last enabled cycle"
         );
+        let last = log.final_command().expect("the torque-off is recorded");
+        assert_eq!(
+            last.mode,
+            halc::contract::CommandMode::TorqueOff.code() as u8
+        );
+        assert_eq!(last.answers_seq, INJECT_AT);
         err
     }
 

@@ -130,9 +130,13 @@ fn sigterm_to_plant_sim_under_halc_run_ends_the_run_in_order_with_exit_0() {
         EventCode::StopRequested,
         "the drive stopped in order",
     );
-    // The controller stopped at the cycle after its last recorded one: the STOPPING state.
+    // The controller stopped at its last recorded cycle: the one that took the STOPPING state
+    // (recorded with its state and timing, flag FAULT, nothing computed or sent).
     let records = controller.controller_cycles().unwrap();
-    assert_eq!(ev.cycle, records.last().unwrap().cycle + 1);
+    let last = records.last().unwrap();
+    assert_eq!(ev.cycle, last.cycle);
+    assert_ne!(last.flags & cycle_flags::FAULT, 0);
+    assert!(last.state_status.intersects(StatusWord::STOPPING));
     let summary = plant_summary(&plant_log);
     assert_eq!(summary["stop_reason"], "signal");
     assert_eq!(summary["watchdog_trips"], 0);

@@ -40,7 +40,19 @@ fn refuse_stops_before_enabling_with_a_message_and_only_torque_off_reaches_the_p
     assert!(err.contains(expected), "{err}");
 
     let controller = complete_log(&controller_log(dir.path(), "rf"));
-    assert!(controller.controller_cycles().unwrap().is_empty());
+    // Only the refused cycle 0 (its state, flag FAULT, no command), then the torque-off.
+    let records = controller.controller_cycles().unwrap();
+    assert_eq!(records.len(), 1);
+    assert_ne!(records[0].flags & halc::record::cycle_flags::FAULT, 0);
+    assert_eq!(records[0].command_seq, 0);
+    let off = controller
+        .final_command()
+        .expect("the torque-off is recorded");
+    assert_eq!(
+        off.mode,
+        halc::contract::CommandMode::TorqueOff.code() as u8
+    );
+    assert_eq!(off.command_seq, 1);
     find_event(
         &controller,
         EventCode::ControlFault,

@@ -7,9 +7,9 @@ use std::time::Instant;
 
 use crate::record_support::*;
 use halc::record::{
-    first_difference, topics, Channel as _, ControllerCycleRecord, CycleRecord, EventCode,
-    EventRecord, LogReader, PlantCycleRecord, RecordWriteError, RecordWriter, RecorderOptions,
-    Rotation, Severity, CONFIG_ATTACHMENT_NAME,
+    cycle_flags, first_difference, topics, Channel as _, ControllerCycleRecord, CycleRecord,
+    EventCode, EventRecord, LogReader, PlantCycleRecord, RecordWriteError, RecordWriter,
+    RecorderOptions, Rotation, Severity, CONFIG_ATTACHMENT_NAME,
 };
 
 const SUMMARY_JSON: &str = r#"{"periods":[{"rms_error":[0.1,0.2]}]}"#;
@@ -64,10 +64,20 @@ fn controller_records_round_trip_bit_for_bit_through_the_writer_thread() {
 
     assert_eq!(stats.cycles_written, n);
     assert_eq!(stats.events_written, events.len() as u64);
+    // Stale cycles (the helper makes some) have no command and no controller state.
+    let stale = written
+        .iter()
+        .filter(|r| r.flags & cycle_flags::STALE != 0)
+        .count() as u64;
+    assert!(stale > 0);
     for channel in ControllerCycleRecord::CHANNELS {
         let topic = channel.spec().topic;
-        assert_eq!(stats.messages[topic], n, "{topic}");
+        let expected = written.iter().filter(|r| r.writes(*channel)).count() as u64;
+        assert_eq!(stats.messages[topic], expected, "{topic}");
     }
+    assert_eq!(stats.messages[topics::CONTROLLER_TORQUE_COMMAND], n - stale);
+    assert_eq!(stats.messages[topics::CONTROLLER_STATE], n - stale);
+    assert_eq!(stats.messages[topics::CONTROLLER_JOINT_STATE], n);
     assert_eq!(
         stats.messages[topics::CONTROLLER_EVENTS],
         events.len() as u64
@@ -82,7 +92,11 @@ fn controller_records_round_trip_bit_for_bit_through_the_writer_thread() {
     assert!(report.complete);
     assert!(report.warnings.is_empty(), "{:?}", report.warnings);
     assert!(report.gaps.is_empty());
-    assert_eq!(report.messages_read, 4 * n + events.len() as u64);
+    let cycle_messages: u64 = ControllerCycleRecord::CHANNELS
+        .iter()
+        .map(|c| written.iter().filter(|r| r.writes(*c)).count() as u64)
+        .sum();
+    assert_eq!(report.messages_read, cycle_messages + events.len() as u64);
     let cycles = log.controller_cycles().unwrap();
     assert_eq!(cycles.len(), written.len());
     for (k, (a, b)) in written.iter().zip(cycles).enumerate() {
@@ -113,7 +127,7 @@ fn the_file_opens_with_the_mcap_crates_summary_reader_and_message_stream() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("controller.mcap");
     let n = 1500;
-    let (_, events, _) = write_controller_log(&path, n, 3, 7);
+    let (written, events, _) = write_controller_log(&path, n, 3, 7);
     let bytes = std::fs::read(&path).unwrap();
 
     let summary = mcap::Summary::read(&bytes)
@@ -125,8 +139,10 @@ fn the_file_opens_with_the_mcap_crates_summary_reader_and_message_stream() {
         per_topic.insert(summary.channels[id].topic.clone(), *count);
     }
     for channel in ControllerCycleRecord::CHANNELS {
-        assert_eq!(per_topic[channel.spec().topic], n);
+        let expected = written.iter().filter(|r| r.writes(*channel)).count() as u64;
+        assert_eq!(per_topic[channel.spec().topic], expected);
     }
+    assert_eq!(per_topic[topics::CONTROLLER_LOOP_TIMING], n);
     assert_eq!(per_topic[topics::CONTROLLER_EVENTS], events.len() as u64);
     for ch in summary.channels.values() {
         let schema = ch.schema.as_ref().unwrap();
@@ -160,15 +176,30 @@ fn the_file_opens_with_the_mcap_crates_summary_reader_and_message_stream() {
             continue;
         }
         let expected = next_seq.entry(topic.clone()).or_insert(0);
-        assert_eq!(msg.sequence, *expected, "{topic}");
-        *expected += 1;
+        if topic == topics::CONTROLLER_TORQUE_COMMAND || topic == topics::CONTROLLER_STATE {
+            // Stale cycles have no message here: the sequence (the cycle) only grows.
+            assert!(msg.sequence >= *expected, "{topic}");
+            *expected = msg.sequence + 1;
+        } else {
+            assert_eq!(msg.sequence, *expected, "{topic}");
+            *expected += 1;
+        }
         let t = last_time.entry(topic.clone()).or_insert(0);
         assert!(msg.log_time >= *t, "{topic} log_time went backwards");
         *t = msg.log_time;
         assert_eq!(&msg.data[..4], &[0, 1, 0, 0], "CDR little-endian header");
     }
-    assert_eq!(count, 4 * n + events.len() as u64);
-    assert!(next_seq.values().all(|&s| u64::from(s) == n));
+    let cycle_messages: u64 = ControllerCycleRecord::CHANNELS
+        .iter()
+        .map(|c| written.iter().filter(|r| r.writes(*c)).count() as u64)
+        .sum();
+    assert_eq!(count, cycle_messages + events.len() as u64);
+    for topic in [
+        topics::CONTROLLER_JOINT_STATE,
+        topics::CONTROLLER_LOOP_TIMING,
+    ] {
+        assert_eq!(u64::from(next_seq[topic]), n, "{topic}");
+    }
 }
 
 #[test]

@@ -56,12 +56,17 @@ fn a_ten_second_run_records_one_message_per_cycle_per_channel_in_both_logs() {
     let counts = channel_counts(&controller);
     for topic in [
         topics::CONTROLLER_JOINT_STATE,
-        topics::CONTROLLER_TORQUE_COMMAND,
         topics::CONTROLLER_STATE,
         topics::CONTROLLER_LOOP_TIMING,
     ] {
         assert_eq!(counts.get(topic), Some(&cycles), "{topic}: {counts:?}");
     }
+    // Every command sent: one per cycle, then the final torque-off.
+    assert_eq!(
+        counts.get(topics::CONTROLLER_TORQUE_COMMAND),
+        Some(&(cycles + 1)),
+        "{counts:?}"
+    );
     let log = LogReader::open(&controller).unwrap();
     assert!(log.report().complete);
     let records = log.controller_cycles().unwrap();

@@ -387,7 +387,7 @@ impl ControlCycle {
     }
 
     /// The log record of the final `command` (the torque-off sent after the loop), as cycle
-    /// `k` (the slot after the last one run): only its command fields and the `LAST` flag;
+    /// `k` (the slot after the last one run): only its command fields and the `FINAL_COMMAND` flag;
     /// the log holds only its `/controller/torque_command` message.
     pub fn final_command_record(&self, k: u64, command: &TorqueCommand) -> ControllerCycleRecord {
         let mut r = ControllerCycleRecord::zeroed(self.dof, self.law.model().parameter_count());
@@ -398,7 +398,7 @@ impl ControlCycle {
         r.publish_ns = command.stamp_ns;
         r.mode = command.mode as u8;
         r.tau[..self.dof].copy_from_slice(&command.tau[..self.dof]);
-        r.flags = cycle_flags::LAST;
+        r.flags = cycle_flags::FINAL_COMMAND;
         r
     }
 

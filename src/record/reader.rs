@@ -303,7 +303,7 @@ impl LogReader {
     }
 
     /// The controller's final command, the `TORQUE_OFF` sent after the last slot (its
-    /// `/controller/torque_command` message; flag `cycle_flags::LAST`): `None` in a plant log,
+    /// `/controller/torque_command` message; flag `cycle_flags::FINAL_COMMAND`): `None` in a plant log,
     /// a log written before it was recorded, or one cut before the end.
     pub fn final_command(&self) -> Option<&ControllerCycleRecord> {
         self.final_command.as_ref()
@@ -1030,7 +1030,7 @@ impl Scan {
             AnyAssembly::Controller(a) => {
                 let (c, last, e) = a.finish(&mut self.report);
                 let last = last.map(|mut r| {
-                    r.flags |= cycle_flags::LAST;
+                    r.flags |= cycle_flags::FINAL_COMMAND;
                     r
                 });
                 (LogCycles::Controller(c), last, e)

@@ -39,9 +39,12 @@ pub mod cycle_flags {
     pub const FAULT: u32 = 1 << 5;
     /// The controller is moving to the trajectory start (learning and adaptation not running).
     pub const APPROACH: u32 = 1 << 6;
-    /// The final command of the run (the torque-off sent after the loop): only its
-    /// `/controller/torque_command` message is written (`LogReader::final_command`).
+    /// This is the last cycle of the run (the final command was sent).
     pub const LAST: u32 = 1 << 7;
+    /// The final command of the run (the torque-off sent after the loop), a record of its own
+    /// after the last slot: only its `/controller/torque_command` message is written
+    /// (`LogReader::final_command`).
+    pub const FINAL_COMMAND: u32 = 1 << 8;
 }
 
 /// Values of [`PlantCycleRecord::clock_mode`].

@@ -304,14 +304,14 @@ impl CycleRecord for ControllerCycleRecord {
 
     /// A stale cycle (no fresh state, nothing computed or sent) and the cycle a run stopped at
     /// (`FAULT`: it judged its input, the torque-off follows) have no torque_command and no
-    /// state message; the final torque-off (`cycle_flags::LAST`) has only its torque_command.
+    /// state message; the final torque-off (`cycle_flags::FINAL_COMMAND`) has only its torque_command.
     fn writes(&self, channel: ControllerChannel) -> bool {
         use super::records::cycle_flags as f;
         match channel {
             ControllerChannel::TorqueCommand => self.flags & (f::STALE | f::FAULT) == 0,
-            ControllerChannel::State => self.flags & (f::STALE | f::FAULT | f::LAST) == 0,
+            ControllerChannel::State => self.flags & (f::STALE | f::FAULT | f::FINAL_COMMAND) == 0,
             ControllerChannel::JointState | ControllerChannel::LoopTiming => {
-                self.flags & f::LAST == 0
+                self.flags & f::FINAL_COMMAND == 0
             }
         }
     }

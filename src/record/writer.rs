@@ -623,7 +623,10 @@ impl<R: CycleRecord> WriterThread<R> {
                     self.unflushed_bytes += self.buf.len() as u64 + 31;
                     self.messages[c] += 1;
                 }
-                self.segment_cycles += 1;
+                // The final command alone (no joint_state) is not a cycle.
+                if rec.writes(R::CHANNELS[0]) {
+                    self.segment_cycles += 1;
+                }
                 if let Some(d) = self.options.test_write_delay {
                     std::thread::sleep(d);
                 }

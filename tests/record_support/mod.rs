@@ -67,6 +67,24 @@ pub fn controller_record(
     fill(rng, &mut r.error[..dof]);
     fill(rng, &mut r.s[..dof]);
     fill(rng, &mut r.theta_hat[..n_params]);
+    if r.flags & cycle_flags::STALE != 0 {
+        // A stale cycle computed and sent nothing: its command and controller-state fields
+        // are zero and not written to the log (as `ControlCycle::stale` makes them).
+        let mut stale = ControllerCycleRecord::zeroed(dof, n_params);
+        stale.cycle = r.cycle;
+        stale.state_seq = r.state_seq;
+        stale.state_stamp_ns = r.state_stamp_ns;
+        stale.state_status = r.state_status;
+        stale.q = r.q;
+        stale.qd = r.qd;
+        stale.slot_start_ns = r.slot_start_ns;
+        stale.wake_ns = r.wake_ns;
+        stale.publish_ns = r.publish_ns;
+        stale.lateness_ns = r.lateness_ns;
+        stale.compute_ns = r.compute_ns;
+        stale.flags = r.flags;
+        return stale;
+    }
     r
 }
 
