@@ -1,5 +1,7 @@
-//! Both processes record every cycle to MCAP: one message per cycle per channel, gap-free
-//! sequence numbers, counts that match the summary, and a readable log after SIGKILL.
+//! Both processes record every cycle to MCAP: one message per cycle per channel (a stale
+//! controller cycle has no command and no controller state; the final torque-off is one more
+//! command), gap-free sequence numbers, counts that match the summary, and a readable log
+//! after SIGKILL.
 
 use std::collections::BTreeMap;
 use std::process::Stdio;

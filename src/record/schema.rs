@@ -232,8 +232,9 @@ pub trait CycleRecord: Copy + Send + 'static {
     const EVENTS_TOPIC: &'static str;
     /// The channel enum of this record type.
     type Channel: Channel;
-    /// The per-cycle channels, each carrying one message per record, in file order (a
-    /// channel's position here is its index in the writer's and reader's tables).
+    /// The per-cycle channels, each carrying one message per record that [`Self::writes`] it,
+    /// in file order (a channel's position here is its index in the writer's and reader's
+    /// tables).
     const CHANNELS: &'static [Self::Channel];
     /// An all-zero record of the given layout.
     fn blank(layout: LogLayout) -> Self;
