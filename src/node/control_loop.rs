@@ -3,11 +3,11 @@
 //! daemon, which sends the torque-off and logs the stop.
 
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use super::cycle::{ControlCycle, CycleOutput};
 use super::stop::{IpcFault, StopCause};
-use crate::contract::{ControllerEndpoint, JointState, StatusWord};
+use crate::contract::{ContractWaitError, ControllerEndpoint, JointState, StatusWord};
 use crate::record::{ControllerCycleRecord, Recorder};
 use crate::rt::{Clock, CycleTiming, MissFault, PeriodicLoop, StatusCounters, Tick};
 use crate::summary::SummaryBuilder;
@@ -33,6 +33,9 @@ impl LoopOutcome {
         }
     }
 }
+
+/// Fast mode: the longest slice of a wait for the drive before the stop flag is looked at.
+const FAST_STOP_POLL: Duration = Duration::from_millis(10);
 
 /// `Err`: the loop ends with this outcome.
 type Flow<T = ()> = Result<T, LoopOutcome>;
@@ -132,13 +135,26 @@ impl LoopRun<'_> {
         self.wait_for_drive(lp, parts.endpoint, st)?;
         let tick = lp.next_tick();
         parts.cycle.skipped(tick.skipped_before);
-        self.receive(parts.endpoint, &tick, st)?;
-        let record = match st.pending.take() {
-            Some(state) => self.control(lp, parts, &tick, state, st)?,
-            None => {
-                st.stale_run += 1 + tick.skipped_before;
-                lp.note_stale();
-                parts.cycle.stale(tick.k, &st.last_state)
+        let record = match self.receive(parts.endpoint, &tick, st) {
+            Ok(()) => match st.pending.take() {
+                Some(state) => self.control(lp, parts, &tick, state, st),
+                None => {
+                    st.stale_run += 1 + tick.skipped_before;
+                    lp.note_stale();
+                    Ok(parts.cycle.stale(tick.k, &st.last_state))
+                }
+            },
+            Err(outcome) => Err(outcome),
+        };
+        let record = match record {
+            Ok(record) => record,
+            Err(outcome) => {
+                // The stop cycle was run (it received and judged its input): it and the slots
+                // skipped before it are accounted for like any cycle, in the statistics and in
+                // the log, so every slot up to the stop is run or counted skipped.
+                let record = parts.cycle.stop_record(tick.k, &st.last_state);
+                let _ = self.complete(lp, parts.recorder, &tick, record, st);
+                return Err(outcome);
             }
         };
         let timing = self.complete(lp, parts.recorder, &tick, record, st);
@@ -187,20 +203,42 @@ impl LoopRun<'_> {
         if !self.fast || st.pending.is_some() {
             return Ok(());
         }
-        match endpoint.wait_for_state(st.fast_wait) {
-            Ok(state) => {
-                st.fast_wait_expired = state.is_none();
-                st.pending = state;
-                Ok(())
+        let deadline = Instant::now() + st.fast_wait;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            match endpoint.wait_for_state(left.min(FAST_STOP_POLL)) {
+                Ok(Some(state)) => {
+                    st.pending = Some(state);
+                    return Ok(());
+                }
+                Ok(None) if left <= FAST_STOP_POLL => {
+                    st.fast_wait_expired = true;
+                    return Ok(());
+                }
+                // A slice without a state, or a signal interrupted the wait (EINTR). With the
+                // stop flag set this is the requested stop; the flag may be set by the signal
+                // thread a moment after the EINTR, or the signal was another one (SIGCONT
+                // after a SIGSTOP), so the wait goes on in slices that look at the flag.
+                Ok(None) | Err(ContractWaitError::Interrupted) => {
+                    if self.stop.load(Ordering::Relaxed) {
+                        return Err(LoopOutcome::new(
+                            StopCause::Interrupted { k: lp.next_k() },
+                            st.last_state.seq,
+                            None,
+                        ));
+                    }
+                }
+                Err(e) => {
+                    return Err(LoopOutcome::new(
+                        StopCause::Ipc {
+                            k: lp.next_k(),
+                            error: IpcFault::Wait(e),
+                        },
+                        st.last_state.seq,
+                        None,
+                    ))
+                }
             }
-            Err(e) => Err(LoopOutcome::new(
-                StopCause::Ipc {
-                    k: lp.next_k(),
-                    error: IpcFault::Wait(e),
-                },
-                st.last_state.seq,
-                None,
-            )),
         }
     }
 
@@ -234,6 +272,7 @@ impl LoopRun<'_> {
         state: JointState,
         st: &mut LoopState,
     ) -> Flow<ControllerCycleRecord> {
+        st.last_state = state;
         if state.status.intersects(StatusWord::STOPPING)
             && !state.status.intersects(StatusWord::FAULT_MASK)
         {
@@ -247,7 +286,6 @@ impl LoopRun<'_> {
             ));
         }
         st.stale_run = 0;
-        st.last_state = state;
         let out = match parts.cycle.step(tick.k, &state) {
             Ok(out) => out,
             Err(stop) => {

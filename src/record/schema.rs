@@ -210,6 +210,18 @@ pub trait FieldVisitor {
     ) -> Result<(), Self::Error>;
 }
 
+/// How the reader classifies the messages it found for one cycle number.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Assembled {
+    /// A complete cycle record.
+    Cycle,
+    /// The controller's final command (the `TORQUE_OFF` every run ends with), sent after the
+    /// last slot: only its `/controller/torque_command` message.
+    FinalCommand,
+    /// Messages missing: left out (and counted) by the reader.
+    Incomplete,
+}
+
 /// A per-cycle record type the writer and reader handle: its channels and their fields.
 ///
 /// Implemented by [`ControllerCycleRecord`] and [`PlantCycleRecord`].
@@ -220,8 +232,9 @@ pub trait CycleRecord: Copy + Send + 'static {
     const EVENTS_TOPIC: &'static str;
     /// The channel enum of this record type.
     type Channel: Channel;
-    /// The per-cycle channels, each carrying one message per record, in file order (a
-    /// channel's position here is its index in the writer's and reader's tables).
+    /// The per-cycle channels, each carrying one message per record that [`Self::writes`] it,
+    /// in file order (a channel's position here is its index in the writer's and reader's
+    /// tables).
     const CHANNELS: &'static [Self::Channel];
     /// An all-zero record of the given layout.
     fn blank(layout: LogLayout) -> Self;
@@ -233,6 +246,21 @@ pub trait CycleRecord: Copy + Send + 'static {
     /// loop's skipped slots); the reader does not count them as lost.
     fn skipped_before(&self) -> u64 {
         0
+    }
+    /// Whether this record has a message on `channel` (default: every channel). A record
+    /// holds true values or is not written: e.g. a stale controller cycle sent no command.
+    fn writes(&self, channel: Self::Channel) -> bool {
+        let _ = channel;
+        true
+    }
+    /// What the reader makes of a cycle whose messages on the channels of `mask` (bit `i`:
+    /// `CHANNELS[i]`) were found and decoded into `self` (default: complete with every channel).
+    fn assembled(&self, mask: u8) -> Assembled {
+        if u32::from(mask) == (1u32 << Self::CHANNELS.len()) - 1 {
+            Assembled::Cycle
+        } else {
+            Assembled::Incomplete
+        }
     }
     /// MCAP times of the message on `channel`.
     fn message_times(&self, channel: Self::Channel) -> MessageTimes;
@@ -273,6 +301,36 @@ impl CycleRecord for ControllerCycleRecord {
 
     fn skipped_before(&self) -> u64 {
         u64::from(self.skipped_before)
+    }
+
+    /// A stale cycle (no fresh state, nothing computed or sent) and the cycle a run stopped at
+    /// (`FAULT`: it judged its input, the torque-off follows) have no torque_command and no
+    /// state message; the final torque-off (`cycle_flags::FINAL_COMMAND`) has only its torque_command.
+    fn writes(&self, channel: ControllerChannel) -> bool {
+        use super::records::cycle_flags as f;
+        match channel {
+            ControllerChannel::TorqueCommand => self.flags & (f::STALE | f::FAULT) == 0,
+            ControllerChannel::State => self.flags & (f::STALE | f::FAULT | f::FINAL_COMMAND) == 0,
+            ControllerChannel::JointState | ControllerChannel::LoopTiming => {
+                self.flags & f::FINAL_COMMAND == 0
+            }
+        }
+    }
+
+    fn assembled(&self, mask: u8) -> Assembled {
+        use super::records::cycle_flags as f;
+        const JS: u8 = 1 << 0;
+        const TC: u8 = 1 << 1;
+        const ST: u8 = 1 << 2;
+        const LT: u8 = 1 << 3;
+        match mask {
+            m if m == JS | TC | ST | LT => Assembled::Cycle,
+            m if m == JS | LT && self.flags & (f::STALE | f::FAULT) != 0 => Assembled::Cycle,
+            TC if self.mode == crate::contract::CommandMode::TorqueOff.code() as u8 => {
+                Assembled::FinalCommand
+            }
+            _ => Assembled::Incomplete,
+        }
     }
 
     /// joint_state: logged at the wake-up that took it, published at the plant's stamp;

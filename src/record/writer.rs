@@ -627,6 +627,9 @@ impl<R: CycleRecord> WriterThread<R> {
                     return Ok(());
                 }
                 for (c, &channel) in R::CHANNELS.iter().enumerate() {
+                    if !rec.writes(channel) {
+                        continue;
+                    }
                     encode_cycle(rec, channel, layout, &mut self.buf).map_err(|source| {
                         RecordWriteError::Encode {
                             topic: channel.spec().topic,
@@ -647,7 +650,10 @@ impl<R: CycleRecord> WriterThread<R> {
                     self.unflushed_bytes += self.buf.len() as u64 + 31;
                     self.messages[c] += 1;
                 }
-                self.segment_cycles += 1;
+                // The final command alone (no joint_state) is not a cycle.
+                if rec.writes(R::CHANNELS[0]) {
+                    self.segment_cycles += 1;
+                }
                 if let Some(d) = self.options.test_write_delay {
                     std::thread::sleep(d);
                 }
