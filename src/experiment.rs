@@ -297,7 +297,9 @@ pub fn drive_description(
 pub fn drive_runner_options(config: &Config, label: &str) -> RunnerOptions {
     let mut opts = RunnerOptions::new(&config.robot.name, label);
     opts.rt = rt_settings(&config.plant.rt);
-    opts.status_interval = Duration::from_secs_f64(config.control_loop.status_interval_s);
+    // Validated (at most an hour); the conversion saturates rather than panics all the same.
+    opts.status_interval =
+        Duration::try_from_secs_f64(config.control_loop.status_interval_s).unwrap_or(Duration::MAX);
     opts
 }
 
@@ -315,8 +317,11 @@ pub fn drive_log(config: &Config, path: PathBuf) -> Result<DriveLog, toml::ser::
 /// The recorder's options for a config `[record]` table.
 pub fn recorder_options(record: &RecordConfig) -> RecorderOptions {
     let rotate = match (record.rotate_s, record.rotate_mb) {
-        (Some(s), _) => Some(Rotation::Every(Duration::from_secs_f64(s))),
-        (None, Some(mb)) => Some(Rotation::AtBytes(mb * 1_000_000)),
+        // Validated (at most a week, 1 TB); the conversions saturate rather than panic.
+        (Some(s), _) => Some(Rotation::Every(
+            Duration::try_from_secs_f64(s).unwrap_or(Duration::MAX),
+        )),
+        (None, Some(mb)) => Some(Rotation::AtBytes(mb.saturating_mul(1_000_000))),
         (None, None) => None,
     };
     RecorderOptions {

@@ -35,11 +35,13 @@ pub enum FaultKind {
     SustainedSaturation,
     /// `|theta_hat|` passed `safety.theta_norm_limit`.
     ParameterNorm,
+    /// The log's writer thread stopped (an I/O error, a panic): the run would go on unrecorded.
+    Recording,
 }
 
 impl FaultKind {
     /// Every kind.
-    pub const ALL: [FaultKind; 14] = [
+    pub const ALL: [FaultKind; 15] = [
         FaultKind::TrackingError,
         FaultKind::NonFinite,
         FaultKind::InvalidPeriod,
@@ -54,6 +56,7 @@ impl FaultKind {
         FaultKind::TorqueRate,
         FaultKind::SustainedSaturation,
         FaultKind::ParameterNorm,
+        FaultKind::Recording,
     ];
 
     /// The machine-readable name, e.g. `"tracking_error"` (as serialised).
@@ -73,6 +76,7 @@ impl FaultKind {
             FaultKind::TorqueRate => "torque_rate",
             FaultKind::SustainedSaturation => "sustained_saturation",
             FaultKind::ParameterNorm => "parameter_norm",
+            FaultKind::Recording => "recording",
         }
     }
 }

@@ -232,3 +232,49 @@ fn a_bad_config_or_bad_value_for_run_and_launch_exits_2_before_anything_starts()
         );
     }
 }
+
+#[test]
+fn huge_durations_and_waits_on_the_command_line_are_usage_or_config_errors_not_hangs_or_panics() {
+    // Waits and counts of the command line: clap usage errors naming the range (exit 2).
+    for args in [
+        &["launch", "--drive-timeout", "1e20"][..],
+        &["run", "--drive-timeout", "0"],
+        &["conformance", "--timeout", "1e300"],
+        &["conformance", "--timeout", "inf"],
+        &["conformance", "--cycles", "4294967295"],
+    ] {
+        assert_usage_error(args);
+        let err = stderr(&halc(args));
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+    }
+    let err = stderr(&halc(&["launch", "--drive-timeout", "1e20"]));
+    assert!(err.contains("must be in (0, 3600] s, got 1e20"), "{err}");
+    // Durations replace run.duration_s and are validated with it (exit 2, the key named),
+    // before anything runs: `compare --duration 1e12` used to run for ever.
+    for sub in ["compare", "sim", "launch", "run"] {
+        let mut cmd = Command::new(support::halc_path());
+        cmd.args([sub, "--duration", "1e12"])
+            .current_dir(REPO)
+            .env_remove("RUST_LOG");
+        let out = support::output_within(cmd, std::time::Duration::from_secs(60));
+        assert_eq!(out.status.code(), Some(2), "{sub}: {}", stderr(&out));
+        assert!(
+            stderr(&out).contains(
+                "command line: run.duration_s: must be <= 604800 (one week), got 1000000000000"
+            ),
+            "{sub}: {}",
+            stderr(&out)
+        );
+    }
+    let out = Command::new(support::plant_sim_path())
+        .args(["--duration", "1e300"])
+        .env_remove("RUST_LOG")
+        .output()
+        .expect("run plant-sim");
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("must be in (0, 604800] s"),
+        "{}",
+        stderr(&out)
+    );
+}

@@ -248,6 +248,149 @@ bad_configs! {
     a_position_interval_of_the_wrong_length_is_rejected:
         Replace("q_limit_rad = [3.5, 3.5]\n", "q_min_rad = [-3.5]\nq_max_rad = [3.5, 1.0]\n")
         => "safety.q_min_rad", "must have 2 entries";
+    // Bounded resources (issue 14): every duration and count has an upper bound, named with the
+    // key, so that no value makes a run allocate, hang or panic (src/config/bounds.rs).
+    a_run_of_a_million_years_is_rejected:
+        Replace("duration_s = 120.0", "duration_s = 1e12")
+        => "run.duration_s", "must be <= 604800 (one week), got 1000000000000";
+    a_ring_of_a_trillion_records_is_rejected:
+        Replace("ring_capacity = 8192", "ring_capacity = 1000000000000")
+        => "record.ring_capacity", "must be <= 262144";
+    a_billion_substeps_are_rejected:
+        Replace("substeps = 1", "substeps = 1000000000") => "plant.substeps", "must be <= 1000 (per period)";
+    a_move_to_the_start_of_a_million_years_is_rejected:
+        Replace("move_time_s = 2.0", "move_time_s = 1e12") => "safety.move_time_s", "must be <= 60 (one minute)";
+    a_saturation_limit_beyond_a_minute_is_rejected:
+        Replace("saturation_limit_s = 0.5", "saturation_limit_s = 1e300") => "safety.saturation_limit_s", "must be <= 60";
+    the_largest_watchdog_is_rejected:
+        Replace("watchdog_ms = 100", "watchdog_ms = 18446744073709551615")
+        => "plant.watchdog_ms", "must be <= 60000 (one minute), got 18446744073709551615";
+    a_huge_status_interval_is_rejected:
+        Replace("status_interval_s = 1.0", "status_interval_s = 1e300") => "loop.status_interval_s", "must be <= 3600 (one hour)";
+    a_huge_sync_interval_is_rejected:
+        Replace("sync_interval_s = 2.0", "sync_interval_s = 1e300") => "record.sync_interval_s", "must be <= 3600 (one hour)";
+    a_huge_rotation_interval_is_rejected:
+        Append("rotate_s = 1e300\n") => "record.rotate_s", "must be <= 604800 (one week)";
+    a_rotation_size_that_overflows_bytes_is_rejected:
+        Append("rotate_mb = 18446744073709551615\n") => "record.rotate_mb", "must be <= 1000000 (1 TB)";
+    a_chunk_of_a_billion_ms_is_rejected:
+        Replace("chunk_ms = 100", "chunk_ms = 1000000000") => "record.chunk_ms", "must be <= 60000 (one minute)";
+    a_rate_below_one_hertz_is_rejected:
+        Replace("rate_hz = 1000.0", "rate_hz = 0.5") => "loop.rate_hz", "must be in [1, 100000] Hz, got 0.5";
+    a_rate_above_100_khz_is_rejected:
+        Replace("rate_hz = 1000.0", "rate_hz = 1000000.0") => "loop.rate_hz", "must be in [1, 100000] Hz";
+    an_unbounded_miss_count_is_rejected:
+        Replace("max_consecutive_misses = 80", "max_consecutive_misses = 4294967295")
+        => "loop.max_consecutive_misses", "must be <= 1000000 (cycles)";
+    an_unbounded_state_timeout_is_rejected:
+        Replace("state_timeout_cycles = 50", "state_timeout_cycles = 4294967295")
+        => "loop.state_timeout_cycles", "must be <= 1000000 (cycles)";
+    a_timer_slack_of_seconds_is_rejected:
+        Replace("timer_slack_ns = 1\n", "timer_slack_ns = 5000000000\n") => "rt.timer_slack_ns", "must be <= 1000000 (1 ms)";
+    a_segment_starting_after_a_week_is_rejected:
+        Replace("start_s = 60.0", "start_s = 1e300") => "trajectory.joint[1].segment[1].start_s", "must be <= 604800";
+    a_period_longer_than_the_learning_memory_is_rejected:
+        Replace("period_s = 4.0\nshape = \"paper-q1\"", "period_s = 1001.0\nshape = \"fourier\"\nsin = [0.5]")
+        => "trajectory.joint[0].segment[0].period_s", "must be at most 1000000 control periods";
+}
+
+/// A segment with `n` Fourier sine terms, or `n` segments, in place of joint 1's single segment.
+fn joint1_replaced(segments: &str) -> String {
+    let from =
+        "[[trajectory.joint.segment]]\nstart_s = 0.0\nperiod_s = 4.0\nshape = \"paper-q1\"\n";
+    assert!(PAPER.contains(from));
+    PAPER.replacen(from, segments, 1)
+}
+
+#[test]
+fn a_fourier_series_of_100_000_terms_is_rejected_naming_the_key() {
+    let terms = vec!["0.0"; 100_000].join(", ");
+    let text = joint1_replaced(&format!(
+        "[[trajectory.joint.segment]]\nstart_s = 0.0\nperiod_s = 4.0\nshape = \"fourier\"\nsin = [{terms}]\n"
+    ));
+    let (line, _) = rejection("fourier_terms", &text);
+    assert!(
+        line.contains(
+            " trajectory.joint[0].segment[0].sin: must have at most 100 terms, got 100000"
+        ),
+        "{line}"
+    );
+    let terms = vec!["0.1"; 100].join(", ");
+    let text = joint1_replaced(&format!(
+        "[[trajectory.joint.segment]]\nstart_s = 0.0\nperiod_s = 4.0\nshape = \"fourier\"\ncos = [{terms}]\n"
+    ));
+    let (_dir, path) = write_config("fourier_100", &text);
+    let out = check_config(&path);
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+#[test]
+fn more_than_1000_segments_on_a_joint_are_rejected_naming_the_key() {
+    let segments: String = (0..1001)
+        .map(|i| format!("[[trajectory.joint.segment]]\nstart_s = {}.0\nperiod_s = 4.0\nshape = \"paper-q1\"\n", 4 * i))
+        .collect();
+    let (line, _) = rejection("segments", &joint1_replaced(&segments));
+    assert!(
+        line.contains(" trajectory.joint[0].segment: must have at most 1000 segments, got 1001"),
+        "{line}"
+    );
+}
+
+#[test]
+fn a_trajectory_of_more_periods_than_the_summary_holds_is_rejected_naming_the_duration() {
+    // A 2 ms Fourier period for a week: 302 400 000 periods of joint 1, beyond 1 000 000.
+    let text = joint1_replaced(
+        "[[trajectory.joint.segment]]\nstart_s = 0.0\nperiod_s = 0.002\nshape = \"fourier\"\nsin = [0.01]\n",
+    )
+    .replacen("duration_s = 120.0", "duration_s = 604800.0", 1);
+    let (line, _) = rejection("summary_periods", &text);
+    assert!(
+        line.contains(" run.duration_s: gives joint \"joint1\" 302400000 trajectory periods, more than the 1000000"),
+        "{line}"
+    );
+}
+
+#[test]
+fn a_week_long_run_is_accepted_and_checked_quickly_for_a_urdf_arm_too() {
+    let week = "duration_s = 604800.0";
+    let (_dir, path) = write_config("week", &PAPER.replacen("duration_s = 120.0", week, 1));
+    let started = std::time::Instant::now();
+    let out = check_config(&path);
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // The URDF arm's trajectory is checked against its joint limits by sampling: one period
+    // after the last segment start, not the whole week (6e8 cycles).
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/pendulum.toml");
+    let text = std::fs::read_to_string(&fixture).unwrap();
+    assert!(text.contains("duration_s = 3.0"));
+    let urdf = fixture.with_file_name("arms/pendulum.urdf");
+    let text = text.replacen("duration_s = 3.0", week, 1).replacen(
+        "\"arms/pendulum.urdf\"",
+        &format!("{:?}", urdf.display().to_string()),
+        1,
+    );
+    let (_dir, path) = write_config("week-urdf", &text);
+    let out = check_config(&path);
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        started.elapsed() < std::time::Duration::from_secs(20),
+        "took {:?}",
+        started.elapsed()
+    );
 }
 
 #[test]

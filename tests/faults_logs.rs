@@ -126,3 +126,72 @@ fn corrupted_bytes_never_panic_and_end_in_a_warning_or_a_named_error() {
         }
     }
 }
+
+/// `halc run` whose files may grow to `limit` bytes (`RLIMIT_FSIZE`, with `SIGXFSZ` ignored so
+/// that a write beyond it fails with `EFBIG`, as on a full disk, instead of killing the process).
+fn spawn_run_with_file_size_limit(dir: &Path, cfg: &Path, stem: &str, limit: u64) -> Proc {
+    use std::os::unix::process::CommandExt as _;
+    let mut cmd = halc_cmd(&["run", "--fast", "--drive-timeout", "60", "--config"]);
+    cmd.arg(cfg)
+        .arg("--out-dir")
+        .arg(dir)
+        .arg("--log-name")
+        .arg(stem);
+    // SAFETY: only async-signal-safe calls (setrlimit, signal) between fork and exec.
+    unsafe {
+        cmd.pre_exec(move || {
+            let rlim = libc::rlimit {
+                rlim_cur: limit,
+                rlim_max: limit,
+            };
+            if libc::setrlimit(libc::RLIMIT_FSIZE, &rlim) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
+            Ok(())
+        });
+    }
+    Proc::spawn(cmd, dir, &format!("{stem}-halc-run"))
+}
+
+#[test]
+fn a_log_writer_that_fails_stops_the_run_at_once_with_torque_off_and_exit_1() {
+    let dir = tempfile::tempdir().unwrap();
+    let robot = unique_robot("wrfail");
+    let config = robust_config(&robot);
+    assert_eq!(config.run.duration_s, 120.0);
+    let cfg = write(dir.path(), "cfg", &config);
+    let mut plant = spawn_plant(dir.path(), &cfg, "wf", &["--no-record"]);
+    // The log's header and a few chunks fit in 256 KB; 120 s of cycles (some MB) do not.
+    let mut run = spawn_run_with_file_size_limit(dir.path(), &cfg, "wf", 256 * 1024);
+    let status = run.wait(SOON);
+    let err = run.stderr();
+    assert_eq!(status.code(), Some(1), "{}", run.output());
+    assert!(
+        err.contains("controller stopping: the log's writer stopped at cycle"),
+        "the loop stops on the failed writer: {}",
+        run.output()
+    );
+    assert!(
+        err.contains("File too large"),
+        "the writer's error is reported: {}",
+        run.output()
+    );
+    // Stopped at once, not after the 120 000 cycles of the run.
+    let cycle: u64 = err
+        .split("the log's writer stopped at cycle ")
+        .nth(1)
+        .and_then(|rest| rest.split_whitespace().next())
+        .and_then(|k| k.parse().ok())
+        .expect("the cycle is named");
+    assert!(cycle < 100_000, "stopped at cycle {cycle}");
+    // The drive got its torque-off and is still serving, in order.
+    assert!(plant.running(), "{}", plant.output());
+    assert!(
+        !plant.stderr().contains("WATCHDOG"),
+        "no watchdog trip: {}",
+        plant.output()
+    );
+    plant.signal(libc::SIGTERM);
+    assert_eq!(plant.wait(SOON).code(), Some(0), "{}", plant.output());
+}

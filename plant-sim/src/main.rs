@@ -58,12 +58,17 @@ struct Args {
     /// Do not record a log
     #[arg(long)]
     no_record: bool,
-    /// Stop after this much simulated time [s]
-    #[arg(long, value_name = "S")]
+    /// Stop after this much simulated time [s], at most 604800 (one week)
+    #[arg(long, value_name = "S", value_parser = duration_seconds)]
     duration: Option<f64>,
     /// Stop once a controller has sent commands and then closed its command publisher
     #[arg(long)]
     exit_with_controller: bool,
+}
+
+/// `--duration`: in `(0, MAX_RUN_DURATION_S]` (clap reports anything else as a usage error).
+fn duration_seconds(text: &str) -> Result<f64, String> {
+    halc::config::bounds::parse_seconds(text, halc::config::bounds::MAX_RUN_DURATION_S)
 }
 
 /// `--clock` values.

@@ -16,6 +16,7 @@
 
 mod arm;
 pub use arm::PlantArmError;
+pub mod bounds;
 mod error;
 pub mod raw;
 mod validate;

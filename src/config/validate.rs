@@ -8,6 +8,12 @@ use std::collections::HashSet;
 use std::path::PathBuf;
 
 use super::arm::{resolve_arm, resolve_plant_urdf, ResolvedArm};
+use super::bounds::{
+    MAX_CHUNK_MS, MAX_FOURIER_TERMS, MAX_INTERVAL_S, MAX_LOOP_CYCLES, MAX_PERIOD_CYCLES,
+    MAX_RATE_HZ, MAX_RING_CAPACITY, MAX_ROTATE_MB, MAX_RUN_DURATION_S, MAX_SAFETY_TIME_S,
+    MAX_SEGMENTS, MAX_SUBSTEPS, MAX_SUMMARY_PERIODS, MAX_TIMER_SLACK_NS, MAX_WATCHDOG_MS,
+    MIN_RATE_HZ,
+};
 use super::raw::{
     RawAdaptationGain, RawConfig, RawJoint, RawRt, RawSafety, RawSegment, RawShape, RawThetaHat0,
     RawTwoLinkPlant, DEFAULT_TORQUE_RATE_PER_S, TWO_LINK_QD_LIMIT_RAD_S, TWO_LINK_Q_LIMIT_RAD,
@@ -21,6 +27,12 @@ use super::{
 use crate::contract::MAX_NAME_LEN;
 use crate::model::urdf::JointLimits;
 use crate::trajectory::{Desired, SegmentSpec, ShapeSpec, Trajectory};
+
+/// The bounds of [`super::bounds`] with their words, for [`Check::at_most`].
+const ONE_WEEK: (f64, &str) = (MAX_RUN_DURATION_S, "one week");
+const ONE_HOUR: (f64, &str) = (MAX_INTERVAL_S, "one hour");
+const ONE_MINUTE_S: (f64, &str) = (MAX_SAFETY_TIME_S, "one minute");
+const LOOP_CYCLES: (u32, &str) = (MAX_LOOP_CYCLES, "cycles");
 
 /// The length of every `[plant.two_link]` vector and what its entries are.
 const TWO_LINKS: (usize, &str) = (2, "one per link of the two-link arm");
@@ -101,6 +113,36 @@ impl Check<'_> {
         } else {
             Err(self.out_of_range(key, ">= 1", value))
         }
+    }
+
+    /// `value` no larger than its bound `max` (from [`super::bounds`]); `what` says what the
+    /// bound is in words, e.g. `"one week"`.
+    fn at_most<T: Copy + PartialOrd + ToString>(
+        &self,
+        key: &str,
+        value: T,
+        (max, what): (T, &str),
+    ) -> Result<T, ConfigError> {
+        if value <= max {
+            Ok(value)
+        } else {
+            Err(self.out_of_range(key, &format!("<= {} ({what})", max.to_string()), value))
+        }
+    }
+
+    /// A count in `[1, max]`.
+    fn count<T: Copy + PartialOrd + From<u8> + ToString>(
+        &self,
+        key: &str,
+        value: T,
+        bound: (T, &str),
+    ) -> Result<T, ConfigError> {
+        self.at_most(key, self.at_least_one(key, value)?, bound)
+    }
+
+    /// A duration in `(0, max]`.
+    fn duration(&self, key: &str, value: f64, bound: (f64, &str)) -> Result<f64, ConfigError> {
+        self.at_most(key, self.positive(key, value)?, bound)
     }
 
     /// A vector of length `len` whose entries each pass `check`.
@@ -223,13 +265,14 @@ impl TryFrom<RawConfig> for Config {
         };
         let robot = robot(&check, &raw)?;
         let run = RunConfig {
-            duration_s: check.positive("run.duration_s", raw.run.duration_s)?,
+            duration_s: check.duration("run.duration_s", raw.run.duration_s, ONE_WEEK)?,
         };
         let control_loop = control_loop(&check, &raw)?;
         let rt = rt(&check, "rt", &raw.rt, 80)?;
         let controller = controller(&check, &raw, &joint_labels(&raw, &arm))?;
         let safety = safety(&check, &raw, &controller.torque_limit_nm)?;
         let trajectory = trajectory(&check, &raw.trajectory.joint, &control_loop)?;
+        summary_periods_bounded(&check, &trajectory, &control_loop, run.duration_s)?;
         trajectory_within_limits(&check, &trajectory, &control_loop, run.duration_s)?;
         let plant = plant(&check, &raw)?;
         let record = record(&check, &raw)?;
@@ -276,6 +319,13 @@ fn robot(check: &Check, raw: &RawConfig) -> Result<RobotConfig, ConfigError> {
 fn control_loop(check: &Check, raw: &RawConfig) -> Result<LoopConfig, ConfigError> {
     let l = &raw.control_loop;
     let rate_hz = check.positive("loop.rate_hz", l.rate_hz)?;
+    if !(MIN_RATE_HZ..=MAX_RATE_HZ).contains(&rate_hz) {
+        return Err(check.out_of_range(
+            "loop.rate_hz",
+            &format!("in [{MIN_RATE_HZ}, {MAX_RATE_HZ}] Hz"),
+            rate_hz,
+        ));
+    }
     let period_ns_exact = 1e9 / rate_hz;
     let period_ns = period_ns_exact.round();
     if period_ns < 1.0 || (period_ns_exact - period_ns).abs() > 1e-6 {
@@ -310,12 +360,22 @@ fn control_loop(check: &Check, raw: &RawConfig) -> Result<LoopConfig, ConfigErro
         rate_hz,
         period_ns,
         deadline_us,
-        max_consecutive_misses: check
-            .at_least_one("loop.max_consecutive_misses", l.max_consecutive_misses)?,
+        max_consecutive_misses: check.count(
+            "loop.max_consecutive_misses",
+            l.max_consecutive_misses,
+            LOOP_CYCLES,
+        )?,
         spin_tail_us: within_period("loop.spin_tail_us", l.spin_tail_us)?,
-        state_timeout_cycles: check
-            .at_least_one("loop.state_timeout_cycles", l.state_timeout_cycles)?,
-        status_interval_s: check.positive("loop.status_interval_s", l.status_interval_s)?,
+        state_timeout_cycles: check.count(
+            "loop.state_timeout_cycles",
+            l.state_timeout_cycles,
+            LOOP_CYCLES,
+        )?,
+        status_interval_s: check.duration(
+            "loop.status_interval_s",
+            l.status_interval_s,
+            ONE_HOUR,
+        )?,
     })
 }
 
@@ -330,6 +390,11 @@ fn rt(
         Some(p @ 1..=99) => p as u8,
         Some(p) => return Err(check.out_of_range(&format!("{table}.priority"), "in [1, 99]", p)),
     };
+    let timer_slack_ns = check.at_most(
+        &format!("{table}.timer_slack_ns"),
+        raw.timer_slack_ns,
+        (MAX_TIMER_SLACK_NS, "1 ms"),
+    )?;
     Ok(RtConfig {
         scheduler: raw.scheduler,
         priority,
@@ -338,7 +403,7 @@ fn rt(
         require_lock_memory: raw.require_lock_memory,
         cpu: raw.cpu,
         require_cpu: raw.require_cpu,
-        timer_slack_ns: (raw.timer_slack_ns != 0).then_some(raw.timer_slack_ns),
+        timer_slack_ns: (timer_slack_ns != 0).then_some(timer_slack_ns),
     })
 }
 
@@ -464,7 +529,17 @@ fn trajectory_within_limits(
         return Ok(());
     };
     let mut desired = Desired::zeros(limits.len());
-    let cycles = (duration_s / dt_s).round() as u64;
+    // After its last segment starts a joint repeats that segment's period (a whole number of
+    // control periods), so sampling beyond the last start plus one period adds nothing.
+    let to_k = |t: f64| (t / dt_s).round() as u64;
+    let horizon = trajectory
+        .joints
+        .iter()
+        .filter_map(|joint| joint.segments.last())
+        .map(|last| to_k(last.start_s) + to_k(last.period_s))
+        .max()
+        .unwrap_or(0);
+    let cycles = to_k(duration_s).min(horizon);
     let mut low = vec![(f64::INFINITY, 0.0); limits.len()];
     let mut high = vec![(f64::NEG_INFINITY, 0.0); limits.len()];
     for k in 0..cycles {
@@ -504,6 +579,44 @@ fn trajectory_within_limits(
     Ok(())
 }
 
+/// The run summary holds one window per trajectory period of each joint, allocated before the
+/// run: at most [`MAX_SUMMARY_PERIODS`] of them per joint (counted as
+/// [`Trajectory::period_windows`] cuts them, on whole control periods).
+fn summary_periods_bounded(
+    check: &Check,
+    trajectory: &TrajectoryConfig,
+    control: &LoopConfig,
+    duration_s: f64,
+) -> Result<(), ConfigError> {
+    let to_k = |t: f64| (t / control.period_s()).round() as u64;
+    let run_end_k = to_k(duration_s);
+    for joint in &trajectory.joints {
+        let mut periods = 0u64;
+        for (i, seg) in joint.segments.iter().enumerate() {
+            let start_k = to_k(seg.start_s);
+            let end_k = match joint.segments.get(i + 1) {
+                Some(next) => to_k(next.start_s).min(run_end_k),
+                None => run_end_k,
+            };
+            periods += end_k
+                .saturating_sub(start_k)
+                .div_ceil(to_k(seg.period_s).max(1));
+        }
+        if periods > MAX_SUMMARY_PERIODS {
+            return Err(check.invalid(
+                "run.duration_s",
+                format!(
+                    "gives joint {:?} {periods} trajectory periods, more than the \
+                     {MAX_SUMMARY_PERIODS} the run summary holds per joint: shorten the run or \
+                     lengthen the joint's periods, got {duration_s} s",
+                    joint.name
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// A URDF `<limit effort>` (the torque limits' default).
 const EFFORT: (&str, fn(&JointLimits) -> Option<f64>) = ("effort", |l| l.effort);
 /// A URDF `<limit velocity>` (`safety.qd_limit_rad_s`'s default).
@@ -528,7 +641,7 @@ fn safety(
         )?,
         startup: s.startup,
         start_tolerance_rad: check.positive("safety.start_tolerance_rad", s.start_tolerance_rad)?,
-        move_time_s: check.positive("safety.move_time_s", s.move_time_s)?,
+        move_time_s: check.duration("safety.move_time_s", s.move_time_s, ONE_MINUTE_S)?,
         torque_rate_limit_nm_s: match &s.torque_rate_limit_nm_s {
             Some(v) => check.joints_positive("safety.torque_rate_limit_nm_s", v)?,
             None => torque_limit_nm
@@ -536,7 +649,11 @@ fn safety(
                 .map(|l| l * DEFAULT_TORQUE_RATE_PER_S)
                 .collect(),
         },
-        saturation_limit_s: check.positive("safety.saturation_limit_s", s.saturation_limit_s)?,
+        saturation_limit_s: check.duration(
+            "safety.saturation_limit_s",
+            s.saturation_limit_s,
+            ONE_MINUTE_S,
+        )?,
         theta_norm_limit: s
             .theta_norm_limit
             .map(|v| check.positive("safety.theta_norm_limit", v))
@@ -671,6 +788,15 @@ fn trajectory(
                 format!("joint {:?} needs at least one segment", joint.name),
             ));
         }
+        if joint.segment.len() > MAX_SEGMENTS {
+            return Err(check.invalid(
+                format!("{key}.segment"),
+                format!(
+                    "must have at most {MAX_SEGMENTS} segments, got {}",
+                    joint.segment.len()
+                ),
+            ));
+        }
         let mut segments = Vec::with_capacity(joint.segment.len());
         for (s, raw) in joint.segment.iter().enumerate() {
             let key = format!("{key}.segment[{s}]");
@@ -709,10 +835,22 @@ fn segment(
         }
         _ => {}
     }
+    check.at_most(&start_key, start_s, ONE_WEEK)?;
     check.whole_periods(&start_key, start_s, control)?;
     let period_key = format!("{key}.period_s");
     let period_s = check.positive(&period_key, raw.period_s)?;
-    check.whole_periods(&period_key, period_s, control)?;
+    let period_cycles = check.whole_periods(&period_key, period_s, control)?;
+    if period_cycles > MAX_PERIOD_CYCLES {
+        return Err(check.invalid(
+            &period_key,
+            format!(
+                "must be at most {MAX_PERIOD_CYCLES} control periods (the learning memory holds \
+                 one period; {} s at loop.rate_hz = {}), got {period_s} s = {period_cycles} periods",
+                MAX_PERIOD_CYCLES as f64 * control.period_s(),
+                control.rate_hz
+            ),
+        ));
+    }
 
     let natural_period_s = match raw.shape {
         RawShape::PaperQ1 | RawShape::PaperQ3 => Some(4.0),
@@ -747,6 +885,15 @@ fn segment(
             let offset = check.finite(&format!("{key}.offset"), raw.offset.unwrap_or(0.0))?;
             let coefficients = |name: &str, values: &Option<Vec<f64>>| {
                 let values = values.clone().unwrap_or_default();
+                if values.len() > MAX_FOURIER_TERMS {
+                    return Err(check.invalid(
+                        format!("{key}.{name}"),
+                        format!(
+                            "must have at most {MAX_FOURIER_TERMS} terms, got {}",
+                            values.len()
+                        ),
+                    ));
+                }
                 for (i, &value) in values.iter().enumerate() {
                     check.finite(&format!("{key}.{name}[{i}]"), value)?;
                 }
@@ -772,11 +919,15 @@ fn plant(check: &Check, raw: &RawConfig) -> Result<PlantConfig, ConfigError> {
     let urdf = resolve_plant_urdf(raw, check.arm)?;
     Ok(PlantConfig {
         two_link,
-        substeps: check.at_least_one("plant.substeps", p.substeps)?,
+        substeps: check.count("plant.substeps", p.substeps, (MAX_SUBSTEPS, "per period"))?,
         clock: p.clock,
         q0_rad: check.joints_finite("plant.q0_rad", &p.q0_rad)?,
         qd0_rad_s: check.joints_finite("plant.qd0_rad_s", &p.qd0_rad_s)?,
-        watchdog_ms: check.at_least_one("plant.watchdog_ms", p.watchdog_ms)?,
+        watchdog_ms: check.count(
+            "plant.watchdog_ms",
+            p.watchdog_ms,
+            (MAX_WATCHDOG_MS, "one minute"),
+        )?,
         torque_limit_nm: check.joint_limit(
             "plant.torque_limit_nm",
             p.torque_limit_nm.as_deref(),
@@ -819,19 +970,23 @@ fn record(check: &Check, raw: &RawConfig) -> Result<RecordConfig, ConfigError> {
         return Err(check.invalid("record.dir", "must not be empty"));
     }
     let rotate_s = match r.rotate_s {
-        Some(value) => Some(check.positive("record.rotate_s", value)?),
+        Some(value) => Some(check.duration("record.rotate_s", value, ONE_WEEK)?),
         None => None,
     };
     let rotate_mb = match r.rotate_mb {
-        Some(value) => Some(check.at_least_one("record.rotate_mb", value)?),
+        Some(value) => Some(check.count("record.rotate_mb", value, (MAX_ROTATE_MB, "1 TB"))?),
         None => None,
     };
     Ok(RecordConfig {
         enabled: r.enabled,
         dir: PathBuf::from(&r.dir),
-        chunk_ms: check.at_least_one("record.chunk_ms", r.chunk_ms)?,
-        sync_interval_s: check.positive("record.sync_interval_s", r.sync_interval_s)?,
-        ring_capacity: check.at_least_one("record.ring_capacity", r.ring_capacity)?,
+        chunk_ms: check.count("record.chunk_ms", r.chunk_ms, (MAX_CHUNK_MS, "one minute"))?,
+        sync_interval_s: check.duration("record.sync_interval_s", r.sync_interval_s, ONE_HOUR)?,
+        ring_capacity: check.count(
+            "record.ring_capacity",
+            r.ring_capacity,
+            (MAX_RING_CAPACITY, "about 4 minutes at 1 kHz"),
+        )?,
         rotate_s,
         rotate_mb,
     })

@@ -163,6 +163,9 @@ pub enum StopReason {
     ControllerLeft,
     /// Serving failed ([`RunnerError::Serve`]); torque was switched off all the same.
     Failed,
+    /// The log's writer thread stopped (an I/O error, a panic): the drive stops rather than
+    /// serve unrecorded, and the writer's error ends the run ([`RunnerError::Record`]).
+    RecordingFailed,
 }
 
 /// The run summary: the report's figures and the JSON in the log's `halc.final`.
@@ -384,6 +387,7 @@ pub fn run_drive<D: Drive>(
             Ok(StopReason::Signal) => "stop requested (signal): torque off",
             Ok(StopReason::Duration) => "duration reached: torque off",
             Ok(StopReason::ControllerLeft) => "controller left: torque off",
+            Ok(StopReason::RecordingFailed) => "the log's writer stopped: torque off",
             Ok(StopReason::Failed) | Err(_) => "serving failed: torque off",
         },
     );
@@ -513,6 +517,9 @@ impl<D: Drive> Serving<D> {
     fn should_stop(&self, stop: &AtomicBool) -> Option<StopReason> {
         if stop.load(Ordering::Relaxed) {
             return Some(StopReason::Signal);
+        }
+        if self.recorder.as_ref().is_some_and(Recorder::writer_failed) {
+            return Some(StopReason::RecordingFailed);
         }
         if self
             .max_periods

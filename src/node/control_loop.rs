@@ -142,6 +142,13 @@ impl LoopRun<'_> {
             }
         };
         let timing = self.complete(lp, parts.recorder, &tick, record, st);
+        if parts.recorder.as_ref().is_some_and(Recorder::writer_failed) {
+            return Err(LoopOutcome::new(
+                StopCause::Recording { k: tick.k },
+                st.last_state.seq,
+                Some(st.tracking_cycles),
+            ));
+        }
         if let Err(fault) = timing {
             return Err(LoopOutcome::new(
                 StopCause::Misses {

@@ -248,7 +248,9 @@ pub fn run_controller(
 
     let counters = StatusCounters::with_user_label("max_abs_error_last_1s_rad");
     let reporter = if opts.status_line {
-        let interval = Duration::from_secs_f64(config.control_loop.status_interval_s);
+        // Validated (at most an hour); saturating rather than panicking all the same.
+        let interval = Duration::try_from_secs_f64(config.control_loop.status_interval_s)
+            .unwrap_or(Duration::MAX);
         spawn_status_reporter(counters.clone(), interval, "controller").ok()
     } else {
         None
@@ -302,6 +304,7 @@ pub fn run_controller(
     if let StopCause::Fault { k, .. }
     | StopCause::Misses { k, .. }
     | StopCause::StateTimeout { k, .. }
+    | StopCause::Recording { k }
     | StopCause::Ipc { k, .. } = &stop_cause
     {
         tracing::error!(cycle = k, "controller stopping: {}", stop_cause.describe());

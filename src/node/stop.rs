@@ -53,6 +53,12 @@ pub enum StopCause {
         /// Whether the drive's node was still alive.
         drive_alive: bool,
     },
+    /// The log's writer thread stopped (its error ends the run after the torque-off): the run
+    /// does not go on unrecorded.
+    Recording {
+        /// The cycle at which the loop saw it.
+        k: u64,
+    },
     /// Publishing or waiting failed in the IPC layer.
     Ipc {
         /// The cycle.
@@ -102,6 +108,7 @@ impl StopCause {
             | StopCause::Fault { k, .. }
             | StopCause::Misses { k, .. }
             | StopCause::StateTimeout { k, .. }
+            | StopCause::Recording { k }
             | StopCause::Ipc { k, .. } => Some(*k),
         }
     }
@@ -113,6 +120,7 @@ impl StopCause {
             StopCause::Misses { .. } => Some(FaultKind::DeadlineMisses),
             StopCause::StateTimeout { .. } => Some(FaultKind::StateTimeout),
             StopCause::Ipc { .. } => Some(FaultKind::Ipc),
+            StopCause::Recording { .. } => Some(FaultKind::Recording),
             StopCause::Completed
             | StopCause::Interrupted { .. }
             | StopCause::DriveStopped { .. } => None,
@@ -141,14 +149,14 @@ impl StopCause {
                 | FaultKind::NotAtStart
                 | FaultKind::DeadlineMisses => EventCode::ControlFault,
                 FaultKind::StateTimeout => EventCode::StateTimeout,
-                FaultKind::Ipc => EventCode::Other,
+                FaultKind::Ipc | FaultKind::Recording => EventCode::Other,
                 FaultKind::TorqueRate
                 | FaultKind::SustainedSaturation
                 | FaultKind::ParameterNorm => EventCode::SafetyMonitor,
             },
             StopCause::Misses { .. } => EventCode::ControlFault,
             StopCause::StateTimeout { .. } => EventCode::StateTimeout,
-            StopCause::Ipc { .. } => EventCode::Other,
+            StopCause::Ipc { .. } | StopCause::Recording { .. } => EventCode::Other,
         };
         (code, Severity::Fault)
     }
@@ -178,6 +186,10 @@ impl StopCause {
                 }
             ),
             StopCause::Ipc { k, error } => format!("IPC failure at cycle {k}: {error}"),
+            StopCause::Recording { k } => format!(
+                "the log's writer stopped at cycle {k} (its error follows); the run is not \
+                 continued unrecorded"
+            ),
         }
     }
 

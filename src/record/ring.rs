@@ -133,6 +133,13 @@ impl<R: Copy + Send + 'static> Recorder<R> {
         }
     }
 
+    /// The writer thread has stopped on an error or a panic: records pushed now are never
+    /// written. One atomic load, wait-free: the loops check it every cycle and stop the run.
+    #[inline]
+    pub fn writer_failed(&self) -> bool {
+        self.shared.writer_failed.load(Ordering::Acquire)
+    }
+
     /// Free slots in the ring right now.
     pub fn free_slots(&self) -> usize {
         self.producer.slots()

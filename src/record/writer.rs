@@ -249,10 +249,12 @@ impl RecordWriter {
         let join = std::thread::Builder::new()
             .name("halc-record".into())
             .spawn(move || {
+                // Set on every way out but success, a panic included: the loop polls it.
+                let failed = FailedOnExit(thread.shared.clone());
                 set_normal_priority();
                 let result = thread.run();
-                if result.is_err() {
-                    thread.shared.writer_failed.store(true, Ordering::Relaxed);
+                if result.is_ok() {
+                    std::mem::forget(failed);
                 }
                 result
             })
@@ -302,6 +304,16 @@ fn validate_options(o: &RecorderOptions) -> Result<(), RecordWriteError> {
 
 enum Control {
     Finish(Option<String>),
+}
+
+/// Sets `writer_failed` when dropped: the writer thread forgets it only after a successful run,
+/// so an error and a panic (unwinding drops it) both raise the flag.
+struct FailedOnExit(Arc<Shared>);
+
+impl Drop for FailedOnExit {
+    fn drop(&mut self) {
+        self.0.writer_failed.store(true, Ordering::Release);
+    }
 }
 
 /// Owns the writer thread. Call [`WriterHandle::finish`] after the loop has stopped pushing;
@@ -558,7 +570,9 @@ struct WriterThread<R: CycleRecord> {
 impl<R: CycleRecord> WriterThread<R> {
     fn run(&mut self) -> Result<RecordStats, RecordWriteError> {
         let chunk = Duration::from_millis(self.options.chunk_ms);
-        let sync = Duration::from_secs_f64(self.options.sync_interval_s);
+        // Validated finite and > 0; beyond `Duration::MAX` it means never.
+        let sync =
+            Duration::try_from_secs_f64(self.options.sync_interval_s).unwrap_or(Duration::MAX);
         let poll = (chunk / 10).clamp(Duration::from_millis(1), Duration::from_millis(5));
         loop {
             let finish = match self.control.try_recv() {

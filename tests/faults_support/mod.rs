@@ -21,7 +21,7 @@ pub fn robust_config(robot: &str) -> Config {
     let mut c = Config::paper_default();
     c.robot.name = robot.to_owned();
     c.control_loop.deadline_us = 999;
-    c.control_loop.max_consecutive_misses = u32::MAX;
+    c.control_loop.max_consecutive_misses = halc::config::bounds::MAX_LOOP_CYCLES;
     c.control_loop.state_timeout_cycles = 5_000;
     c.control_loop.status_interval_s = 1000.0;
     for rt in [&mut c.rt, &mut c.plant.rt] {

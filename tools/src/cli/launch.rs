@@ -39,9 +39,14 @@ pub struct RunArgs {
     /// Print one JSON object (the `halc sim` summary plus "timing") on stdout
     #[arg(long)]
     pub json: bool,
-    /// How long to wait for the drive's services and first state [s]
-    #[arg(long, value_name = "S", default_value_t = 10.0)]
+    /// How long to wait for the drive's services and first state [s], at most 3600
+    #[arg(long, value_name = "S", default_value_t = 10.0, value_parser = wait_seconds)]
     pub drive_timeout: f64,
+}
+
+/// A wait [s] in `(0, MAX_WAIT_S]` (clap reports anything else as a usage error, exit 2).
+pub fn wait_seconds(text: &str) -> Result<f64, String> {
+    halc::config::bounds::parse_seconds(text, halc::config::bounds::MAX_WAIT_S)
 }
 
 impl RunArgs {
@@ -65,12 +70,6 @@ impl RunArgs {
         let config_toml = config
             .to_toml_string()
             .context("cannot serialise the resolved config")?;
-        if !(self.drive_timeout.is_finite() && self.drive_timeout > 0.0) {
-            anyhow::bail!(
-                "--drive-timeout must be a positive number of seconds, got {}",
-                self.drive_timeout
-            );
-        }
         let out_dir = self
             .out_dir
             .clone()
@@ -82,7 +81,8 @@ impl RunArgs {
             config_toml,
             log_path: record.then(|| controller_log_path(&out_dir, &stem)),
             fast: self.fast,
-            drive_timeout: Duration::from_secs_f64(self.drive_timeout),
+            // `wait_seconds` bounded it: the conversion cannot fail.
+            drive_timeout: Duration::try_from_secs_f64(self.drive_timeout).unwrap_or(Duration::MAX),
             status_line: !self.fast,
             cycle_hook: None,
         };
