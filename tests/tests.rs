@@ -24,6 +24,7 @@ static GLOBAL: alloc_support::Counting = alloc_support::Counting;
 mod cli;
 mod cli_logs;
 mod config_errors;
+mod config_fuzz;
 mod conformance;
 mod conformance_bridge;
 mod contract_drive_server;
