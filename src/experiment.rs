@@ -20,7 +20,7 @@ use crate::control::{normalized_adaptation_gains, HybridLaw, LawConfig, LawConfi
 use crate::drive::{DriveLog, RunnerOptions};
 use crate::model::chain::{UrdfPlant, UrdfRegressor};
 use crate::model::{ArmState, ControllerModel, PlantModel, TwoLinkArm, TwoLinkParams};
-use crate::record::{RecorderOptions, Rotation};
+use crate::record::{LogAccess, RecorderOptions, Rotation};
 use crate::rt::{LoopSettings, LoopSettingsError, RtSettings, SchedPolicy};
 use crate::trajectory::{Trajectory, TrajectoryError};
 
@@ -325,6 +325,7 @@ pub fn recorder_options(record: &RecordConfig) -> RecorderOptions {
         sync_interval_s: record.sync_interval_s,
         ring_capacity: record.ring_capacity,
         rotate,
+        access: LogAccess::from_group(record.group.as_deref()),
         ..RecorderOptions::default()
     }
 }

@@ -25,6 +25,7 @@ pub mod config;
 pub mod contract;
 pub mod control;
 pub mod drive;
+pub mod error_text;
 pub mod experiment;
 pub mod fault;
 pub mod model;

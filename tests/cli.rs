@@ -232,3 +232,180 @@ fn a_bad_config_or_bad_value_for_run_and_launch_exits_2_before_anything_starts()
         );
     }
 }
+
+/// `halc launch --fast` of a short run of a unique robot, logs to `out` as `stem`, run in `dir`.
+fn short_launch(dir: &Path, out: &Path, stem: &str) -> Output {
+    let robot = support::unique_robot("name");
+    let cfg = support::write_config(dir, &format!("cfg-{robot}"), &robot, |c| {
+        c.run.duration_s = 0.2;
+    });
+    let cfg = cfg.to_str().unwrap().to_owned();
+    let out = out.to_str().unwrap().to_owned();
+    let args = [
+        "launch",
+        "--fast",
+        "--config",
+        &cfg,
+        "--out-dir",
+        &out,
+        "--log-name",
+        stem,
+    ];
+    support::output_within(
+        {
+            let mut cmd = Command::new(support::halc_path());
+            cmd.args(args).current_dir(dir).env("RUST_LOG", "warn");
+            cmd
+        },
+        std::time::Duration::from_secs(120),
+    )
+}
+
+/// The names of the entries of `dir`, sorted.
+fn entries(dir: &Path) -> Vec<String> {
+    let mut names: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    names
+}
+
+#[test]
+fn a_log_name_that_is_empty_hidden_or_a_path_is_a_usage_error_and_writes_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    std::fs::create_dir(&out).unwrap();
+    for bad in ["", "../escaped", "sub/x", ".hidden", "..", "a\tb", "a\nb"] {
+        let run = short_launch(dir.path(), &out, bad);
+        let err = stderr(&run);
+        assert_eq!(run.status.code(), Some(2), "{bad:?}: {err}");
+        assert!(err.contains("invalid log name"), "{bad:?}: {err}");
+        assert!(err.contains("Usage:"), "{bad:?} prints the usage: {err}");
+        // Same check in plant-sim and `halc run`.
+        for exe in [support::plant_sim_path(), support::halc_path()] {
+            let mut cmd = Command::new(&exe);
+            if exe == support::halc_path() {
+                cmd.arg("run");
+            }
+            let run = cmd
+                .args(["--no-record", "--log-name", bad])
+                .current_dir(dir.path())
+                .output()
+                .unwrap();
+            let err = stderr(&run);
+            assert_eq!(run.status.code(), Some(2), "{exe:?} {bad:?}: {err}");
+            assert!(err.contains("invalid log name"), "{exe:?} {bad:?}: {err}");
+        }
+    }
+    assert_eq!(entries(&out), Vec::<String>::new(), "nothing in --out-dir");
+    let outside: Vec<_> = entries(dir.path())
+        .into_iter()
+        .filter(|n| !n.starts_with("cfg-") && n != "out")
+        .collect();
+    assert_eq!(outside, Vec::<String>::new(), "nothing next to --out-dir");
+}
+
+#[test]
+fn a_reused_log_name_is_refused_naming_the_file_and_the_first_runs_files_stay() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let first = short_launch(dir.path(), &out, "exp1");
+    assert_eq!(first.status.code(), Some(0), "{}", stderr(&first));
+    let files = entries(&out);
+    assert_eq!(
+        files,
+        ["exp1-controller.mcap", "exp1-plant.mcap", "exp1.toml"],
+        "the first run's files"
+    );
+    let before: Vec<Vec<u8>> = files
+        .iter()
+        .map(|f| std::fs::read(out.join(f)).unwrap())
+        .collect();
+
+    let again = short_launch(dir.path(), &out, "exp1");
+    let err = stderr(&again);
+    assert_eq!(again.status.code(), Some(2), "{err}");
+    assert!(err.contains("already exists"), "{err}");
+    assert!(
+        err.contains(&out.join("exp1.toml").display().to_string()),
+        "names the file: {err}"
+    );
+    // `halc run` and plant-sim refuse an existing log of theirs before they start.
+    let cfg = support::write_config(dir.path(), "cfg-run", "t-run-reuse", |_| {});
+    for (exe, sub, file) in [
+        (support::halc_path(), Some("run"), "exp1-controller.mcap"),
+        (support::plant_sim_path(), None, "exp1-plant.mcap"),
+    ] {
+        let mut cmd = Command::new(&exe);
+        cmd.args(sub)
+            .arg("--config")
+            .arg(&cfg)
+            .arg("--out-dir")
+            .arg(&out)
+            .args(["--log-name", "exp1"])
+            .current_dir(dir.path());
+        let run = support::output_within(cmd, std::time::Duration::from_secs(30));
+        let err = stderr(&run);
+        assert_eq!(run.status.code(), Some(2), "{exe:?}: {err}");
+        assert!(
+            err.contains(&out.join(file).display().to_string()) && err.contains("already exists"),
+            "{exe:?} names the file: {err}"
+        );
+    }
+    // `halc replay --out` onto an existing file.
+    let log = out.join("exp1-controller.mcap");
+    let target = out.join("exp1-plant.mcap");
+    let replay = halc_in(
+        dir.path(),
+        &[
+            "replay",
+            log.to_str().unwrap(),
+            "--out",
+            target.to_str().unwrap(),
+        ],
+    );
+    let err = stderr(&replay);
+    assert_ne!(replay.status.code(), Some(0), "{err}");
+    assert!(
+        err.contains(&target.display().to_string()) && err.contains("already exists"),
+        "replay names the file: {err}"
+    );
+
+    assert_eq!(entries(&out), files, "no file added");
+    for (file, bytes) in files.iter().zip(&before) {
+        assert_eq!(
+            &std::fs::read(out.join(file)).unwrap(),
+            bytes,
+            "{file} unchanged"
+        );
+    }
+}
+
+#[test]
+fn an_os_error_is_said_once_in_the_error_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("a-file");
+    std::fs::write(&file, "").unwrap();
+    let out = file.join("runs");
+    let run = short_launch(dir.path(), &out, "x");
+    let err = stderr(&run);
+    assert_eq!(run.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains(&out.display().to_string()),
+        "names the directory: {err}"
+    );
+    assert_eq!(err.matches("(os error").count(), 1, "the cause once: {err}");
+    let cfg = support::write_config(dir.path(), "cfg-plant", "t-os-error-once", |_| {});
+    let mut cmd = Command::new(support::plant_sim_path());
+    cmd.arg("--config")
+        .arg(&cfg)
+        .arg("--out-dir")
+        .arg(&out)
+        .args(["--log-name", "x", "--duration", "0.01"])
+        .current_dir(dir.path());
+    let run = support::output_within(cmd, std::time::Duration::from_secs(60));
+    let err = stderr(&run);
+    assert_eq!(run.status.code(), Some(1), "{err}");
+    assert_eq!(err.matches("(os error").count(), 1, "the cause once: {err}");
+}

@@ -274,3 +274,82 @@ fn stale_cycles_write_no_command_and_no_state_and_the_command_topic_ends_with_th
     let out = output_within(cmd, Duration::from_secs(120));
     assert_exit(&out, 0);
 }
+
+/// `halc launch --fast` of a short run into `out` (which does not exist yet) as `run1`, with
+/// `edit` applied to the config; panics unless it succeeds.
+fn launch_into(
+    dir: &std::path::Path,
+    out: &std::path::Path,
+    edit: impl FnOnce(&mut halc::config::Config),
+) {
+    let robot = unique_robot("mode");
+    let config = write_config(dir, "cfg", &robot, |c| {
+        c.run.duration_s = 0.2;
+        edit(c);
+    });
+    // Under umask 0: the modes must not depend on the caller's umask.
+    let mut cmd = std::process::Command::new("sh");
+    cmd.args(["-c", "umask 0; exec \"$0\" \"$@\""])
+        .arg(halc_path())
+        .env("RUST_LOG", "warn")
+        .args(["launch", "--fast", "--log-name", "run1", "--config"])
+        .arg(&config)
+        .arg("--out-dir")
+        .arg(out);
+    let run = output_within(cmd, Duration::from_secs(120));
+    assert_exit(&run, 0);
+}
+
+/// Mode bits and group of `path`.
+fn mode_and_gid(path: &std::path::Path) -> (u32, u32) {
+    use std::os::unix::fs::{MetadataExt as _, PermissionsExt as _};
+    let meta = std::fs::metadata(path).unwrap();
+    (meta.permissions().mode() & 0o7777, meta.gid())
+}
+
+#[test]
+fn a_launched_runs_logs_config_and_new_directories_are_private_to_its_user() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("new").join("runs");
+    launch_into(dir.path(), &out, |_| {});
+    for d in [dir.path().join("new"), out.clone()] {
+        assert_eq!(
+            mode_and_gid(&d).0,
+            0o700,
+            "{} (created by halc)",
+            d.display()
+        );
+    }
+    for f in ["run1.toml", "run1-controller.mcap", "run1-plant.mcap"] {
+        assert_eq!(mode_and_gid(&out.join(f)).0, 0o600, "{f}");
+    }
+}
+
+#[test]
+fn with_a_record_group_the_files_are_group_readable_and_belong_to_that_group() {
+    // Any group of this host that is not the user's own primary group.
+    // SAFETY: getegid has no preconditions.
+    let own = unsafe { libc::getegid() };
+    let Some((group, gid)) = ["nogroup", "users", "daemon", "adm", "staff"]
+        .into_iter()
+        .filter_map(|g| halc::record::group_id(g).map(|id| (g, id)))
+        .find(|&(_, id)| id != own)
+    else {
+        println!("skipped: no second group on this host");
+        return;
+    };
+    // SAFETY: geteuid has no preconditions.
+    if unsafe { libc::geteuid() } != 0 {
+        println!("skipped: not root, and membership of {group} unknown");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("team");
+    launch_into(dir.path(), &out, |c| {
+        c.record.group = Some(group.to_owned())
+    });
+    assert_eq!(mode_and_gid(&out), (0o750, gid), "{}", out.display());
+    for f in ["run1.toml", "run1-controller.mcap", "run1-plant.mcap"] {
+        assert_eq!(mode_and_gid(&out.join(f)), (0o640, gid), "{f}");
+    }
+}

@@ -15,6 +15,7 @@ use clap::{Parser, ValueEnum};
 use halc::config::{Config, ConfigError, PlantClock, BUILT_IN_ORIGIN};
 use halc::drive::install_stop_signals;
 use halc::plant::{run_plant, PlantError, PlantOptions};
+use halc::record::{check_log_name, LogFileError, LogNameError};
 use std::io::IsTerminal as _;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -52,8 +53,9 @@ struct Args {
     /// Directory of the plant log, replacing the config's record.dir
     #[arg(long, value_name = "DIR")]
     out_dir: Option<PathBuf>,
-    /// Stem of the log file name: <DIR>/<STEM>-plant.mcap [default: <robot>-<UTC date-time>]
-    #[arg(long, value_name = "STEM")]
+    /// Stem of the log file name: <DIR>/<STEM>-plant.mcap [default: <robot>-<UTC date-time>];
+    /// no path separators, `..`, leading dot or control characters; an existing log is refused
+    #[arg(long, value_name = "STEM", value_parser = parse_log_name)]
     log_name: Option<String>,
     /// Do not record a log
     #[arg(long)]
@@ -121,6 +123,13 @@ fn run(args: Args) -> anyhow::Result<()> {
     opts.duration_s = args.duration;
     opts.log_stem = args.log_name;
     opts.stop_when_controller_leaves = args.exit_with_controller;
+    if opts.record {
+        // Before serving: never overwrite a log (the writer refuses too, but later).
+        let log = opts.log_path();
+        if log.symlink_metadata().is_ok() {
+            return Err(LogFileError::Exists { path: log }.into());
+        }
+    }
     let stop = install_stop_signals("plant-sim")?;
     let report = run_plant(opts, stop)?;
     if let Some(path) = &report.log_path {
@@ -129,18 +138,28 @@ fn run(args: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// `--log-name`: a usable file stem (clap reports a refused one as a usage error, exit 2).
+fn parse_log_name(name: &str) -> Result<String, LogNameError> {
+    check_log_name(name).map(|()| name.to_owned())
+}
+
 fn main() -> ExitCode {
     let args = Args::parse();
     init_tracing();
     match run(args) {
         Ok(()) => ExitCode::SUCCESS,
         Err(err) => {
-            // `{:#}` keeps anyhow's context chain on one line.
-            eprintln!("error: {err:#}");
+            // The context chain on one line, each cause once.
+            eprintln!(
+                "error: {}",
+                halc::error_text::error_chain_text(err.as_ref())
+            );
             // A config that describes no valid drive (e.g. a joint name over 31 bytes) is a
             // config error too.
             let config_error = |cause: &(dyn std::error::Error + 'static)| {
                 cause.is::<ConfigError>()
+                    || cause.is::<LogNameError>()
+                    || matches!(cause.downcast_ref(), Some(LogFileError::Exists { .. }))
                     || cause
                         .downcast_ref::<PlantError>()
                         .is_some_and(|e| matches!(e, PlantError::Description(_)))

@@ -386,6 +386,10 @@ pub struct RecordConfig {
     pub rotate_s: Option<f64>,
     /// Start a new file after this size [MB]; >= 1 when set.
     pub rotate_mb: Option<u64>,
+    /// The group that may read the logs and the resolved config (files `0640`, created
+    /// directories `0750`); `None` (the default): the owner only (`0600` / `0700`). Resolved
+    /// when the files are created, so a log replayed on another host does not need it.
+    pub group: Option<String>,
 }
 
 /// Values given on the command line that replace the file's.
@@ -504,6 +508,27 @@ mod tests {
     fn paper_default_equals_parsing_config_paper_toml() {
         let loaded = Config::load(&repo_file("config/paper.toml")).expect("paper.toml is valid");
         assert_eq!(loaded, Config::paper_default());
+    }
+
+    #[test]
+    fn the_config_accepts_exactly_the_robot_names_the_contract_accepts() {
+        let limit = crate::contract::MAX_ROBOT_NAME_LEN;
+        for len in [1, limit, limit + 1] {
+            let name = "r".repeat(len);
+            let config = Config::from_toml_str(&format!("[robot]\nname = \"{name}\"\n"), "t.toml");
+            let contract = crate::contract::service_names(&name);
+            assert_eq!(config.is_ok(), contract.is_ok(), "{len} characters");
+        }
+    }
+
+    #[test]
+    fn a_record_group_that_is_not_a_group_name_is_rejected() {
+        for bad in ["", "-x", "a b", "a/b"] {
+            let text = format!("[record]\ngroup = \"{bad}\"\n");
+            assert!(error_line(&text).contains("record.group"), "{bad:?}");
+        }
+        let ok = Config::from_toml_str("[record]\ngroup = \"robotics\"\n", "t.toml").unwrap();
+        assert_eq!(ok.record.group.as_deref(), Some("robotics"));
     }
 
     #[test]

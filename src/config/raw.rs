@@ -577,6 +577,9 @@ pub struct RawRecord {
     /// [MB].
     #[serde(skip_serializing_if = "Option::is_none")]
     pub rotate_mb: Option<u64>,
+    /// Group that may read the logs (default: the owner only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub group: Option<String>,
 }
 
 impl Default for RawRecord {
@@ -589,6 +592,7 @@ impl Default for RawRecord {
             ring_capacity: 8192,
             rotate_s: None,
             rotate_mb: None,
+            group: None,
         }
     }
 }
@@ -757,6 +761,7 @@ impl From<&Config> for RawConfig {
                 ring_capacity: c.record.ring_capacity,
                 rotate_s: c.record.rotate_s,
                 rotate_mb: c.record.rotate_mb,
+                group: c.record.group.clone(),
             },
         }
     }

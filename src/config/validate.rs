@@ -27,8 +27,9 @@ const TWO_LINKS: (usize, &str) = (2, "one per link of the two-link arm");
 /// A start or period is "a whole number of control periods" within this many periods (absorbs
 /// decimal rounding such as 0.1 * 3 without admitting a real half-sample).
 const WHOLE_PERIODS_TOLERANCE: f64 = 1e-6;
-/// Longest robot name (it prefixes every iceoryx2 service name).
-const MAX_ROBOT_NAME: usize = 32;
+/// Longest robot name (it prefixes every iceoryx2 service name): the contract's limit, so the
+/// config accepts exactly the names every entry point accepts.
+const MAX_ROBOT_NAME: usize = crate::contract::MAX_ROBOT_NAME_LEN;
 
 /// The error constructors and elementary checks, all bound to one origin and one arm model
 /// (which sets the length of per-joint and per-parameter vectors).
@@ -826,7 +827,24 @@ fn record(check: &Check, raw: &RawConfig) -> Result<RecordConfig, ConfigError> {
         Some(value) => Some(check.at_least_one("record.rotate_mb", value)?),
         None => None,
     };
+    let group_char = |c: char| c.is_ascii_alphanumeric() || matches!(c, '_' | '-' | '.');
+    if let Some(group) = &r.group {
+        if group.is_empty()
+            || group.len() > 32
+            || group.starts_with('-')
+            || !group.chars().all(group_char)
+        {
+            return Err(check.invalid(
+                "record.group",
+                format!(
+                    "must be a group name (1 to 32 characters of [A-Za-z0-9_.-], not starting \
+                     with `-`), got {group:?}"
+                ),
+            ));
+        }
+    }
     Ok(RecordConfig {
+        group: r.group.clone(),
         enabled: r.enabled,
         dir: PathBuf::from(&r.dir),
         chunk_ms: check.at_least_one("record.chunk_ms", r.chunk_ms)?,

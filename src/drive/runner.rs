@@ -54,8 +54,8 @@ use crate::contract::{
     DriveEndpoint, StatusWord,
 };
 use crate::record::{
-    clock_mode, EventCode, EventRecord, LogLayout, PlantCycleRecord, RecordStats, RecordWriteError,
-    RecordWriter, Recorder, RecorderOptions, RunMetadata, Severity, WriterHandle,
+    clock_mode, EventCode, EventRecord, LogFileError, LogLayout, PlantCycleRecord, RecordStats,
+    RecordWriteError, RecordWriter, Recorder, RecorderOptions, RunMetadata, Severity, WriterHandle,
     EVENT_TEXT_CAPACITY,
 };
 use crate::rt::{
@@ -264,13 +264,8 @@ pub enum RunnerError {
     #[error("drive RT set-up: {0}")]
     Rt(#[source] RtSetupError),
     /// The log directory could not be created.
-    #[error("cannot create the log directory {path}: {source}")]
-    LogDir {
-        /// The directory.
-        path: PathBuf,
-        /// The OS error.
-        source: std::io::Error,
-    },
+    #[error(transparent)]
+    LogDir(LogFileError),
     /// The recorder could not start or finish the log.
     #[error("drive log: {0}")]
     Record(#[source] RecordWriteError),
@@ -470,10 +465,10 @@ fn spawn_log(
     rt: &RtObtained,
 ) -> Result<(Recorder<PlantCycleRecord>, WriterHandle), RunnerError> {
     if let Some(dir) = log.path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|source| RunnerError::LogDir {
-            path: dir.to_path_buf(),
-            source,
-        })?;
+        log.recorder
+            .access
+            .create_dir(dir)
+            .map_err(RunnerError::LogDir)?;
     }
     let layout = LogLayout::new(description.dof(), 0).expect("a valid description fits the record");
     let mut meta = RunMetadata::new(log.config_toml.clone(), layout);

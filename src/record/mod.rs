@@ -69,6 +69,7 @@
 //! its [`ReadReport`] or a [`RecordReadError`], never a panic.
 
 mod encode;
+mod files;
 mod reader;
 mod records;
 mod ring;
@@ -78,6 +79,9 @@ mod timing;
 mod writer;
 
 pub use encode::{decode_cycle, decode_event, encode_cycle, encode_event, CdrError};
+pub use files::{
+    check_log_name, group_id, LogAccess, LogFileError, LogNameError, MAX_LOG_NAME_LEN,
+};
 pub use reader::{
     EventTables, FinalInfo, LogCycles, LogReader, ReadReport, RecordReadError, RunInfo,
     RECORD_LENGTH_LIMIT,

@@ -18,6 +18,7 @@ use mcap::records::{MessageHeader, Metadata};
 use mcap::{Attachment, McapError};
 
 use super::encode::{encode_cycle, encode_event, CdrError};
+use super::files::{LogAccess, LogFileError};
 use super::records::{EventCode, EventRecord, Severity};
 use super::ring::{DropCounter, DropCounts, Entry, Recorder, Shared};
 use super::schema::Channel as _;
@@ -69,6 +70,9 @@ pub struct RecorderOptions {
     pub ring_capacity: usize,
     /// Optional file rotation.
     pub rotate: Option<Rotation>,
+    /// Who may read the log files (owner only by default); an existing file is never
+    /// overwritten.
+    pub access: LogAccess,
     /// zstd compression level (0 = zstd's default).
     pub zstd_level: u32,
     /// Test hook: the writer sleeps this long after each record, to make it slower than the
@@ -85,6 +89,7 @@ impl Default for RecorderOptions {
             sync_interval_s: 2.0,
             ring_capacity: 8192,
             rotate: None,
+            access: LogAccess::Owner,
             zstd_level: 0,
             test_write_delay: None,
         }
@@ -171,8 +176,11 @@ pub enum RecordWriteError {
     /// An option is out of range.
     #[error("invalid recorder option: {0}")]
     InvalidOptions(&'static str),
-    /// The log file could not be created.
-    #[error("cannot create log file {path}: {source}")]
+    /// The log file could not be created (it exists, or the OS refused).
+    #[error(transparent)]
+    File(#[from] LogFileError),
+    /// A second handle on the new log file could not be opened.
+    #[error("cannot create log file {path}")]
     Create {
         /// The file.
         path: PathBuf,
@@ -389,10 +397,7 @@ impl Segment {
         options: &RecorderOptions,
         meta: &RunMetadata,
     ) -> Result<Self, RecordWriteError> {
-        let file = File::create(path).map_err(|source| RecordWriteError::Create {
-            path: path.to_path_buf(),
-            source,
-        })?;
+        let file = options.access.create_file(path)?;
         let sync_handle = file
             .try_clone()
             .map_err(|source| RecordWriteError::Create {

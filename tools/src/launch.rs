@@ -13,7 +13,6 @@
 //! multi-threaded parent), so it is a signal plant-sim treats as an idempotent stop request,
 //! not SIGTERM (whose second delivery forces an immediate exit).
 
-use std::fs;
 use std::os::unix::process::{CommandExt as _, ExitStatusExt as _};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
@@ -25,6 +24,8 @@ use halc::contract::{ContractOpenError, ControllerEndpoint};
 use halc::node::{
     controller_log_path, run_controller, ControllerError, ControllerOptions, ControllerReport,
 };
+use halc::plant::PLANT_LOG_SUFFIX;
+use halc::record::{check_log_name, LogAccess, LogFileError, LogNameError};
 use serde::Serialize;
 use thiserror::Error;
 
@@ -91,14 +92,13 @@ pub enum LaunchError {
         /// Where it was looked for.
         path: PathBuf,
     },
-    /// The output directory or the config file could not be written.
-    #[error("cannot write {path}: {source}")]
-    Write {
-        /// The path.
-        path: PathBuf,
-        /// The I/O error.
-        source: std::io::Error,
-    },
+    /// The log name cannot be used as a file stem.
+    #[error(transparent)]
+    LogName(#[from] LogNameError),
+    /// A file of the run exists already, or the output directory or the config file could not
+    /// be created.
+    #[error(transparent)]
+    File(#[from] LogFileError),
     /// plant-sim could not be started.
     #[error("cannot start {path}: {source}")]
     Spawn {
@@ -150,6 +150,26 @@ pub fn find_plant_sim() -> Result<PathBuf, LaunchError> {
     }
 }
 
+/// The files a launched run with stem `stem` creates in `dir`: the resolved config, then (when
+/// recording) the plant's and the controller's logs.
+pub fn run_files(dir: &Path, stem: &str, record: bool) -> Vec<PathBuf> {
+    let mut files = vec![dir.join(format!("{stem}.toml"))];
+    if record {
+        files.push(dir.join(format!("{stem}{PLANT_LOG_SUFFIX}")));
+        files.push(controller_log_path(dir, stem));
+    }
+    files
+}
+
+/// Fails with [`LogFileError::Exists`] for the first of `paths` that exists (a dangling symlink
+/// included): halc never overwrites the files of an earlier run.
+pub fn refuse_existing(paths: &[PathBuf]) -> Result<(), LogFileError> {
+    match paths.iter().find(|p| p.symlink_metadata().is_ok()) {
+        Some(path) => Err(LogFileError::Exists { path: path.clone() }),
+        None => Ok(()),
+    }
+}
+
 /// A run stem from the wall clock: `run-<unix seconds>-<pid>`.
 pub fn default_stem() -> String {
     let secs = SystemTime::now()
@@ -160,21 +180,15 @@ pub fn default_stem() -> String {
 
 /// Runs plant-sim + the controller; see the module docs for the order.
 pub fn launch(opts: &LaunchOptions, stop: &AtomicBool) -> Result<LaunchReport, LaunchError> {
-    fs::create_dir_all(&opts.out_dir).map_err(|source| LaunchError::Write {
-        path: opts.out_dir.clone(),
-        source,
-    })?;
-    let config_path = opts.out_dir.join(format!("{}.toml", opts.stem));
-    fs::write(&config_path, &opts.controller.config_toml).map_err(|source| LaunchError::Write {
-        path: config_path.clone(),
-        source,
-    })?;
-    let plant_log = opts
-        .record
-        .then(|| opts.out_dir.join(format!("{}-plant.mcap", opts.stem)));
-    let controller_log = opts
-        .record
-        .then(|| controller_log_path(&opts.out_dir, &opts.stem));
+    check_log_name(&opts.stem)?;
+    let files = run_files(&opts.out_dir, &opts.stem, opts.record);
+    refuse_existing(&files)?;
+    let access = LogAccess::from_group(opts.controller.experiment.config.record.group.as_deref());
+    access.create_dir(&opts.out_dir)?;
+    let config_path = files[0].clone();
+    access.write_new(&config_path, opts.controller.config_toml.as_bytes())?;
+    let plant_log = opts.record.then(|| files[1].clone());
+    let controller_log = opts.record.then(|| files[2].clone());
 
     let mut command = Command::new(&opts.plant_exe);
     command

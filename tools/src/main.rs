@@ -13,8 +13,11 @@ fn main() -> ExitCode {
     match cli::run() {
         Ok(code) => code,
         Err(err) => {
-            // `{:#}` keeps anyhow's context chain on one line.
-            eprintln!("error: {err:#}");
+            // The context chain on one line, each cause once.
+            eprintln!(
+                "error: {}",
+                halc::error_text::error_chain_text(err.as_ref())
+            );
             cli::exit_code_for(&err)
         }
     }

@@ -9,7 +9,10 @@ use clap::Args;
 use halc::config::{Config, Overrides, PlantClock};
 use halc::experiment::Experiment;
 use halc::node::{controller_log_path, run_controller, ControllerOptions, ControllerReport};
-use halc_tools::launch::{default_stem, find_plant_sim, launch, LaunchOptions};
+use halc::record::{check_log_name, LogAccess, LogNameError};
+use halc_tools::launch::{
+    default_stem, find_plant_sim, launch, refuse_existing, run_files, LaunchOptions,
+};
 
 use super::{signals, ConfigArg, ControllerArg, LoadedConfig, EXIT_FAILURE};
 
@@ -30,8 +33,9 @@ pub struct RunArgs {
     /// Directory of the logs and the resolved config [default: the config's record.dir]
     #[arg(long, value_name = "DIR")]
     pub out_dir: Option<PathBuf>,
-    /// File stem of this run's files [default: run-<unix seconds>-<pid>]
-    #[arg(long, value_name = "STEM")]
+    /// File stem of this run's files [default: run-<unix seconds>-<pid>]; no path separators,
+    /// `..`, leading dot or control characters; a stem whose files exist is refused
+    #[arg(long, value_name = "STEM", value_parser = parse_log_name)]
     pub log_name: Option<String>,
     /// Do not record MCAP logs
     #[arg(long)]
@@ -90,12 +94,19 @@ impl RunArgs {
     }
 }
 
+/// `--log-name`: a usable file stem (clap reports a refused one as a usage error, exit 2).
+pub fn parse_log_name(name: &str) -> Result<String, LogNameError> {
+    check_log_name(name).map(|()| name.to_owned())
+}
+
 /// `halc run`: the controller daemon against an already running drive.
 pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
-    let (loaded, _config, options, out_dir, _stem) = args.prepare()?;
-    if options.log_path.is_some() {
-        std::fs::create_dir_all(&out_dir)
-            .with_context(|| format!("cannot create {}", out_dir.display()))?;
+    let (loaded, config, options, out_dir, _stem) = args.prepare()?;
+    if let Some(log) = &options.log_path {
+        // Before waiting for the drive: the writer (which never overwrites) opens the log only
+        // once the drive has announced itself.
+        refuse_existing(std::slice::from_ref(log))?;
+        LogAccess::from_group(config.record.group.as_deref()).create_dir(&out_dir)?;
     }
     tracing::info!(config = %loaded.origin(), "halc run");
     let stop = signals::stop_flag();
@@ -106,6 +117,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
 /// `halc launch`: plant-sim as a child process, then the controller.
 pub fn launch_cmd(args: &RunArgs) -> anyhow::Result<ExitCode> {
     let (loaded, config, options, out_dir, stem) = args.prepare()?;
+    refuse_existing(&run_files(&out_dir, &stem, options.log_path.is_some()))?;
     let plant_exe = find_plant_sim()?;
     let plant_clock = if args.fast {
         PlantClock::Lockstep

@@ -23,6 +23,7 @@ use anyhow::Context as _;
 use clap::{Args, CommandFactory as _, Parser, Subcommand, ValueEnum};
 use halc::config::{Config, ConfigError};
 use halc::control::ControllerKind;
+use halc::record::{LogFileError, LogNameError};
 
 /// Exit code of a run that failed or faulted at run time.
 pub const EXIT_FAILURE: u8 = 1;
@@ -234,9 +235,15 @@ pub fn run() -> anyhow::Result<ExitCode> {
     }
 }
 
-/// The exit code for an error that ended the run: 2 for config errors, 1 for everything else.
+/// The exit code for an error that ended the run: 2 for config errors, a refused log name and
+/// a log name whose files exist (found before the run starts), 1 for everything else.
 pub fn exit_code_for(err: &anyhow::Error) -> ExitCode {
-    if err.chain().any(|cause| cause.is::<ConfigError>()) {
+    let usage = |cause: &(dyn std::error::Error + 'static)| {
+        cause.is::<ConfigError>()
+            || cause.is::<LogNameError>()
+            || matches!(cause.downcast_ref(), Some(LogFileError::Exists { .. }))
+    };
+    if err.chain().any(usage) {
         ExitCode::from(EXIT_USAGE)
     } else {
         ExitCode::from(EXIT_FAILURE)
