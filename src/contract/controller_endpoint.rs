@@ -22,6 +22,7 @@ use super::error::{
     ContractOpenError, ContractReceiveError, ContractSendError, ContractWaitError, PortError,
 };
 use super::messages::{JointState, TorqueCommand};
+use super::node_counter::create_node;
 use super::services::{
     check_writer_entry, cleanup_dead_nodes, open_blackboard, open_event, read_newest, reader_entry,
     service_names, writer_owner, BlackboardService, ContractKey, EventService, OwnerState,
@@ -65,11 +66,7 @@ impl ControllerEndpointBuilder {
                     reason: "iceoryx2 rejects the derived node name",
                 }
             })?;
-        let node = NodeBuilder::new()
-            .name(&node_name)
-            .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<ipc::Service>()
-            .map_err(|source| ContractOpenError::NodeCreation { source })?;
+        let node = create_node(&node_name)?;
         let state_service = open_blackboard::<JointState>(&node, &names.joint_state)?;
         let state_reader = state_service
             .reader_builder()

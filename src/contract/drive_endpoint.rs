@@ -26,6 +26,7 @@ use super::error::{
     ContractOpenError, ContractReceiveError, ContractSendError, ContractWaitError, PortError,
 };
 use super::messages::{JointState, TorqueCommand};
+use super::node_counter::create_node;
 use super::services::{
     check_writer_entry, cleanup_dead_nodes, open_or_create_blackboard, open_or_create_event,
     read_newest, reader_entry, service_names, writer_owner, BlackboardService, ContractKey,
@@ -86,11 +87,7 @@ impl DriveEndpointBuilder {
                 reason: "iceoryx2 rejects the derived node name",
             }
         })?;
-        let node = NodeBuilder::new()
-            .name(&node_name)
-            .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<ipc::Service>()
-            .map_err(|source| ContractOpenError::NodeCreation { source })?;
+        let node = create_node(&node_name)?;
 
         // The initial value of a new blackboard is never delivered: readers only take values
         // written after they opened (see `DriveEndpoint::receive_command`).

@@ -32,6 +32,30 @@ pub enum ContractOpenError {
         /// The iceoryx2 failure.
         source: NodeCreationFailure,
     },
+    /// The iceoryx2 node counter in `/dev/shm` belongs to another user, who can rewrite it at
+    /// any time (see `contract::node_counter`).
+    #[error(
+        "the iceoryx2 node counter {path} belongs to uid {owner}, not to this user (uid {me}): \
+         another local user can corrupt it at any time, so halc does not use it; have its owner \
+         or root remove it while no iceoryx2 process runs, or give halc a private iceoryx2 \
+         `global.prefix` (docs/fault-model.md, Other local users)"
+    )]
+    NodeCounterForeign {
+        /// The counter file.
+        path: std::path::PathBuf,
+        /// Its owner's uid.
+        owner: u32,
+        /// Our effective uid.
+        me: u32,
+    },
+    /// Our iceoryx2 node counter could not be made private or, corrupted, removed.
+    #[error("the iceoryx2 node counter {path}: {reason}")]
+    NodeCounterRepair {
+        /// The counter file.
+        path: std::path::PathBuf,
+        /// What failed.
+        reason: String,
+    },
     /// The node list could not be read while cleaning up dead nodes (typically: the iceoryx2
     /// directory `/tmp/iceoryx2` belongs to another user).
     #[error(

@@ -22,6 +22,7 @@ mod drive_endpoint;
 mod error;
 mod logging;
 mod messages;
+mod node_counter;
 mod services;
 
 use core::time::Duration;
@@ -42,6 +43,7 @@ pub use logging::init_iceoryx2_logging;
 pub use messages::{
     CommandMode, JointState, MessageError, StatusWord, TorqueCommand, CONTRACT_VERSION, MAX_DOF,
 };
+pub use node_counter::{create_node, guard_node_counter, node_counter_files};
 pub use services::{
     blackboard_settings, check_writer_entry, cleanup_dead_nodes, event_settings, open_blackboard,
     open_event, open_or_create_blackboard, open_or_create_event, reader_entry, service_names,
