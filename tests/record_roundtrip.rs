@@ -340,7 +340,10 @@ fn an_invalid_layout_or_an_uncreatable_path_is_a_typed_error() {
         options(8),
         meta(2, 5),
     );
-    assert!(matches!(missing_dir, Err(RecordWriteError::Create { .. })));
+    assert!(matches!(
+        missing_dir,
+        Err(RecordWriteError::File(halc::record::LogFileError::Create { .. }))
+    ));
 }
 
 use halc::record::RunMetadata;
