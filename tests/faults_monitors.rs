@@ -29,7 +29,7 @@ fn the_unfiltered_law_is_stopped_by_the_torque_rate_monitor_before_40_s_in_sim_a
     let mut config = repo_config("paper-unfiltered.toml");
     config.robot.name = unique_robot("rate");
     config.run.duration_s = 40.0;
-    let cfg = write(dir.path(), "unfiltered", &config);
+    let cfg = write(dir.path(), "unfiltered-in", &config);
     // Summaries equal bit for bit (asserted inside), both stopped by the same monitor.
     let run = sim_and_launch_fast(dir.path(), &cfg, "unfiltered");
     assert_eq!(run.codes, (Some(1), Some(1)), "{}", run.launch.output());

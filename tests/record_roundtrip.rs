@@ -342,7 +342,9 @@ fn an_invalid_layout_or_an_uncreatable_path_is_a_typed_error() {
     );
     assert!(matches!(
         missing_dir,
-        Err(RecordWriteError::File(halc::record::LogFileError::Create { .. }))
+        Err(RecordWriteError::File(
+            halc::record::LogFileError::Create { .. }
+        ))
     ));
 }
 

@@ -46,7 +46,7 @@ fn the_ur5_config_runs_in_sim_and_launch_fast_bit_equal_and_replays_bit_exact() 
     config.robot.name = unique_robot("ur5");
     config.run.duration_s = 4.0;
     // Written resolved: the URDF path in the copy is absolute, so it loads from anywhere.
-    let cfg = write(dir.path(), "ur5", &config);
+    let cfg = write(dir.path(), "ur5-in", &config);
     let run = sim_and_launch_fast(dir.path(), &cfg, "ur5");
     assert_eq!(
         run.codes,
@@ -300,7 +300,7 @@ fn the_ur5_with_three_joints_controlled_and_the_wrist_held_runs_in_sim_and_launc
         text.contains("[robot.held]\nwrist_1_joint = -1.5\nwrist_2_joint = -1.5\n"),
         "{text}"
     );
-    let cfg = write(dir.path(), "ur5sub", &config);
+    let cfg = write(dir.path(), "ur5sub-in", &config);
     let run = sim_and_launch_fast(dir.path(), &cfg, "ur5sub");
     assert_eq!(
         run.codes,
@@ -611,7 +611,7 @@ fn a_ur5_log_outlives_its_urdfs(after: AfterTheRun) {
     raw.robot.urdf.as_mut().unwrap().file = robot_urdf.display().to_string();
     raw.plant.urdf.as_mut().unwrap().file = Some(plant_urdf.display().to_string());
     let config = Config::try_from(raw).unwrap();
-    let cfg = write(dir.path(), "ur5copy", &config);
+    let cfg = write(dir.path(), "ur5copy-in", &config);
     let run = sim_and_launch_fast(dir.path(), &cfg, "ur5copy");
     assert_eq!(
         run.codes,

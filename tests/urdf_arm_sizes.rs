@@ -121,7 +121,7 @@ fn through_every_tool(arm: &Arm) {
 
     // sim == launch --fast: the summaries (sim_and_launch_fast) and every record.
     let config = robust(arm.file, &unique_robot(stem));
-    let cfg = write(dir, stem, &config);
+    let cfg = write(dir, &format!("{stem}-in"), &config);
     let run = sim_and_launch_fast(dir, &cfg, stem);
     assert_eq!(
         run.codes,
