@@ -210,3 +210,64 @@ fn compare_prints_one_table_of_the_four_controllers_and_writes_its_figure() {
         text(&out.stderr)
     );
 }
+
+/// Runs `halc <sub> <file>` with a time limit and a 2 GiB address-space limit, so a reader that
+/// blocks or reads without end fails the test instead of hanging it or filling the memory.
+fn halc_limited(sub: &str, file: &Path) -> Output {
+    use std::os::unix::process::CommandExt as _;
+    let mut cmd = Command::new(crate::support::halc_path());
+    cmd.arg(sub).arg(file).env_remove("RUST_LOG");
+    // SAFETY: setrlimit is async-signal-safe; the closure touches nothing else.
+    unsafe {
+        cmd.pre_exec(|| {
+            let limit = libc::rlimit {
+                rlim_cur: 2 << 30,
+                rlim_max: 2 << 30,
+            };
+            if libc::setrlimit(libc::RLIMIT_AS, &limit) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+    crate::support::output_within(cmd, std::time::Duration::from_secs(30))
+}
+
+#[test]
+fn report_replay_and_plot_refuse_a_fifo_and_dev_zero_at_once_naming_them() {
+    let dir = scratch_dir("cli_not_a_file");
+    let fifo = dir.join("log.mcap");
+    let c_path = std::ffi::CString::new(s(&fifo)).unwrap();
+    // SAFETY: a valid NUL-terminated path.
+    assert_eq!(unsafe { libc::mkfifo(c_path.as_ptr(), 0o600) }, 0, "mkfifo");
+    let link = dir.join("link-to-fifo.mcap");
+    std::os::unix::fs::symlink(&fifo, &link).unwrap();
+    let zero = Path::new("/dev/zero");
+    for (file, what) in [
+        (fifo.as_path(), "is a FIFO (named pipe), not a regular file"),
+        (link.as_path(), "is a FIFO (named pipe), not a regular file"),
+        (zero, "is a character device, not a regular file"),
+        (dir.as_path(), "is a directory, not a regular file"),
+    ] {
+        for sub in ["report", "replay", "plot"] {
+            let out = halc_limited(sub, file);
+            let err = text(&out.stderr);
+            assert_eq!(
+                out.status.code(),
+                Some(2),
+                "{sub} {}: {err}",
+                file.display()
+            );
+            assert_eq!(err.lines().count(), 1, "{sub}: one line: {err}");
+            assert!(err.starts_with("error: "), "{sub}: {err}");
+            assert!(err.contains(s(file)), "{sub} names the path: {err}");
+            assert!(err.contains(what), "{sub} says `{what}`: {err}");
+            assert!(out.stdout.is_empty(), "{sub}: nothing on stdout");
+        }
+    }
+    // A symlink to a log is followed.
+    let good = dir.join("link-to-good.mcap");
+    std::os::unix::fs::symlink(&good_log().0, &good).unwrap();
+    let out = halc(&["report", s(&good)]);
+    assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
+}

@@ -37,7 +37,7 @@ fn a_sigkilled_plant_is_detected_within_state_timeout_cycles_and_the_controller_
 
     let log = complete_log(&controller_log(dir.path(), "kp"));
     let records = log.controller_cycles().unwrap();
-    let (fresh, stale_after) = last_fresh(records);
+    let (fresh, stale_after) = last_fresh(&records);
     let stop_k = records.last().unwrap().cycle;
     // Stopped at the first cycle that was state_timeout slots (skipped slots count) after the
     // last fresh state, and every cycle in between was stale.
@@ -109,7 +109,7 @@ fn a_plant_sigkilled_under_halc_launch_fast_stops_the_controller_naming_the_sign
 
     let log = complete_log(&controller_log(dir.path(), "kl"));
     let records = log.controller_cycles().unwrap();
-    let (fresh, stale_after) = last_fresh(records);
+    let (fresh, stale_after) = last_fresh(&records);
     // Fast mode: one bounded wait (max(state_timeout periods, 500 ms)) without a state ends it.
     assert_eq!(stale_after, 1, "one stale cycle in fast mode");
     let stop_k = records.last().unwrap().cycle;
@@ -181,7 +181,7 @@ fn sigkilled_controller_trips_the_watchdog(clock: PlantClock, tag: &str) {
 
     let log = complete_log(&plant_log(dir.path(), tag));
     let records = log.plant_cycles().unwrap();
-    let (cmd, trip, latency_ms) = watchdog_trip(records);
+    let (cmd, trip, latency_ms) = watchdog_trip(&records);
     println!("{tag}: watchdog tripped {latency_ms:.1} ms after the last command (watchdog_ms 250)");
     assert!(
         latency_ms >= 250.0 - 1.0,

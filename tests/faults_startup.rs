@@ -254,7 +254,7 @@ fn halc_sim_moves_to_the_start_exactly_as_launch_fast_does_cycle_by_cycle() {
     let log = complete_log(&controller_log(dir.path(), "mts"));
     assert_records_equal(
         "launch --fast vs sim, move to start",
-        log.controller_cycles().unwrap(),
+        &log.controller_cycles().unwrap(),
         &sim,
     );
 }

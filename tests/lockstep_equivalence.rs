@@ -58,7 +58,7 @@ fn a_two_process_lockstep_run_is_bit_identical_to_the_in_process_sim() {
     // Every field but the loop timing, bit for bit: the state received, the torque sent, the
     // law's terms, the sequence numbers and the flags.
     let sim_records: Vec<ControllerCycleRecord> = cycles.iter().map(|(_, r)| *r).collect();
-    assert_records_equal("launch --fast vs sim", records, &sim_records);
+    assert_records_equal("launch --fast vs sim", &records, &sim_records);
     for (r, (state, _)) in records.iter().zip(&cycles) {
         assert_eq!(r.state_seq, r.cycle, "state k answers command k - 1");
         for j in 0..2 {

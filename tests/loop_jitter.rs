@@ -353,7 +353,7 @@ fn check_plant_log(run: &Run, clock: PlantClock, facts: &ControllerFacts) -> (u6
         report.warnings
     );
     assert_eq!(log.drops().unwrap().total(), 0, "[{label}]");
-    let plant: &[PlantCycleRecord] = log.plant_cycles().unwrap();
+    let plant: &[PlantCycleRecord] = &log.plant_cycles().unwrap();
     let summary: serde_json::Value =
         serde_json::from_str(log.summary_json().expect("plant summary")).unwrap();
     assert_eq!(summary["dropped_cycles"], 0, "[{label}]");

@@ -40,7 +40,7 @@ fn assert_cycles_genuine(log: &LogReader, written: &[ControllerCycleRecord]) {
         let original = written
             .get(c.cycle as usize)
             .unwrap_or_else(|| panic!("invented cycle {}", c.cycle));
-        assert_eq!(first_difference(original, c), None, "cycle {}", c.cycle);
+        assert_eq!(first_difference(original, &c), None, "cycle {}", c.cycle);
     }
 }
 

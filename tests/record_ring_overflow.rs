@@ -84,7 +84,7 @@ fn a_ring_filled_faster_than_the_writer_drains_counts_drops_and_never_blocks() {
     assert_eq!(missing + cycles.len() as u64, last - cycles[0].cycle + 1);
     for c in cycles {
         assert_eq!(
-            halc::record::first_difference(&records[c.cycle as usize], c),
+            halc::record::first_difference(&records[c.cycle as usize], &c),
             None
         );
     }

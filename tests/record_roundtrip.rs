@@ -101,7 +101,7 @@ fn controller_records_round_trip_bit_for_bit_through_the_writer_thread() {
     assert_eq!(cycles.len(), written.len());
     for (k, (a, b)) in written.iter().zip(cycles).enumerate() {
         assert_eq!(b.cycle, k as u64);
-        assert_eq!(first_difference(a, b), None, "cycle {k}");
+        assert_eq!(first_difference(a, &b), None, "cycle {k}");
     }
     assert_eq!(log.events(), &events[..]);
     assert!(log.plant_cycles().is_err());
@@ -235,7 +235,7 @@ fn plant_records_round_trip_bit_for_bit_with_the_largest_dof() {
     let cycles = log.plant_cycles().unwrap();
     assert_eq!(cycles.len(), 2000);
     for (a, b) in written.iter().zip(cycles) {
-        assert_eq!(first_difference(a, b), None, "seq {}", a.seq);
+        assert_eq!(first_difference(a, &b), None, "seq {}", a.seq);
     }
     assert_eq!(log.events(), &[trip]);
     assert_eq!(log.summary_json(), None);

@@ -146,7 +146,7 @@ fn a_sigkilled_plant_recorder_loses_at_most_the_last_chunk() {
     let _timing = support::timing_lock();
     let (kill_ns, path, _dir) = kill_probe_after("plant", Duration::from_secs(3));
     let log = LogReader::open(&path).unwrap();
-    let cycles: &[PlantCycleRecord] = log.plant_cycles().unwrap();
+    let cycles: &[PlantCycleRecord] = &log.plant_cycles().unwrap();
     let stamps: Vec<_> = cycles.iter().map(|c| (c.seq, c.stamp_ns)).collect();
     check_recovered("plant", &stamps, kill_ns, &log);
 }

@@ -89,7 +89,8 @@ fn a_log_without_a_final_summary_recomputes_the_periods_and_warns_about_theta_ha
     assert_eq!(r.report.summary.cycles, sim.cycles);
     assert_eq!(r.report.summary.fault, None);
     let reader = LogReader::open(&path).unwrap();
-    let last = reader.controller_cycles().unwrap().last().unwrap();
+    let cycles = reader.controller_cycles().unwrap();
+    let last = cycles.last().unwrap();
     assert_eq!(r.report.summary.theta_hat, last.theta_hat[..5].to_vec());
     assert!(
         r.warnings.iter().any(|w| w.contains("theta_hat")),
@@ -307,4 +308,81 @@ fn synthetic_timing_is_plausible_and_misses_some_deadlines() {
     assert!((1..100).contains(&misses), "{misses} misses");
     let st = LoopStats::from_timings(1_000_000, &timings);
     assert!(st.lateness_us().p50 > 20.0 && st.lateness_us().p50 < 50.0);
+}
+
+/// Runs `halc <args>` to its end (at most `timeout`) and returns its exit code and its own peak
+/// resident size [kB] (`ru_maxrss` of `wait4` on that child alone, not the children of the
+/// whole test process).
+fn exit_and_peak_rss_kb(args: &[&std::ffi::OsStr], timeout: std::time::Duration) -> (i32, i64) {
+    use std::process::{Command, Stdio};
+    // Reaped by the `wait4` below (which also gives its rusage), not by `Child::wait`.
+    #[allow(clippy::zombie_processes)]
+    let child = Command::new(crate::support::halc_path())
+        .args(args)
+        .env_remove("RUST_LOG")
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("spawn halc");
+    let pid = child.id() as libc::pid_t;
+    let start = std::time::Instant::now();
+    let mut status = 0;
+    // SAFETY: rusage is plain data; wait4 fills it and the status for this pid only.
+    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+    loop {
+        // SAFETY: valid pointers; WNOHANG polls.
+        let r = unsafe { libc::wait4(pid, &mut status, libc::WNOHANG, &mut usage) };
+        assert!(r >= 0, "wait4: {}", std::io::Error::last_os_error());
+        if r == pid {
+            break;
+        }
+        if start.elapsed() > timeout {
+            // SAFETY: the child is ours and not reaped yet.
+            unsafe { libc::kill(pid, libc::SIGKILL) };
+            panic!("halc {args:?} did not finish within {timeout:?}");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    assert!(libc::WIFEXITED(status), "halc {args:?} died: {status}");
+    (libc::WEXITSTATUS(status), usage.ru_maxrss)
+}
+
+#[test]
+fn report_and_replay_memory_stays_bounded_whatever_the_log_length() {
+    let dir = scratch_dir("report_log_bounded_memory");
+    let (short, _) = sim_log(
+        &paper(ControllerKind::Hybrid, 30.0),
+        &dir,
+        "short.mcap",
+        true,
+    );
+    let (long, _) = sim_log(
+        &paper(ControllerKind::Hybrid, 120.0),
+        &dir,
+        "long.mcap",
+        true,
+    );
+    let sizes = [&short, &long].map(|p| std::fs::metadata(p).unwrap().len());
+    assert!(
+        sizes[1] > 3 * sizes[0],
+        "the long log is ~4x the short one: {sizes:?}"
+    );
+    let timeout = std::time::Duration::from_secs(300);
+    for sub in ["report", "replay"] {
+        let [(short_exit, short_kb), (long_exit, long_kb)] = [&short, &long]
+            .map(|log| exit_and_peak_rss_kb(&[sub.as_ref(), log.as_os_str()], timeout));
+        // Replay reads every cycle of these sim logs and names a difference in the last one's
+        // loop flags (the sim log marks it LAST, which the replayed cycle cannot know): exit 1.
+        let expected = if sub == "replay" { 1 } else { 0 };
+        assert_eq!((short_exit, long_exit), (expected, expected), "{sub}");
+        // Reading everything into memory grows with the log (4x the cycles: 4x the records);
+        // streaming leaves the peak where the short log put it, up to allocator noise.
+        assert!(
+            (long_kb as f64) < 1.5 * short_kb as f64 + 8.0 * 1024.0,
+            "{sub}: peak RSS {short_kb} kB for {} B, {long_kb} kB for {} B",
+            sizes[0],
+            sizes[1]
+        );
+    }
 }

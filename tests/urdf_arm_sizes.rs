@@ -148,7 +148,7 @@ fn through_every_tool(arm: &Arm) {
     assert_eq!((log.layout().dof, log.layout().n_params), (dof, n_params));
     assert_records_equal(
         "launch --fast vs sim",
-        log.controller_cycles().unwrap(),
+        &log.controller_cycles().unwrap(),
         &sim_records,
     );
     let plant_path = plant_log(dir, stem);

@@ -66,7 +66,9 @@
 //! # Reading
 //! [`LogReader::open`] is the one reader: summary fast path for finished files, a linear walk
 //! for crashed ones, every chunk CRC-checked, every length bounded; damage becomes warnings in
-//! its [`ReadReport`] or a [`RecordReadError`], never a panic.
+//! its [`ReadReport`] or a [`RecordReadError`], never a panic. It streams: the cycles come from
+//! [`LogReader::controller_cycles_iter`] / [`LogReader::plant_cycles_iter`] a chunk at a time, so
+//! memory stays bounded whatever the log's length; what is not a regular file is refused.
 
 mod encode;
 mod reader;
@@ -79,7 +81,7 @@ mod writer;
 
 pub use encode::{decode_cycle, decode_event, encode_cycle, encode_event, CdrError};
 pub use reader::{
-    EventTables, FinalInfo, LogCycles, LogReader, ReadReport, RecordReadError, RunInfo,
+    CycleIter, EventTables, FinalInfo, LogReader, ReadReport, RecordReadError, RunInfo,
     RECORD_LENGTH_LIMIT,
 };
 pub use records::{

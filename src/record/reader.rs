@@ -5,10 +5,22 @@
 //! corruption become warnings in the [`ReadReport`] (the damaged chunk is skipped, or reading
 //! stops at a damaged record frame) or a [`RecordReadError`] when nothing usable is left; it
 //! never panics. Messages are decoded and reassembled per cycle by their `cycle` field.
+//!
+//! Memory stays bounded whatever the log's length: the file is read a record or a chunk at a
+//! time (positioned reads, no memory map: mapped pages would count in the reader's resident
+//! size), never whole. [`LogReader::open`] walks it once for everything but the cycles (channels,
+//! metadata, URDF copies, events, the read report with its gaps, the cycle count);
+//! [`LogReader::controller_cycles_iter`] and [`LogReader::plant_cycles_iter`] walk it again and
+//! hand the cycles over one by one, in cycle order, holding at most a chunk's worth. Only what
+//! is not a regular file (a FIFO, a device, a directory) is refused before it is opened: a FIFO
+//! would block the open and `/dev/zero` never ends.
 
-use std::collections::{BTreeMap, HashMap};
-use std::io::{Read, Seek};
+use std::collections::{BTreeMap, HashMap, VecDeque};
+use std::fs::File;
+use std::io::{Read, Seek, SeekFrom};
+use std::os::unix::fs::{FileExt as _, FileTypeExt as _, OpenOptionsExt as _};
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use mcap::records::{op, Record};
 use mcap::sans_io::{
@@ -46,6 +58,16 @@ pub enum RecordReadError {
         path: PathBuf,
         /// The OS error.
         source: std::io::Error,
+    },
+    /// The path is not a regular file (after following symlinks): a FIFO, a device, a
+    /// socket or a directory. Refused before opening it (a FIFO would block the open, a
+    /// device like `/dev/zero` never ends).
+    #[error("{path} is {kind}, not a regular file: not a log")]
+    NotAFile {
+        /// The path.
+        path: PathBuf,
+        /// What it is ("a FIFO (named pipe)", "a character device", ...).
+        kind: &'static str,
     },
     /// The file is empty.
     #[error("{path} is empty (0 bytes): not an MCAP log")]
@@ -167,82 +189,45 @@ pub struct EventTables {
     pub severities: BTreeMap<u8, String>,
 }
 
-/// Cycles of either role.
-#[derive(Clone, Debug, PartialEq)]
-pub enum LogCycles {
-    /// Controller cycles, sorted by cycle.
-    Controller(Vec<ControllerCycleRecord>),
-    /// Plant steps, sorted by sequence number.
-    Plant(Vec<PlantCycleRecord>),
-}
-
-/// A decoded halc log.
+/// A halc log, opened and checked: its metadata, events and read report in memory, its cycles
+/// read on demand ([`LogReader::controller_cycles_iter`], [`LogReader::plant_cycles_iter`]).
 #[derive(Clone, Debug)]
 pub struct LogReader {
     path: PathBuf,
+    source: Source,
     role: Role,
     layout: LogLayout,
     run: Option<RunInfo>,
     final_info: Option<FinalInfo>,
     event_tables: Option<EventTables>,
     urdfs: BTreeMap<PathBuf, Vec<u8>>,
-    cycles: LogCycles,
+    cycle_count: u64,
     final_command: Option<ControllerCycleRecord>,
     events: Vec<EventRecord>,
     report: ReadReport,
 }
 
 impl LogReader {
-    /// Reads and decodes the log at `path`.
+    /// Opens the log at `path` and reads everything but its cycles (one walk through the file
+    /// in bounded memory). What is not a regular file is refused before it is opened.
     pub fn open(path: impl AsRef<Path>) -> Result<Self, RecordReadError> {
         let path = path.as_ref();
-        let bytes = std::fs::read(path).map_err(|source| RecordReadError::Open {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        Self::from_bytes(path, &bytes)
+        let (source, len) = open_regular(path)?;
+        Self::read(path, source, len)
     }
 
     /// Decodes a log held in memory; `path` only names it in messages.
     pub fn from_bytes(path: impl AsRef<Path>, bytes: &[u8]) -> Result<Self, RecordReadError> {
-        let path = path.as_ref().to_path_buf();
-        if bytes.is_empty() {
-            return Err(RecordReadError::Empty { path });
-        }
-        if !bytes.starts_with(MAGIC) {
-            return Err(RecordReadError::NotMcap { path });
-        }
-        let mut scan = Scan::new(path.clone(), bytes.len() as u64);
-        scan.read_header(bytes);
-        let finalised =
-            bytes.len() >= 2 * MAGIC.len() + FOOTER_RECORD_LEN && bytes.ends_with(MAGIC);
-        let summary = if !finalised {
-            Err(
-                "the file has no footer: the writer did not finish (crash, kill or still running)"
-                    .to_string(),
-            )
-        } else {
-            match check_summary_crc(bytes)
-                .and_then(|()| read_summary(bytes).map_err(|e| e.to_string()))
-            {
-                Ok(Some(summary)) if !summary.chunk_indexes.is_empty() => Ok(summary),
-                Ok(_) => Err("the file has no summary section".to_string()),
-                Err(e) => Err(format!("the summary section is unreadable ({e})")),
-            }
-        };
-        match summary {
-            Ok(summary) => {
-                scan.report.complete = true;
-                if let Err(w) = check_data_crc(bytes) {
-                    scan.report.warn(w);
-                }
-                scan.read_indexed(bytes, &summary);
-            }
-            Err(why) => {
-                scan.report.warn(format!("{why}; read linearly"));
-                scan.read_linear(bytes);
-            }
-        }
+        Self::read(
+            path.as_ref(),
+            Source::Memory(Arc::from(bytes)),
+            bytes.len() as u64,
+        )
+    }
+
+    fn read(path: &Path, source: Source, len: u64) -> Result<Self, RecordReadError> {
+        let mut scan = Scan::start(path.to_path_buf(), source, len, Pass::Index)?;
+        while scan.step() {}
         scan.into_log()
     }
 
@@ -297,17 +282,53 @@ impl LogReader {
         self.final_info.as_ref()?.summary_json.as_deref()
     }
 
-    /// All complete cycles, of either role.
-    pub fn cycles(&self) -> &LogCycles {
-        &self.cycles
+    /// Complete cycles in the log (controller cycles or plant steps; the final command is not one).
+    pub fn cycle_count(&self) -> u64 {
+        self.cycle_count
     }
 
-    /// The controller cycles (sorted, complete ones only).
-    pub fn controller_cycles(&self) -> Result<&[ControllerCycleRecord], RecordReadError> {
-        match &self.cycles {
-            LogCycles::Controller(c) => Ok(c),
-            LogCycles::Plant(_) => Err(self.wrong_role(Role::Controller)),
+    /// The controller cycles (complete ones only) in cycle order, read from the file as the
+    /// iteration goes: memory stays bounded whatever the log's length. An item is an error only
+    /// when the file cannot be read again (changed or removed since it was opened), and is the
+    /// last one.
+    pub fn controller_cycles_iter(
+        &self,
+    ) -> Result<CycleIter<ControllerCycleRecord>, RecordReadError> {
+        if self.role != Role::Controller {
+            return Err(self.wrong_role(Role::Controller));
         }
+        self.cycles_iter(|a| match a {
+            AnyAssembly::Controller(a) => Some(&mut a.ready),
+            AnyAssembly::Plant(_) => None,
+        })
+    }
+
+    /// The plant steps (complete ones only) in sequence order, read as the iteration goes (see
+    /// [`Self::controller_cycles_iter`]).
+    pub fn plant_cycles_iter(&self) -> Result<CycleIter<PlantCycleRecord>, RecordReadError> {
+        if self.role != Role::Plant {
+            return Err(self.wrong_role(Role::Plant));
+        }
+        self.cycles_iter(|a| match a {
+            AnyAssembly::Plant(a) => Some(&mut a.ready),
+            AnyAssembly::Controller(_) => None,
+        })
+    }
+
+    fn cycles_iter<R>(&self, ready: ReadyOf<R>) -> Result<CycleIter<R>, RecordReadError> {
+        let len = self.report.bytes;
+        let scan = Scan::start(self.path.clone(), self.source.clone(), len, Pass::Cycles)?;
+        Ok(CycleIter {
+            scan,
+            ready,
+            done: false,
+        })
+    }
+
+    /// Every controller cycle in memory (about 1.3 kB each): for small logs (tests). The tools
+    /// use [`Self::controller_cycles_iter`].
+    pub fn controller_cycles(&self) -> Result<Vec<ControllerCycleRecord>, RecordReadError> {
+        self.controller_cycles_iter()?.collect()
     }
 
     /// The controller's final command, the `TORQUE_OFF` sent after the last slot (its
@@ -317,12 +338,10 @@ impl LogReader {
         self.final_command.as_ref()
     }
 
-    /// The plant steps (sorted, complete ones only).
-    pub fn plant_cycles(&self) -> Result<&[PlantCycleRecord], RecordReadError> {
-        match &self.cycles {
-            LogCycles::Plant(c) => Ok(c),
-            LogCycles::Controller(_) => Err(self.wrong_role(Role::Plant)),
-        }
+    /// Every plant step in memory: for small logs (tests). The tools use
+    /// [`Self::plant_cycles_iter`].
+    pub fn plant_cycles(&self) -> Result<Vec<PlantCycleRecord>, RecordReadError> {
+        self.plant_cycles_iter()?.collect()
     }
 
     /// The events, in file order.
@@ -344,11 +363,158 @@ impl LogReader {
     }
 }
 
-fn read_summary(bytes: &[u8]) -> mcap::McapResult<Option<mcap::Summary>> {
-    let mut cursor = std::io::Cursor::new(bytes);
+/// Where a log's bytes come from: the open file, read piecewise, or a buffer (tests).
+#[derive(Clone, Debug)]
+enum Source {
+    File(Arc<File>),
+    Memory(Arc<[u8]>),
+}
+
+impl Source {
+    /// Fills `buf` from `offset`; a short file is an `UnexpectedEof` error.
+    fn read_exact_at(&self, buf: &mut [u8], offset: u64) -> std::io::Result<()> {
+        match self {
+            Source::File(f) => f.read_exact_at(buf, offset),
+            Source::Memory(m) => {
+                let part = usize::try_from(offset)
+                    .ok()
+                    .and_then(|s| Some(s..s.checked_add(buf.len())?))
+                    .and_then(|r| m.get(r));
+                match part {
+                    Some(part) => {
+                        buf.copy_from_slice(part);
+                        Ok(())
+                    }
+                    None => Err(std::io::ErrorKind::UnexpectedEof.into()),
+                }
+            }
+        }
+    }
+}
+
+/// What a path is, for [`RecordReadError::NotAFile`].
+fn file_kind(t: std::fs::FileType) -> &'static str {
+    if t.is_dir() {
+        "a directory"
+    } else if t.is_fifo() {
+        "a FIFO (named pipe)"
+    } else if t.is_char_device() {
+        "a character device"
+    } else if t.is_block_device() {
+        "a block device"
+    } else if t.is_socket() {
+        "a socket"
+    } else {
+        "not a regular file"
+    }
+}
+
+/// Opens `path` if it is a regular file (after following symlinks), with its length. The type
+/// is checked before the open (opening a FIFO blocks until a writer comes) and again on the
+/// open file (the path may have changed in between; `O_NONBLOCK` keeps that open from
+/// blocking, and does nothing to reads of a regular file).
+fn open_regular(path: &Path) -> Result<(Source, u64), RecordReadError> {
+    let open_err = |source| RecordReadError::Open {
+        path: path.to_path_buf(),
+        source,
+    };
+    let not_a_file = |t| RecordReadError::NotAFile {
+        path: path.to_path_buf(),
+        kind: file_kind(t),
+    };
+    let meta = std::fs::metadata(path).map_err(open_err)?;
+    if !meta.is_file() {
+        return Err(not_a_file(meta.file_type()));
+    }
+    let file = std::fs::OpenOptions::new()
+        .read(true)
+        .custom_flags(libc::O_NONBLOCK)
+        .open(path)
+        .map_err(open_err)?;
+    let meta = file.metadata().map_err(open_err)?;
+    if !meta.is_file() {
+        return Err(not_a_file(meta.file_type()));
+    }
+    Ok((Source::File(Arc::new(file)), meta.len()))
+}
+
+/// `Read + Seek` over a [`Source`] of known length, for the mcap summary reader.
+struct SourceCursor<'a> {
+    source: &'a Source,
+    len: u64,
+    pos: u64,
+}
+
+impl Read for SourceCursor<'_> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let n = (self.len.saturating_sub(self.pos)).min(buf.len() as u64) as usize;
+        self.source.read_exact_at(&mut buf[..n], self.pos)?;
+        self.pos += n as u64;
+        Ok(n)
+    }
+}
+
+impl Seek for SourceCursor<'_> {
+    fn seek(&mut self, to: SeekFrom) -> std::io::Result<u64> {
+        let target = match to {
+            SeekFrom::Start(p) => Some(p),
+            SeekFrom::End(d) => self.len.checked_add_signed(d),
+            SeekFrom::Current(d) => self.pos.checked_add_signed(d),
+        };
+        self.pos = target.ok_or(std::io::ErrorKind::InvalidInput)?;
+        Ok(self.pos)
+    }
+}
+
+/// Where the cycles of each role wait to be handed over by a [`CycleIter`].
+type ReadyOf<R> = fn(&mut AnyAssembly) -> Option<&mut VecDeque<R>>;
+
+/// The cycles of a log in order, read from the file as the iteration goes
+/// ([`LogReader::controller_cycles_iter`], [`LogReader::plant_cycles_iter`]). It holds at most
+/// one chunk's worth of records (plus a bounded window of cycles still missing a channel).
+pub struct CycleIter<R> {
+    scan: Scan,
+    ready: ReadyOf<R>,
+    done: bool,
+}
+
+impl<R> Iterator for CycleIter<R> {
+    type Item = Result<R, RecordReadError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        loop {
+            let ready = self.scan.assembly.as_mut().and_then(self.ready);
+            if let Some(record) = ready.and_then(VecDeque::pop_front) {
+                return Some(Ok(record));
+            }
+            if self.done {
+                return None;
+            }
+            if !self.scan.step() {
+                self.done = true;
+                if let Some(source) = self.scan.io_error.take() {
+                    return Some(Err(RecordReadError::Open {
+                        path: self.scan.path.clone(),
+                        source,
+                    }));
+                }
+                if let Some(a) = self.scan.assembly.as_mut() {
+                    a.release_all();
+                }
+            }
+        }
+    }
+}
+
+fn read_summary(source: &Source, len: u64) -> mcap::McapResult<Option<mcap::Summary>> {
+    let mut cursor = SourceCursor {
+        source,
+        len,
+        pos: 0,
+    };
     let mut reader = SummaryReader::new_with_options(
         SummaryReaderOptions::default()
-            .with_file_size(bytes.len() as u64)
+            .with_file_size(len)
             .with_record_length_limit(RECORD_LENGTH_LIMIT),
     );
     while let Some(event) = reader.next_event() {
@@ -377,23 +543,45 @@ fn u32_at(bytes: &[u8], at: usize) -> Option<u32> {
     Some(u32::from_le_bytes(bytes.get(at..at + 4)?.try_into().ok()?))
 }
 
+/// The CRC-32 of `source[start..end]`, read a block at a time.
+fn crc_of(source: &Source, start: u64, end: u64) -> std::io::Result<u32> {
+    let mut hasher = crc32fast::Hasher::new();
+    let mut block = vec![0u8; 1 << 20];
+    let mut at = start;
+    while at < end {
+        let n = (end - at).min(block.len() as u64) as usize;
+        source.read_exact_at(&mut block[..n], at)?;
+        hasher.update(&block[..n]);
+        at += n as u64;
+    }
+    Ok(hasher.finalize())
+}
+
+/// The footer record of a finalised file, read from its end (`len` is at least
+/// `2 * MAGIC.len() + FOOTER_RECORD_LEN`): its offset and bytes.
+fn read_footer(source: &Source, len: u64) -> std::io::Result<(u64, [u8; FOOTER_RECORD_LEN])> {
+    let at = len - (MAGIC.len() + FOOTER_RECORD_LEN) as u64;
+    let mut footer = [0u8; FOOTER_RECORD_LEN];
+    source.read_exact_at(&mut footer, at)?;
+    Ok((at, footer))
+}
+
 /// Checks the footer's summary CRC (the mcap crate's summary reader does not): a damaged
 /// summary must not be trusted for channel definitions and indexes.
-fn check_summary_crc(bytes: &[u8]) -> Result<(), String> {
-    let footer = bytes.len() - MAGIC.len() - FOOTER_RECORD_LEN;
-    if bytes[footer] != op::FOOTER {
+fn check_summary_crc(source: &Source, len: u64) -> Result<(), String> {
+    let (at, footer) = read_footer(source, len).map_err(|e| e.to_string())?;
+    if footer[0] != op::FOOTER {
         return Err("no footer record before the end magic".into());
     }
-    let summary_start = u64_at(bytes, footer + 9).ok_or("short footer")?;
-    let saved = u32_at(bytes, footer + 25).ok_or("short footer")?;
+    let summary_start = u64_at(&footer, 9).ok_or("short footer")?;
+    let saved = u32_at(&footer, 25).ok_or("short footer")?;
     if summary_start == 0 || saved == 0 {
         return Ok(()); // no summary, or no CRC written
     }
-    let start = usize::try_from(summary_start)
-        .ok()
-        .filter(|&s| s >= MAGIC.len() && s <= footer)
-        .ok_or("summary start outside the file")?;
-    let calculated = crc32fast::hash(&bytes[start..footer + 25]);
+    if summary_start < MAGIC.len() as u64 || summary_start > at {
+        return Err("summary start outside the file".into());
+    }
+    let calculated = crc_of(source, summary_start, at + 25).map_err(|e| e.to_string())?;
     if calculated != saved {
         return Err(format!(
             "summary CRC mismatch (saved {saved:08x}, calculated {calculated:08x})"
@@ -404,25 +592,29 @@ fn check_summary_crc(bytes: &[u8]) -> Result<(), String> {
 
 /// Checks the data-section CRC of the DataEnd record. Chunks carry their own CRCs; this also
 /// covers the metadata records, which have none.
-fn check_data_crc(bytes: &[u8]) -> Result<(), String> {
-    let footer = bytes.len() - MAGIC.len() - FOOTER_RECORD_LEN;
-    let summary_start = u64_at(bytes, footer + 9).unwrap_or(0) as usize;
-    let data_end_start = if summary_start == 0 {
-        footer
+fn check_data_crc(source: &Source, len: u64) -> Result<(), String> {
+    let (footer_at, footer) = read_footer(source, len).map_err(|e| e.to_string())?;
+    let summary_start = u64_at(&footer, 9).unwrap_or(0);
+    let data_end_start = if summary_start == 0 || summary_start > footer_at {
+        footer_at
     } else {
         summary_start
     };
     let Some(at) = data_end_start.checked_sub(1 + 8 + 4) else {
         return Err("no data end record".into());
     };
-    if bytes.get(at) != Some(&op::DATA_END) || u64_at(bytes, at + 1) != Some(4) {
+    let mut data_end = [0u8; 1 + 8 + 4];
+    if source.read_exact_at(&mut data_end, at).is_err()
+        || data_end[0] != op::DATA_END
+        || u64_at(&data_end, 1) != Some(4)
+    {
         return Err("no data end record before the summary".into());
     }
-    let saved = u32_at(bytes, at + 9).unwrap_or(0);
+    let saved = u32_at(&data_end, 9).unwrap_or(0);
     if saved == 0 {
         return Ok(());
     }
-    let calculated = crc32fast::hash(&bytes[..at]);
+    let calculated = crc_of(source, 0, at).map_err(|e| e.to_string())?;
     if calculated != saved {
         return Err(format!(
             "data section CRC mismatch (saved {saved:08x}, calculated {calculated:08x}): the file was modified or damaged; chunks were checked one by one, metadata may be wrong"
@@ -439,19 +631,45 @@ struct ChannelInfo {
     index: Option<usize>,
 }
 
-/// Per-role reassembly of cycles from their channel messages.
+/// Cycles still missing a channel that are held back, at most. A writer puts all messages of a
+/// cycle next to each other, so a normal log has at most one; a cycle missing a channel (a
+/// damaged chunk) holds back the ones after it until this many have gathered, and is then
+/// dropped as incomplete.
+const PENDING_LIMIT: usize = 1024;
+
+/// Per-role reassembly of cycles from their channel messages, streaming: a cycle is handed on
+/// (to `ready`, in cycle order) as soon as it is complete and no earlier one is pending.
 struct Assembly<R: CycleRecord> {
     layout: LogLayout,
-    cycles: BTreeMap<u64, (R, u8)>,
+    pass: Pass,
+    pending: BTreeMap<u64, (R, u8)>,
+    /// The last cycle handed on or dropped: messages at or before it come too late.
+    released: Option<u64>,
+    /// The last cycle handed on (for the gaps).
+    last_complete: Option<u64>,
+    /// Complete cycles, in order, until the iteration takes them (kept in [`Pass::Cycles`] only).
+    ready: VecDeque<R>,
+    complete: u64,
+    incomplete: u64,
+    gaps: Vec<(u64, u64)>,
+    final_command: Option<Box<R>>,
     events: Vec<EventRecord>,
     duplicates: u64,
 }
 
 impl<R: CycleRecord> Assembly<R> {
-    fn new(layout: LogLayout) -> Self {
+    fn new(layout: LogLayout, pass: Pass) -> Self {
         Self {
             layout,
-            cycles: BTreeMap::new(),
+            pass,
+            pending: BTreeMap::new(),
+            released: None,
+            last_complete: None,
+            ready: VecDeque::new(),
+            complete: 0,
+            incomplete: 0,
+            gaps: Vec::new(),
+            final_command: None,
             events: Vec::new(),
             duplicates: 0,
         }
@@ -466,6 +684,9 @@ impl<R: CycleRecord> Assembly<R> {
         topic: &str,
     ) -> bool {
         let Some(c) = channel else {
+            if self.pass == Pass::Cycles {
+                return false; // the events were read with the rest
+            }
             return match decode_event(data) {
                 Ok(e) => {
                     self.events.push(e);
@@ -483,10 +704,13 @@ impl<R: CycleRecord> Assembly<R> {
             report.warn(format!("undecodable message on {topic}: {e}"));
             return false;
         }
-        let entry = self
-            .cycles
-            .entry(scratch.cycle())
-            .or_insert((R::blank(self.layout), 0));
+        let k = scratch.cycle();
+        if self.released.is_some_and(|r| k <= r) {
+            // A repeat of a cycle already handed on, or a part of one given up.
+            self.duplicates += 1;
+            return false;
+        }
+        let entry = self.pending.entry(k).or_insert((R::blank(self.layout), 0));
         if entry.1 & (1 << c) != 0 {
             self.duplicates += 1;
             return false;
@@ -496,39 +720,60 @@ impl<R: CycleRecord> Assembly<R> {
         if ok {
             entry.1 |= 1 << c;
         }
+        self.release(false);
         ok
     }
 
-    fn finish(self, report: &mut ReadReport) -> (Vec<R>, Option<R>, Vec<EventRecord>) {
-        let mut out = Vec::with_capacity(self.cycles.len());
-        let mut final_command = None;
-        let mut incomplete = 0u64;
-        for (_, (rec, mask)) in self.cycles {
-            match rec.assembled(mask) {
-                Assembled::Cycle => out.push(rec),
-                Assembled::FinalCommand => final_command = Some(rec),
-                Assembled::Incomplete => incomplete += 1,
+    /// Hands on the complete cycles at the front, and gives up the oldest pending ones beyond
+    /// [`PENDING_LIMIT`] (or all pending ones, at the end of the file).
+    fn release(&mut self, all: bool) {
+        while let Some((_, (rec, mask))) = self.pending.first_key_value() {
+            let assembled = rec.assembled(*mask);
+            if assembled != Assembled::Cycle && !all && self.pending.len() <= PENDING_LIMIT {
+                break;
+            }
+            let (k, (rec, _)) = self.pending.pop_first().expect("a first entry");
+            self.released = Some(k);
+            match assembled {
+                Assembled::Cycle => self.hand_on(rec),
+                Assembled::FinalCommand => self.final_command = Some(Box::new(rec)),
+                Assembled::Incomplete => self.incomplete += 1,
             }
         }
-        if incomplete > 0 {
-            report.incomplete_cycles = incomplete;
+    }
+
+    fn hand_on(&mut self, rec: R) {
+        if let Some(a) = self.last_complete {
+            // Slots the loop skipped (counted in the record after them) are not losses.
+            let b = rec.cycle() - rec.skipped_before().min(rec.cycle());
+            if b > a + 1 {
+                self.gaps.push((a + 1, b - 1));
+            }
+        }
+        self.last_complete = Some(rec.cycle());
+        self.complete += 1;
+        if self.pass == Pass::Cycles {
+            self.ready.push_back(rec);
+        }
+    }
+
+    /// Ends the read: the last pending cycles, the warnings.
+    fn finish(mut self, report: &mut ReadReport) -> (u64, Option<R>, Vec<EventRecord>) {
+        self.release(true);
+        if self.incomplete > 0 {
+            report.incomplete_cycles = self.incomplete;
             report.warn(format!(
-                "{incomplete} cycle(s) missing on some channels were left out"
+                "{} cycle(s) missing on some channels were left out",
+                self.incomplete
             ));
         }
         if self.duplicates > 0 {
-            report.warn(format!("{} duplicate message(s) ignored", self.duplicates));
+            report.warn(format!(
+                "{} duplicate or out-of-order message(s) ignored",
+                self.duplicates
+            ));
         }
-        for w in out.windows(2) {
-            // Slots the loop skipped (counted in the record after them) are not losses.
-            let (a, b) = (
-                w[0].cycle(),
-                w[1].cycle() - w[1].skipped_before().min(w[1].cycle()),
-            );
-            if b > a + 1 {
-                report.gaps.push((a + 1, b - 1));
-            }
-        }
+        report.gaps = std::mem::take(&mut self.gaps);
         if !report.gaps.is_empty() {
             let missing: u64 = report.gaps.iter().map(|(a, b)| b - a + 1).sum();
             report.warn(format!(
@@ -537,7 +782,7 @@ impl<R: CycleRecord> Assembly<R> {
                 report.gaps[0].0
             ));
         }
-        (out, final_command, self.events)
+        (self.complete, self.final_command.map(|r| *r), self.events)
     }
 }
 
@@ -560,6 +805,21 @@ impl AnyAssembly {
             AnyAssembly::Plant(a) => a.layout,
         }
     }
+
+    fn release_all(&mut self) {
+        match self {
+            AnyAssembly::Controller(a) => a.release(true),
+            AnyAssembly::Plant(a) => a.release(true),
+        }
+    }
+}
+
+/// Which walk through the file: [`LogReader::open`]'s (everything but the cycles) or a
+/// [`CycleIter`]'s (only the cycles).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Pass {
+    Index,
+    Cycles,
 }
 
 /// Which halc channel a topic is: role and per-cycle channel index (`None` = events).
@@ -588,18 +848,35 @@ fn expected_schema(role: Role, index: Option<usize>, layout: LogLayout) -> Strin
     }
 }
 
-/// `offset..offset+length` if it lies inside `bytes`.
-fn checked_range(bytes: &[u8], offset: u64, length: u64) -> Option<std::ops::Range<usize>> {
-    let end = offset.checked_add(length)?;
-    (end <= bytes.len() as u64 && offset >= MAGIC.len() as u64)
-        .then_some(offset as usize..end as usize)
-}
-
 type SchemaEntry = (String, String, Vec<u8>);
 
-/// State of one read.
+/// How far a walk through the file has come.
+enum Walk {
+    /// A finished file: its chunks by index, sorted by offset (`(offset, length)`).
+    Indexed {
+        chunks: Vec<(u64, u64)>,
+        next: usize,
+    },
+    /// An unfinished or crashed file: the top-level record at this offset is next.
+    Linear {
+        pos: u64,
+    },
+    Done,
+}
+
+/// State of one walk through a log.
 struct Scan {
     path: PathBuf,
+    source: Source,
+    len: u64,
+    pass: Pass,
+    walk: Walk,
+    /// Reused for each record or chunk read.
+    buf: Vec<u8>,
+    /// The file could not be read (an OS error, or it is shorter than when it was opened).
+    io_error: Option<std::io::Error>,
+    /// Message counts per channel from the summary's statistics, checked at the end.
+    expected_counts: Vec<(u16, u64)>,
     report: ReadReport,
     schemas: HashMap<u16, SchemaEntry>,
     channels: HashMap<u16, ChannelInfo>,
@@ -616,11 +893,30 @@ struct Scan {
 }
 
 impl Scan {
-    fn new(path: PathBuf, bytes: u64) -> Self {
-        Self {
+    /// Checks the magic, reads the header and (for a finished file) the summary, and sets up
+    /// the walk through the chunks.
+    fn start(path: PathBuf, source: Source, len: u64, pass: Pass) -> Result<Self, RecordReadError> {
+        if len == 0 {
+            return Err(RecordReadError::Empty { path });
+        }
+        let mut magic = [0u8; 8];
+        if len < MAGIC.len() as u64
+            || source.read_exact_at(&mut magic, 0).is_err()
+            || magic != MAGIC
+        {
+            return Err(RecordReadError::NotMcap { path });
+        }
+        let mut scan = Self {
             path,
+            source,
+            len,
+            pass,
+            walk: Walk::Done,
+            buf: Vec::new(),
+            io_error: None,
+            expected_counts: Vec::new(),
             report: ReadReport {
-                bytes,
+                bytes: len,
                 ..Default::default()
             },
             schemas: HashMap::new(),
@@ -635,31 +931,132 @@ impl Scan {
             event_tables: None,
             header_library: None,
             urdfs: BTreeMap::new(),
+        };
+        scan.read_header();
+        let mut tail = [0u8; 8];
+        let finalised = len >= (2 * MAGIC.len() + FOOTER_RECORD_LEN) as u64
+            && scan.source.read_exact_at(&mut tail, len - 8).is_ok()
+            && tail == MAGIC;
+        let summary = if !finalised {
+            Err(
+                "the file has no footer: the writer did not finish (crash, kill or still running)"
+                    .to_string(),
+            )
+        } else {
+            match check_summary_crc(&scan.source, len)
+                .and_then(|()| read_summary(&scan.source, len).map_err(|e| e.to_string()))
+            {
+                Ok(Some(summary)) if !summary.chunk_indexes.is_empty() => Ok(summary),
+                Ok(_) => Err("the file has no summary section".to_string()),
+                Err(e) => Err(format!("the summary section is unreadable ({e})")),
+            }
+        };
+        match summary {
+            Ok(summary) => {
+                scan.report.complete = true;
+                if pass == Pass::Index {
+                    if let Err(w) = check_data_crc(&scan.source, len) {
+                        scan.report.warn(w);
+                    }
+                }
+                scan.start_indexed(&summary);
+            }
+            Err(why) => {
+                scan.report.warn(format!("{why}; read linearly"));
+                scan.walk = Walk::Linear {
+                    pos: MAGIC.len() as u64,
+                };
+            }
+        }
+        match scan.io_error.take() {
+            Some(source) => Err(RecordReadError::Open {
+                path: scan.path,
+                source,
+            }),
+            None => Ok(scan),
+        }
+    }
+
+    /// Reads `length` bytes at `offset` into `self.buf` (the caller checked the range);
+    /// `false` (and `io_error` set) when the file cannot be read.
+    fn read_into_buf(&mut self, offset: u64, length: u64) -> bool {
+        self.buf.clear();
+        self.buf.resize(length as usize, 0);
+        match self.source.read_exact_at(&mut self.buf, offset) {
+            Ok(()) => true,
+            Err(e) => {
+                self.io_error.get_or_insert(e);
+                false
+            }
+        }
+    }
+
+    /// `offset..offset+length` lies inside the file, after the magic, and is not longer than
+    /// a record may be.
+    fn in_file(&self, offset: u64, length: u64) -> bool {
+        offset >= MAGIC.len() as u64
+            && length <= RECORD_LENGTH_LIMIT as u64 + 9
+            && offset
+                .checked_add(length)
+                .is_some_and(|end| end <= self.len)
+    }
+
+    /// Walks one chunk (or top-level record); `false` at the end of the walk, or when the file
+    /// cannot be read (`io_error`).
+    fn step(&mut self) -> bool {
+        if self.io_error.is_some() {
+            return false;
+        }
+        match &mut self.walk {
+            Walk::Indexed { chunks, next } => {
+                let Some(&(offset, length)) = chunks.get(*next) else {
+                    self.walk = Walk::Done;
+                    self.end_indexed();
+                    return false;
+                };
+                *next += 1;
+                self.indexed_chunk(offset, length);
+                true
+            }
+            Walk::Linear { pos } => {
+                let pos = *pos;
+                match self.linear_record(pos) {
+                    Some(next) => {
+                        self.walk = Walk::Linear { pos: next };
+                        true
+                    }
+                    None => {
+                        self.walk = Walk::Done;
+                        false
+                    }
+                }
+            }
+            Walk::Done => false,
         }
     }
 
     /// Reads the header record right after the start magic (who wrote the file).
-    fn read_header(&mut self, bytes: &[u8]) {
-        let at = MAGIC.len();
-        if bytes.get(at) != Some(&op::HEADER) {
+    fn read_header(&mut self) {
+        let at = MAGIC.len() as u64;
+        let mut frame = [0u8; 9];
+        if self.source.read_exact_at(&mut frame, at).is_err() || frame[0] != op::HEADER {
             return;
         }
-        let Some(len) = u64_at(bytes, at + 1).and_then(|l| usize::try_from(l).ok()) else {
+        let Some(len) = u64_at(&frame, 1) else {
             return;
         };
-        let Some(body) = (at + 9)
-            .checked_add(len)
-            .and_then(|end| bytes.get(at + 9..end))
-        else {
+        if !self.in_file(at + 9, len) || !self.read_into_buf(at + 9, len) {
+            self.io_error = None; // a short header is damage, reported by the walk
             return;
-        };
-        if let Ok(Record::Header(h)) = mcap::parse_record(op::HEADER, body) {
+        }
+        if let Ok(Record::Header(h)) = mcap::parse_record(op::HEADER, &self.buf) {
             self.header_library = Some(h.library);
         }
     }
 
-    /// Finished file: schemas and channels from the summary, chunks and metadata by index.
-    fn read_indexed(&mut self, bytes: &[u8], summary: &mcap::Summary) {
+    /// Finished file: schemas and channels from the summary, metadata and URDF copies by
+    /// index ([`Pass::Index`] only); the chunks are walked by [`Self::step`].
+    fn start_indexed(&mut self, summary: &mcap::Summary) {
         let mut ids: Vec<_> = summary.channels.keys().copied().collect();
         ids.sort_unstable();
         for id in ids {
@@ -670,109 +1067,160 @@ impl Scan {
             };
             self.add_channel(id, &ch.topic, &ch.message_encoding, &ch.metadata, &schema);
         }
-        for index in &summary.metadata_indexes {
-            let read = checked_range(bytes, index.offset, index.length)
-                .ok_or(mcap::McapError::BadIndex)
-                .and_then(|_| mcap::read::metadata(bytes, index));
-            match read {
-                Ok(m) => self.add_metadata(m),
-                Err(e) => self
-                    .report
-                    .warn(format!("metadata record `{}` unreadable: {e}", index.name)),
-            }
-        }
-        for index in &summary.attachment_indexes {
-            if index.media_type != URDF_MEDIA_TYPE {
-                continue;
-            }
-            let read = checked_range(bytes, index.offset, index.length)
-                .ok_or(mcap::McapError::BadIndex)
-                .and_then(|_| mcap::read::attachment(bytes, index));
-            match read {
-                Ok(a) => self.add_attachment(&a.name, &a.media_type, &a.data),
-                Err(e) => self
-                    .report
-                    .warn(format!("attachment `{}` unreadable: {e}", index.name)),
-            }
-        }
-        let mut chunks: Vec<_> = summary.chunk_indexes.iter().collect();
-        chunks.sort_by_key(|c| c.chunk_start_offset);
-        for index in chunks {
-            match checked_range(bytes, index.chunk_start_offset, index.chunk_length) {
-                Some(range) => self.read_chunk(&bytes[range], index.chunk_start_offset),
-                None => {
-                    self.report.chunks_skipped += 1;
-                    self.report.warn(format!(
-                        "chunk index points outside the file (byte {}); chunk skipped",
-                        index.chunk_start_offset
-                    ));
+        if self.pass == Pass::Index {
+            for index in &summary.metadata_indexes {
+                let read = self
+                    .read_indexed_record(index.offset, index.length)
+                    .and_then(|buf| {
+                        let at_start = mcap::records::MetadataIndex {
+                            offset: 0,
+                            ..index.clone()
+                        };
+                        mcap::read::metadata(buf, &at_start)
+                    });
+                match read {
+                    Ok(m) => self.add_metadata(m),
+                    Err(e) => self
+                        .report
+                        .warn(format!("metadata record `{}` unreadable: {e}", index.name)),
                 }
             }
-        }
-        if let Some(stats) = &summary.stats {
-            for (id, expected) in &stats.channel_message_counts {
-                let Some(info) = self.channels.get(id) else {
+            for index in &summary.attachment_indexes {
+                if index.media_type != URDF_MEDIA_TYPE {
                     continue;
-                };
-                let got = self.read_counts.get(id).copied().unwrap_or(0);
-                if got != *expected {
-                    let topic = info.topic.clone();
-                    self.report.warn(format!(
-                        "{topic}: the summary counts {expected} messages, {got} were readable"
-                    ));
                 }
+                let read = self
+                    .read_indexed_record(index.offset, index.length)
+                    .and_then(|buf| {
+                        let at_start = mcap::records::AttachmentIndex {
+                            offset: 0,
+                            ..index.clone()
+                        };
+                        mcap::read::attachment(buf, &at_start)
+                            .map(|a| (a.name, a.media_type, a.data.into_owned()))
+                    });
+                match read {
+                    Ok((name, media_type, data)) => self.add_attachment(&name, &media_type, &data),
+                    Err(e) => self
+                        .report
+                        .warn(format!("attachment `{}` unreadable: {e}", index.name)),
+                }
+            }
+            if let Some(stats) = &summary.stats {
+                self.expected_counts = stats
+                    .channel_message_counts
+                    .iter()
+                    .map(|(&id, &n)| (id, n))
+                    .collect();
+            }
+        }
+        let mut chunks: Vec<_> = summary
+            .chunk_indexes
+            .iter()
+            .map(|c| (c.chunk_start_offset, c.chunk_length))
+            .collect();
+        chunks.sort_unstable();
+        self.walk = Walk::Indexed { chunks, next: 0 };
+    }
+
+    /// The record an index points at, in `self.buf`.
+    fn read_indexed_record(&mut self, offset: u64, length: u64) -> mcap::McapResult<&[u8]> {
+        if !self.in_file(offset, length) {
+            return Err(mcap::McapError::BadIndex);
+        }
+        if !self.read_into_buf(offset, length) {
+            return Err(mcap::McapError::BadIndex);
+        }
+        Ok(&self.buf)
+    }
+
+    fn indexed_chunk(&mut self, offset: u64, length: u64) {
+        if !self.in_file(offset, length) {
+            self.report.chunks_skipped += 1;
+            self.report.warn(format!(
+                "chunk index points outside the file (byte {offset}); chunk skipped"
+            ));
+            return;
+        }
+        if self.read_into_buf(offset, length) {
+            let buf = std::mem::take(&mut self.buf);
+            self.read_chunk(&buf, offset);
+            self.buf = buf;
+        }
+    }
+
+    /// The end of an indexed walk: the summary's message counts against those read.
+    fn end_indexed(&mut self) {
+        for (id, expected) in std::mem::take(&mut self.expected_counts) {
+            let Some(info) = self.channels.get(&id) else {
+                continue;
+            };
+            let got = self.read_counts.get(&id).copied().unwrap_or(0);
+            if got != expected {
+                let topic = info.topic.clone();
+                self.report.warn(format!(
+                    "{topic}: the summary counts {expected} messages, {got} were readable"
+                ));
             }
         }
     }
 
-    /// Unfinished or crashed file: walk the top-level records from the start.
-    fn read_linear(&mut self, bytes: &[u8]) {
-        let len = bytes.len() as u64;
-        let mut pos = MAGIC.len() as u64;
-        loop {
-            if pos == len {
-                self.report.warn(format!(
-                    "file ends at byte {len} without a footer (the writer did not finish)"
-                ));
-                break;
+    /// Unfinished or crashed file: reads the top-level record at `pos`; the offset of the next
+    /// one, or `None` at the end (or where the file is damaged beyond reading on).
+    fn linear_record(&mut self, pos: u64) -> Option<u64> {
+        let len = self.len;
+        if pos == len {
+            self.report.warn(format!(
+                "file ends at byte {len} without a footer (the writer did not finish)"
+            ));
+            return None;
+        }
+        if len - pos < 9 {
+            self.report.warn(format!(
+                "file truncated inside a record header at byte {pos} of {len}"
+            ));
+            return None;
+        }
+        let mut frame = [0u8; 9];
+        if let Err(e) = self.source.read_exact_at(&mut frame, pos) {
+            self.io_error.get_or_insert(e);
+            return None;
+        }
+        let opcode = frame[0];
+        let rec_len = u64_at(&frame, 1).expect("9 bytes");
+        if rec_len > (len - pos - 9) || rec_len > RECORD_LENGTH_LIMIT as u64 {
+            self.report.warn(format!(
+                "truncated or damaged record (opcode 0x{opcode:02x}, length {rec_len}) at byte {pos} of {len}; the rest of the file is lost"
+            ));
+            return None;
+        }
+        let end = pos + 9 + rec_len;
+        match opcode {
+            op::CHUNK => {
+                if !self.read_into_buf(pos, 9 + rec_len) {
+                    return None;
+                }
+                let buf = std::mem::take(&mut self.buf);
+                self.read_chunk(&buf, pos);
+                self.buf = buf;
             }
-            if len - pos < 9 {
-                self.report.warn(format!(
-                    "file truncated inside a record header at byte {pos} of {len}"
-                ));
-                break;
-            }
-            let at = pos as usize;
-            let opcode = bytes[at];
-            let mut len_bytes = [0u8; 8];
-            len_bytes.copy_from_slice(&bytes[at + 1..at + 9]);
-            let rec_len = u64::from_le_bytes(len_bytes);
-            if rec_len > (len - pos - 9) || rec_len > RECORD_LENGTH_LIMIT as u64 {
-                self.report.warn(format!(
-                    "truncated or damaged record (opcode 0x{opcode:02x}, length {rec_len}) at byte {pos} of {len}; the rest of the file is lost"
-                ));
-                break;
-            }
-            let end = at + 9 + rec_len as usize;
-            let body = &bytes[at + 9..end];
-            match opcode {
-                op::CHUNK => self.read_chunk(&bytes[at..end], pos),
-                op::HEADER
-                | op::METADATA
-                | op::SCHEMA
-                | op::CHANNEL
-                | op::MESSAGE
-                | op::ATTACHMENT => match mcap::parse_record(opcode, body) {
+            op::HEADER | op::METADATA | op::SCHEMA | op::CHANNEL | op::MESSAGE | op::ATTACHMENT => {
+                if !self.read_into_buf(pos + 9, rec_len) {
+                    return None;
+                }
+                let buf = std::mem::take(&mut self.buf);
+                match mcap::parse_record(opcode, &buf) {
                     Ok(r) => self.handle_record(r),
                     Err(e) => self.report.warn(format!(
                         "record (opcode 0x{opcode:02x}) at byte {pos} unreadable: {e}"
                     )),
-                },
-                op::DATA_END | op::FOOTER => break,
-                _ => {} // message indexes, statistics, ... are not needed
+                }
+                self.buf = buf;
             }
-            pos = end as u64;
+            op::DATA_END | op::FOOTER => return None,
+            _ => {} // message indexes, statistics, ... are not needed
         }
+        Some(end)
     }
 
     /// CRC-checks and reads one chunk record (`record` includes opcode and length).
@@ -863,8 +1311,8 @@ impl Scan {
                 );
             }
             Record::Message { header, data } => self.add_message(header.channel_id, &data),
-            Record::Metadata(m) => self.add_metadata(m),
-            Record::Attachment { header, data, .. } => {
+            Record::Metadata(m) if self.pass == Pass::Index => self.add_metadata(m),
+            Record::Attachment { header, data, .. } if self.pass == Pass::Index => {
                 self.add_attachment(&header.name, &header.media_type, &data)
             }
             _ => {}
@@ -928,8 +1376,8 @@ impl Scan {
         match &self.assembly {
             None => {
                 self.assembly = Some(match role {
-                    Role::Controller => AnyAssembly::Controller(Assembly::new(layout)),
-                    Role::Plant => AnyAssembly::Plant(Assembly::new(layout)),
+                    Role::Controller => AnyAssembly::Controller(Assembly::new(layout, self.pass)),
+                    Role::Plant => AnyAssembly::Plant(Assembly::new(layout, self.pass)),
                 });
             }
             Some(a) if a.role() != role || a.layout() != layout => {
@@ -1016,6 +1464,12 @@ impl Scan {
     }
 
     fn into_log(mut self) -> Result<LogReader, RecordReadError> {
+        if let Some(source) = self.io_error.take() {
+            return Err(RecordReadError::Open {
+                path: self.path,
+                source,
+            });
+        }
         if let Some(reason) = self.foreign_reason.take() {
             return Err(RecordReadError::Foreign {
                 path: self.path,
@@ -1065,29 +1519,30 @@ impl Scan {
         }
         let role = assembly.role();
         let layout = assembly.layout();
-        let (cycles, final_command, events) = match assembly {
+        let (cycle_count, final_command, events) = match assembly {
             AnyAssembly::Controller(a) => {
-                let (c, last, e) = a.finish(&mut self.report);
+                let (n, last, e) = a.finish(&mut self.report);
                 let last = last.map(|mut r| {
                     r.flags |= cycle_flags::FINAL_COMMAND;
                     r
                 });
-                (LogCycles::Controller(c), last, e)
+                (n, last, e)
             }
             AnyAssembly::Plant(a) => {
-                let (c, _, e) = a.finish(&mut self.report);
-                (LogCycles::Plant(c), None, e)
+                let (n, _, e) = a.finish(&mut self.report);
+                (n, None, e)
             }
         };
         Ok(LogReader {
             path: self.path,
+            source: self.source,
             role,
             layout,
             run: self.run,
             final_info: self.final_info,
             event_tables: self.event_tables,
             urdfs: self.urdfs,
-            cycles,
+            cycle_count,
             final_command,
             events,
             report: self.report,

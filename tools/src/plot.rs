@@ -116,7 +116,23 @@ pub fn plot_log(path: impl AsRef<Path>, out_dir: &Path) -> Result<Vec<PathBuf>, 
     plot_reader(&log, out_dir)
 }
 
-/// Writes the figures of a log already read.
+/// The per-joint series of the figures: `q_d`, `error`, `U_a`, `U_l`, `U_pd`.
+const SERIES_OF: [SeriesOf; 5] = [
+    |c| &c.q_d,
+    |c| &c.error,
+    |c| &c.u_a,
+    |c| &c.u_l,
+    |c| &c.u_pd,
+];
+const Q_D: usize = 0;
+const ERROR: usize = 1;
+const U_A: usize = 2;
+const U_L: usize = 3;
+const U_PD: usize = 4;
+
+/// Writes the figures of a log already read. The log is streamed twice (its cycles are never
+/// all in memory): once for the time span of each series and the largest timing value, once to
+/// reduce each series to its [`EnvelopeBuilder`] and count the histogram.
 pub fn plot_reader(log: &LogReader, out_dir: &Path) -> Result<Vec<PathBuf>, PlotError> {
     if log.role() == halc::record::Role::Plant {
         return Err(PlotError::PlantLog {
@@ -124,8 +140,7 @@ pub fn plot_reader(log: &LogReader, out_dir: &Path) -> Result<Vec<PathBuf>, Plot
         });
     }
     let experiment = log.experiment(None).map_err(ReportError::from)?;
-    let cycles = log.controller_cycles().map_err(ReportError::from)?;
-    if cycles.is_empty() {
+    if log.cycle_count() == 0 {
         return Err(ReportError::NoCycles {
             path: log.path().to_path_buf(),
         }
@@ -135,32 +150,65 @@ pub fn plot_reader(log: &LogReader, out_dir: &Path) -> Result<Vec<PathBuf>, Plot
     let names = experiment.joint_names();
     let deadline_us = experiment.config.control_loop.deadline_ns() as f64 / 1e3;
     let controller = experiment.config.controller.kind;
-    create_dir(out_dir)?;
+    let dof = log.layout().dof.min(names.len());
+    let bins = (JOINT_FIGURE_PX.0 / 2) as usize;
 
     // The control figures show the cycles that computed a command, against the control time
     // base (see `node::ControlCycle`): with a lockstep drive the count of those cycles, else the
     // loop slot. Stale cycles computed nothing (their parts read 0) and are left out.
     let lockstep = experiment.config.plant.clock == halc::config::PlantClock::Lockstep;
-    let computed: Vec<&ControllerCycleRecord> = cycles
+    let read_err = |e| PlotError::Log(ReportError::from(e));
+
+    // First pass: per series and joint, the finite points and their first and last time; the
+    // largest timing value.
+    let mut spans = vec![[SeriesSpan::default(); SERIES_OF.len()]; dof];
+    let mut timing_max_us = deadline_us;
+    let mut i = 0u64;
+    for c in log.controller_cycles_iter().map_err(read_err)? {
+        let c = c.map_err(read_err)?;
+        let (lateness, publish) = timing_us(&c);
+        timing_max_us = timing_max_us.max(lateness).max(publish);
+        if c.flags & halc::record::cycle_flags::STALE != 0 {
+            continue;
+        }
+        let t = if lockstep { i as f64 } else { c.cycle as f64 } * dt_s;
+        i += 1;
+        for (j, spans) in spans.iter_mut().enumerate() {
+            for (span, of) in spans.iter_mut().zip(SERIES_OF) {
+                span.add(t, of(&c)[j]);
+            }
+        }
+    }
+    // Second pass: the envelopes and the histogram counts.
+    let mut envelopes: Vec<Vec<EnvelopeBuilder>> = spans
         .iter()
-        .filter(|c| c.flags & halc::record::cycle_flags::STALE == 0)
+        .map(|s| s.iter().map(|span| span.envelope(bins)).collect())
         .collect();
-    let t: Vec<f64> = computed
-        .iter()
-        .enumerate()
-        .map(|(i, c)| if lockstep { i as f64 } else { c.cycle as f64 } * dt_s)
+    let mut histogram = Histogram::new(timing_max_us, deadline_us);
+    let mut i = 0u64;
+    for c in log.controller_cycles_iter().map_err(read_err)? {
+        let c = c.map_err(read_err)?;
+        let (lateness, publish) = timing_us(&c);
+        histogram.count(lateness, publish);
+        if c.flags & halc::record::cycle_flags::STALE != 0 {
+            continue;
+        }
+        let t = if lockstep { i as f64 } else { c.cycle as f64 } * dt_s;
+        i += 1;
+        for (j, envelopes) in envelopes.iter_mut().enumerate() {
+            for (envelope, of) in envelopes.iter_mut().zip(SERIES_OF) {
+                envelope.push(t, of(&c)[j]);
+            }
+        }
+    }
+    // Per joint, per series: the reduced points, taken once by the panel that shows them.
+    let mut columns: Vec<Vec<Option<Points>>> = envelopes
+        .into_iter()
+        .map(|e| e.into_iter().map(|e| Some(e.finish())).collect())
         .collect();
-    let dof = usize::from(cycles[0].dof).min(names.len());
-    let bins = (JOINT_FIGURE_PX.0 / 2) as usize;
-    let column = |j: usize, f: fn(&ControllerCycleRecord) -> &[f64; 8]| -> Vec<(f64, f64)> {
-        let pts: Vec<(f64, f64)> = computed
-            .iter()
-            .zip(&t)
-            .map(|(c, &t)| (t, f(c)[j]))
-            .collect();
-        envelope(&pts, bins)
-    };
-    let joint_panels = |y_label: &str, parts: &[(&str, RGBColor, Stroke, SeriesOf)]| {
+    create_dir(out_dir)?;
+
+    let mut joint_panels = |y_label: &str, parts: &[(&str, RGBColor, Stroke, usize)]| {
         (0..dof)
             .map(|j| Panel {
                 title: names[j].clone(),
@@ -171,7 +219,7 @@ pub fn plot_reader(log: &LogReader, out_dir: &Path) -> Result<Vec<PathBuf>, Plot
                         label: label.to_string(),
                         color,
                         stroke,
-                        points: column(j, of),
+                        points: columns[j][of].take().unwrap_or_default(),
                     })
                     .collect(),
             })
@@ -184,14 +232,14 @@ pub fn plot_reader(log: &LogReader, out_dir: &Path) -> Result<Vec<PathBuf>, Plot
     let figures = [
         TimeFigure {
             title: "Desired trajectories q_d(t)".to_string(),
-            panels: joint_panels("q_d [rad]", &[("q_d", black, Stroke::Solid, |c| &c.q_d)]),
+            panels: joint_panels("q_d [rad]", &[("q_d", black, Stroke::Solid, Q_D)]),
             log_y: false,
         },
         TimeFigure {
             title: format!("Position tracking error ({controller})"),
             panels: joint_panels(
                 "error q - q_d [rad]",
-                &[("q - q_d", blue, Stroke::Solid, |c| &c.error)],
+                &[("q - q_d", blue, Stroke::Solid, ERROR)],
             ),
             log_y: false,
         },
@@ -200,15 +248,15 @@ pub fn plot_reader(log: &LogReader, out_dir: &Path) -> Result<Vec<PathBuf>, Plot
             panels: joint_panels(
                 "torque [Nm]",
                 &[
-                    ("U_a (adaptive)", blue, Stroke::Solid, |c| &c.u_a),
-                    ("U_l (learning)", red, Stroke::Dashed, |c| &c.u_l),
+                    ("U_a (adaptive)", blue, Stroke::Solid, U_A),
+                    ("U_l (learning)", red, Stroke::Dashed, U_L),
                 ],
             ),
             log_y: false,
         },
         TimeFigure {
             title: format!("PD control input ({controller})"),
-            panels: joint_panels("U_pd [Nm]", &[("U_pd", green, Stroke::Solid, |c| &c.u_pd)]),
+            panels: joint_panels("U_pd [Nm]", &[("U_pd", green, Stroke::Solid, U_PD)]),
             log_y: false,
         },
     ];
@@ -219,7 +267,6 @@ pub fn plot_reader(log: &LogReader, out_dir: &Path) -> Result<Vec<PathBuf>, Plot
             draw_time_figure(root, figure)
         })?);
     }
-    let histogram = lateness_histogram(cycles, deadline_us);
     files.extend(save(out_dir, FIGURE_STEMS[4], HISTOGRAM_PX, &|root| {
         draw_histogram(root, &histogram)
     })?);
@@ -232,6 +279,38 @@ pub fn plot_reader(log: &LogReader, out_dir: &Path) -> Result<Vec<PathBuf>, Plot
     })?;
     files.push(layout);
     Ok(files)
+}
+
+/// A cycle's wake-up lateness and publish time after the slot start [us].
+fn timing_us(c: &ControllerCycleRecord) -> (f64, f64) {
+    (
+        c.lateness_ns.max(0) as f64 / 1e3,
+        c.publish_ns.saturating_sub(c.slot_start_ns) as f64 / 1e3,
+    )
+}
+
+/// The finite points of a series: how many, the first and last time [s].
+#[derive(Debug, Clone, Copy, Default)]
+struct SeriesSpan {
+    finite: usize,
+    t_first: f64,
+    t_last: f64,
+}
+
+impl SeriesSpan {
+    fn add(&mut self, t: f64, y: f64) {
+        if t.is_finite() && y.is_finite() {
+            if self.finite == 0 {
+                self.t_first = t;
+            }
+            self.t_last = t;
+            self.finite += 1;
+        }
+    }
+
+    fn envelope(&self, bins: usize) -> EnvelopeBuilder {
+        EnvelopeBuilder::new(bins, self.finite, self.t_first, self.t_last)
+    }
 }
 
 type SeriesOf = fn(&ControllerCycleRecord) -> &[f64; 8];
@@ -253,40 +332,96 @@ pub fn joint_figure_size(panels: usize) -> (u32, u32) {
 /// the maximum of the bin, in their time order. Series of at most `2 * bins` points are
 /// returned as they are. Non-finite values are dropped.
 pub fn envelope(points: &[(f64, f64)], bins: usize) -> Vec<(f64, f64)> {
-    let finite: Vec<(f64, f64)> = points
-        .iter()
-        .copied()
-        .filter(|(t, y)| t.is_finite() && y.is_finite())
-        .collect();
-    if finite.len() <= 2 * bins.max(1) {
-        return finite;
+    let mut span = SeriesSpan::default();
+    for &(t, y) in points {
+        span.add(t, y);
     }
-    let t0 = finite[0].0;
-    let span = (finite[finite.len() - 1].0 - t0).max(f64::MIN_POSITIVE);
-    let bin_of = |t: f64| (((t - t0) / span * bins as f64) as usize).min(bins - 1);
-    let mut out = Vec::with_capacity(2 * bins);
-    let mut start = 0;
-    while start < finite.len() {
-        let bin = bin_of(finite[start].0);
-        let mut end = start;
-        let (mut lo, mut hi) = (start, start);
-        while end < finite.len() && bin_of(finite[end].0) == bin {
-            if finite[end].1 < finite[lo].1 {
-                lo = end;
-            }
-            if finite[end].1 > finite[hi].1 {
-                hi = end;
-            }
-            end += 1;
-        }
-        let (a, b) = (lo.min(hi), lo.max(hi));
-        out.push(finite[a]);
-        if b != a {
-            out.push(finite[b]);
-        }
-        start = end;
+    let mut builder = span.envelope(bins);
+    for &(t, y) in points {
+        builder.push(t, y);
     }
-    out
+    builder.finish()
+}
+
+/// Points of a series: (time [s], value).
+type Points = Vec<(f64, f64)>;
+/// A bin's extreme point: its position in the series and the point.
+type Extreme = (u64, (f64, f64));
+
+/// [`envelope`] one point at a time, in bounded memory (at most `2 * bins` points): it needs
+/// the series' count of finite points and their first and last time up front (a first pass).
+#[derive(Debug, Clone)]
+pub struct EnvelopeBuilder {
+    bins: usize,
+    /// Every finite point is kept (there are at most `2 * bins`).
+    keep_all: bool,
+    t0: f64,
+    span: f64,
+    out: Vec<(f64, f64)>,
+    /// The bin being filled: its index, and its lowest and highest point with their positions
+    /// (the first of equal values).
+    bin: Option<(usize, Extreme, Extreme)>,
+    seen: u64,
+}
+
+impl EnvelopeBuilder {
+    /// For a series of `finite` finite points from `t_first` to `t_last` [s].
+    pub fn new(bins: usize, finite: usize, t_first: f64, t_last: f64) -> Self {
+        let keep_all = finite <= 2 * bins.max(1);
+        Self {
+            bins,
+            keep_all,
+            t0: t_first,
+            span: (t_last - t_first).max(f64::MIN_POSITIVE),
+            out: Vec::with_capacity(if keep_all { finite } else { 2 * bins }),
+            bin: None,
+            seen: 0,
+        }
+    }
+
+    /// Adds the next point (non-finite ones are dropped).
+    pub fn push(&mut self, t: f64, y: f64) {
+        if !(t.is_finite() && y.is_finite()) {
+            return;
+        }
+        if self.keep_all {
+            self.out.push((t, y));
+            return;
+        }
+        let bin = (((t - self.t0) / self.span * self.bins as f64) as usize).min(self.bins - 1);
+        let at = self.seen;
+        self.seen += 1;
+        match &mut self.bin {
+            Some((b, lo, hi)) if *b == bin => {
+                if y < lo.1 .1 {
+                    *lo = (at, (t, y));
+                }
+                if y > hi.1 .1 {
+                    *hi = (at, (t, y));
+                }
+            }
+            _ => {
+                self.flush();
+                self.bin = Some((bin, (at, (t, y)), (at, (t, y))));
+            }
+        }
+    }
+
+    fn flush(&mut self) {
+        if let Some((_, lo, hi)) = self.bin.take() {
+            let (a, b) = if lo.0 <= hi.0 { (lo, hi) } else { (hi, lo) };
+            self.out.push(a.1);
+            if b.0 != a.0 {
+                self.out.push(b.1);
+            }
+        }
+    }
+
+    /// The reduced series.
+    pub fn finish(mut self) -> Vec<(f64, f64)> {
+        self.flush();
+        self.out
+    }
 }
 
 // ----- figure descriptions -----
@@ -332,46 +467,37 @@ pub(crate) struct Histogram {
     series: Vec<(String, RGBColor, Vec<u64>)>,
 }
 
-fn lateness_histogram(cycles: &[ControllerCycleRecord], deadline_us: f64) -> Histogram {
-    let lateness: Vec<f64> = cycles
-        .iter()
-        .map(|c| c.lateness_ns.max(0) as f64 / 1e3)
-        .collect();
-    let publish: Vec<f64> = cycles
-        .iter()
-        .map(|c| c.publish_ns.saturating_sub(c.slot_start_ns) as f64 / 1e3)
-        .collect();
-    let max = publish
-        .iter()
-        .chain(&lateness)
-        .copied()
-        .fold(deadline_us, f64::max);
-    let x_max_us = nice_ceiling(max * 1.05);
-    let bins = 200;
-    let bin_us = x_max_us / bins as f64;
-    let count = |values: &[f64]| {
-        let mut counts = vec![0u64; bins];
-        for &v in values {
-            counts[((v / bin_us) as usize).min(bins - 1)] += 1;
+impl Histogram {
+    /// Empty wake-up lateness and publish-time histograms reaching past `max_us` and the
+    /// deadline [us].
+    fn new(max_us: f64, deadline_us: f64) -> Self {
+        let x_max_us = nice_ceiling(max_us.max(deadline_us) * 1.05);
+        let bins = 200;
+        Histogram {
+            bin_us: x_max_us / bins as f64,
+            x_max_us,
+            deadline_us,
+            series: vec![
+                (
+                    "wake-up lateness".to_string(),
+                    RGBColor(31, 95, 170),
+                    vec![0; bins],
+                ),
+                (
+                    "publish after slot start (lateness + compute)".to_string(),
+                    RGBColor(230, 130, 20),
+                    vec![0; bins],
+                ),
+            ],
         }
-        counts
-    };
-    Histogram {
-        bin_us,
-        x_max_us,
-        deadline_us,
-        series: vec![
-            (
-                "wake-up lateness".to_string(),
-                RGBColor(31, 95, 170),
-                count(&lateness),
-            ),
-            (
-                "publish after slot start (lateness + compute)".to_string(),
-                RGBColor(230, 130, 20),
-                count(&publish),
-            ),
-        ],
+    }
+
+    /// Counts one cycle's lateness and publish time [us].
+    fn count(&mut self, lateness_us: f64, publish_us: f64) {
+        for ((_, _, counts), v) in self.series.iter_mut().zip([lateness_us, publish_us]) {
+            let last = counts.len() - 1;
+            counts[((v / self.bin_us) as usize).min(last)] += 1;
+        }
     }
 }
 

@@ -121,7 +121,8 @@ pub fn replay_log(path: &Path, opts: &ReplayOptions) -> Result<ReplayReport, Rep
     let what_if = opts.config.is_some();
     let experiment = log.experiment(opts.config.as_ref())?;
     let mut cycle = ControlCycle::new(&experiment).map_err(ExperimentError::from)?;
-    let records = log.controller_cycles()?;
+    // Streamed: one record at a time, whatever the log's length.
+    let records = log.controller_cycles_iter()?;
 
     let mut writer = match &opts.out {
         Some(out) => {
@@ -153,6 +154,7 @@ pub fn replay_log(path: &Path, opts: &ReplayOptions) -> Result<ReplayReport, Rep
     };
     let mut last_state: Option<JointState> = None;
     for recorded in records {
+        let recorded = &recorded?;
         if recorded.flags & cycle_flags::FAULT != 0 {
             // The cycle the run stopped at: it computed nothing to compare (the stop itself
             // is in the log's events).
@@ -294,7 +296,8 @@ pub fn replay_plant_log(path: &Path) -> Result<PlantReplayReport, ReplayError> {
         first_mismatch: None,
         warnings: log.report().warnings.clone(),
     };
-    for r in log.plant_cycles()? {
+    for r in log.plant_cycles_iter()? {
+        let r = &r?;
         if r.status.intersects(StatusWord::STOPPING) {
             continue; // the last word, published without a period
         }

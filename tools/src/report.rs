@@ -25,7 +25,7 @@ use std::path::{Path, PathBuf};
 use halc::contract::StatusWord;
 use halc::record::{
     clock_mode, cycle_flags, ControllerCycleRecord, EventCode, EventRecord, LogConfigError,
-    LogReader, ReadReport, RecordReadError, Role, Severity,
+    LogReader, PlantCycleRecord, ReadReport, RecordReadError, Role, Severity,
 };
 use halc::rt::{LoopStats, Percentiles, RtObtained, TimingSummary};
 use halc::summary::{CycleSample, FaultSummary, RunSummary, SummaryBuilder};
@@ -220,8 +220,7 @@ fn controller_report(log: &LogReader) -> Result<ControllerLogReport, ReportError
     let path = log.path().to_path_buf();
     let experiment = log.experiment(None)?;
     let params = experiment.parameter_count();
-    let cycles = log.controller_cycles()?;
-    if cycles.is_empty() {
+    if log.cycle_count() == 0 {
         return Err(ReportError::NoCycles { path });
     }
     let mut warnings = read_warnings(log.report());
@@ -236,13 +235,15 @@ fn controller_report(log: &LogReader) -> Result<ControllerLogReport, ReportError
     );
     let mut stats = LoopStats::new(config.control_loop.period_ns);
     let mut refused = 0u64;
-    let mut last_theta = None;
+    let mut last_theta: Option<[f64; halc::record::MAX_PARAMS]> = None;
     // The same time base as the live control cycle: with a lockstep drive trajectory time
     // counts the cycles that computed a command, otherwise loop slots.
     let lockstep = config.plant.clock == halc::config::PlantClock::Lockstep;
     let mut control_k = 0u64;
     let mut first_tracking: Option<u64> = None;
-    for record in cycles {
+    // Streamed through the builder one record at a time, as the live run fed it.
+    for record in log.controller_cycles_iter()? {
+        let record = &record?;
         stats.record_cycle(&record.timing());
         let k_time = if lockstep { control_k } else { record.cycle };
         if record.flags & cycle_flags::STALE == 0 {
@@ -253,7 +254,7 @@ fn controller_report(log: &LogReader) -> Result<ControllerLogReport, ReportError
         }
         let k_tracking = k_time - *first_tracking.get_or_insert(k_time);
         match builder.push(&cycle_sample(record, k_tracking, dt_s)) {
-            Ok(()) => last_theta = Some(&record.theta_hat[..params]),
+            Ok(()) => last_theta = Some(record.theta_hat),
             Err(e) => {
                 if refused == 0 {
                     warnings.push(format!("cycle left out of the summary: {e}"));
@@ -284,7 +285,7 @@ fn controller_report(log: &LogReader) -> Result<ControllerLogReport, ReportError
                  one update before the final one"
                     .to_string(),
             );
-            last_theta.map(<[f64]>::to_vec).unwrap_or_default()
+            last_theta.map(|t| t[..params].to_vec()).unwrap_or_default()
         }
     };
     // A controller log is the controller's view: it never knows the arm's true parameters.
@@ -390,11 +391,9 @@ pub fn fault_from_events(events: &[EventRecord], dt_s: f64) -> Option<FaultSumma
 
 fn plant_report(log: &LogReader) -> Result<PlantLogReport, ReportError> {
     let path = log.path().to_path_buf();
-    let steps = log.plant_cycles()?;
-    let (first, last) = match (steps.first(), steps.last()) {
-        (Some(f), Some(l)) => (f, l),
-        _ => return Err(ReportError::NoCycles { path }),
-    };
+    if log.cycle_count() == 0 {
+        return Err(ReportError::NoCycles { path });
+    }
     let mut warnings = read_warnings(log.report());
     if !log.report().complete {
         warnings.push("the log was not finalised (the plant did not stop normally)".to_string());
@@ -414,7 +413,16 @@ fn plant_report(log: &LogReader) -> Result<PlantLogReport, ReportError> {
     let mut seen_command = false;
     let mut tripped = false;
     let mut stats = LoopStats::new(period_ns);
-    for s in steps {
+    let mut steps = 0u64;
+    let mut first_last: Option<(PlantCycleRecord, PlantCycleRecord)> = None;
+    for s in log.plant_cycles_iter()? {
+        let s = s?;
+        steps += 1;
+        match &mut first_last {
+            None => first_last = Some((s, s)),
+            Some((_, last)) => *last = s,
+        }
+        let s = &s;
         if s.fresh_command {
             commands += 1;
             seen_command = true;
@@ -430,7 +438,10 @@ fn plant_report(log: &LogReader) -> Result<PlantLogReport, ReportError> {
         clamped += u64::from(s.status.intersects(StatusWord::TORQUE_CLAMPED));
         stats.record_cycle(&s.timing());
     }
-    let span = (last.seq - first.seq + 1).max(steps.len() as u64);
+    let Some((first, last)) = first_last else {
+        return Err(ReportError::NoCycles { path });
+    };
+    let span = (last.seq - first.seq + 1).max(steps);
     let count = |sev: Severity| {
         log.events()
             .iter()
@@ -445,9 +456,9 @@ fn plant_report(log: &LogReader) -> Result<PlantLogReport, ReportError> {
             _ => "unknown",
         }
         .to_string(),
-        steps: steps.len() as u64,
+        steps,
         seq_range: [first.seq, last.seq],
-        missing_steps: span - steps.len() as u64,
+        missing_steps: span - steps,
         duration_s: last.stamp_ns.saturating_sub(first.stamp_ns) as f64 / 1e9,
         commands,
         missed_commands: missed,

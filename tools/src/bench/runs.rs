@@ -360,24 +360,31 @@ pub fn cross_process_cycle(run: &LaunchRun) -> Result<Option<CrossProcessCycle>,
     let (Some(c), Some(p)) = (&run.controller_log, &run.plant_log) else {
         return Ok(None);
     };
+    // Streamed: only the two latencies per cycle are kept.
     let controller = LogReader::open(c)?;
-    let cycles = controller.controller_cycles()?;
-    let loop_span_s = match (cycles.first(), cycles.last()) {
-        (Some(a), Some(z)) => z.publish_ns.saturating_sub(a.wake_ns) as f64 / 1e9,
-        _ => 0.0,
-    };
-    let mut state_to_command: Vec<u64> = cycles
-        .iter()
-        .filter(|r| r.state_seq > 0)
-        .map(|r| r.publish_ns.saturating_sub(r.state_stamp_ns))
-        .collect();
+    let mut span = None;
+    let mut state_to_command = Vec::new();
+    for r in controller.controller_cycles_iter()? {
+        let r = r?;
+        let first_wake = span.map_or(r.wake_ns, |(a, _)| a);
+        span = Some((first_wake, r.publish_ns));
+        if r.state_seq > 0 {
+            state_to_command.push(r.publish_ns.saturating_sub(r.state_stamp_ns));
+        }
+    }
+    let loop_span_s = span.map_or(0.0, |(a, z)| z.saturating_sub(a) as f64 / 1e9);
     let plant = LogReader::open(p)?;
-    let mut lockstep_cycle: Vec<u64> = plant
-        .plant_cycles()?
-        .windows(2)
-        .filter(|w| w[1].seq == w[0].seq + 1 && w[0].command_seq > 0)
-        .map(|w| w[1].stamp_ns.saturating_sub(w[0].stamp_ns))
-        .collect();
+    let mut lockstep_cycle = Vec::new();
+    let mut previous: Option<halc::record::PlantCycleRecord> = None;
+    for r in plant.plant_cycles_iter()? {
+        let r = r?;
+        if let Some(w0) = previous {
+            if r.seq == w0.seq + 1 && w0.command_seq > 0 {
+                lockstep_cycle.push(r.stamp_ns.saturating_sub(w0.stamp_ns));
+            }
+        }
+        previous = Some(r);
+    }
     Ok(Some(CrossProcessCycle {
         lockstep_cycle: Distribution::from_ns(&mut lockstep_cycle),
         state_to_command: Distribution::from_ns(&mut state_to_command),
