@@ -171,3 +171,55 @@ fn a_plant_log_re_simulates_identically_and_a_changed_torque_is_found() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("plant state 701 differs"), "{stderr}");
 }
+
+#[test]
+fn replay_of_a_log_without_a_complete_cycle_is_an_error_not_zero_cycles_identical() {
+    use halc::record::PlantCycleRecord;
+    let dir = tempfile::tempdir().unwrap();
+    let config = halc::config::Config::paper_default()
+        .to_toml_string()
+        .unwrap();
+    // A finished controller log and a finished plant log of runs that stopped before their
+    // first cycle: channels, config and final metadata, no cycle.
+    let controller = dir.path().join("none-controller.mcap");
+    let meta = RunMetadata::new(config.clone(), LogLayout::new(2, 5).unwrap());
+    let (rec, handle) =
+        RecordWriter::spawn::<ControllerCycleRecord>(&controller, RecorderOptions::default(), meta)
+            .unwrap();
+    drop(rec);
+    handle.finish(None).unwrap();
+    let plant = dir.path().join("none-plant.mcap");
+    let meta = RunMetadata::new(config, LogLayout::new(2, 0).unwrap());
+    let (rec, handle) =
+        RecordWriter::spawn::<PlantCycleRecord>(&plant, RecorderOptions::default(), meta).unwrap();
+    drop(rec);
+    handle.finish(None).unwrap();
+    assert_eq!(LogReader::open(&controller).unwrap().cycle_count(), 0);
+
+    // The same controller log cut after its first records (the footer and summary lost).
+    let bytes = std::fs::read(&controller).unwrap();
+    let cut = dir.path().join("cut-controller.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() * 3 / 4]).unwrap();
+
+    for (args, log) in [
+        (&["replay"][..], &controller),
+        (&["replay"][..], &cut),
+        (&["replay", "--json"][..], &controller),
+        (&["replay", "--plant"][..], &plant),
+    ] {
+        let mut cmd = halc();
+        cmd.args(args).arg(log);
+        let out = output_within(cmd, Duration::from_secs(60));
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_exit(&out, 2);
+        assert!(
+            out.stdout.is_empty(),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stdout)
+        );
+        assert!(
+            stderr.contains(&*log.to_string_lossy()) && stderr.contains("nothing to replay"),
+            "{args:?}: {stderr}"
+        );
+    }
+}

@@ -37,6 +37,15 @@ pub enum ReplayError {
         /// Its role.
         role: String,
     },
+    /// The log holds no cycle to compare (a run refused at start-up, a log cut after its
+    /// header): nothing was checked, which is not a success.
+    #[error("{path}: {what}; nothing to replay")]
+    NoCycles {
+        /// The file.
+        path: PathBuf,
+        /// What the log lacks.
+        what: &'static str,
+    },
     /// `--plant` was given a log that is not a plant log.
     #[error("{path}: not a plant log; `replay --plant` needs the plant's log")]
     NotAPlantLog {
@@ -121,6 +130,12 @@ pub fn replay_log(path: &Path, opts: &ReplayOptions) -> Result<ReplayReport, Rep
     let what_if = opts.config.is_some();
     let experiment = log.experiment(opts.config.as_ref())?;
     let mut cycle = ControlCycle::new(&experiment).map_err(ExperimentError::from)?;
+    if log.cycle_count() == 0 {
+        return Err(ReplayError::NoCycles {
+            path: path.to_path_buf(),
+            what: "the log has no complete cycle",
+        });
+    }
     // Streamed: one record at a time, whatever the log's length.
     let records = log.controller_cycles_iter()?;
 
@@ -198,6 +213,12 @@ pub fn replay_log(path: &Path, opts: &ReplayOptions) -> Result<ReplayReport, Rep
     if let Some((rec, handle)) = writer {
         drop(rec);
         handle.finish(serde_json::to_string(&report).ok())?;
+    }
+    if report.cycles == 0 && report.fault.is_none() {
+        return Err(ReplayError::NoCycles {
+            path: path.to_path_buf(),
+            what: "the log's only cycles are the stop cycle, which computed nothing",
+        });
     }
     Ok(report)
 }
@@ -331,6 +352,12 @@ pub fn replay_plant_log(path: &Path) -> Result<PlantReplayReport, ReplayError> {
         // Continue from the recorded state so one difference does not cascade.
         state.q.as_mut_slice().copy_from_slice(&r.q[..dof]);
         state.qd.as_mut_slice().copy_from_slice(&r.qd[..dof]);
+    }
+    if report.records == 0 {
+        return Err(ReplayError::NoCycles {
+            path: path.to_path_buf(),
+            what: "the log has no plant state published over a period",
+        });
     }
     Ok(report)
 }

@@ -31,7 +31,8 @@ pub struct ReplayArgs {
     pub plant: bool,
 }
 
-/// Exit 0: every cycle identical; 1: a difference (named); 2: unreadable or foreign file.
+/// Exit 0: every cycle identical; 1: a difference (named); 2: unreadable or foreign file, or a
+/// log with no cycle to compare.
 pub fn run(args: &ReplayArgs) -> anyhow::Result<ExitCode> {
     if args.plant {
         return run_plant(args);
@@ -52,6 +53,7 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<ExitCode> {
         Err(
             e @ (ReplayError::Read(_)
             | ReplayError::NotAControllerLog { .. }
+            | ReplayError::NoCycles { .. }
             | ReplayError::LogConfig(_)),
         ) => {
             eprintln!("error: {e}");
@@ -120,6 +122,7 @@ fn run_plant(args: &ReplayArgs) -> anyhow::Result<ExitCode> {
         Err(
             e @ (ReplayError::Read(_)
             | ReplayError::NotAPlantLog { .. }
+            | ReplayError::NoCycles { .. }
             | ReplayError::LogConfig(_)),
         ) => {
             eprintln!("error: {e}");
