@@ -90,7 +90,7 @@ enum Command {
 const LOG_AFTER_HELP: &str = "\
 Exit codes: 0 success (a crashed or damaged log is read as far as it goes, with warnings on \
 stderr), 1 runtime failure (e.g. the output cannot be written), 2 usage error or a log that \
-cannot be read (missing, empty, not MCAP, not a halc log, no complete cycle).";
+cannot be read (missing, not a regular file, empty, not MCAP, not a halc log, no complete cycle).";
 
 /// The `--config` option shared by the subcommands.
 #[derive(Debug, Clone, Args)]
