@@ -218,7 +218,12 @@ fn random_truncations_and_byte_flips_never_panic_nor_invent_cycles() {
     let (bytes, written) = small_chunk_log(dir.path(), 300);
     let mut rng = rng(0xfa11);
     let mut outcomes: BTreeMap<&'static str, u32> = BTreeMap::new();
-    for i in 0..300 {
+    // 300 in the suite; `HALC_FUZZ_CASES=N` for a longer manual run (docs/fault-model.md).
+    let cases: u32 = std::env::var("HALC_FUZZ_CASES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(300);
+    for i in 0..cases {
         let mut data = bytes.clone();
         if rng.gen_bool(0.5) {
             let cut = rng.gen_range(0..=data.len());
@@ -261,7 +266,7 @@ fn random_truncations_and_byte_flips_never_panic_nor_invent_cycles() {
     }
     println!("fuzz outcomes: {outcomes:?}");
     assert!(
-        outcomes.get("warnings").copied().unwrap_or(0) > 150,
+        outcomes.get("warnings").copied().unwrap_or(0) > cases / 2,
         "{outcomes:?}"
     );
 }
