@@ -339,3 +339,31 @@ fn a_plant_resuming_after_sigstop_applies_the_waiting_command_instead_of_trippin
     let plant_log = complete_log(&plant_log(dir.path(), tag));
     assert_stopped_in_order(&controller, &plant_log);
 }
+
+/// A signal while `halc run` still waits for its drive (none is running) is a clean stop: exit 0
+/// at once, not after the drive timeout and not as an error.
+#[test]
+fn sigint_or_sigterm_while_halc_run_waits_for_its_drive_is_a_clean_stop() {
+    for (sig, tag) in [(libc::SIGINT, "wait-int"), (libc::SIGTERM, "wait-term")] {
+        let dir = tempfile::tempdir().unwrap();
+        let config = robust_config(&unique_robot(tag));
+        let cfg = write(dir.path(), "cfg", &config);
+        let mut run = spawn_run(dir.path(), &cfg, tag, &[]);
+        std::thread::sleep(Duration::from_millis(500));
+        assert!(run.running(), "{}", run.output());
+        let sent = std::time::Instant::now();
+        run.signal(sig);
+        assert_eq!(run.wait(SOON).code(), Some(0), "{}", run.output());
+        assert!(
+            sent.elapsed() < Duration::from_secs(10),
+            "{:?}",
+            sent.elapsed()
+        );
+        assert!(
+            run.output()
+                .contains("stopped by signal while waiting for the drive"),
+            "{}",
+            run.output()
+        );
+    }
+}

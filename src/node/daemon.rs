@@ -99,6 +99,15 @@ pub struct ControllerReport {
 /// Why a controller run could not start or finish.
 #[derive(Debug, Error)]
 pub enum ControllerError {
+    /// SIGINT / SIGTERM arrived while waiting for the drive or its first state: a clean stop
+    /// before anything was commanded (the binaries exit 0).
+    #[error(
+        "stopped by signal while waiting for the drive of robot `{robot}`, before any command"
+    )]
+    StoppedBeforeStart {
+        /// Robot name.
+        robot: String,
+    },
     /// The law could not be built from the config.
     #[error("controller: {0}")]
     Law(#[from] LawConfigError),
@@ -198,13 +207,8 @@ pub fn run_controller(
         "waiting up to {:?} for the drive",
         opts.drive_timeout
     );
-    let mut endpoint = ControllerEndpoint::wait_for_drive(robot, opts.drive_timeout)?;
-    let first = endpoint
-        .wait_for_state(opts.drive_timeout)?
-        .ok_or_else(|| ControllerError::NoFirstState {
-            robot: robot.to_owned(),
-            waited_ms: opts.drive_timeout.as_millis(),
-        })?;
+    let mut endpoint = wait_for_drive(robot, opts.drive_timeout, stop)?;
+    let first = wait_for_first_state(&mut endpoint, robot, opts.drive_timeout, stop)?;
     // The drive wrote its description before this state: read it before the first command.
     let description =
         endpoint
@@ -511,4 +515,72 @@ pub fn describe_settings(settings: &LoopSettings, rt: &RtObtained) -> String {
         settings.max_consecutive_misses,
         rt
     )
+}
+
+/// How often the start-up waits look at the stop flag.
+const START_SLICE: Duration = Duration::from_millis(20);
+
+fn stopped(stop: &AtomicBool, robot: &str) -> Result<(), ControllerError> {
+    if stop.load(std::sync::atomic::Ordering::Relaxed) {
+        Err(ControllerError::StoppedBeforeStart {
+            robot: robot.to_owned(),
+        })
+    } else {
+        Ok(())
+    }
+}
+
+/// [`ControllerEndpoint::wait_for_drive`] in slices, so that a requested stop ends the wait.
+fn wait_for_drive(
+    robot: &str,
+    timeout: Duration,
+    stop: &AtomicBool,
+) -> Result<ControllerEndpoint, ControllerError> {
+    let start = std::time::Instant::now();
+    loop {
+        stopped(stop, robot)?;
+        let left = timeout.saturating_sub(start.elapsed());
+        match ControllerEndpoint::wait_for_drive(robot, left.min(START_SLICE)) {
+            Ok(endpoint) => return Ok(endpoint),
+            Err(
+                ContractOpenError::DriveNotFound { .. } | ContractOpenError::NoDescription { .. },
+            ) if start.elapsed() < timeout => {}
+            Err(ContractOpenError::DriveNotFound { robot, .. }) => {
+                let waited_ms = start.elapsed().as_millis() as u64;
+                return Err(ContractOpenError::DriveNotFound { robot, waited_ms }.into());
+            }
+            Err(ContractOpenError::NoDescription { robot, .. }) => {
+                let waited_ms = start.elapsed().as_millis() as u64;
+                return Err(ContractOpenError::NoDescription { robot, waited_ms }.into());
+            }
+            Err(e) => return Err(e.into()),
+        }
+    }
+}
+
+/// The drive's first state, waited for in slices: a signal (an interrupted wait, then the stop
+/// flag) ends the wait as a clean stop.
+fn wait_for_first_state(
+    endpoint: &mut ControllerEndpoint,
+    robot: &str,
+    timeout: Duration,
+    stop: &AtomicBool,
+) -> Result<JointState, ControllerError> {
+    let start = std::time::Instant::now();
+    loop {
+        stopped(stop, robot)?;
+        let left = timeout.saturating_sub(start.elapsed());
+        if left.is_zero() {
+            return Err(ControllerError::NoFirstState {
+                robot: robot.to_owned(),
+                waited_ms: timeout.as_millis(),
+            });
+        }
+        match endpoint.wait_for_state(left.min(START_SLICE)) {
+            Ok(Some(state)) => return Ok(state),
+            // The flag is set by the signal thread a moment after the wait returns.
+            Ok(None) | Err(ContractWaitError::Interrupted) => {}
+            Err(e) => return Err(e.into()),
+        }
+    }
 }

@@ -8,10 +8,12 @@ use anyhow::Context as _;
 use clap::Args;
 use halc::config::{Config, Overrides, PlantClock};
 use halc::experiment::Experiment;
-use halc::node::{controller_log_path, run_controller, ControllerOptions, ControllerReport};
+use halc::node::{
+    controller_log_path, run_controller, ControllerError, ControllerOptions, ControllerReport,
+};
 use halc::record::{check_log_name, LogAccess, LogNameError};
 use halc_tools::launch::{
-    default_stem, find_plant_sim, launch, refuse_existing, run_files, LaunchOptions,
+    default_stem, find_plant_sim, launch, refuse_existing, run_files, LaunchError, LaunchOptions,
 };
 
 use super::{signals, ConfigArg, ControllerArg, LoadedConfig, EXIT_FAILURE};
@@ -110,8 +112,17 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
     }
     tracing::info!(config = %loaded.origin(), "halc run");
     let stop = signals::stop_flag();
-    let report = run_controller(&options, stop)?;
+    let report = match run_controller(&options, stop) {
+        Err(e @ ControllerError::StoppedBeforeStart { .. }) => return Ok(stopped_before_start(&e)),
+        other => other?,
+    };
     print_report(&report, args.json, &serde_json::to_value(&report)?)
+}
+
+/// A requested stop before the drive answered: nothing was commanded, a clean stop (exit 0).
+fn stopped_before_start(e: &ControllerError) -> ExitCode {
+    eprintln!("stop: {e}");
+    ExitCode::SUCCESS
 }
 
 /// `halc launch`: plant-sim as a child process, then the controller.
@@ -137,7 +148,13 @@ pub fn launch_cmd(args: &RunArgs) -> anyhow::Result<ExitCode> {
             plant_clock,
         },
         stop,
-    )?;
+    );
+    let report = match report {
+        Err(LaunchError::Controller(e @ ControllerError::StoppedBeforeStart { .. })) => {
+            return Ok(stopped_before_start(&e))
+        }
+        other => other?,
+    };
     let code = print_report(
         &report.controller,
         args.json,
