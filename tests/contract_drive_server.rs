@@ -106,7 +106,9 @@ fn serve_lockstep<D: Drive>(server: &mut DriveServer<D>, stop: &AtomicBool) -> D
     while !stop.load(Ordering::Relaxed) {
         server.lockstep_step(LOCKSTEP_POLL).expect("serve");
     }
-    server.shutdown(monotonic_now_ns()).expect("shutdown");
+    server
+        .shutdown(monotonic_now_ns(), false)
+        .expect("shutdown");
     server.stats()
 }
 

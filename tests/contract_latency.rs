@@ -59,7 +59,7 @@ fn measure(tag: &str, wait: WaitStrategy, round_trips: u64) -> Vec<Duration> {
         while !flag.load(Ordering::Relaxed) {
             server.lockstep_step(LOCKSTEP_POLL).unwrap();
         }
-        server.shutdown(monotonic_now_ns()).unwrap();
+        server.shutdown(monotonic_now_ns(), false).unwrap();
         server.stats()
     });
     ready_rx.recv_timeout(Duration::from_secs(5)).unwrap();

@@ -195,3 +195,52 @@ fn a_log_writer_that_fails_stops_the_run_at_once_with_torque_off_and_exit_1() {
     plant.signal(libc::SIGTERM);
     assert_eq!(plant.wait(SOON).code(), Some(0), "{}", plant.output());
 }
+
+/// The plant's side of the same failure: plant-sim whose log writer dies stops with torque off
+/// and a last state carrying `DRIVE_FAULT` besides `STOPPING`, so the controller stops on a drive
+/// fault (exit 1) instead of taking it for an orderly end (exit 0); plant-sim exits 1.
+#[test]
+fn a_plant_whose_log_writer_fails_stops_with_a_drive_fault_the_controller_reports() {
+    use std::os::unix::process::CommandExt as _;
+    let dir = tempfile::tempdir().unwrap();
+    let robot = unique_robot("pwfail");
+    let config = robust_config(&robot);
+    let cfg = write(dir.path(), "cfg", &config);
+    let mut cmd = std::process::Command::new(plant_sim_exe());
+    cmd.arg("--config")
+        .arg(&cfg)
+        .arg("--out-dir")
+        .arg(dir.path())
+        .arg("--log-name")
+        .arg("pw")
+        .env("RUST_LOG", "info");
+    let limit: u64 = 256 * 1024;
+    // SAFETY: only async-signal-safe calls (setrlimit, signal) between fork and exec.
+    unsafe {
+        cmd.pre_exec(move || {
+            let rlim = libc::rlimit {
+                rlim_cur: limit,
+                rlim_max: limit,
+            };
+            if libc::setrlimit(libc::RLIMIT_FSIZE, &rlim) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
+            Ok(())
+        });
+    }
+    let mut plant = Proc::spawn(cmd, dir.path(), "pw-plant-sim");
+    let mut run = spawn_run(dir.path(), &cfg, "pw", &["--fast", "--no-record"]);
+    assert_eq!(run.wait(SOON).code(), Some(1), "{}", run.output());
+    assert!(
+        run.stderr().contains("DRIVE_FAULT"),
+        "the controller names the drive fault: {}",
+        run.output()
+    );
+    assert_eq!(plant.wait(SOON).code(), Some(1), "{}", plant.output());
+    assert!(
+        plant.stderr().contains("File too large"),
+        "{}",
+        plant.output()
+    );
+}

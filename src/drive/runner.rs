@@ -382,7 +382,8 @@ pub fn run_drive<D: Drive>(
 
     // 4. Stop in order, whatever happened: torque off, STOPPING state, finalised log.
     let stop_ns = monotonic_now_ns();
-    let shutdown = serving.server.shutdown(stop_ns);
+    let faulted = matches!(served, Ok(StopReason::RecordingFailed));
+    let shutdown = serving.server.shutdown(stop_ns, faulted);
     if shutdown.is_ok() {
         serving.record_state(false, stop_ns, 0);
     }

@@ -583,10 +583,16 @@ impl<D: Drive> DriveServer<D> {
         Ok(self.local.state.seq)
     }
 
-    /// Orderly stop: torque off ([`Drive::disable`]), then one last state with `STOPPING`.
-    pub fn shutdown(&mut self, now_ns: u64) -> Result<(), DriveServerError> {
+    /// Stop: torque off ([`Drive::disable`]), then one last state with `STOPPING`, and with
+    /// `DRIVE_FAULT` too when the drive stops because it failed (`faulted`: e.g. its log's
+    /// writer died), so that a controller does not take it for an orderly stop.
+    pub fn shutdown(&mut self, now_ns: u64, faulted: bool) -> Result<(), DriveServerError> {
         self.local.go_safe();
-        self.local.period_bits = StatusWord::STOPPING;
+        self.local.period_bits = if faulted {
+            StatusWord::STOPPING | StatusWord::DRIVE_FAULT
+        } else {
+            StatusWord::STOPPING
+        };
         self.publish(now_ns, true)
     }
 
