@@ -127,16 +127,11 @@ fn corrupted_bytes_never_panic_and_end_in_a_warning_or_a_named_error() {
     }
 }
 
-/// `halc run` whose files may grow to `limit` bytes (`RLIMIT_FSIZE`, with `SIGXFSZ` ignored so
-/// that a write beyond it fails with `EFBIG`, as on a full disk, instead of killing the process).
-fn spawn_run_with_file_size_limit(dir: &Path, cfg: &Path, stem: &str, limit: u64) -> Proc {
+/// Lets the files of `cmd`'s process grow to `limit` bytes (`RLIMIT_FSIZE`, with `SIGXFSZ`
+/// ignored so that a write beyond it fails with `EFBIG`, as on a full disk, instead of killing
+/// the process).
+fn limit_file_size(cmd: &mut std::process::Command, limit: u64) {
     use std::os::unix::process::CommandExt as _;
-    let mut cmd = halc_cmd(&["run", "--fast", "--drive-timeout", "60", "--config"]);
-    cmd.arg(cfg)
-        .arg("--out-dir")
-        .arg(dir)
-        .arg("--log-name")
-        .arg(stem);
     // SAFETY: only async-signal-safe calls (setrlimit, signal) between fork and exec.
     unsafe {
         cmd.pre_exec(move || {
@@ -151,6 +146,17 @@ fn spawn_run_with_file_size_limit(dir: &Path, cfg: &Path, stem: &str, limit: u64
             Ok(())
         });
     }
+}
+
+/// `halc run --fast` whose files may grow to `limit` bytes ([`limit_file_size`]).
+fn spawn_run_with_file_size_limit(dir: &Path, cfg: &Path, stem: &str, limit: u64) -> Proc {
+    let mut cmd = halc_cmd(&["run", "--fast", "--drive-timeout", "60", "--config"]);
+    cmd.arg(cfg)
+        .arg("--out-dir")
+        .arg(dir)
+        .arg("--log-name")
+        .arg(stem);
+    limit_file_size(&mut cmd, limit);
     Proc::spawn(cmd, dir, &format!("{stem}-halc-run"))
 }
 
@@ -201,7 +207,6 @@ fn a_log_writer_that_fails_stops_the_run_at_once_with_torque_off_and_exit_1() {
 /// fault (exit 1) instead of taking it for an orderly end (exit 0); plant-sim exits 1.
 #[test]
 fn a_plant_whose_log_writer_fails_stops_with_a_drive_fault_the_controller_reports() {
-    use std::os::unix::process::CommandExt as _;
     let dir = tempfile::tempdir().unwrap();
     let robot = unique_robot("pwfail");
     let config = robust_config(&robot);
@@ -214,21 +219,7 @@ fn a_plant_whose_log_writer_fails_stops_with_a_drive_fault_the_controller_report
         .arg("--log-name")
         .arg("pw")
         .env("RUST_LOG", "info");
-    let limit: u64 = 256 * 1024;
-    // SAFETY: only async-signal-safe calls (setrlimit, signal) between fork and exec.
-    unsafe {
-        cmd.pre_exec(move || {
-            let rlim = libc::rlimit {
-                rlim_cur: limit,
-                rlim_max: limit,
-            };
-            if libc::setrlimit(libc::RLIMIT_FSIZE, &rlim) != 0 {
-                return Err(std::io::Error::last_os_error());
-            }
-            libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
-            Ok(())
-        });
-    }
+    limit_file_size(&mut cmd, 256 * 1024);
     let mut plant = Proc::spawn(cmd, dir.path(), "pw-plant-sim");
     let mut run = spawn_run(dir.path(), &cfg, "pw", &["--fast", "--no-record"]);
     assert_eq!(run.wait(SOON).code(), Some(1), "{}", run.output());

@@ -22,7 +22,7 @@ use halc::sim::{run_sim, SimCycle};
 use nalgebra::Vector3;
 
 use crate::faults_support::{
-    complete_log, controller_log, sim_and_launch_fast, unique_robot, write,
+    complete_log, controller_log, halc_stdout, sim_and_launch_fast, unique_robot, write,
 };
 use crate::support::halc_path;
 
@@ -61,17 +61,8 @@ fn the_ur5_config_runs_in_sim_and_launch_fast_bit_equal_and_replays_bit_exact() 
     let log = controller_log(dir.path(), "ur5");
     let reader = complete_log(&log);
     assert_eq!((reader.layout().dof, reader.layout().n_params), (6, 36));
-    let out = std::process::Command::new(halc_path())
-        .arg("replay")
-        .arg(&log)
-        .output()
-        .unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success() && stdout.contains("4000 cycles identical"),
-        "{stdout}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let stdout = halc_stdout(&["replay"], &log);
+    assert!(stdout.contains("4000 cycles identical"), "{stdout}");
 }
 
 /// The daemon's cycle, the in-process drive and the URDF plant allocate only at set-up: a run
@@ -330,17 +321,8 @@ fn the_ur5_with_three_joints_controlled_and_the_wrist_held_runs_in_sim_and_launc
     assert_eq!(stored.plant.urdf, config.plant.urdf);
     assert_eq!(stored.safety, config.safety);
     assert_eq!(reader.experiment(None).unwrap().dof(), 3);
-    let out = std::process::Command::new(halc_path())
-        .arg("replay")
-        .arg(&log)
-        .output()
-        .unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success() && stdout.contains("2000 cycles identical"),
-        "{stdout}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let stdout = halc_stdout(&["replay"], &log);
+    assert!(stdout.contains("2000 cycles identical"), "{stdout}");
 }
 
 /// With no limit keys, a URDF arm's safety and torque limits are its `<limit>`s: the Panda's
@@ -664,28 +646,14 @@ fn a_ur5_log_outlives_its_urdfs(after: AfterTheRun) {
             plant_original
         );
     }
-    let run_halc = |args: &[&str], log: &Path| {
-        let out = std::process::Command::new(halc_path())
-            .args(args)
-            .arg(log)
-            .output()
-            .unwrap();
-        let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
-        assert!(
-            out.status.success(),
-            "halc {args:?}: {stdout}\n{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        stdout
-    };
-    let replayed = run_halc(&["replay"], &controller);
+    let replayed = halc_stdout(&["replay"], &controller);
     assert!(replayed.contains("2000 cycles identical"), "{replayed}");
-    let resimulated = run_halc(&["replay", "--plant"], &plant);
+    let resimulated = halc_stdout(&["replay", "--plant"], &plant);
     assert!(
         resimulated.contains("plant states re-simulated identically"),
         "{resimulated}"
     );
-    let report = run_halc(&["report", "--json"], &controller);
+    let report = halc_stdout(&["report", "--json"], &controller);
     let report: serde_json::Value = serde_json::from_str(&report).unwrap();
     assert_eq!(report["cycles"], 2_000, "{report}");
 }

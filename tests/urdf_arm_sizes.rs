@@ -15,8 +15,8 @@ use halc::sim::{run_sim, SimCycle};
 use halc_tools::plot::joint_figure_size;
 
 use crate::faults_support::{
-    complete_log, controller_log, halc_cmd, plant_log, sim_and_launch_fast, spawn_launch,
-    spawn_plant, spawn_run, unique_robot, write, Proc, SOON,
+    complete_log, controller_log, halc_cmd, halc_stdout, plant_log, sim_and_launch_fast,
+    spawn_launch, spawn_plant, spawn_run, unique_robot, write, Proc, SOON,
 };
 use crate::support::assert_records_equal;
 
@@ -85,19 +85,6 @@ fn run_to_end(mut proc: Proc) -> Proc {
     proc
 }
 
-fn stdout_of(args: &[&str], path: &Path) -> String {
-    let out = halc_cmd(args).arg(path).output().unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
-    assert!(
-        out.status.success(),
-        "halc {args:?} {}: {}\n{stdout}\n{}",
-        path.display(),
-        out.status,
-        String::from_utf8_lossy(&out.stderr)
-    );
-    stdout
-}
-
 /// PNG width and height from the IHDR chunk.
 fn png_size(path: &Path) -> (u32, u32) {
     let bytes = std::fs::read(path).unwrap();
@@ -113,7 +100,7 @@ fn through_every_tool(arm: &Arm) {
     let stem = arm.file.trim_end_matches(".toml");
 
     // check-config of the fixture as shipped: its URDF path is relative to the config file.
-    let resolved = stdout_of(&["check-config", "--config"], &fixture_path(arm.file));
+    let resolved = halc_stdout(&["check-config", "--config"], &fixture_path(arm.file));
     assert!(resolved.contains("model = \"urdf\""), "{resolved}");
     for name in &arm.joints {
         assert!(resolved.contains(&format!("name = \"{name}\"")), "{name}");
@@ -155,12 +142,12 @@ fn through_every_tool(arm: &Arm) {
     assert_eq!(complete_log(&plant_path).layout().dof, dof);
 
     // Replay of both logs, bit for bit.
-    let replayed = stdout_of(&["replay"], &log_path);
+    let replayed = halc_stdout(&["replay"], &log_path);
     assert!(
         replayed.contains(&format!("{CYCLES} cycles identical")),
         "{replayed}"
     );
-    let resimulated = stdout_of(&["replay", "--plant"], &plant_path);
+    let resimulated = halc_stdout(&["replay", "--plant"], &plant_path);
     assert!(
         resimulated.contains("re-simulated identically"),
         "{resimulated}"
@@ -168,7 +155,7 @@ fn through_every_tool(arm: &Arm) {
 
     // Report: one section per joint, by name.
     let report: serde_json::Value =
-        serde_json::from_str(&stdout_of(&["report", "--json"], &log_path)).unwrap();
+        serde_json::from_str(&halc_stdout(&["report", "--json"], &log_path)).unwrap();
     let names: Vec<&str> = report["joints"]
         .as_array()
         .unwrap()
@@ -176,7 +163,7 @@ fn through_every_tool(arm: &Arm) {
         .map(|j| j["name"].as_str().unwrap())
         .collect();
     assert_eq!(names, arm.joints);
-    let text = stdout_of(&["report"], &log_path);
+    let text = halc_stdout(&["report"], &log_path);
     for name in &arm.joints {
         assert!(text.contains(name.as_str()), "{name} in\n{text}");
     }

@@ -170,6 +170,21 @@ pub fn spawn_plant(dir: &Path, config: &Path, stem: &str, extra: &[&str]) -> Pro
     Proc::spawn(cmd, dir, &format!("{stem}-plant-sim"))
 }
 
+/// The stdout of `halc <args> <path>` (e.g. `replay`, `report --json` on a log), asserting that
+/// it succeeded.
+pub fn halc_stdout(args: &[&str], path: &Path) -> String {
+    let out = halc_cmd(args).arg(path).output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(
+        out.status.success(),
+        "halc {args:?} {}: {}\n{stdout}\n{}",
+        path.display(),
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    stdout
+}
+
 /// `halc run --config <config> --out-dir <dir> --log-name <stem>` plus `extra`.
 pub fn spawn_run(dir: &Path, config: &Path, stem: &str, extra: &[&str]) -> Proc {
     let mut cmd = halc_cmd(&["run", "--drive-timeout", "60"]);
