@@ -8,15 +8,15 @@
 
 use std::path::{Path, PathBuf};
 
-use halc::config::{Config, PlantClock, Scheduler};
+use halc::config::{Config, PlantClock};
 use halc::experiment::Experiment;
 use halc::record::{ControllerCycleRecord, MAX_PARAMS};
 use halc::sim::{run_sim, SimCycle};
 use halc_tools::plot::joint_figure_size;
 
 use crate::faults_support::{
-    complete_log, controller_log, halc_cmd, halc_stdout, plant_log, sim_and_launch_fast,
-    spawn_launch, spawn_plant, spawn_run, unique_robot, write, Proc, SOON,
+    complete_log, controller_log, halc_cmd, halc_stdout, make_robust, plant_log,
+    sim_and_launch_fast, spawn_launch, spawn_plant, spawn_run, unique_robot, write, Proc, SOON,
 };
 use crate::support::assert_records_equal;
 
@@ -59,18 +59,8 @@ fn fixture_path(file: &str) -> PathBuf {
 /// The fixture, made robust for a loaded 2-core machine (normal scheduling, no memory locking,
 /// no deadline-miss stop, timeouts far above any stall: none of it changes the numbers).
 fn robust(file: &str, robot: &str) -> Config {
-    let mut c = Config::load(&fixture_path(file)).unwrap();
-    c.robot.name = robot.to_owned();
+    let mut c = make_robust(Config::load(&fixture_path(file)).unwrap(), robot);
     c.run.duration_s = DURATION_S;
-    c.control_loop.deadline_us = 999;
-    c.control_loop.max_consecutive_misses = halc::config::bounds::MAX_LOOP_CYCLES;
-    c.control_loop.state_timeout_cycles = 5_000;
-    c.control_loop.status_interval_s = 1000.0;
-    for rt in [&mut c.rt, &mut c.plant.rt] {
-        rt.scheduler = Scheduler::Other;
-        rt.lock_memory = false;
-    }
-    c.plant.watchdog_ms = 5_000;
     c
 }
 

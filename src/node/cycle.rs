@@ -27,7 +27,7 @@ use thiserror::Error;
 
 use super::monitor::{MonitorTrip, SafetyMonitors};
 use crate::config::StartupPolicy;
-use crate::contract::{CommandMode, JointState, StatusWord, TorqueCommand, MAX_DOF};
+use crate::contract::{CommandMode, JointState, StatusWord, TorqueCommand};
 use crate::control::{ControlFault, ControlOutput};
 use crate::experiment::{ArmLaw, Experiment};
 use crate::fault::FaultKind;
@@ -265,7 +265,6 @@ pub struct ControlCycle {
     /// Cycles run before tracking started (the approach length), once known.
     tracking_start: Option<u64>,
     next_command_seq: u64,
-    last_tau: [f64; MAX_DOF],
     /// Time base: with a lockstep drive the plant advances one period per command, so
     /// trajectory time counts the cycles that sent one (a stall pauses plant and trajectory
     /// alike); with a free-running drive it counts loop slots (wall time).
@@ -298,7 +297,6 @@ impl ControlCycle {
             desired: Desired::zeros(dof),
             tracking_start: None,
             next_command_seq: 1,
-            last_tau: [0.0; MAX_DOF],
             lockstep: experiment.config.plant.clock == crate::config::PlantClock::Lockstep,
             control_k: 0,
             monitors: SafetyMonitors::new(safety, dof, dt_s),
@@ -528,7 +526,6 @@ impl ControlCycle {
         command.seq = self.next_command_seq;
         command.answers_seq = state.seq;
         self.next_command_seq += 1;
-        self.last_tau = record.tau;
         record.command_seq = command.seq;
         record.answers_seq = command.answers_seq;
         record.mode = command.mode as u8;

@@ -18,7 +18,11 @@ pub const SOON: Duration = Duration::from_secs(60);
 /// share 2 cores with other work), no memory locking, no deadline-miss stop, state timeout and
 /// watchdog far above any stall. Tests about a timeout set that one back.
 pub fn robust_config(robot: &str) -> Config {
-    let mut c = Config::paper_default();
+    make_robust(Config::paper_default(), robot)
+}
+
+/// `c` with [`robust_config`]'s settings and the robot name `robot` (for other arms' configs).
+pub fn make_robust(mut c: Config, robot: &str) -> Config {
     c.robot.name = robot.to_owned();
     c.control_loop.deadline_us = 999;
     c.control_loop.max_consecutive_misses = halc::config::bounds::MAX_LOOP_CYCLES;
