@@ -17,6 +17,8 @@
 mod arm;
 pub use arm::PlantArmError;
 pub mod bounds;
+mod edit;
+pub use edit::{ConfigEdit, ConfigEditError};
 mod error;
 pub mod raw;
 mod urdf_source;
