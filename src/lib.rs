@@ -10,6 +10,7 @@
 //! - [`trajectory`]: per-joint periodic desired trajectories.
 //! - [`control`]: the control law (hybrid and comparison variants); pure, allocation-free.
 //! - [`config`]: the TOML schema and its validation.
+//! - [`change`]: online changes of a running controller's parameters, validated like the config.
 //! - [`experiment`]: the one mapping from a validated config to law, trajectory, plant and loop.
 //! - [`fault`]: the kinds of fault that stop a run.
 //! - [`sim`]: `halc sim`, the daemon's control cycle against the in-process simulated arm.
@@ -21,6 +22,7 @@
 //! - [`record`]: the wait-free recording tap, the MCAP writer thread and the log reader.
 //! - [`node`]: the controller: the pure control cycle and the daemon loop around it (`halc run`).
 
+pub mod change;
 pub mod config;
 pub mod contract;
 pub mod control;

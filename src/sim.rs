@@ -11,6 +11,7 @@
 use nalgebra::DVector;
 use thiserror::Error;
 
+use crate::change::{AppliedChange, ChangeBuilder, ChangeSchedule};
 use crate::config::{Config, PlantClock};
 use crate::contract::DescriptionError;
 use crate::control::{ControllerKind, LawConfigError, LearningFilter};
@@ -41,6 +42,16 @@ pub enum SimError {
     /// The simulated arm does not fit its description.
     #[error(transparent)]
     Drive(#[from] DriveServerError),
+    /// A scheduled change was refused.
+    #[error("changes file entry change[{index}] (at_s = {at_s} s): {message}")]
+    Change {
+        /// The entry (0-based).
+        index: usize,
+        /// Its time [s].
+        at_s: f64,
+        /// Why it was refused ([`crate::change::ChangeError`]'s message).
+        message: String,
+    },
 }
 
 /// One completed cycle, as the observer sees it.
@@ -111,12 +122,25 @@ pub struct SimOutcome {
     pub theta_true: Vec<f64>,
     /// The plant's state at the end of the run.
     pub final_state: ArmState,
+    /// The scheduled changes applied, in order.
+    pub changes: Vec<AppliedChange>,
 }
 
 /// Runs `experiment` (`[run] duration_s` of tracking after any approach), calling `observer`
 /// once per completed cycle.
 pub fn run_sim(
     experiment: &Experiment,
+    observer: &mut impl FnMut(&SimCycle<'_>),
+) -> Result<SimOutcome, SimError> {
+    run_sim_with_changes(experiment, &ChangeSchedule::default(), observer)
+}
+
+/// [`run_sim`] applying `schedule`'s changes, each before the cycle at its trajectory time
+/// (one at 0 s before the first cycle), through the same [`ControlCycle::apply_change`] as the
+/// daemon.
+pub fn run_sim_with_changes(
+    experiment: &Experiment,
+    schedule: &ChangeSchedule,
     observer: &mut impl FnMut(&SimCycle<'_>),
 ) -> Result<SimOutcome, SimError> {
     let config = &experiment.config;
@@ -148,7 +172,25 @@ pub fn run_sim(
     let mut tracking_cycles = 0;
     let mut fault = None;
     let mut k = 0u64;
+    let mut changes = ChangeBuilder::new(&lockstep);
+    let mut scheduled = schedule.changes.iter().peekable();
+    let mut applied = Vec::with_capacity(schedule.changes.len());
     while tracking_cycles < total {
+        while let Some(next) = scheduled
+            .next_if(|c| c.at_k == 0 || cycle.next_tracking_cycle(k).is_some_and(|kt| kt >= c.at_k))
+        {
+            let mut change = changes
+                .prepare(&next.request)
+                .map_err(|source| SimError::Change {
+                    index: next.index,
+                    at_s: next.at_s,
+                    message: source.to_string(),
+                })?;
+            cycle.apply_change(k, &mut change, &mut summary);
+            let ack = change.ack().expect("an applied change has an ack");
+            changes.commit(&ack);
+            applied.extend(change.applied_change());
+        }
         let out = match cycle.step(k, &state) {
             Ok(out) => out,
             Err(stop) => {
@@ -188,6 +230,7 @@ pub fn run_sim(
         theta_hat,
         theta_true,
         final_state: drive.drive().state().clone(),
+        changes: applied,
     })
 }
 

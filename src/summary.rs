@@ -135,7 +135,7 @@ pub enum SummaryError {
     },
 }
 
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Copy)]
 struct WindowAcc {
     window: PeriodWindow,
     start_k: u64,
@@ -146,6 +146,41 @@ struct WindowAcc {
     sum_ua2: f64,
     sum_ul2: f64,
     sum_upd2: f64,
+}
+
+impl WindowAcc {
+    fn empty(window: PeriodWindow, period_s: f64) -> Self {
+        let to_k = |t: f64| (t / period_s).round().max(0.0) as u64;
+        Self {
+            window,
+            start_k: to_k(window.start_s),
+            end_k: to_k(window.end_s),
+            n: 0,
+            max_abs: 0.0,
+            sum_e2: 0.0,
+            sum_ua2: 0.0,
+            sum_ul2: 0.0,
+            sum_upd2: 0.0,
+        }
+    }
+}
+
+/// Buffers for [`SummaryBuilder::switch_windows`], allocated off the loop thread; after the
+/// switch they hold the old windows, to be dropped off the loop thread.
+#[derive(Debug, Clone, Default)]
+pub struct WindowSpare {
+    windows: Vec<PeriodWindow>,
+    accs: Vec<WindowAcc>,
+}
+
+impl WindowSpare {
+    /// Room for `capacity` windows of one joint.
+    pub fn with_capacity(capacity: usize) -> Self {
+        Self {
+            windows: Vec::with_capacity(capacity),
+            accs: Vec::with_capacity(capacity),
+        }
+    }
 }
 
 #[derive(Debug, Clone)]
@@ -177,24 +212,13 @@ impl SummaryBuilder {
         duration_s: f64,
         joints: Vec<(String, Vec<PeriodWindow>)>,
     ) -> Self {
-        let to_k = |t: f64| (t / period_s).round().max(0.0) as u64;
         let joints = joints
             .into_iter()
             .map(|(name, windows)| JointAcc {
                 name,
                 windows: windows
                     .into_iter()
-                    .map(|window| WindowAcc {
-                        window,
-                        start_k: to_k(window.start_s),
-                        end_k: to_k(window.end_s),
-                        n: 0,
-                        max_abs: 0.0,
-                        sum_e2: 0.0,
-                        sum_ua2: 0.0,
-                        sum_ul2: 0.0,
-                        sum_upd2: 0.0,
-                    })
+                    .map(|window| WindowAcc::empty(window, period_s))
                     .collect(),
                 cursor: 0,
             })
@@ -226,6 +250,36 @@ impl SummaryBuilder {
             })
             .collect();
         Self::new(controller, trajectory.dt_s(), duration_s, joints)
+    }
+
+    /// Replaces `joint`'s period windows by those of `trajectory` (a switched one) from the
+    /// windows in `spare.windows`, keeping what the windows that start as before have
+    /// accumulated (samples so far all lie before the switch, whose windows start as before). The
+    /// old windows go to `spare`. Allocation-free while `spare` has the capacity
+    /// ([`WindowSpare::with_capacity`]).
+    pub fn switch_windows(
+        &mut self,
+        joint: usize,
+        trajectory: &Trajectory,
+        spare: &mut WindowSpare,
+    ) {
+        let period_s = self.period_s;
+        trajectory.period_windows_into(joint, self.duration_s, &mut spare.windows);
+        let acc = &mut self.joints[joint];
+        spare.accs.clear();
+        for (i, &window) in spare.windows.iter().enumerate() {
+            let mut w = WindowAcc::empty(window, period_s);
+            if let Some(old) = acc.windows.get(i).filter(|old| old.start_k == w.start_k) {
+                w = WindowAcc {
+                    window,
+                    end_k: w.end_k,
+                    ..*old
+                };
+            }
+            spare.accs.push(w);
+        }
+        std::mem::swap(&mut acc.windows, &mut spare.accs);
+        acc.cursor = acc.cursor.min(acc.windows.len().saturating_sub(1));
     }
 
     /// Samples added so far.

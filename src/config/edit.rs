@@ -69,7 +69,11 @@ fn parse_path(key: &str) -> Option<Vec<Step<'_>>> {
 impl Config {
     /// This config with `edits` applied (in order), validated whole; `origin` is named in
     /// errors (e.g. `change request`).
-    pub fn with_edits(&self, edits: &[ConfigEdit], origin: &str) -> Result<Config, ConfigEditError> {
+    pub fn with_edits(
+        &self,
+        edits: &[ConfigEdit],
+        origin: &str,
+    ) -> Result<Config, ConfigEditError> {
         let mut doc: toml::Table = toml::from_str(&self.to_toml_string()?)?;
         for edit in edits {
             let bad = |reason: &str| ConfigEditError::BadKey {
@@ -99,7 +103,9 @@ impl Config {
                     .ok_or_else(|| bad(&format!("`{}` is not a table", step.name)))?;
             }
             if last.index.is_some() {
-                return Err(bad("the last part of the key names a whole value, not an entry"));
+                return Err(bad(
+                    "the last part of the key names a whole value, not an entry",
+                ));
             }
             position_limit_form(table, last.name);
             // A key the schema does not have is refused by the validation below, naming it.
@@ -111,6 +117,22 @@ impl Config {
             origin,
             UrdfSource::of(self.urdf_files()),
         )?)
+    }
+}
+
+impl Config {
+    /// The value at a dotted key path in the resolved config (as [`Config::to_toml_string`]
+    /// writes it), if it has one: the old value of an edit.
+    pub fn value_at(&self, key: &str) -> Option<toml::Value> {
+        let doc: toml::Table = toml::from_str(&self.to_toml_string().ok()?).ok()?;
+        let mut value = toml::Value::Table(doc);
+        for step in parse_path(key)? {
+            value = value.as_table()?.get(step.name)?.clone();
+            if let Some(i) = step.index {
+                value = value.as_array()?.get(i)?.clone();
+            }
+        }
+        Some(value)
     }
 }
 
@@ -154,8 +176,11 @@ mod tests {
 
     #[test]
     fn an_edit_changes_exactly_its_key() {
-        let c = edited(&[edit("controller.k", "[3.5, 3.5]"), edit("controller.beta", "0.6")])
-            .unwrap();
+        let c = edited(&[
+            edit("controller.k", "[3.5, 3.5]"),
+            edit("controller.beta", "0.6"),
+        ])
+        .unwrap();
         let mut expected = Config::paper_default();
         expected.controller.k = vec![3.5, 3.5];
         expected.controller.beta = 0.6;
@@ -172,13 +197,29 @@ mod tests {
         let err = edited(&[edit("controller.k_l", "[2.9, 3.2]")])
             .unwrap_err()
             .to_string();
-        assert!(err.contains("controller.k_l[1]") && err.contains("(26)"), "{err}");
-        let err = edited(&[edit("controller.k", "\"fast\"")]).unwrap_err().to_string();
-        assert!(err.contains("controller.k") && err.contains("wrong type"), "{err}");
-        let err = edited(&[edit("controller.gain", "1.0")]).unwrap_err().to_string();
-        assert!(err.contains("controller.gain") && err.contains("unknown key"), "{err}");
+        assert!(
+            err.contains("controller.k_l[1]") && err.contains("(26)"),
+            "{err}"
+        );
+        let err = edited(&[edit("controller.k", "\"fast\"")])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("controller.k") && err.contains("wrong type"),
+            "{err}"
+        );
+        let err = edited(&[edit("controller.gain", "1.0")])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("controller.gain") && err.contains("unknown key"),
+            "{err}"
+        );
         let err = edited(&[edit("nosuch.k", "1.0")]).unwrap_err().to_string();
-        assert!(err.contains("nosuch.k") && err.contains("no table"), "{err}");
+        assert!(
+            err.contains("nosuch.k") && err.contains("no table"),
+            "{err}"
+        );
         let err = edited(&[edit("trajectory.joint[5].segment", "[]")])
             .unwrap_err()
             .to_string();
@@ -194,7 +235,26 @@ mod tests {
         .unwrap();
         assert_eq!(c.trajectory.joints[1].segments.len(), 1);
         assert_eq!(c.trajectory.joints[1].segments[0].period_s, 2.0);
-        assert_eq!(c.trajectory.joints[0], Config::paper_default().trajectory.joints[0]);
+        assert_eq!(
+            c.trajectory.joints[0],
+            Config::paper_default().trajectory.joints[0]
+        );
+    }
+
+    #[test]
+    fn value_at_reads_the_resolved_value() {
+        let c = Config::paper_default();
+        assert_eq!(c.value_at("controller.beta").unwrap().to_string(), "0.5");
+        assert_eq!(
+            c.value_at("controller.k").unwrap().to_string(),
+            "[3.0, 3.0]"
+        );
+        let segs = c
+            .value_at("trajectory.joint[1].segment")
+            .unwrap()
+            .to_string();
+        assert!(segs.contains("paper-q3") && segs.starts_with('['), "{segs}");
+        assert!(c.value_at("controller.nosuch").is_none());
     }
 
     #[test]

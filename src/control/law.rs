@@ -297,6 +297,33 @@ impl<M: RegressorModel> HybridLaw<M> {
         &self.cfg
     }
 
+    /// Swaps the law's configuration with `cfg` (a run-time change of gains and limits): the
+    /// next step uses the new one, the old one is left in `cfg`. Allocation-free. The learning
+    /// memory and the estimate are the law's state and stay; `cfg` must have been made from this
+    /// law's configuration (same kind, period, filter, memory and vector lengths), which is
+    /// checked in debug builds.
+    pub fn swap_config(&mut self, cfg: &mut LawConfig) {
+        debug_assert_eq!(
+            (cfg.kind, cfg.dt_s, cfg.filter, &cfg.memory_capacity),
+            (
+                self.cfg.kind,
+                self.cfg.dt_s,
+                self.cfg.filter,
+                &self.cfg.memory_capacity
+            )
+        );
+        debug_assert_eq!(
+            (cfg.alpha.len(), cfg.k.len(), cfg.k_l.len(), cfg.k_a.len()),
+            (
+                self.cfg.alpha.len(),
+                self.cfg.k.len(),
+                self.cfg.k_l.len(),
+                self.cfg.k_a.len()
+            )
+        );
+        std::mem::swap(&mut self.cfg, cfg);
+    }
+
     /// The arm model the law uses for its regressor.
     pub fn model(&self) -> &M {
         &self.model

@@ -26,6 +26,7 @@ use nalgebra::DVector;
 use thiserror::Error;
 
 use super::monitor::{MonitorTrip, SafetyMonitors};
+use crate::change::{AppliedAt, PreparedChange};
 use crate::config::StartupPolicy;
 use crate::contract::{CommandMode, JointState, StatusWord, TorqueCommand};
 use crate::control::{ControlFault, ControlOutput};
@@ -33,7 +34,7 @@ use crate::experiment::{ArmLaw, Experiment};
 use crate::fault::FaultKind;
 use crate::model::RegressorModel as _;
 use crate::record::{cycle_flags, ControllerCycleRecord};
-use crate::summary::CycleSample;
+use crate::summary::{CycleSample, SummaryBuilder};
 use crate::trajectory::{Desired, Trajectory};
 
 /// Why the controller must stop: each of these ends the run with torque off.
@@ -327,6 +328,70 @@ impl ControlCycle {
     /// at `k` is reported at.
     pub fn tracking_cycle_at(&self, k: u64) -> u64 {
         self.tracking_start.map_or(0, |k0| k.saturating_sub(k0))
+    }
+
+    /// Applies an accepted change before cycle `k` (the loop's slot index), atomically and
+    /// without allocating: the new gains, limits and trajectory are swapped in (`change` then
+    /// holds the old ones, to be dropped off the loop thread), a trajectory switch is anchored at
+    /// its time (the learning memory follows the new period when the law reaches it, as at the
+    /// paper's 60 s switch), and `summary`'s period windows follow the switched trajectory.
+    pub fn apply_change(
+        &mut self,
+        k: u64,
+        change: &mut PreparedChange,
+        summary: &mut SummaryBuilder,
+    ) {
+        let k_now = self.next_tracking_cycle(k);
+        let tracking = k_now.is_some();
+        let k_now = k_now.unwrap_or(0);
+        if let Some(law) = change.law.as_mut() {
+            self.law.swap_config(law);
+        }
+        if let Some(limits) = change.limits.as_mut() {
+            std::mem::swap(&mut self.q_min, &mut limits.q_min);
+            std::mem::swap(&mut self.q_max, &mut limits.q_max);
+            std::mem::swap(&mut self.qd_limit, &mut limits.qd_limit);
+            self.monitors.swap_limits(&mut limits.monitors);
+        }
+        if let Some(switch) = change.switch.as_mut() {
+            switch.anchor(k_now, tracking);
+            switch.swap_with(&mut self.trajectory);
+            for (joint, spare) in &mut change.windows {
+                summary.switch_windows(*joint, &self.trajectory, spare);
+            }
+            for entry in &mut change.entries {
+                if let Some(joint) = entry.joint {
+                    entry.switch_at_s = switch
+                        .switches()
+                        .find(|(j, _)| *j == joint)
+                        .and_then(|(_, k)| k)
+                        .map(|k| k as f64 * self.dt_s);
+                }
+            }
+        }
+        change.applied = Some(AppliedAt {
+            cycle: k,
+            t_s: k_now as f64 * self.dt_s,
+        });
+    }
+
+    /// The trajectory cycle that cycle `k` (the loop's slot index) would track, if tracking has
+    /// started (`None` before it and during the approach to the start).
+    pub fn next_tracking_cycle(&self, k: u64) -> Option<u64> {
+        let k_time = if self.lockstep { self.control_k } else { k };
+        self.tracking_start
+            .filter(|&k0| k_time >= k0)
+            .map(|k0| k_time - k0)
+    }
+
+    /// The trajectory in use.
+    pub fn trajectory(&self) -> &Trajectory {
+        &self.trajectory
+    }
+
+    /// The law's current configuration (gains and limits).
+    pub fn law_config(&self) -> &crate::control::LawConfig {
+        self.law.config()
     }
 
     /// Decides the start-up from the first state: track at once, approach first, or refuse.

@@ -97,6 +97,19 @@ impl SafetyMonitors {
         }
     }
 
+    /// Swaps the limits (not the state: the previous command, the saturation counts) with
+    /// `other`'s, a run-time change of the safety limits. Allocation-free.
+    pub fn swap_limits(&mut self, other: &mut SafetyMonitors) {
+        debug_assert_eq!((self.dof, self.dt_s), (other.dof, other.dt_s));
+        std::mem::swap(&mut self.rate_limit_nm_s, &mut other.rate_limit_nm_s);
+        std::mem::swap(
+            &mut self.saturation_limit_cycles,
+            &mut other.saturation_limit_cycles,
+        );
+        std::mem::swap(&mut self.saturation_limit_s, &mut other.saturation_limit_s);
+        std::mem::swap(&mut self.theta_norm_limit, &mut other.theta_norm_limit);
+    }
+
     /// Checks the command of cycle `k` (`tau`, clamped joints in `saturated_mask`) and the
     /// estimate `theta_hat`; on success it becomes the previous command. The rate is taken over
     /// the time since the previous command (slots a stall skipped included), so a stall does

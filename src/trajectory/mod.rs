@@ -13,6 +13,9 @@ use nalgebra::DVector;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
+mod switch;
+pub use switch::{switched_segments, SwitchTime, TrajectorySwitch};
+
 /// The shape of one periodic segment, as written in config (`shape = "..."` selects the variant).
 ///
 /// Segment-local time `tau = t - start_s` is used, so a segment always starts at phase 0.
@@ -601,13 +604,24 @@ impl Trajectory {
     /// # Panics
     /// If `joint >= dof`.
     pub fn period_windows(&self, joint: usize, duration_s: f64) -> Vec<PeriodWindow> {
+        let mut out = Vec::new();
+        self.period_windows_into(joint, duration_s, &mut out);
+        out
+    }
+
+    /// [`Self::period_windows`] into `out` (cleared first); allocation-free while `out` has the
+    /// capacity.
+    ///
+    /// # Panics
+    /// If `joint >= dof`.
+    pub fn period_windows_into(&self, joint: usize, duration_s: f64, out: &mut Vec<PeriodWindow>) {
+        out.clear();
         // Decisions are taken on cycle indices (robust to rounding); the reported bounds are
         // `start + j T` so that whole-second windows print as whole seconds.
         let dt = self.dt_s;
         let to_k = |t: f64| (t / dt).round().max(0.0) as u64;
         let run_end_k = to_k(duration_s);
         let segs = &self.joints[joint];
-        let mut out = Vec::new();
         for (i, seg) in segs.iter().enumerate() {
             let (seg_end_s, seg_end_k) = match segs.get(i + 1) {
                 Some(next) if to_k(next.start_s) < run_end_k => (next.start_s, to_k(next.start_s)),
@@ -629,7 +643,6 @@ impl Trajectory {
                 j += 1;
             }
         }
-        out
     }
 }
 

@@ -1,0 +1,538 @@
+//! Validating a change request and building it, off the loop thread, into a [`PreparedChange`]
+//! whose every buffer is allocated, so that applying it in the cycle only swaps.
+//!
+//! A [`ChangeBuilder`] keeps the run's current parameters (the resolved config with every
+//! applied change, the law's configuration, the trajectory): a request is validated as edits of
+//! that config ([`Config::with_edits`]: types, ranges, bounds, condition (26) unless the config
+//! allows unproven gains), refused whole on the first error, and prepared against the current
+//! values. One change is prepared at a time: [`ChangeBuilder::commit`] with the loop's
+//! [`ChangeAck`] makes it the current state (a trajectory switch's time is known only then).
+
+use thiserror::Error;
+
+use super::request::{
+    classify, parse_value, ChangeEdit, ChangeRequest, ChangeSource, Refusal, Target,
+    CHANGEABLE_KEYS,
+};
+use crate::config::{AdaptationGain, Config, ConfigEdit, ConfigEditError};
+use crate::contract::MAX_DOF;
+use crate::control::{normalized_adaptation_gains, LawConfig};
+use crate::experiment::Experiment;
+use crate::node::SafetyMonitors;
+use crate::summary::WindowSpare;
+use crate::trajectory::{
+    switched_segments, SegmentSpec, SwitchTime, Trajectory, TrajectoryError, TrajectorySwitch,
+};
+
+/// The origin named in the errors of a refused request.
+pub const CHANGE_ORIGIN: &str = "change request";
+
+/// Why a change request was refused (the run is untouched).
+#[derive(Debug, Error)]
+pub enum ChangeError {
+    /// The request has no edits.
+    #[error("the request changes nothing")]
+    Empty,
+    /// A key appears twice.
+    #[error("{key}: given twice in one request")]
+    Duplicate {
+        /// The key.
+        key: String,
+    },
+    /// A key that is fixed for a run.
+    #[error("{key}: cannot change while the loop runs: {reason}")]
+    Fixed {
+        /// The key.
+        key: String,
+        /// Why.
+        reason: &'static str,
+    },
+    /// A key that is not one that changes at run time.
+    #[error("{key}: unknown key; the keys that change at run time are {CHANGEABLE_KEYS}")]
+    Unknown {
+        /// The key.
+        key: String,
+    },
+    /// The edited config is not valid (the message names the key and the reason).
+    #[error(transparent)]
+    Invalid(#[from] ConfigEditError),
+    /// A joint's new period is longer than its learning memory.
+    #[error(
+        "{key}: a period of {needed} samples does not fit joint {joint}'s learning memory of \
+         {capacity} samples (sized for the longest period the run started with; a longer one \
+         needs a new run)"
+    )]
+    MemoryCapacity {
+        /// The key.
+        key: String,
+        /// Joint index.
+        joint: usize,
+        /// Samples the longest new period needs.
+        needed: usize,
+        /// Samples preallocated.
+        capacity: usize,
+    },
+    /// A stated switch time that is not a time of the run.
+    #[error(
+        "{key}: switch time {at_s} s must be a finite time >= 0, a whole number of control \
+         periods"
+    )]
+    SwitchTime {
+        /// The key.
+        key: String,
+        /// The time given [s].
+        at_s: f64,
+    },
+    /// The new segments do not form a trajectory (cannot happen after the config validation).
+    #[error("{key}: {source}")]
+    Trajectory {
+        /// The key.
+        key: String,
+        /// What is wrong.
+        source: TrajectoryError,
+    },
+    /// Another change is still on its way to the loop.
+    #[error("change {id} is still being applied; send the next one after it")]
+    Busy {
+        /// The pending change.
+        id: u64,
+    },
+}
+
+/// One key of an applied change, as the log records it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ChangeEntry {
+    /// The config key.
+    pub key: String,
+    /// The value before, as TOML text (for a trajectory key: the joint's whole segment list).
+    pub old: String,
+    /// The value requested, as TOML text (for a trajectory key: the new segments, the first at
+    /// 0 s, relative to the switch).
+    pub new: String,
+    /// For a trajectory key: the joint.
+    pub joint: Option<usize>,
+    /// For a trajectory key, once applied: the switch's trajectory time [s].
+    pub switch_at_s: Option<f64>,
+}
+
+/// An applied change as the log records it and `halc replay` re-applies it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AppliedChange {
+    /// The change's id in its run.
+    pub id: u64,
+    /// Where it came from.
+    pub source: ChangeSource,
+    /// Where the loop applied it.
+    pub applied: AppliedAt,
+    /// Its keys.
+    pub entries: Vec<ChangeEntry>,
+}
+
+impl AppliedChange {
+    /// The request that applies this change again (the same keys and values, every trajectory
+    /// switch at its recorded time), for a replay.
+    pub fn replay_request(&self) -> Result<ChangeRequest, ChangeReplayError> {
+        let edits = self
+            .entries
+            .iter()
+            .map(|e| {
+                let value = parse_value(&e.new).map_err(|message| ChangeReplayError {
+                    id: self.id,
+                    key: e.key.clone(),
+                    message,
+                })?;
+                Ok(ChangeEdit {
+                    edit: ConfigEdit {
+                        key: e.key.clone(),
+                        value,
+                    },
+                    switch: e
+                        .switch_at_s
+                        .map_or(SwitchTime::NextPeriodBoundary, SwitchTime::At),
+                })
+            })
+            .collect::<Result<_, ChangeReplayError>>()?;
+        Ok(ChangeRequest {
+            source: self.source,
+            edits,
+        })
+    }
+}
+
+/// A recorded change whose value cannot be read back.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+#[error("recorded change {id}: {key}: the value is not TOML: {message}")]
+pub struct ChangeReplayError {
+    /// The change.
+    pub id: u64,
+    /// The key.
+    pub key: String,
+    /// The parser's message.
+    pub message: String,
+}
+
+/// Where and when the loop applied a change.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AppliedAt {
+    /// The loop cycle it was applied before.
+    pub cycle: u64,
+    /// The trajectory time of that cycle [s].
+    pub t_s: f64,
+}
+
+/// New state limits: the cycle's position and velocity bounds and the monitors' limits.
+#[derive(Debug, Clone)]
+pub(crate) struct StateLimits {
+    pub(crate) q_min: Vec<f64>,
+    pub(crate) q_max: Vec<f64>,
+    pub(crate) qd_limit: Vec<f64>,
+    pub(crate) monitors: SafetyMonitors,
+}
+
+/// An accepted change, every buffer allocated; [`crate::node::ControlCycle::apply_change`]
+/// swaps it in (after which it holds the old values, to be dropped off the loop thread).
+#[derive(Debug)]
+pub struct PreparedChange {
+    pub(crate) id: u64,
+    pub(crate) source: ChangeSource,
+    pub(crate) law: Option<LawConfig>,
+    pub(crate) limits: Option<StateLimits>,
+    pub(crate) switch: Option<TrajectorySwitch>,
+    pub(crate) windows: Vec<(usize, WindowSpare)>,
+    pub(crate) entries: Vec<ChangeEntry>,
+    pub(crate) applied: Option<AppliedAt>,
+}
+
+impl PreparedChange {
+    /// The change's id (1, 2, ... in a run).
+    pub fn id(&self) -> u64 {
+        self.id
+    }
+
+    /// Where it came from.
+    pub fn source(&self) -> ChangeSource {
+        self.source
+    }
+
+    /// Its keys (with the switch times once applied).
+    pub fn entries(&self) -> &[ChangeEntry] {
+        &self.entries
+    }
+
+    /// Where the loop applied it, once it has.
+    pub fn applied(&self) -> Option<AppliedAt> {
+        self.applied
+    }
+
+    /// What the log records of it, once applied (allocates: off the loop thread).
+    pub fn applied_change(&self) -> Option<AppliedChange> {
+        Some(AppliedChange {
+            id: self.id,
+            source: self.source,
+            applied: self.applied?,
+            entries: self.entries.clone(),
+        })
+    }
+
+    /// The loop's acknowledgement, once applied (a `Copy` summary for the requester).
+    pub fn ack(&self) -> Option<ChangeAck> {
+        let applied = self.applied?;
+        let mut switch_k = [NO_SWITCH; MAX_DOF];
+        if let Some(switch) = &self.switch {
+            for (joint, k) in switch.switches() {
+                switch_k[joint] = k.unwrap_or(NO_SWITCH);
+            }
+        }
+        Some(ChangeAck {
+            id: self.id,
+            cycle: applied.cycle,
+            t_s: applied.t_s,
+            switch_k,
+        })
+    }
+}
+
+/// No switch for this joint in [`ChangeAck::switch_k`].
+pub const NO_SWITCH: u64 = u64::MAX;
+
+/// What the loop tells the requester about an applied change (fixed-size, `Copy`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ChangeAck {
+    /// The change.
+    pub id: u64,
+    /// The loop cycle it was applied before.
+    pub cycle: u64,
+    /// That cycle's trajectory time [s].
+    pub t_s: f64,
+    /// Per joint, the trajectory cycle of its switch ([`NO_SWITCH`]: none).
+    pub switch_k: [u64; MAX_DOF],
+}
+
+/// The prepared state of the change on its way to the loop.
+#[derive(Debug)]
+struct Pending {
+    id: u64,
+    config: Config,
+    law: LawConfig,
+    /// The switched joints' new segments (relative to the switch).
+    switched: Vec<(usize, Vec<SegmentSpec>)>,
+}
+
+/// Validates and prepares changes against the run's current parameters.
+#[derive(Debug)]
+pub struct ChangeBuilder {
+    experiment: Experiment,
+    config: Config,
+    law: LawConfig,
+    trajectory: Trajectory,
+    next_id: u64,
+    pending: Option<Pending>,
+}
+
+impl ChangeBuilder {
+    /// A builder for a run of `experiment` with no change applied yet.
+    pub fn new(experiment: &Experiment) -> Self {
+        Self {
+            experiment: experiment.clone(),
+            config: experiment.config.clone(),
+            law: experiment.law_config.clone(),
+            trajectory: experiment.trajectory.clone(),
+            next_id: 1,
+            pending: None,
+        }
+    }
+
+    /// The run's current config (every committed change applied).
+    pub fn config(&self) -> &Config {
+        &self.config
+    }
+
+    /// The run's current trajectory.
+    pub fn trajectory(&self) -> &Trajectory {
+        &self.trajectory
+    }
+
+    /// The id of the change prepared and not yet committed, if any.
+    pub fn pending(&self) -> Option<u64> {
+        self.pending.as_ref().map(|p| p.id)
+    }
+
+    /// Forgets the pending change (it never reached the loop).
+    pub fn abandon(&mut self) {
+        self.pending = None;
+    }
+
+    /// Validates `request` against the current parameters and builds it; refused whole on the
+    /// first error. The change is pending until [`Self::commit`].
+    pub fn prepare(&mut self, request: &ChangeRequest) -> Result<Box<PreparedChange>, ChangeError> {
+        if let Some(p) = &self.pending {
+            return Err(ChangeError::Busy { id: p.id });
+        }
+        if request.edits.is_empty() {
+            return Err(ChangeError::Empty);
+        }
+        let dt_s = self.experiment.dt_s();
+        let mut targets = Vec::with_capacity(request.edits.len());
+        for (i, e) in request.edits.iter().enumerate() {
+            let key = &e.edit.key;
+            if request.edits[..i].iter().any(|o| o.edit.key == *key) {
+                return Err(ChangeError::Duplicate { key: key.clone() });
+            }
+            let target = classify(key).map_err(|refusal| match refusal {
+                Refusal::Fixed(reason) => ChangeError::Fixed {
+                    key: key.clone(),
+                    reason,
+                },
+                Refusal::Unknown => ChangeError::Unknown { key: key.clone() },
+            })?;
+            if let (Target::Trajectory { .. }, SwitchTime::At(at_s)) = (target, e.switch) {
+                let whole = (at_s / dt_s).round() * dt_s;
+                if !(at_s.is_finite()
+                    && at_s >= 0.0
+                    && (at_s - whole).abs() <= 1e-9 * at_s.max(1.0))
+                {
+                    return Err(ChangeError::SwitchTime {
+                        key: key.clone(),
+                        at_s,
+                    });
+                }
+            }
+            targets.push(target);
+        }
+        let edits: Vec<ConfigEdit> = request.edits.iter().map(|e| e.edit.clone()).collect();
+        let config = self.config.with_edits(&edits, CHANGE_ORIGIN)?;
+
+        let mut law = self.law.clone();
+        let law_changed = targets.contains(&Target::Law);
+        if law_changed {
+            let c = &config.controller;
+            law.alpha.as_mut_slice().copy_from_slice(&c.alpha);
+            law.k.as_mut_slice().copy_from_slice(&c.k);
+            law.k_l.as_mut_slice().copy_from_slice(&c.k_l);
+            law.beta = c.beta;
+            law.torque_limit_nm
+                .as_mut_slice()
+                .copy_from_slice(&c.torque_limit_nm);
+            law.error_limit_rad
+                .as_mut_slice()
+                .copy_from_slice(&c.error_limit_rad);
+            if c.k_a != self.config.controller.k_a {
+                let k_a = match &c.k_a {
+                    AdaptationGain::PerParameter(k_a) => k_a.clone(),
+                    AdaptationGain::Normalized { rate } => normalized_adaptation_gains(
+                        &self.experiment.controller_model(),
+                        &self.trajectory,
+                        dt_s,
+                        *rate,
+                    ),
+                };
+                law.k_a.as_mut_slice().copy_from_slice(&k_a);
+            }
+        }
+
+        let limits = targets.contains(&Target::Safety).then(|| {
+            let s = &config.safety;
+            StateLimits {
+                q_min: s.q_min_rad.clone(),
+                q_max: s.q_max_rad.clone(),
+                qd_limit: s.qd_limit_rad_s.clone(),
+                monitors: SafetyMonitors::new(s, config.dof(), dt_s),
+            }
+        });
+
+        let mut switches = Vec::new();
+        for (e, target) in request.edits.iter().zip(&targets) {
+            if let Target::Trajectory { joint } = *target {
+                switches.push((
+                    joint,
+                    config.trajectory.joints[joint].segments.clone(),
+                    e.switch,
+                ));
+            }
+        }
+        let (switch, windows) = if switches.is_empty() {
+            (None, Vec::new())
+        } else {
+            let (switch, windows) = self.prepare_switch(&request.edits, &targets, &switches)?;
+            (Some(switch), windows)
+        };
+
+        let mut entries = Vec::with_capacity(edits.len());
+        for (edit, target) in edits.iter().zip(&targets) {
+            let old = self
+                .config
+                .value_at(&edit.key)
+                .map_or_else(|| "(not set)".to_owned(), |v| v.to_string());
+            entries.push(ChangeEntry {
+                key: edit.key.clone(),
+                old,
+                new: edit.value.to_string(),
+                joint: match target {
+                    Target::Trajectory { joint } => Some(*joint),
+                    _ => None,
+                },
+                switch_at_s: None,
+            });
+        }
+
+        let id = self.next_id;
+        self.next_id += 1;
+        self.pending = Some(Pending {
+            id,
+            config,
+            law: law.clone(),
+            switched: switches.into_iter().map(|(j, segs, _)| (j, segs)).collect(),
+        });
+        Ok(Box::new(PreparedChange {
+            id,
+            source: request.source,
+            law: law_changed.then_some(law),
+            limits,
+            switch,
+            windows,
+            entries,
+            applied: None,
+        }))
+    }
+
+    fn prepare_switch(
+        &self,
+        edits: &[ChangeEdit],
+        targets: &[Target],
+        switches: &[(usize, Vec<SegmentSpec>, SwitchTime)],
+    ) -> Result<(TrajectorySwitch, Vec<(usize, WindowSpare)>), ChangeError> {
+        let key_of = |joint: usize| {
+            edits
+                .iter()
+                .zip(targets)
+                .find(|(_, t)| **t == Target::Trajectory { joint })
+                .map_or_else(String::new, |(e, _)| e.edit.key.clone())
+        };
+        let switch =
+            self.trajectory
+                .prepare_switch(switches)
+                .map_err(|source| ChangeError::Trajectory {
+                    key: switches.first().map_or_else(String::new, |s| key_of(s.0)),
+                    source,
+                })?;
+        let dt_s = self.experiment.dt_s();
+        let duration_s = self.config.run.duration_s;
+        let mut windows = Vec::with_capacity(switches.len());
+        for (joint, segments, _) in switches {
+            let joint = *joint;
+            let alone =
+                Trajectory::new(std::slice::from_ref(segments), dt_s).map_err(|source| {
+                    ChangeError::Trajectory {
+                        key: key_of(joint),
+                        source,
+                    }
+                })?;
+            if self.law.kind.uses_learning() {
+                let needed = alone.max_period_samples(0);
+                let capacity = self.law.memory_capacity[joint];
+                if needed > capacity {
+                    return Err(ChangeError::MemoryCapacity {
+                        key: key_of(joint),
+                        joint,
+                        needed,
+                        capacity,
+                    });
+                }
+            }
+            // The windows before the switch (one of them cut), then the new segments' windows
+            // over at most the whole run.
+            let capacity = self.trajectory.period_windows(joint, duration_s).len()
+                + alone.period_windows(0, duration_s).len()
+                + 2;
+            windows.push((joint, WindowSpare::with_capacity(capacity)));
+        }
+        Ok((switch, windows))
+    }
+
+    /// Makes the pending change `ack.id` the current state, with its switch times. An ack of
+    /// another change is ignored (returns `false`).
+    pub fn commit(&mut self, ack: &ChangeAck) -> bool {
+        let Some(pending) = self.pending.take_if(|p| p.id == ack.id) else {
+            return false;
+        };
+        let Pending {
+            mut config,
+            law,
+            switched,
+            ..
+        } = pending;
+        let dt_s = self.experiment.dt_s();
+        for (joint, new) in &switched {
+            let switch_k = ack.switch_k[*joint];
+            let old = &self.config.trajectory.joints[*joint].segments;
+            config.trajectory.joints[*joint].segments = switched_segments(old, new, switch_k, dt_s);
+        }
+        if !switched.is_empty() {
+            self.trajectory = Trajectory::new(&config.trajectory.segments(), dt_s)
+                .expect("a switched trajectory of valid segments is valid");
+        }
+        self.config = config;
+        self.law = law;
+        true
+    }
+}
