@@ -186,8 +186,7 @@ pub fn run_sim_with_changes(
                     at_s: next.at_s,
                     message: source.to_string(),
                 })?;
-            cycle.apply_change(k, &mut change, &mut summary);
-            let ack = change.ack().expect("an applied change has an ack");
+            let ack = cycle.apply_change(k, &mut change, &mut summary);
             changes.commit(&ack);
             applied.extend(change.applied_change());
         }

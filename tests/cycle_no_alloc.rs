@@ -4,17 +4,24 @@
 //!
 //! A counting global allocator counts per thread while armed; the daemon's per-cycle hook arms
 //! it at cycle `WARM_UP` and disarms it at the last cycle, so exactly the steady-state cycles
-//! of a real run against a real plant-sim process are measured.
+//! of a real run against a real plant-sim process are measured. Runs of the paper's arm also
+//! apply online changes inside that window (gains, safety limits, a trajectory switch that
+//! shrinks joint 1's learning memory), handed in by another thread as `halc ctl` does.
 
 use std::cell::Cell;
 use std::process::{Command, Stdio};
-use std::sync::atomic::AtomicBool;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::Duration;
+
+use halc::change::{AppliedChange, ChangeAck, ChangeBuilder, ChangeRequest, ChangeSource};
+use halc::node::{change_channel, run_controller_with_changes, ChangeSender};
+use halc::record::LogReader;
+use halc::trajectory::SwitchTime;
 
 use crate::support::*;
 use halc::config::Config;
 use halc::experiment::Experiment;
-use halc::node::{run_controller, ControllerOptions};
+use halc::node::ControllerOptions;
 use halc::record::ControllerCycleRecord;
 
 use crate::alloc_support;
@@ -25,6 +32,9 @@ const CYCLES: u64 = 3_000;
 thread_local! {
     static MEASURED: Cell<u64> = const { Cell::new(0) };
 }
+
+/// The last cycle the loop completed, for the thread that sends changes.
+static LAST_CYCLE: AtomicU64 = AtomicU64::new(0);
 
 /// Arms the counter after warm-up, disarms it after the last cycle, counts measured cycles.
 /// `record.cycle` is the loop slot: a slot skipped under load has no record, so arming waits for
@@ -39,10 +49,71 @@ fn hook(record: &ControllerCycleRecord) {
     if record.cycle + 1 >= CYCLES {
         alloc_support::arm(false);
     }
+    LAST_CYCLE.store(record.cycle, Ordering::Relaxed);
+}
+
+/// Sends each request once the loop is past its cycle, waiting for the previous one's ack.
+fn send_changes(
+    mut sender: ChangeSender,
+    mut builder: ChangeBuilder,
+    plan: Vec<(u64, ChangeRequest)>,
+) -> Vec<ChangeAck> {
+    let mut acks = Vec::new();
+    for (after_cycle, request) in plan {
+        while LAST_CYCLE.load(Ordering::Relaxed) < after_cycle {
+            if sender.loop_gone() {
+                return acks;
+            }
+            std::thread::sleep(Duration::from_micros(100));
+        }
+        let change = builder.prepare(&request).expect("the change is valid");
+        let id = change.id();
+        sender.send(change).map_err(|(e, _)| e).unwrap();
+        let ack = sender.wait_ack(id, Duration::from_secs(10)).unwrap();
+        builder.commit(&ack);
+        acks.push(ack);
+    }
+    acks
+}
+
+fn change_plan() -> Vec<(u64, ChangeRequest)> {
+    let request = |assignments: &[&str], switch| {
+        ChangeRequest::from_assignments(ChangeSource::Ctl, assignments, switch).unwrap()
+    };
+    vec![
+        (
+            600,
+            request(
+                &["controller.k=[3.5, 3.5]", "controller.beta=0.55"],
+                SwitchTime::NextPeriodBoundary,
+            ),
+        ),
+        // At 2 s joint 1's q1 has q = 0, qd = -pi, qdd = 0: the new segment -sin(pi tau)
+        // continues it smoothly, and its 2 s period shrinks the 4 s learning memory.
+        (
+            900,
+            request(
+                &[
+                    r#"trajectory.joint[0].segment=[{start_s = 0.0, period_s = 2.0, shape = "fourier", sin = [-1.0]}]"#,
+                ],
+                SwitchTime::At(2.0),
+            ),
+        ),
+        (
+            2_400,
+            request(
+                &[
+                    "safety.qd_limit_rad_s=[25.0, 25.0]",
+                    "controller.k_l=[3.0, 3.0]",
+                ],
+                SwitchTime::NextPeriodBoundary,
+            ),
+        ),
+    ]
 }
 
 /// One run of the paper's arm (`arm` `None`) or of a test-only URDF arm of `tests/fixtures/`.
-fn run(arm: Option<&str>, fast: bool) -> (u64, u64, u64) {
+fn run(arm: Option<&str>, fast: bool, with_changes: bool) -> (u64, u64, u64) {
     let dir = tempfile::tempdir().unwrap();
     let robot = unique_robot(if fast { "noalloc-fast" } else { "noalloc-rt" });
     let duration_s = CYCLES as f64 * 1e-3;
@@ -80,8 +151,39 @@ fn run(arm: Option<&str>, fast: bool) -> (u64, u64, u64) {
     };
     let before = alloc_support::counts();
     MEASURED.with(|c| c.set(0));
+    LAST_CYCLE.store(0, Ordering::Relaxed);
     let stop = AtomicBool::new(false);
-    let report = run_controller(&options, &stop);
+    let (inbox, sender) = if with_changes {
+        let (sender, inbox) = change_channel();
+        let builder = ChangeBuilder::new(&options.experiment);
+        (
+            Some(inbox),
+            Some(std::thread::spawn(move || {
+                send_changes(sender, builder, change_plan())
+            })),
+        )
+    } else {
+        (None, None)
+    };
+    let report = run_controller_with_changes(&options, &stop, inbox);
+    if let Some(sender) = sender {
+        let acks = sender.join().unwrap();
+        assert_eq!(acks.len(), 3, "every change was applied");
+        for ack in &acks {
+            assert!(
+                (WARM_UP..CYCLES - 1).contains(&ack.cycle),
+                "change {} applied at cycle {}, outside the measured cycles",
+                ack.id,
+                ack.cycle
+            );
+        }
+        assert_eq!(acks[1].switch_k[0], 2_000, "the switch at 2 s");
+        let log = LogReader::open(dir.path().join("noalloc-controller.mcap")).unwrap();
+        let changes = AppliedChange::from_records(log.changes()).unwrap();
+        let cycles: Vec<u64> = changes.iter().map(|c| c.applied.cycle).collect();
+        let expected: Vec<u64> = acks.iter().map(|a| a.cycle).collect();
+        assert_eq!(cycles, expected, "the log has every change at its cycle");
+    }
     signal(&plant, libc::SIGTERM);
     let _ = wait_status(&mut plant, Duration::from_secs(10));
     let report = report.unwrap();
@@ -114,15 +216,18 @@ fn steady_state_cycles_against_a_real_plant_neither_allocate_nor_free() {
     }
     // The paper's arm in both modes; the 1- and 8-joint URDF arms (the smallest and the
     // largest the contract carries) in lockstep.
-    for (arm, fast) in [
-        (None, true),
-        (None, false),
-        (Some("pendulum.toml"), true),
-        (Some("eight_joint_arm.toml"), true),
+    for (arm, fast, changes) in [
+        (None, true, false),
+        (None, false, false),
+        (None, true, true),
+        (None, false, true),
+        (Some("pendulum.toml"), true, false),
+        (Some("eight_joint_arm.toml"), true, false),
     ] {
-        let (measured, allocs, frees) = run(arm, fast);
+        let (measured, allocs, frees) = run(arm, fast, changes);
         println!(
-            "{arm:?}, fast = {fast}: {measured} measured cycles, {allocs} allocations, {frees} frees"
+            "{arm:?}, fast = {fast}, changes = {changes}: {measured} measured cycles, {allocs} \
+             allocations, {frees} frees"
         );
         // Slots skipped under load are not recorded, so allow for some; thousands remain.
         assert!(
@@ -132,7 +237,8 @@ fn steady_state_cycles_against_a_real_plant_neither_allocate_nor_free() {
         assert_eq!(
             (allocs, frees),
             (0, 0),
-            "{arm:?}, fast = {fast}: the cycle allocated over {measured} cycles"
+            "{arm:?}, fast = {fast}, changes = {changes}: the cycle allocated over {measured} \
+             cycles"
         );
     }
 }

@@ -17,6 +17,7 @@
 //! naming why.
 
 mod prepare;
+mod record;
 mod request;
 mod schedule;
 
@@ -24,6 +25,7 @@ pub use prepare::{
     AppliedAt, AppliedChange, ChangeAck, ChangeBuilder, ChangeEntry, ChangeError,
     ChangeReplayError, PreparedChange, CHANGE_ORIGIN, NO_SWITCH,
 };
+pub use record::ChangeRecordError;
 pub use request::{
     parse_assignment, parse_value, ChangeEdit, ChangeParseError, ChangeRequest, ChangeSource,
     CHANGEABLE_KEYS,

@@ -198,7 +198,7 @@ fn a_change_builds_on_the_committed_ones() {
         builder.prepare(&request(&["controller.beta=0.6"])),
         Err(ChangeError::Busy { id: 1 })
     ));
-    cycle.apply_change(0, &mut first, &mut summary);
+    let ack = cycle.apply_change(0, &mut first, &mut summary);
     assert_eq!(cycle.law_config().k.as_slice(), [4.0, 4.0]);
     assert_eq!(
         first.law.as_ref().unwrap().k.as_slice(),
@@ -206,6 +206,7 @@ fn a_change_builds_on_the_committed_ones() {
         "the old gains came back"
     );
     assert!(builder.commit(&first.ack().unwrap()));
+    assert_eq!(first.ack(), Some(ack));
     let second = builder
         .prepare(&request(&["controller.k_l=[3.5, 3.5]"]))
         .unwrap();

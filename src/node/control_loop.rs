@@ -5,6 +5,7 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
+use super::change_inbox::ChangeInbox;
 use super::cycle::{ControlCycle, CycleOutput};
 use super::stop::{IpcFault, StopCause};
 use crate::contract::{ContractWaitError, ControllerEndpoint, JointState, StatusWord};
@@ -46,6 +47,8 @@ pub(super) struct LoopParts<'a> {
     pub(super) endpoint: &'a mut ControllerEndpoint,
     pub(super) recorder: &'a mut Option<Recorder<ControllerCycleRecord>>,
     pub(super) summary: &'a mut SummaryBuilder,
+    /// Prepared changes to apply at cycle starts.
+    pub(super) changes: Option<&'a mut ChangeInbox>,
 }
 
 /// The loop's fixed inputs.
@@ -135,6 +138,16 @@ impl LoopRun<'_> {
         self.wait_for_drive(lp, parts.endpoint, st)?;
         let tick = lp.next_tick();
         parts.cycle.skipped(tick.skipped_before);
+        if let Some(inbox) = parts.changes.as_deref_mut() {
+            inbox.apply_next(
+                tick.k,
+                lp.now_ns(),
+                parts.cycle,
+                parts.summary,
+                parts.recorder.as_mut(),
+                self.fast,
+            );
+        }
         let record = match self.receive(parts.endpoint, &tick, st) {
             Ok(()) => match st.pending.take() {
                 Some(state) => self.control(lp, parts, &tick, state, st),

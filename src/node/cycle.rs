@@ -26,7 +26,7 @@ use nalgebra::DVector;
 use thiserror::Error;
 
 use super::monitor::{MonitorTrip, SafetyMonitors};
-use crate::change::{AppliedAt, PreparedChange};
+use crate::change::{AppliedAt, ChangeAck, PreparedChange};
 use crate::config::StartupPolicy;
 use crate::contract::{CommandMode, JointState, StatusWord, TorqueCommand};
 use crate::control::{ControlFault, ControlOutput};
@@ -340,7 +340,7 @@ impl ControlCycle {
         k: u64,
         change: &mut PreparedChange,
         summary: &mut SummaryBuilder,
-    ) {
+    ) -> ChangeAck {
         let k_now = self.next_tracking_cycle(k);
         let tracking = k_now.is_some();
         let k_now = k_now.unwrap_or(0);
@@ -373,6 +373,7 @@ impl ControlCycle {
             cycle: k,
             t_s: k_now as f64 * self.dt_s,
         });
+        change.ack().expect("the change was just applied")
     }
 
     /// The trajectory cycle that cycle `k` (the loop's slot index) would track, if tracking has

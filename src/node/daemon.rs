@@ -38,6 +38,7 @@ use std::time::Duration;
 use serde::Serialize;
 use thiserror::Error;
 
+use super::change_inbox::ChangeInbox;
 use super::control_loop::{LoopParts, LoopRun};
 use super::cycle::ControlCycle;
 use super::drive_check::{check_drive, DriveMismatch};
@@ -194,6 +195,16 @@ pub fn run_controller(
     opts: &ControllerOptions,
     stop: &AtomicBool,
 ) -> Result<ControllerReport, ControllerError> {
+    run_controller_with_changes(opts, stop, None)
+}
+
+/// [`run_controller`] applying the changes handed to `changes` at cycle starts (the other end,
+/// a [`super::ChangeSender`], prepares them against the same experiment).
+pub fn run_controller_with_changes(
+    opts: &ControllerOptions,
+    stop: &AtomicBool,
+    mut changes: Option<ChangeInbox>,
+) -> Result<ControllerReport, ControllerError> {
     let robot = opts.experiment.config.robot.name.as_str();
     let settings = opts.experiment.loop_settings()?;
 
@@ -279,6 +290,7 @@ pub fn run_controller(
         endpoint: &mut endpoint,
         recorder: &mut recorder,
         summary: &mut summary,
+        changes: changes.as_mut(),
     };
     let (outcome, timing, end_k) = if opts.fast {
         let mut lp = PeriodicLoop::new(NoSleepClock, settings)?;

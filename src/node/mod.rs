@@ -1,11 +1,13 @@
 //! The controller process (`halc run`, and the controller side of `halc launch`).
 //!
 //! - [`cycle`]: one control cycle as a pure function (shared with `halc replay`);
+//! - [`change_inbox`]: the wait-free hand-off of prepared changes into the loop and back;
 //! - [`daemon`]: the process around it: set-up, contract, recorder, safe stop;
 //! - `control_loop`: the real-time loop the daemon runs, slot by slot;
 //! - `stop`: how a run ended ([`StopCause`]) and the event that records it;
 //! - [`drive_check`]: the drive's description against the config, before the first command.
 
+pub mod change_inbox;
 mod control_loop;
 pub mod cycle;
 pub mod daemon;
@@ -13,9 +15,13 @@ pub mod drive_check;
 pub mod monitor;
 mod stop;
 
+pub use change_inbox::{
+    change_channel, ChangeHandOffError, ChangeInbox, ChangeSender, ReturnedChange,
+};
 pub use cycle::{ControlCycle, CycleOutput, CycleStop, LimitBound};
 pub use daemon::{
-    controller_log_path, run_controller, ControllerError, ControllerOptions, ControllerReport,
+    controller_log_path, run_controller, run_controller_with_changes, ControllerError,
+    ControllerOptions, ControllerReport,
 };
 pub use drive_check::{check_drive, Difference, DriveMismatch};
 pub use monitor::{MonitorTrip, SafetyMonitors};

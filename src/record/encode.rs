@@ -7,8 +7,10 @@
 use cdr::Encapsulation;
 use serde::{Deserialize, Serialize};
 
-use super::records::{EventCode, EventRecord, Severity, EVENT_TEXT_CAPACITY};
-use super::schema::{visit_event, CycleRecord, FieldVisitor, LogLayout};
+use super::records::{
+    ChangeRecord, EventCode, EventRecord, Severity, CHANGE_TEXT_CAPACITY, EVENT_TEXT_CAPACITY,
+};
+use super::schema::{visit_change, visit_event, CycleRecord, FieldVisitor, LogLayout};
 
 /// A message could not be encoded or decoded.
 #[derive(Debug, thiserror::Error)]
@@ -87,9 +89,18 @@ impl FieldVisitor for Encoder<'_> {
         let s = std::str::from_utf8(&buf[..*len as usize]).unwrap_or("");
         s.serialize(&mut self.ser)
     }
+    fn string(&mut self, _: &'static str, s: &mut String) -> Result<(), Self::Error> {
+        self.put_string(s)
+    }
 }
 
 type Reader<'r, 'b> = &'r mut &'b [u8];
+
+impl Encoder<'_> {
+    fn put_string(&mut self, s: &str) -> Result<(), cdr::Error> {
+        s.serialize(&mut self.ser)
+    }
+}
 
 struct Decoder<'r, 'b> {
     de: cdr::Deserializer<Reader<'r, 'b>, cdr::Infinite, cdr::LittleEndian>,
@@ -168,6 +179,23 @@ impl FieldVisitor for Decoder<'_, '_> {
         *len = n as u8;
         Ok(())
     }
+    fn string(&mut self, name: &'static str, s: &mut String) -> Result<(), Self::Error> {
+        // The length first, bounded, so a corrupt length cannot make us allocate much.
+        let n: u32 = self.get()?;
+        if n == 0 || n as usize > CHANGE_TEXT_CAPACITY + 1 {
+            return Err(CdrError::BadString(name));
+        }
+        let mut bytes = Vec::with_capacity(n as usize - 1);
+        for _ in 0..n - 1 {
+            bytes.push(self.get::<u8>()?);
+        }
+        let nul: u8 = self.get()?;
+        *s = match (nul, String::from_utf8(bytes)) {
+            (0, Ok(text)) => text,
+            _ => return Err(CdrError::BadString(name)),
+        };
+        Ok(())
+    }
 }
 
 fn encode_with(
@@ -241,6 +269,19 @@ pub fn decode_event(data: &[u8]) -> Result<EventRecord, CdrError> {
     let mut e = EventRecord::new(0, 0, EventCode::Other, Severity::Info, "");
     decode_with(data, |d| visit_event(&mut e, d))?;
     Ok(e)
+}
+
+/// Encodes a `/controller/changes` message into `out` (cleared first).
+pub fn encode_change(change: &ChangeRecord, out: &mut Vec<u8>) -> Result<(), CdrError> {
+    let mut c = change.clone();
+    encode_with(out, |enc| visit_change(&mut c, enc))
+}
+
+/// Decodes a `/controller/changes` message.
+pub fn decode_change(data: &[u8]) -> Result<ChangeRecord, CdrError> {
+    let mut c = ChangeRecord::blank();
+    decode_with(data, |d| visit_change(&mut c, d))?;
+    Ok(c)
 }
 
 #[cfg(test)]
@@ -337,6 +378,36 @@ mod tests {
         assert!(matches!(
             decode_cycle(&mut back, ControllerChannel::TorqueCommand, layout, &buf),
             Err(CdrError::TrailingBytes(1))
+        ));
+    }
+
+    #[test]
+    fn change_messages_round_trip_and_a_bad_string_is_refused() {
+        let c = ChangeRecord {
+            stamp_ns: 17,
+            cycle: 20_000,
+            change_id: 3,
+            t_s: 20.0,
+            switch_at_s: f64::NAN,
+            source: "ctl".into(),
+            key: "controller.k".into(),
+            old_value: "[3.0, 3.0]".into(),
+            new_value: "[3.5, 3.5] é".into(),
+        };
+        let mut buf = Vec::new();
+        encode_change(&c, &mut buf).unwrap();
+        let back = decode_change(&buf).unwrap();
+        assert_eq!(back.switch_at_s.to_bits(), c.switch_at_s.to_bits());
+        assert_eq!(
+            (back.cycle, &back.key, &back.new_value),
+            (c.cycle, &c.key, &c.new_value)
+        );
+        // The first string's length, made huge.
+        let at = 4 + 8 * 6;
+        buf[at..at + 4].copy_from_slice(&u32::MAX.to_le_bytes());
+        assert!(matches!(
+            decode_change(&buf),
+            Err(CdrError::BadString("source"))
         ));
     }
 }

@@ -48,6 +48,7 @@
 //! | `/controller/torque_command` | `TorqueCommandSample`: command_seq, answers_seq, stamp_ns, mode, tau, u_a, u_l, u_pd, saturated_mask | publish / command stamp |
 //! | `/controller/state` | `ControllerState`: q_d, qd_d, qdd_d, error, s, theta_hat | publish / publish |
 //! | `/controller/loop_timing` | `LoopTiming`: slot_start_ns, wake_ns, publish_ns, lateness_ns, compute_ns, flags, skipped_before (+ lateness_us, compute_us, late, deadline_miss, stale, saturated for plotting) | slot start |
+//! | `/controller/changes` | `ParameterChange`: stamp_ns, cycle, change_id, t_s, switch_at_s, source, key, old_value, new_value (one message per key of an applied change; also an event `PARAMETER_CHANGE`) | applied / applied |
 //! | `/controller/events`, `/plant/events` | `Event`: stamp_ns, cycle, code, severity, text | event stamp |
 //! | `/plant/state` | `PlantState`: seq, q, qd, tau_applied, command_seq, status | stamp / stamp |
 //! | `/plant/timing` | `PlantTiming`: seq, stamp_ns, wake_ns, lateness_ns, fresh_command, clock_mode (+ lateness_us) | stamp / wake |
@@ -80,7 +81,9 @@ mod stored_config;
 mod timing;
 mod writer;
 
-pub use encode::{decode_cycle, decode_event, encode_cycle, encode_event, CdrError};
+pub use encode::{
+    decode_change, decode_cycle, decode_event, encode_change, encode_cycle, encode_event, CdrError,
+};
 pub use files::{
     check_log_name, group_id, LogAccess, LogFileError, LogNameError, MAX_LOG_NAME_LEN,
 };
@@ -89,14 +92,16 @@ pub use reader::{
     RECORD_LENGTH_LIMIT,
 };
 pub use records::{
-    clock_mode, cycle_flags, ControllerCycleRecord, EventCode, EventRecord, PlantCycleRecord,
-    Severity, EVENT_TEXT_CAPACITY, MAX_DOF, MAX_PARAMS,
+    clock_mode, cycle_flags, ChangeLog, ChangeRecord, ControllerCycleRecord, EventCode,
+    EventRecord, PlantCycleRecord, Severity, CHANGE_TEXT_CAPACITY, EVENT_TEXT_CAPACITY, MAX_DOF,
+    MAX_PARAMS,
 };
 pub use ring::{DropCounter, DropCounts, Recorder};
 pub use schema::{
-    cycle_schema_text, event_schema_text, first_difference, schema_names, topics, Assembled,
-    Channel, ChannelSpec, ControllerChannel, CycleRecord, FieldDifference, FieldVisitor, LogLayout,
-    MessageTimes, PlantChannel, Role, LOG_FORMAT_VERSION, MESSAGE_ENCODING, SCHEMA_ENCODING,
+    change_schema_text, cycle_schema_text, event_schema_text, first_difference, schema_names,
+    topics, Assembled, Channel, ChannelSpec, ControllerChannel, CycleRecord, FieldDifference,
+    FieldVisitor, LogLayout, MessageTimes, PlantChannel, Role, LOG_FORMAT_VERSION,
+    MESSAGE_ENCODING, SCHEMA_ENCODING,
 };
 pub use stored_config::LogConfigError;
 pub use writer::{

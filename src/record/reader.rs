@@ -28,13 +28,15 @@ use mcap::sans_io::{
     SummaryReaderOptions,
 };
 
-use super::encode::{decode_cycle, decode_event};
-use super::records::{cycle_flags, ControllerCycleRecord, EventRecord, PlantCycleRecord};
+use super::encode::{decode_change, decode_cycle, decode_event};
+use super::records::{
+    cycle_flags, ChangeRecord, ControllerCycleRecord, EventRecord, PlantCycleRecord,
+};
 use super::ring::DropCounts;
 use super::schema::Channel as _;
 use super::schema::{
-    cycle_schema_text, event_schema_text, schema_names, Assembled, CycleRecord, LogLayout, Role,
-    MESSAGE_ENCODING, SCHEMA_ENCODING,
+    change_schema_text, cycle_schema_text, event_schema_text, schema_names, Assembled, CycleRecord,
+    LogLayout, Role, MESSAGE_ENCODING, SCHEMA_ENCODING,
 };
 use super::writer::{
     EVENT_CODES_METADATA_NAME, FINAL_METADATA_NAME, RUN_METADATA_NAME, SEVERITIES_METADATA_NAME,
@@ -204,6 +206,7 @@ pub struct LogReader {
     cycle_count: u64,
     final_command: Option<ControllerCycleRecord>,
     events: Vec<EventRecord>,
+    changes: Vec<ChangeRecord>,
     report: ReadReport,
 }
 
@@ -347,6 +350,12 @@ impl LogReader {
     /// The events, in file order.
     pub fn events(&self) -> &[EventRecord] {
         &self.events
+    }
+
+    /// The applied parameter changes (`/controller/changes`, one record per key), in file
+    /// order; [`crate::change::AppliedChange::from_records`] makes changes of them.
+    pub fn changes(&self) -> &[ChangeRecord] {
+        &self.changes
     }
 
     /// How the read went (completeness, warnings, gaps).
@@ -627,8 +636,18 @@ fn check_data_crc(source: &Source, len: u64) -> Result<(), String> {
 #[derive(Clone)]
 struct ChannelInfo {
     topic: String,
-    /// Index into `R::CHANNELS`, or `None` for the events channel.
-    index: Option<usize>,
+    kind: ChannelKind,
+}
+
+/// What a halc channel carries.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum ChannelKind {
+    /// The per-cycle channel at this index into `R::CHANNELS`.
+    Cycle(usize),
+    /// The events.
+    Events,
+    /// The applied parameter changes (controller logs).
+    Changes,
 }
 
 /// Cycles still missing a channel that are held back, at most. A writer puts all messages of a
@@ -654,6 +673,7 @@ struct Assembly<R: CycleRecord> {
     gaps: Vec<(u64, u64)>,
     final_command: Option<Box<R>>,
     events: Vec<EventRecord>,
+    changes: Vec<ChangeRecord>,
     duplicates: u64,
 }
 
@@ -671,6 +691,7 @@ impl<R: CycleRecord> Assembly<R> {
             gaps: Vec::new(),
             final_command: None,
             events: Vec::new(),
+            changes: Vec::new(),
             duplicates: 0,
         }
     }
@@ -678,25 +699,41 @@ impl<R: CycleRecord> Assembly<R> {
     /// Decodes one message; returns whether it was used.
     fn add(
         &mut self,
-        channel: Option<usize>,
+        channel: ChannelKind,
         data: &[u8],
         report: &mut ReadReport,
         topic: &str,
     ) -> bool {
-        let Some(c) = channel else {
-            if self.pass == Pass::Cycles {
-                return false; // the events were read with the rest
+        let c = match channel {
+            ChannelKind::Cycle(c) => c,
+            // The events and changes are read with the rest.
+            ChannelKind::Events | ChannelKind::Changes if self.pass == Pass::Cycles => {
+                return false
             }
-            return match decode_event(data) {
-                Ok(e) => {
-                    self.events.push(e);
-                    true
+            ChannelKind::Events => {
+                return match decode_event(data) {
+                    Ok(e) => {
+                        self.events.push(e);
+                        true
+                    }
+                    Err(e) => {
+                        report.warn(format!("undecodable message on {topic}: {e}"));
+                        false
+                    }
                 }
-                Err(e) => {
-                    report.warn(format!("undecodable message on {topic}: {e}"));
-                    false
+            }
+            ChannelKind::Changes => {
+                return match decode_change(data) {
+                    Ok(c) => {
+                        self.changes.push(c);
+                        true
+                    }
+                    Err(e) => {
+                        report.warn(format!("undecodable message on {topic}: {e}"));
+                        false
+                    }
                 }
-            };
+            }
         };
         let mut scratch = R::blank(self.layout);
         let channel = R::CHANNELS[c];
@@ -758,7 +795,7 @@ impl<R: CycleRecord> Assembly<R> {
     }
 
     /// Ends the read: the last pending cycles, the warnings.
-    fn finish(mut self, report: &mut ReadReport) -> (u64, Option<R>, Vec<EventRecord>) {
+    fn finish(mut self, report: &mut ReadReport) -> AssemblyEnd<R> {
         self.release(true);
         if self.incomplete > 0 {
             report.incomplete_cycles = self.incomplete;
@@ -782,8 +819,21 @@ impl<R: CycleRecord> Assembly<R> {
                 report.gaps[0].0
             ));
         }
-        (self.complete, self.final_command.map(|r| *r), self.events)
+        AssemblyEnd {
+            cycles: self.complete,
+            final_command: self.final_command.map(|r| *r),
+            events: self.events,
+            changes: self.changes,
+        }
     }
+}
+
+/// What a finished assembly hands the reader.
+struct AssemblyEnd<R> {
+    cycles: u64,
+    final_command: Option<R>,
+    events: Vec<EventRecord>,
+    changes: Vec<ChangeRecord>,
 }
 
 enum AnyAssembly {
@@ -822,27 +872,37 @@ enum Pass {
     Cycles,
 }
 
-/// Which halc channel a topic is: role and per-cycle channel index (`None` = events).
-fn halc_topic(topic: &str) -> Option<(Role, Option<usize>, &'static str)> {
-    fn find<R: CycleRecord>(topic: &str) -> Option<(Role, Option<usize>, &'static str)> {
+/// Which halc channel a topic is: its role, kind and schema name.
+fn halc_topic(topic: &str) -> Option<(Role, ChannelKind, &'static str)> {
+    fn find<R: CycleRecord>(topic: &str) -> Option<(Role, ChannelKind, &'static str)> {
         if topic == R::EVENTS_TOPIC {
-            return Some((R::ROLE, None, schema_names::EVENT));
+            return Some((R::ROLE, ChannelKind::Events, schema_names::EVENT));
+        }
+        if R::CHANGES_TOPIC == Some(topic) {
+            return Some((R::ROLE, ChannelKind::Changes, schema_names::CHANGE));
         }
         R::CHANNELS
             .iter()
             .position(|c| c.spec().topic == topic)
-            .map(|i| (R::ROLE, Some(i), R::CHANNELS[i].spec().schema_name))
+            .map(|i| {
+                (
+                    R::ROLE,
+                    ChannelKind::Cycle(i),
+                    R::CHANNELS[i].spec().schema_name,
+                )
+            })
     }
     find::<ControllerCycleRecord>(topic).or_else(|| find::<PlantCycleRecord>(topic))
 }
 
-fn expected_schema(role: Role, index: Option<usize>, layout: LogLayout) -> String {
-    match (role, index) {
-        (_, None) => event_schema_text(),
-        (Role::Controller, Some(i)) => {
+fn expected_schema(role: Role, kind: ChannelKind, layout: LogLayout) -> String {
+    match (role, kind) {
+        (_, ChannelKind::Events) => event_schema_text(),
+        (_, ChannelKind::Changes) => change_schema_text(),
+        (Role::Controller, ChannelKind::Cycle(i)) => {
             cycle_schema_text::<ControllerCycleRecord>(ControllerCycleRecord::CHANNELS[i], layout)
         }
-        (Role::Plant, Some(i)) => {
+        (Role::Plant, ChannelKind::Cycle(i)) => {
             cycle_schema_text::<PlantCycleRecord>(PlantCycleRecord::CHANNELS[i], layout)
         }
     }
@@ -1336,7 +1396,7 @@ impl Scan {
         metadata: &BTreeMap<String, String>,
         schema: &SchemaEntry,
     ) {
-        let Some((role, index, schema_name)) = halc_topic(topic) else {
+        let Some((role, kind, schema_name)) = halc_topic(topic) else {
             self.foreign_channels.insert(id, topic.to_string());
             return;
         };
@@ -1354,7 +1414,7 @@ impl Scan {
                 "{topic} has schema `{sname}`, expected `{schema_name}`"
             ))
         } else if let Some(layout) = layout {
-            if sdata[..] != *expected_schema(role, index, layout).as_bytes() {
+            if sdata[..] != *expected_schema(role, kind, layout).as_bytes() {
                 Some(format!(
                     "{topic}: schema text differs from this halc version's for dof={} n_params={}",
                     layout.dof, layout.n_params
@@ -1396,7 +1456,7 @@ impl Scan {
             id,
             ChannelInfo {
                 topic: topic.to_string(),
-                index,
+                kind,
             },
         );
     }
@@ -1410,9 +1470,9 @@ impl Scan {
         };
         let used = match self.assembly.as_mut() {
             Some(AnyAssembly::Controller(a)) => {
-                a.add(info.index, data, &mut self.report, &info.topic)
+                a.add(info.kind, data, &mut self.report, &info.topic)
             }
-            Some(AnyAssembly::Plant(a)) => a.add(info.index, data, &mut self.report, &info.topic),
+            Some(AnyAssembly::Plant(a)) => a.add(info.kind, data, &mut self.report, &info.topic),
             None => false,
         };
         if used {
@@ -1519,18 +1579,18 @@ impl Scan {
         }
         let role = assembly.role();
         let layout = assembly.layout();
-        let (cycle_count, final_command, events) = match assembly {
+        let (cycle_count, final_command, events, changes) = match assembly {
             AnyAssembly::Controller(a) => {
-                let (n, last, e) = a.finish(&mut self.report);
-                let last = last.map(|mut r| {
+                let end = a.finish(&mut self.report);
+                let last = end.final_command.map(|mut r| {
                     r.flags |= cycle_flags::FINAL_COMMAND;
                     r
                 });
-                (n, last, e)
+                (end.cycles, last, end.events, end.changes)
             }
             AnyAssembly::Plant(a) => {
-                let (n, _, e) = a.finish(&mut self.report);
-                (n, None, e)
+                let end = a.finish(&mut self.report);
+                (end.cycles, None, end.events, end.changes)
             }
         };
         Ok(LogReader {
@@ -1545,6 +1605,7 @@ impl Scan {
             cycle_count,
             final_command,
             events,
+            changes,
             report: self.report,
         })
     }

@@ -134,11 +134,13 @@ pub enum EventCode {
     FaultReset = 10,
     /// A safety monitor (torque rate, sustained saturation, parameter norm) stopped the run.
     SafetyMonitor = 11,
+    /// A parameter change was applied (its keys and values are on `/controller/changes`).
+    ParameterChange = 12,
 }
 
 impl EventCode {
     /// Every code, in code order.
-    pub const ALL: [EventCode; 12] = [
+    pub const ALL: [EventCode; 13] = [
         EventCode::Other,
         EventCode::WatchdogTrip,
         EventCode::CommandRejected,
@@ -151,6 +153,7 @@ impl EventCode {
         EventCode::StopRequested,
         EventCode::FaultReset,
         EventCode::SafetyMonitor,
+        EventCode::ParameterChange,
     ];
 
     /// The value stored in the log.
@@ -173,6 +176,7 @@ impl EventCode {
             EventCode::StopRequested => "STOP_REQUESTED",
             EventCode::FaultReset => "FAULT_RESET",
             EventCode::SafetyMonitor => "SAFETY_MONITOR",
+            EventCode::ParameterChange => "PARAMETER_CHANGE",
         }
     }
 
@@ -360,6 +364,56 @@ impl PlantCycleRecord {
             lateness_ns: 0,
         }
     }
+}
+
+/// Longest text of a [`ChangeRecord`] field [bytes]; the reader refuses longer ones.
+pub const CHANGE_TEXT_CAPACITY: usize = 64 * 1024;
+
+/// One key of an applied parameter change (`/controller/changes`), as the log holds it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ChangeRecord {
+    /// When the loop applied it [ns].
+    pub stamp_ns: u64,
+    /// The loop cycle it was applied before.
+    pub cycle: u64,
+    /// The change's id in its run (the keys of one change share it).
+    pub change_id: u64,
+    /// That cycle's trajectory time [s].
+    pub t_s: f64,
+    /// For a trajectory key: the switch's trajectory time [s]; NaN for other keys.
+    pub switch_at_s: f64,
+    /// Where it came from (`ctl`, `changes-file`, `foxglove`).
+    pub source: String,
+    /// The config key.
+    pub key: String,
+    /// The value before, as TOML text.
+    pub old_value: String,
+    /// The value set, as TOML text.
+    pub new_value: String,
+}
+
+impl ChangeRecord {
+    /// An empty record (the decoder's starting point).
+    pub fn blank() -> Self {
+        Self {
+            stamp_ns: 0,
+            cycle: 0,
+            change_id: 0,
+            t_s: 0.0,
+            switch_at_s: f64::NAN,
+            source: String::new(),
+            key: String::new(),
+            old_value: String::new(),
+            new_value: String::new(),
+        }
+    }
+}
+
+/// What the loop hands the writer for an applied change: the writer makes its records (and
+/// frees it, off the loop thread).
+pub trait ChangeLog: Send {
+    /// The change's records, one per key, stamped `stamp_ns`.
+    fn change_records(&self, stamp_ns: u64) -> Vec<ChangeRecord>;
 }
 
 /// A rare event (fault, watchdog trip, stop) with a short fixed-capacity text, built without

@@ -7,12 +7,17 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
-use super::records::EventRecord;
+use super::records::{ChangeLog, EventRecord};
 
-/// What travels through the ring: a per-cycle record or an event, in push order.
+/// What travels through the ring: a per-cycle record, an event or an applied change (boxed: a
+/// pointer moves, nothing is allocated or freed on the real-time side), in push order.
 pub(crate) enum Entry<R> {
     Cycle(R),
     Event(EventRecord),
+    Change {
+        stamp_ns: u64,
+        change: Box<dyn ChangeLog>,
+    },
 }
 
 /// Counters shared between the recorder, the writer thread and the handle.
@@ -101,6 +106,34 @@ impl<R: Copy + Send + 'static> Recorder<R> {
         }
     }
 
+    /// Hands an applied change to the writer (its records and an event; the writer frees it).
+    /// Wait-free: on a full ring (or with `wait` unset) it comes back and a dropped event is
+    /// counted. With `wait` (the runs that are not real time) it waits while the ring is full,
+    /// as [`Recorder::push_waiting`]. Never allocates or frees.
+    pub fn push_change<C: ChangeLog + 'static>(
+        &mut self,
+        stamp_ns: u64,
+        change: Box<C>,
+        wait: bool,
+    ) -> Result<(), Box<C>> {
+        // The producer is this thread's alone: free slots only grow until it pushes.
+        while self.producer.is_full() {
+            if !wait || self.shared.writer_failed.load(Ordering::Relaxed) {
+                self.shared.dropped_events.fetch_add(1, Ordering::Relaxed);
+                return Err(change);
+            }
+            std::thread::sleep(Duration::from_micros(100));
+        }
+        if self
+            .producer
+            .push(Entry::Change { stamp_ns, change })
+            .is_err()
+        {
+            unreachable!("a free slot was checked for");
+        }
+        Ok(())
+    }
+
     /// Hands one cycle record to the writer, waiting while the ring is full: for the runs that
     /// are not real time (lockstep, `--fast`, replay, tools), whose log must be complete.
     /// Returns `false` (and counts a drop) only if the writer thread has stopped on an error.
@@ -121,7 +154,7 @@ impl<R: Copy + Send + 'static> Recorder<R> {
                     if self.shared.writer_failed.load(Ordering::Relaxed) {
                         let counter = match back {
                             Entry::Cycle(_) => &self.shared.dropped_cycles,
-                            Entry::Event(_) => &self.shared.dropped_events,
+                            Entry::Event(_) | Entry::Change { .. } => &self.shared.dropped_events,
                         };
                         counter.fetch_add(1, Ordering::Relaxed);
                         return false;

@@ -4,8 +4,8 @@
 //! schema, encoder and decoder cannot drift apart.
 
 use super::records::{
-    ControllerCycleRecord, EventCode, EventRecord, PlantCycleRecord, Severity, EVENT_TEXT_CAPACITY,
-    MAX_DOF, MAX_PARAMS,
+    ChangeRecord, ControllerCycleRecord, EventCode, EventRecord, PlantCycleRecord, Severity,
+    EVENT_TEXT_CAPACITY, MAX_DOF, MAX_PARAMS,
 };
 
 /// Topic names of both logs.
@@ -20,6 +20,8 @@ pub mod topics {
     pub const CONTROLLER_LOOP_TIMING: &str = "/controller/loop_timing";
     /// Controller: rare events (faults, stops).
     pub const CONTROLLER_EVENTS: &str = "/controller/events";
+    /// Controller: applied parameter changes, one message per key.
+    pub const CONTROLLER_CHANGES: &str = "/controller/changes";
     /// Plant: the true state and the torque applied.
     pub const PLANT_STATE: &str = "/plant/state";
     /// Plant: the step timing and command freshness.
@@ -44,6 +46,8 @@ pub mod schema_names {
     pub const PLANT_TIMING: &str = "halc_msgs/msg/PlantTiming";
     /// Schema of both events topics.
     pub const EVENT: &str = "halc_msgs/msg/Event";
+    /// Schema of [`super::topics::CONTROLLER_CHANGES`].
+    pub const CHANGE: &str = "halc_msgs/msg/ParameterChange";
 }
 
 /// MCAP schema encoding of every channel.
@@ -208,6 +212,13 @@ pub trait FieldVisitor {
         buf: &mut [u8; EVENT_TEXT_CAPACITY],
         len: &mut u8,
     ) -> Result<(), Self::Error>;
+    /// A `float64` field (encoded as a one-element array is: the same bytes).
+    fn f64(&mut self, name: &'static str, v: &mut f64) -> Result<(), Self::Error> {
+        self.f64s(name, std::slice::from_mut(v))
+    }
+    /// A `string` field of up to [`super::CHANGE_TEXT_CAPACITY`] bytes (off the real-time
+    /// path).
+    fn string(&mut self, name: &'static str, s: &mut String) -> Result<(), Self::Error>;
 }
 
 /// How the reader classifies the messages it found for one cycle number.
@@ -230,6 +241,8 @@ pub trait CycleRecord: Copy + Send + 'static {
     const ROLE: Role;
     /// Topic of the events of this process.
     const EVENTS_TOPIC: &'static str;
+    /// Topic of the applied parameter changes of this process, if it has any.
+    const CHANGES_TOPIC: Option<&'static str> = None;
     /// The channel enum of this record type.
     type Channel: Channel;
     /// The per-cycle channels, each carrying one message per record that [`Self::writes`] it,
@@ -276,6 +289,7 @@ pub trait CycleRecord: Copy + Send + 'static {
 impl CycleRecord for ControllerCycleRecord {
     const ROLE: Role = Role::Controller;
     const EVENTS_TOPIC: &'static str = topics::CONTROLLER_EVENTS;
+    const CHANGES_TOPIC: Option<&'static str> = Some(topics::CONTROLLER_CHANGES);
     type Channel = ControllerChannel;
     const CHANNELS: &'static [ControllerChannel] = &[
         ControllerChannel::JointState,
@@ -486,6 +500,31 @@ pub(crate) fn visit_event<V: FieldVisitor>(e: &mut EventRecord, v: &mut V) -> Re
     v.text("text", buf, len)
 }
 
+/// Walks the fields of a `/controller/changes` message.
+pub(crate) fn visit_change<V: FieldVisitor>(
+    c: &mut ChangeRecord,
+    v: &mut V,
+) -> Result<(), V::Error> {
+    v.derived_time("stamp", c.stamp_ns)?;
+    v.u64("stamp_ns", &mut c.stamp_ns)?;
+    v.u64("cycle", &mut c.cycle)?;
+    v.u64("change_id", &mut c.change_id)?;
+    v.f64("t_s", &mut c.t_s)?;
+    v.f64("switch_at_s", &mut c.switch_at_s)?;
+    v.string("source", &mut c.source)?;
+    v.string("key", &mut c.key)?;
+    v.string("old_value", &mut c.old_value)?;
+    v.string("new_value", &mut c.new_value)
+}
+
+/// The ros2msg schema text of `/controller/changes`.
+pub fn change_schema_text() -> String {
+    let mut s = SchemaText::default();
+    let mut c = ChangeRecord::blank();
+    let Ok(()) = visit_change(&mut c, &mut s);
+    s.finish()
+}
+
 /// The separator ROS 2 uses between a message definition and its dependencies.
 const DEPENDENCY_SEPARATOR: &str =
     "================================================================================";
@@ -560,6 +599,14 @@ impl FieldVisitor for SchemaText {
         _: &mut [u8; EVENT_TEXT_CAPACITY],
         _: &mut u8,
     ) -> Result<(), Self::Error> {
+        self.line("string", name);
+        Ok(())
+    }
+    fn f64(&mut self, name: &'static str, _: &mut f64) -> Result<(), Self::Error> {
+        self.line("float64", name);
+        Ok(())
+    }
+    fn string(&mut self, name: &'static str, _: &mut String) -> Result<(), Self::Error> {
         self.line("string", name);
         Ok(())
     }
@@ -645,6 +692,13 @@ impl FieldVisitor for FieldBits {
         self.0.push((name, 0, u64::from(*len)));
         for (i, b) in buf[..*len as usize].iter().enumerate() {
             self.0.push((name, i + 1, u64::from(*b)));
+        }
+        Ok(())
+    }
+    fn string(&mut self, name: &'static str, s: &mut String) -> Result<(), Self::Error> {
+        self.0.push((name, 0, s.len() as u64));
+        for (i, b) in s.bytes().enumerate() {
+            self.0.push((name, i + 1, u64::from(b)));
         }
         Ok(())
     }

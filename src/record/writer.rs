@@ -17,14 +17,14 @@ use std::time::{Duration, Instant};
 use mcap::records::{MessageHeader, Metadata};
 use mcap::{Attachment, McapError};
 
-use super::encode::{encode_cycle, encode_event, CdrError};
+use super::encode::{encode_change, encode_cycle, encode_event, CdrError};
 use super::files::{LogAccess, LogFileError};
-use super::records::{EventCode, EventRecord, Severity};
+use super::records::{ChangeRecord, EventCode, EventRecord, Severity};
 use super::ring::{DropCounter, DropCounts, Entry, Recorder, Shared};
 use super::schema::Channel as _;
 use super::schema::{
-    cycle_schema_text, event_schema_text, schema_names, CycleRecord, LogLayout, LOG_FORMAT_VERSION,
-    MESSAGE_ENCODING, SCHEMA_ENCODING,
+    change_schema_text, cycle_schema_text, event_schema_text, schema_names, CycleRecord, LogLayout,
+    LOG_FORMAT_VERSION, MESSAGE_ENCODING, SCHEMA_ENCODING,
 };
 use crate::config::{Config, UrdfFile};
 
@@ -256,6 +256,7 @@ impl RecordWriter {
             shared: shared.clone(),
             messages: vec![0; R::CHANNELS.len()],
             events_written: 0,
+            changes_written: 0,
             rejected: 0,
             buf: Vec::with_capacity(1024),
             files: vec![path.clone()],
@@ -399,6 +400,8 @@ struct Segment {
     path: PathBuf,
     cycle_channels: Vec<u16>,
     event_channel: u16,
+    /// `/controller/changes` (controller logs only).
+    change_channel: Option<u16>,
     opened: Instant,
 }
 
@@ -463,6 +466,22 @@ impl Segment {
         let event_channel = mcap
             .add_channel(schema, R::EVENTS_TOPIC, MESSAGE_ENCODING, &channel_meta)
             .map_err(mcap_err)?;
+        let change_channel = match R::CHANGES_TOPIC {
+            Some(topic) => {
+                let schema = mcap
+                    .add_schema(
+                        schema_names::CHANGE,
+                        SCHEMA_ENCODING,
+                        change_schema_text().as_bytes(),
+                    )
+                    .map_err(mcap_err)?;
+                Some(
+                    mcap.add_channel(schema, topic, MESSAGE_ENCODING, &channel_meta)
+                        .map_err(mcap_err)?,
+                )
+            }
+            None => None,
+        };
 
         // The channel definitions are closed in their own small first chunk by the metadata
         // write below, so a damaged data chunk never hides them.
@@ -531,6 +550,7 @@ impl Segment {
             path: path.to_path_buf(),
             cycle_channels,
             event_channel,
+            change_channel,
             opened: Instant::now(),
         })
     }
@@ -588,6 +608,7 @@ struct WriterThread<R: CycleRecord> {
     segment_index: u32,
     messages: Vec<u64>,
     events_written: u64,
+    changes_written: u64,
     rejected: u64,
     segment_cycles: u64,
     segment_events: u64,
@@ -680,8 +701,48 @@ impl<R: CycleRecord> WriterThread<R> {
             Entry::Event(ev) => {
                 self.write_event(ev)?;
             }
+            Entry::Change { stamp_ns, change } => {
+                for rec in change.change_records(*stamp_ns) {
+                    self.write_change(&rec)?;
+                }
+            }
         }
         Ok(())
+    }
+
+    /// One key of an applied change on the changes channel, and its event.
+    fn write_change(&mut self, rec: &ChangeRecord) -> Result<(), RecordWriteError> {
+        let Some(topic) = R::CHANGES_TOPIC else {
+            self.rejected += 1;
+            return Ok(());
+        };
+        encode_change(rec, &mut self.buf)
+            .map_err(|source| RecordWriteError::Encode { topic, source })?;
+        let seg = self.segment.as_mut().expect("segment open");
+        let header = MessageHeader {
+            channel_id: seg
+                .change_channel
+                .expect("a changes channel for CHANGES_TOPIC"),
+            sequence: rec.cycle as u32,
+            log_time: rec.stamp_ns,
+            publish_time: rec.stamp_ns,
+        };
+        seg.mcap
+            .write_to_known_channel(&header, &self.buf)
+            .map_err(|e| seg.mcap_err(e))?;
+        self.unflushed_bytes += self.buf.len() as u64 + 31;
+        self.changes_written += 1;
+        let text = format!(
+            "change {} ({}): {} = {}",
+            rec.change_id, rec.source, rec.key, rec.new_value
+        );
+        self.write_event(&EventRecord::new(
+            rec.stamp_ns,
+            rec.cycle,
+            EventCode::ParameterChange,
+            Severity::Info,
+            &text,
+        ))
     }
 
     fn write_event(&mut self, ev: &EventRecord) -> Result<(), RecordWriteError> {
@@ -805,6 +866,9 @@ impl<R: CycleRecord> WriterThread<R> {
             messages.insert(channel.spec().topic.to_string(), *n);
         }
         messages.insert(R::EVENTS_TOPIC.to_string(), self.events_written);
+        if let Some(topic) = R::CHANGES_TOPIC {
+            messages.insert(topic.to_string(), self.changes_written);
+        }
         Ok(RecordStats {
             cycles_written: self.messages.first().copied().unwrap_or(0),
             events_written: self.events_written,
