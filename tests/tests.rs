@@ -21,6 +21,7 @@ mod support;
 #[global_allocator]
 static GLOBAL: alloc_support::Counting = alloc_support::Counting;
 
+mod changes_replay;
 mod cli;
 mod cli_logs;
 mod config_errors;

@@ -91,6 +91,9 @@ pub enum ChangeError {
         /// What is wrong.
         source: TrajectoryError,
     },
+    /// A recorded change whose values cannot be read back.
+    #[error(transparent)]
+    Recorded(#[from] ChangeReplayError),
     /// Another change is still on its way to the loop.
     #[error("change {id} is still being applied; send the next one after it")]
     Busy {
@@ -507,6 +510,27 @@ impl ChangeBuilder {
             windows.push((joint, WindowSpare::with_capacity(capacity)));
         }
         Ok((switch, windows))
+    }
+
+    /// Brings the current parameters to after the recorded `change` (validated and prepared as
+    /// it was, its switches at their recorded times) without a loop: for the tools that read a
+    /// log (the report's period windows follow the switched trajectory).
+    pub fn apply_recorded(&mut self, change: &AppliedChange) -> Result<(), ChangeError> {
+        let prepared = self.prepare(&change.replay_request()?)?;
+        let dt_s = self.experiment.dt_s();
+        let mut switch_k = [NO_SWITCH; MAX_DOF];
+        for e in &change.entries {
+            if let (Some(joint), Some(t_s)) = (e.joint, e.switch_at_s) {
+                switch_k[joint] = (t_s / dt_s).round().max(0.0) as u64;
+            }
+        }
+        self.commit(&ChangeAck {
+            id: prepared.id,
+            cycle: change.applied.cycle,
+            t_s: change.applied.t_s,
+            switch_k,
+        });
+        Ok(())
     }
 
     /// Makes the pending change `ack.id` the current state, with its switch times. An ack of

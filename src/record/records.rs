@@ -511,7 +511,8 @@ mod tests {
         assert_eq!(EventCode::WatchdogTrip.code(), 1);
         assert_eq!(EventCode::FaultReset.code(), 10);
         assert_eq!(EventCode::SafetyMonitor.code(), 11);
-        assert_eq!(EventCode::from_code(12), None);
+        assert_eq!(EventCode::ParameterChange.code(), 12);
+        assert_eq!(EventCode::from_code(13), None);
         for s in Severity::ALL {
             assert_eq!(Severity::from_code(s.code()), Some(s));
         }

@@ -224,6 +224,7 @@ pub fn write_sim_log_with(
             ..outcome.summary.clone()
         },
         timing: Some(stats.summary(rt)),
+        changes: Vec::new(),
     };
     let dropped = recorder.dropped();
     let final_json = if options.write_final_summary {

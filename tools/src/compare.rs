@@ -282,6 +282,7 @@ pub fn compare_figure(comparison: &Comparison, out_dir: &Path) -> Result<Vec<Pat
         title: "Tracking error per trajectory period: pd, adaptive, learning, hybrid".to_string(),
         panels,
         log_y: true,
+        markers: Vec::new(),
     };
     save_time_figure(out_dir, COMPARE_FIGURE_STEM, &figure)
 }

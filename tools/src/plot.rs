@@ -24,6 +24,7 @@ use std::ops::Range;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
+use halc::change::AppliedChange;
 use halc::record::{ControllerCycleRecord, LogReader};
 use plotters::coord::combinators::IntoLogRange;
 use plotters::coord::ranged1d::{AsRangedCoord, Ranged, ValueFormatter};
@@ -164,14 +165,26 @@ pub fn plot_reader(log: &LogReader, out_dir: &Path) -> Result<Vec<PathBuf>, Plot
     let mut spans = vec![[SeriesSpan::default(); SERIES_OF.len()]; dof];
     let mut timing_max_us = deadline_us;
     let mut i = 0u64;
+    // The applied changes, marked at the time of the first cycle they applied to.
+    let changes = AppliedChange::from_records(log.changes()).map_err(|e| {
+        PlotError::Log(ReportError::Changes {
+            path: log.path().to_path_buf(),
+            message: e.to_string(),
+        })
+    })?;
+    let mut change_cycles = changes.iter().map(|c| c.applied.cycle).peekable();
+    let mut markers = Vec::new();
     for c in log.controller_cycles_iter().map_err(read_err)? {
         let c = c.map_err(read_err)?;
         let (lateness, publish) = timing_us(&c);
         timing_max_us = timing_max_us.max(lateness).max(publish);
+        let t = if lockstep { i as f64 } else { c.cycle as f64 } * dt_s;
+        while change_cycles.next_if(|&k| k <= c.cycle).is_some() {
+            markers.push(t);
+        }
         if c.flags & halc::record::cycle_flags::STALE != 0 {
             continue;
         }
-        let t = if lockstep { i as f64 } else { c.cycle as f64 } * dt_s;
         i += 1;
         for (j, spans) in spans.iter_mut().enumerate() {
             for (span, of) in spans.iter_mut().zip(SERIES_OF) {
@@ -234,6 +247,7 @@ pub fn plot_reader(log: &LogReader, out_dir: &Path) -> Result<Vec<PathBuf>, Plot
             title: "Desired trajectories q_d(t)".to_string(),
             panels: joint_panels("q_d [rad]", &[("q_d", black, Stroke::Solid, Q_D)]),
             log_y: false,
+            markers: Vec::new(),
         },
         TimeFigure {
             title: format!("Position tracking error ({controller})"),
@@ -242,6 +256,7 @@ pub fn plot_reader(log: &LogReader, out_dir: &Path) -> Result<Vec<PathBuf>, Plot
                 &[("q - q_d", blue, Stroke::Solid, ERROR)],
             ),
             log_y: false,
+            markers: Vec::new(),
         },
         TimeFigure {
             title: format!("Adaptive and learning control inputs ({controller})"),
@@ -253,13 +268,19 @@ pub fn plot_reader(log: &LogReader, out_dir: &Path) -> Result<Vec<PathBuf>, Plot
                 ],
             ),
             log_y: false,
+            markers: Vec::new(),
         },
         TimeFigure {
             title: format!("PD control input ({controller})"),
             panels: joint_panels("U_pd [Nm]", &[("U_pd", green, Stroke::Solid, U_PD)]),
             log_y: false,
+            markers: Vec::new(),
         },
     ];
+    let mut figures = figures;
+    for figure in &mut figures {
+        figure.markers.clone_from(&markers);
+    }
     let mut files = Vec::new();
     for (figure, stem) in figures.iter().zip(FIGURE_STEMS) {
         let size = joint_figure_size(figure.panels.len());
@@ -457,6 +478,8 @@ pub(crate) struct TimeFigure {
     pub panels: Vec<Panel>,
     /// Logarithmic y axis (values <= 0 are left out).
     pub log_y: bool,
+    /// Times of the applied parameter changes [s], drawn as vertical lines.
+    pub markers: Vec<f64>,
 }
 
 pub(crate) struct Histogram {
@@ -617,15 +640,27 @@ fn time_figure_on<DB: DrawingBackend>(
     for (panel, area) in figure.panels.iter().zip(&areas) {
         if figure.log_y {
             let y = log_range(panel);
-            panel_on(area, panel, x.clone(), y.log_scale(), true, &|v: &f64| {
-                format!("{v:.0e}")
-            })?;
+            panel_on(
+                area,
+                panel,
+                x.clone(),
+                y.log_scale(),
+                true,
+                &figure.markers,
+                &|v: &f64| format!("{v:.0e}"),
+            )?;
         } else {
             let y = linear_range(panel);
             let span = y.end - y.start;
-            panel_on(area, panel, x.clone(), y, false, &move |v: &f64| {
-                tick_label(*v, span)
-            })?;
+            panel_on(
+                area,
+                panel,
+                x.clone(),
+                y,
+                false,
+                &figure.markers,
+                &move |v: &f64| tick_label(*v, span),
+            )?;
         }
     }
     Ok(())
@@ -695,6 +730,7 @@ fn panel_on<DB, Y>(
     x: Range<f64>,
     y: Y,
     positive_only: bool,
+    markers: &[f64],
     y_format: &dyn Fn(&f64) -> String,
 ) -> AreaResult<DB>
 where
@@ -721,6 +757,16 @@ where
         .light_line_style(RGBColor(235, 235, 235))
         .bold_line_style(RGBColor(205, 205, 205))
         .draw()?;
+    let y_range = chart.y_range();
+    for &t in markers {
+        let grey = RGBColor(150, 110, 20);
+        chart.draw_series(DashedLineSeries::new(
+            [(t, y_range.start), (t, y_range.end)],
+            4,
+            4,
+            ShapeStyle::from(&grey).stroke_width(2),
+        ))?;
+    }
     for s in &panel.series {
         let style = ShapeStyle::from(&s.color).stroke_width(2);
         let points = s

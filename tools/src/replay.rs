@@ -2,12 +2,15 @@
 //! cycle the daemon ran, and compares what it computes with what was recorded, bit for bit.
 //!
 //! The recorded stale and skipped-slot flags are replayed too, since they advance the learning
-//! memory. With another config (`--config`), the same states go through other gains or another
+//! memory, and so are the recorded parameter changes (`/controller/changes`): each is validated
+//! and prepared again and applied before the cycle it was applied before, through the same
+//! [`ControlCycle::apply_change`], so a run with changes replays bit for bit. With another config (`--config`), the same states go through other gains or another
 //! controller: a what-if on recorded data, not a new experiment, because the plant is not
 //! re-simulated (the recorded states stay the ones the original torques produced).
 
 use std::path::{Path, PathBuf};
 
+use halc::change::{AppliedChange, ChangeBuilder};
 use halc::config::Config;
 use halc::contract::{JointState, MAX_DOF};
 use halc::experiment::ExperimentError;
@@ -17,6 +20,7 @@ use halc::record::{
     RecordWriteError, RecordWriter, RecorderOptions, Role, RunMetadata,
 };
 use halc::record::{LogConfigError, LogReader};
+use halc::summary::SummaryBuilder;
 use serde::Serialize;
 use thiserror::Error;
 
@@ -61,6 +65,16 @@ pub enum ReplayError {
     /// The what-if output could not be written.
     #[error("{0}")]
     Write(#[from] RecordWriteError),
+    /// A recorded change cannot be applied again (unreadable, or refused by the config).
+    #[error("{path}: recorded change {id}: {message}")]
+    Change {
+        /// The file.
+        path: PathBuf,
+        /// The change's id.
+        id: u64,
+        /// Why.
+        message: String,
+    },
 }
 
 /// The first cycle whose recomputation differs from the log.
@@ -97,6 +111,8 @@ pub struct ReplayReport {
     pub warnings: Vec<String>,
     /// Whether another config was used (a what-if: the plant is not re-simulated).
     pub what_if: bool,
+    /// Recorded parameter changes applied again.
+    pub changes: u64,
     /// The what-if output log, if written.
     pub out: Option<PathBuf>,
 }
@@ -165,11 +181,48 @@ pub fn replay_log(path: &Path, opts: &ReplayOptions) -> Result<ReplayReport, Rep
         fault: None,
         warnings: log.report().warnings.clone(),
         what_if,
+        changes: 0,
         out: opts.out.clone(),
     };
+    let change_error = |id, message| ReplayError::Change {
+        path: path.to_path_buf(),
+        id,
+        message,
+    };
+    let recorded_changes = AppliedChange::from_records(log.changes())
+        .map_err(|e| change_error(e.id, e.reason.clone()))?;
+    let mut recorded_changes = recorded_changes.into_iter().peekable();
+    let mut change_builder = ChangeBuilder::new(&experiment);
+    let mut summary = SummaryBuilder::for_trajectory(
+        &experiment.trajectory,
+        &experiment.joint_names(),
+        experiment.config.controller.kind,
+        experiment.config.run.duration_s,
+    );
     let mut last_state: Option<JointState> = None;
     for recorded in records {
         let recorded = &recorded?;
+        // As in the loop: the changes applied at the start of this slot, first.
+        while let Some(applied) = recorded_changes.next_if(|c| c.applied.cycle <= recorded.cycle) {
+            let request = applied
+                .replay_request()
+                .map_err(|e| change_error(applied.id, e.to_string()))?;
+            let mut change = change_builder
+                .prepare(&request)
+                .map_err(|e| change_error(applied.id, e.to_string()))?;
+            let ack = cycle.apply_change(recorded.cycle, &mut change, &mut summary);
+            change_builder.commit(&ack);
+            report.changes += 1;
+            if let Some((rec, _)) = writer.as_mut() {
+                let stamp_ns = recorded.slot_start_ns;
+                if rec.push_change(stamp_ns, change, true).is_err() {
+                    report.warnings.push(format!(
+                        "change {} could not be written to the output",
+                        applied.id
+                    ));
+                }
+            }
+        }
         if recorded.flags & cycle_flags::FAULT != 0 {
             // The cycle the run stopped at: it computed nothing to compare (the stop itself
             // is in the log's events).

@@ -22,6 +22,7 @@
 use std::fmt;
 use std::path::{Path, PathBuf};
 
+use halc::change::{AppliedChange, ChangeBuilder};
 use halc::contract::StatusWord;
 use halc::record::{
     clock_mode, cycle_flags, ControllerCycleRecord, EventCode, EventRecord, LogConfigError,
@@ -42,6 +43,52 @@ pub struct RunReport {
     /// The loop timing figures; absent for an in-process sim.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub timing: Option<TimingSummary>,
+    /// The parameter changes applied during the run, one entry per key (absent: none).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub changes: Vec<ChangeMark>,
+}
+
+/// One key of an applied change, as the report marks it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ChangeMark {
+    /// The change's id.
+    pub id: u64,
+    /// Where it came from.
+    pub source: String,
+    /// The loop cycle it was applied before.
+    pub cycle: u64,
+    /// Trajectory time it was applied at [s].
+    pub t_s: f64,
+    /// The key.
+    pub key: String,
+    /// The value before.
+    pub old_value: String,
+    /// The value set.
+    pub new_value: String,
+    /// A trajectory key's switch time [s].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub switch_at_s: Option<f64>,
+}
+
+impl ChangeMark {
+    /// The marks of `changes`, one per key.
+    pub fn of(changes: &[AppliedChange]) -> Vec<ChangeMark> {
+        changes
+            .iter()
+            .flat_map(|c| {
+                c.entries.iter().map(|e| ChangeMark {
+                    id: c.id,
+                    source: c.source.as_str().to_owned(),
+                    cycle: c.applied.cycle,
+                    t_s: c.applied.t_s,
+                    key: e.key.clone(),
+                    old_value: e.old.clone(),
+                    new_value: e.new.clone(),
+                    switch_at_s: e.switch_at_s,
+                })
+            })
+            .collect()
+    }
 }
 
 /// Why a log could not be reported on.
@@ -58,6 +105,14 @@ pub enum ReportError {
     NoCycles {
         /// The log.
         path: PathBuf,
+    },
+    /// The log's recorded changes cannot be applied to its config.
+    #[error("{path}: {message}")]
+    Changes {
+        /// The log.
+        path: PathBuf,
+        /// Why.
+        message: String,
     },
 }
 
@@ -227,8 +282,22 @@ fn controller_report(log: &LogReader) -> Result<ControllerLogReport, ReportError
     let config = &experiment.config;
     let dt_s = experiment.dt_s();
 
+    // The period windows of the trajectory the run ended with: a recorded switch replaced the
+    // windows after it, as the live summary did (those before it are the same).
+    let changes_error = |message: String| ReportError::Changes {
+        path: path.clone(),
+        message,
+    };
+    let changes =
+        AppliedChange::from_records(log.changes()).map_err(|e| changes_error(e.to_string()))?;
+    let mut change_builder = ChangeBuilder::new(&experiment);
+    for change in &changes {
+        change_builder
+            .apply_recorded(change)
+            .map_err(|e| changes_error(format!("recorded change {}: {e}", change.id)))?;
+    }
     let mut builder = SummaryBuilder::for_trajectory(
-        &experiment.trajectory,
+        change_builder.trajectory(),
         &experiment.joint_names(),
         config.controller.kind,
         config.run.duration_s,
@@ -302,6 +371,7 @@ fn controller_report(log: &LogReader) -> Result<ControllerLogReport, ReportError
     let report = RunReport {
         summary,
         timing: Some(stats.summary(rt)),
+        changes: ChangeMark::of(&changes),
     };
     Ok(ControllerLogReport {
         report,
@@ -520,6 +590,14 @@ impl fmt::Display for RunReport {
                     p.rms_u_learning,
                     p.rms_u_pd
                 )?;
+                // The table splits after the period a change falls in.
+                for c in self
+                    .changes
+                    .iter()
+                    .filter(|c| p.start_s <= c.t_s && c.t_s < p.end_s)
+                {
+                    writeln!(f, "  {}", change_line(c))?;
+                }
             }
         }
         writeln!(f, "\ntheta_hat  {}", vector(&s.theta_hat))?;
@@ -545,6 +623,17 @@ impl fmt::Display for RunReport {
         }
         Ok(())
     }
+}
+
+/// `-- change 1 (ctl) at t = 20.000 s (cycle 20000): controller.k = [3.5, 3.5] (was [3.0, 3.0])`
+fn change_line(c: &ChangeMark) -> String {
+    let switch = c
+        .switch_at_s
+        .map_or_else(String::new, |t| format!(", switching at {t:.3} s"));
+    format!(
+        "-- change {} ({}) at t = {:.3} s (cycle {}): {} = {} (was {}){switch}",
+        c.id, c.source, c.t_s, c.cycle, c.key, c.new_value, c.old_value
+    )
 }
 
 fn vector(v: &[f64]) -> String {
@@ -606,6 +695,7 @@ mod tests {
         let bare = RunReport {
             summary: summary.clone(),
             timing: None,
+            changes: Vec::new(),
         };
         assert_eq!(
             serde_json::to_value(&bare).unwrap(),
@@ -614,6 +704,7 @@ mod tests {
         let timed = RunReport {
             summary,
             timing: Some(LoopStats::new(1_000_000).summary(RtObtained::default())),
+            changes: Vec::new(),
         };
         let text = serde_json::to_string(&timed).unwrap();
         assert!(text.contains("\"timing\":{\"rate_hz\":1000"), "{text}");

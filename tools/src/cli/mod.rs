@@ -240,6 +240,11 @@ pub fn run() -> anyhow::Result<ExitCode> {
 pub fn exit_code_for(err: &anyhow::Error) -> ExitCode {
     let usage = |cause: &(dyn std::error::Error + 'static)| {
         cause.is::<ConfigError>()
+            || cause.is::<halc::change::ScheduleError>()
+            || matches!(
+                cause.downcast_ref(),
+                Some(halc::sim::SimError::Change { .. })
+            )
             || cause.is::<LogNameError>()
             || matches!(cause.downcast_ref(), Some(LogFileError::Exists { .. }))
     };

@@ -88,8 +88,12 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<ExitCode> {
     }
     if report.is_identical() {
         if !args.json {
+            let changes = match report.changes {
+                0 => String::new(),
+                n => format!(", {n} recorded change(s) applied again"),
+            };
             println!(
-                "{} cycles identical ({:.2} s)",
+                "{} cycles identical ({:.2} s){changes}",
                 report.cycles,
                 wall.as_secs_f64()
             );

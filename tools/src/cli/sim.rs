@@ -13,9 +13,10 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context as _;
 use clap::Args;
+use halc::change::ChangeSchedule;
 use halc::config::{Config, Overrides};
 use halc::experiment::Experiment;
-use halc::sim::{run_sim, SimCycle};
+use halc::sim::{run_sim_with_changes, SimCycle};
 use halc::summary::RunSummary;
 
 use super::{ConfigArg, ControllerArg, EXIT_FAILURE};
@@ -34,6 +35,10 @@ pub struct SimArgs {
     /// Print one JSON summary object on stdout instead of the per-period table
     #[arg(long)]
     pub json: bool,
+    /// Apply the parameter changes of this schedule (TOML: `[[change]] at_s = 20.0`,
+    /// `set = { "controller.k" = [3.5, 3.5] }`), each before the cycle at its trajectory time
+    #[arg(long, value_name = "FILE")]
+    pub changes: Option<std::path::PathBuf>,
 }
 
 impl SimArgs {
@@ -52,9 +57,13 @@ impl SimArgs {
 /// fault is named on stderr).
 pub fn run(config: &Config, args: &SimArgs) -> anyhow::Result<ExitCode> {
     let experiment = Experiment::new(config).context("cannot build the experiment")?;
+    let schedule = match &args.changes {
+        Some(path) => ChangeSchedule::load(path, experiment.dt_s())?,
+        None => ChangeSchedule::default(),
+    };
     let started = Instant::now();
-    let outcome =
-        run_sim(&experiment, &mut |_: &SimCycle<'_>| {}).context("cannot run the simulation")?;
+    let outcome = run_sim_with_changes(&experiment, &schedule, &mut |_: &SimCycle<'_>| {})
+        .context("cannot run the simulation")?;
     let wall = started.elapsed();
     let summary = &outcome.summary;
 
@@ -65,6 +74,21 @@ pub fn run(config: &Config, args: &SimArgs) -> anyhow::Result<ExitCode> {
         writeln!(out).context("cannot write the JSON summary")?;
     } else {
         write_table(&mut out, config, summary, wall).context("cannot write the summary table")?;
+        for change in &outcome.changes {
+            for e in &change.entries {
+                writeln!(
+                    out,
+                    "change {} at t = {:.3} s: {} = {}{}",
+                    change.id,
+                    change.applied.t_s,
+                    e.key,
+                    e.new,
+                    e.switch_at_s
+                        .map_or_else(String::new, |t| format!(" (switch at {t:.3} s)"))
+                )
+                .context("cannot write the summary table")?;
+            }
+        }
     }
     out.flush().context("cannot write the summary")?;
 
