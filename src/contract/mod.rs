@@ -17,6 +17,8 @@
 //!   [`TorqueCommand`].
 
 mod controller_endpoint;
+mod ctl;
+mod ctl_service;
 mod description;
 mod drive_endpoint;
 mod error;
@@ -28,6 +30,10 @@ mod services;
 use core::time::Duration;
 
 pub use controller_endpoint::{ControllerEndpoint, ControllerEndpointBuilder};
+pub use ctl::{
+    CtlCommand, CtlDecodeError, CtlOutcome, CtlRequest, CtlResponse, CTL_TEXT_CAPACITY, CTL_VERSION,
+};
+pub use ctl_service::{ctl_call, ctl_settings, CtlServerPort, CtlServiceError, CtlSettings};
 pub use description::{
     clock_code, DescriptionError, DriveClock, DriveDescription, DriveDescriptionBuilder,
     NameProblem, MAX_NAME_LEN, NAME_CAPACITY,

@@ -38,7 +38,7 @@ pub const EVENT_PEER_DEAD: usize = 2;
 /// Largest event id used by the contract.
 pub const EVENT_ID_MAX: usize = 3;
 
-/// The five iceoryx2 service names of one robot.
+/// The iceoryx2 service names of one robot.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ServiceNames {
     /// The robot name they were derived from.
@@ -54,6 +54,9 @@ pub struct ServiceNames {
     /// `halc/<robot>/drive_description` (blackboard, one [`super::DriveDescription`] entry,
     /// written once by the drive before its first state).
     pub drive_description: ServiceName,
+    /// `halc/<robot>/ctl` (request-response, [`super::CtlRequest`] / [`super::CtlResponse`]:
+    /// `halc ctl` to the running controller).
+    pub ctl: ServiceName,
 }
 
 /// Derives the service names of `robot`; the only place the naming scheme lives.
@@ -89,6 +92,7 @@ pub fn service_names(robot: &str) -> Result<ServiceNames, ContractOpenError> {
         joint_state_ready: name("joint_state_ready")?,
         torque_command_ready: name("torque_command_ready")?,
         drive_description: name("drive_description")?,
+        ctl: name("ctl")?,
     })
 }
 

@@ -38,8 +38,9 @@ use std::time::Duration;
 use serde::Serialize;
 use thiserror::Error;
 
-use super::change_inbox::ChangeInbox;
+use super::change_inbox::{change_channel, ChangeInbox};
 use super::control_loop::{LoopParts, LoopRun};
+use super::ctl_server::{spawn_ctl_server, CtlContext};
 use super::cycle::ControlCycle;
 use super::drive_check::{check_drive, DriveMismatch};
 use super::stop::StopCause;
@@ -258,10 +259,32 @@ pub fn run_controller_with_changes(
         first
     };
 
+    let counters = StatusCounters::with_user_label("max_abs_error_last_1s_rad");
+    // The `halc ctl` server, unless the caller hands changes in itself: spawned before the
+    // loop thread takes its RT class, so it keeps the normal one.
+    let (mut changes, ctl_server) = match changes.take() {
+        Some(inbox) => (Some(inbox), None),
+        None => {
+            let (sender, inbox) = change_channel();
+            let context = CtlContext {
+                experiment: experiment.clone(),
+                sender,
+                counters: counters.clone(),
+                drops: recorder.as_ref().map(Recorder::drop_counter),
+            };
+            match spawn_ctl_server(robot, context) {
+                Ok(server) => (Some(inbox), Some(server)),
+                Err(e) => {
+                    tracing::warn!(robot, "no `halc ctl` service for this run: {e}");
+                    (None, None)
+                }
+            }
+        }
+    };
+
     let rt = apply_rt_settings(&rt_settings(&config.rt))?;
     prefault_stack(DEFAULT_PREFAULT_STACK_BYTES);
 
-    let counters = StatusCounters::with_user_label("max_abs_error_last_1s_rad");
     let reporter = if opts.status_line {
         // Validated (at most an hour); saturating rather than panicking all the same.
         let interval = Duration::try_from_secs_f64(config.control_loop.status_interval_s)
@@ -314,6 +337,9 @@ pub fn run_controller_with_changes(
     let sent = endpoint.publish_command(&torque_off);
     if let Some(reporter) = reporter {
         reporter.stop();
+    }
+    if let Some(server) = ctl_server {
+        server.stop();
     }
     let stop_cause = outcome.cause;
     if let Some(rec) = recorder.as_mut() {

@@ -4,11 +4,13 @@
 //! - [`change_inbox`]: the wait-free hand-off of prepared changes into the loop and back;
 //! - [`daemon`]: the process around it: set-up, contract, recorder, safe stop;
 //! - `control_loop`: the real-time loop the daemon runs, slot by slot;
+//! - `ctl_server`: the `halc ctl` server thread (validates and prepares changes, status);
 //! - `stop`: how a run ended ([`StopCause`]) and the event that records it;
 //! - [`drive_check`]: the drive's description against the config, before the first command.
 
 pub mod change_inbox;
 mod control_loop;
+mod ctl_server;
 pub mod cycle;
 pub mod daemon;
 pub mod drive_check;

@@ -7,6 +7,7 @@ pub mod bench;
 mod check_config;
 pub mod compare;
 pub mod conformance;
+pub mod ctl;
 pub mod launch;
 pub mod model;
 pub mod plot;
@@ -73,6 +74,8 @@ enum Command {
     Replay(replay::ReplayArgs),
     /// Check a running drive (plant-sim or a real drive bridge) against the contract.
     Conformance(conformance::ConformanceArgs),
+    /// Change a running controller's gains, limits or trajectory, or print its status.
+    Ctl(ctl::CtlArgs),
     /// Print the run summary and timing of a log, recomputed from its cycles.
     #[command(after_help = LOG_AFTER_HELP)]
     Report(report::ReportArgs),
@@ -223,6 +226,7 @@ pub fn run() -> anyhow::Result<ExitCode> {
         Command::Launch(args) => launch::launch_cmd(&args),
         Command::Replay(args) => replay::run(&args),
         Command::Conformance(args) => conformance::run(&args),
+        Command::Ctl(args) => ctl::run(&args),
         Command::Report(args) => report::run(&args),
         Command::Plot(args) => plot::run(&args),
         Command::Compare(args) => {

@@ -1,0 +1,241 @@
+//! The controller daemon's `halc ctl` server: a normal-priority thread that answers requests on
+//! `halc/<robot>/ctl`, validates and prepares changes off the loop thread, hands them to the
+//! loop ([`super::change_inbox`]) and replies once the loop has applied them; `status` reads
+//! the loop's [`StatusCounters`] (atomics: reading them does not disturb the loop).
+
+use std::fmt::Write as _;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{mpsc, Arc};
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+use super::change_inbox::ChangeSender;
+use crate::change::{ChangeBuilder, ChangeRequest, ChangeSource, NO_SWITCH};
+use crate::contract::{
+    CtlCommand, CtlOutcome, CtlRequest, CtlResponse, CtlServerPort, CtlServiceError,
+};
+use crate::experiment::Experiment;
+use crate::record::DropCounter;
+use crate::rt::StatusCounters;
+use crate::trajectory::SwitchTime;
+
+/// How long a request waits for the loop to apply its change.
+const APPLY_TIMEOUT: Duration = Duration::from_secs(2);
+
+/// How often the server looks for requests.
+const POLL: Duration = Duration::from_millis(1);
+
+/// The running server thread.
+pub(super) struct CtlServer {
+    done: Arc<AtomicBool>,
+    thread: JoinHandle<()>,
+}
+
+impl CtlServer {
+    /// Stops the thread (after the loop ended) and waits for it.
+    pub(super) fn stop(self) {
+        self.done.store(true, Ordering::Relaxed);
+        let _ = self.thread.join();
+    }
+}
+
+/// What the server reads to answer.
+pub(super) struct CtlContext {
+    pub(super) experiment: Experiment,
+    pub(super) sender: ChangeSender,
+    pub(super) counters: StatusCounters,
+    pub(super) drops: Option<DropCounter>,
+}
+
+/// Starts the server for `robot`; fails if the service cannot be created (another controller
+/// for the robot serves it).
+pub(super) fn spawn_ctl_server(
+    robot: &str,
+    context: CtlContext,
+) -> Result<CtlServer, CtlServiceError> {
+    let done = Arc::new(AtomicBool::new(false));
+    let (ready_tx, ready_rx) = mpsc::channel();
+    let robot = robot.to_owned();
+    let stop = done.clone();
+    let thread = std::thread::Builder::new()
+        .name("controller-ctl".into())
+        .spawn(move || {
+            // iceoryx2 ports stay on the thread that made them.
+            let port = match CtlServerPort::create(&robot) {
+                Ok(port) => {
+                    let _ = ready_tx.send(Ok(()));
+                    port
+                }
+                Err(e) => {
+                    let _ = ready_tx.send(Err(e));
+                    return;
+                }
+            };
+            let mut state = ServerState::new(context);
+            while !stop.load(Ordering::Relaxed) {
+                state.collect_returns();
+                if let Err(e) = port.serve(|request| state.answer(request)) {
+                    tracing::warn!("halc ctl server: {e}");
+                }
+                std::thread::sleep(POLL);
+            }
+            state.collect_returns();
+        })
+        .map_err(|e| CtlServiceError::Port {
+            robot: String::new(),
+            what: "server thread",
+            reason: e.to_string(),
+        })?;
+    match ready_rx.recv() {
+        Ok(Ok(())) => Ok(CtlServer { done, thread }),
+        Ok(Err(e)) => {
+            let _ = thread.join();
+            Err(e)
+        }
+        Err(_) => {
+            let _ = thread.join();
+            Err(CtlServiceError::Port {
+                robot: String::new(),
+                what: "server thread",
+                reason: "it ended before creating the service".into(),
+            })
+        }
+    }
+}
+
+struct ServerState {
+    builder: ChangeBuilder,
+    context: CtlContext,
+    applied: u64,
+}
+
+impl ServerState {
+    fn new(context: CtlContext) -> Self {
+        Self {
+            builder: ChangeBuilder::new(&context.experiment),
+            context,
+            applied: 0,
+        }
+    }
+
+    /// Changes the loop handed back: a late ack commits its change; the boxes drop here.
+    fn collect_returns(&mut self) {
+        while let Some(returned) = self.context.sender.try_returned() {
+            if self.builder.commit(&returned.ack) {
+                self.applied += 1;
+            }
+        }
+    }
+
+    fn answer(&mut self, request: &CtlRequest) -> CtlResponse {
+        match request.decode() {
+            Err(e) => CtlResponse::new(CtlOutcome::Malformed, &format!("malformed request: {e}")),
+            Ok((CtlCommand::Status, _, _)) => CtlResponse::new(CtlOutcome::Ok, &self.status()),
+            Ok((CtlCommand::Set, switch_at_s, text)) => self.set(switch_at_s, text),
+        }
+    }
+
+    fn set(&mut self, switch_at_s: Option<f64>, text: &str) -> CtlResponse {
+        let refused = |message: String| CtlResponse::new(CtlOutcome::Refused, &message);
+        let lines: Vec<&str> = text.lines().filter(|l| !l.trim().is_empty()).collect();
+        let switch = switch_at_s.map_or(SwitchTime::NextPeriodBoundary, SwitchTime::At);
+        let request = match ChangeRequest::from_assignments(ChangeSource::Ctl, &lines, switch) {
+            Ok(request) => request,
+            Err(e) => return refused(e.to_string()),
+        };
+        self.collect_returns();
+        let change = match self.builder.prepare(&request) {
+            Ok(change) => change,
+            Err(e) => return refused(e.to_string()),
+        };
+        let id = change.id();
+        if let Err((e, _change)) = self.context.sender.send(change) {
+            self.builder.abandon();
+            return CtlResponse::new(CtlOutcome::NotApplied, &e.to_string());
+        }
+        let ack = match self.context.sender.wait_ack(id, APPLY_TIMEOUT) {
+            Ok(ack) => ack,
+            // Still pending: a later ack commits it (collect_returns).
+            Err(e) => {
+                return CtlResponse::new(CtlOutcome::NotApplied, &format!("change {id}: {e}"))
+            }
+        };
+        self.builder.commit(&ack);
+        self.applied += 1;
+        let mut text = format!(
+            "applied change {id} at cycle {} (t = {:.3} s)",
+            ack.cycle, ack.t_s
+        );
+        let dt_s = self.context.experiment.dt_s();
+        for (joint, &k) in ack.switch_k.iter().enumerate() {
+            if k != NO_SWITCH {
+                let _ = write!(text, "; joint {joint} switches at {:.3} s", k as f64 * dt_s);
+            }
+        }
+        let mut reply = CtlResponse::new(CtlOutcome::Ok, &text);
+        reply.change_id = id;
+        reply.cycle = ack.cycle;
+        reply.t_s = ack.t_s;
+        reply
+    }
+
+    /// The loop's state: counters, the parameters in use, the changes applied.
+    fn status(&self) -> String {
+        let s = self.context.counters.snapshot();
+        let config = self.builder.config();
+        let mut out = String::new();
+        let _ = writeln!(out, "robot {}: running", config.robot.name);
+        let _ = writeln!(
+            out,
+            "cycle {} | skipped {} | deadline misses {} | stale {} | lateness last {:.1} us, \
+             max {:.1} us | {} {:.6}",
+            s.cycles,
+            s.skipped,
+            s.misses,
+            s.stale,
+            s.last_lateness_ns as f64 / 1e3,
+            s.max_lateness_ns as f64 / 1e3,
+            self.context.counters.user_label(),
+            s.user
+        );
+        let drops = self.context.drops.as_ref().map(DropCounter::get);
+        let _ = writeln!(
+            out,
+            "faults: none (a fault stops the run) | record drops {} | recording {}",
+            drops.map_or(0, |d| d.total()),
+            match &self.context.drops {
+                None => "off",
+                Some(d) if d.writer_failed() => "FAILED",
+                Some(_) => "on",
+            }
+        );
+        let _ = writeln!(out, "changes applied: {}", self.applied);
+        let _ = writeln!(out, "controller.kind = \"{}\"", config.controller.kind);
+        let mut keys: Vec<String> = [
+            "controller.alpha",
+            "controller.k",
+            "controller.k_l",
+            "controller.k_a",
+            "controller.beta",
+            "controller.torque_limit_nm",
+            "controller.error_limit_rad",
+            "safety.q_limit_rad",
+            "safety.q_min_rad",
+            "safety.q_max_rad",
+            "safety.qd_limit_rad_s",
+            "safety.torque_rate_limit_nm_s",
+            "safety.saturation_limit_s",
+            "safety.theta_norm_limit",
+        ]
+        .iter()
+        .map(|k| (*k).to_owned())
+        .collect();
+        keys.extend((0..config.dof()).map(|j| format!("trajectory.joint[{j}].segment")));
+        for key in keys {
+            if let Some(v) = config.value_at(&key) {
+                let _ = writeln!(out, "{key} = {v}");
+            }
+        }
+        out
+    }
+}
