@@ -32,6 +32,7 @@ mod contract_drive_server;
 mod contract_endpoints;
 mod contract_latency;
 mod contract_no_alloc;
+mod ctl;
 mod cycle_no_alloc;
 mod docs_only_drive;
 mod drive_description;
