@@ -25,6 +25,7 @@ pub enum CtlCommand {
 /// A request to the controller.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("halc::CtlRequest::v1")]
 pub struct CtlRequest {
     /// [`CTL_VERSION`].
     pub version: u32,
@@ -55,6 +56,7 @@ pub enum CtlOutcome {
 /// The controller's reply.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("halc::CtlResponse::v1")]
 pub struct CtlResponse {
     /// [`CTL_VERSION`].
     pub version: u32,
@@ -174,6 +176,26 @@ impl CtlResponse {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_layouts_have_their_documented_names_and_sizes() {
+        // SAFETY: `type_name` only reads the type's constant name.
+        let names = unsafe {
+            (
+                <CtlRequest as ZeroCopySend>::type_name(),
+                <CtlResponse as ZeroCopySend>::type_name(),
+            )
+        };
+        assert_eq!(names, ("halc::CtlRequest::v1", "halc::CtlResponse::v1"));
+        assert_eq!(
+            std::mem::size_of::<CtlRequest>(),
+            8 + 8 + 8 + CTL_TEXT_CAPACITY
+        );
+        assert_eq!(
+            std::mem::size_of::<CtlResponse>(),
+            8 + 24 + 8 + CTL_TEXT_CAPACITY
+        );
+    }
 
     #[test]
     fn requests_and_responses_round_trip_and_bad_fields_are_named() {
