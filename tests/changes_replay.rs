@@ -176,6 +176,18 @@ fn a_run_with_changes_is_logged_replays_bit_for_bit_and_equals_the_sim_of_its_sc
     assert_eq!(after[0], switch_s);
     assert!(after.windows(2).all(|w| w[1] - w[0] == 4.0), "{after:?}");
 
+    // The figures draw a line at each change.
+    let mut cmd = halc();
+    cmd.arg("plot")
+        .arg(&log_path)
+        .arg("--out")
+        .arg(dir.path().join("plots"));
+    let out = output_within(cmd, Duration::from_secs(120));
+    assert_exit(&out, 0);
+    let fig3 = std::fs::read_to_string(dir.path().join("plots/fig3_position_error.svg")).unwrap();
+    let (r, g, b) = halc_tools::plot::CHANGE_MARKER_RGB;
+    assert!(fig3.contains(&format!("#{r:02X}{g:02X}{b:02X}")));
+
     // And the report's table marks the period each change falls in.
     let mut cmd = halc();
     cmd.arg("report").arg(&log_path);

@@ -82,6 +82,11 @@ fn every_figure_is_written_as_png_and_svg_with_its_size_and_is_not_blank() {
     // The adaptive-versus-learning figure names both inputs in its legend.
     let fig4 = std::fs::read_to_string(out.join("fig4_adaptive_learning_input.svg")).unwrap();
     assert!(fig4.contains("U_a (adaptive)") && fig4.contains("U_l (learning)"));
+    let (r, g, b) = halc_tools::plot::CHANGE_MARKER_RGB;
+    assert!(
+        !fig4.contains(&format!("#{r:02X}{g:02X}{b:02X}")),
+        "a run without changes has no change line"
+    );
     let hist = std::fs::read_to_string(out.join("loop_lateness_histogram.svg")).unwrap();
     assert!(hist.contains("deadline 500 us"), "the deadline is marked");
 }

@@ -242,3 +242,47 @@ fn a_bad_duration_exits_2_and_prints_nothing_on_stdout() {
         );
     }
 }
+
+#[test]
+fn a_changes_file_applies_its_changes_and_a_refused_entry_is_named_with_exit_2() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = dir.path().join("good.toml");
+    std::fs::write(
+        &good,
+        "[[change]]\nat_s = 2.0\nset = { \"controller.k\" = [3.5, 3.5] }\n",
+    )
+    .unwrap();
+    let good = good.to_str().unwrap();
+    let plain = single_json_object(&halc(&["sim", "--json", "--duration", "4"]));
+    let out = halc(&["sim", "--json", "--duration", "4", "--changes", good]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let changed = single_json_object(&out);
+    assert_eq!(plain["joints"][0]["periods"].as_array().unwrap().len(), 1);
+    assert_ne!(
+        plain["joints"], changed["joints"],
+        "the change changed the run"
+    );
+    let table = stdout(&halc(&["sim", "--duration", "4", "--changes", good]));
+    assert!(
+        table.contains("change 1 at t = 2.000 s: controller.k = [3.5, 3.5]"),
+        "{table}"
+    );
+
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(
+        &bad,
+        "[[change]]\nat_s = 1.0\nset = { \"controller.beta\" = 0.6 }\n\
+         [[change]]\nat_s = 2.0\nset = { \"controller.k_l\" = [3.7, 3.7] }\n",
+    )
+    .unwrap();
+    let out = halc(&["sim", "--duration", "4", "--changes", bad.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = stderr(&out);
+    assert!(
+        err.contains("change[1] (at_s = 2 s)") && err.contains("(26)"),
+        "{err}"
+    );
+    let out = halc(&["sim", "--changes", "no/such/changes.toml"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(stderr(&out).contains("no/such/changes.toml: cannot read the changes file"));
+}

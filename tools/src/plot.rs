@@ -454,6 +454,9 @@ pub(crate) enum Stroke {
     Dashed,
 }
 
+/// Colour of the dashed vertical line at each applied parameter change.
+pub const CHANGE_MARKER_RGB: (u8, u8, u8) = (150, 110, 20);
+
 /// One line of a panel.
 #[derive(Debug, Clone)]
 pub(crate) struct Series {
@@ -758,13 +761,13 @@ where
         .bold_line_style(RGBColor(205, 205, 205))
         .draw()?;
     let y_range = chart.y_range();
+    let (r, g, b) = CHANGE_MARKER_RGB;
     for &t in markers {
-        let grey = RGBColor(150, 110, 20);
         chart.draw_series(DashedLineSeries::new(
             [(t, y_range.start), (t, y_range.end)],
             4,
             4,
-            ShapeStyle::from(&grey).stroke_width(2),
+            ShapeStyle::from(&RGBColor(r, g, b)).stroke_width(2),
         ))?;
     }
     for s in &panel.series {
