@@ -9,7 +9,8 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use crate::support::*;
-use halc::change::AppliedChange;
+use halc::change::{AppliedChange, ChangeSource};
+use halc::contract::{ctl_call, CtlCommand, CtlOutcome, CtlRequest, CtlSource};
 use halc::record::LogReader;
 
 /// `halc launch` of `duration_s` in real time (lockstep plant), JSON on stdout.
@@ -112,9 +113,23 @@ fn gain_and_trajectory_changes_through_ctl_are_logged_replayed_and_equal_the_sim
         switch_reply.contains("joint 1 switches at"),
         "{switch_reply}"
     );
+    // The live view's parameter panel is a client of the same service in the controller's
+    // process; its changes are recorded as `foxglove`.
+    let request = CtlRequest::new(
+        CtlCommand::Set,
+        CtlSource::Foxglove,
+        None,
+        "controller.beta=0.55",
+    )
+    .unwrap();
+    let reply = ctl_call(&robot, &request, Duration::from_secs(10)).unwrap();
+    let (outcome, text) = reply.decode().unwrap();
+    assert_eq!(outcome, Some(CtlOutcome::Ok), "{text}");
+    assert_eq!(reply.change_id, 3);
     let status = wait_for_status(&robot);
     assert!(status.contains("controller.k = [3.5, 3.5]"), "{status}");
-    assert!(status.contains("changes applied: 2"), "{status}");
+    assert!(status.contains("controller.beta = 0.55"), "{status}");
+    assert!(status.contains("changes applied: 3"), "{status}");
 
     let out = wait_output(child, Duration::from_secs(60));
     assert_exit(&out, 0);
@@ -124,13 +139,18 @@ fn gain_and_trajectory_changes_through_ctl_are_logged_replayed_and_equal_the_sim
     let log_path = dir.path().join("ctl-controller.mcap");
     let log = LogReader::open(&log_path).unwrap();
     let changes = AppliedChange::from_records(log.changes()).unwrap();
-    assert_eq!(changes.len(), 2);
+    assert_eq!(changes.len(), 3);
+    assert_eq!(
+        (changes[2].source, changes[2].applied.cycle),
+        (ChangeSource::Foxglove, reply.cycle)
+    );
     for (change, reply) in changes.iter().zip([&gain_reply, &switch_reply]) {
         let named = format!(
             "applied change {} at cycle {} ",
             change.id, change.applied.cycle
         );
         assert!(reply.starts_with(&named), "{reply} vs {named}");
+        assert_eq!(change.source, ChangeSource::Ctl);
     }
 
     // Replay: bit for bit.
@@ -139,7 +159,7 @@ fn gain_and_trajectory_changes_through_ctl_are_logged_replayed_and_equal_the_sim
     let out = output_within(cmd, Duration::from_secs(120));
     assert_exit(&out, 0);
     let replay = json_stdout(&out);
-    assert_eq!(replay["changes"], 2, "{replay}");
+    assert_eq!(replay["changes"], 3, "{replay}");
     assert_eq!(replay["cycles"], replay["identical"], "{replay}");
 
     // The per-period summary equals `halc sim --changes` with the logged schedule.

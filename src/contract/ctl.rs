@@ -31,13 +31,24 @@ pub struct CtlRequest {
     pub version: u32,
     /// A [`CtlCommand`] value.
     pub command: u32,
+    /// Who asks, recorded with an applied change: a [`CtlSource`] value.
+    pub source: u32,
+    /// Bytes used in `text`.
+    pub len: u32,
     /// For `Set`: the trajectory time [s] trajectory switches take effect at; NaN: each
     /// switched joint's next period boundary.
     pub switch_at_s: f64,
-    /// Bytes used in `text`.
-    pub len: u32,
     /// For `Set`: `KEY=VALUE` assignments, one per line, UTF-8.
     pub text: [u8; CTL_TEXT_CAPACITY],
+}
+
+/// Who sends a request (the source an applied change is recorded with).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CtlSource {
+    /// `halc ctl`.
+    Ctl = 0,
+    /// The live view's parameter panel (a client in the controller's process).
+    Foxglove = 1,
 }
 
 /// How the controller answered.
@@ -86,6 +97,9 @@ pub enum CtlDecodeError {
     /// Not a [`CtlCommand`].
     #[error("unknown command {0}")]
     Command(u32),
+    /// Not a [`CtlSource`].
+    #[error("unknown source {0}")]
+    Source(u32),
     /// `len` beyond the text capacity.
     #[error("text length {0} is beyond the capacity of {CTL_TEXT_CAPACITY} bytes")]
     Length(u32),
@@ -111,8 +125,13 @@ fn get_text(buf: &[u8; CTL_TEXT_CAPACITY], len: u32) -> Result<&str, CtlDecodeEr
 }
 
 impl CtlRequest {
-    /// A request; `None` if `text` does not fit.
-    pub fn new(command: CtlCommand, switch_at_s: Option<f64>, text: &str) -> Option<Self> {
+    /// A request from `source`; `None` if `text` does not fit.
+    pub fn new(
+        command: CtlCommand,
+        source: CtlSource,
+        switch_at_s: Option<f64>,
+        text: &str,
+    ) -> Option<Self> {
         if text.len() > CTL_TEXT_CAPACITY {
             return None;
         }
@@ -120,14 +139,15 @@ impl CtlRequest {
         Some(Self {
             version: CTL_VERSION,
             command: command as u32,
-            switch_at_s: switch_at_s.unwrap_or(f64::NAN),
+            source: source as u32,
             len,
+            switch_at_s: switch_at_s.unwrap_or(f64::NAN),
             text,
         })
     }
 
-    /// The command, the switch time and the text, checked.
-    pub fn decode(&self) -> Result<(CtlCommand, Option<f64>, &str), CtlDecodeError> {
+    /// The request's fields, checked.
+    pub fn decode(&self) -> Result<DecodedCtlRequest<'_>, CtlDecodeError> {
         if self.version != CTL_VERSION {
             return Err(CtlDecodeError::Version { got: self.version });
         }
@@ -136,10 +156,31 @@ impl CtlRequest {
             2 => CtlCommand::Status,
             other => return Err(CtlDecodeError::Command(other)),
         };
-        let text = get_text(&self.text, self.len)?;
-        let switch = (!self.switch_at_s.is_nan()).then_some(self.switch_at_s);
-        Ok((command, switch, text))
+        let source = match self.source {
+            0 => CtlSource::Ctl,
+            1 => CtlSource::Foxglove,
+            other => return Err(CtlDecodeError::Source(other)),
+        };
+        Ok(DecodedCtlRequest {
+            command,
+            source,
+            switch_at_s: (!self.switch_at_s.is_nan()).then_some(self.switch_at_s),
+            text: get_text(&self.text, self.len)?,
+        })
     }
+}
+
+/// A [`CtlRequest`]'s fields, checked.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DecodedCtlRequest<'a> {
+    /// What it asks.
+    pub command: CtlCommand,
+    /// Who asks.
+    pub source: CtlSource,
+    /// The stated switch time, if any [s].
+    pub switch_at_s: Option<f64>,
+    /// The text.
+    pub text: &'a str,
 }
 
 impl CtlResponse {
@@ -189,7 +230,8 @@ mod tests {
         assert_eq!(names, ("halc::CtlRequest::v1", "halc::CtlResponse::v1"));
         assert_eq!(
             std::mem::size_of::<CtlRequest>(),
-            8 + 8 + 8 + CTL_TEXT_CAPACITY
+            16 + 8 + CTL_TEXT_CAPACITY,
+            "no padding"
         );
         assert_eq!(
             std::mem::size_of::<CtlResponse>(),
@@ -199,14 +241,22 @@ mod tests {
 
     #[test]
     fn requests_and_responses_round_trip_and_bad_fields_are_named() {
-        let r = CtlRequest::new(CtlCommand::Set, Some(2.0), "controller.k=[3.5, 3.5]").unwrap();
+        let text = "controller.k=[3.5, 3.5]";
+        let r = CtlRequest::new(CtlCommand::Set, CtlSource::Foxglove, Some(2.0), text).unwrap();
         assert_eq!(
             r.decode().unwrap(),
-            (CtlCommand::Set, Some(2.0), "controller.k=[3.5, 3.5]")
+            DecodedCtlRequest {
+                command: CtlCommand::Set,
+                source: CtlSource::Foxglove,
+                switch_at_s: Some(2.0),
+                text,
+            }
         );
-        assert!(
-            CtlRequest::new(CtlCommand::Set, None, &"x".repeat(CTL_TEXT_CAPACITY + 1)).is_none()
-        );
+        let long = "x".repeat(CTL_TEXT_CAPACITY + 1);
+        assert!(CtlRequest::new(CtlCommand::Set, CtlSource::Ctl, None, &long).is_none());
+        let mut bad = r;
+        bad.source = 5;
+        assert_eq!(bad.decode(), Err(CtlDecodeError::Source(5)));
         let mut bad = r;
         bad.len = u32::MAX;
         assert_eq!(bad.decode(), Err(CtlDecodeError::Length(u32::MAX)));

@@ -31,7 +31,8 @@ use core::time::Duration;
 
 pub use controller_endpoint::{ControllerEndpoint, ControllerEndpointBuilder};
 pub use ctl::{
-    CtlCommand, CtlDecodeError, CtlOutcome, CtlRequest, CtlResponse, CTL_TEXT_CAPACITY, CTL_VERSION,
+    CtlCommand, CtlDecodeError, CtlOutcome, CtlRequest, CtlResponse, CtlSource, DecodedCtlRequest,
+    CTL_TEXT_CAPACITY, CTL_VERSION,
 };
 pub use ctl_service::{ctl_call, ctl_settings, CtlServerPort, CtlServiceError, CtlSettings};
 pub use description::{

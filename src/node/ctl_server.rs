@@ -12,7 +12,7 @@ use std::time::Duration;
 use super::change_inbox::ChangeSender;
 use crate::change::{ChangeBuilder, ChangeRequest, ChangeSource, NO_SWITCH};
 use crate::contract::{
-    CtlCommand, CtlOutcome, CtlRequest, CtlResponse, CtlServerPort, CtlServiceError,
+    CtlCommand, CtlOutcome, CtlRequest, CtlResponse, CtlServerPort, CtlServiceError, CtlSource,
 };
 use crate::experiment::Experiment;
 use crate::record::DropCounter;
@@ -130,16 +130,24 @@ impl ServerState {
     fn answer(&mut self, request: &CtlRequest) -> CtlResponse {
         match request.decode() {
             Err(e) => CtlResponse::new(CtlOutcome::Malformed, &format!("malformed request: {e}")),
-            Ok((CtlCommand::Status, _, _)) => CtlResponse::new(CtlOutcome::Ok, &self.status()),
-            Ok((CtlCommand::Set, switch_at_s, text)) => self.set(switch_at_s, text),
+            Ok(r) if r.command == CtlCommand::Status => {
+                CtlResponse::new(CtlOutcome::Ok, &self.status())
+            }
+            Ok(r) => {
+                let source = match r.source {
+                    CtlSource::Ctl => ChangeSource::Ctl,
+                    CtlSource::Foxglove => ChangeSource::Foxglove,
+                };
+                self.set(source, r.switch_at_s, r.text)
+            }
         }
     }
 
-    fn set(&mut self, switch_at_s: Option<f64>, text: &str) -> CtlResponse {
+    fn set(&mut self, source: ChangeSource, switch_at_s: Option<f64>, text: &str) -> CtlResponse {
         let refused = |message: String| CtlResponse::new(CtlOutcome::Refused, &message);
         let lines: Vec<&str> = text.lines().filter(|l| !l.trim().is_empty()).collect();
         let switch = switch_at_s.map_or(SwitchTime::NextPeriodBoundary, SwitchTime::At);
-        let request = match ChangeRequest::from_assignments(ChangeSource::Ctl, &lines, switch) {
+        let request = match ChangeRequest::from_assignments(source, &lines, switch) {
             Ok(request) => request,
             Err(e) => return refused(e.to_string()),
         };

@@ -11,7 +11,7 @@ use std::time::Duration;
 
 use anyhow::Context as _;
 use clap::{Args, Subcommand};
-use halc::contract::{ctl_call, CtlCommand, CtlOutcome, CtlRequest, CTL_TEXT_CAPACITY};
+use halc::contract::{ctl_call, CtlCommand, CtlOutcome, CtlRequest, CtlSource, CTL_TEXT_CAPACITY};
 
 use super::{ConfigArg, EXIT_FAILURE, EXIT_USAGE};
 
@@ -58,7 +58,7 @@ pub fn run(args: &CtlArgs) -> anyhow::Result<ExitCode> {
     let request = match &args.command {
         CtlCommandArg::Set { at, assignments } => {
             let text = assignments.join("\n");
-            match CtlRequest::new(CtlCommand::Set, *at, &text) {
+            match CtlRequest::new(CtlCommand::Set, CtlSource::Ctl, *at, &text) {
                 Some(request) => request,
                 None => {
                     eprintln!(
@@ -70,9 +70,8 @@ pub fn run(args: &CtlArgs) -> anyhow::Result<ExitCode> {
                 }
             }
         }
-        CtlCommandArg::Status => {
-            CtlRequest::new(CtlCommand::Status, None, "").expect("an empty text fits")
-        }
+        CtlCommandArg::Status => CtlRequest::new(CtlCommand::Status, CtlSource::Ctl, None, "")
+            .expect("an empty text fits"),
     };
     let timeout = Duration::try_from_secs_f64(args.timeout).unwrap_or(Duration::MAX);
     let response = ctl_call(&robot, &request, timeout)?;
