@@ -145,6 +145,13 @@ fn a_run_with_changes_is_logged_replays_bit_for_bit_and_equals_the_sim_of_its_sc
     let replay = json_stdout(&out);
     assert_eq!(replay["changes"], 3, "{replay}");
     assert_eq!(replay["cycles"], replay["identical"], "{replay}");
+    // A replay's own log holds the same changes.
+    let again = dir.path().join("replayed.mcap");
+    let mut cmd = halc();
+    cmd.arg("replay").arg(&log_path).arg("--out").arg(&again);
+    assert_exit(&output_within(cmd, Duration::from_secs(120)), 0);
+    let replayed = AppliedChange::from_records(LogReader::open(&again).unwrap().changes()).unwrap();
+    assert_eq!(replayed, changes);
 
     // The per-period summary equals `halc sim --changes` with the logged schedule.
     let schedule = dir.path().join("changes.toml");
