@@ -256,7 +256,10 @@ impl SummaryBuilder {
     /// windows in `spare.windows`, keeping what the windows that start as before have
     /// accumulated (samples so far all lie before the switch, whose windows start as before). The
     /// old windows go to `spare`. Allocation-free while `spare` has the capacity
-    /// ([`WindowSpare::with_capacity`]).
+    /// ([`WindowSpare::with_capacity`]). It regenerates the joint's windows over the whole run:
+    /// measured 7 us for the paper's 120 s run, 1.3 ms for a 24 h run of 3-4 s periods (release,
+    /// this VM), so in a run of many thousand periods the cycle that applies a switch can miss
+    /// its deadline.
     pub fn switch_windows(
         &mut self,
         joint: usize,
