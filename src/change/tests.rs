@@ -92,6 +92,33 @@ fn a_gain_change_takes_effect_at_its_cycle_and_not_before() {
 }
 
 #[test]
+fn every_key_of_a_change_takes_effect_in_the_same_cycle() {
+    let experiment = paper(6.0);
+    let mut records = Vec::new();
+    run_sim_with_changes(
+        &experiment,
+        &schedule(
+            "[[change]]\nat_s = 3.0\nset = { \"controller.k\" = [3.5, 3.5], \"controller.alpha\" \
+             = [2.5, 2.5] }\n",
+        ),
+        &mut |c: &SimCycle<'_>| records.push(*c.record()),
+    )
+    .unwrap();
+    // s = (qd - qd_d) + alpha (q - q_d) and U_pd = -K s, with both old or both new gains.
+    for (k, (alpha, gain)) in [(2999, (3.0, 3.0)), (3000, (2.5, 3.5)), (3001, (2.5, 3.5))] {
+        let r = &records[k];
+        for j in 0..2 {
+            assert_eq!(
+                r.s[j],
+                (r.qd[j] - r.qd_d[j]) + alpha * r.error[j],
+                "cycle {k}"
+            );
+            assert_eq!(r.u_pd[j], -(gain * r.s[j]), "cycle {k}");
+        }
+    }
+}
+
+#[test]
 fn a_change_to_the_values_in_use_changes_nothing() {
     let experiment = paper(6.0);
     let plain = run_sim(&experiment, &mut |_: &SimCycle<'_>| {}).unwrap();
