@@ -350,11 +350,8 @@ struct BareServices {
 
 fn bare_services(base: &str, side: &str) -> Result<BareServices, RoundTripError> {
     let node_name = NodeName::new(&format!("{base}-{side}")).map_err(|e| ice("node name")(&e))?;
-    let node = NodeBuilder::new()
-        .name(&node_name)
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ipc::Service>()
-        .map_err(|e| ice("node")(&e))?;
+    // The node counter is guarded like the daemon's (see `halc::contract::create_node`).
+    let node = halc::contract::create_node(&node_name).map_err(|e| ice("node")(&e))?;
     let name = |suffix: &str| {
         ServiceName::new(&format!("halc-bench/{base}/{suffix}"))
             .map_err(|e| ice("service name")(&e))
