@@ -1,0 +1,207 @@
+//! The emulator process: configuration, the ring it builds, and the loop that answers frames on
+//! the raw socket, ticks the SubDevices about every millisecond and serves the control channel.
+
+use crate::control::ControlCommand;
+use crate::drive::{Drive, DriveConfig, DriveConfigError};
+use crate::esc::Esc;
+use crate::joint::{InertiaDamping, JointParamsError};
+use crate::ring::{Ring, RingCounters};
+use crate::sii::{self, SiiIdentity, SiiImage};
+use crate::socket::{RawSocket, SocketIoError, SocketOpenError};
+use std::io::Write;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+/// Idle tick of the loop: joints and watchdogs advance at least this often.
+pub const TICK: Duration = Duration::from_millis(1);
+
+/// What the emulator emulates.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EmulatorConfig {
+    /// Network interface (one end of the veth pair).
+    pub interface: String,
+    /// Number of SubDevices in the ring.
+    pub subdevices: u16,
+    /// Scaling of every drive.
+    pub drive: DriveConfig,
+    /// Joint inertia [kg m^2].
+    pub inertia_kg_m2: f64,
+    /// Joint viscous friction [Nm s/rad].
+    pub damping_nm_s_rad: f64,
+}
+
+impl Default for EmulatorConfig {
+    fn default() -> Self {
+        Self {
+            interface: String::new(),
+            subdevices: 2,
+            drive: DriveConfig::default(),
+            inertia_kg_m2: 0.05,
+            damping_nm_s_rad: 0.1,
+        }
+    }
+}
+
+/// The ring could not be built from the configuration.
+#[derive(Debug, thiserror::Error)]
+pub enum BuildRingError {
+    /// Zero SubDevices.
+    #[error("the ring needs at least one SubDevice")]
+    NoSubDevices,
+    /// Bad scaling.
+    #[error("bad drive configuration")]
+    Drive(#[from] DriveConfigError),
+    /// Bad joint parameters.
+    #[error("bad joint parameters")]
+    Joint(#[from] JointParamsError),
+}
+
+/// Builds the ring of emulated drives (serial number = position + 1).
+pub fn build_ring(config: &EmulatorConfig) -> Result<Ring, BuildRingError> {
+    if config.subdevices == 0 {
+        return Err(BuildRingError::NoSubDevices);
+    }
+    config.drive.validate()?;
+    let mut devices = Vec::with_capacity(usize::from(config.subdevices));
+    for position in 0..config.subdevices {
+        let serial = u32::from(position) + 1;
+        let joint = InertiaDamping::new(config.inertia_kg_m2, config.damping_nm_s_rad)?;
+        let drive = Drive::new(config.drive.clone(), Box::new(joint), serial);
+        let identity = SiiIdentity {
+            vendor_id: sii::VENDOR_ID,
+            product_code: sii::PRODUCT_CODE,
+            revision: sii::REVISION,
+            serial,
+        };
+        devices.push(Esc::new(
+            position,
+            config.subdevices,
+            drive,
+            SiiImage::servo_drive(identity, 0),
+        ));
+    }
+    Ok(Ring::new(devices))
+}
+
+/// The emulator stopped with an error.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// Bad configuration.
+    #[error("cannot build the ring")]
+    Build(#[from] BuildRingError),
+    /// The socket could not be opened.
+    #[error("cannot open the interface")]
+    Open(#[from] SocketOpenError),
+    /// The socket failed.
+    #[error("raw socket I/O failed")]
+    Io(#[from] SocketIoError),
+}
+
+/// Executes one control command; `out` gets the answer lines. Returns false on `quit`.
+pub fn execute(
+    ring: &mut Ring,
+    command: ControlCommand,
+    out: &mut impl Write,
+) -> std::io::Result<bool> {
+    match command {
+        ControlCommand::Fault { position, code } => match ring.device_mut(position) {
+            Some(d) => {
+                d.drive_mut().trigger_fault(code);
+                tracing::info!(
+                    position,
+                    code = format_args!("{code:#06x}"),
+                    "fault triggered"
+                );
+                writeln!(out, "ok")?;
+            }
+            None => writeln!(out, "error no SubDevice at position {position}")?,
+        },
+        ControlCommand::Status => {
+            for d in ring.devices() {
+                let s = d.status();
+                writeln!(
+                    out,
+                    "status position={} address={:#06x} al_status={:#06x} al_code={:#06x} statusword={:#06x} error_code={:#06x} position_counts={} torque_permille={} watchdog_expirations={} mailbox_errors={}",
+                    s.position,
+                    s.station_address,
+                    s.al_status,
+                    s.al_status_code,
+                    s.statusword,
+                    s.error_code,
+                    s.position_counts,
+                    s.torque_permille,
+                    s.watchdog_expirations,
+                    s.mailbox_errors
+                )?;
+            }
+            let c = ring.counters();
+            writeln!(
+                out,
+                "ok frames={} malformed={} unknown_commands={}",
+                c.frames, c.malformed, c.unknown_commands
+            )?;
+        }
+        ControlCommand::Quit => {
+            writeln!(out, "ok")?;
+            return Ok(false);
+        }
+    }
+    out.flush()?;
+    Ok(true)
+}
+
+/// Runs until `stop` is set, `quit` arrives on stdin or the socket fails. Prints `ready
+/// <interface> <n>` on stdout once the socket is open.
+pub fn run(config: &EmulatorConfig, stop: &AtomicBool) -> Result<RingCounters, RunError> {
+    let mut ring = build_ring(config)?;
+    let socket = RawSocket::open(&config.interface)?;
+    let start = Instant::now();
+    let now_ns = || start.elapsed().as_nanos() as u64;
+    let mut stdout = std::io::stdout();
+    // A closed stdout (nobody listens) must not stop the emulator.
+    let _ = writeln!(stdout, "ready {} {}", config.interface, config.subdevices);
+    let _ = stdout.flush();
+    tracing::info!(interface = %config.interface, subdevices = config.subdevices, "emulating");
+
+    let mut stdin_open = true;
+    let mut line_buf = Vec::new();
+    let mut frame = vec![0u8; 9216];
+    while !stop.load(Ordering::Relaxed) {
+        let (frame_ready, stdin_ready) = socket.wait(stdin_open.then_some(0), TICK)?;
+        ring.tick(now_ns());
+        if frame_ready {
+            while let Some(n) = socket.receive(&mut frame)? {
+                match ring.process_frame(&mut frame[..n], now_ns()) {
+                    Ok(()) => socket.send(&frame[..n])?,
+                    Err(e) => tracing::debug!(error = %e, "malformed frame dropped"),
+                }
+            }
+        }
+        if stdin_ready {
+            let mut chunk = [0u8; 512];
+            // SAFETY: `chunk` is valid for its length across the call; fd 0 is stdin.
+            let n = unsafe { libc::read(0, chunk.as_mut_ptr().cast(), chunk.len()) };
+            if n <= 0 {
+                stdin_open = false;
+                continue;
+            }
+            line_buf.extend_from_slice(&chunk[..n as usize]);
+            while let Some(end) = line_buf.iter().position(|&b| b == b'\n') {
+                let line: Vec<u8> = line_buf.drain(..=end).collect();
+                let line = String::from_utf8_lossy(&line);
+                let keep_going = match line.trim().parse::<ControlCommand>() {
+                    Ok(command) => execute(&mut ring, command, &mut stdout).unwrap_or(true),
+                    Err(e) => {
+                        let _ = writeln!(stdout, "error {e}");
+                        let _ = stdout.flush();
+                        true
+                    }
+                };
+                if !keep_going {
+                    return Ok(ring.counters());
+                }
+            }
+        }
+    }
+    Ok(ring.counters())
+}

@@ -1,0 +1,370 @@
+//! The ESC and the ring, driven by frames built here (no socket).
+
+use crate::emulator::{build_ring, EmulatorConfig};
+use crate::frame::tests::build;
+use crate::ring::Ring;
+use crate::sii;
+
+const APRD: u8 = 1;
+const APWR: u8 = 2;
+const FPRD: u8 = 4;
+const FPWR: u8 = 5;
+const BRD: u8 = 7;
+const BWR: u8 = 8;
+const LRW: u8 = 12;
+const FRMW: u8 = 14;
+
+fn ring(n: u16) -> Ring {
+    build_ring(&EmulatorConfig {
+        subdevices: n,
+        ..EmulatorConfig::default()
+    })
+    .unwrap()
+}
+
+fn ap(position: u16, register: u16) -> u32 {
+    u32::from(0u16.wrapping_sub(position)) | u32::from(register) << 16
+}
+
+fn fp(address: u16, register: u16) -> u32 {
+    u32::from(address) | u32::from(register) << 16
+}
+
+/// Sends one frame; returns each datagram's data and working counter.
+fn exchange(ring: &mut Ring, now_ns: u64, datagrams: &[(u8, u32, Vec<u8>)]) -> Vec<(Vec<u8>, u16)> {
+    let mut f = build(datagrams);
+    ring.process_frame(&mut f, now_ns).expect("valid frame");
+    assert_eq!(f[6] & 0x02, 0x02, "source MAC marked by the ring");
+    let layout = crate::frame::parse(&f).unwrap();
+    layout
+        .datagrams
+        .iter()
+        .map(|&(at, len)| {
+            let data = f[at + 10..at + 10 + len].to_vec();
+            let wkc = u16::from_le_bytes([f[at + 10 + len], f[at + 11 + len]]);
+            (data, wkc)
+        })
+        .collect()
+}
+
+fn one(ring: &mut Ring, now_ns: u64, cmd: u8, addr: u32, data: Vec<u8>) -> (Vec<u8>, u16) {
+    exchange(ring, now_ns, &[(cmd, addr, data)]).remove(0)
+}
+
+fn assign_addresses(r: &mut Ring, n: u16) {
+    for i in 0..n {
+        let (_, wkc) = one(
+            r,
+            0,
+            APWR,
+            ap(i, 0x0010),
+            (0x1000 + i).to_le_bytes().to_vec(),
+        );
+        assert_eq!(wkc, 1);
+    }
+}
+
+fn sm_config(start: u16, len: u16, control: u8, enable: bool) -> Vec<u8> {
+    let mut v = start.to_le_bytes().to_vec();
+    v.extend_from_slice(&len.to_le_bytes());
+    v.extend_from_slice(&[control, 0, u8::from(enable), 0]);
+    v
+}
+
+fn al_state(r: &mut Ring, address: u16) -> u16 {
+    let (d, _) = one(r, 0, FPRD, fp(address, 0x0130), vec![0; 2]);
+    u16::from_le_bytes([d[0], d[1]])
+}
+
+fn request_state(r: &mut Ring, address: u16, state: u16) {
+    let (_, wkc) = one(
+        r,
+        0,
+        FPWR,
+        fp(address, 0x0120),
+        state.to_le_bytes().to_vec(),
+    );
+    assert_eq!(wkc, 1);
+}
+
+fn to_pre_op(r: &mut Ring, address: u16) {
+    one(
+        r,
+        0,
+        FPWR,
+        fp(address, 0x0800),
+        sm_config(sii::MBX_OUT_START, sii::MBX_LEN, 0x26, true),
+    );
+    one(
+        r,
+        0,
+        FPWR,
+        fp(address, 0x0808),
+        sm_config(sii::MBX_IN_START, sii::MBX_LEN, 0x22, true),
+    );
+    request_state(r, address, 2);
+    assert_eq!(al_state(r, address), 0x0002);
+}
+
+/// SMs 2/3 and FMMUs 0/1 for the default mapping, logical inputs at `logical_in`, outputs at
+/// `logical_out`; then SAFE-OP and OP.
+fn to_op(r: &mut Ring, address: u16, logical_in: u32, logical_out: u32, now_ns: u64) {
+    one(
+        r,
+        now_ns,
+        FPWR,
+        fp(address, 0x0810),
+        sm_config(sii::PD_OUT_START, 5, 0x64, true),
+    );
+    one(
+        r,
+        now_ns,
+        FPWR,
+        fp(address, 0x0818),
+        sm_config(sii::PD_IN_START, 14, 0x20, true),
+    );
+    let fmmu = |logical: u32, len: u16, physical: u16, write: bool| {
+        let mut v = logical.to_le_bytes().to_vec();
+        v.extend_from_slice(&len.to_le_bytes());
+        v.extend_from_slice(&[0, 7]);
+        v.extend_from_slice(&physical.to_le_bytes());
+        v.extend_from_slice(&[0, if write { 2 } else { 1 }, 1, 0, 0, 0]);
+        v
+    };
+    one(
+        r,
+        now_ns,
+        FPWR,
+        fp(address, 0x0600),
+        fmmu(logical_out, 5, sii::PD_OUT_START, true),
+    );
+    one(
+        r,
+        now_ns,
+        FPWR,
+        fp(address, 0x0610),
+        fmmu(logical_in, 14, sii::PD_IN_START, false),
+    );
+    request_state(r, address, 4);
+    assert_eq!(al_state(r, address), 0x0004);
+    request_state(r, address, 8);
+    assert_eq!(al_state(r, address), 0x0008);
+}
+
+#[test]
+fn broadcast_read_counts_every_subdevice_and_auto_increment_addresses_one() {
+    let mut r = ring(7);
+    let (d, wkc) = one(&mut r, 0, BRD, 0, vec![0]);
+    assert_eq!(wkc, 7);
+    assert_eq!(d, [0xee]);
+    assign_addresses(&mut r, 7);
+    let (d, wkc) = one(&mut r, 0, APRD, ap(3, 0x0010), vec![0; 2]);
+    assert_eq!((d, wkc), (0x1003u16.to_le_bytes().to_vec(), 1));
+    let (d, wkc) = one(&mut r, 0, FPRD, fp(0x1006, 0x0010), vec![0; 2]);
+    assert_eq!((d, wkc), (0x1006u16.to_le_bytes().to_vec(), 1));
+    let (_, wkc) = one(&mut r, 0, FPRD, fp(0x1007, 0x0010), vec![0; 2]);
+    assert_eq!(wkc, 0, "no SubDevice at 0x1007");
+    let (_, wkc) = one(&mut r, 0, APRD, ap(7, 0x0010), vec![0; 2]);
+    assert_eq!(wkc, 0, "auto-increment past the end addresses nobody");
+}
+
+#[test]
+fn read_only_registers_ignore_writes_but_count() {
+    let mut r = ring(1);
+    let (_, wkc) = one(&mut r, 0, BWR, 0x0000_0000, vec![0x55]);
+    assert_eq!(wkc, 1);
+    let (d, _) = one(&mut r, 0, BRD, 0, vec![0]);
+    assert_eq!(d, [0xee]);
+}
+
+#[test]
+fn the_sii_is_read_through_the_register_interface() {
+    let mut r = ring(2);
+    assign_addresses(&mut r, 2);
+    // Vendor and product at word 8, read 8 bytes at a time.
+    let mut req = 0x0100u16.to_le_bytes().to_vec();
+    req.extend_from_slice(&8u32.to_le_bytes());
+    one(&mut r, 0, FPWR, fp(0x1001, 0x0502), req);
+    let (ctl, _) = one(&mut r, 0, FPRD, fp(0x1001, 0x0502), vec![0; 2]);
+    let ctl = u16::from_le_bytes([ctl[0], ctl[1]]);
+    assert_eq!(ctl & 0x8000, 0, "not busy");
+    assert_ne!(ctl & 0x0040, 0, "8-byte reads");
+    let (d, _) = one(&mut r, 0, FPRD, fp(0x1001, 0x0508), vec![0; 8]);
+    assert_eq!(
+        u32::from_le_bytes(d[0..4].try_into().unwrap()),
+        sii::VENDOR_ID
+    );
+    assert_eq!(
+        u32::from_le_bytes(d[4..8].try_into().unwrap()),
+        sii::PRODUCT_CODE
+    );
+    // With the PDI owning the SII the command is not executed.
+    one(&mut r, 0, FPWR, fp(0x1001, 0x0500), vec![1, 0]);
+    let mut req = 0x0100u16.to_le_bytes().to_vec();
+    req.extend_from_slice(&0x0eu32.to_le_bytes());
+    one(&mut r, 0, FPWR, fp(0x1001, 0x0502), req);
+    let (d, _) = one(&mut r, 0, FPRD, fp(0x1001, 0x0508), vec![0; 4]);
+    assert_eq!(
+        u32::from_le_bytes(d[0..4].try_into().unwrap()),
+        sii::VENDOR_ID,
+        "unchanged"
+    );
+}
+
+#[test]
+fn pre_op_needs_the_mailbox_sync_managers_and_errors_need_an_acknowledge() {
+    let mut r = ring(1);
+    assign_addresses(&mut r, 1);
+    request_state(&mut r, 0x1000, 2);
+    assert_eq!(al_state(&mut r, 0x1000), 0x0011, "INIT with error");
+    let (code, _) = one(&mut r, 0, FPRD, fp(0x1000, 0x0134), vec![0; 2]);
+    assert_eq!(u16::from_le_bytes([code[0], code[1]]), 0x0016);
+    one(
+        &mut r,
+        0,
+        FPWR,
+        fp(0x1000, 0x0800),
+        sm_config(sii::MBX_OUT_START, sii::MBX_LEN, 0x26, true),
+    );
+    one(
+        &mut r,
+        0,
+        FPWR,
+        fp(0x1000, 0x0808),
+        sm_config(sii::MBX_IN_START, sii::MBX_LEN, 0x22, true),
+    );
+    request_state(&mut r, 0x1000, 2);
+    assert_eq!(
+        al_state(&mut r, 0x1000),
+        0x0011,
+        "not acknowledged: ignored"
+    );
+    request_state(&mut r, 0x1000, 0x12);
+    assert_eq!(al_state(&mut r, 0x1000), 0x0002);
+    request_state(&mut r, 0x1000, 8);
+    assert_eq!(al_state(&mut r, 0x1000), 0x0012, "PRE-OP to OP is invalid");
+    let (code, _) = one(&mut r, 0, FPRD, fp(0x1000, 0x0134), vec![0; 2]);
+    assert_eq!(u16::from_le_bytes([code[0], code[1]]), 0x0011);
+}
+
+#[test]
+fn safe_op_refuses_a_process_data_size_that_does_not_match_the_mapping() {
+    let mut r = ring(1);
+    assign_addresses(&mut r, 1);
+    to_pre_op(&mut r, 0x1000);
+    one(
+        &mut r,
+        0,
+        FPWR,
+        fp(0x1000, 0x0810),
+        sm_config(sii::PD_OUT_START, 4, 0x64, true),
+    );
+    one(
+        &mut r,
+        0,
+        FPWR,
+        fp(0x1000, 0x0818),
+        sm_config(sii::PD_IN_START, 14, 0x20, true),
+    );
+    request_state(&mut r, 0x1000, 4);
+    assert_eq!(al_state(&mut r, 0x1000), 0x0012);
+    let (code, _) = one(&mut r, 0, FPRD, fp(0x1000, 0x0134), vec![0; 2]);
+    assert_eq!(u16::from_le_bytes([code[0], code[1]]), 0x001d);
+}
+
+#[test]
+fn an_sdo_upload_goes_through_the_mailbox_handshake() {
+    let mut r = ring(1);
+    assign_addresses(&mut r, 1);
+    to_pre_op(&mut r, 0x1000);
+    let (_, wkc) = one(&mut r, 0, FPRD, fp(0x1000, sii::MBX_IN_START), vec![0; 128]);
+    assert_eq!(wkc, 0, "empty read mailbox is not served");
+    let mut req = vec![
+        10, 0, 0, 0, 0, 0x13, 0x00, 0x20, 0x40, 0x76, 0x60, 0, 0, 0, 0, 0,
+    ];
+    req.resize(128, 0);
+    let (_, wkc) = one(&mut r, 0, FPWR, fp(0x1000, sii::MBX_OUT_START), req.clone());
+    assert_eq!(wkc, 1);
+    let (status, _) = one(&mut r, 0, FPRD, fp(0x1000, 0x080d), vec![0]);
+    assert_eq!(status[0] & 0x08, 0x08, "SM1 full");
+    let (reply, wkc) = one(&mut r, 0, FPRD, fp(0x1000, sii::MBX_IN_START), vec![0; 128]);
+    assert_eq!(wkc, 1);
+    assert_eq!(reply[8], 0x43);
+    assert_eq!(
+        u32::from_le_bytes(reply[12..16].try_into().unwrap()),
+        10_000
+    );
+    let (status, _) = one(&mut r, 0, FPRD, fp(0x1000, 0x080d), vec![0]);
+    assert_eq!(status[0] & 0x08, 0, "reading the last byte emptied SM1");
+}
+
+#[test]
+fn lrw_exchanges_process_data_with_three_per_subdevice_and_the_watchdog_stops_torque() {
+    let mut r = ring(2);
+    assign_addresses(&mut r, 2);
+    for (i, addr) in [0x1000u16, 0x1001].into_iter().enumerate() {
+        to_pre_op(&mut r, addr);
+        to_op(&mut r, addr, 14 * i as u32, 28 + 5 * i as u32, 0);
+    }
+    let mut t = 0u64;
+    let mut last = Vec::new();
+    for cw in [0x00u16, 0x06, 0x07, 0x0f, 0x0f, 0x0f] {
+        let mut pdi = vec![0u8; 38];
+        for i in 0..2 {
+            let o = 28 + 5 * i;
+            pdi[o..o + 2].copy_from_slice(&cw.to_le_bytes());
+            pdi[o + 2..o + 4].copy_from_slice(&(if i == 0 { 100i16 } else { -100 }).to_le_bytes());
+            pdi[o + 4] = 10;
+        }
+        t += 1_000_000;
+        let (d, wkc) = one(&mut r, t, LRW, 0, pdi);
+        assert_eq!(wkc, 6);
+        last = d;
+    }
+    let sw0 = u16::from_le_bytes([last[0], last[1]]);
+    assert_eq!(sw0 & 0x6f, 0x27, "operation enabled");
+    assert_eq!(i16::from_le_bytes([last[10], last[11]]), 100);
+    assert_eq!(i16::from_le_bytes([last[24], last[25]]), -100);
+    assert!(r.devices()[0].drive().position_counts() > 0);
+    assert!(r.devices()[1].drive().position_counts() < 0);
+    // No process data for 100 ms + : watchdog.
+    r.tick(t + 150_000_000);
+    for d in r.devices() {
+        let s = d.status();
+        assert_eq!(s.al_status, 0x0014);
+        assert_eq!(s.al_status_code, 0x001b);
+        assert_eq!(s.torque_permille, 0);
+        assert_eq!(s.error_code, crate::drive::ERROR_CODE_WATCHDOG);
+        assert_eq!(s.statusword & 0x4f, 0x08);
+    }
+}
+
+#[test]
+fn frmw_distributes_the_reference_system_time() {
+    let mut r = ring(3);
+    assign_addresses(&mut r, 3);
+    let (d, wkc) = one(&mut r, 5_000, FRMW, fp(0x1000, 0x0910), vec![0; 8]);
+    assert_eq!(wkc, 3, "one read, two writes");
+    assert_ne!(u64::from_le_bytes(d.try_into().unwrap()), 0);
+    // Latching receive times: later SubDevices see the frame later, port 1 after port 0.
+    one(&mut r, 10_000, BWR, 0x0900 << 16, vec![0; 4]);
+    let (p, _) = one(&mut r, 0, FPRD, fp(0x1000, 0x0900), vec![0; 8]);
+    let p0 = u32::from_le_bytes(p[0..4].try_into().unwrap());
+    let p1 = u32::from_le_bytes(p[4..8].try_into().unwrap());
+    assert_eq!(p1.wrapping_sub(p0), 4 * super::HOP_DELAY_NS as u32);
+}
+
+#[test]
+fn malformed_frames_are_counted_and_change_nothing() {
+    let mut r = ring(1);
+    let mut f = build(&[(BRD, 0, vec![0])]);
+    f[22] = 0x7f;
+    let before = f.clone();
+    assert!(r.process_frame(&mut f, 0).is_err());
+    assert_eq!(f, before);
+    assert_eq!(r.counters().malformed, 1);
+    assert_eq!(r.counters().frames, 0);
+    let (_, wkc) = one(&mut r, 0, 0x3f, 0, vec![0]);
+    assert_eq!(wkc, 0);
+    assert_eq!(r.counters().unknown_commands, 1);
+}

@@ -1,0 +1,216 @@
+//! The ring of emulated SubDevices: every datagram of a frame passes each SubDevice in order,
+//! which applies the addressing of its command (ETG.1000.4 section 5.4): auto-increment (the
+//! SubDevice that sees position 0 is addressed; every SubDevice increments the address),
+//! configured station address, broadcast (reads are ORed), logical (through the FMMUs), and
+//! read-multiple-write (the addressed SubDevice reads, all others write). The working counter
+//! grows by 1 per successful read or write and by 3 for a read-write.
+
+use crate::esc::{Esc, Logical};
+use crate::frame::{self, Command, FrameError, DATAGRAM_HEADER_LEN};
+
+/// Frame statistics.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct RingCounters {
+    /// Frames processed and sent back.
+    pub frames: u64,
+    /// Frames dropped as malformed.
+    pub malformed: u64,
+    /// Datagrams with a command code the emulator does not know (passed unchanged).
+    pub unknown_commands: u64,
+}
+
+/// The SubDevices, in ring order.
+#[derive(Debug)]
+pub struct Ring {
+    devices: Vec<Esc>,
+    counters: RingCounters,
+}
+
+impl Ring {
+    /// A ring of the given SubDevices (position 0 first).
+    pub fn new(devices: Vec<Esc>) -> Self {
+        Self {
+            devices,
+            counters: RingCounters::default(),
+        }
+    }
+
+    /// The SubDevices.
+    pub fn devices(&self) -> &[Esc] {
+        &self.devices
+    }
+
+    /// One SubDevice, mutable.
+    pub fn device_mut(&mut self, position: usize) -> Option<&mut Esc> {
+        self.devices.get_mut(position)
+    }
+
+    /// The counters.
+    pub fn counters(&self) -> RingCounters {
+        self.counters
+    }
+
+    /// Time passes without frames.
+    pub fn tick(&mut self, now_ns: u64) {
+        for d in &mut self.devices {
+            d.tick(now_ns);
+        }
+    }
+
+    /// Processes a frame in place; on success it is the frame to send back. A malformed frame
+    /// is counted and left as it was.
+    pub fn process_frame(&mut self, frame: &mut [u8], now_ns: u64) -> Result<(), FrameError> {
+        let layout = match frame::parse(frame) {
+            Ok(l) => l,
+            Err(e) => {
+                self.counters.malformed += 1;
+                return Err(e);
+            }
+        };
+        for d in &mut self.devices {
+            d.begin_frame(now_ns);
+        }
+        for &(at, len) in &layout.datagrams {
+            let (header, rest) = frame[at..].split_at_mut(DATAGRAM_HEADER_LEN);
+            let (data, tail) = rest.split_at_mut(len);
+            let mut wkc = u16::from_le_bytes([tail[0], tail[1]]);
+            self.datagram(header, data, &mut wkc);
+            tail[..2].copy_from_slice(&wkc.to_le_bytes());
+        }
+        for d in &mut self.devices {
+            d.end_frame();
+        }
+        // The first SubDevice sets the locally administered bit of the source address, which is
+        // how a MainDevice tells its own frame from the one that went round the ring.
+        frame[6] |= 0x02;
+        self.counters.frames += 1;
+        Ok(())
+    }
+
+    fn datagram(&mut self, header: &mut [u8], data: &mut [u8], wkc: &mut u16) {
+        let command = Command::from(header[0]);
+        let mut adp = u16::from_le_bytes([header[2], header[3]]);
+        let ado = u16::from_le_bytes([header[4], header[5]]);
+        let logical = u32::from_le_bytes([header[2], header[3], header[4], header[5]]);
+        let original = data.to_vec();
+        match command {
+            Command::Nop => {}
+            Command::Unknown(_) => self.counters.unknown_commands += 1,
+            Command::Aprd | Command::Apwr | Command::Aprw | Command::Armw => {
+                let mut reader_done = false;
+                for d in &mut self.devices {
+                    let addressed = adp == 0;
+                    adp = adp.wrapping_add(1);
+                    if command == Command::Armw {
+                        rmw(d, addressed, &mut reader_done, ado, data, wkc);
+                    } else if addressed {
+                        physical(d, command, ado, data, &original, wkc);
+                    }
+                }
+                header[2..4].copy_from_slice(&adp.to_le_bytes());
+            }
+            Command::Fprd | Command::Fpwr | Command::Fprw | Command::Frmw => {
+                let mut reader_done = false;
+                for d in &mut self.devices {
+                    let addressed = d.station_address() == adp;
+                    if command == Command::Frmw {
+                        rmw(d, addressed, &mut reader_done, ado, data, wkc);
+                    } else if addressed {
+                        physical(d, command, ado, data, &original, wkc);
+                    }
+                }
+            }
+            Command::Brd | Command::Bwr | Command::Brw => {
+                if command != Command::Bwr {
+                    // Reads are ORed into what the MainDevice sent.
+                    for d in &mut self.devices {
+                        let mut buf = vec![0u8; data.len()];
+                        let read = d.read(ado, &mut buf);
+                        let wrote = command == Command::Brw && d.write(ado, &original);
+                        if read {
+                            for (o, b) in data.iter_mut().zip(&buf) {
+                                *o |= b;
+                            }
+                            *wkc = wkc.wrapping_add(1);
+                        }
+                        if wrote {
+                            *wkc = wkc.wrapping_add(2);
+                        }
+                        adp = adp.wrapping_add(1);
+                    }
+                } else {
+                    for d in &mut self.devices {
+                        if d.write(ado, &original) {
+                            *wkc = wkc.wrapping_add(1);
+                        }
+                        adp = adp.wrapping_add(1);
+                    }
+                }
+                header[2..4].copy_from_slice(&adp.to_le_bytes());
+            }
+            Command::Lrd | Command::Lwr | Command::Lrw => {
+                let kind = match command {
+                    Command::Lrd => Logical::Read,
+                    Command::Lwr => Logical::Write,
+                    _ => Logical::ReadWrite,
+                };
+                for d in &mut self.devices {
+                    let inc = d.logical(kind, logical, data);
+                    *wkc = wkc.wrapping_add(inc);
+                }
+            }
+        }
+    }
+}
+
+/// An addressed physical read, write or read-write.
+fn physical(
+    d: &mut Esc,
+    command: Command,
+    ado: u16,
+    data: &mut [u8],
+    original: &[u8],
+    wkc: &mut u16,
+) {
+    match command {
+        Command::Aprd | Command::Fprd => {
+            if d.read(ado, data) {
+                *wkc = wkc.wrapping_add(1);
+            }
+        }
+        Command::Apwr | Command::Fpwr => {
+            if d.write(ado, original) {
+                *wkc = wkc.wrapping_add(1);
+            }
+        }
+        _ => {
+            let mut buf = vec![0u8; data.len()];
+            if d.read(ado, &mut buf) {
+                data.copy_from_slice(&buf);
+                *wkc = wkc.wrapping_add(1);
+            }
+            if d.write(ado, original) {
+                *wkc = wkc.wrapping_add(2);
+            }
+        }
+    }
+}
+
+/// Read multiple write: the addressed SubDevice reads, every other one writes what it carries.
+fn rmw(
+    d: &mut Esc,
+    addressed: bool,
+    reader_done: &mut bool,
+    ado: u16,
+    data: &mut [u8],
+    wkc: &mut u16,
+) {
+    if addressed && !*reader_done {
+        *reader_done = true;
+        if d.read(ado, data) {
+            *wkc = wkc.wrapping_add(1);
+        }
+    } else if d.write(ado, data) {
+        *wkc = wkc.wrapping_add(1);
+    }
+}
