@@ -1,0 +1,387 @@
+//! Helpers: the namespace with its veth pair, the emulator process, the ethercrab MainDevice
+//! inside the namespace, and the CiA 402 / process data conventions of the emulated drives.
+
+use ethercrab::std::{ethercat_now, tx_rx_task};
+use ethercrab::subdevice_group::Op;
+use ethercrab::{
+    DefaultLock, MainDevice, MainDeviceConfig, PduRx, PduTx, SubDeviceGroup, Timeouts,
+};
+use std::collections::HashMap;
+use std::io::{BufRead, BufReader, Write};
+use std::os::fd::AsRawFd;
+use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
+use std::time::Duration;
+
+/// Interface of the MainDevice end (ethercrab).
+pub const MAIN_IF: &str = "ecm0";
+/// Interface of the SubDevice end (emulator).
+pub const SUB_IF: &str = "ecs0";
+/// Largest ring the tests build.
+pub const MAX_SUBDEVICES: usize = 8;
+/// Process data image of the group [bytes].
+pub const MAX_PDI: usize = 256;
+/// The group in OP.
+pub type OpGroup = SubDeviceGroup<MAX_SUBDEVICES, MAX_PDI, DefaultLock, Op>;
+
+/// Logs of ethercrab (through `log`) and of the tests go to the test output; `RUST_LOG`
+/// selects them (e.g. `RUST_LOG=ethercrab=debug`), default warnings only.
+fn init_logging() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+            .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
+        let _ = tracing_subscriber::fmt()
+            .with_env_filter(filter)
+            .with_test_writer()
+            .try_init();
+    });
+}
+
+/// Whether the tests can run here; prints why not.
+pub fn can_run(test: &str) -> bool {
+    init_logging();
+    // SAFETY: geteuid has no preconditions.
+    if unsafe { libc::geteuid() } != 0 {
+        eprintln!("SKIP {test}: needs root for ip netns, veth and AF_PACKET sockets");
+        return false;
+    }
+    if Command::new("ip").arg("-V").output().is_err() {
+        eprintln!("SKIP {test}: the ip tool (iproute2) is not installed");
+        return false;
+    }
+    true
+}
+
+fn ip(args: &[&str]) {
+    let out = Command::new("ip").args(args).output().expect("run ip");
+    assert!(
+        out.status.success(),
+        "ip {args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// A network namespace holding a veth pair `ecm0` <-> `ecs0`; deleted on drop (also when the
+/// test fails), which removes the pair.
+pub struct Netns {
+    pub name: String,
+}
+
+impl Netns {
+    pub fn create(tag: &str) -> Self {
+        let name = format!("halc-ecat-{}-{tag}", std::process::id());
+        // A leftover of an earlier run with the same pid would make `add` fail.
+        let _ = Command::new("ip").args(["netns", "del", &name]).output();
+        ip(&["netns", "add", &name]);
+        let ns = Self { name };
+        ip(&[
+            "-n", &ns.name, "link", "add", MAIN_IF, "type", "veth", "peer", "name", SUB_IF,
+        ]);
+        for dev in [MAIN_IF, SUB_IF] {
+            ip(&["-n", &ns.name, "link", "set", dev, "up"]);
+        }
+        ns
+    }
+}
+
+impl Drop for Netns {
+    fn drop(&mut self) {
+        let _ = Command::new("ip")
+            .args(["netns", "del", &self.name])
+            .output();
+    }
+}
+
+/// The emulator process inside the namespace; killed on drop.
+pub struct Emulator {
+    child: Child,
+    stdin: ChildStdin,
+    stdout: BufReader<ChildStdout>,
+}
+
+impl Emulator {
+    pub fn start(ns: &Netns, subdevices: u16) -> Self {
+        let mut child = Command::new("ip")
+            .args([
+                "netns",
+                "exec",
+                &ns.name,
+                env!("CARGO_BIN_EXE_ecat-emulator"),
+            ])
+            .args([
+                "--interface",
+                SUB_IF,
+                "--subdevices",
+                &subdevices.to_string(),
+            ])
+            .env("RUST_LOG", "warn")
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .spawn()
+            .expect("start the emulator");
+        let stdin = child.stdin.take().expect("stdin");
+        let mut stdout = BufReader::new(child.stdout.take().expect("stdout"));
+        let mut line = String::new();
+        stdout.read_line(&mut line).expect("read the ready line");
+        assert!(
+            line.starts_with("ready "),
+            "emulator did not start: {line:?}"
+        );
+        Self {
+            child,
+            stdin,
+            stdout,
+        }
+    }
+
+    /// Sends a control command; returns the lines of the answer up to and including the final
+    /// `ok`/`error` line.
+    pub fn command(&mut self, command: &str) -> Vec<String> {
+        writeln!(self.stdin, "{command}").expect("write a command");
+        self.stdin.flush().expect("flush");
+        let mut lines = Vec::new();
+        loop {
+            let mut line = String::new();
+            let n = self.stdout.read_line(&mut line).expect("read an answer");
+            assert!(n > 0, "emulator closed its stdout");
+            let done = line.starts_with("ok") || line.starts_with("error");
+            lines.push(line.trim_end().to_string());
+            if done {
+                return lines;
+            }
+        }
+    }
+
+    /// The `status` lines as key -> value maps, one per SubDevice.
+    pub fn status(&mut self) -> Vec<HashMap<String, String>> {
+        self.command("status")
+            .iter()
+            .filter(|l| l.starts_with("status "))
+            .map(|l| {
+                l.split_whitespace()
+                    .skip(1)
+                    .filter_map(|kv| kv.split_once('='))
+                    .map(|(k, v)| (k.to_string(), v.to_string()))
+                    .collect()
+            })
+            .collect()
+    }
+}
+
+impl Drop for Emulator {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// Runs ethercrab's TX/RX task on `ecm0` in a thread that has joined the namespace. The thread
+/// ends with the test process.
+pub fn spawn_tx_rx(ns: &Netns, tx: PduTx<'static>, rx: PduRx<'static>) {
+    let path = format!("/var/run/netns/{}", ns.name);
+    std::thread::spawn(move || {
+        let file = std::fs::File::open(&path).expect("open the namespace");
+        // SAFETY: `file` is an open namespace descriptor; setns only moves this thread.
+        let rc = unsafe { libc::setns(file.as_raw_fd(), libc::CLONE_NEWNET) };
+        assert_eq!(rc, 0, "setns: {}", std::io::Error::last_os_error());
+        let task = tx_rx_task(MAIN_IF, tx, rx).expect("open ecm0");
+        let _ = futures_lite::future::block_on(task);
+    });
+}
+
+/// Timeouts generous enough for a loaded 2-core machine.
+pub fn timeouts() -> Timeouts {
+    Timeouts {
+        pdu: Duration::from_millis(500),
+        state_transition: Duration::from_secs(5),
+        eeprom: Duration::from_millis(200),
+        wait_loop_delay: Duration::from_millis(1),
+        mailbox_echo: Duration::from_millis(500),
+        mailbox_response: Duration::from_secs(2),
+    }
+}
+
+/// Few DC static sync iterations: the emulated clocks do not drift.
+pub fn maindevice_config() -> MainDeviceConfig {
+    MainDeviceConfig {
+        dc_static_sync_iterations: 100,
+        ..MainDeviceConfig::default()
+    }
+}
+
+/// A MainDevice on its own static PDU storage (one per test: a storage splits only once).
+#[macro_export]
+macro_rules! maindevice {
+    ($ns:expr) => {{
+        static STORAGE: ethercrab::PduStorage<16, { ethercrab::PduStorage::element_size(1100) }> =
+            ethercrab::PduStorage::new();
+        let (tx, rx, pdu_loop) = STORAGE.try_split().expect("split the PDU storage once");
+        $crate::support::spawn_tx_rx($ns, tx, rx);
+        ethercrab::MainDevice::new(
+            pdu_loop,
+            $crate::support::timeouts(),
+            $crate::support::maindevice_config(),
+        )
+    }};
+}
+
+/// Inputs of one drive (default TxPDO).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Inputs {
+    pub statusword: u16,
+    pub position_counts: i32,
+    pub velocity_counts_s: i32,
+    pub torque_permille: i16,
+    pub error_code: u16,
+}
+
+impl Inputs {
+    pub fn decode(b: &[u8]) -> Self {
+        Self {
+            statusword: u16::from_le_bytes([b[0], b[1]]),
+            position_counts: i32::from_le_bytes([b[2], b[3], b[4], b[5]]),
+            velocity_counts_s: i32::from_le_bytes([b[6], b[7], b[8], b[9]]),
+            torque_permille: i16::from_le_bytes([b[10], b[11]]),
+            error_code: u16::from_le_bytes([b[12], b[13]]),
+        }
+    }
+
+    pub fn operation_enabled(&self) -> bool {
+        self.statusword & 0x6f == 0x27
+    }
+
+    pub fn fault(&self) -> bool {
+        self.statusword & 0x4f == 0x08
+    }
+}
+
+/// The controlword that moves a drive one step towards Operation enabled (no fault reset).
+pub fn towards_enabled(statusword: u16) -> u16 {
+    match statusword {
+        s if s & 0x4f == 0x40 => 0x06,
+        s if s & 0x6f == 0x21 => 0x07,
+        s if s & 0x6f == 0x23 || s & 0x6f == 0x27 => 0x0f,
+        _ => 0x00,
+    }
+}
+
+/// Brings the ring up as the bridge will: discovery with SII names and identity, PDO mapping
+/// over CoE, rated torque read, CST mode, OP. Errors name what is wrong.
+pub async fn bring_up(md: &MainDevice<'static>, expected: usize) -> Result<OpGroup, String> {
+    let group = md
+        .init_single_group::<MAX_SUBDEVICES, MAX_PDI>(ethercat_now)
+        .await
+        .map_err(|e| format!("init: {e}"))?;
+    if group.len() != expected {
+        return Err(format!(
+            "SubDevice missing at position {}: found {} of {expected}",
+            group.len(),
+            group.len()
+        ));
+    }
+    for (i, sd) in group.iter(md).enumerate() {
+        let id = sd.identity();
+        if sd.name() != halc_ecat_emulator::sii::ORDER_STRING
+            || id.vendor_id != halc_ecat_emulator::sii::VENDOR_ID
+            || id.product_id != halc_ecat_emulator::sii::PRODUCT_CODE
+            || id.serial != i as u32 + 1
+            || sd.configured_address() != 0x1000 + i as u16
+        {
+            return Err(format!(
+                "SubDevice {i}: unexpected name {:?} / identity {id}",
+                sd.name()
+            ));
+        }
+        let e = |what: &'static str| {
+            move |err: ethercrab::error::Error| format!("SubDevice {i} {what}: {err}")
+        };
+        sd.sdo_write(0x1c12, 0, 0u8).await.map_err(e("0x1C12"))?;
+        sd.sdo_write(0x1c13, 0, 0u8).await.map_err(e("0x1C13"))?;
+        sd.sdo_write_array(0x1600, [0x6040_0010u32, 0x6071_0010, 0x6060_0008])
+            .await
+            .map_err(e("0x1600"))?;
+        sd.sdo_write_array(
+            0x1a00,
+            [
+                0x6041_0010u32,
+                0x6064_0020,
+                0x606c_0020,
+                0x6077_0010,
+                0x603f_0010,
+            ],
+        )
+        .await
+        .map_err(e("0x1A00"))?;
+        sd.sdo_write_array(0x1c12, [0x1600u16])
+            .await
+            .map_err(e("0x1C12 assign"))?;
+        sd.sdo_write_array(0x1c13, [0x1a00u16])
+            .await
+            .map_err(e("0x1C13 assign"))?;
+        sd.sdo_write(0x6060, 0, 10u8).await.map_err(e("0x6060"))?;
+        let rated: u32 = sd.sdo_read(0x6076, 0).await.map_err(e("0x6076"))?;
+        if rated != 10_000 {
+            return Err(format!("SubDevice {i}: rated torque {rated} mNm"));
+        }
+    }
+    let group = group
+        .into_op(md)
+        .await
+        .map_err(|e| format!("into OP: {e}"))?;
+    for (i, sd) in group.iter(md).enumerate() {
+        let io = sd.io_raw();
+        if io.inputs().len() != 14 || io.outputs().len() != 5 {
+            return Err(format!(
+                "SubDevice {i}: process data {} in / {} out bytes",
+                io.inputs().len(),
+                io.outputs().len()
+            ));
+        }
+    }
+    Ok(group)
+}
+
+/// One cycle: `command(i, inputs of the last cycle) -> (controlword, torque per mille)` is written
+/// to every drive, then one exchange. Returns the working counter and the new inputs.
+pub async fn cycle(
+    group: &OpGroup,
+    md: &MainDevice<'static>,
+    last: &[Inputs],
+    mut command: impl FnMut(usize, &Inputs) -> (u16, i16),
+) -> (u16, Vec<Inputs>) {
+    for (i, sd) in group.iter(md).enumerate() {
+        let (cw, torque) = command(i, &last[i]);
+        let mut o = sd.outputs_raw_mut();
+        o[0..2].copy_from_slice(&cw.to_le_bytes());
+        o[2..4].copy_from_slice(&torque.to_le_bytes());
+        o[4] = 10;
+    }
+    let response = group.tx_rx(md).await.expect("tx/rx");
+    let inputs = group
+        .iter(md)
+        .map(|sd| Inputs::decode(&sd.inputs_raw()))
+        .collect();
+    std::thread::sleep(Duration::from_millis(1));
+    (response.working_counter, inputs)
+}
+
+/// Cycles until every drive is in Operation enabled (at most 100 cycles) with `torque(i)`.
+pub async fn enable_all(
+    group: &OpGroup,
+    md: &MainDevice<'static>,
+    torque: impl Fn(usize) -> i16,
+) -> Vec<Inputs> {
+    let mut last = vec![Inputs::default(); group.len()];
+    for _ in 0..100 {
+        let (wkc, now) = cycle(group, md, &last, |i, s| {
+            (towards_enabled(s.statusword), torque(i))
+        })
+        .await;
+        assert_eq!(wkc as usize, 3 * group.len(), "working counter");
+        last = now;
+        if last.iter().all(Inputs::operation_enabled) {
+            return last;
+        }
+    }
+    panic!("drives not enabled after 100 cycles: {last:?}");
+}
