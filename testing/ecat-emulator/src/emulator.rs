@@ -92,9 +92,37 @@ pub enum RunError {
     /// The socket could not be opened.
     #[error("cannot open the interface")]
     Open(#[from] SocketOpenError),
-    /// The socket failed.
+    /// Waiting on the socket failed (errors sending or receiving are not fatal).
     #[error("raw socket I/O failed")]
     Io(#[from] SocketIoError),
+}
+
+/// Socket errors while running: counted, logged once per outage, never fatal.
+#[derive(Debug, Default)]
+struct LinkErrors {
+    count: u64,
+    in_outage: bool,
+}
+
+impl LinkErrors {
+    fn failed(&mut self, error: &SocketIoError) {
+        self.count += 1;
+        if !self.in_outage {
+            self.in_outage = true;
+            let mut chain = error.to_string();
+            if let Some(source) = std::error::Error::source(error) {
+                chain.push_str(&format!(": {source}"));
+            }
+            tracing::warn!(error = %chain, "link error; SubDevices keep running");
+        }
+    }
+
+    fn ok(&mut self) {
+        if self.in_outage {
+            self.in_outage = false;
+            tracing::info!(errors = self.count, "link back");
+        }
+    }
 }
 
 /// Executes one control command; `out` gets the answer lines. Returns false on `quit`.
@@ -150,7 +178,7 @@ pub fn execute(
     Ok(true)
 }
 
-/// Runs until `stop` is set, `quit` arrives on stdin or the socket fails. Prints `ready
+/// Runs until `stop` is set, `quit` arrives on stdin or polling the socket fails. Prints `ready
 /// <interface> <n>` on stdout once the socket is open.
 pub fn run(config: &EmulatorConfig, stop: &AtomicBool) -> Result<RingCounters, RunError> {
     let mut ring = build_ring(config)?;
@@ -163,6 +191,7 @@ pub fn run(config: &EmulatorConfig, stop: &AtomicBool) -> Result<RingCounters, R
     let _ = stdout.flush();
     tracing::info!(interface = %config.interface, subdevices = config.subdevices, "emulating");
 
+    let mut link = LinkErrors::default();
     let mut stdin_open = true;
     let mut line_buf = Vec::new();
     let mut frame = vec![0u8; 9216];
@@ -170,10 +199,27 @@ pub fn run(config: &EmulatorConfig, stop: &AtomicBool) -> Result<RingCounters, R
         let (frame_ready, stdin_ready) = socket.wait(stdin_open.then_some(0), TICK)?;
         ring.tick(now_ns());
         if frame_ready {
-            while let Some(n) = socket.receive(&mut frame)? {
-                match ring.process_frame(&mut frame[..n], now_ns()) {
-                    Ok(()) => socket.send(&frame[..n])?,
-                    Err(e) => tracing::debug!(error = %e, "malformed frame dropped"),
+            loop {
+                match socket.receive(&mut frame) {
+                    Ok(Some(n)) => {
+                        link.ok();
+                        match ring.process_frame(&mut frame[..n], now_ns()) {
+                            Ok(()) => {
+                                if let Err(e) = socket.send(&frame[..n]) {
+                                    link.failed(&e);
+                                }
+                            }
+                            Err(e) => tracing::debug!(error = %e, "malformed frame dropped"),
+                        }
+                    }
+                    Ok(None) => break,
+                    Err(e) => {
+                        // Link down (ENETDOWN) and the like: the drives keep running on their
+                        // own (their watchdogs expire); the socket works again once it is up.
+                        link.failed(&e);
+                        std::thread::sleep(TICK);
+                        break;
+                    }
                 }
             }
         }

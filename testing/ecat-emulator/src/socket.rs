@@ -185,7 +185,7 @@ impl RawSocket {
                 _ => Err(SocketIoError::Receive(e)),
             };
         }
-        if from.sll_pkttype == libc::PACKET_OUTGOING as u8 {
+        if from.sll_pkttype == libc::PACKET_OUTGOING {
             return Ok(None);
         }
         Ok(Some(n as usize))

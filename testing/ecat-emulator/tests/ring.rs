@@ -103,8 +103,18 @@ fn the_process_data_watchdog_turns_torque_off_when_the_maindevice_stops() {
                 .1;
         }
         assert!(last.iter().all(|s| s.torque_permille != 0));
-        // The MainDevice stops sending for three times the default 100 ms watchdog.
-        std::thread::sleep(Duration::from_millis(300));
+        // The MainDevice sets a 30 ms process data watchdog (300 x 100 us), as the bridge will,
+        // then stops sending for 60 ms: the 100 ms default would not have expired yet.
+        for sd in group.iter(&md) {
+            sd.register_write(0x0420u16, 300u16)
+                .await
+                .expect("watchdog time");
+        }
+        last = cycle(&group, &md, &last, |i, _| (0x0f, torque_of(i)))
+            .await
+            .1;
+        assert!(last.iter().all(|s| s.operation_enabled()));
+        std::thread::sleep(Duration::from_millis(60));
         for (i, s) in emulator.status().iter().enumerate() {
             assert_eq!(s["torque_permille"], "0", "drive {i}");
             assert_eq!(s["al_status"], "0x0014", "drive {i}: SAFE-OP with error");
@@ -188,4 +198,105 @@ fn a_bad_control_command_is_answered_with_an_error() {
     assert_eq!(answer, ["error no SubDevice at position 5"]);
     let answer = emulator.command("jump");
     assert!(answer[0].starts_with("error unknown command"), "{answer:?}");
+}
+
+#[test]
+fn a_malformed_frame_is_counted_and_the_emulator_answers_on() {
+    if !can_run("a_malformed_frame_is_counted_and_the_emulator_answers_on") {
+        return;
+    }
+    let ns = Netns::create("malformed");
+    let mut emulator = Emulator::start(&ns, 1);
+    // An EtherCAT frame whose datagram claims 200 bytes in a 14-byte payload.
+    let mut frame = vec![0xff; 6];
+    frame.extend_from_slice(&[0x10; 6]);
+    frame.extend_from_slice(&[
+        0x88, 0xa4, 14, 0x10, 7, 0, 0, 0, 0, 0, 200, 0, 0, 0, 0, 0, 0, 0,
+    ]);
+    frame.resize(60, 0);
+    send_raw(&ns, frame);
+    let mut answer = Vec::new();
+    for _ in 0..100 {
+        answer = emulator.command("status");
+        if answer.last().is_some_and(|l| l.contains("malformed=1")) {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    assert!(
+        answer.last().unwrap().contains("frames=0 malformed=1"),
+        "{answer:?}"
+    );
+    // A good frame afterwards is answered.
+    let md = maindevice!(&ns);
+    let group =
+        futures_lite::future::block_on(md.init_single_group::<8, 64>(ethercrab::std::ethercat_now))
+            .expect("init");
+    assert_eq!(group.len(), 1);
+}
+
+#[test]
+fn a_link_down_leaves_the_emulator_running_its_watchdog_stops_torque_and_the_ring_recovers() {
+    if !can_run(
+        "a_link_down_leaves_the_emulator_running_its_watchdog_stops_torque_and_the_ring_recovers",
+    ) {
+        return;
+    }
+    let ns = Netns::create("linkdown");
+    let mut emulator = Emulator::start(&ns, 2);
+    let md = maindevice!(&ns);
+    futures_lite::future::block_on(async {
+        let group = bring_up(&md, 2).await.expect("bring-up");
+        let mut last = enable_all(&group, &md, torque_of).await;
+        set_link(&ns, "down");
+        std::thread::sleep(Duration::from_millis(300));
+        for (i, s) in emulator.status().iter().enumerate() {
+            assert_eq!(s["torque_permille"], "0", "drive {i}");
+            assert_eq!(s["al_status"], "0x0014", "drive {i}");
+        }
+        set_link(&ns, "up");
+        // Acknowledge the AL error and ask for OP again, reset the drive faults, enable.
+        for sd in group.iter(&md) {
+            sd.register_write(0x0120u16, 0x0018u16)
+                .await
+                .expect("AL control");
+        }
+        for sd in group.iter(&md) {
+            let al: u16 = sd.register_read(0x0130u16).await.expect("AL status");
+            assert_eq!(al, 0x0008);
+        }
+        for _ in 0..2 {
+            last = cycle(&group, &md, &last, |_, _| (0x80, 0)).await.1;
+        }
+        assert!(last.iter().all(|s| s.statusword & 0x4f == 0x40), "{last:?}");
+        let last = enable_all(&group, &md, torque_of).await;
+        assert!(last.iter().all(|s| s.error_code == 0));
+    });
+}
+
+fn set_link(ns: &Netns, state: &str) {
+    let out = std::process::Command::new("ip")
+        .args(["-n", &ns.name, "link", "set", crate::support::SUB_IF, state])
+        .output()
+        .expect("ip link set");
+    assert!(out.status.success());
+}
+
+/// Sends one raw frame on the MainDevice end.
+fn send_raw(ns: &Netns, frame: Vec<u8>) {
+    use std::os::fd::AsRawFd;
+    let path = format!("/var/run/netns/{}", ns.name);
+    std::thread::spawn(move || {
+        let file = std::fs::File::open(&path).expect("open the namespace");
+        // SAFETY: `file` is an open namespace descriptor; setns only moves this thread.
+        assert_eq!(
+            unsafe { libc::setns(file.as_raw_fd(), libc::CLONE_NEWNET) },
+            0
+        );
+        let socket =
+            halc_ecat_emulator::socket::RawSocket::open(crate::support::MAIN_IF).expect("socket");
+        socket.send(&frame).expect("send");
+    })
+    .join()
+    .expect("sender thread");
 }

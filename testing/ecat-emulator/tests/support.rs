@@ -114,7 +114,11 @@ impl Emulator {
                 "--subdevices",
                 &subdevices.to_string(),
             ])
-            .env("RUST_LOG", "warn")
+            // The emulator logs to the inherited stderr: errors only, unless asked for.
+            .env(
+                "RUST_LOG",
+                std::env::var("ECAT_EMULATOR_LOG").unwrap_or_else(|_| "error".into()),
+            )
             .stdin(Stdio::piped())
             .stdout(Stdio::piped())
             .spawn()
