@@ -359,16 +359,11 @@ fn coe_header(service: u16) -> Vec<u8> {
 mod tests {
     use super::*;
     use crate::drive::DriveConfig;
-    use crate::joint::InertiaDamping;
 
     const MBX: usize = 128;
 
     fn drive() -> Drive {
-        Drive::new(
-            DriveConfig::default(),
-            Box::new(InertiaDamping::new(0.01, 0.1).unwrap()),
-            1,
-        )
+        Drive::new(DriveConfig::default(), 1)
     }
 
     fn request(sdo: &[u8]) -> Vec<u8> {

@@ -1,19 +1,11 @@
 //! The application behind one emulated SubDevice: a CiA 402 servo drive in cyclic synchronous
 //! torque mode, its joint, and the process-data image it exchanges through sync managers 2/3.
 //!
-//! Time: the joint is integrated in emulator time (the monotonic clock of the emulator process)
-//! at every frame and every idle tick of the emulator loop (about 1 ms), in sub-steps of at most
-//! [`MAX_STEP_NS`]. The torque applied over an interval is the one set by the last process-data
-//! exchange before it (one exchange of latency, as in a real drive).
+//! The joint itself lives in the ring's [`crate::joint::ArmModel`]: the drive hands out its joint
+//! torque ([`Drive::joint_torque_nm`]) and is told its joint's state ([`Drive::set_joint_state`]).
 
 use crate::cia402::{PowerState, PowerStateMachine};
-use crate::joint::JointModel;
 use crate::od::PdoAssignment;
-
-/// Longest integration sub-step [ns].
-pub const MAX_STEP_NS: u64 = 1_000_000;
-/// Longest interval integrated at once [ns]; a longer gap (the emulator was stopped) is cut.
-pub const MAX_GAP_NS: u64 = 100_000_000;
 /// Mode of operation: cyclic synchronous torque.
 pub const MODE_CST: i8 = 10;
 /// Error code of the fault taken when process data stop arriving (CiA 301 0x8130, life guard or
@@ -80,7 +72,8 @@ impl DriveConfig {
 /// One emulated servo drive.
 pub struct Drive {
     pub(crate) config: DriveConfig,
-    pub(crate) joint: Box<dyn JointModel>,
+    pub(crate) q_rad: f64,
+    pub(crate) qd_rad_s: f64,
     pub(crate) power: PowerStateMachine,
     pub(crate) controlword: u16,
     pub(crate) target_torque_permille: i16,
@@ -91,7 +84,6 @@ pub struct Drive {
     pub(crate) rx: PdoAssignment,
     pub(crate) tx: PdoAssignment,
     pub(crate) serial: u32,
-    last_advance_ns: Option<u64>,
 }
 
 impl std::fmt::Debug for Drive {
@@ -106,11 +98,12 @@ impl std::fmt::Debug for Drive {
 
 impl Drive {
     /// A drive that has just powered up, with the default PDO mapping.
-    pub fn new(config: DriveConfig, joint: Box<dyn JointModel>, serial: u32) -> Self {
+    pub fn new(config: DriveConfig, serial: u32) -> Self {
         let max_torque_permille = config.max_torque_permille;
         Self {
             config,
-            joint,
+            q_rad: 0.0,
+            qd_rad_s: 0.0,
             power: PowerStateMachine::new(),
             controlword: 0,
             target_torque_permille: 0,
@@ -121,7 +114,6 @@ impl Drive {
             rx: PdoAssignment::default_rx(),
             tx: PdoAssignment::default_tx(),
             serial,
-            last_advance_ns: None,
         }
     }
 
@@ -148,14 +140,13 @@ impl Drive {
     /// Position actual (0x6064): motor encoder counts, quantised (floor), wrapping like an i32
     /// multi-turn counter.
     pub fn position_counts(&self) -> i32 {
-        let motor_rev = self.joint.position_rad() * self.config.gear_ratio / std::f64::consts::TAU;
+        let motor_rev = self.q_rad * self.config.gear_ratio / std::f64::consts::TAU;
         (motor_rev * f64::from(self.config.counts_per_rev)).floor() as i64 as i32
     }
 
     /// Velocity actual (0x606C): motor encoder counts per second, rounded.
     pub fn velocity_counts_s(&self) -> i32 {
-        let motor_rev_s =
-            self.joint.velocity_rad_s() * self.config.gear_ratio / std::f64::consts::TAU;
+        let motor_rev_s = self.qd_rad_s * self.config.gear_ratio / std::f64::consts::TAU;
         (motor_rev_s * f64::from(self.config.counts_per_rev)).round() as i32
     }
 
@@ -182,23 +173,18 @@ impl Drive {
         self.update_torque();
     }
 
-    /// Integrates the joint up to `now_ns` with the torque currently applied.
-    pub fn advance(&mut self, now_ns: u64) {
-        let Some(last) = self.last_advance_ns else {
-            self.last_advance_ns = Some(now_ns);
-            return;
-        };
-        let mut remaining = now_ns.saturating_sub(last).min(MAX_GAP_NS);
-        self.last_advance_ns = Some(now_ns);
-        let tau_nm = f64::from(self.torque_actual_permille) / 1000.0
-            * f64::from(self.config.rated_torque_mnm)
+    /// The torque the drive applies to its joint [Nm]: per mille of the rated motor torque,
+    /// times the gear ratio.
+    pub fn joint_torque_nm(&self) -> f64 {
+        f64::from(self.torque_actual_permille) / 1000.0 * f64::from(self.config.rated_torque_mnm)
             / 1000.0
-            * self.config.gear_ratio;
-        while remaining > 0 {
-            let step = remaining.min(MAX_STEP_NS);
-            self.joint.step(tau_nm, step as f64 * 1e-9);
-            remaining -= step;
-        }
+            * self.config.gear_ratio
+    }
+
+    /// The state of the drive's joint after the arm moved.
+    pub fn set_joint_state(&mut self, q_rad: f64, qd_rad_s: f64) {
+        self.q_rad = q_rad;
+        self.qd_rad_s = qd_rad_s;
     }
 
     /// Size of the output image (RxPDO) the current mapping needs [bytes].
@@ -264,14 +250,9 @@ impl Drive {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::joint::InertiaDamping;
 
     fn drive() -> Drive {
-        Drive::new(
-            DriveConfig::default(),
-            Box::new(InertiaDamping::new(0.01, 0.1).unwrap()),
-            1,
-        )
+        Drive::new(DriveConfig::default(), 1)
     }
 
     /// Default RxPDO: controlword, target torque, mode.
@@ -309,13 +290,19 @@ mod tests {
     }
 
     #[test]
-    fn positive_torque_moves_the_counts_up_and_the_inputs_carry_them() {
+    fn the_joint_state_is_quantised_to_encoder_counts_and_the_inputs_carry_it() {
         let mut d = drive();
         enable(&mut d, 200);
-        d.advance(0);
-        d.advance(200_000_000);
-        assert!(d.position_counts() > 0);
-        assert!(d.velocity_counts_s() > 0);
+        // 10 Nm rated, gear 1: 200 per mille is 2 Nm at the joint.
+        assert!((d.joint_torque_nm() - 2.0).abs() < 1e-12);
+        // One count is 2 pi / 131072 rad: 1.5 counts floor to 1, -0.5 to -1.
+        let count = std::f64::consts::TAU / 131072.0;
+        d.set_joint_state(1.5 * count, 10.4 * count);
+        assert_eq!(d.position_counts(), 1);
+        assert_eq!(d.velocity_counts_s(), 10);
+        d.set_joint_state(-0.5 * count, 0.0);
+        assert_eq!(d.position_counts(), -1);
+        d.set_joint_state(3.0, 1.0);
         let mut inputs = [0u8; 14];
         d.read_inputs(&mut inputs);
         assert_eq!(u16::from_le_bytes([inputs[0], inputs[1]]), d.statusword());

@@ -4,8 +4,8 @@
 use crate::control::ControlCommand;
 use crate::drive::{Drive, DriveConfig, DriveConfigError};
 use crate::esc::Esc;
-use crate::joint::{InertiaDamping, JointParamsError};
-use crate::ring::{Ring, RingCounters};
+use crate::joint::{IndependentJoints, JointParamsError};
+use crate::ring::{Ring, RingArmError, RingCounters};
 use crate::sii::{self, SiiIdentity, SiiImage};
 use crate::socket::{RawSocket, SocketIoError, SocketOpenError};
 use std::io::Write;
@@ -54,9 +54,12 @@ pub enum BuildRingError {
     /// Bad joint parameters.
     #[error("bad joint parameters")]
     Joint(#[from] JointParamsError),
+    /// The arm has fewer joints than the ring has drives.
+    #[error("the arm does not fit the ring")]
+    Arm(#[from] RingArmError),
 }
 
-/// Builds the ring of emulated drives (serial number = position + 1).
+/// Builds the ring of emulated drives (serial number = position + 1) on independent joints.
 pub fn build_ring(config: &EmulatorConfig) -> Result<Ring, BuildRingError> {
     if config.subdevices == 0 {
         return Err(BuildRingError::NoSubDevices);
@@ -65,8 +68,7 @@ pub fn build_ring(config: &EmulatorConfig) -> Result<Ring, BuildRingError> {
     let mut devices = Vec::with_capacity(usize::from(config.subdevices));
     for position in 0..config.subdevices {
         let serial = u32::from(position) + 1;
-        let joint = InertiaDamping::new(config.inertia_kg_m2, config.damping_nm_s_rad)?;
-        let drive = Drive::new(config.drive.clone(), Box::new(joint), serial);
+        let drive = Drive::new(config.drive.clone(), serial);
         let identity = SiiIdentity {
             vendor_id: sii::VENDOR_ID,
             product_code: sii::PRODUCT_CODE,
@@ -80,7 +82,8 @@ pub fn build_ring(config: &EmulatorConfig) -> Result<Ring, BuildRingError> {
             SiiImage::servo_drive(identity, 0),
         ));
     }
-    Ok(Ring::new(devices))
+    let arm = IndependentJoints::new(devices.len(), config.inertia_kg_m2, config.damping_nm_s_rad)?;
+    Ok(Ring::new(devices, Box::new(arm))?)
 }
 
 /// The emulator stopped with an error.

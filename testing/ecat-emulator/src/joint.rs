@@ -1,16 +1,61 @@
-//! The mechanics behind one emulated drive: a joint driven by the motor through a gear.
+//! The mechanics behind the drives: the arm whose joints the drives move through their gears.
 //!
-//! A seam ([`JointModel`]) so a later session can plug halc's arm dynamics in; the default is a
-//! rigid joint with viscous friction, `J qdd = tau - b qd`, integrated semi-implicitly.
+//! The seam is the whole arm ([`ArmModel`]), not one joint, because an arm's dynamics couple
+//! its joints (`M(q) qdd + C(q, qd) qd + g(q) = tau`): a later session plugs halc's arm dynamics
+//! in here. The default, [`IndependentJoints`], is one rigid joint with viscous friction per drive,
+//! `J qdd = tau - b qd`, integrated semi-implicitly. Joint `i` belongs to the drive at ring
+//! position `i`; a joint without a drive (a SubDevice missing from the ring) gets no torque.
 
-/// The joint a drive moves. Torques and states are on the joint (output) side of the gear.
-pub trait JointModel: Send {
-    /// Advances the joint by `dt_s` [s] under the joint torque `tau_nm` [Nm].
-    fn step(&mut self, tau_nm: f64, dt_s: f64);
-    /// Joint position [rad].
-    fn position_rad(&self) -> f64;
-    /// Joint velocity [rad/s].
-    fn velocity_rad_s(&self) -> f64;
+/// The arm the drives move. Torques and states are on the joint (output) side of the gears.
+pub trait ArmModel: Send {
+    /// Number of joints.
+    fn dof(&self) -> usize;
+    /// Advances the arm by `dt_s` [s] under the joint torques `tau_nm` [Nm] (`dof()` of them).
+    fn step(&mut self, tau_nm: &[f64], dt_s: f64);
+    /// Position of joint `joint` [rad].
+    fn position_rad(&self, joint: usize) -> f64;
+    /// Velocity of joint `joint` [rad/s].
+    fn velocity_rad_s(&self, joint: usize) -> f64;
+}
+
+/// Uncoupled joints, each `J qdd = tau - b qd`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct IndependentJoints {
+    joints: Vec<InertiaDamping>,
+}
+
+impl IndependentJoints {
+    /// `dof` equal joints at rest at 0 rad.
+    pub fn new(
+        dof: usize,
+        inertia_kg_m2: f64,
+        damping_nm_s_rad: f64,
+    ) -> Result<Self, JointParamsError> {
+        let joint = InertiaDamping::new(inertia_kg_m2, damping_nm_s_rad)?;
+        Ok(Self {
+            joints: vec![joint; dof],
+        })
+    }
+}
+
+impl ArmModel for IndependentJoints {
+    fn dof(&self) -> usize {
+        self.joints.len()
+    }
+
+    fn step(&mut self, tau_nm: &[f64], dt_s: f64) {
+        for (joint, &tau) in self.joints.iter_mut().zip(tau_nm) {
+            joint.step(tau, dt_s);
+        }
+    }
+
+    fn position_rad(&self, joint: usize) -> f64 {
+        self.joints.get(joint).map_or(0.0, |j| j.q_rad)
+    }
+
+    fn velocity_rad_s(&self, joint: usize) -> f64 {
+        self.joints.get(joint).map_or(0.0, |j| j.qd_rad_s)
+    }
 }
 
 /// `J qdd = tau - b qd`: inertia `J` [kg m^2] and viscous friction `b` [Nm s/rad].
@@ -51,19 +96,22 @@ impl InertiaDamping {
     }
 }
 
-impl JointModel for InertiaDamping {
-    fn step(&mut self, tau_nm: f64, dt_s: f64) {
+impl InertiaDamping {
+    /// Advances the joint by `dt_s` [s] under the torque `tau_nm` [Nm].
+    pub fn step(&mut self, tau_nm: f64, dt_s: f64) {
         // Semi-implicit: the damping term is taken at the new velocity, stable for any dt.
         let j = self.inertia_kg_m2;
         self.qd_rad_s = (j * self.qd_rad_s + dt_s * tau_nm) / (j + dt_s * self.damping_nm_s_rad);
         self.q_rad += dt_s * self.qd_rad_s;
     }
 
-    fn position_rad(&self) -> f64 {
+    /// Position [rad].
+    pub fn position_rad(&self) -> f64 {
         self.q_rad
     }
 
-    fn velocity_rad_s(&self) -> f64 {
+    /// Velocity [rad/s].
+    pub fn velocity_rad_s(&self) -> f64 {
         self.qd_rad_s
     }
 }
@@ -91,6 +139,20 @@ mod tests {
         // qd = tau/J t = 2 rad/s, q ~ t^2 = 1 rad (first order in dt).
         assert!((joint.velocity_rad_s() - 2.0).abs() < 1e-9);
         assert!((joint.position_rad() - 1.0).abs() < 3e-3);
+    }
+
+    #[test]
+    fn independent_joints_take_their_own_torques() {
+        let mut arm = IndependentJoints::new(3, 0.1, 0.0).unwrap();
+        arm.step(&[1.0, -1.0], 0.1);
+        assert!(arm.velocity_rad_s(0) > 0.0);
+        assert!(arm.velocity_rad_s(1) < 0.0);
+        assert_eq!(
+            arm.velocity_rad_s(2),
+            0.0,
+            "no torque for a joint without a drive"
+        );
+        assert_eq!(arm.position_rad(7), 0.0);
     }
 
     #[test]

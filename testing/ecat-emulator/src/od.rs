@@ -435,14 +435,9 @@ impl Drive {
 mod tests {
     use super::*;
     use crate::drive::DriveConfig;
-    use crate::joint::InertiaDamping;
 
     fn drive() -> Drive {
-        Drive::new(
-            DriveConfig::default(),
-            Box::new(InertiaDamping::new(0.01, 0.1).unwrap()),
-            3,
-        )
+        Drive::new(DriveConfig::default(), 3)
     }
 
     const PRE_OP: WriteSource = WriteSource::Sdo { pre_op: true };

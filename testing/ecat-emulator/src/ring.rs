@@ -4,9 +4,31 @@
 //! configured station address, broadcast (reads are ORed), logical (through the FMMUs), and
 //! read-multiple-write (the addressed SubDevice reads, all others write). The working counter
 //! grows by 1 per successful read or write and by 3 for a read-write.
+//!
+//! Time: the ring owns the arm ([`ArmModel`]) and integrates it in emulator time (the
+//! monotonic clock of the emulator process) before every frame and at every idle tick of the
+//! emulator loop (about 1 ms), in sub-steps of at most [`MAX_STEP_NS`], with the torques the
+//! drives apply since their last process-data exchange (one exchange of latency, as in a real
+//! drive).
 
 use crate::esc::{Esc, Logical};
 use crate::frame::{self, Command, FrameError, DATAGRAM_HEADER_LEN};
+use crate::joint::ArmModel;
+
+/// Longest integration sub-step [ns].
+pub const MAX_STEP_NS: u64 = 1_000_000;
+/// Longest interval integrated at once [ns]; a longer gap (the emulator was stopped) is cut.
+pub const MAX_GAP_NS: u64 = 100_000_000;
+
+/// The arm does not fit the ring.
+#[derive(Debug, thiserror::Error, Clone, Copy, PartialEq, Eq)]
+#[error("an arm with {dof} joints cannot carry {drives} drives")]
+pub struct RingArmError {
+    /// Joints of the arm.
+    pub dof: usize,
+    /// Drives in the ring.
+    pub drives: usize,
+}
 
 /// Frame statistics.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -19,19 +41,72 @@ pub struct RingCounters {
     pub unknown_commands: u64,
 }
 
-/// The SubDevices, in ring order.
-#[derive(Debug)]
+/// The SubDevices, in ring order, and the arm they move.
 pub struct Ring {
     devices: Vec<Esc>,
+    arm: Box<dyn ArmModel>,
+    torques_nm: Vec<f64>,
+    last_advance_ns: Option<u64>,
     counters: RingCounters,
 }
 
+impl std::fmt::Debug for Ring {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Ring")
+            .field("devices", &self.devices)
+            .field("dof", &self.arm.dof())
+            .field("counters", &self.counters)
+            .finish_non_exhaustive()
+    }
+}
+
 impl Ring {
-    /// A ring of the given SubDevices (position 0 first).
-    pub fn new(devices: Vec<Esc>) -> Self {
-        Self {
+    /// A ring of the given SubDevices (position 0 first); the drive at position `i` moves joint
+    /// `i` of `arm`. The arm may have more joints than there are drives (a SubDevice missing):
+    /// those joints get no torque.
+    pub fn new(devices: Vec<Esc>, arm: Box<dyn ArmModel>) -> Result<Self, RingArmError> {
+        let dof = arm.dof();
+        if dof < devices.len() {
+            return Err(RingArmError {
+                dof,
+                drives: devices.len(),
+            });
+        }
+        let mut ring = Self {
             devices,
+            arm,
+            torques_nm: vec![0.0; dof],
+            last_advance_ns: None,
             counters: RingCounters::default(),
+        };
+        ring.publish_joint_states();
+        Ok(ring)
+    }
+
+    /// Integrates the arm up to `now_ns` with the torques the drives apply now.
+    fn advance(&mut self, now_ns: u64) {
+        let Some(last) = self.last_advance_ns.replace(now_ns) else {
+            return;
+        };
+        let mut remaining = now_ns.saturating_sub(last).min(MAX_GAP_NS);
+        if remaining == 0 {
+            return;
+        }
+        for (tau, d) in self.torques_nm.iter_mut().zip(&self.devices) {
+            *tau = d.drive().joint_torque_nm();
+        }
+        while remaining > 0 {
+            let step = remaining.min(MAX_STEP_NS);
+            self.arm.step(&self.torques_nm, step as f64 * 1e-9);
+            remaining -= step;
+        }
+        self.publish_joint_states();
+    }
+
+    fn publish_joint_states(&mut self) {
+        for (i, d) in self.devices.iter_mut().enumerate() {
+            let (q, qd) = (self.arm.position_rad(i), self.arm.velocity_rad_s(i));
+            d.drive_mut().set_joint_state(q, qd);
         }
     }
 
@@ -52,6 +127,7 @@ impl Ring {
 
     /// Time passes without frames.
     pub fn tick(&mut self, now_ns: u64) {
+        self.advance(now_ns);
         for d in &mut self.devices {
             d.tick(now_ns);
         }
@@ -67,6 +143,7 @@ impl Ring {
                 return Err(e);
             }
         };
+        self.advance(now_ns);
         for d in &mut self.devices {
             d.begin_frame(now_ns);
         }

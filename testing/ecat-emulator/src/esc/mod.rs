@@ -268,10 +268,9 @@ impl Esc {
         (time > 0 && sm2.control & sm::CONTROL_WATCHDOG != 0).then(|| (divider + 2) * 40 * time)
     }
 
-    /// Time passes without a frame (the emulator's idle tick): joint, watchdog.
+    /// Time passes without a frame (the emulator's idle tick): the watchdog.
     pub fn tick(&mut self, now_ns: u64) {
         self.now_ns = now_ns;
-        self.drive.advance(now_ns);
         self.check_watchdog(now_ns);
     }
 

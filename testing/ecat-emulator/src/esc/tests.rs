@@ -1,6 +1,7 @@
 //! The ESC and the ring, driven by frames built here (no socket).
 
 use crate::emulator::{build_ring, EmulatorConfig};
+use crate::esc::Esc;
 use crate::frame::tests::build;
 use crate::ring::Ring;
 use crate::sii;
@@ -367,4 +368,108 @@ fn malformed_frames_are_counted_and_change_nothing() {
     let (_, wkc) = one(&mut r, 0, 0x3f, 0, vec![0]);
     assert_eq!(wkc, 0);
     assert_eq!(r.counters().unknown_commands, 1);
+}
+
+/// The torques and time step of each `step` call.
+type Steps = std::sync::Arc<std::sync::Mutex<Vec<(Vec<f64>, f64)>>>;
+
+/// An arm that records what the ring asks of it.
+struct RecordingArm {
+    dof: usize,
+    torques: Steps,
+}
+
+impl crate::joint::ArmModel for RecordingArm {
+    fn dof(&self) -> usize {
+        self.dof
+    }
+    fn step(&mut self, tau_nm: &[f64], dt_s: f64) {
+        self.torques.lock().unwrap().push((tau_nm.to_vec(), dt_s));
+    }
+    fn position_rad(&self, joint: usize) -> f64 {
+        joint as f64
+    }
+    fn velocity_rad_s(&self, _: usize) -> f64 {
+        0.0
+    }
+}
+
+#[test]
+fn the_ring_integrates_the_whole_arm_with_every_drives_torque_and_leaves_extra_joints_unpowered() {
+    use crate::drive::{Drive, DriveConfig};
+    use crate::sii::{SiiIdentity, SiiImage};
+    let torques = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+    let devices = (0..2u16)
+        .map(|p| {
+            let id = SiiIdentity {
+                vendor_id: 1,
+                product_code: 2,
+                revision: 3,
+                serial: u32::from(p) + 1,
+            };
+            Esc::new(
+                p,
+                2,
+                Drive::new(DriveConfig::default(), u32::from(p) + 1),
+                SiiImage::servo_drive(id, 0),
+            )
+        })
+        .collect();
+    let arm = RecordingArm {
+        dof: 3,
+        torques: torques.clone(),
+    };
+    let mut r = Ring::new(devices, Box::new(arm)).unwrap();
+    assert_eq!(
+        r.devices()[1].drive().position_counts(),
+        (131072.0 / std::f64::consts::TAU).floor() as i32,
+        "joint 1 at 1 rad"
+    );
+    assign_addresses(&mut r, 2);
+    for (i, addr) in [0x1000u16, 0x1001].into_iter().enumerate() {
+        to_pre_op(&mut r, addr);
+        to_op(&mut r, addr, 14 * i as u32, 28 + 5 * i as u32, 0);
+    }
+    let mut t = 0;
+    for cw in [0x00u16, 0x06, 0x07, 0x0f] {
+        let mut pdi = vec![0u8; 38];
+        for (i, torque) in [(0usize, 300i16), (1, -500)] {
+            let o = 28 + 5 * i;
+            pdi[o..o + 2].copy_from_slice(&cw.to_le_bytes());
+            pdi[o + 2..o + 4].copy_from_slice(&torque.to_le_bytes());
+            pdi[o + 4] = 10;
+        }
+        t += 1_000_000;
+        one(&mut r, t, LRW, 0, pdi);
+    }
+    torques.lock().unwrap().clear();
+    r.tick(t + 2_500_000);
+    let steps = torques.lock().unwrap().clone();
+    let total: f64 = steps.iter().map(|(_, dt)| dt).sum();
+    assert!(
+        (total - 2.5e-3).abs() < 1e-12,
+        "2.5 ms integrated: {steps:?}"
+    );
+    assert!(
+        steps.iter().all(|(_, dt)| *dt <= 1e-3 + 1e-15),
+        "sub-steps of at most 1 ms"
+    );
+    // 300 and -500 per mille of 10 Nm; the third joint has no drive.
+    assert_eq!(steps[0].0, [3.0, -5.0, 0.0]);
+    let too_few = vec![Esc::new(
+        0,
+        1,
+        Drive::new(DriveConfig::default(), 1),
+        SiiImage::servo_drive(
+            SiiIdentity {
+                vendor_id: 1,
+                product_code: 2,
+                revision: 3,
+                serial: 1,
+            },
+            0,
+        ),
+    )];
+    let small = RecordingArm { dof: 0, torques };
+    assert!(Ring::new(too_few, Box::new(small)).is_err());
 }
