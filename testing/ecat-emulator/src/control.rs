@@ -4,6 +4,9 @@
 //! ```text
 //! fault <position> [code]   trigger a drive fault (default 0x2310, over-current); answer "ok"
 //! status                    one "status ..." line per SubDevice, then "ok"
+//! cut <position>            pull the cable in front of <position>: it and all behind it stop
+//!                           seeing frames (they keep running); answer "ok"
+//! reconnect                 plug every cable back; answer "ok"
 //! quit                      stop the emulator
 //! ```
 //! Numbers are decimal or 0x-prefixed hex. A bad line is answered with "error <reason>".
@@ -20,6 +23,13 @@ pub enum ControlCommand {
     },
     /// Report every SubDevice.
     Status,
+    /// Cut the ring in front of the position.
+    Cut {
+        /// First SubDevice no longer reached.
+        position: usize,
+    },
+    /// Reconnect the whole ring.
+    Reconnect,
     /// Stop.
     Quit,
 }
@@ -31,7 +41,7 @@ pub enum ControlParseError {
     #[error("empty command")]
     Empty,
     /// Unknown first word.
-    #[error("unknown command {0:?} (fault, status, quit)")]
+    #[error("unknown command {0:?} (fault, status, cut, reconnect, quit)")]
     Unknown(String),
     /// A missing or bad argument.
     #[error("bad argument {0:?}")]
@@ -67,6 +77,15 @@ impl std::str::FromStr for ControlCommand {
                 ControlCommand::Fault { position, code }
             }
             "status" => ControlCommand::Status,
+            "cut" => {
+                let w = words
+                    .next()
+                    .ok_or_else(|| ControlParseError::Argument("position missing".into()))?;
+                let position = usize::try_from(number(w)?)
+                    .map_err(|_| ControlParseError::Argument(w.to_string()))?;
+                ControlCommand::Cut { position }
+            }
+            "reconnect" => ControlCommand::Reconnect,
             "quit" => ControlCommand::Quit,
             other => return Err(ControlParseError::Unknown(other.to_string())),
         };
@@ -99,6 +118,8 @@ mod tests {
         );
         assert_eq!(" status ".parse(), Ok(ControlCommand::Status));
         assert_eq!("quit".parse(), Ok(ControlCommand::Quit));
+        assert_eq!("cut 2".parse(), Ok(ControlCommand::Cut { position: 2 }));
+        assert_eq!("reconnect".parse(), Ok(ControlCommand::Reconnect));
     }
 
     #[test]

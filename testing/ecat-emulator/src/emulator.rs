@@ -172,6 +172,21 @@ pub fn execute(
                 c.frames, c.malformed, c.unknown_commands
             )?;
         }
+        ControlCommand::Cut { position } => {
+            if position < ring.devices().len() {
+                ring.cut_before(position);
+                tracing::info!(position, "ring cut");
+                writeln!(out, "ok")?;
+            } else {
+                writeln!(out, "error no SubDevice at position {position}")?;
+            }
+        }
+        ControlCommand::Reconnect => {
+            let n = ring.devices().len();
+            ring.cut_before(n);
+            tracing::info!("ring reconnected");
+            writeln!(out, "ok")?;
+        }
         ControlCommand::Quit => {
             writeln!(out, "ok")?;
             return Ok(false);

@@ -8,8 +8,8 @@
 //!
 //! The path of a frame: [`socket`] receives it, [`frame`] validates it, [`ring`] passes each
 //! datagram through every [`esc::Esc`], which uses [`fmmu`], [`sii`] and [`coe`]; behind each
-//! ESC sits a [`drive::Drive`] with its [`od`] (object dictionary), [`cia402`] state machine
-//! and the ring owns the arm ([`joint::ArmModel`]) the drives move. [`emulator`] is the process
+//! ESC sits a [`drive::Drive`] with its [`od`] (object dictionary) and [`cia402`] state machine;
+//! the ring owns the arm ([`joint::ArmModel`]) the drives move. [`emulator`] is the process
 //! loop, [`control`] its command channel.
 
 pub mod cia402;

@@ -47,6 +47,8 @@ pub struct Ring {
     arm: Box<dyn ArmModel>,
     torques_nm: Vec<f64>,
     last_advance_ns: Option<u64>,
+    /// How many SubDevices the frames reach (all, unless the cable is cut).
+    reachable: usize,
     counters: RingCounters,
 }
 
@@ -77,8 +79,10 @@ impl Ring {
             arm,
             torques_nm: vec![0.0; dof],
             last_advance_ns: None,
+            reachable: 0,
             counters: RingCounters::default(),
         };
+        ring.reachable = ring.devices.len();
         ring.publish_joint_states();
         Ok(ring)
     }
@@ -120,6 +124,22 @@ impl Ring {
         self.devices.get_mut(position)
     }
 
+    /// Pulls the cable in front of `position`: the SubDevices from there on no longer see
+    /// frames (they keep running: their watchdogs expire), the one before it closes its port 1.
+    /// `position` = the ring length reconnects everything.
+    pub fn cut_before(&mut self, position: usize) {
+        self.reachable = position.min(self.devices.len());
+        let reachable = self.reachable;
+        for (i, d) in self.devices.iter_mut().enumerate() {
+            d.set_downstream_link(i + 1 < reachable);
+        }
+    }
+
+    /// How many SubDevices the frames reach.
+    pub fn reachable(&self) -> usize {
+        self.reachable
+    }
+
     /// The counters.
     pub fn counters(&self) -> RingCounters {
         self.counters
@@ -145,6 +165,10 @@ impl Ring {
         };
         self.advance(now_ns);
         for d in &mut self.devices {
+            d.tick(now_ns);
+        }
+        let reachable = self.reachable;
+        for d in &mut self.devices[..reachable] {
             d.begin_frame(now_ns);
         }
         for &(at, len) in &layout.datagrams {
@@ -154,7 +178,7 @@ impl Ring {
             self.datagram(header, data, &mut wkc);
             tail[..2].copy_from_slice(&wkc.to_le_bytes());
         }
-        for d in &mut self.devices {
+        for d in &mut self.devices[..reachable] {
             d.end_frame();
         }
         // The first SubDevice sets the locally administered bit of the source address, which is
@@ -165,6 +189,7 @@ impl Ring {
     }
 
     fn datagram(&mut self, header: &mut [u8], data: &mut [u8], wkc: &mut u16) {
+        let devices = &mut self.devices[..self.reachable];
         let command = Command::from(header[0]);
         let mut adp = u16::from_le_bytes([header[2], header[3]]);
         let ado = u16::from_le_bytes([header[4], header[5]]);
@@ -175,7 +200,7 @@ impl Ring {
             Command::Unknown(_) => self.counters.unknown_commands += 1,
             Command::Aprd | Command::Apwr | Command::Aprw | Command::Armw => {
                 let mut reader_done = false;
-                for d in &mut self.devices {
+                for d in devices.iter_mut() {
                     let addressed = adp == 0;
                     adp = adp.wrapping_add(1);
                     if command == Command::Armw {
@@ -188,7 +213,7 @@ impl Ring {
             }
             Command::Fprd | Command::Fpwr | Command::Fprw | Command::Frmw => {
                 let mut reader_done = false;
-                for d in &mut self.devices {
+                for d in devices.iter_mut() {
                     let addressed = d.station_address() == adp;
                     if command == Command::Frmw {
                         rmw(d, addressed, &mut reader_done, ado, data, wkc);
@@ -200,7 +225,7 @@ impl Ring {
             Command::Brd | Command::Bwr | Command::Brw => {
                 if command != Command::Bwr {
                     // Reads are ORed into what the MainDevice sent.
-                    for d in &mut self.devices {
+                    for d in devices.iter_mut() {
                         let mut buf = vec![0u8; data.len()];
                         let read = d.read(ado, &mut buf);
                         let wrote = command == Command::Brw && d.write(ado, &original);
@@ -216,7 +241,7 @@ impl Ring {
                         adp = adp.wrapping_add(1);
                     }
                 } else {
-                    for d in &mut self.devices {
+                    for d in devices.iter_mut() {
                         if d.write(ado, &original) {
                             *wkc = wkc.wrapping_add(1);
                         }
@@ -231,7 +256,7 @@ impl Ring {
                     Command::Lwr => Logical::Write,
                     _ => Logical::ReadWrite,
                 };
-                for d in &mut self.devices {
+                for d in devices.iter_mut() {
                     let inc = d.logical(kind, logical, data);
                     *wkc = wkc.wrapping_add(inc);
                 }

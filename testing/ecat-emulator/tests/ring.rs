@@ -300,3 +300,40 @@ fn send_raw(ns: &Netns, frame: Vec<u8>) {
     .join()
     .expect("sender thread");
 }
+
+#[test]
+fn a_cut_cable_drops_the_working_counter_and_the_ring_recovers_after_reconnect() {
+    if !can_run("a_cut_cable_drops_the_working_counter_and_the_ring_recovers_after_reconnect") {
+        return;
+    }
+    let ns = Netns::create("cut");
+    let mut emulator = Emulator::start(&ns, 3);
+    let md = maindevice!(&ns);
+    futures_lite::future::block_on(async {
+        let group = bring_up(&md, 3).await.expect("bring-up");
+        let mut last = enable_all(&group, &md, torque_of).await;
+        assert_eq!(emulator.command("cut 2"), ["ok"]);
+        let (wkc, _) = cycle(&group, &md, &last, |i, _| (0x0f, torque_of(i))).await;
+        assert_eq!(wkc, 6, "drive 2 no longer counts");
+        // Drives 0 and 1 keep their process data; drive 2 sees none and its watchdog expires.
+        for _ in 0..150 {
+            let (wkc, now) = cycle(&group, &md, &last, |i, _| (0x0f, torque_of(i))).await;
+            assert_eq!(wkc, 6);
+            last = now;
+        }
+        let status = emulator.status();
+        assert_eq!(status[0]["al_status"], "0x0008");
+        assert_eq!(status[1]["al_status"], "0x0008");
+        assert_eq!(status[2]["al_status"], "0x0014");
+        assert_eq!(status[2]["torque_permille"], "0");
+        assert_eq!(emulator.command("reconnect"), ["ok"]);
+        let (wkc, _) = cycle(&group, &md, &last, |i, _| (0x0f, torque_of(i))).await;
+        assert_eq!(wkc, 9, "drive 2 back (SAFE-OP still takes outputs)");
+        let sd = group.subdevice(&md, 2).expect("drive 2");
+        sd.register_write(0x0120u16, 0x0018u16)
+            .await
+            .expect("acknowledge, OP");
+        let al: u16 = sd.register_read(0x0130u16).await.expect("AL status");
+        assert_eq!(al, 0x0008);
+    });
+}

@@ -63,6 +63,7 @@ pub struct EscStatus {
 pub struct Esc {
     position: u16,
     ring_len: u16,
+    downstream_link: bool,
     mem: Vec<u8>,
     sii: SiiImage,
     drive: Drive,
@@ -173,6 +174,7 @@ impl Esc {
         let mut esc = Self {
             position,
             ring_len,
+            downstream_link: position + 1 < ring_len,
             mem,
             sii,
             drive,
@@ -258,7 +260,13 @@ impl Esc {
     }
 
     fn has_downstream(&self) -> bool {
-        self.position + 1 < self.ring_len
+        self.downstream_link
+    }
+
+    /// Whether port 1 has a link to a next SubDevice (false: the loop closes here).
+    pub fn set_downstream_link(&mut self, link: bool) {
+        self.downstream_link = link;
+        self.update_dl_status();
     }
 
     fn watchdog_timeout_ns(&self) -> Option<u64> {

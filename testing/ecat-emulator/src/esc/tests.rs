@@ -473,3 +473,21 @@ fn the_ring_integrates_the_whole_arm_with_every_drives_torque_and_leaves_extra_j
     let small = RecordingArm { dof: 0, torques };
     assert!(Ring::new(too_few, Box::new(small)).is_err());
 }
+
+#[test]
+fn a_cut_ring_answers_only_up_to_the_cut_and_the_cut_off_subdevices_keep_running() {
+    let mut r = ring(3);
+    assign_addresses(&mut r, 3);
+    let dl = |r: &mut Ring, a: u16| {
+        let (d, _) = one(r, 0, FPRD, fp(a, 0x0110), vec![0; 2]);
+        u16::from_le_bytes([d[0], d[1]])
+    };
+    assert_ne!(dl(&mut r, 0x1000) & 0x0020, 0, "port 1 link");
+    r.cut_before(1);
+    assert_eq!(one(&mut r, 0, BRD, 0, vec![0]).1, 1);
+    assert_eq!(one(&mut r, 0, FPRD, fp(0x1002, 0x0010), vec![0; 2]).1, 0);
+    assert_eq!(dl(&mut r, 0x1000) & 0x0020, 0, "port 1 closed at the cut");
+    r.cut_before(3);
+    assert_eq!(one(&mut r, 0, BRD, 0, vec![0]).1, 3);
+    assert_ne!(dl(&mut r, 0x1000) & 0x0020, 0);
+}
