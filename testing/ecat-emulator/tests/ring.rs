@@ -248,6 +248,11 @@ fn a_link_down_leaves_the_emulator_running_its_watchdog_stops_torque_and_the_rin
     futures_lite::future::block_on(async {
         let group = bring_up(&md, 2).await.expect("bring-up");
         let mut last = enable_all(&group, &md, torque_of).await;
+        for sd in group.iter(&md) {
+            sd.register_write(0x0420u16, 1000u16)
+                .await
+                .expect("100 ms watchdog");
+        }
         set_link(&ns, "down");
         std::thread::sleep(Duration::from_millis(300));
         for (i, s) in emulator.status().iter().enumerate() {
@@ -255,6 +260,7 @@ fn a_link_down_leaves_the_emulator_running_its_watchdog_stops_torque_and_the_rin
             assert_eq!(s["al_status"], "0x0014", "drive {i}");
         }
         set_link(&ns, "up");
+        crate::support::wait_until_up(&ns);
         // Acknowledge the AL error and ask for OP again, reset the drive faults, enable.
         for sd in group.iter(&md) {
             sd.register_write(0x0120u16, 0x0018u16)
@@ -312,6 +318,11 @@ fn a_cut_cable_drops_the_working_counter_and_the_ring_recovers_after_reconnect()
     futures_lite::future::block_on(async {
         let group = bring_up(&md, 3).await.expect("bring-up");
         let mut last = enable_all(&group, &md, torque_of).await;
+        let drive2 = group.subdevice(&md, 2).expect("drive 2");
+        drive2
+            .register_write(0x0420u16, 500u16)
+            .await
+            .expect("50 ms watchdog");
         assert_eq!(emulator.command("cut 2"), ["ok"]);
         let (wkc, _) = cycle(&group, &md, &last, |i, _| (0x0f, torque_of(i))).await;
         assert_eq!(wkc, 6, "drive 2 no longer counts");

@@ -80,7 +80,30 @@ impl Netns {
         for dev in [MAIN_IF, SUB_IF] {
             ip(&["-n", &ns.name, "link", "set", dev, "up"]);
         }
+        wait_until_up(&ns);
         ns
+    }
+}
+
+/// `ip link set up` returns before the kernel has the carrier up (link watch runs later, later
+/// still on a loaded machine); frames sent before are dropped. Waits for both ends.
+pub fn wait_until_up(ns: &Netns) {
+    for dev in [MAIN_IF, SUB_IF] {
+        let deadline = std::time::Instant::now() + Duration::from_secs(5);
+        loop {
+            let out = Command::new("ip")
+                .args(["-n", &ns.name, "-o", "link", "show", "dev", dev])
+                .output()
+                .expect("ip link show");
+            if String::from_utf8_lossy(&out.stdout).contains("state UP") {
+                break;
+            }
+            assert!(
+                std::time::Instant::now() < deadline,
+                "{dev} not up after 5 s"
+            );
+            std::thread::sleep(Duration::from_millis(5));
+        }
     }
 }
 
@@ -269,8 +292,13 @@ pub fn towards_enabled(statusword: u16) -> u16 {
     }
 }
 
+/// Process data watchdog the tests run with unless they test it: 500 ms (5000 x 100 us), long
+/// enough for a loaded test machine, where a cycle can stall for more than the 100 ms default.
+pub const TEST_WATCHDOG: u16 = 5000;
+
 /// Brings the ring up as the bridge will: discovery with SII names and identity, PDO mapping
-/// over CoE, rated torque read, CST mode, OP. Errors name what is wrong.
+/// over CoE, rated torque read, CST mode, the watchdog time ([`TEST_WATCHDOG`]), OP. Errors
+/// name what is wrong.
 pub async fn bring_up(md: &MainDevice<'static>, expected: usize) -> Result<OpGroup, String> {
     let group = md
         .init_single_group::<MAX_SUBDEVICES, MAX_PDI>(ethercat_now)
@@ -323,6 +351,9 @@ pub async fn bring_up(md: &MainDevice<'static>, expected: usize) -> Result<OpGro
             .await
             .map_err(e("0x1C13 assign"))?;
         sd.sdo_write(0x6060, 0, 10u8).await.map_err(e("0x6060"))?;
+        sd.register_write(0x0420u16, TEST_WATCHDOG)
+            .await
+            .map_err(e("watchdog time 0x0420"))?;
         let rated: u32 = sd.sdo_read(0x6076, 0).await.map_err(e("0x6076"))?;
         if rated != 10_000 {
             return Err(format!("SubDevice {i}: rated torque {rated} mNm"));
