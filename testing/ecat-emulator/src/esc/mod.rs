@@ -7,13 +7,21 @@
 //! data watchdog. The frame is processed in three steps: [`Esc::begin_frame`] (time, inputs),
 //! the datagram accesses, [`Esc::end_frame`] (AL requests, outputs, mailbox), like an ESC whose
 //! application runs between two frames.
+//!
+//! Here: memory, access rules, FMMU mapping and the frame steps; [`registers`] the addresses;
+//! `al_state` the AL state machine, `sii_access` the SII interface, `dc` the time registers,
+//! `watchdog` the process data watchdog.
 
+mod al_state;
+mod dc;
 pub mod registers;
+mod sii_access;
+mod watchdog;
 
 use crate::coe::{CoeServer, MailboxReply};
 use crate::drive::Drive;
 use crate::fmmu::Fmmu;
-use crate::sii::{self, SiiImage};
+use crate::sii::SiiImage;
 use registers as reg;
 use registers::{al, al_code, sm};
 use std::collections::VecDeque;
@@ -255,10 +263,6 @@ impl Esc {
         Fmmu::decode(&raw)
     }
 
-    fn local_time(&self, now_ns: u64) -> u64 {
-        now_ns.wrapping_add(self.clock_offset_ns)
-    }
-
     fn has_downstream(&self) -> bool {
         self.downstream_link
     }
@@ -267,13 +271,6 @@ impl Esc {
     pub fn set_downstream_link(&mut self, link: bool) {
         self.downstream_link = link;
         self.update_dl_status();
-    }
-
-    fn watchdog_timeout_ns(&self) -> Option<u64> {
-        let divider = u64::from(get_u16(&self.mem, reg::WATCHDOG_DIVIDER));
-        let time = u64::from(get_u16(&self.mem, reg::WATCHDOG_PROCESS_DATA));
-        let sm2 = self.sync_manager(2);
-        (time > 0 && sm2.control & sm::CONTROL_WATCHDOG != 0).then(|| (divider + 2) * 40 * time)
     }
 
     /// Time passes without a frame (the emulator's idle tick): the watchdog.
@@ -360,78 +357,6 @@ impl Esc {
         }
     }
 
-    fn check_watchdog(&mut self, now_ns: u64) {
-        if !matches!(self.al_state, al::SAFE_OP | al::OP) || self.watchdog_expired {
-            return;
-        }
-        let Some(timeout) = self.watchdog_timeout_ns() else {
-            return;
-        };
-        if now_ns.saturating_sub(self.watchdog_last_ns) <= timeout {
-            return;
-        }
-        self.watchdog_expired = true;
-        self.watchdog_expirations = self.watchdog_expirations.saturating_add(1);
-        let counter = &mut self.mem[usize::from(reg::WATCHDOG_COUNTER_PD)];
-        *counter = counter.saturating_add(1);
-        put_u16(&mut self.mem, reg::WATCHDOG_STATUS, 0);
-        tracing::warn!(
-            position = self.position,
-            "process data watchdog expired: torque off"
-        );
-        self.drive.watchdog_expired();
-        if self.al_state == al::OP {
-            self.set_al_status(al::SAFE_OP, true, al_code::SM_WATCHDOG);
-        }
-    }
-
-    fn restart_watchdog(&mut self) {
-        self.watchdog_last_ns = self.now_ns;
-        self.watchdog_expired = false;
-        put_u16(&mut self.mem, reg::WATCHDOG_STATUS, 1);
-    }
-
-    fn set_al_status(&mut self, state: u8, error: bool, code: u16) {
-        let left_op = self.al_state == al::OP && state != al::OP;
-        self.al_state = state;
-        self.al_error = error;
-        put_u16(
-            &mut self.mem,
-            reg::AL_STATUS,
-            u16::from(state) | if error { al::ERROR } else { 0 },
-        );
-        put_u16(&mut self.mem, reg::AL_STATUS_CODE, code);
-        // Which sync managers the application (PDI) lets run in this state.
-        for n in 0..reg::NUM_SMS {
-            let active = match state {
-                al::INIT => false,
-                al::PRE_OP => n < 2,
-                _ => true,
-            };
-            let pdi = reg::SM_BASE + 8 * n as u16 + sm::PDI_CONTROL;
-            self.mem[usize::from(pdi)] = if active { 0 } else { sm::PDI_DEACTIVATE };
-            if !active {
-                self.deactivated(n);
-            }
-        }
-        if left_op {
-            self.drive.outputs_invalid();
-        }
-    }
-
-    fn deactivated(&mut self, n: usize) {
-        match n {
-            0 => self.sm0_full = false,
-            1 => {
-                self.sm1_full = false;
-                self.replies.clear();
-                self.coe.reset();
-            }
-            _ => {}
-        }
-        self.set_sm_status(n);
-    }
-
     fn set_sm_status(&mut self, n: usize) {
         let full = match n {
             0 => self.sm0_full,
@@ -454,110 +379,6 @@ impl Esc {
         }
         v |= 1 << 12 | 1 << 14; // ports 2 and 3 closed
         put_u16(&mut self.mem, reg::DL_STATUS, v);
-    }
-
-    fn update_sii_status(&mut self, errors: u16) {
-        // Read size 8 bytes (bit 6), two address bytes (bit 7), never busy.
-        put_u16(&mut self.mem, reg::SII_CONTROL, 0x00c0 | errors);
-    }
-
-    /// The AL state machine (ETG.1000.6 section 6.4.1), on a write to AL control.
-    fn al_control(&mut self, request: u16) {
-        let ack = request & al::ERROR != 0;
-        if self.al_error && !ack {
-            // An error must be acknowledged before the next state request is taken.
-            return;
-        }
-        let requested = (request & 0x0f) as u8;
-        let current = self.al_state;
-        let result = match (current, requested) {
-            (_, al::INIT) => Ok(al::INIT),
-            (al::INIT, al::PRE_OP) => self.check_mailbox_sms().map(|()| al::PRE_OP),
-            (_, al::BOOT) => Err(al_code::BOOT_NOT_SUPPORTED),
-            (al::PRE_OP | al::SAFE_OP | al::OP, al::PRE_OP) => Ok(al::PRE_OP),
-            (al::PRE_OP, al::SAFE_OP) => self.check_process_data_sms().map(|()| al::SAFE_OP),
-            (al::SAFE_OP | al::OP, al::SAFE_OP) => Ok(al::SAFE_OP),
-            (al::SAFE_OP | al::OP, al::OP) => Ok(al::OP),
-            (_, al::PRE_OP | al::SAFE_OP | al::OP) => Err(al_code::INVALID_STATE_CHANGE),
-            _ => Err(al_code::UNKNOWN_STATE),
-        };
-        match result {
-            Ok(state) => {
-                if matches!(state, al::SAFE_OP | al::OP) && state != current {
-                    self.restart_watchdog();
-                }
-                self.set_al_status(state, false, al_code::NONE);
-                tracing::debug!(position = self.position, state, "AL state");
-            }
-            Err(code) => {
-                tracing::debug!(
-                    position = self.position,
-                    requested,
-                    code,
-                    "AL state change refused"
-                );
-                self.set_al_status(current, true, code);
-            }
-        }
-    }
-
-    fn check_mailbox_sms(&self) -> Result<(), u16> {
-        let expected = [(sii::MBX_OUT_START, true), (sii::MBX_IN_START, false)];
-        for (n, (start, writes)) in expected.into_iter().enumerate() {
-            let s = self.sync_manager(n);
-            let active = self.mem[usize::from(reg::SM_BASE + 8 * n as u16 + sm::ACTIVATE)]
-                & sm::ACTIVATE_ENABLE
-                != 0;
-            if !active
-                || s.start != start
-                || s.len != sii::MBX_LEN
-                || !s.is_mailbox()
-                || s.maindevice_writes() != writes
-            {
-                return Err(al_code::INVALID_MAILBOX_CONFIG);
-            }
-        }
-        Ok(())
-    }
-
-    fn check_process_data_sms(&self) -> Result<(), u16> {
-        let expected = [
-            (
-                2,
-                sii::PD_OUT_START,
-                true,
-                self.drive.output_len(),
-                al_code::INVALID_OUTPUT_CONFIG,
-            ),
-            (
-                3,
-                sii::PD_IN_START,
-                false,
-                self.drive.input_len(),
-                al_code::INVALID_INPUT_CONFIG,
-            ),
-        ];
-        for (n, start, writes, len, code) in expected {
-            let s = self.sync_manager(n);
-            let active = self.mem[usize::from(reg::SM_BASE + 8 * n as u16 + sm::ACTIVATE)]
-                & sm::ACTIVATE_ENABLE
-                != 0;
-            if len == 0 {
-                if active {
-                    return Err(code);
-                }
-                continue;
-            }
-            if !active
-                || s.start != start
-                || usize::from(s.len) != len
-                || s.is_mailbox()
-                || s.maindevice_writes() != writes
-            {
-                return Err(code);
-            }
-        }
-        Ok(())
     }
 
     /// Whether the MainDevice may write the byte at `a` (the state before the write).
@@ -695,78 +516,6 @@ impl Esc {
             self.restart_watchdog();
         }
         true
-    }
-
-    fn sii_command(&mut self, control: u16) {
-        if self.mem[usize::from(reg::SII_CONFIG)] & 0x01 != 0 {
-            // The PDI owns the SII: EtherCAT commands are not executed.
-            return;
-        }
-        let commands = control & 0x0700;
-        let address = get_u32(&self.mem, reg::SII_ADDRESS);
-        const COMMAND_ERROR: u16 = 1 << 13;
-        const WRITE_ERROR: u16 = 1 << 14;
-        let errors = match commands {
-            0 => 0,
-            0x0100 => {
-                let data: [u8; 8] = self.sii.read(address);
-                let at = usize::from(reg::SII_DATA);
-                self.mem[at..at + 8].copy_from_slice(&data);
-                0
-            }
-            0x0200 => {
-                let value = get_u16(&self.mem, reg::SII_DATA);
-                if control & 0x0001 == 0 {
-                    WRITE_ERROR
-                } else if self.sii.write_word(address, value) {
-                    0
-                } else {
-                    COMMAND_ERROR
-                }
-            }
-            0x0400 => {
-                put_u16(&mut self.mem, reg::STATION_ALIAS, self.sii.alias());
-                0
-            }
-            _ => COMMAND_ERROR,
-        };
-        self.update_sii_status(errors);
-    }
-
-    fn latch_receive_times(&mut self) {
-        let t0 = self.now_ns + u64::from(self.position) * HOP_DELAY_NS;
-        let port0 = self.local_time(t0);
-        // The frame returns through port 1 after the rest of the ring.
-        let back = 2 * u64::from(self.ring_len - self.position - 1) * HOP_DELAY_NS;
-        let port1 = if self.has_downstream() {
-            self.local_time(t0 + back) as u32
-        } else {
-            0
-        };
-        let at = usize::from(reg::DC_TIME_PORT0);
-        self.mem[at..at + 4].copy_from_slice(&(port0 as u32).to_le_bytes());
-        self.mem[at + 4..at + 8].copy_from_slice(&port1.to_le_bytes());
-        self.mem[at + 8..at + 16].fill(0);
-        put_u64(&mut self.mem, reg::DC_RECEIVE_TIME, port0);
-    }
-
-    fn system_time_written(&mut self, data: &[u8]) {
-        // Drift compensation: the difference to the reference is measured and reported
-        // (0x092C, sign-magnitude); the local clock is not steered (there is no drift here).
-        let mut raw = [0u8; 8];
-        let n = data.len().min(8);
-        raw[..n].copy_from_slice(&data[..n]);
-        let received = u64::from_le_bytes(raw) as u32;
-        let delay = get_u32(&self.mem, reg::DC_TRANSMISSION_DELAY);
-        let own = get_u64(&self.mem, reg::DC_SYSTEM_TIME) as u32;
-        let diff = own.wrapping_sub(received.wrapping_add(delay)) as i32;
-        let encoded = if diff < 0 {
-            0x8000_0000 | diff.unsigned_abs()
-        } else {
-            diff as u32
-        };
-        let at = usize::from(reg::DC_SYSTEM_TIME_DIFFERENCE);
-        self.mem[at..at + 4].copy_from_slice(&encoded.to_le_bytes());
     }
 
     /// A logical access: the FMMUs map the datagram onto this ESC's memory. Returns the working
