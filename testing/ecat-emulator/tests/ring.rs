@@ -25,11 +25,20 @@ fn discover_configure_and_drive(
             .expect("bring-up");
         let mut last = enable_all(&group, &md, torque_of).await;
         let start: Vec<i32> = last.iter().map(|s| s.position_counts).collect();
+        let mut round_trips = Vec::with_capacity(300);
         for _ in 0..300 {
             let (wkc, now) = cycle(&group, &md, &last, |i, _| (0x0f, torque_of(i))).await;
+            round_trips.push(crate::support::LAST_ROUND_TRIP.with(|c| c.get()));
             assert_eq!(wkc, 3 * subdevices);
             last = now;
         }
+        round_trips.sort();
+        eprintln!(
+            "{subdevices} SubDevices: process data round trip (ethercrab tx_rx over veth) median {:?}, p99 {:?}, max {:?}",
+            round_trips[150],
+            round_trips[297],
+            round_trips[299]
+        );
         for (i, s) in last.iter().enumerate() {
             assert!(s.operation_enabled(), "drive {i}: {s:?}");
             assert_eq!(s.torque_permille, torque_of(i), "drive {i} torque actual");

@@ -376,6 +376,11 @@ pub async fn bring_up(md: &MainDevice<'static>, expected: usize) -> Result<OpGro
     Ok(group)
 }
 
+thread_local! {
+    /// Duration of the last `tx_rx` of [`cycle`] on this thread.
+    pub static LAST_ROUND_TRIP: std::cell::Cell<Duration> = const { std::cell::Cell::new(Duration::ZERO) };
+}
+
 /// One cycle: `command(i, inputs of the last cycle) -> (controlword, torque per mille)` is written
 /// to every drive, then one exchange. Returns the working counter and the new inputs.
 pub async fn cycle(
@@ -391,7 +396,9 @@ pub async fn cycle(
         o[2..4].copy_from_slice(&torque.to_le_bytes());
         o[4] = 10;
     }
+    let t0 = std::time::Instant::now();
     let response = group.tx_rx(md).await.expect("tx/rx");
+    LAST_ROUND_TRIP.with(|c| c.set(t0.elapsed()));
     let inputs = group
         .iter(md)
         .map(|sd| Inputs::decode(&sd.inputs_raw()))
