@@ -6,6 +6,12 @@
 
 use crate::cia402::{PowerState, PowerStateMachine};
 use crate::od::PdoAssignment;
+/// Synchronisation type of 0x1C32:01/0x1C33:01: free run.
+pub const SYNC_MODE_FREE_RUN: u16 = 0;
+/// Synchronisation type of 0x1C32:01/0x1C33:01: DC synchronous with SYNC0.
+pub const SYNC_MODE_DC_SYNC0: u16 = 2;
+/// Shortest cycle the emulated drive claims (0x1C32:05) [ns].
+pub const MIN_CYCLE_NS: u32 = 250_000;
 /// Mode of operation: cyclic synchronous torque.
 pub const MODE_CST: i8 = 10;
 /// Error code of the fault taken when process data stop arriving (CiA 301 0x8130, life guard or
@@ -84,6 +90,10 @@ pub struct Drive {
     pub(crate) rx: PdoAssignment,
     pub(crate) tx: PdoAssignment,
     pub(crate) serial: u32,
+    /// 0x1C32:01 / 0x1C33:01 synchronisation type (0 free run, 2 DC SYNC0).
+    pub(crate) sync_mode: [u16; 2],
+    /// 0x1C32:02 / 0x1C33:02 cycle time [ns] as the MainDevice configured it.
+    pub(crate) sync_cycle_ns: [u32; 2],
 }
 
 impl std::fmt::Debug for Drive {
@@ -114,7 +124,14 @@ impl Drive {
             rx: PdoAssignment::default_rx(),
             tx: PdoAssignment::default_tx(),
             serial,
+            sync_mode: [0; 2],
+            sync_cycle_ns: [0; 2],
         }
+    }
+
+    /// Whether the MainDevice selected DC synchronous operation (0x1C32:01 = 2).
+    pub fn dc_sync_mode(&self) -> bool {
+        self.sync_mode[0] == SYNC_MODE_DC_SYNC0
     }
 
     /// The statusword (0x6041).

@@ -152,7 +152,7 @@ pub fn execute(
                 let s = d.status();
                 writeln!(
                     out,
-                    "status position={} address={:#06x} al_status={:#06x} al_code={:#06x} statusword={:#06x} error_code={:#06x} position_counts={} torque_permille={} watchdog_expirations={} mailbox_errors={}",
+                    "status position={} address={:#06x} al_status={:#06x} al_code={:#06x} statusword={:#06x} error_code={:#06x} position_counts={} torque_permille={} watchdog_expirations={} mailbox_errors={} sync0_events={}",
                     s.position,
                     s.station_address,
                     s.al_status,
@@ -162,7 +162,8 @@ pub fn execute(
                     s.position_counts,
                     s.torque_permille,
                     s.watchdog_expirations,
-                    s.mailbox_errors
+                    s.mailbox_errors,
+                    s.sync0_events
                 )?;
             }
             let c = ring.counters();
@@ -214,7 +215,11 @@ pub fn run(config: &EmulatorConfig, stop: &AtomicBool) -> Result<RingCounters, R
     let mut line_buf = Vec::new();
     let mut frame = vec![0u8; 9216];
     while !stop.load(Ordering::Relaxed) {
-        let (frame_ready, stdin_ready) = socket.wait(stdin_open.then_some(0), TICK)?;
+        // Wake for the next SYNC0 pulse if it comes before the idle tick.
+        let timeout = ring
+            .next_sync0_in(now_ns())
+            .map_or(TICK, |ns| TICK.min(Duration::from_nanos(ns)));
+        let (frame_ready, stdin_ready) = socket.wait(stdin_open.then_some(0), timeout)?;
         ring.tick(now_ns());
         if frame_ready {
             loop {

@@ -4,7 +4,7 @@
 //! SDO access and the PDO images use the same `read_object`/`write_object`; which objects can
 //! be mapped, and in which direction, is [`mappable`].
 
-use crate::drive::{Drive, MODE_CST};
+use crate::drive::{Drive, MIN_CYCLE_NS, MODE_CST, SYNC_MODE_DC_SYNC0, SYNC_MODE_FREE_RUN};
 use crate::sii;
 
 /// Default RxPDO 0x1600: controlword 0x6040 (u16), target torque 0x6071 (i16), mode 0x6060 (i8).
@@ -347,6 +347,20 @@ impl Drive {
             },
             0x1c12 => self.rx.read_assign(sub),
             0x1c13 => self.tx.read_assign(sub),
+            0x1c32 | 0x1c33 => {
+                let i = usize::from(index - 0x1c32);
+                match sub {
+                    0 => Ok(Value::U8(9)),
+                    1 => Ok(Value::U16(self.sync_mode[i])),
+                    2 => Ok(Value::U32(self.sync_cycle_ns[i])),
+                    3 => Ok(Value::U32(0)),
+                    // Free run and DC SYNC0.
+                    4 => Ok(Value::U16(0x0005)),
+                    5 => Ok(Value::U32(MIN_CYCLE_NS)),
+                    6 | 9 => Ok(Value::U32(0)),
+                    _ => Err(abort::NO_SUBINDEX),
+                }
+            }
             0x603f => only_sub0(Value::U16(self.error_code())),
             0x6040 => only_sub0(Value::U16(self.controlword)),
             0x6041 => only_sub0(Value::U16(self.statusword())),
@@ -394,6 +408,35 @@ impl Drive {
             0x1a00..=0x1a01 => self.tx.write_mapping(index, sub, data),
             0x1c12 => self.rx.write_assign(sub, data),
             0x1c13 => self.tx.write_assign(sub, data),
+            0x1c32 | 0x1c33 if !config_allowed => {
+                self.read_object(index, sub)?;
+                Err(abort::DEVICE_STATE)
+            }
+            0x1c32 | 0x1c33 => {
+                let i = usize::from(index - 0x1c32);
+                match sub {
+                    1 => {
+                        let mode = u16_of(data)?;
+                        if mode != SYNC_MODE_FREE_RUN && mode != SYNC_MODE_DC_SYNC0 {
+                            return Err(abort::VALUE_RANGE);
+                        }
+                        self.sync_mode[i] = mode;
+                        Ok(())
+                    }
+                    2 => {
+                        let cycle = u32_of(data)?;
+                        if cycle != 0 && cycle < MIN_CYCLE_NS {
+                            return Err(abort::VALUE_RANGE);
+                        }
+                        self.sync_cycle_ns[i] = cycle;
+                        Ok(())
+                    }
+                    _ => {
+                        self.read_object(index, sub)?;
+                        Err(abort::READ_ONLY)
+                    }
+                }
+            }
             0x6040 | 0x6060 | 0x6071 | 0x6072 => self.write_object_value(index, sub, data),
             _ => {
                 self.read_object(index, sub)?;
@@ -478,6 +521,30 @@ mod tests {
         assert_eq!(
             d.write_object(0x1600, 0, &[1], PRE_OP),
             Err(abort::NOT_MAPPABLE)
+        );
+    }
+
+    #[test]
+    fn the_sync_manager_parameters_select_dc_synchronous_operation() {
+        let mut d = drive();
+        assert!(!d.dc_sync_mode());
+        assert_eq!(
+            d.write_object(0x1c32, 1, &1u16.to_le_bytes(), PRE_OP),
+            Err(abort::VALUE_RANGE)
+        );
+        d.write_object(0x1c32, 1, &2u16.to_le_bytes(), PRE_OP)
+            .unwrap();
+        d.write_object(0x1c32, 2, &1_000_000u32.to_le_bytes(), PRE_OP)
+            .unwrap();
+        assert!(d.dc_sync_mode());
+        assert_eq!(d.read_object(0x1c32, 4), Ok(Value::U16(0x0005)));
+        assert_eq!(
+            d.write_object(0x1c32, 2, &1000u32.to_le_bytes(), PRE_OP),
+            Err(abort::VALUE_RANGE)
+        );
+        assert_eq!(
+            d.write_object(0x1c32, 5, &0u32.to_le_bytes(), PRE_OP),
+            Err(abort::READ_ONLY)
         );
     }
 

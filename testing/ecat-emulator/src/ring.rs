@@ -135,6 +135,14 @@ impl Ring {
         }
     }
 
+    /// Emulator time [ns] until the next SYNC0 pulse of any SubDevice, if one is armed.
+    pub fn next_sync0_in(&self, now_ns: u64) -> Option<u64> {
+        self.devices
+            .iter()
+            .filter_map(|d| d.next_sync0_in(now_ns))
+            .min()
+    }
+
     /// How many SubDevices the frames reach.
     pub fn reachable(&self) -> usize {
         self.reachable

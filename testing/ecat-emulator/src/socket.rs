@@ -144,10 +144,13 @@ impl RawSocket {
                 revents: 0,
             },
         ];
-        let ms = timeout.as_millis().min(i32::MAX as u128) as i32;
-        // SAFETY: `fds` is a valid array of 2 pollfd for the duration of the call; a negative
-        // fd is ignored by poll.
-        let rc = unsafe { libc::poll(fds.as_mut_ptr(), 2, ms) };
+        let ts = libc::timespec {
+            tv_sec: timeout.as_secs().min(i64::MAX as u64) as libc::time_t,
+            tv_nsec: libc::c_long::from(timeout.subsec_nanos() as i32),
+        };
+        // SAFETY: `fds` is a valid array of 2 pollfd and `ts` a valid timespec for the duration
+        // of the call; a negative fd is ignored; a null signal mask keeps the current one.
+        let rc = unsafe { libc::ppoll(fds.as_mut_ptr(), 2, &ts, std::ptr::null()) };
         if rc < 0 {
             let e = io::Error::last_os_error();
             if e.kind() == io::ErrorKind::Interrupted {

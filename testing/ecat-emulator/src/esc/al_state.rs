@@ -127,6 +127,9 @@ impl Esc {
                 al_code::INVALID_INPUT_CONFIG,
             ),
         ];
+        if self.drive.dc_sync_mode() && self.sync0_next.is_none() {
+            return Err(al_code::INVALID_DC_SYNC_CONFIG);
+        }
         for (n, start, writes, len, code) in expected {
             let s = self.sync_manager(n);
             let active = self.mem[usize::from(reg::SM_BASE + 8 * n as u16 + sm::ACTIVATE)]

@@ -65,6 +65,8 @@ pub struct EscStatus {
     pub watchdog_expirations: u32,
     /// Malformed mailbox requests answered with a mailbox error.
     pub mailbox_errors: u64,
+    /// SYNC0 pulses so far.
+    pub sync0_events: u64,
 }
 
 /// One emulated SubDevice.
@@ -83,6 +85,11 @@ pub struct Esc {
     sm1_full: bool,
     replies: VecDeque<Vec<u8>>,
     outputs_written: bool,
+    /// Outputs written since the last SYNC0 pulse (DC synchronous mode only).
+    pending_outputs: Option<Vec<u8>>,
+    /// System time of the next SYNC0 pulse, when SYNC0 is active.
+    sync0_next: Option<u64>,
+    sync0_events: u64,
     watchdog_last_ns: u64,
     watchdog_expired: bool,
     watchdog_expirations: u32,
@@ -194,6 +201,9 @@ impl Esc {
             sm1_full: false,
             replies: VecDeque::new(),
             outputs_written: false,
+            pending_outputs: None,
+            sync0_next: None,
+            sync0_events: 0,
             watchdog_last_ns: 0,
             watchdog_expired: false,
             watchdog_expirations: 0,
@@ -241,6 +251,7 @@ impl Esc {
             torque_permille: self.drive.torque_actual_permille(),
             watchdog_expirations: self.watchdog_expirations,
             mailbox_errors: self.mailbox_errors,
+            sync0_events: self.sync0_events,
         }
     }
 
@@ -273,10 +284,23 @@ impl Esc {
         self.update_dl_status();
     }
 
-    /// Time passes without a frame (the emulator's idle tick): the watchdog.
+    /// Time passes without a frame (the emulator's idle tick): the watchdog, SYNC0.
     pub fn tick(&mut self, now_ns: u64) {
         self.now_ns = now_ns;
         self.check_watchdog(now_ns);
+        if self.check_sync0(now_ns) && self.dc_synchronous() {
+            // The application runs on SYNC0: outputs written since the last pulse take effect,
+            // inputs are sampled.
+            if let Some(data) = self.pending_outputs.take() {
+                self.drive.write_outputs(&data, self.al_state == al::OP);
+            }
+            self.sample_inputs();
+        }
+    }
+
+    /// Whether the drive runs DC synchronous: SYNC0 active and sync mode 2 in 0x1C32:01.
+    pub(super) fn dc_synchronous(&self) -> bool {
+        self.sync0_next.is_some() && self.drive.dc_sync_mode()
     }
 
     /// A frame arrives at this SubDevice at `now_ns` (emulator time at the ring's entry).
@@ -301,7 +325,11 @@ impl Esc {
             self.outputs_written = false;
             let sm2 = self.sync_manager(2);
             let data = self.mem[sm2.range()].to_vec();
-            self.drive.write_outputs(&data, self.al_state == al::OP);
+            if self.dc_synchronous() {
+                self.pending_outputs = Some(data);
+            } else {
+                self.drive.write_outputs(&data, self.al_state == al::OP);
+            }
         }
         if self.sm0_full {
             self.sm0_full = false;
@@ -348,7 +376,14 @@ impl Esc {
         self.set_sm_status(1);
     }
 
+    /// Free run: inputs follow the drive at every frame. DC synchronous: at SYNC0 only.
     fn refresh_inputs(&mut self) {
+        if !self.dc_synchronous() {
+            self.sample_inputs();
+        }
+    }
+
+    fn sample_inputs(&mut self) {
         let sm3 = self.sync_manager(3);
         if sm3.enabled && sm3.len > 0 && matches!(self.al_state, al::SAFE_OP | al::OP) {
             let mut buf = vec![0u8; usize::from(sm3.len)];
@@ -506,6 +541,12 @@ impl Esc {
         }
         if touches(reg::DC_SYSTEM_TIME, 8) && a == usize::from(reg::DC_SYSTEM_TIME) && len >= 4 {
             self.system_time_written(data);
+        }
+        if touches(reg::DC_SYNC_ACTIVE, 1)
+            || touches(reg::DC_SYNC0_CYCLE, 4)
+            || touches(reg::DC_SYNC_START_TIME, 8)
+        {
+            self.sync0_configure();
         }
         if fills_mailbox {
             self.sm0_full = true;

@@ -123,6 +123,8 @@ pub mod al_code {
     pub const INVALID_OUTPUT_CONFIG: u16 = 0x001D;
     /// Invalid input configuration.
     pub const INVALID_INPUT_CONFIG: u16 = 0x001E;
+    /// Invalid DC SYNC configuration.
+    pub const INVALID_DC_SYNC_CONFIG: u16 = 0x0030;
 }
 
 /// Sync manager register layout (8 bytes from `SM_BASE + 8 n`).

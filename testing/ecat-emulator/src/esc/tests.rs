@@ -491,3 +491,120 @@ fn a_cut_ring_answers_only_up_to_the_cut_and_the_cut_off_subdevices_keep_running
     assert_eq!(one(&mut r, 0, BRD, 0, vec![0]).1, 3);
     assert_ne!(dl(&mut r, 0x1000) & 0x0020, 0);
 }
+
+#[test]
+fn in_dc_synchronous_mode_outputs_take_effect_and_inputs_are_sampled_at_sync0() {
+    use crate::od::WriteSource;
+    let mut r = ring(1);
+    assign_addresses(&mut r, 1);
+    to_pre_op(&mut r, 0x1000);
+    let pre_op = WriteSource::Sdo { pre_op: true };
+    let drive = r.device_mut(0).unwrap().drive_mut();
+    drive
+        .write_object(0x1c32, 1, &2u16.to_le_bytes(), pre_op)
+        .unwrap();
+    // Sync mode 2 without SYNC0 running: SAFE-OP is refused.
+    one(
+        &mut r,
+        0,
+        FPWR,
+        fp(0x1000, 0x0810),
+        sm_config(sii::PD_OUT_START, 5, 0x64, true),
+    );
+    one(
+        &mut r,
+        0,
+        FPWR,
+        fp(0x1000, 0x0818),
+        sm_config(sii::PD_IN_START, 14, 0x20, true),
+    );
+    request_state(&mut r, 0x1000, 4);
+    let (code, _) = one(&mut r, 0, FPRD, fp(0x1000, 0x0134), vec![0; 2]);
+    assert_eq!(u16::from_le_bytes([code[0], code[1]]), 0x0030);
+    request_state(&mut r, 0x1000, 0x12);
+    // SYNC0 every 1 ms from system time + 10 ms.
+    let (st, _) = one(&mut r, 0, FPRD, fp(0x1000, 0x0910), vec![0; 8]);
+    let start = u64::from_le_bytes(st.try_into().unwrap()) + 10_000_000;
+    one(
+        &mut r,
+        0,
+        FPWR,
+        fp(0x1000, 0x0990),
+        start.to_le_bytes().to_vec(),
+    );
+    one(
+        &mut r,
+        0,
+        FPWR,
+        fp(0x1000, 0x09a0),
+        1_000_000u32.to_le_bytes().to_vec(),
+    );
+    one(&mut r, 0, FPWR, fp(0x1000, 0x0981), vec![0x03]);
+    to_op(&mut r, 0x1000, 0, 14, 0);
+    assert!(r.next_sync0_in(0).unwrap() > 9_000_000);
+    // Outputs in one frame just after a pulse; the drive takes them at the next pulse.
+    let frame = |r: &mut Ring, t: u64, cw: u16| {
+        let mut pdi = vec![0u8; 19];
+        pdi[14..16].copy_from_slice(&cw.to_le_bytes());
+        pdi[16..18].copy_from_slice(&100i16.to_le_bytes());
+        pdi[18] = 10;
+        one(r, t, LRW, 0, pdi).0
+    };
+    let mut t = 10_100_000;
+    for cw in [0x00u16, 0x06, 0x07, 0x0f] {
+        frame(&mut r, t, cw);
+        t += 1_000_000;
+        r.tick(t);
+    }
+    assert_eq!(r.devices()[0].drive().torque_actual_permille(), 100);
+    let sw = r.devices()[0].drive().statusword();
+    assert_eq!(sw & 0x6f, 0x27);
+    // A new controlword right after a pulse: nothing changes until the next pulse, and the
+    // inputs still show the sample of the last pulse.
+    let inputs = frame(&mut r, t + 100_000, 0x07);
+    assert_eq!(u16::from_le_bytes([inputs[0], inputs[1]]) & 0x6f, 0x27);
+    r.tick(t + 500_000);
+    assert_eq!(
+        r.devices()[0].drive().power_state(),
+        crate::cia402::PowerState::OperationEnabled
+    );
+    r.tick(t + 1_000_000);
+    assert_eq!(
+        r.devices()[0].drive().power_state(),
+        crate::cia402::PowerState::SwitchedOn
+    );
+    assert!(r.devices()[0].status().sync0_events >= 4);
+}
+
+#[test]
+fn a_reference_time_write_steers_the_clock_onto_the_reference() {
+    let mut r = ring(3);
+    assign_addresses(&mut r, 3);
+    // FRMW from the reference (0x1000): the others take its time; afterwards their difference,
+    // corrected by the delay, is zero.
+    for sd in 1..3u16 {
+        one(
+            &mut r,
+            0,
+            FPWR,
+            fp(0x1000 + sd, 0x0928),
+            (u32::from(sd) * 150).to_le_bytes().to_vec(),
+        );
+    }
+    one(&mut r, 1_000, FRMW, fp(0x1000, 0x0910), vec![0; 8]);
+    let (before, _) = one(&mut r, 0, FPRD, fp(0x1002, 0x092c), vec![0; 4]);
+    assert!(
+        u32::from_le_bytes(before.try_into().unwrap()) & 0x7fff_ffff > 1_000_000_000,
+        "a second and more apart at first"
+    );
+    let (d, _) = one(&mut r, 2_000, FRMW, fp(0x1000, 0x0910), vec![0; 8]);
+    assert_ne!(d, vec![0; 8]);
+    for sd in 1..3u16 {
+        let (diff, _) = one(&mut r, 0, FPRD, fp(0x1000 + sd, 0x092c), vec![0; 4]);
+        let diff = u32::from_le_bytes(diff.try_into().unwrap());
+        assert!(
+            diff & 0x7fff_ffff <= 1,
+            "SubDevice {sd}: difference {diff:#x} after steering"
+        );
+    }
+}
