@@ -357,3 +357,88 @@ fn a_cut_cable_drops_the_working_counter_and_the_ring_recovers_after_reconnect()
         assert_eq!(al, 0x0008);
     });
 }
+
+#[test]
+fn ethercrab_runs_the_drives_dc_synchronous_on_sync0() {
+    use ethercrab::subdevice_group::DcConfiguration;
+    use ethercrab::DcSync;
+    if !can_run("ethercrab_runs_the_drives_dc_synchronous_on_sync0") {
+        return;
+    }
+    let ns = Netns::create("dc");
+    let mut emulator = Emulator::start(&ns, 2);
+    let md = maindevice!(&ns);
+    futures_lite::future::block_on(async {
+        let mut group = md
+            .init_single_group::<8, 256>(ethercrab::std::ethercat_now)
+            .await
+            .expect("init");
+        for (i, mut sd) in group.iter_mut(&md).enumerate() {
+            crate::support::configure_drive(&sd, i)
+                .await
+                .expect("configure");
+            sd.sdo_write(0x1c32, 1, 2u16)
+                .await
+                .expect("sync mode DC SYNC0");
+            sd.sdo_write(0x1c32, 2, 1_000_000u32)
+                .await
+                .expect("cycle time");
+            sd.set_dc_sync(DcSync::Sync0);
+        }
+        let group = group.into_pre_op_pdi(&md).await.expect("PRE-OP with PDI");
+        let group = group
+            .configure_dc_sync(
+                &md,
+                DcConfiguration {
+                    start_delay: Duration::from_millis(50),
+                    sync0_period: Duration::from_millis(1),
+                    sync0_shift: Duration::ZERO,
+                },
+            )
+            .await
+            .expect("configure SYNC0");
+        let group = group.into_safe_op(&md).await.expect("SAFE-OP");
+        let group = group.into_op(&md).await.expect("OP");
+        let mut last = vec![crate::support::Inputs::default(); 2];
+        let mut start = None;
+        for n in 0..400 {
+            for (i, sd) in group.iter(&md).enumerate() {
+                let cw = crate::support::towards_enabled(last[i].statusword);
+                let mut o = sd.outputs_raw_mut();
+                o[0..2].copy_from_slice(&cw.to_le_bytes());
+                o[2..4].copy_from_slice(&torque_of(i).to_le_bytes());
+                o[4] = 10;
+            }
+            let response = group.tx_rx_dc(&md).await.expect("tx/rx with DC");
+            assert_eq!(response.working_counter, 6);
+            last = group
+                .iter(&md)
+                .map(|sd| crate::support::Inputs::decode(&sd.inputs_raw()))
+                .collect();
+            if start.is_none() && last.iter().all(|s| s.operation_enabled()) {
+                start = Some((n, last.clone()));
+            }
+            std::thread::sleep(response.extra.next_cycle_wait);
+        }
+        let (enabled_at, first) = start.expect("drives enabled");
+        assert!(enabled_at < 100, "enabled after {enabled_at} cycles");
+        for (i, s) in last.iter().enumerate() {
+            assert_eq!(s.torque_permille, torque_of(i));
+            let moved = s.position_counts - first[i].position_counts;
+            assert_eq!(
+                moved.signum(),
+                i32::from(torque_of(i).signum()),
+                "drive {i} moved {moved}"
+            );
+        }
+        for sd in group.iter(&md) {
+            let diff: u32 = sd.register_read(0x092cu16).await.expect("DC difference");
+            assert!(diff & 0x7fff_ffff < 1_000, "DC difference {diff:#x}");
+        }
+    });
+    for (i, s) in emulator.status().iter().enumerate() {
+        let pulses: u64 = s["sync0_events"].parse().unwrap();
+        // 400 cycles of 1 ms plus the exchanges: well over 300 pulses.
+        assert!(pulses > 300, "drive {i}: {pulses} SYNC0 pulses");
+    }
+}

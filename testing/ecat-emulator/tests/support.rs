@@ -296,6 +296,49 @@ pub fn towards_enabled(statusword: u16) -> u16 {
 /// enough for a loaded test machine, where a cycle can stall for more than the 100 ms default.
 pub const TEST_WATCHDOG: u16 = 5000;
 
+/// Configures drive `i` in PRE-OP as the bridge will: PDO mapping over CoE, CST mode, the
+/// watchdog time ([`TEST_WATCHDOG`]), and checks the rated torque.
+pub async fn configure_drive<S: std::ops::Deref<Target = ethercrab::SubDevice>>(
+    sd: &ethercrab::SubDeviceRef<'_, S>,
+    i: usize,
+) -> Result<(), String> {
+    let e = |what: &'static str| {
+        move |err: ethercrab::error::Error| format!("SubDevice {i} {what}: {err}")
+    };
+    sd.sdo_write(0x1c12, 0, 0u8).await.map_err(e("0x1C12"))?;
+    sd.sdo_write(0x1c13, 0, 0u8).await.map_err(e("0x1C13"))?;
+    sd.sdo_write_array(0x1600, [0x6040_0010u32, 0x6071_0010, 0x6060_0008])
+        .await
+        .map_err(e("0x1600"))?;
+    sd.sdo_write_array(
+        0x1a00,
+        [
+            0x6041_0010u32,
+            0x6064_0020,
+            0x606c_0020,
+            0x6077_0010,
+            0x603f_0010,
+        ],
+    )
+    .await
+    .map_err(e("0x1A00"))?;
+    sd.sdo_write_array(0x1c12, [0x1600u16])
+        .await
+        .map_err(e("0x1C12 assign"))?;
+    sd.sdo_write_array(0x1c13, [0x1a00u16])
+        .await
+        .map_err(e("0x1C13 assign"))?;
+    sd.sdo_write(0x6060, 0, 10u8).await.map_err(e("0x6060"))?;
+    sd.register_write(0x0420u16, TEST_WATCHDOG)
+        .await
+        .map_err(e("watchdog time 0x0420"))?;
+    let rated: u32 = sd.sdo_read(0x6076, 0).await.map_err(e("0x6076"))?;
+    if rated != 10_000 {
+        return Err(format!("SubDevice {i}: rated torque {rated} mNm"));
+    }
+    Ok(())
+}
+
 /// Brings the ring up as the bridge will: discovery with SII names and identity, PDO mapping
 /// over CoE, rated torque read, CST mode, the watchdog time ([`TEST_WATCHDOG`]), OP. Errors
 /// name what is wrong.
@@ -324,40 +367,7 @@ pub async fn bring_up(md: &MainDevice<'static>, expected: usize) -> Result<OpGro
                 sd.name()
             ));
         }
-        let e = |what: &'static str| {
-            move |err: ethercrab::error::Error| format!("SubDevice {i} {what}: {err}")
-        };
-        sd.sdo_write(0x1c12, 0, 0u8).await.map_err(e("0x1C12"))?;
-        sd.sdo_write(0x1c13, 0, 0u8).await.map_err(e("0x1C13"))?;
-        sd.sdo_write_array(0x1600, [0x6040_0010u32, 0x6071_0010, 0x6060_0008])
-            .await
-            .map_err(e("0x1600"))?;
-        sd.sdo_write_array(
-            0x1a00,
-            [
-                0x6041_0010u32,
-                0x6064_0020,
-                0x606c_0020,
-                0x6077_0010,
-                0x603f_0010,
-            ],
-        )
-        .await
-        .map_err(e("0x1A00"))?;
-        sd.sdo_write_array(0x1c12, [0x1600u16])
-            .await
-            .map_err(e("0x1C12 assign"))?;
-        sd.sdo_write_array(0x1c13, [0x1a00u16])
-            .await
-            .map_err(e("0x1C13 assign"))?;
-        sd.sdo_write(0x6060, 0, 10u8).await.map_err(e("0x6060"))?;
-        sd.register_write(0x0420u16, TEST_WATCHDOG)
-            .await
-            .map_err(e("watchdog time 0x0420"))?;
-        let rated: u32 = sd.sdo_read(0x6076, 0).await.map_err(e("0x6076"))?;
-        if rated != 10_000 {
-            return Err(format!("SubDevice {i}: rated torque {rated} mNm"));
-        }
+        configure_drive(&sd, i).await?;
     }
     let group = group
         .into_op(md)

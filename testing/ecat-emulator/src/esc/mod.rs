@@ -440,7 +440,7 @@ impl Esc {
                     _ => activate & sm::ACTIVATE_ENABLE == 0,
                 }
             }
-            0x0920..=0x092b | 0x0930..=0x0935 | 0x0980..=0x09af => true,
+            0x0920..=0x092f | 0x0930..=0x0935 | 0x0980..=0x09af => true,
             0x1000.. => a < reg::MEMORY_SIZE,
             _ => false,
         }
