@@ -152,7 +152,7 @@ pub fn execute(
                 let s = d.status();
                 writeln!(
                     out,
-                    "status position={} address={:#06x} al_status={:#06x} al_code={:#06x} statusword={:#06x} error_code={:#06x} position_counts={} torque_permille={} watchdog_expirations={} mailbox_errors={} sync0_events={}",
+                    "status position={} address={:#06x} al_status={:#06x} al_code={:#06x} statusword={:#06x} error_code={:#06x} position_counts={} torque_permille={} watchdog_expirations={} mailbox_errors={} sync0_events={} sync0_late_mean_ns={} sync0_late_max_ns={}",
                     s.position,
                     s.station_address,
                     s.al_status,
@@ -163,7 +163,9 @@ pub fn execute(
                     s.torque_permille,
                     s.watchdog_expirations,
                     s.mailbox_errors,
-                    s.sync0_events
+                    s.sync0_events,
+                    s.sync0_late_mean_ns,
+                    s.sync0_late_max_ns
                 )?;
             }
             let c = ring.counters();
@@ -202,6 +204,9 @@ pub fn execute(
 pub fn run(config: &EmulatorConfig, stop: &AtomicBool) -> Result<RingCounters, RunError> {
     let mut ring = build_ring(config)?;
     let socket = RawSocket::open(&config.interface)?;
+    // The default 50 us timer slack would make every SYNC0 wake-up that much late.
+    // SAFETY: PR_SET_TIMERSLACK takes one integer argument and only affects this thread.
+    unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong) };
     let start = Instant::now();
     let now_ns = || start.elapsed().as_nanos() as u64;
     let mut stdout = std::io::stdout();

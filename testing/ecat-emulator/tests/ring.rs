@@ -440,5 +440,9 @@ fn ethercrab_runs_the_drives_dc_synchronous_on_sync0() {
         let pulses: u64 = s["sync0_events"].parse().unwrap();
         // 400 cycles of 1 ms plus the exchanges: well over 300 pulses.
         assert!(pulses > 300, "drive {i}: {pulses} SYNC0 pulses");
+        eprintln!(
+            "drive {i}: {pulses} SYNC0 pulses handled, late by {} ns mean, {} ns max",
+            s["sync0_late_mean_ns"], s["sync0_late_max_ns"]
+        );
     }
 }

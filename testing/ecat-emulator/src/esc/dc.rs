@@ -112,6 +112,13 @@ impl Esc {
         let cycle = u64::from(get_u32(&self.mem, reg::DC_SYNC0_CYCLE)).max(1);
         self.sync0_next = Some(next + ((now - next) / cycle + 1) * cycle);
         self.sync0_events += 1;
+        // Lateness of the handling; pulses long missed (the arming start in the past) excluded.
+        let late = now - next;
+        if late < cycle {
+            self.sync0_late_max_ns = self.sync0_late_max_ns.max(late);
+            self.sync0_late_sum_ns += late;
+            self.sync0_late_count += 1;
+        }
         true
     }
 }

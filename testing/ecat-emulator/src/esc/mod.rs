@@ -67,6 +67,10 @@ pub struct EscStatus {
     pub mailbox_errors: u64,
     /// SYNC0 pulses so far.
     pub sync0_events: u64,
+    /// Mean lateness of the SYNC0 handling [ns].
+    pub sync0_late_mean_ns: u64,
+    /// Largest lateness of the SYNC0 handling [ns].
+    pub sync0_late_max_ns: u64,
 }
 
 /// One emulated SubDevice.
@@ -90,6 +94,9 @@ pub struct Esc {
     /// System time of the next SYNC0 pulse, when SYNC0 is active.
     sync0_next: Option<u64>,
     sync0_events: u64,
+    sync0_late_max_ns: u64,
+    sync0_late_sum_ns: u64,
+    sync0_late_count: u64,
     watchdog_last_ns: u64,
     watchdog_expired: bool,
     watchdog_expirations: u32,
@@ -204,6 +211,9 @@ impl Esc {
             pending_outputs: None,
             sync0_next: None,
             sync0_events: 0,
+            sync0_late_max_ns: 0,
+            sync0_late_sum_ns: 0,
+            sync0_late_count: 0,
             watchdog_last_ns: 0,
             watchdog_expired: false,
             watchdog_expirations: 0,
@@ -252,6 +262,11 @@ impl Esc {
             watchdog_expirations: self.watchdog_expirations,
             mailbox_errors: self.mailbox_errors,
             sync0_events: self.sync0_events,
+            sync0_late_mean_ns: self
+                .sync0_late_sum_ns
+                .checked_div(self.sync0_late_count)
+                .unwrap_or(0),
+            sync0_late_max_ns: self.sync0_late_max_ns,
         }
     }
 
