@@ -168,8 +168,11 @@ impl SyncManager {
         self.len > 0 && addr <= last && last < addr + len
     }
 
+    /// The buffer in memory, clipped to the emulated memory (a MainDevice may configure a
+    /// sync manager beyond it).
     fn range(&self) -> std::ops::Range<usize> {
-        usize::from(self.start)..usize::from(self.start) + usize::from(self.len)
+        let start = usize::from(self.start).min(reg::MEMORY_SIZE);
+        start..(usize::from(self.start) + usize::from(self.len)).min(reg::MEMORY_SIZE)
     }
 }
 
@@ -401,9 +404,7 @@ impl Esc {
     fn sample_inputs(&mut self) {
         let sm3 = self.sync_manager(3);
         if sm3.enabled && sm3.len > 0 && matches!(self.al_state, al::SAFE_OP | al::OP) {
-            let mut buf = vec![0u8; usize::from(sm3.len)];
-            self.drive.read_inputs(&mut buf);
-            self.mem[sm3.range()].copy_from_slice(&buf);
+            self.drive.read_inputs(&mut self.mem[sm3.range()]);
         }
     }
 
@@ -484,11 +485,12 @@ impl Esc {
                 }
             }
         }
+        if !counts {
+            // Not served: the datagram keeps what it carried.
+            return false;
+        }
         for (i, byte) in out.iter_mut().enumerate() {
             *byte = self.mem.get(a + i).copied().unwrap_or(0);
-        }
-        if !counts {
-            return false;
         }
         if consumed_mailbox {
             self.sm1_full = false;

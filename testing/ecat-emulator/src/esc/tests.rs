@@ -608,3 +608,44 @@ fn a_reference_time_write_steers_the_clock_onto_the_reference() {
         );
     }
 }
+
+#[test]
+fn sync_managers_configured_beyond_memory_do_not_crash_the_emulator() {
+    let mut r = ring(1);
+    assign_addresses(&mut r, 1);
+    to_pre_op(&mut r, 0x1000);
+    to_op(&mut r, 0x1000, 0, 14, 0);
+    // Disable SM2/SM3, move them to the end of the address space, enable again.
+    for (sm, start, control) in [(0x0810u16, 0xfff0u16, 0x64u8), (0x0818, 0xff80, 0x20)] {
+        one(&mut r, 0, FPWR, fp(0x1000, sm + 6), vec![0]);
+        let config = sm_config(start, 15, control, true);
+        one(&mut r, 0, FPWR, fp(0x1000, sm), config);
+    }
+    let (_, wkc) = one(&mut r, 0, FPWR, fp(0x1000, 0xfff0), vec![0x0f; 15]);
+    assert_eq!(wkc, 1, "a write beyond memory counts and is dropped");
+    let (d, wkc) = one(&mut r, 1_000_000, FPRD, fp(0x1000, 0xff80), vec![0xee; 15]);
+    assert_eq!((d, wkc), (vec![0; 15], 1), "beyond memory reads as zero");
+    // Same for the mailboxes, shrunk below a header: requests are answered with errors.
+    for (sm, start, control) in [(0x0800u16, 0x2ffcu16, 0x26u8), (0x0808, 0x2ff0, 0x22)] {
+        one(&mut r, 0, FPWR, fp(0x1000, sm + 6), vec![0]);
+        let config = sm_config(start, 8, control, true);
+        one(&mut r, 0, FPWR, fp(0x1000, sm), config);
+    }
+    one(&mut r, 0, FPWR, fp(0x1000, 0x2ffc), vec![0xff; 8]);
+    assert_eq!(r.devices()[0].status().mailbox_errors, 1);
+}
+
+#[test]
+fn a_read_that_is_not_served_leaves_the_datagram_as_it_was() {
+    let mut r = ring(1);
+    assign_addresses(&mut r, 1);
+    to_pre_op(&mut r, 0x1000);
+    let (d, wkc) = one(
+        &mut r,
+        0,
+        FPRD,
+        fp(0x1000, sii::MBX_IN_START),
+        vec![0xa5; 16],
+    );
+    assert_eq!((d, wkc), (vec![0xa5; 16], 0));
+}
