@@ -649,3 +649,65 @@ fn a_read_that_is_not_served_leaves_the_datagram_as_it_was() {
     );
     assert_eq!((d, wkc), (vec![0xa5; 16], 0));
 }
+
+/// A small deterministic generator (xorshift64*), so the test needs no dependency.
+struct Rng(u64);
+
+impl Rng {
+    fn next(&mut self) -> u64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        self.0.wrapping_mul(0x2545_f491_4f6c_dd1d)
+    }
+}
+
+#[test]
+fn random_datagrams_and_random_bytes_never_panic() {
+    for seed in 1..=8u64 {
+        random_frames(seed.wrapping_mul(0x9e37_79b9_7f4a_7c15));
+    }
+}
+
+fn random_frames(seed: u64) {
+    let mut rng = Rng(seed);
+    let mut r = ring(3);
+    assign_addresses(&mut r, 3);
+    for (i, addr) in [0x1000u16, 0x1001, 0x1002].into_iter().enumerate() {
+        to_pre_op(&mut r, addr);
+        to_op(&mut r, addr, 14 * i as u32, 42 + 5 * i as u32, 0);
+    }
+    let mut t = 0u64;
+    for _ in 0..20_000 {
+        t += rng.next() % 2_000_000;
+        let n = 1 + rng.next() as usize % 3;
+        let datagrams: Vec<(u8, u32, Vec<u8>)> = (0..n)
+            .map(|_| {
+                let cmd = (rng.next() % 16) as u8;
+                // Mostly registers and process RAM of the addressed SubDevices.
+                let station = 0x1000 + (rng.next() % 4) as u32;
+                let register = (rng.next() % 0x3100) as u32;
+                let address = match cmd {
+                    10..=12 => (rng.next() % 128) as u32,
+                    1..=3 | 13 => (rng.next() % 4) as u32 | register << 16,
+                    _ => station | register << 16,
+                };
+                let len = (rng.next() % 140) as usize;
+                let data = (0..len).map(|_| rng.next() as u8).collect();
+                (cmd, address, data)
+            })
+            .collect();
+        let mut f = build(&datagrams);
+        if rng.next() % 8 == 0 {
+            // Corrupt a byte anywhere, headers included.
+            let at = rng.next() as usize % f.len();
+            f[at] = rng.next() as u8;
+        }
+        let _ = r.process_frame(&mut f, t);
+        if rng.next() % 16 == 0 {
+            r.tick(t);
+        }
+    }
+    assert!(r.counters().frames > 15_000);
+    assert!(r.counters().malformed > 0);
+}
