@@ -69,6 +69,7 @@ pub struct Netns {
 
 impl Netns {
     pub fn create(tag: &str) -> Self {
+        remove_stale_namespaces();
         let name = format!("halc-ecat-{}-{tag}", std::process::id());
         // A leftover of an earlier run with the same pid would make `add` fail.
         let _ = Command::new("ip").args(["netns", "del", &name]).output();
@@ -82,6 +83,29 @@ impl Netns {
         }
         wait_until_up(&ns);
         ns
+    }
+}
+
+/// Deletes the namespaces of earlier test runs that were killed before their `Drop` ran
+/// (`halc-ecat-<pid>-*` whose process is gone).
+fn remove_stale_namespaces() {
+    let Ok(out) = Command::new("ip").args(["netns", "list"]).output() else {
+        return;
+    };
+    for line in String::from_utf8_lossy(&out.stdout).lines() {
+        let Some(name) = line.split_whitespace().next() else {
+            continue;
+        };
+        let Some(pid) = name
+            .strip_prefix("halc-ecat-")
+            .and_then(|rest| rest.split('-').next())
+            .and_then(|pid| pid.parse::<u32>().ok())
+        else {
+            continue;
+        };
+        if pid != std::process::id() && !std::path::Path::new(&format!("/proc/{pid}")).exists() {
+            let _ = Command::new("ip").args(["netns", "del", name]).output();
+        }
     }
 }
 
