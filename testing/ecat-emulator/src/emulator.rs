@@ -199,9 +199,33 @@ pub fn execute(
     Ok(true)
 }
 
-/// Runs until `stop` is set, `quit` arrives on stdin or polling the socket fails. Prints `ready
-/// <interface> <n>` on stdout once the socket is open.
-pub fn run(config: &EmulatorConfig, stop: &AtomicBool) -> Result<RingCounters, RunError> {
+/// One control command from a program that runs the emulator in a thread, with the sender its
+/// answer lines go to.
+#[derive(Debug)]
+pub struct ControlRequest {
+    /// The command.
+    pub command: ControlCommand,
+    /// Receives the answer lines (as on stdout, last one `ok ...` or `error ...`).
+    pub reply: std::sync::mpsc::Sender<Vec<String>>,
+}
+
+/// Where the control commands come from.
+#[derive(Debug)]
+pub enum ControlSource {
+    /// Lines on standard input, answers (and the `ready` line) on standard output: the binary.
+    Stdin,
+    /// A channel, for a test that runs [`run`] in a thread (one that has joined the network
+    /// namespace). The first answer also says the socket is open.
+    Channel(std::sync::mpsc::Receiver<ControlRequest>),
+}
+
+/// Runs until `stop` is set, `quit` arrives or polling the socket fails. With
+/// [`ControlSource::Stdin`] it prints `ready <interface> <n>` on stdout once the socket is open.
+pub fn run(
+    config: &EmulatorConfig,
+    stop: &AtomicBool,
+    control: ControlSource,
+) -> Result<RingCounters, RunError> {
     let mut ring = build_ring(config)?;
     let socket = RawSocket::open(&config.interface)?;
     // The default 50 us timer slack would make every SYNC0 wake-up that much late.
@@ -210,13 +234,18 @@ pub fn run(config: &EmulatorConfig, stop: &AtomicBool) -> Result<RingCounters, R
     let start = Instant::now();
     let now_ns = || start.elapsed().as_nanos() as u64;
     let mut stdout = std::io::stdout();
-    // A closed stdout (nobody listens) must not stop the emulator.
-    let _ = writeln!(stdout, "ready {} {}", config.interface, config.subdevices);
-    let _ = stdout.flush();
+    let (mut stdin_open, channel) = match control {
+        ControlSource::Stdin => {
+            // A closed stdout (nobody listens) must not stop the emulator.
+            let _ = writeln!(stdout, "ready {} {}", config.interface, config.subdevices);
+            let _ = stdout.flush();
+            (true, None)
+        }
+        ControlSource::Channel(rx) => (false, Some(rx)),
+    };
     tracing::info!(interface = %config.interface, subdevices = config.subdevices, "emulating");
 
     let mut link = LinkErrors::default();
-    let mut stdin_open = true;
     let mut line_buf = Vec::new();
     let mut frame = vec![0u8; 9216];
     while !stop.load(Ordering::Relaxed) {
@@ -248,6 +277,21 @@ pub fn run(config: &EmulatorConfig, stop: &AtomicBool) -> Result<RingCounters, R
                         std::thread::sleep(TICK);
                         break;
                     }
+                }
+            }
+        }
+        if let Some(rx) = &channel {
+            while let Ok(request) = rx.try_recv() {
+                let mut out = Vec::new();
+                let keep_going = execute(&mut ring, request.command, &mut out).unwrap_or(true);
+                let lines = String::from_utf8_lossy(&out)
+                    .lines()
+                    .map(str::to_string)
+                    .collect();
+                // The requester may have given up waiting; nothing to do then.
+                let _ = request.reply.send(lines);
+                if !keep_going {
+                    return Ok(ring.counters());
                 }
             }
         }

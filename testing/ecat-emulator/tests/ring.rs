@@ -446,3 +446,68 @@ fn ethercrab_runs_the_drives_dc_synchronous_on_sync0() {
         );
     }
 }
+
+#[test]
+fn the_emulator_runs_as_a_library_in_a_thread_of_the_test() {
+    use halc_ecat_emulator::control::ControlCommand;
+    use halc_ecat_emulator::emulator::{self, ControlRequest, ControlSource, EmulatorConfig};
+    use std::os::fd::AsRawFd;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::sync::{mpsc, Arc};
+    if !can_run("the_emulator_runs_as_a_library_in_a_thread_of_the_test") {
+        return;
+    }
+    let ns = Netns::create("library");
+    let (tx, rx) = mpsc::channel();
+    let stop = Arc::new(AtomicBool::new(false));
+    let path = format!("/var/run/netns/{}", ns.name);
+    let stop_thread = stop.clone();
+    let thread = std::thread::spawn(move || {
+        let file = std::fs::File::open(&path).expect("open the namespace");
+        // SAFETY: `file` is an open namespace descriptor; setns only moves this thread.
+        assert_eq!(
+            unsafe { libc::setns(file.as_raw_fd(), libc::CLONE_NEWNET) },
+            0
+        );
+        let config = EmulatorConfig {
+            interface: crate::support::SUB_IF.to_string(),
+            subdevices: 2,
+            ..EmulatorConfig::default()
+        };
+        emulator::run(&config, &stop_thread, ControlSource::Channel(rx))
+    });
+    let ask = |command: ControlCommand| {
+        let (reply, answer) = mpsc::channel();
+        tx.send(ControlRequest { command, reply })
+            .expect("emulator thread alive");
+        answer.recv_timeout(Duration::from_secs(5)).expect("answer")
+    };
+    // The first answer also means the socket is open.
+    let status = ask(ControlCommand::Status);
+    assert_eq!(status.len(), 3, "{status:?}");
+    let md = maindevice!(&ns);
+    futures_lite::future::block_on(async {
+        let group = bring_up(&md, 2).await.expect("bring-up");
+        let mut last = enable_all(&group, &md, |_| 100).await;
+        assert_eq!(
+            ask(ControlCommand::Fault {
+                position: 0,
+                code: 0x7500
+            }),
+            ["ok"]
+        );
+        for _ in 0..20 {
+            last = cycle(&group, &md, &last, |_, _| (0x0f, 100)).await.1;
+        }
+        assert!(last[0].fault());
+        assert_eq!(last[0].error_code, 0x7500);
+        assert!(last[1].operation_enabled());
+    });
+    stop.store(true, Ordering::Relaxed);
+    let counters = thread
+        .join()
+        .expect("emulator thread")
+        .expect("emulator run");
+    assert!(counters.frames > 100);
+    assert_eq!(counters.malformed, 0);
+}

@@ -8,7 +8,7 @@
 //! of the control channel on stdin (see the `control` module). Exit codes: 0 stopped
 //! (SIGINT/SIGTERM/`quit`), 1 runtime error, 2 bad arguments.
 
-use halc_ecat_emulator::emulator::{self, EmulatorConfig};
+use halc_ecat_emulator::emulator::{self, ControlSource, EmulatorConfig};
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -83,7 +83,7 @@ fn main() -> ExitCode {
         // SAFETY: the handler only stores to an atomic, which is async-signal-safe.
         unsafe { libc::signal(signal, handler as libc::sighandler_t) };
     }
-    match emulator::run(&config, &STOP) {
+    match emulator::run(&config, &STOP, ControlSource::Stdin) {
         Ok(counters) => {
             tracing::info!(
                 frames = counters.frames,
