@@ -299,15 +299,9 @@ fn set_link(ns: &Netns, state: &str) {
 
 /// Sends one raw frame on the MainDevice end.
 fn send_raw(ns: &Netns, frame: Vec<u8>) {
-    use std::os::fd::AsRawFd;
-    let path = format!("/var/run/netns/{}", ns.name);
+    let name = ns.name.clone();
     std::thread::spawn(move || {
-        let file = std::fs::File::open(&path).expect("open the namespace");
-        // SAFETY: `file` is an open namespace descriptor; setns only moves this thread.
-        assert_eq!(
-            unsafe { libc::setns(file.as_raw_fd(), libc::CLONE_NEWNET) },
-            0
-        );
+        crate::support::enter_namespace(&name);
         let socket =
             halc_ecat_emulator::socket::RawSocket::open(crate::support::MAIN_IF).expect("socket");
         socket.send(&frame).expect("send");
@@ -451,7 +445,6 @@ fn ethercrab_runs_the_drives_dc_synchronous_on_sync0() {
 fn the_emulator_runs_as_a_library_in_a_thread_of_the_test() {
     use halc_ecat_emulator::control::ControlCommand;
     use halc_ecat_emulator::emulator::{self, ControlRequest, ControlSource, EmulatorConfig};
-    use std::os::fd::AsRawFd;
     use std::sync::atomic::{AtomicBool, Ordering};
     use std::sync::{mpsc, Arc};
     if !can_run("the_emulator_runs_as_a_library_in_a_thread_of_the_test") {
@@ -460,15 +453,10 @@ fn the_emulator_runs_as_a_library_in_a_thread_of_the_test() {
     let ns = Netns::create("library");
     let (tx, rx) = mpsc::channel();
     let stop = Arc::new(AtomicBool::new(false));
-    let path = format!("/var/run/netns/{}", ns.name);
+    let name = ns.name.clone();
     let stop_thread = stop.clone();
     let thread = std::thread::spawn(move || {
-        let file = std::fs::File::open(&path).expect("open the namespace");
-        // SAFETY: `file` is an open namespace descriptor; setns only moves this thread.
-        assert_eq!(
-            unsafe { libc::setns(file.as_raw_fd(), libc::CLONE_NEWNET) },
-            0
-        );
+        crate::support::enter_namespace(&name);
         let config = EmulatorConfig {
             interface: crate::support::SUB_IF.to_string(),
             subdevices: 2,

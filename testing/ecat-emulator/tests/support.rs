@@ -229,15 +229,20 @@ impl Drop for Emulator {
 /// Runs ethercrab's TX/RX task on `ecm0` in a thread that has joined the namespace. The thread
 /// ends with the test process.
 pub fn spawn_tx_rx(ns: &Netns, tx: PduTx<'static>, rx: PduRx<'static>) {
-    let path = format!("/var/run/netns/{}", ns.name);
+    let name = ns.name.clone();
     std::thread::spawn(move || {
-        let file = std::fs::File::open(&path).expect("open the namespace");
-        // SAFETY: `file` is an open namespace descriptor; setns only moves this thread.
-        let rc = unsafe { libc::setns(file.as_raw_fd(), libc::CLONE_NEWNET) };
-        assert_eq!(rc, 0, "setns: {}", std::io::Error::last_os_error());
+        enter_namespace(&name);
         let task = tx_rx_task(MAIN_IF, tx, rx).expect("open ecm0");
         let _ = futures_lite::future::block_on(task);
     });
+}
+
+/// Moves the calling thread (only it) into the network namespace `name`.
+pub fn enter_namespace(name: &str) {
+    let file = std::fs::File::open(format!("/var/run/netns/{name}")).expect("open the namespace");
+    // SAFETY: `file` is an open namespace descriptor; setns only moves this thread.
+    let rc = unsafe { libc::setns(file.as_raw_fd(), libc::CLONE_NEWNET) };
+    assert_eq!(rc, 0, "setns: {}", std::io::Error::last_os_error());
 }
 
 /// Timeouts generous enough for a loaded 2-core machine.
