@@ -23,6 +23,18 @@ fn discover_configure_and_drive(
         let group = bring_up(&md, usize::from(subdevices))
             .await
             .expect("bring-up");
+        // SDO in OP: a normal (not expedited) upload of the 14-byte device name, and an abort.
+        let sd = group.subdevice(&md, 0).expect("drive 0");
+        let name: [u8; 14] = sd.sdo_read(0x1008, 0).await.expect("0x1008");
+        assert_eq!(&name, halc_ecat_emulator::sii::ORDER_STRING.as_bytes());
+        match sd.sdo_read::<u32>(0x7000, 0).await {
+            Err(ethercrab::error::Error::Mailbox(ethercrab::error::MailboxError::Aborted {
+                code,
+                address: 0x7000,
+                ..
+            })) => assert_eq!(u32::from(code), 0x0602_0000),
+            other => panic!("expected an SDO abort, got {other:?}"),
+        }
         let mut last = enable_all(&group, &md, torque_of).await;
         let start: Vec<i32> = last.iter().map(|s| s.position_counts).collect();
         let mut round_trips = Vec::with_capacity(300);
