@@ -12,6 +12,10 @@ pub const SYNC_MODE_FREE_RUN: u16 = 0;
 pub const SYNC_MODE_DC_SYNC0: u16 = 2;
 /// Shortest cycle the emulated drive claims (0x1C32:05) [ns].
 pub const MIN_CYCLE_NS: u32 = 250_000;
+/// Statusword bit 11: internal limit active.
+pub const SW_INTERNAL_LIMIT: u16 = 1 << 11;
+/// Statusword bit 12 in the cyclic synchronous modes: the drive follows the command value.
+pub const SW_FOLLOWS_COMMAND: u16 = 1 << 12;
 /// Mode of operation: cyclic synchronous torque.
 pub const MODE_CST: i8 = 10;
 /// Error code of the fault taken when process data stop arriving (CiA 301 0x8130, life guard or
@@ -135,8 +139,22 @@ impl Drive {
     }
 
     /// The statusword (0x6041).
+    /// CST adds bit 11 (internal limit active: the target exceeds 0x6072) and bit 12 (the
+    /// drive follows the target torque) in Operation enabled.
     pub fn statusword(&self) -> u16 {
-        self.power.statusword()
+        let mut sw = self.power.statusword();
+        if self.following() {
+            sw |= SW_FOLLOWS_COMMAND;
+            if i32::from(self.target_torque_permille).abs() > i32::from(self.max_torque_permille) {
+                sw |= SW_INTERNAL_LIMIT;
+            }
+        }
+        sw
+    }
+
+    /// Operation enabled in CST: the target torque is applied.
+    fn following(&self) -> bool {
+        self.power.torque_enabled() && self.mode_display == MODE_CST
     }
 
     /// The power state.
@@ -255,12 +273,11 @@ impl Drive {
     /// Recomputes the applied torque from the state, mode, target and limit.
     pub(crate) fn update_torque(&mut self) {
         let limit = i32::from(self.max_torque_permille.min(i16::MAX as u16));
-        self.torque_actual_permille =
-            if self.power.torque_enabled() && self.mode_display == MODE_CST {
-                i32::from(self.target_torque_permille).clamp(-limit, limit) as i16
-            } else {
-                0
-            };
+        self.torque_actual_permille = if self.following() {
+            i32::from(self.target_torque_permille).clamp(-limit, limit) as i16
+        } else {
+            0
+        };
     }
 }
 
@@ -329,10 +346,18 @@ mod tests {
     }
 
     #[test]
-    fn the_torque_limit_clamps_the_target() {
+    fn the_torque_limit_clamps_the_target_and_shows_in_the_statusword() {
         let mut d = drive();
-        enable(&mut d, i16::MAX);
+        enable(&mut d, 2000);
+        assert_eq!(
+            d.statusword() & (SW_FOLLOWS_COMMAND | SW_INTERNAL_LIMIT),
+            SW_FOLLOWS_COMMAND
+        );
+        d.write_outputs(&outputs(0x0f, i16::MAX, MODE_CST), true);
         assert_eq!(d.torque_actual_permille(), 3000);
+        assert_ne!(d.statusword() & SW_INTERNAL_LIMIT, 0);
+        d.write_outputs(&outputs(0x07, 0, MODE_CST), true);
+        assert_eq!(d.statusword() & (SW_FOLLOWS_COMMAND | SW_INTERNAL_LIMIT), 0);
     }
 
     #[test]
