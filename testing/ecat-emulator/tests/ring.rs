@@ -219,6 +219,38 @@ fn a_bad_control_command_is_answered_with_an_error() {
     assert_eq!(answer, ["error no SubDevice at position 5"]);
     let answer = emulator.command("jump");
     assert!(answer[0].starts_with("error unknown command"), "{answer:?}");
+    assert_eq!(emulator.command("quit"), ["ok"]);
+    assert!(emulator.wait().success(), "exit code 0 after quit");
+}
+
+#[test]
+fn the_emulator_refuses_bad_arguments_and_a_missing_interface() {
+    // No root needed: every case fails before a socket is opened.
+    let bin = env!("CARGO_BIN_EXE_ecat-emulator");
+    let run = |args: &[&str]| {
+        std::process::Command::new(bin)
+            .args(args)
+            .env("RUST_LOG", "off")
+            .output()
+            .expect("run the emulator")
+    };
+    let out = run(&["--interface", "ecs0", "--subdevices", "x"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("bad value \"x\" for --subdevices"));
+    assert_eq!(
+        run(&["--subdevices", "2"]).status.code(),
+        Some(2),
+        "no interface"
+    );
+    assert_eq!(run(&["--frobnicate"]).status.code(), Some(2));
+    let out = run(&["--interface", "no-such-if0"]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("no network interface named \"no-such-if0\"")
+    );
+    let out = run(&["--interface", "lo", "--subdevices", "0"]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("at least one SubDevice"));
 }
 
 #[test]

@@ -37,16 +37,22 @@ fn init_logging() {
     });
 }
 
+/// Prints why a test is skipped, past the test harness's output capture (which takes only the
+/// print macros), so the line shows for a passing test too.
+fn skip(test: &str, why: &str) {
+    let _ = writeln!(std::io::stderr(), "SKIP {test}: {why}");
+}
+
 /// Whether the tests can run here; prints why not.
 pub fn can_run(test: &str) -> bool {
     init_logging();
     // SAFETY: geteuid has no preconditions.
     if unsafe { libc::geteuid() } != 0 {
-        eprintln!("SKIP {test}: needs root for ip netns, veth and AF_PACKET sockets");
+        skip(test, "needs root for ip netns, veth and AF_PACKET sockets");
         return false;
     }
     if Command::new("ip").arg("-V").output().is_err() {
-        eprintln!("SKIP {test}: the ip tool (iproute2) is not installed");
+        skip(test, "the ip tool (iproute2) is not installed");
         return false;
     }
     true
@@ -216,6 +222,13 @@ impl Emulator {
                     .collect()
             })
             .collect()
+    }
+}
+
+impl Emulator {
+    /// Waits for the process to end (after `quit`); its exit status.
+    pub fn wait(mut self) -> std::process::ExitStatus {
+        self.child.wait().expect("wait for the emulator")
     }
 }
 
