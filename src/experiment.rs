@@ -18,9 +18,10 @@ use crate::config::{
 use crate::contract::{DescriptionError, DriveClock, DriveDescription};
 use crate::control::{normalized_adaptation_gains, HybridLaw, LawConfig, LawConfigError};
 use crate::drive::{DriveLog, RunnerOptions};
+use crate::live::LiveOptions;
 use crate::model::chain::{UrdfPlant, UrdfRegressor};
 use crate::model::{ArmState, ControllerModel, PlantModel, TwoLinkArm, TwoLinkParams};
-use crate::record::{LogAccess, RecorderOptions, Rotation};
+use crate::record::{LogAccess, RecorderOptions, Role, Rotation};
 use crate::rt::{LoopSettings, LoopSettingsError, RtSettings, SchedPolicy};
 use crate::trajectory::{Trajectory, TrajectoryError};
 
@@ -312,6 +313,21 @@ pub fn drive_log(config: &Config, path: PathBuf) -> Result<DriveLog, toml::ser::
         config_toml: config.to_toml_string()?,
         extra: Default::default(),
         urdfs: config.urdf_files().into_iter().cloned().collect(),
+    })
+}
+
+/// The live view of the process `role` as `[live]` configures it; `None` when it is off.
+/// The controller serves on `live.address`, the plant on [`crate::config::LiveConfig::plant_address`].
+pub fn live_options(config: &Config, role: Role) -> Option<LiveOptions> {
+    let live = &config.live;
+    live.enabled.then(|| LiveOptions {
+        address: match role {
+            Role::Controller => live.address,
+            Role::Plant => live.plant_address(),
+        },
+        queue_len: live.queue_len,
+        max_rate_hz: live.max_rate_hz.clone(),
+        name: format!("halc {role} ({})", config.robot.name),
     })
 }
 

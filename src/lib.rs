@@ -28,6 +28,7 @@ pub mod drive;
 pub mod error_text;
 pub mod experiment;
 pub mod fault;
+pub mod live;
 pub mod model;
 pub mod node;
 pub mod plant;

@@ -25,7 +25,8 @@ use thiserror::Error;
 use crate::config::{Config, PlantClock};
 use crate::contract::{DescriptionError, DriveDescription};
 use crate::drive::{run_drive, DriveLog, RunnerError, SimArm};
-use crate::experiment::{drive_description, drive_runner_options, recorder_options};
+use crate::experiment::{drive_description, drive_runner_options, live_options, recorder_options};
+use crate::record::Role;
 
 pub use crate::drive::runner::default_log_stem;
 pub use crate::drive::{RunnerReport as PlantReport, RunnerSummary as PlantSummary, StopReason};
@@ -152,6 +153,7 @@ pub fn run_plant(opts: PlantOptions, stop: &AtomicBool) -> Result<PlantReport, P
     runner.max_periods = max_periods;
     runner.stop_when_controller_leaves = opts.stop_when_controller_leaves;
     runner.test_serving_hook = opts.test_serving_hook;
+    runner.live = live_options(config, Role::Plant);
     if opts.record {
         runner.log = Some(DriveLog {
             path: opts.log_path(),

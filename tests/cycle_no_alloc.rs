@@ -73,6 +73,7 @@ fn run(arm: Option<&str>, fast: bool) -> (u64, u64, u64) {
         experiment: Experiment::new(&config).unwrap(),
         config_toml: config.to_toml_string().unwrap(),
         log_path: Some(dir.path().join("noalloc-controller.mcap")),
+        live: None,
         fast,
         drive_timeout: Duration::from_secs(20),
         status_line: true,

@@ -66,6 +66,10 @@ struct Args {
     /// Stop once a controller has sent commands and then closed its command publisher
     #[arg(long)]
     exit_with_controller: bool,
+    /// Serve the live view (Foxglove WebSocket, no authentication) on ADDR [default: the
+    /// config's live.plant_address, else live.address with the port + 1: 127.0.0.1:8766]
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "")]
+    live: Option<String>,
 }
 
 /// `--duration`: in `(0, MAX_RUN_DURATION_S]` (clap reports anything else as a usage error).
@@ -117,7 +121,10 @@ fn load_config(arg: Option<&PathBuf>) -> Result<Config, ConfigError> {
 }
 
 fn run(args: Args) -> anyhow::Result<()> {
-    let config = load_config(args.config.as_ref())?;
+    let mut config = load_config(args.config.as_ref())?;
+    if let Some(address) = &args.live {
+        config = config.with_live(Some(address.as_str()).filter(|a| !a.is_empty()), true)?;
+    }
     let config_toml = config
         .to_toml_string()
         .context("cannot write the resolved config as TOML")?;

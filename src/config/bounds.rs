@@ -40,6 +40,9 @@ pub const MAX_WATCHDOG_MS: u64 = 60_000;
 pub const MAX_CHUNK_MS: u64 = 60_000;
 /// `record.ring_capacity` [records]: about 4 minutes at 1 kHz, some 60 MB.
 pub const MAX_RING_CAPACITY: usize = 262_144;
+/// `live.queue_len` [messages per client]: about 13 s of the controller's five channels at
+/// 1 kHz, some 15 MB per client.
+pub const MAX_LIVE_QUEUE_LEN: usize = 65_536;
 /// `record.rotate_mb` [MB]: 1 TB.
 pub const MAX_ROTATE_MB: u64 = 1_000_000;
 /// `halc run` / `launch --drive-timeout`, `halc conformance --timeout` [s]: one hour.

@@ -101,6 +101,8 @@ pub struct Config {
     pub plant: PlantConfig,
     /// `[record]`: the MCAP recording.
     pub record: RecordConfig,
+    /// `[live]`: the live view (Foxglove WebSocket server).
+    pub live: LiveConfig,
 }
 
 /// `[robot]`.
@@ -393,6 +395,39 @@ pub struct RecordConfig {
     pub group: Option<String>,
 }
 
+/// `[live]`: the Foxglove WebSocket live view of `halc run` / `launch` and `plant-sim`
+/// (`crate::live`). The protocol has no authentication: anyone who reaches the port sees the run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LiveConfig {
+    /// Whether the processes serve it (also `--live`).
+    pub enabled: bool,
+    /// The controller's address; loopback unless `allow_remote`; port below 65535 (port 0:
+    /// any free port).
+    pub address: std::net::SocketAddr,
+    /// The plant's address, if given; see [`LiveConfig::plant_address`].
+    pub plant_address: Option<std::net::SocketAddr>,
+    /// Whether a non-loopback address may be bound (the protocol has no authentication).
+    pub allow_remote: bool,
+    /// Messages each client's queue holds before it drops its oldest [messages]; >= 1.
+    pub queue_len: usize,
+    /// Per topic (a topic of the logs): at most this many messages per second [Hz]; > 0.
+    pub max_rate_hz: std::collections::BTreeMap<String, f64>,
+}
+
+impl LiveConfig {
+    /// The plant's address: `plant_address`, else the controller's with the port + 1 (port 0
+    /// stays 0: any free port).
+    pub fn plant_address(&self) -> std::net::SocketAddr {
+        self.plant_address.unwrap_or_else(|| {
+            let mut a = self.address;
+            if a.port() != 0 {
+                a.set_port(a.port().saturating_add(1));
+            }
+            a
+        })
+    }
+}
+
 /// Values given on the command line that replace the file's.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Overrides {
@@ -468,7 +503,23 @@ impl Config {
         toml::to_string(&RawConfig::from(self))
     }
 
-    /// Applies command-line overrides and validates the result again; errors name
+    /// This config with the live view on (`--live [ADDR]`): `ADDR` replaces `live.address`,
+    /// or for `plant` (plant-sim's `--live`) `live.plant_address`; validated again, so an
+    /// address refused in the file is refused here too (errors name [`COMMAND_LINE_ORIGIN`]
+    /// and the key).
+    pub fn with_live(self, address: Option<&str>, plant: bool) -> Result<Self, ConfigError> {
+        let mut raw = RawConfig::from(&self);
+        raw.origin = COMMAND_LINE_ORIGIN.to_owned();
+        raw.live.enabled = true;
+        match (address, plant) {
+            (Some(a), false) => a.clone_into(&mut raw.live.address),
+            (Some(a), true) => raw.live.plant_address = Some(a.to_owned()),
+            (None, _) => {}
+        }
+        Config::try_from(raw)
+    }
+
+    /// This config with values given on the command line; errors name
     /// [`COMMAND_LINE_ORIGIN`] and the overridden key.
     pub fn with_overrides(self, overrides: &Overrides) -> Result<Self, ConfigError> {
         if *overrides == Overrides::default() {

@@ -53,6 +53,8 @@ pub struct RawConfig {
     pub plant: RawPlant,
     /// `[record]`.
     pub record: RawRecord,
+    /// `[live]`.
+    pub live: RawLive,
 }
 
 impl RawConfig {
@@ -597,6 +599,39 @@ impl Default for RawRecord {
     }
 }
 
+/// `[live]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields, expecting = "a [live] table")]
+pub struct RawLive {
+    /// Whether the processes serve the live view.
+    pub enabled: bool,
+    /// The controller's address (`IP:port`).
+    pub address: String,
+    /// The plant's address; default: the controller's port + 1.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub plant_address: Option<String>,
+    /// Whether a non-loopback address may be bound.
+    pub allow_remote: bool,
+    /// Messages each client's queue holds.
+    pub queue_len: usize,
+    /// Per topic: at most this many messages per second [Hz].
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub max_rate_hz: BTreeMap<String, f64>,
+}
+
+impl Default for RawLive {
+    fn default() -> Self {
+        RawLive {
+            enabled: false,
+            address: "127.0.0.1:8765".to_owned(),
+            plant_address: None,
+            allow_remote: false,
+            queue_len: 4096,
+            max_rate_hz: BTreeMap::new(),
+        }
+    }
+}
+
 impl From<&RtConfig> for RawRt {
     fn from(rt: &RtConfig) -> Self {
         RawRt {
@@ -762,6 +797,14 @@ impl From<&Config> for RawConfig {
                 rotate_s: c.record.rotate_s,
                 rotate_mb: c.record.rotate_mb,
                 group: c.record.group.clone(),
+            },
+            live: RawLive {
+                enabled: c.live.enabled,
+                address: c.live.address.to_string(),
+                plant_address: c.live.plant_address.map(|a| a.to_string()),
+                allow_remote: c.live.allow_remote,
+                queue_len: c.live.queue_len,
+                max_rate_hz: c.live.max_rate_hz.clone(),
             },
         }
     }

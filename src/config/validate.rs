@@ -9,7 +9,7 @@ use std::path::PathBuf;
 
 use super::arm::{resolve_arm, resolve_plant_urdf, ResolvedArm};
 use super::bounds::{
-    MAX_CHUNK_MS, MAX_FOURIER_TERMS, MAX_INTERVAL_S, MAX_LOOP_CYCLES, MAX_PERIOD_CYCLES,
+    MAX_CHUNK_MS, MAX_FOURIER_TERMS, MAX_LIVE_QUEUE_LEN, MAX_INTERVAL_S, MAX_LOOP_CYCLES, MAX_PERIOD_CYCLES,
     MAX_RATE_HZ, MAX_RING_CAPACITY, MAX_ROTATE_MB, MAX_RUN_DURATION_S, MAX_SAFETY_TIME_S,
     MAX_SEGMENTS, MAX_SUBSTEPS, MAX_SUMMARY_PERIODS, MAX_TIMER_SLACK_NS, MAX_WATCHDOG_MS,
     MIN_RATE_HZ,
@@ -20,7 +20,7 @@ use super::raw::{
     TWO_LINK_TORQUE_LIMIT_NM,
 };
 use super::{
-    AdaptationGain, Config, ConfigError, ControllerConfig, JointTrajectory, LoopConfig,
+    AdaptationGain, Config, ConfigError, ControllerConfig, JointTrajectory, LiveConfig, LoopConfig,
     PlantConfig, RecordConfig, RobotConfig, RtConfig, RunConfig, SafetyConfig, TrajectoryConfig,
     TwoLinkNominal, TwoLinkPlant,
 };
@@ -277,6 +277,7 @@ impl TryFrom<RawConfig> for Config {
         trajectory_within_limits(&check, &trajectory, &control_loop, run.duration_s)?;
         let plant = plant(&check, &raw)?;
         let record = record(&check, &raw)?;
+        let live = live(&check, &raw)?;
         Ok(Config {
             robot,
             run,
@@ -287,6 +288,7 @@ impl TryFrom<RawConfig> for Config {
             trajectory,
             plant,
             record,
+            live,
         })
     }
 }
@@ -963,6 +965,84 @@ fn two_link_plant(check: &Check, p: &RawTwoLinkPlant) -> Result<TwoLinkPlant, Co
         inertia_kgm2,
         gravity_m_s2: check.non_negative("plant.two_link.gravity_m_s2", p.gravity_m_s2)?,
     })
+}
+
+/// Every topic of both logs (the keys `live.max_rate_hz` accepts).
+const LIVE_TOPICS: [&str; 8] = {
+    use crate::record::topics as t;
+    [
+        t::CONTROLLER_JOINT_STATE,
+        t::CONTROLLER_TORQUE_COMMAND,
+        t::CONTROLLER_STATE,
+        t::CONTROLLER_LOOP_TIMING,
+        t::CONTROLLER_EVENTS,
+        t::PLANT_STATE,
+        t::PLANT_TIMING,
+        t::PLANT_EVENTS,
+    ]
+};
+
+fn live(check: &Check, raw: &RawConfig) -> Result<LiveConfig, ConfigError> {
+    let l = &raw.live;
+    let address = live_address(check, "live.address", &l.address, l.allow_remote)?;
+    let plant_address = match &l.plant_address {
+        Some(text) => Some(live_address(check, "live.plant_address", text, l.allow_remote)?),
+        None => None,
+    };
+    if plant_address.is_none() && address.port() == u16::MAX {
+        return Err(check.invalid(
+            "live.address",
+            "port 65535 leaves no port + 1 for the plant: choose a lower port or set              live.plant_address",
+        ));
+    }
+    for (topic, &hz) in &l.max_rate_hz {
+        let key = format!("live.max_rate_hz.\"{topic}\"");
+        if !LIVE_TOPICS.contains(&topic.as_str()) {
+            return Err(check.invalid(
+                key,
+                format!("not a topic of the logs (one of {})", LIVE_TOPICS.join(", ")),
+            ));
+        }
+        check.at_most(&key, check.positive(&key, hz)?, (MAX_RATE_HZ, "100 kHz"))?;
+    }
+    Ok(LiveConfig {
+        enabled: l.enabled,
+        address,
+        plant_address,
+        allow_remote: l.allow_remote,
+        queue_len: check.count(
+            "live.queue_len",
+            l.queue_len,
+            (MAX_LIVE_QUEUE_LEN, "messages per client"),
+        )?,
+        max_rate_hz: l.max_rate_hz.clone(),
+    })
+}
+
+/// An `IP:port` to serve on: loopback unless `allow_remote` (the protocol has no
+/// authentication).
+fn live_address(
+    check: &Check,
+    key: &str,
+    text: &str,
+    allow_remote: bool,
+) -> Result<std::net::SocketAddr, ConfigError> {
+    let address: std::net::SocketAddr = text.trim().parse().map_err(|_| {
+        check.invalid(
+            key,
+            format!("must be an IP address and port such as 127.0.0.1:8765, got {text:?}"),
+        )
+    })?;
+    if !address.ip().is_loopback() && !allow_remote {
+        return Err(check.invalid(
+            key,
+            format!(
+                "{address} is not a loopback address: the live view has no authentication, so \
+                 serving other hosts needs live.allow_remote = true"
+            ),
+        ));
+    }
+    Ok(address)
 }
 
 fn record(check: &Check, raw: &RawConfig) -> Result<RecordConfig, ConfigError> {

@@ -53,8 +53,9 @@ use crate::contract::{
     cleanup_dead_nodes, monotonic_now_ns, ContractOpenError, DriveClock, DriveDescription,
     DriveEndpoint, StatusWord,
 };
+use crate::live::{LiveError, LiveHandle, LiveOptions, LiveServer, LiveStats};
 use crate::record::{
-    clock_mode, EventCode, EventRecord, LogFileError, LogLayout, PlantCycleRecord, RecordStats,
+    tap_channels, clock_mode, EventCode, EventRecord, LogFileError, LogLayout, PlantCycleRecord, RecordStats,
     RecordWriteError, RecordWriter, Recorder, RecorderOptions, RunMetadata, Severity, WriterHandle,
     EVENT_TEXT_CAPACITY,
 };
@@ -96,6 +97,8 @@ pub struct RunnerOptions {
     pub rt: RtSettings,
     /// The MCAP log; `None`: no recording.
     pub log: Option<DriveLog>,
+    /// The live view (`None`: off), fed by the record writer thread with or without a log.
+    pub live: Option<LiveOptions>,
     /// Interval between status lines [s].
     pub status_interval: Duration,
     /// Stop (orderly) after this many periods; `None`: run until stopped.
@@ -118,6 +121,7 @@ impl RunnerOptions {
             label: label.to_owned(),
             rt: RtSettings::default(),
             log: None,
+            live: None,
             status_interval: Duration::from_secs(1),
             max_periods: None,
             stop_when_controller_leaves: false,
@@ -222,6 +226,10 @@ pub struct RunnerSummary {
     /// Timing of the periods: free-running, the loop's wake-up lateness and step time;
     /// lockstep, lateness 0 and the command-to-state turnaround as compute time.
     pub timing: TimingSummary,
+    /// The live view's figures, if it was on (in the log: as at the stop; in the report: as
+    /// when the server stopped).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub live: Option<LiveStats>,
 }
 
 /// What [`run_drive`] returns after an orderly stop.
@@ -275,6 +283,9 @@ pub enum RunnerError {
     /// The status reporter thread could not be started.
     #[error("cannot start the status reporter: {0}")]
     StatusReporter(#[source] std::io::Error),
+    /// The live view could not start (its address is in use, say).
+    #[error(transparent)]
+    Live(LiveError),
 }
 
 /// Serves `drive`, described by `description`, until `stop` is set (or the period limit / the
@@ -302,6 +313,13 @@ pub fn run_drive<D: Drive>(
             source,
         })?;
     let server = DriveServer::new(drive, endpoint).map_err(RunnerError::Server)?;
+    // Bind before serving: an address in use fails before any state is published.
+    let live = opts
+        .live
+        .as_ref()
+        .map(LiveServer::bind)
+        .transpose()
+        .map_err(RunnerError::Live)?;
     let clock = server.clock();
     let period_ns = server.period_ns();
 
@@ -333,12 +351,12 @@ pub fn run_drive<D: Drive>(
     .map_err(RunnerError::StatusReporter)?;
     let rt = apply_rt_settings(&opts.rt).map_err(RunnerError::Rt)?;
     prefault_stack(DEFAULT_PREFAULT_STACK_BYTES);
-    let (recorder, writer) = match &opts.log {
-        Some(log) => {
-            let (recorder, writer) = spawn_log(log, description, &robot, &rt)?;
-            (Some(recorder), Some(writer))
-        }
-        None => (None, None),
+    let (recorder, writer, live) = if opts.log.is_some() || live.is_some() {
+        let (recorder, writer, live) =
+            spawn_log(opts.log.as_ref(), live, description, &robot, &rt)?;
+        (Some(recorder), Some(writer), live)
+    } else {
+        (None, None, None)
     };
     let log_path = opts.log.as_ref().map(|log| log.path.clone());
     tracing::info!(
@@ -432,12 +450,18 @@ pub fn run_drive<D: Drive>(
         dropped_cycles: dropped.cycles,
         dropped_events: dropped.events,
         timing: serving.stats.summary(rt),
+        live: live.as_ref().map(LiveHandle::stats),
     };
+    let mut summary = summary;
     drop(serving.recorder.take());
     let record = match writer {
         Some(writer) => Some(finish_log(writer, &summary)?),
         None => None,
     };
+    // After the writer: the last messages have been handed over.
+    summary.live = live.map(LiveHandle::finish);
+    // Without a log the writer only fed the live view: there is no record to report.
+    let record = record.filter(|_| opts.log.is_some());
     if let Err(source) = served.and(shutdown) {
         return Err(RunnerError::Serve {
             periods: s.periods,
@@ -463,23 +487,31 @@ pub fn run_drive<D: Drive>(
     })
 }
 
+/// The record writer: the log (if `log`) and the live view's tap (if `live`), or a writer that
+/// only feeds the tap.
 fn spawn_log(
-    log: &DriveLog,
+    log: Option<&DriveLog>,
+    live: Option<LiveServer>,
     description: &DriveDescription,
     robot: &str,
     rt: &RtObtained,
-) -> Result<(Recorder<PlantCycleRecord>, WriterHandle), RunnerError> {
-    if let Some(dir) = log.path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        log.recorder
-            .access
-            .create_dir(dir)
-            .map_err(RunnerError::LogDir)?;
+) -> Result<(Recorder<PlantCycleRecord>, WriterHandle, Option<LiveHandle>), RunnerError> {
+    if let Some(log) = log {
+        if let Some(dir) = log.path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            log.recorder
+                .access
+                .create_dir(dir)
+                .map_err(RunnerError::LogDir)?;
+        }
     }
     let layout = LogLayout::new(description.dof(), 0).expect("a valid description fits the record");
-    let mut meta = RunMetadata::new(log.config_toml.clone(), layout);
-    meta.urdfs = log.urdfs.clone();
+    let mut meta = RunMetadata::new(
+        log.map(|l| l.config_toml.clone()).unwrap_or_default(),
+        layout,
+    );
+    meta.urdfs = log.map(|l| l.urdfs.clone()).unwrap_or_default();
     meta.rt_obtained_json = serde_json::to_string(rt).unwrap_or_else(|_| "{}".into());
-    meta.extra = log.extra.clone();
+    meta.extra = log.map(|l| l.extra.clone()).unwrap_or_default();
     let clock = description.clock().unwrap_or(DriveClock::Lockstep);
     meta.extra.extend([
         ("robot".to_owned(), robot.to_owned()),
@@ -500,8 +532,35 @@ fn spawn_log(
             description.watchdog_ms.to_string(),
         ),
     ]);
-    RecordWriter::spawn::<PlantCycleRecord>(&log.path, log.recorder.clone(), meta)
-        .map_err(RunnerError::Record)
+    let (tap, live) = match live {
+        Some(server) => {
+            let info = [
+                ("robot", robot),
+                ("role", "plant"),
+                ("drive", description.drive_name()),
+            ];
+            let (tap, handle) = server
+                .start(
+                    tap_channels::<PlantCycleRecord>(layout),
+                    None,
+                    info.into_iter()
+                        .map(|(k, v)| (k.to_owned(), v.to_owned()))
+                        .collect(),
+                )
+                .map_err(RunnerError::Live)?;
+            (Some(tap), Some(handle))
+        }
+        None => (None, None),
+    };
+    let options = log.map(|l| l.recorder.clone()).unwrap_or_default();
+    let (recorder, writer) = RecordWriter::spawn_with_tap::<PlantCycleRecord>(
+        log.map(|l| l.path.as_path()),
+        options,
+        meta,
+        tap,
+    )
+    .map_err(RunnerError::Record)?;
+    Ok((recorder, writer, live))
 }
 
 fn finish_log(writer: WriterHandle, summary: &RunnerSummary) -> Result<RecordStats, RunnerError> {

@@ -49,9 +49,10 @@ use crate::contract::{
 };
 use crate::control::LawConfigError;
 use crate::experiment::{plant_clock, recorder_options, rt_settings, Experiment};
+use crate::live::{LiveError, LiveHandle, LiveOptions, LiveServer, LiveStats};
 use crate::record::{
-    ControllerCycleRecord, EventCode, EventRecord, LogLayout, RecordStats, RecordWriteError,
-    RecordWriter, Recorder, RunMetadata, Severity,
+    tap_channels, ControllerCycleRecord, EventCode, EventRecord, LogLayout, RecordStats,
+    RecordWriteError, RecordWriter, Recorder, RunMetadata, Severity,
 };
 use crate::rt::{
     apply_rt_settings, prefault_stack, spawn_status_reporter, LoopSettings, LoopSettingsError,
@@ -69,6 +70,8 @@ pub struct ControllerOptions {
     pub config_toml: String,
     /// Where to write the controller's MCAP log (`None`: no recording).
     pub log_path: Option<PathBuf>,
+    /// The live view (`None`: off). Fed by the record writer thread, with or without a log.
+    pub live: Option<LiveOptions>,
     /// Fast mode: no sleeping, the lockstep drive sets the pace.
     pub fast: bool,
     /// How long to wait for the drive's services and its first state.
@@ -94,6 +97,10 @@ pub struct ControllerReport {
     pub record_drops: u64,
     /// The controller log, if one was written.
     pub log_path: Option<PathBuf>,
+    /// The live view's figures (clients, their drops), if it was on. The copy in the log's
+    /// `halc.final` summary is taken when the loop has ended; this one when the server stopped.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub live: Option<LiveStats>,
 }
 
 /// Why a controller run could not start or finish.
@@ -184,6 +191,9 @@ pub enum ControllerError {
     /// The log could not be created or finalised.
     #[error("controller log: {0}")]
     Record(#[from] RecordWriteError),
+    /// The live view could not start (its address is in use, say).
+    #[error(transparent)]
+    Live(#[from] LiveError),
 }
 
 /// Runs the controller until the configured duration is done, `stop` is set, or a fault.
@@ -196,6 +206,8 @@ pub fn run_controller(
 ) -> Result<ControllerReport, ControllerError> {
     let robot = opts.experiment.config.robot.name.as_str();
     let settings = opts.experiment.loop_settings()?;
+    // Bind first: an address in use fails before anything waits or is commanded.
+    let live = opts.live.as_ref().map(LiveServer::bind).transpose()?;
 
     // Set-up that allocates, spawns and logs: all before the loop.
     match cleanup_dead_nodes() {
@@ -227,12 +239,11 @@ pub fn run_controller(
         drive = %description,
         "drive announced its description and first state"
     );
-    let (mut recorder, writer) = match &opts.log_path {
-        Some(path) => {
-            let (rec, handle) = spawn_recorder(path, opts, experiment, &description)?;
-            (Some(rec), Some(handle))
-        }
-        None => (None, None),
+    let (mut recorder, writer, live) = if opts.log_path.is_some() || live.is_some() {
+        let (rec, handle, live) = spawn_recorder(opts, experiment, &description, live)?;
+        (Some(rec), Some(handle), live)
+    } else {
+        (None, None, None)
     };
     let first = if first.status.intersects(StatusWord::FAULT_MASK) {
         reset_latched_faults(
@@ -333,6 +344,7 @@ pub fn run_controller(
         stop: stop_cause,
         record_drops,
         log_path: opts.log_path.clone(),
+        live: live.as_ref().map(LiveHandle::stats),
     };
     drop(recorder);
     if let Some(writer) = writer {
@@ -340,6 +352,8 @@ pub fn run_controller(
         let stats: RecordStats = writer.finish(json)?;
         report.record_drops = stats.dropped.total();
     }
+    // After the writer: the run's last messages (the stop events) have been handed over.
+    report.live = live.map(LiveHandle::finish);
     sent?;
     Ok(report)
 }
@@ -458,12 +472,21 @@ fn drive_experiment(
     Ok(experiment)
 }
 
+/// The record writer: the log at `opts.log_path` (if set) and the live view's tap (if `live`),
+/// or a writer that only feeds the tap.
 fn spawn_recorder(
-    path: &Path,
     opts: &ControllerOptions,
     experiment: &Experiment,
     description: &DriveDescription,
-) -> Result<(Recorder<ControllerCycleRecord>, crate::record::WriterHandle), ControllerError> {
+    live: Option<LiveServer>,
+) -> Result<
+    (
+        Recorder<ControllerCycleRecord>,
+        crate::record::WriterHandle,
+        Option<LiveHandle>,
+    ),
+    ControllerError,
+> {
     let layout = LogLayout::new(experiment.dof(), experiment.parameter_count())
         .expect("validated configs fit the record capacities");
     // The stored config is the one in effect: if the drive's clock is not the config's, it
@@ -496,9 +519,31 @@ fn spawn_recorder(
         ),
     ]);
     let options = recorder_options(&experiment.config.record);
-    Ok(RecordWriter::spawn::<ControllerCycleRecord>(
-        path, options, meta,
-    )?)
+    let (tap, live) = match live {
+        Some(server) => {
+            let info = [
+                ("robot", experiment.config.robot.name.as_str()),
+                ("role", "controller"),
+                ("drive", description.drive_name()),
+            ];
+            let (tap, handle) = server.start(
+                tap_channels::<ControllerCycleRecord>(layout),
+                None,
+                info.into_iter()
+                    .map(|(k, v)| (k.to_owned(), v.to_owned()))
+                    .collect(),
+            )?;
+            (Some(tap), Some(handle))
+        }
+        None => (None, None),
+    };
+    let (recorder, writer) = RecordWriter::spawn_with_tap::<ControllerCycleRecord>(
+        opts.log_path.as_deref(),
+        options,
+        meta,
+        tap,
+    )?;
+    Ok((recorder, writer, live))
 }
 
 /// The default log file of a controller run in `dir` with file stem `stem`.

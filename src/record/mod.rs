@@ -77,6 +77,7 @@ mod records;
 mod ring;
 mod schema;
 mod stored_config;
+mod tap;
 mod timing;
 mod writer;
 
@@ -99,6 +100,7 @@ pub use schema::{
     MessageTimes, PlantChannel, Role, LOG_FORMAT_VERSION, MESSAGE_ENCODING, SCHEMA_ENCODING,
 };
 pub use stored_config::LogConfigError;
+pub use tap::{tap_channels, MessageTap, TapChannel};
 pub use writer::{
     segment_path, RecordStats, RecordWriteError, RecordWriter, RecorderOptions, Rotation,
     RunMetadata, WriterHandle, CONFIG_ATTACHMENT_NAME, EVENT_CODES_METADATA_NAME,

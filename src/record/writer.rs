@@ -26,6 +26,7 @@ use super::schema::{
     cycle_schema_text, event_schema_text, schema_names, CycleRecord, LogLayout, LOG_FORMAT_VERSION,
     MESSAGE_ENCODING, SCHEMA_ENCODING,
 };
+use super::tap::MessageTap;
 use crate::config::{Config, UrdfFile};
 
 /// Name of the metadata record written when a file is opened.
@@ -232,6 +233,19 @@ impl RecordWriter {
         options: RecorderOptions,
         meta: RunMetadata,
     ) -> Result<(Recorder<R>, WriterHandle), RecordWriteError> {
+        Self::spawn_with_tap(Some(path.as_ref()), options, meta, None)
+    }
+
+    /// [`RecordWriter::spawn`] with a [`MessageTap`] that is offered every message after it is
+    /// encoded (the live view). With `path = None` no file is written: the thread drains the
+    /// ring and feeds only the tap (a run with recording off and the live view on); its
+    /// [`RecordStats`] then count the records drained, with no files and 0 bytes.
+    pub fn spawn_with_tap<R: CycleRecord>(
+        path: Option<&Path>,
+        options: RecorderOptions,
+        meta: RunMetadata,
+        tap: Option<Box<dyn MessageTap>>,
+    ) -> Result<(Recorder<R>, WriterHandle), RecordWriteError> {
         let requested = meta.layout;
         if LogLayout::new(requested.dof, requested.n_params).is_none() {
             return Err(RecordWriteError::InvalidLayout {
@@ -244,8 +258,11 @@ impl RecordWriter {
         meta.layout = R::blank(requested).layout();
         validate_options(&options)?;
 
-        let path = path.as_ref().to_path_buf();
-        let segment = Segment::open::<R>(&path, 0, &options, &meta)?;
+        let segment = match path {
+            Some(path) => Some(Segment::open::<R>(path, 0, &options, &meta)?),
+            None => None,
+        };
+        let path = path.map(Path::to_path_buf).unwrap_or_default();
         let shared = Arc::new(Shared::default());
         let (producer, consumer) = rtrb::RingBuffer::new(options.ring_capacity);
         let (control_tx, control_rx) = mpsc::channel();
@@ -258,7 +275,7 @@ impl RecordWriter {
             events_written: 0,
             rejected: 0,
             buf: Vec::with_capacity(1024),
-            files: vec![path.clone()],
+            files: segment.is_some().then(|| path.clone()).into_iter().collect(),
             closed_bytes: 0,
             base_path: path.clone(),
             segment_index: 0,
@@ -267,7 +284,8 @@ impl RecordWriter {
             unflushed_bytes: 0,
             last_flush: Instant::now(),
             last_sync: Instant::now(),
-            segment: Some(segment),
+            segment,
+            tap,
             options,
             meta,
         };
@@ -276,7 +294,7 @@ impl RecordWriter {
             .spawn(move || {
                 // Set on every way out but success, a panic included: the loop polls it.
                 let failed = FailedOnExit(thread.shared.clone());
-                set_normal_priority();
+                crate::rt::set_normal_priority();
                 let result = thread.run();
                 if result.is_ok() {
                     std::mem::forget(failed);
@@ -371,7 +389,7 @@ impl WriterHandle {
         DropCounter::new(self.shared.clone())
     }
 
-    /// The first file of the recording.
+    /// The first file of the recording (empty without files: [`RecordWriter::spawn_with_tap`]).
     pub fn path(&self) -> &Path {
         &self.path
     }
@@ -583,7 +601,9 @@ struct WriterThread<R: CycleRecord> {
     shared: Arc<Shared>,
     options: RecorderOptions,
     meta: RunMetadata,
+    /// The open file; `None` for a tap-only writer (no recording, live view on).
     segment: Option<Segment>,
+    tap: Option<Box<dyn MessageTap>>,
     base_path: PathBuf,
     segment_index: u32,
     messages: Vec<u64>,
@@ -631,12 +651,6 @@ impl<R: CycleRecord> WriterThread<R> {
         }
     }
 
-    fn segment(&mut self) -> &mut Segment {
-        self.segment
-            .as_mut()
-            .expect("a segment is open while the writer runs")
-    }
-
     fn write_entry(&mut self, entry: &Entry<R>) -> Result<(), RecordWriteError> {
         match entry {
             Entry::Cycle(rec) => {
@@ -649,25 +663,37 @@ impl<R: CycleRecord> WriterThread<R> {
                     if !rec.writes(channel) {
                         continue;
                     }
+                    let t = rec.message_times(channel);
+                    let tapped = self
+                        .tap
+                        .as_mut()
+                        .is_some_and(|tap| tap.wants(c, t.log_time_ns));
+                    self.messages[c] += 1;
+                    if self.segment.is_none() && !tapped {
+                        continue;
+                    }
+                    // The one encoding of a record: the same bytes go to the file and the tap.
                     encode_cycle(rec, channel, layout, &mut self.buf).map_err(|source| {
                         RecordWriteError::Encode {
                             topic: channel.spec().topic,
                             source,
                         }
                     })?;
-                    let t = rec.message_times(channel);
-                    let seg = self.segment.as_mut().expect("segment open");
-                    let header = MessageHeader {
-                        channel_id: seg.cycle_channels[c],
-                        sequence: rec.cycle() as u32,
-                        log_time: t.log_time_ns,
-                        publish_time: t.publish_time_ns,
-                    };
-                    seg.mcap
-                        .write_to_known_channel(&header, &self.buf)
-                        .map_err(|e| seg.mcap_err(e))?;
-                    self.unflushed_bytes += self.buf.len() as u64 + 31;
-                    self.messages[c] += 1;
+                    if let Some(seg) = self.segment.as_mut() {
+                        let header = MessageHeader {
+                            channel_id: seg.cycle_channels[c],
+                            sequence: rec.cycle() as u32,
+                            log_time: t.log_time_ns,
+                            publish_time: t.publish_time_ns,
+                        };
+                        seg.mcap
+                            .write_to_known_channel(&header, &self.buf)
+                            .map_err(|e| seg.mcap_err(e))?;
+                        self.unflushed_bytes += self.buf.len() as u64 + 31;
+                    }
+                    if let (true, Some(tap)) = (tapped, self.tap.as_mut()) {
+                        tap.offer(c, t.log_time_ns, &self.buf);
+                    }
                 }
                 // The final command alone (no joint_state) is not a cycle.
                 if rec.writes(R::CHANNELS[0]) {
@@ -685,31 +711,45 @@ impl<R: CycleRecord> WriterThread<R> {
     }
 
     fn write_event(&mut self, ev: &EventRecord) -> Result<(), RecordWriteError> {
+        let c = R::CHANNELS.len();
+        let tapped = self
+            .tap
+            .as_mut()
+            .is_some_and(|tap| tap.wants(c, ev.stamp_ns));
+        self.events_written += 1;
+        self.segment_events += 1;
+        if self.segment.is_none() && !tapped {
+            return Ok(());
+        }
         encode_event(ev, &mut self.buf).map_err(|source| RecordWriteError::Encode {
             topic: R::EVENTS_TOPIC,
             source,
         })?;
-        let seg = self.segment.as_mut().expect("segment open");
-        let header = MessageHeader {
-            channel_id: seg.event_channel,
-            sequence: ev.cycle as u32,
-            log_time: ev.stamp_ns,
-            publish_time: ev.stamp_ns,
-        };
-        seg.mcap
-            .write_to_known_channel(&header, &self.buf)
-            .map_err(|e| seg.mcap_err(e))?;
-        self.unflushed_bytes += self.buf.len() as u64 + 31;
-        self.events_written += 1;
-        self.segment_events += 1;
+        if let Some(seg) = self.segment.as_mut() {
+            let header = MessageHeader {
+                channel_id: seg.event_channel,
+                sequence: ev.cycle as u32,
+                log_time: ev.stamp_ns,
+                publish_time: ev.stamp_ns,
+            };
+            seg.mcap
+                .write_to_known_channel(&header, &self.buf)
+                .map_err(|e| seg.mcap_err(e))?;
+            self.unflushed_bytes += self.buf.len() as u64 + 31;
+        }
+        if let (true, Some(tap)) = (tapped, self.tap.as_mut()) {
+            tap.offer(c, ev.stamp_ns, &self.buf);
+        }
         Ok(())
     }
 
     fn maybe_flush(&mut self, chunk: Duration, sync: Duration) -> Result<(), RecordWriteError> {
         let now = Instant::now();
         let due = now.duration_since(self.last_flush) >= chunk;
+        let Some(seg) = self.segment.as_mut() else {
+            return Ok(()); // tap only: no file
+        };
         if self.unflushed_bytes > 0 && (due || self.unflushed_bytes >= self.options.chunk_bytes) {
-            let seg = self.segment();
             seg.mcap.flush().map_err(|e| seg.mcap_err(e))?;
             self.unflushed_bytes = 0;
             self.last_flush = now;
@@ -718,7 +758,9 @@ impl<R: CycleRecord> WriterThread<R> {
             self.last_flush = now;
         }
         if now.duration_since(self.last_sync) >= sync {
-            let seg = self.segment();
+            let Some(seg) = self.segment.as_mut() else {
+                return Ok(());
+            };
             seg.file.sync_data().map_err(|e| seg.io_err(e))?;
             self.last_sync = now;
         }
@@ -726,10 +768,9 @@ impl<R: CycleRecord> WriterThread<R> {
     }
 
     fn maybe_rotate(&mut self) -> Result<(), RecordWriteError> {
-        let Some(rotation) = self.options.rotate else {
+        let (Some(rotation), Some(seg)) = (self.options.rotate, self.segment.as_mut()) else {
             return Ok(());
         };
-        let seg = self.segment();
         let due = match rotation {
             Rotation::Every(d) => seg.opened.elapsed() >= d,
             Rotation::AtBytes(limit) => {
@@ -742,8 +783,9 @@ impl<R: CycleRecord> WriterThread<R> {
         let next_index = self.segment_index + 1;
         let next_path = segment_path(&self.base_path, next_index);
         let final_meta = self.final_metadata(None, false, Some(&next_path));
-        let old = self.segment.take().expect("segment open");
-        self.closed_bytes += old.close(final_meta)?;
+        if let Some(old) = self.segment.take() {
+            self.closed_bytes += old.close(final_meta)?;
+        }
         self.segment = Some(Segment::open::<R>(
             &next_path,
             next_index,
@@ -792,14 +834,16 @@ impl<R: CycleRecord> WriterThread<R> {
         while let Ok(entry) = self.consumer.pop() {
             self.write_entry(&entry)?;
             if self.unflushed_bytes >= self.options.chunk_bytes {
-                let seg = self.segment();
-                seg.mcap.flush().map_err(|e| seg.mcap_err(e))?;
+                if let Some(seg) = self.segment.as_mut() {
+                    seg.mcap.flush().map_err(|e| seg.mcap_err(e))?;
+                }
                 self.unflushed_bytes = 0;
             }
         }
         let final_meta = self.final_metadata(summary_json, true, None);
-        let seg = self.segment.take().expect("segment open");
-        self.closed_bytes += seg.close(final_meta)?;
+        if let Some(seg) = self.segment.take() {
+            self.closed_bytes += seg.close(final_meta)?;
+        }
         let mut messages = BTreeMap::new();
         for (channel, n) in R::CHANNELS.iter().zip(&self.messages) {
             messages.insert(channel.spec().topic.to_string(), *n);
@@ -855,16 +899,6 @@ fn host_name() -> String {
     String::from_utf8_lossy(&buf[..end]).into_owned()
 }
 
-/// The writer thread inherits the spawning thread's policy; if that is a real-time one, drop
-/// back to `SCHED_OTHER` so the writer never competes with the control loop.
-fn set_normal_priority() {
-    let param = libc::sched_param { sched_priority: 0 };
-    // SAFETY: plain syscall on the calling thread with a valid parameter struct. Failure
-    // (already SCHED_OTHER, or not permitted) leaves the policy unchanged, which is fine.
-    unsafe {
-        libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_OTHER, &param);
-    }
-}
 
 #[cfg(test)]
 mod tests {

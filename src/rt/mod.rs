@@ -40,7 +40,8 @@ pub use periodic::{
     DEFAULT_MAX_CONSECUTIVE_MISSES, MAX_PERIOD_NS, MIN_PERIOD_NS,
 };
 pub use setup::{
-    apply_rt_settings, prefault_stack, RtObtained, RtSettings, RtSetupError, SchedPolicy,
+    apply_rt_settings, prefault_stack, set_normal_priority, RtObtained, RtSettings, RtSetupError,
+    SchedPolicy,
     DEFAULT_PREFAULT_STACK_BYTES,
 };
 pub use stats::{

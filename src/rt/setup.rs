@@ -289,3 +289,15 @@ mod tests {
         assert!(o.timer_slack_ns > 0);
     }
 }
+
+/// Resets the calling thread to `SCHED_OTHER`: a thread inherits its spawner's policy, and the
+/// non-real-time threads (the record writer, the live-view server) must never compete with the
+/// control loop.
+pub fn set_normal_priority() {
+    let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: plain syscall on the calling thread with a valid parameter struct. Failure
+    // (already SCHED_OTHER, or not permitted) leaves the policy unchanged, which is fine.
+    unsafe {
+        libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_OTHER, &param);
+    }
+}

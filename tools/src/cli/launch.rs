@@ -42,6 +42,11 @@ pub struct RunArgs {
     /// Do not record MCAP logs
     #[arg(long)]
     pub no_record: bool,
+    /// Serve the live view (Foxglove WebSocket, no authentication) on ADDR [default: the
+    /// config's live.address, 127.0.0.1:8765]; `halc launch`'s plant-sim serves on the next
+    /// port (or live.plant_address)
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "")]
+    pub live: Option<String>,
     /// Print one JSON object (the `halc sim` summary plus "timing") on stdout
     #[arg(long)]
     pub json: bool,
@@ -64,6 +69,9 @@ impl RunArgs {
             controller: self.controller.map(Into::into),
             duration_s: self.duration,
         })?;
+        if let Some(address) = &self.live {
+            config = config.with_live(Some(address.as_str()).filter(|a| !a.is_empty()), false)?;
+        }
         if self.fast {
             // Fast mode is not real time: two SCHED_FIFO processes ping-ponging without sleep
             // would take both cores from the recorder threads (and from everything else).
@@ -86,6 +94,7 @@ impl RunArgs {
             experiment,
             config_toml,
             log_path: record.then(|| controller_log_path(&out_dir, &stem)),
+            live: halc::experiment::live_options(&config, halc::record::Role::Controller),
             fast: self.fast,
             // `wait_seconds` bounded it: the conversion cannot fail.
             drive_timeout: Duration::try_from_secs_f64(self.drive_timeout).unwrap_or(Duration::MAX),
@@ -242,6 +251,15 @@ fn print_human(report: &ControllerReport) {
     );
     println!("rt: {}", serde_json::to_string(&t.rt).unwrap_or_default());
     println!("record drops: {}", report.record_drops);
+    if let Some(live) = &report.live {
+        println!(
+            "live view {}: {} clients, {} messages dropped by client queues, {} by the hand-off",
+            live.address,
+            live.clients.len(),
+            live.client_drops(),
+            live.handoff_dropped
+        );
+    }
     if let Some(path) = &report.log_path {
         println!("controller log: {}", path.display());
     }

@@ -1,0 +1,290 @@
+//! The live view: a Foxglove WebSocket server in the controller and the drive processes, so
+//! that the Foxglove app (or Lichtblick, or any client of the protocol) shows a run while it
+//! runs, with the same channels, ros2msg schemas and CDR payloads as the MCAP logs.
+//!
+//! # Path of a message
+//! The loop thread is not involved: it pushes its fixed-size record into the recording ring as
+//! always. The ring's consumer, the record writer thread, encodes each record to its channels
+//! once and offers every message to a [`MessageTap`]; [`LiveFeed`] is that tap. It passes on
+//! only what some client subscribed to (and what the channel's rate limit lets through),
+//! through a bounded hand-off to the server thread ([`LiveServer::start`]); a full hand-off
+//! drops and counts. With recording off the writer runs without a file and feeds only the tap.
+//! The server thread (`SCHED_OTHER`) owns the sockets: non-blocking accept, handshake, reads
+//! and writes, and one bounded queue per client that drops its oldest message when the client
+//! does not keep up (counted per client: [`LiveClientStats::dropped`]). A client that stalls or
+//! vanishes costs that client its messages, nothing else.
+//!
+//! # Protocol
+//! The subset of the Foxglove WebSocket protocol in [`protocol`], under either subprotocol
+//! `foxglove.sdk.v1` (the Foxglove SDK and app) or `foxglove.websocket.v1`
+//! (`@foxglove/ws-protocol`, used by Lichtblick). There is **no authentication and no TLS**:
+//! anyone who can reach the port sees the run. The server binds loopback unless the config
+//! says `live.allow_remote = true`.
+//!
+//! # Why not the `foxglove` crate
+//! `foxglove` 0.25 (the newest that builds with this project's rust-version; 0.30 needs rustc
+//! 1.88) accepts only `foxglove.sdk.v1` (hard-coded in its `websocket/handshake.rs`), so
+//! Lichtblick's client is refused, it exposes no per-client drop counts, and it brings tokio
+//! and its runtime threads. The subset needed here (serverInfo, advertise, subscribe,
+//! message data, status, parameters) is a few hundred lines on the sync `tungstenite` crate
+//! (no TLS features), with one thread and no async runtime.
+//!
+//! # Parameters
+//! [`ParameterStore`] is the seam for Foxglove's parameter panel: with a store the server
+//! advertises the `parameters` capability and answers `getParameters` / `setParameters`
+//! through it; without one (today) it advertises no such capability and answers those
+//! requests with an error status.
+
+mod client_queue;
+mod feed;
+pub mod protocol;
+mod server;
+
+use std::collections::BTreeMap;
+use std::net::{SocketAddr, TcpListener};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{mpsc, Arc, Mutex};
+use std::thread::JoinHandle;
+
+use serde::Serialize;
+
+pub use feed::LiveFeed;
+
+use crate::record::{MessageTap, TapChannel};
+use feed::{FeedShared, HANDOFF_CAPACITY};
+
+/// Clients served at once; further connections are closed at once (and logged).
+pub const MAX_CLIENTS: usize = 16;
+
+/// How a live-view server is set up.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LiveOptions {
+    /// Where to listen (port 0: any free port, see [`LiveServer::local_addr`]).
+    pub address: SocketAddr,
+    /// Messages each client's queue holds before it drops its oldest.
+    pub queue_len: usize,
+    /// Per topic: the most messages per second sent [Hz]; topics not named are not limited.
+    pub max_rate_hz: BTreeMap<String, f64>,
+    /// The server's name in `serverInfo`, e.g. `halc controller`.
+    pub name: String,
+}
+
+/// The live view could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum LiveError {
+    /// The address could not be bound (in use, not local, not permitted).
+    #[error("cannot serve the live view on {address}: {source}")]
+    Bind {
+        /// The address.
+        address: SocketAddr,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// The listening socket could not be set up.
+    #[error("cannot set up the live view's socket on {address}: {source}")]
+    Socket {
+        /// The address.
+        address: SocketAddr,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// The server thread could not be started.
+    #[error("cannot start the live view's server thread: {0}")]
+    Spawn(#[source] std::io::Error),
+}
+
+/// One parameter's value, as the protocol's JSON carries it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ParameterValue {
+    /// The name (for halc: the config key, e.g. `controller.beta`).
+    pub name: String,
+    /// The value.
+    pub value: serde_json::Value,
+}
+
+/// The seam for Foxglove's parameter panel (online changes): called on the server thread.
+pub trait ParameterStore: Send {
+    /// The current values of `names` (empty: all of them).
+    fn get(&mut self, names: &[String]) -> Vec<ParameterValue>;
+    /// Applies `values` as one change, or refuses all of it with a reason naming the key.
+    /// Returns the values now in effect.
+    fn set(&mut self, values: Vec<ParameterValue>) -> Result<Vec<ParameterValue>, String>;
+}
+
+/// One client's figures.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct LiveClientStats {
+    /// Server-assigned number (1, 2, ... in connection order).
+    pub id: u64,
+    /// The client's address.
+    pub peer: String,
+    /// The subprotocol negotiated.
+    pub subprotocol: String,
+    /// Channels subscribed (now, or when it left).
+    pub subscriptions: usize,
+    /// Message Data frames handed to its socket.
+    pub sent: u64,
+    /// Messages its queue dropped (oldest first) because it did not keep up.
+    pub dropped: u64,
+    /// Whether it is still connected.
+    pub connected: bool,
+}
+
+/// What a live-view server did: in the run's summary JSON.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct LiveStats {
+    /// The address served.
+    pub address: String,
+    /// Messages the writer handed to the server.
+    pub offered: u64,
+    /// Messages dropped because the server thread did not keep up with the writer.
+    pub handoff_dropped: u64,
+    /// Messages skipped by a channel's `max_rate_hz`.
+    pub rate_limited: u64,
+    /// Every client of the run, in connection order.
+    pub clients: Vec<LiveClientStats>,
+    /// Connections refused (handshake failed, no usable subprotocol, too many clients).
+    pub refused: u64,
+}
+
+impl LiveStats {
+    /// Messages dropped by all client queues.
+    pub fn client_drops(&self) -> u64 {
+        self.clients.iter().map(|c| c.dropped).sum()
+    }
+}
+
+/// A bound, not yet serving live-view server: bind first (a busy port fails before the run
+/// starts), start once the channels are known.
+#[derive(Debug)]
+pub struct LiveServer {
+    listener: TcpListener,
+    address: SocketAddr,
+    options: LiveOptions,
+}
+
+impl LiveServer {
+    /// Binds `options.address`.
+    pub fn bind(options: &LiveOptions) -> Result<Self, LiveError> {
+        let requested = options.address;
+        let listener = TcpListener::bind(requested).map_err(|source| LiveError::Bind {
+            address: requested,
+            source,
+        })?;
+        let socket_err = |source| LiveError::Socket {
+            address: requested,
+            source,
+        };
+        listener.set_nonblocking(true).map_err(socket_err)?;
+        let address = listener.local_addr().map_err(socket_err)?;
+        Ok(Self {
+            listener,
+            address,
+            options: options.clone(),
+        })
+    }
+
+    /// The address bound (the port chosen, for port 0).
+    pub fn local_addr(&self) -> SocketAddr {
+        self.address
+    }
+
+    /// Starts the server thread for `channels` (`record::tap_channels` of the run's record
+    /// type and layout). Returns the tap for the record writer and the handle that stops the
+    /// server. `metadata` goes to the clients in `serverInfo`.
+    pub fn start(
+        self,
+        channels: Vec<TapChannel>,
+        parameters: Option<Box<dyn ParameterStore>>,
+        metadata: BTreeMap<String, String>,
+    ) -> Result<(Box<dyn MessageTap>, LiveHandle), LiveError> {
+        let shared = Arc::new(FeedShared::default());
+        let min_interval_ns = channels
+            .iter()
+            .map(|c| {
+                self.options
+                    .max_rate_hz
+                    .get(c.topic)
+                    .map_or(0, |&hz| (1e9 / hz) as u64)
+            })
+            .collect();
+        let (tx, rx) = mpsc::sync_channel(HANDOFF_CAPACITY);
+        let stop = Arc::new(AtomicBool::new(false));
+        let stats = Arc::new(Mutex::new(LiveStats {
+            address: self.address.to_string(),
+            ..LiveStats::default()
+        }));
+        let parts = server::ServerParts {
+            listener: self.listener,
+            rx,
+            channels,
+            shared: shared.clone(),
+            queue_len: self.options.queue_len,
+            name: self.options.name.clone(),
+            metadata,
+            parameters,
+            stop: stop.clone(),
+            stats: stats.clone(),
+        };
+        let join = std::thread::Builder::new()
+            .name("halc-live".into())
+            .spawn(move || {
+                crate::rt::set_normal_priority();
+                // Built here: its handshakes are not `Send`.
+                server::ServerThread::new(parts).run()
+            })
+            .map_err(LiveError::Spawn)?;
+        tracing::info!(
+            "live view: ws://{} (Foxglove: Open connection; no authentication)",
+            self.address
+        );
+        let feed = LiveFeed::new(tx, shared, min_interval_ns);
+        Ok((
+            Box::new(feed),
+            LiveHandle {
+                thread: Some(join),
+                stop,
+                stats,
+            },
+        ))
+    }
+}
+
+/// Stops the server thread (on [`LiveHandle::finish`] or drop) and reports its figures.
+#[derive(Debug)]
+pub struct LiveHandle {
+    thread: Option<JoinHandle<LiveStats>>,
+    stop: Arc<AtomicBool>,
+    stats: Arc<Mutex<LiveStats>>,
+}
+
+impl LiveHandle {
+    /// The figures so far (updated by the server thread about every 100 ms).
+    pub fn stats(&self) -> LiveStats {
+        self.stats.lock().map(|s| s.clone()).unwrap_or_default()
+    }
+
+    /// Closes every connection, stops the thread and returns the final figures. Call it after
+    /// the record writer has finished, so that the run's last messages went out.
+    pub fn finish(mut self) -> LiveStats {
+        self.stop_thread().unwrap_or_else(|| self.stats())
+    }
+
+    fn stop_thread(&mut self) -> Option<LiveStats> {
+        let thread = self.thread.take()?;
+        self.stop.store(true, Ordering::Relaxed);
+        match thread.join() {
+            Ok(stats) => Some(stats),
+            Err(_) => {
+                tracing::error!("the live view's server thread panicked");
+                None
+            }
+        }
+    }
+}
+
+impl Drop for LiveHandle {
+    fn drop(&mut self) {
+        self.stop_thread();
+    }
+}
