@@ -9,10 +9,10 @@ use std::path::PathBuf;
 
 use super::arm::{resolve_arm, resolve_plant_urdf, ResolvedArm};
 use super::bounds::{
-    MAX_CHUNK_MS, MAX_FOURIER_TERMS, MAX_LIVE_QUEUE_LEN, MAX_INTERVAL_S, MAX_LOOP_CYCLES, MAX_PERIOD_CYCLES,
-    MAX_RATE_HZ, MAX_RING_CAPACITY, MAX_ROTATE_MB, MAX_RUN_DURATION_S, MAX_SAFETY_TIME_S,
-    MAX_SEGMENTS, MAX_SUBSTEPS, MAX_SUMMARY_PERIODS, MAX_TIMER_SLACK_NS, MAX_WATCHDOG_MS,
-    MIN_RATE_HZ,
+    MAX_CHUNK_MS, MAX_FOURIER_TERMS, MAX_INTERVAL_S, MAX_LIVE_QUEUE_LEN, MAX_LOOP_CYCLES,
+    MAX_PERIOD_CYCLES, MAX_RATE_HZ, MAX_RING_CAPACITY, MAX_ROTATE_MB, MAX_RUN_DURATION_S,
+    MAX_SAFETY_TIME_S, MAX_SEGMENTS, MAX_SUBSTEPS, MAX_SUMMARY_PERIODS, MAX_TIMER_SLACK_NS,
+    MAX_WATCHDOG_MS, MIN_RATE_HZ,
 };
 use super::raw::{
     RawAdaptationGain, RawConfig, RawJoint, RawRt, RawSafety, RawSegment, RawShape, RawThetaHat0,
@@ -986,7 +986,12 @@ fn live(check: &Check, raw: &RawConfig) -> Result<LiveConfig, ConfigError> {
     let l = &raw.live;
     let address = live_address(check, "live.address", &l.address, l.allow_remote)?;
     let plant_address = match &l.plant_address {
-        Some(text) => Some(live_address(check, "live.plant_address", text, l.allow_remote)?),
+        Some(text) => Some(live_address(
+            check,
+            "live.plant_address",
+            text,
+            l.allow_remote,
+        )?),
         None => None,
     };
     if plant_address.is_none() && address.port() == u16::MAX {
@@ -1000,7 +1005,10 @@ fn live(check: &Check, raw: &RawConfig) -> Result<LiveConfig, ConfigError> {
         if !LIVE_TOPICS.contains(&topic.as_str()) {
             return Err(check.invalid(
                 key,
-                format!("not a topic of the logs (one of {})", LIVE_TOPICS.join(", ")),
+                format!(
+                    "not a topic of the logs (one of {})",
+                    LIVE_TOPICS.join(", ")
+                ),
             ));
         }
         check.at_most(&key, check.positive(&key, hz)?, (MAX_RATE_HZ, "100 kHz"))?;

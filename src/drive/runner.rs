@@ -55,9 +55,9 @@ use crate::contract::{
 };
 use crate::live::{LiveError, LiveHandle, LiveOptions, LiveServer, LiveStats};
 use crate::record::{
-    tap_channels, clock_mode, EventCode, EventRecord, LogFileError, LogLayout, PlantCycleRecord, RecordStats,
-    RecordWriteError, RecordWriter, Recorder, RecorderOptions, RunMetadata, Severity, WriterHandle,
-    EVENT_TEXT_CAPACITY,
+    clock_mode, tap_channels, EventCode, EventRecord, LogFileError, LogLayout, PlantCycleRecord,
+    RecordStats, RecordWriteError, RecordWriter, Recorder, RecorderOptions, RunMetadata, Severity,
+    WriterHandle, EVENT_TEXT_CAPACITY,
 };
 use crate::rt::{
     apply_rt_settings, prefault_stack, spawn_status_reporter, CycleTiming, LoopSettings,

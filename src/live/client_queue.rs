@@ -63,7 +63,10 @@ mod tests {
         assert_eq!(q.pop(), Some(2));
         q.push(5);
         assert_eq!(q.dropped(), 2, "room again: no drop");
-        assert_eq!([q.pop(), q.pop(), q.pop(), q.pop()], [Some(3), Some(4), Some(5), None]);
+        assert_eq!(
+            [q.pop(), q.pop(), q.pop(), q.pop()],
+            [Some(3), Some(4), Some(5), None]
+        );
     }
 
     #[test]

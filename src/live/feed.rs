@@ -116,7 +116,10 @@ mod tests {
         let mut feed = LiveFeed::new(tx, shared.clone(), vec![0, 10_000_000]);
         assert!(!feed.wants(0, 0), "nobody subscribed");
         shared.subscribed.store(0b11, Ordering::Relaxed);
-        assert!(feed.wants(0, 0) && feed.wants(0, 1), "no limit on channel 0");
+        assert!(
+            feed.wants(0, 0) && feed.wants(0, 1),
+            "no limit on channel 0"
+        );
         // Channel 1 at most every 10 ms of log time.
         let taken: Vec<u64> = (0..50)
             .map(|ms| ms * 1_000_000)
@@ -128,11 +131,22 @@ mod tests {
             feed.offer(0, i, &[1, 2]);
         }
         assert_eq!(shared.offered.load(Ordering::Relaxed), 2);
-        assert_eq!(shared.handoff_dropped.load(Ordering::Relaxed), 1, "full: dropped");
+        assert_eq!(
+            shared.handoff_dropped.load(Ordering::Relaxed),
+            1,
+            "full: dropped"
+        );
         let first = rx.try_recv().unwrap();
-        assert_eq!((first.channel, first.log_time_ns, &first.payload[..]), (0, 0, &[1u8, 2][..]));
+        assert_eq!(
+            (first.channel, first.log_time_ns, &first.payload[..]),
+            (0, 0, &[1u8, 2][..])
+        );
         drop(rx);
         feed.offer(0, 9, &[]);
-        assert_eq!(shared.handoff_dropped.load(Ordering::Relaxed), 1, "gone: not a drop");
+        assert_eq!(
+            shared.handoff_dropped.load(Ordering::Relaxed),
+            1,
+            "gone: not a drop"
+        );
     }
 }

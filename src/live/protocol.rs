@@ -227,9 +227,9 @@ pub fn parse_client_text(text: &str) -> Result<ClientOp, ProtocolError> {
         "subscribe" => {
             ClientOp::Subscribe(fields::<SubscribeMsg>(value, "subscribe")?.subscriptions)
         }
-        "unsubscribe" => ClientOp::Unsubscribe(
-            fields::<UnsubscribeMsg>(value, "unsubscribe")?.subscription_ids,
-        ),
+        "unsubscribe" => {
+            ClientOp::Unsubscribe(fields::<UnsubscribeMsg>(value, "unsubscribe")?.subscription_ids)
+        }
         "getParameters" => {
             let m: GetParametersMsg = fields(value, "getParameters")?;
             ClientOp::GetParameters {
@@ -259,7 +259,10 @@ mod tests {
             negotiate(["x, foxglove.sdk.v1 ,foxglove.websocket.v1"]),
             Some(SUBPROTOCOL_SDK)
         );
-        assert_eq!(negotiate(["a", "foxglove.websocket.v1"]), Some(SUBPROTOCOL_WS));
+        assert_eq!(
+            negotiate(["a", "foxglove.websocket.v1"]),
+            Some(SUBPROTOCOL_WS)
+        );
         assert_eq!(negotiate(["foxglove.websocket.v2", ""]), None);
         assert_eq!(negotiate([]), None);
     }
@@ -275,10 +278,9 @@ mod tests {
 
     #[test]
     fn client_operations_parse_and_bad_frames_are_errors() {
-        let sub = parse_client_text(
-            r#"{"op":"subscribe","subscriptions":[{"id":7,"channelId":2}]}"#,
-        )
-        .unwrap();
+        let sub =
+            parse_client_text(r#"{"op":"subscribe","subscriptions":[{"id":7,"channelId":2}]}"#)
+                .unwrap();
         assert_eq!(
             sub,
             ClientOp::Subscribe(vec![Subscription {

@@ -67,7 +67,11 @@ struct Negotiator {
 }
 
 impl Callback for Negotiator {
-    fn on_request(self, request: &Request, mut response: Response) -> Result<Response, ErrorResponse> {
+    fn on_request(
+        self,
+        request: &Request,
+        mut response: Response,
+    ) -> Result<Response, ErrorResponse> {
         let offers = request
             .headers()
             .get_all("sec-websocket-protocol")
@@ -260,6 +264,7 @@ impl ServerThread {
             if let Err(e) = stream
                 .set_nonblocking(true)
                 .and_then(|()| stream.set_nodelay(true))
+                .and_then(|()| limit_send_buffer(&stream))
             {
                 tracing::debug!(%peer, "live view: cannot set up the socket: {e}");
                 self.refused += 1;
@@ -411,6 +416,33 @@ impl ServerThread {
         if let Ok(mut s) = self.stats.lock() {
             *s = snap;
         }
+    }
+}
+
+/// Kernel send buffer per client [bytes] (Linux doubles it): about 0.2 s of the controller's
+/// channels at 1 kHz. Without a cap the kernel grows it to megabytes, seconds of stale data
+/// that a client which stalled would have to read before it sees the present; with it, a slow
+/// client's backlog is its queue, which drops the oldest and counts.
+const SEND_BUFFER_BYTES: libc::c_int = 64 * 1024;
+
+fn limit_send_buffer(stream: &TcpStream) -> std::io::Result<()> {
+    use std::os::fd::AsRawFd as _;
+    let value = SEND_BUFFER_BYTES;
+    // SAFETY: setsockopt on a socket this thread owns, with a pointer to a live c_int and its
+    // size; it reads exactly that many bytes.
+    let rc = unsafe {
+        libc::setsockopt(
+            stream.as_raw_fd(),
+            libc::SOL_SOCKET,
+            libc::SO_SNDBUF,
+            std::ptr::from_ref(&value).cast(),
+            std::mem::size_of::<libc::c_int>() as libc::socklen_t,
+        )
+    };
+    if rc == 0 {
+        Ok(())
+    } else {
+        Err(std::io::Error::last_os_error())
     }
 }
 

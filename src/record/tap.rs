@@ -84,8 +84,14 @@ mod tests {
                 topics::CONTROLLER_EVENTS
             ]
         );
-        assert!(c[0].schema_text.contains("float64[2] q"), "{}", c[0].schema_text);
-        assert!(c.iter().all(|c| c.message_encoding == "cdr" && c.schema_encoding == "ros2msg"));
+        assert!(
+            c[0].schema_text.contains("float64[2] q"),
+            "{}",
+            c[0].schema_text
+        );
+        assert!(c
+            .iter()
+            .all(|c| c.message_encoding == "cdr" && c.schema_encoding == "ros2msg"));
         let p = tap_channels::<PlantCycleRecord>(LogLayout::new(7, 0).unwrap());
         assert_eq!(p.len(), 3);
         assert_eq!(p[2].topic, topics::PLANT_EVENTS);

@@ -275,7 +275,11 @@ impl RecordWriter {
             events_written: 0,
             rejected: 0,
             buf: Vec::with_capacity(1024),
-            files: segment.is_some().then(|| path.clone()).into_iter().collect(),
+            files: segment
+                .is_some()
+                .then(|| path.clone())
+                .into_iter()
+                .collect(),
             closed_bytes: 0,
             base_path: path.clone(),
             segment_index: 0,
@@ -898,7 +902,6 @@ fn host_name() -> String {
     let end = buf.iter().position(|&b| b == 0).unwrap_or(buf.len());
     String::from_utf8_lossy(&buf[..end]).into_owned()
 }
-
 
 #[cfg(test)]
 mod tests {

@@ -41,8 +41,7 @@ pub use periodic::{
 };
 pub use setup::{
     apply_rt_settings, prefault_stack, set_normal_priority, RtObtained, RtSettings, RtSetupError,
-    SchedPolicy,
-    DEFAULT_PREFAULT_STACK_BYTES,
+    SchedPolicy, DEFAULT_PREFAULT_STACK_BYTES,
 };
 pub use stats::{
     LoopStats, Percentiles, TimingSummary, HISTOGRAM_HIGH_NS, HISTOGRAM_LOW_NS, HISTOGRAM_SIGFIG,
