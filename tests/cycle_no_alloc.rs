@@ -1,6 +1,7 @@
 //! The real controller cycle (control step, iceoryx2 receive + publish + notify, recorder
 //! hand-off, loop timing, status counters) neither allocates nor frees after warm-up, for the
-//! paper's two-link arm and for URDF arms of 1 and 8 joints.
+//! paper's two-link arm and for URDF arms of 1 and 8 joints, and with the live view on and a
+//! client subscribed to every channel (its feed runs on the record writer's thread, not here).
 //!
 //! A counting global allocator counts per thread while armed; the daemon's per-cycle hook arms
 //! it at cycle `WARM_UP` and disarms it at the last cycle, so exactly the steady-state cycles
@@ -41,8 +42,9 @@ fn hook(record: &ControllerCycleRecord) {
     }
 }
 
-/// One run of the paper's arm (`arm` `None`) or of a test-only URDF arm of `tests/fixtures/`.
-fn run(arm: Option<&str>, fast: bool) -> (u64, u64, u64) {
+/// One run of the paper's arm (`arm` `None`) or of a test-only URDF arm of `tests/fixtures/`;
+/// with `live`, the live view on and a protocol client subscribed to every channel throughout.
+fn run(arm: Option<&str>, fast: bool, live: bool) -> (u64, u64, u64) {
     let dir = tempfile::tempdir().unwrap();
     let robot = unique_robot(if fast { "noalloc-fast" } else { "noalloc-rt" });
     let duration_s = CYCLES as f64 * 1e-3;
@@ -79,10 +81,40 @@ fn run(arm: Option<&str>, fast: bool) -> (u64, u64, u64) {
         status_line: true,
         cycle_hook: Some(hook),
     };
+    let mut options = options;
+    let port = crate::live_view::free_port_pair();
+    if live {
+        options.live = Some(halc::live::LiveOptions {
+            address: format!("127.0.0.1:{port}").parse().unwrap(),
+            queue_len: 4096,
+            max_rate_hz: Default::default(),
+            name: "no-alloc test".into(),
+        });
+    }
+    let viewer = live.then(|| {
+        std::thread::spawn(move || {
+            let mut client = crate::live_view::Client::connect(
+                port,
+                crate::live_view::WS_V1,
+                Duration::from_secs(30),
+            );
+            client.subscribe_all();
+            client.read_for(Duration::from_secs(120)).len()
+        })
+    });
     let before = alloc_support::counts();
     MEASURED.with(|c| c.set(0));
     let stop = AtomicBool::new(false);
     let report = run_controller(&options, &stop);
+    if let Some(viewer) = viewer {
+        let received = viewer.join().unwrap();
+        assert!(
+            received >= 2_000,
+            "the viewer received only {received} messages"
+        );
+        let clients = &report.as_ref().unwrap().live.as_ref().unwrap().clients;
+        assert_eq!(clients.len(), 1, "{clients:?}");
+    }
     signal(&plant, libc::SIGTERM);
     let _ = wait_status(&mut plant, Duration::from_secs(10));
     let report = report.unwrap();
@@ -115,15 +147,18 @@ fn steady_state_cycles_against_a_real_plant_neither_allocate_nor_free() {
     }
     // The paper's arm in both modes; the 1- and 8-joint URDF arms (the smallest and the
     // largest the contract carries) in lockstep.
-    for (arm, fast) in [
-        (None, true),
-        (None, false),
-        (Some("pendulum.toml"), true),
-        (Some("eight_joint_arm.toml"), true),
+    for (arm, fast, live) in [
+        (None, true, false),
+        (None, false, false),
+        (Some("pendulum.toml"), true, false),
+        (Some("eight_joint_arm.toml"), true, false),
+        (None, false, true),
+        (None, true, true),
     ] {
-        let (measured, allocs, frees) = run(arm, fast);
+        let (measured, allocs, frees) = run(arm, fast, live);
         println!(
-            "{arm:?}, fast = {fast}: {measured} measured cycles, {allocs} allocations, {frees} frees"
+            "{arm:?}, fast = {fast}, live = {live}: {measured} measured cycles, {allocs} \
+             allocations, {frees} frees"
         );
         // Slots skipped under load are not recorded, so allow for some; thousands remain.
         assert!(
@@ -133,7 +168,7 @@ fn steady_state_cycles_against_a_real_plant_neither_allocate_nor_free() {
         assert_eq!(
             (allocs, frees),
             (0, 0),
-            "{arm:?}, fast = {fast}: the cycle allocated over {measured} cycles"
+            "{arm:?}, fast = {fast}, live = {live}: the cycle allocated over {measured} cycles"
         );
     }
 }

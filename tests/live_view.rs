@@ -33,7 +33,7 @@ use tungstenite::{Message, WebSocket};
 
 use crate::support::*;
 
-const WS_V1: &str = "foxglove.websocket.v1";
+pub(crate) const WS_V1: &str = "foxglove.websocket.v1";
 const SDK_V1: &str = "foxglove.sdk.v1";
 
 const CONTROLLER_TOPICS: [&str; 5] = [
@@ -46,7 +46,7 @@ const CONTROLLER_TOPICS: [&str; 5] = [
 const PLANT_TOPICS: [&str; 3] = ["/plant/state", "/plant/timing", "/plant/events"];
 
 /// A loopback port whose next port is free too (the controller's and the plant's).
-fn free_port_pair() -> u16 {
+pub(crate) fn free_port_pair() -> u16 {
     for _ in 0..200 {
         let first = TcpListener::bind("127.0.0.1:0").unwrap();
         let port = first.local_addr().unwrap().port();
@@ -83,14 +83,14 @@ struct Advertised {
 
 /// One Message Data frame.
 #[derive(Debug, Clone)]
-struct Data {
+pub(crate) struct Data {
     subscription: u32,
     log_time_ns: u64,
     payload: Vec<u8>,
 }
 
 /// A protocol client.
-struct Client {
+pub(crate) struct Client {
     ws: WebSocket<MaybeTlsStream<TcpStream>>,
     server_info: Value,
     channels: Vec<Advertised>,
@@ -116,7 +116,7 @@ fn is_timeout(e: &tungstenite::Error) -> bool {
 impl Client {
     /// Connects (retrying while the server is not up yet, for at most `within`) with
     /// `subprotocol`, and reads `serverInfo` and `advertise`.
-    fn connect(port: u16, subprotocol: &str, within: Duration) -> Client {
+    pub(crate) fn connect(port: u16, subprotocol: &str, within: Duration) -> Client {
         let start = Instant::now();
         let (mut ws, response) = loop {
             match tungstenite::connect(ws_request(port, subprotocol)) {
@@ -179,7 +179,7 @@ impl Client {
     }
 
     /// Subscribes to every advertised channel; subscription id = channel id + 100.
-    fn subscribe_all(&mut self) {
+    pub(crate) fn subscribe_all(&mut self) {
         let subs: Vec<Value> = self
             .channels
             .iter()
@@ -193,7 +193,7 @@ impl Client {
     }
 
     /// Reads for `wall` (or until the server closes the connection).
-    fn read_for(&mut self, wall: Duration) -> Vec<Data> {
+    pub(crate) fn read_for(&mut self, wall: Duration) -> Vec<Data> {
         let end = Instant::now() + wall;
         let mut out = Vec::new();
         while Instant::now() < end {
