@@ -644,6 +644,8 @@ rotate_mb = 64
             .replace("# cpu = 1\n", "cpu = 1\n")
             .replace("timer_slack_ns = 1", "timer_slack_ns = 0")
             .replace("# inertia_kgm2 = ", "inertia_kgm2 = ")
+            .replace("# plant_address = ", "plant_address = ")
+            .replace("# max_rate_hz = ", "max_rate_hz = ")
             .replace(
                 "period_s = 4.0\nshape = \"paper-q1\"",
                 "period_s = 2.5\nshape = \"fourier\"\noffset = 0.1\ncos = [0.2, -0.05]\nsin = [0.3]",
@@ -652,6 +654,11 @@ rotate_mb = 64
         assert_eq!(config.rt.cpu, Some(1));
         assert_eq!(config.rt.timer_slack_ns, None);
         assert_eq!(config.record.rotate_mb, Some(64));
+        assert_eq!(
+            config.live.plant_address,
+            Some("127.0.0.1:8766".parse().unwrap())
+        );
+        assert_eq!(config.live.max_rate_hz.len(), 2);
         assert_eq!(
             config.trajectory.joints[0].segments[0].shape,
             ShapeSpec::Fourier {

@@ -288,3 +288,172 @@ impl Drop for LiveHandle {
         self.stop_thread();
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::record::{tap_channels, ControllerCycleRecord, LogLayout};
+    use serde_json::{json, Value};
+    use std::time::{Duration, Instant};
+    use tungstenite::client::IntoClientRequest as _;
+    use tungstenite::Message;
+
+    /// A parameter store that knows `controller.beta` and refuses every change.
+    struct Store;
+
+    impl ParameterStore for Store {
+        fn get(&mut self, _names: &[String]) -> Vec<ParameterValue> {
+            vec![ParameterValue {
+                name: "controller.beta".into(),
+                value: json!(0.5),
+            }]
+        }
+        fn set(&mut self, values: Vec<ParameterValue>) -> Result<Vec<ParameterValue>, String> {
+            Err(format!("{}: read-only in this test", values[0].name))
+        }
+    }
+
+    type Ws = tungstenite::WebSocket<tungstenite::stream::MaybeTlsStream<std::net::TcpStream>>;
+
+    fn next(ws: &mut Ws) -> Message {
+        let end = Instant::now() + Duration::from_secs(5);
+        loop {
+            assert!(Instant::now() < end, "no message from the server");
+            match ws.read() {
+                Ok(Message::Ping(_) | Message::Pong(_)) => {}
+                Ok(m) => return m,
+                Err(tungstenite::Error::Io(e))
+                    if matches!(
+                        e.kind(),
+                        std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                    ) => {}
+                Err(e) => panic!("{e}"),
+            }
+        }
+    }
+
+    fn next_json(ws: &mut Ws) -> Value {
+        match next(ws) {
+            Message::Text(t) => serde_json::from_str(t.as_str()).unwrap(),
+            other => panic!("expected JSON, got {other:?}"),
+        }
+    }
+
+    fn send(ws: &mut Ws, v: Value) {
+        ws.send(Message::Text(v.to_string().into())).unwrap();
+    }
+
+    #[test]
+    fn a_client_subscribes_gets_message_data_and_bad_requests_get_an_error_status() {
+        let server = LiveServer::bind(&LiveOptions {
+            address: "127.0.0.1:0".parse().unwrap(),
+            queue_len: 8,
+            max_rate_hz: BTreeMap::new(),
+            name: "unit".into(),
+        })
+        .unwrap();
+        let port = server.local_addr().port();
+        let channels = tap_channels::<ControllerCycleRecord>(LogLayout::new(2, 5).unwrap());
+        let (mut tap, handle) = server
+            .start(channels, Some(Box::new(Store)), BTreeMap::new())
+            .unwrap();
+        let mut request = format!("ws://127.0.0.1:{port}")
+            .into_client_request()
+            .unwrap();
+        request.headers_mut().insert(
+            "Sec-WebSocket-Protocol",
+            tungstenite::http::HeaderValue::from_static("foxglove.websocket.v1"),
+        );
+        let (mut ws, _) = tungstenite::connect(request).unwrap();
+        if let tungstenite::stream::MaybeTlsStream::Plain(s) = ws.get_mut() {
+            s.set_read_timeout(Some(Duration::from_millis(20))).unwrap();
+        }
+        let info = next_json(&mut ws);
+        assert_eq!(info["op"], "serverInfo");
+        assert_eq!(info["capabilities"], json!(["parameters"]));
+        assert_eq!(next_json(&mut ws)["op"], "advertise");
+
+        // Bad requests: each gets an error status, the connection stays.
+        ws.send(Message::Text("not json".into())).unwrap();
+        let s = next_json(&mut ws);
+        assert_eq!(
+            (s["op"].as_str(), s["level"].as_u64()),
+            (Some("status"), Some(2))
+        );
+        send(
+            &mut ws,
+            json!({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": 99}]}),
+        );
+        assert!(next_json(&mut ws)["message"]
+            .as_str()
+            .unwrap()
+            .contains("no channel 99"));
+        ws.send(Message::Binary(vec![1, 2, 3].into())).unwrap();
+        assert!(next_json(&mut ws)["message"]
+            .as_str()
+            .unwrap()
+            .contains("binary"));
+
+        // Subscribe to the loop timing (channel id 4, index 3) and get a message.
+        assert!(!tap.wants(3, 0), "nobody subscribed yet");
+        send(
+            &mut ws,
+            json!({"op": "subscribe", "subscriptions": [{"id": 7, "channelId": 4}]}),
+        );
+        let end = Instant::now() + Duration::from_secs(5);
+        while !tap.wants(3, 42) {
+            assert!(
+                Instant::now() < end,
+                "the subscription never reached the feed"
+            );
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        assert!(!tap.wants(0, 42), "only the channel subscribed");
+        tap.offer(3, 42, &[9, 8, 7]);
+        match next(&mut ws) {
+            Message::Binary(b) => {
+                assert_eq!(&b[..], &[1, 7, 0, 0, 0, 42, 0, 0, 0, 0, 0, 0, 0, 9, 8, 7])
+            }
+            other => panic!("{other:?}"),
+        }
+
+        // Parameters go through the store.
+        send(
+            &mut ws,
+            json!({"op": "getParameters", "parameterNames": [], "id": "q1"}),
+        );
+        let v = next_json(&mut ws);
+        assert_eq!(v["op"], "parameterValues");
+        assert_eq!(v["id"], "q1");
+        assert_eq!(
+            v["parameters"][0],
+            json!({"name": "controller.beta", "value": 0.5})
+        );
+        send(
+            &mut ws,
+            json!({"op": "setParameters", "parameters": [{"name": "controller.beta", "value": 2}]}),
+        );
+        let v = next_json(&mut ws);
+        assert!(v["message"].as_str().unwrap().contains("read-only"), "{v}");
+
+        send(
+            &mut ws,
+            json!({"op": "unsubscribe", "subscriptionIds": [7]}),
+        );
+        let end = Instant::now() + Duration::from_secs(5);
+        while tap.wants(3, 1_000_000_000) {
+            assert!(
+                Instant::now() < end,
+                "the unsubscription never reached the feed"
+            );
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        drop(ws);
+        let stats = handle.finish();
+        assert_eq!(stats.clients.len(), 1);
+        let c = &stats.clients[0];
+        assert_eq!((c.sent, c.dropped, c.connected), (1, 0, false));
+        assert_eq!(c.subprotocol, "foxglove.websocket.v1");
+        assert_eq!(stats.offered, 1);
+    }
+}

@@ -256,6 +256,18 @@ pub fn prefault_stack(bytes: usize) {
     touch_stack(bytes);
 }
 
+/// Resets the calling thread to `SCHED_OTHER`: a thread inherits its spawner's policy, and the
+/// non-real-time threads (the record writer, the live-view server) must never compete with the
+/// control loop.
+pub fn set_normal_priority() {
+    let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: plain syscall on the calling thread with a valid parameter struct. Failure
+    // (already SCHED_OTHER, or not permitted) leaves the policy unchanged, which is fine.
+    unsafe {
+        libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_OTHER, &param);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -287,17 +299,5 @@ mod tests {
         assert_eq!(o.policy, SchedPolicy::Other);
         assert_eq!(o.priority, 0);
         assert!(o.timer_slack_ns > 0);
-    }
-}
-
-/// Resets the calling thread to `SCHED_OTHER`: a thread inherits its spawner's policy, and the
-/// non-real-time threads (the record writer, the live-view server) must never compete with the
-/// control loop.
-pub fn set_normal_priority() {
-    let param = libc::sched_param { sched_priority: 0 };
-    // SAFETY: plain syscall on the calling thread with a valid parameter struct. Failure
-    // (already SCHED_OTHER, or not permitted) leaves the policy unchanged, which is fine.
-    unsafe {
-        libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_OTHER, &param);
     }
 }
