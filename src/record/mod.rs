@@ -15,6 +15,10 @@
 //!   record boundary. Chunks are buffered in memory and written whole, so a SIGKILL loses at
 //!   most the open chunk (~100 ms) plus what was still in the ring;
 //! - `sync_data` every `sync_interval_s` (default 2 s) against power loss;
+//! - with a [`MessageTap`] ([`RecordWriter::spawn_with_tap`], the live view of
+//!   [`crate::live`]), each message, once encoded, is offered to the tap too: the same bytes and
+//!   log time as in the file. Without a path the writer writes no file and only feeds the tap
+//!   (recording off, live view on);
 //! - [`WriterHandle::finish`] drains the ring, writes the `halc.final` metadata (drop counts,
 //!   the run summary JSON) and finalises the file (summary section, chunk/metadata/attachment
 //!   indexes, footer). Dropping the handle finalises too, without a summary.
