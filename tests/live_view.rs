@@ -556,6 +556,7 @@ fn the_live_view_works_with_recording_off() {
     let mut cfg = live_config(dir.path(), &unique_robot("live-norec"), port, 4.0);
     let mut config = Config::load(&cfg).unwrap();
     config.live.enabled = false; // switched on by --live below
+    config.live.max_rate_hz = [("/controller/state".to_owned(), 50.0)].into();
     cfg = dir.path().join("off.toml");
     std::fs::write(&cfg, config.to_toml_string().unwrap()).unwrap();
     let address = format!("127.0.0.1:{port}");
@@ -585,6 +586,18 @@ fn the_live_view_works_with_recording_off() {
     );
     assert!(records.len() >= 1000, "{} loop timings", records.len());
     missing_in_sequence(&records);
+    // The rate limit thins /controller/state to 50 Hz of log time; the other channels are whole.
+    let states = client.of(&data, "/controller/state");
+    let span_s = (states.last().unwrap().log_time_ns - states[0].log_time_ns) as f64 * 1e-9;
+    assert!(
+        states.len() >= 50 && states.len() as f64 <= 50.0 * span_s + 2.0,
+        "{} states in {span_s:.2} s",
+        states.len()
+    );
+    assert!(states
+        .windows(2)
+        .all(|w| w[1].log_time_ns - w[0].log_time_ns >= 20_000_000));
+    assert!(json["live"]["rate_limited"].as_u64().unwrap() > 0);
     // The run's stop reached the view (events are drained after the loop).
     assert!(
         !client.of(&data, "/controller/events").is_empty(),
@@ -706,6 +719,11 @@ fn bad_live_settings_are_refused_naming_the_key() {
             "loopback",
         ),
         ("[live]\nqueue_len = 0\n", "live.queue_len", ""),
+        (
+            "[live]\nplant_address = \"127.0.0.1:8765\"\n",
+            "live.plant_address",
+            "must differ",
+        ),
         ("[live]\nqueue_len = 100000\n", "live.queue_len", "65536"),
         (
             "[live.max_rate_hz]\n\"/nope\" = 5.0\n",

@@ -994,6 +994,12 @@ fn live(check: &Check, raw: &RawConfig) -> Result<LiveConfig, ConfigError> {
         )?),
         None => None,
     };
+    if plant_address == Some(address) && address.port() != 0 {
+        return Err(check.invalid(
+            "live.plant_address",
+            format!("must differ from live.address (both are {address}): each process serves its own channels"),
+        ));
+    }
     if plant_address.is_none() && address.port() == u16::MAX {
         return Err(check.invalid(
             "live.address",

@@ -460,6 +460,16 @@ pub fn run_drive<D: Drive>(
     };
     // After the writer: the last messages have been handed over.
     summary.live = live.map(LiveHandle::finish);
+    if let Some(live) = &summary.live {
+        tracing::info!(
+            address = %live.address,
+            clients = live.clients.len(),
+            client_drops = live.client_drops(),
+            handoff_dropped = live.handoff_dropped,
+            "{} live view stopped",
+            opts.label
+        );
+    }
     // Without a log the writer only fed the live view: there is no record to report.
     let record = record.filter(|_| opts.log.is_some());
     if let Err(source) = served.and(shutdown) {
