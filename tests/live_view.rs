@@ -95,6 +95,8 @@ pub(crate) struct Client {
     server_info: Value,
     channels: Vec<Advertised>,
     statuses: Vec<Value>,
+    /// Channels unadvertised (when the run ended).
+    unadvertised: usize,
 }
 
 fn ws_request(port: u16, subprotocol: &str) -> tungstenite::handshake::client::Request {
@@ -141,6 +143,7 @@ impl Client {
             server_info: Value::Null,
             channels: Vec::new(),
             statuses: Vec::new(),
+            unadvertised: 0,
         };
         let deadline = Instant::now() + Duration::from_secs(10);
         while client.channels.is_empty() {
@@ -174,6 +177,7 @@ impl Client {
                 }
             }
             "status" => self.statuses.push(v),
+            "unadvertise" => self.unadvertised = v["channelIds"].as_array().unwrap().len(),
             other => panic!("unexpected op {other}: {text}"),
         }
     }
@@ -602,6 +606,19 @@ fn the_live_view_works_with_recording_off() {
     assert!(
         !client.of(&data, "/controller/events").is_empty(),
         "no events"
+    );
+    assert_eq!(
+        client.unadvertised, 5,
+        "the channels are unadvertised at the end"
+    );
+    // ... and each event came as a status notification too.
+    assert!(
+        client
+            .statuses
+            .iter()
+            .any(|s| s["message"].as_str().unwrap().contains("torque-off sent")),
+        "{:?}",
+        client.statuses
     );
     let files: Vec<_> = std::fs::read_dir(dir.path())
         .unwrap()

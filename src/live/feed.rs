@@ -7,11 +7,20 @@
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{mpsc, Arc};
 
-use crate::record::MessageTap;
+use super::protocol::StatusLevel;
+use crate::record::{EventRecord, MessageTap, Severity};
 
 /// Messages the hand-off from the writer to the server thread holds (about 0.4 s of the
 /// controller's five channels at 1 kHz).
 pub(crate) const HANDOFF_CAPACITY: usize = 2048;
+
+/// What the hand-off carries: a message for the subscribers of its channel, or an event's
+/// notification (a `status` message) for every client.
+#[derive(Debug)]
+pub(crate) enum Handoff {
+    Message(Arc<Outgoing>),
+    Status { level: StatusLevel, text: String },
+}
 
 /// One message on its way to the clients.
 #[derive(Debug)]
@@ -35,6 +44,8 @@ pub(crate) struct FeedShared {
     pub(crate) handoff_dropped: AtomicU64,
     /// Messages skipped by a channel's rate limit.
     pub(crate) rate_limited: AtomicU64,
+    /// Clients connected now.
+    pub(crate) clients: AtomicU64,
 }
 
 impl FeedShared {
@@ -45,7 +56,7 @@ impl FeedShared {
 
 /// The [`MessageTap`] that feeds a live-view server.
 pub struct LiveFeed {
-    tx: mpsc::SyncSender<Arc<Outgoing>>,
+    tx: mpsc::SyncSender<Handoff>,
     shared: Arc<FeedShared>,
     /// Per channel: the shortest interval between two messages [ns] (0: no limit).
     min_interval_ns: Vec<u64>,
@@ -55,7 +66,7 @@ pub struct LiveFeed {
 
 impl LiveFeed {
     pub(crate) fn new(
-        tx: mpsc::SyncSender<Arc<Outgoing>>,
+        tx: mpsc::SyncSender<Handoff>,
         shared: Arc<FeedShared>,
         min_interval_ns: Vec<u64>,
     ) -> Self {
@@ -92,7 +103,7 @@ impl MessageTap for LiveFeed {
             log_time_ns,
             payload: payload.to_vec(),
         });
-        match self.tx.try_send(msg) {
+        match self.tx.try_send(Handoff::Message(msg)) {
             Ok(()) => {
                 self.shared.offered.fetch_add(1, Ordering::Relaxed);
             }
@@ -101,6 +112,27 @@ impl MessageTap for LiveFeed {
             }
             // The server has stopped: nobody is watching any more.
             Err(mpsc::TrySendError::Disconnected(_)) => {}
+        }
+    }
+
+    fn event(&mut self, event: &EventRecord) {
+        if self.shared.clients.load(Ordering::Relaxed) == 0 {
+            return;
+        }
+        let level = match event.severity() {
+            Some(Severity::Info) => StatusLevel::Info,
+            Some(Severity::Warning) => StatusLevel::Warning,
+            Some(Severity::Fault) | None => StatusLevel::Error,
+        };
+        let text = format!(
+            "cycle {}: {}: {}",
+            event.cycle,
+            event.code_name(),
+            event.text()
+        );
+        if let Err(mpsc::TrySendError::Full(_)) = self.tx.try_send(Handoff::Status { level, text })
+        {
+            self.shared.handoff_dropped.fetch_add(1, Ordering::Relaxed);
         }
     }
 }
@@ -136,11 +168,26 @@ mod tests {
             1,
             "full: dropped"
         );
-        let first = rx.try_recv().unwrap();
+        let Handoff::Message(first) = rx.try_recv().unwrap() else {
+            panic!("a message first")
+        };
         assert_eq!(
             (first.channel, first.log_time_ns, &first.payload[..]),
             (0, 0, &[1u8, 2][..])
         );
+        let _ = rx.try_recv();
+        let ev = EventRecord::new(5, 9, crate::record::EventCode::Other, Severity::Fault, "x");
+        feed.event(&ev);
+        assert!(rx.try_recv().is_err(), "no client: no notification");
+        shared.clients.store(1, Ordering::Relaxed);
+        feed.event(&ev);
+        match rx.try_recv().unwrap() {
+            Handoff::Status { level, text } => {
+                assert_eq!(level, StatusLevel::Error);
+                assert!(text.starts_with("cycle 9: "), "{text}");
+            }
+            other => panic!("{other:?}"),
+        }
         drop(rx);
         feed.offer(0, 9, &[]);
         assert_eq!(

@@ -1,7 +1,9 @@
 //! The subset of the Foxglove WebSocket protocol the live view speaks (spec:
 //! `foxglove/ws-protocol`, `docs/spec.md`; the same messages under both subprotocols):
-//! - server to client, JSON text: `serverInfo`, `advertise`, `unadvertise`, `status`,
-//!   `parameterValues` (only with a parameter store);
+//! - server to client, JSON text: `serverInfo`, `advertise`, `unadvertise` (when the run
+//!   ends), `status` (the run's events as
+//!   notifications, and the answers to bad requests), `parameterValues` (only with a
+//!   parameter store);
 //! - server to client, binary: *Message Data*, opcode `0x01`, then the subscription id (`u32`
 //!   LE), the log time (`u64` LE, ns) and the message payload (CDR here);
 //! - client to server, JSON text: `subscribe`, `unsubscribe`, `getParameters`, `setParameters`.

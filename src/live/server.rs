@@ -23,7 +23,7 @@ use tungstenite::protocol::WebSocketConfig;
 use tungstenite::{Message, WebSocket};
 
 use super::client_queue::ClientQueue;
-use super::feed::{FeedShared, Outgoing};
+use super::feed::{FeedShared, Handoff, Outgoing};
 use super::protocol::{self, ClientOp, StatusLevel, Subscription};
 use super::{LiveClientStats, LiveStats, ParameterStore, ParameterValue, MAX_CLIENTS};
 use crate::record::TapChannel;
@@ -50,7 +50,7 @@ const FINAL_FLUSH: Duration = Duration::from_millis(200);
 /// What the thread is built from.
 pub(crate) struct ServerParts {
     pub(crate) listener: TcpListener,
-    pub(crate) rx: mpsc::Receiver<Arc<Outgoing>>,
+    pub(crate) rx: mpsc::Receiver<Handoff>,
     pub(crate) channels: Vec<TapChannel>,
     pub(crate) shared: Arc<FeedShared>,
     pub(crate) queue_len: usize,
@@ -128,7 +128,7 @@ struct Context {
 
 pub(crate) struct ServerThread {
     listener: TcpListener,
-    rx: mpsc::Receiver<Arc<Outgoing>>,
+    rx: mpsc::Receiver<Handoff>,
     ctx: Context,
     shared: Arc<FeedShared>,
     queue_len: usize,
@@ -207,7 +207,10 @@ impl ServerThread {
             }
             std::thread::sleep(TURN);
         }
+        let unadvertise = protocol::unadvertise(self.ctx.channels.len());
         for mut c in std::mem::take(&mut self.clients) {
+            // Best effort: a client that does not read gets its socket closed all the same.
+            let _ = c.ws.write(Message::Text(unadvertise.clone().into()));
             let _ = c.ws.close(None);
             let _ = c.ws.flush();
             c.stats.connected = false;
@@ -372,15 +375,31 @@ impl ServerThread {
     }
 
     fn fan_out(&mut self) {
-        for msg in self.rx.try_iter().take(FAN_OUT_PER_TURN) {
-            for c in &mut self.clients {
-                for &(sub, channel) in &c.subs {
-                    if channel == msg.channel {
-                        c.queue.push((sub, msg.clone()));
+        for item in self.rx.try_iter().take(FAN_OUT_PER_TURN) {
+            match item {
+                Handoff::Message(msg) => {
+                    for c in &mut self.clients {
+                        for &(sub, channel) in &c.subs {
+                            if channel == msg.channel {
+                                c.queue.push((sub, msg.clone()));
+                            }
+                        }
+                    }
+                }
+                Handoff::Status { level, text } => {
+                    let status = protocol::status(level, &text);
+                    for c in &mut self.clients {
+                        // A client that reads nothing does not collect notifications either.
+                        if c.control.len() < MAX_CONTROL_QUEUE / 2 {
+                            c.control.push_back(status.clone());
+                        }
                     }
                 }
             }
         }
+        self.shared
+            .clients
+            .store(self.clients.len() as u64, Ordering::Relaxed);
     }
 
     fn update_mask(&self) {

@@ -5,6 +5,7 @@
 //! text and encodings as the MCAP files, so a live client and a log reader decode the same
 //! bytes with the same schemas.
 
+use super::records::EventRecord;
 use super::schema::Channel as _;
 use super::schema::{
     cycle_schema_text, event_schema_text, schema_names, CycleRecord, LogLayout, MESSAGE_ENCODING,
@@ -62,6 +63,11 @@ pub trait MessageTap: Send {
     fn wants(&mut self, channel: usize, log_time_ns: u64) -> bool;
     /// One encoded message (CDR with its encapsulation header), after `wants` said yes.
     fn offer(&mut self, channel: usize, log_time_ns: u64, payload: &[u8]);
+    /// A rare event (start, fault, stop), offered besides its message on the events channel,
+    /// e.g. for a notification. The default ignores it.
+    fn event(&mut self, event: &EventRecord) {
+        let _ = event;
+    }
 }
 
 #[cfg(test)]

@@ -716,6 +716,9 @@ impl<R: CycleRecord> WriterThread<R> {
 
     fn write_event(&mut self, ev: &EventRecord) -> Result<(), RecordWriteError> {
         let c = R::CHANNELS.len();
+        if let Some(tap) = self.tap.as_mut() {
+            tap.event(ev);
+        }
         let tapped = self
             .tap
             .as_mut()
