@@ -32,6 +32,11 @@ impl<T> ClientQueue<T> {
         self.items.push_back(item);
     }
 
+    /// Counts a drop of an item already taken out (the socket refused it).
+    pub(crate) fn count_drop(&mut self) {
+        self.dropped += 1;
+    }
+
     /// The oldest item.
     pub(crate) fn pop(&mut self) -> Option<T> {
         self.items.pop_front()
@@ -63,6 +68,8 @@ mod tests {
         assert_eq!(q.pop(), Some(2));
         q.push(5);
         assert_eq!(q.dropped(), 2, "room again: no drop");
+        q.count_drop();
+        assert_eq!(q.dropped(), 3);
         assert_eq!(
             [q.pop(), q.pop(), q.pop(), q.pop()],
             [Some(3), Some(4), Some(5), None]

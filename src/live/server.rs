@@ -511,22 +511,29 @@ fn write_client(c: &mut Client) -> Result<(), Gone> {
     }
     let mut written = 0;
     while written < WRITES_PER_TURN {
-        let msg = if let Some(text) = c.control.pop_front() {
-            Message::Text(text.into())
+        let (msg, data) = if let Some(text) = c.control.pop_front() {
+            (Message::Text(text.into()), false)
         } else if let Some((sub, m)) = c.queue.pop() {
-            c.stats.sent += 1;
-            Message::Binary(protocol::message_data(sub, m.log_time_ns, &m.payload).into())
+            let frame = protocol::message_data(sub, m.log_time_ns, &m.payload);
+            (Message::Binary(frame.into()), true)
         } else {
             break;
         };
         written += 1;
         match c.ws.write(msg) {
-            Ok(()) => {}
+            Ok(()) => c.stats.sent += u64::from(data),
             Err(e) if would_block(&e) => {
-                c.flush_pending = true; // queued in tungstenite's buffer
+                // Queued in tungstenite's buffer: it goes out with the next flush.
+                c.stats.sent += u64::from(data);
+                c.flush_pending = true;
                 return Ok(());
             }
             Err(tungstenite::Error::WriteBufferFull(_)) => {
+                // Not reached while writes stop at the first WouldBlock (the buffer then holds
+                // one turn's frames, far below its cap); counted if it ever is.
+                if data {
+                    c.queue.count_drop();
+                }
                 c.flush_pending = true;
                 return Ok(());
             }
