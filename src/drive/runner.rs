@@ -426,7 +426,7 @@ pub fn run_drive<D: Drive>(
         .map(Recorder::dropped)
         .unwrap_or_default();
     let s = serving.server.stats();
-    let summary = RunnerSummary {
+    let mut summary = RunnerSummary {
         robot,
         drive: description.drive_name().to_owned(),
         clock,
@@ -452,7 +452,6 @@ pub fn run_drive<D: Drive>(
         timing: serving.stats.summary(rt),
         live: live.as_ref().map(LiveHandle::stats),
     };
-    let mut summary = summary;
     drop(serving.recorder.take());
     let record = match writer {
         Some(writer) => Some(finish_log(writer, &summary)?),
