@@ -108,8 +108,12 @@ fn run(arm: Option<&str>, fast: bool, live: bool) -> (u64, u64, u64) {
     let report = run_controller(&options, &stop);
     if let Some(viewer) = viewer {
         let received = viewer.join().unwrap();
+        // In real time the viewer is subscribed through nearly all the measured cycles (3 s,
+        // 12 000 messages); a fast run may be over in a fraction of a second, before a loaded
+        // host has even run the viewer's thread much.
+        let least = if fast { 1 } else { 2_000 };
         assert!(
-            received >= 2_000,
+            received >= least,
             "the viewer received only {received} messages"
         );
         let clients = &report.as_ref().unwrap().live.as_ref().unwrap().clients;
