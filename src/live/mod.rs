@@ -235,7 +235,8 @@ impl LiveServer {
             })
             .map_err(LiveError::Spawn)?;
         tracing::info!(
-            "live view: ws://{} (Foxglove: Open connection; no authentication)",
+            "live view of {}: ws://{} (Foxglove: Open connection; no authentication)",
+            self.options.name,
             self.address
         );
         let feed = LiveFeed::new(tx, shared, min_interval_ns);
