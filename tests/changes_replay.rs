@@ -64,6 +64,7 @@ fn a_run_with_changes_is_logged_replays_bit_for_bit_and_equals_the_sim_of_its_sc
         experiment: experiment.clone(),
         config_toml: config.to_toml_string().unwrap(),
         log_path: Some(log_path.clone()),
+        live: None,
         fast: true,
         drive_timeout: Duration::from_secs(20),
         status_line: false,

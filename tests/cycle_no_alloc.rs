@@ -1,6 +1,7 @@
 //! The real controller cycle (control step, iceoryx2 receive + publish + notify, recorder
 //! hand-off, loop timing, status counters) neither allocates nor frees after warm-up, for the
-//! paper's two-link arm and for URDF arms of 1 and 8 joints.
+//! paper's two-link arm and for URDF arms of 1 and 8 joints, and with the live view on and a
+//! client subscribed to every channel (its feed runs on the record writer's thread, not here).
 //!
 //! A counting global allocator counts per thread while armed; the daemon's per-cycle hook arms
 //! it at cycle `WARM_UP` and disarms it at the last cycle, so exactly the steady-state cycles
@@ -112,8 +113,10 @@ fn change_plan() -> Vec<(u64, ChangeRequest)> {
     ]
 }
 
-/// One run of the paper's arm (`arm` `None`) or of a test-only URDF arm of `tests/fixtures/`.
-fn run(arm: Option<&str>, fast: bool, with_changes: bool) -> (u64, u64, u64) {
+/// One run of the paper's arm (`arm` `None`) or of a test-only URDF arm of `tests/fixtures/`;
+/// with `live`, the live view on and a protocol client subscribed to every channel throughout;
+/// `with_changes`: the changes of [`change_plan`] handed in during the measured cycles.
+fn run(arm: Option<&str>, fast: bool, live: bool, with_changes: bool) -> (u64, u64, u64) {
     let dir = tempfile::tempdir().unwrap();
     let robot = unique_robot(if fast { "noalloc-fast" } else { "noalloc-rt" });
     let duration_s = CYCLES as f64 * 1e-3;
@@ -144,11 +147,33 @@ fn run(arm: Option<&str>, fast: bool, with_changes: bool) -> (u64, u64, u64) {
         experiment: Experiment::new(&config).unwrap(),
         config_toml: config.to_toml_string().unwrap(),
         log_path: Some(dir.path().join("noalloc-controller.mcap")),
+        live: None,
         fast,
         drive_timeout: Duration::from_secs(20),
         status_line: true,
         cycle_hook: Some(hook),
     };
+    let mut options = options;
+    let port = crate::live_view::free_port_pair();
+    if live {
+        options.live = Some(halc::live::LiveOptions {
+            address: format!("127.0.0.1:{port}").parse().unwrap(),
+            queue_len: 4096,
+            max_rate_hz: Default::default(),
+            name: "no-alloc test".into(),
+        });
+    }
+    let viewer = live.then(|| {
+        std::thread::spawn(move || {
+            let mut client = crate::live_view::Client::connect(
+                port,
+                crate::live_view::WS_V1,
+                Duration::from_secs(30),
+            );
+            client.subscribe_all();
+            client.read_for(Duration::from_secs(120)).len()
+        })
+    });
     let before = alloc_support::counts();
     MEASURED.with(|c| c.set(0));
     LAST_CYCLE.store(0, Ordering::Relaxed);
@@ -184,6 +209,19 @@ fn run(arm: Option<&str>, fast: bool, with_changes: bool) -> (u64, u64, u64) {
         let expected: Vec<u64> = acks.iter().map(|a| a.cycle).collect();
         assert_eq!(cycles, expected, "the log has every change at its cycle");
     }
+    if let Some(viewer) = viewer {
+        let received = viewer.join().unwrap();
+        // In real time the viewer is subscribed through nearly all the measured cycles (3 s,
+        // 12 000 messages); a fast run may be over in a fraction of a second, before a loaded
+        // host has even run the viewer's thread much.
+        let least = if fast { 1 } else { 2_000 };
+        assert!(
+            received >= least,
+            "the viewer received only {received} messages"
+        );
+        let clients = &report.as_ref().unwrap().live.as_ref().unwrap().clients;
+        assert_eq!(clients.len(), 1, "{clients:?}");
+    }
     signal(&plant, libc::SIGTERM);
     let _ = wait_status(&mut plant, Duration::from_secs(10));
     let report = report.unwrap();
@@ -216,17 +254,20 @@ fn steady_state_cycles_against_a_real_plant_neither_allocate_nor_free() {
     }
     // The paper's arm in both modes; the 1- and 8-joint URDF arms (the smallest and the
     // largest the contract carries) in lockstep.
-    for (arm, fast, changes) in [
-        (None, true, false),
-        (None, false, false),
-        (None, true, true),
-        (None, false, true),
-        (Some("pendulum.toml"), true, false),
-        (Some("eight_joint_arm.toml"), true, false),
+    for (arm, fast, live, changes) in [
+        (None, true, false, false),
+        (None, false, false, false),
+        (Some("pendulum.toml"), true, false, false),
+        (Some("eight_joint_arm.toml"), true, false, false),
+        (None, false, true, false),
+        (None, true, true, false),
+        (None, true, false, true),
+        (None, false, false, true),
     ] {
-        let (measured, allocs, frees) = run(arm, fast, changes);
+        let (measured, allocs, frees) = run(arm, fast, live, changes);
         println!(
-            "{arm:?}, fast = {fast}, changes = {changes}: {measured} measured cycles, {allocs} \
+            "{arm:?}, fast = {fast}, live = {live}, changes = {changes}: {measured} measured \
+             cycles, {allocs} \
              allocations, {frees} frees"
         );
         // Slots skipped under load are not recorded, so allow for some; thousands remain.
@@ -237,8 +278,8 @@ fn steady_state_cycles_against_a_real_plant_neither_allocate_nor_free() {
         assert_eq!(
             (allocs, frees),
             (0, 0),
-            "{arm:?}, fast = {fast}, changes = {changes}: the cycle allocated over {measured} \
-             cycles"
+            "{arm:?}, fast = {fast}, live = {live}, changes = {changes}: the cycle allocated \
+             over {measured} cycles"
         );
     }
 }

@@ -45,6 +45,8 @@ pub(super) struct CtlContext {
     pub(super) sender: ChangeSender,
     pub(super) counters: StatusCounters,
     pub(super) drops: Option<DropCounter>,
+    /// Whether the run writes a log (the recorder may also feed only the live view).
+    pub(super) recording: bool,
 }
 
 /// Starts the server for `robot`; fails if the service cannot be created (another controller
@@ -212,9 +214,9 @@ impl ServerState {
             "faults: none (a fault stops the run) | record drops {} | recording {}",
             drops.map_or(0, |d| d.total()),
             match &self.context.drops {
-                None => "off",
+                _ if !self.context.recording => "off",
                 Some(d) if d.writer_failed() => "FAILED",
-                Some(_) => "on",
+                _ => "on",
             }
         );
         let _ = writeln!(out, "changes applied: {}", self.applied);

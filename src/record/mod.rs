@@ -15,6 +15,10 @@
 //!   record boundary. Chunks are buffered in memory and written whole, so a SIGKILL loses at
 //!   most the open chunk (~100 ms) plus what was still in the ring;
 //! - `sync_data` every `sync_interval_s` (default 2 s) against power loss;
+//! - with a [`MessageTap`] ([`RecordWriter::spawn_with_tap`], the live view of
+//!   [`crate::live`]), each message, once encoded, is offered to the tap too: the same bytes and
+//!   log time as in the file. Without a path the writer writes no file and only feeds the tap
+//!   (recording off, live view on);
 //! - [`WriterHandle::finish`] drains the ring, writes the `halc.final` metadata (drop counts,
 //!   the run summary JSON) and finalises the file (summary section, chunk/metadata/attachment
 //!   indexes, footer). Dropping the handle finalises too, without a summary.
@@ -78,6 +82,7 @@ mod records;
 mod ring;
 mod schema;
 mod stored_config;
+mod tap;
 mod timing;
 mod writer;
 
@@ -104,6 +109,7 @@ pub use schema::{
     MESSAGE_ENCODING, SCHEMA_ENCODING,
 };
 pub use stored_config::LogConfigError;
+pub use tap::{tap_channels, MessageTap, TapChannel};
 pub use writer::{
     segment_path, RecordStats, RecordWriteError, RecordWriter, RecorderOptions, Rotation,
     RunMetadata, WriterHandle, CONFIG_ATTACHMENT_NAME, EVENT_CODES_METADATA_NAME,
