@@ -21,6 +21,7 @@ mod support;
 #[global_allocator]
 static GLOBAL: alloc_support::Counting = alloc_support::Counting;
 
+mod changes_replay;
 mod cli;
 mod cli_logs;
 mod config_errors;
@@ -31,6 +32,7 @@ mod contract_drive_server;
 mod contract_endpoints;
 mod contract_latency;
 mod contract_no_alloc;
+mod ctl;
 mod cycle_no_alloc;
 mod docs_only_drive;
 mod drive_description;
