@@ -52,6 +52,28 @@ fn a_quick_bench_writes_a_markdown_file_with_every_section_and_its_figures() {
         v["scale"]["compute_cycles"]
     );
     assert!(v["speed"]["sim"]["wall_s"].as_f64().unwrap() > 0.0);
+    // Section 5: one round of off / on / on + live, the live run watched by two clients that
+    // each subscribed to every controller channel and received messages.
+    let rounds = v["recording"]["rounds"].as_array().unwrap();
+    assert_eq!(
+        rounds.len(),
+        v["scale"]["recording_rounds"].as_u64().unwrap() as usize
+    );
+    for round in rounds {
+        for variant in ["off", "on", "live"] {
+            assert!(
+                round[variant]["timing"]["cycles"].as_u64().unwrap() > 0,
+                "{round}"
+            );
+        }
+        assert!(round["off"]["live"].is_null() && round["on"]["live"].is_null());
+        let clients = round["live"]["live"]["clients"].as_array().unwrap();
+        assert_eq!(clients.len(), 2, "{round}");
+        for c in clients {
+            assert_eq!(c["channels"], 5, "every controller channel: {c}");
+            assert!(c["messages"].as_u64().unwrap() > 0, "{c}");
+        }
+    }
     assert_eq!(
         v["compute"]["plant_step"]["n"],
         v["scale"]["compute_cycles"]
@@ -83,9 +105,15 @@ fn a_quick_bench_writes_a_markdown_file_with_every_section_and_its_figures() {
     assert_eq!(v["arms"]["fast"]["dof"], 7);
     assert_eq!(v["arms"]["fast"]["drops"][0], 0);
     assert!(text.contains("## 7. Arm size"), "{text}");
-    assert_eq!(v["recording"]["on"]["controller_drops"], 0);
-    assert_eq!(v["recording"]["on"]["plant_drops"], 0);
-    assert!(v["recording"]["off"]["plant_drops"].is_null());
+    for round in v["recording"]["rounds"].as_array().unwrap() {
+        for variant in ["on", "live"] {
+            assert_eq!(round[variant]["controller_drops"], 0, "{round}");
+            assert_eq!(round[variant]["plant_drops"], 0, "{round}");
+        }
+        assert!(round["off"]["plant_drops"].is_null());
+        // Counted, not required to be 0: a client starved by a loaded host loses its oldest.
+        assert!(round["live"]["live"]["dropped"].is_u64(), "{round}");
+    }
     assert!(
         !dir.path().join("runs").exists(),
         "the runs' directory is deleted without --keep-runs"

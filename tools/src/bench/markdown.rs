@@ -18,7 +18,7 @@ pub const SECTION_HEADINGS: [&str; 11] = [
     "## 2. State-to-torque round trip: product vs bare iceoryx2",
     "## 3. Controller compute time per cycle",
     "## 4. Simulated seconds per wall second",
-    "## 5. Recording on vs off",
+    "## 5. Recording and live view: off, on, on + live",
     "## 6. Resident memory over a real-time run",
     "## 7. Arm size: 2, 6 and 7 joints",
     "## What limits these figures on this machine",
@@ -218,7 +218,9 @@ pub fn render_markdown(r: &BenchReport) -> String {
     let _ = writeln!(
         o,
         "| RT settings obtained, controller of `halc launch` | {} |",
-        rt_text(&rec.on.timing.rt)
+        rec.rounds
+            .first()
+            .map_or_else(|| "not run".into(), |r| rt_text(&r.on.timing.rt))
     );
     let _ = writeln!(
         o,
@@ -277,24 +279,36 @@ pub fn render_markdown(r: &BenchReport) -> String {
         s.sim.factor(),
         ratio(Some(s.fast.factor() / s.sim.factor()))
     );
-    let _ = writeln!(
-        o,
-        "| 5. lateness p50 / p99 / p99.9 / max [us], recording on vs off | {} | {} | {} |",
-        four_p(&rec.on.timing.lateness_us),
-        four_p(&rec.off.timing.lateness_us),
-        ratios(&percentiles_ratio(
-            &rec.on.timing.lateness_us,
-            &rec.off.timing.lateness_us
-        ))
+    let (off, on, live) = (
+        rec.median_lateness(|r| &r.off),
+        rec.median_lateness(|r| &r.on),
+        rec.median_lateness(|r| &r.live),
     );
     let _ = writeln!(
         o,
-        "| 5. record drops (controller / plant) | {} / {} | must be 0 | {} |",
-        rec.on.controller_drops,
-        rec.on
-            .plant_drops
-            .map_or_else(|| "?".into(), |d| d.to_string()),
-        if rec.on.controller_drops == 0 && rec.on.plant_drops == Some(0) {
+        "| 5. lateness p50 / p99 / p99.9 / max [us], recording on vs off (median of {} rounds) | {} | {} | {} |",
+        rec.rounds.len(),
+        four_p(&on),
+        four_p(&off),
+        ratios(&percentiles_ratio(&on, &off))
+    );
+    let _ = writeln!(
+        o,
+        "| 5. lateness p50 / p99 / p99.9 / max [us], recording + live view ({} clients) vs off | {} | {} | {} |",
+        rec.live_clients,
+        four_p(&live),
+        four_p(&off),
+        ratios(&percentiles_ratio(&live, &off))
+    );
+    let recorded = || rec.rounds.iter().flat_map(|r| [&r.on, &r.live]);
+    let controller_drops: u64 = recorded().map(|r| r.controller_drops).sum();
+    let plant_drops: Option<u64> = recorded().map(|r| r.plant_drops).sum();
+    let _ = writeln!(
+        o,
+        "| 5. record drops of the recording runs (controller / plant) | {} / {} | must be 0 | {} |",
+        controller_drops,
+        plant_drops.map_or_else(|| "?".into(), |d| d.to_string()),
+        if controller_drops == 0 && plant_drops == Some(0) {
             "ok"
         } else {
             "DROPS"
@@ -543,28 +557,57 @@ pub fn render_markdown(r: &BenchReport) -> String {
     let _ = writeln!(o, "{}\n", SECTION_HEADINGS[6]);
     let _ = writeln!(
         o,
-        "`halc launch` in real time ({} s, plant-sim on its realtime clock, both processes \
-         periodic at 1 kHz), once recording both MCAP logs and once with `--no-record`, one after \
-         the other. Figures are the controller's `\"timing\"` summary.\n",
-        r.scale.realtime_duration_s
+        "`halc launch` in real time ({} s each, plant-sim on its realtime clock, both processes \
+         periodic at 1 kHz): with `--no-record`, recording both MCAP logs, and recording with the \
+         live view on and {} WebSocket clients subscribed to every controller channel. {} rounds, \
+         each running the three right after each other in an order that rotates from round to \
+         round. Figures are the controller's `\"timing\"` summary.\n",
+        r.scale.realtime_duration_s,
+        rec.live_clients,
+        rec.rounds.len()
     );
     let _ = writeln!(
         o,
-        "| run | cycles | skipped | deadline misses | stale | lateness p50 / p99 / p99.9 / max [us] | compute p50 / p99 / p99.9 / max [us] | controller drops | plant drops | wall [s] |\n|---|---:|---:|---:|---:|---|---|---:|---:|---:|"
+        "| round | run | cycles | skipped | deadline misses | stale | lateness p50 / p99 / p99.9 / max [us] | compute p50 / p99 / p99.9 / max [us] | controller drops | plant drops | wall [s] |\n|---:|---|---:|---:|---:|---:|---|---|---:|---:|---:|"
     );
-    realtime_row(&mut o, "recording on", &rec.on);
-    realtime_row(&mut o, "recording off", &rec.off);
+    for (i, round) in rec.rounds.iter().enumerate() {
+        realtime_row(&mut o, &format!("{} | recording off", i + 1), &round.off);
+        realtime_row(&mut o, &format!("{} | recording on", i + 1), &round.on);
+        realtime_row(
+            &mut o,
+            &format!("{} | recording + live", i + 1),
+            &round.live,
+        );
+    }
+    let (off, on, live) = (
+        rec.median_lateness(|r| &r.off),
+        rec.median_lateness(|r| &r.on),
+        rec.median_lateness(|r| &r.live),
+    );
     let _ = writeln!(
         o,
-        "\nRatio on / off, lateness (p50 / p99 / p99.9 / max): {}; compute: {}.\n",
-        ratios(&percentiles_ratio(
-            &rec.on.timing.lateness_us,
-            &rec.off.timing.lateness_us
-        )),
-        ratios(&percentiles_ratio(
-            &rec.on.timing.compute_us,
-            &rec.off.timing.compute_us
-        ))
+        "\nMedian over the rounds, lateness p50 / p99 / p99.9 / max [us]: off {}, on {}, on + live {}.\n\n\
+         Ratio to recording off (p50 / p99 / p99.9 / max): recording on {}; recording + live view {}.\n",
+        four_p(&off),
+        four_p(&on),
+        four_p(&live),
+        ratios(&percentiles_ratio(&on, &off)),
+        ratios(&percentiles_ratio(&live, &off)),
+    );
+    let delivered: Vec<String> = rec
+        .rounds
+        .iter()
+        .filter_map(|r| r.live.live.as_ref())
+        .map(|l| {
+            let per_client: Vec<String> =
+                l.clients.iter().map(|c| c.messages.to_string()).collect();
+            format!("{} (dropped {})", per_client.join(" / "), l.dropped)
+        })
+        .collect();
+    let _ = writeln!(
+        o,
+        "Live-view messages received per client, by round: {}.\n",
+        delivered.join("; ")
     );
 
     // 6.

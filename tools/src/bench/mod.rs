@@ -11,7 +11,8 @@
 //! 3. controller compute time per cycle ([`compute`]);
 //! 4. simulated seconds per wall second: `halc sim` in-process and `halc launch --fast`
 //!    ([`runs`]);
-//! 5. loop lateness of a real-time `halc launch` with recording on vs off, and record drops;
+//! 5. loop lateness of a real-time `halc launch` with recording off, on, and on with the live
+//!    view watched by two clients, in rounds, and record and live-view drops;
 //! 6. optionally, resident memory of both processes over an N-minute real-time run;
 //! 7. what the arm's size costs: compute, plant step, URDF kernels and speed at 2, 6 and 7
 //!    joints ([`arms`]).
@@ -23,6 +24,7 @@ pub mod arms;
 pub mod compute;
 pub mod dist;
 pub mod lateness;
+pub mod live_client;
 pub mod machine;
 mod markdown;
 pub mod roundtrip;
@@ -33,7 +35,7 @@ use std::time::{Duration, Instant};
 
 use halc::config::PlantClock;
 use halc::experiment::{Experiment, ExperimentError};
-use halc::rt::TimingSummary;
+use halc::rt::{Percentiles, TimingSummary};
 use serde::Serialize;
 use thiserror::Error;
 
@@ -80,6 +82,8 @@ pub struct BenchScale {
     pub speed_duration_s: f64,
     /// Trajectory time of each real-time recording run [s].
     pub realtime_duration_s: f64,
+    /// Rounds of section 5 (each runs recording off, on, and on with the live view).
+    pub recording_rounds: usize,
 }
 
 impl BenchScale {
@@ -94,6 +98,7 @@ impl BenchScale {
                 compute_cycles: 10_000,
                 speed_duration_s: 2.0,
                 realtime_duration_s: 1.0,
+                recording_rounds: 1,
             }
         } else {
             Self {
@@ -102,7 +107,8 @@ impl BenchScale {
                 round_trips: 20_000,
                 compute_cycles: 100_000,
                 speed_duration_s: 120.0,
-                realtime_duration_s: 20.0,
+                realtime_duration_s: 15.0,
+                recording_rounds: 3,
             }
         }
     }
@@ -165,15 +171,67 @@ pub struct RealtimeRun {
     pub plant_drops: Option<u64>,
     /// Wall time [s].
     pub wall_s: f64,
+    /// The live view's figures, if it was on.
+    pub live: Option<LiveFigures>,
 }
 
-/// Section 5: recording on vs off.
+/// What the live view delivered in one run.
 #[derive(Debug, Clone, Serialize)]
-pub struct RecordingSection {
-    /// Recording on.
-    pub on: RealtimeRun,
+pub struct LiveFigures {
+    /// What each client received.
+    pub clients: Vec<live_client::ClientFigures>,
+    /// Messages the controller's server dropped for all its clients (queues, hand-off, socket),
+    /// from its summary.
+    pub dropped: u64,
+}
+
+/// One round of section 5: the three variants right after each other.
+#[derive(Debug, Clone, Serialize)]
+pub struct RecordingRound {
     /// Recording off (`--no-record`).
     pub off: RealtimeRun,
+    /// Recording on.
+    pub on: RealtimeRun,
+    /// Recording on and the live view watched by [`RecordingSection::live_clients`] clients.
+    pub live: RealtimeRun,
+}
+
+/// Section 5: recording off, on, and on with the live view, in rounds whose order rotates (so
+/// that no variant always runs first or last).
+#[derive(Debug, Clone, Serialize)]
+pub struct RecordingSection {
+    /// The rounds, in the order run.
+    pub rounds: Vec<RecordingRound>,
+    /// Clients of the live-view runs.
+    pub live_clients: usize,
+}
+
+impl RecordingSection {
+    /// The median over the rounds of each lateness percentile of one variant.
+    pub fn median_lateness(
+        &self,
+        variant: impl Fn(&RecordingRound) -> &RealtimeRun,
+    ) -> Percentiles {
+        let median = |f: &dyn Fn(&Percentiles) -> f64| {
+            let mut v: Vec<f64> = self
+                .rounds
+                .iter()
+                .map(|r| f(&variant(r).timing.lateness_us))
+                .collect();
+            v.sort_by(f64::total_cmp);
+            match v.len() {
+                0 => f64::NAN,
+                n if n % 2 == 1 => v[n / 2],
+                n => 0.5 * (v[n / 2 - 1] + v[n / 2]),
+            }
+        };
+        Percentiles {
+            p50: median(&|p| p.p50),
+            p99: median(&|p| p.p99),
+            p999: median(&|p| p.p999),
+            max: median(&|p| p.max),
+        }
+    }
 }
 
 /// Section 6: the soak.
@@ -255,14 +313,26 @@ pub enum BenchError {
 }
 
 fn realtime_run(run: &LaunchRun) -> Result<RealtimeRun, RunError> {
+    let live = (!run.live_clients.is_empty()).then(|| LiveFigures {
+        clients: run.live_clients.clone(),
+        dropped: run.json["live"]["clients"]
+            .as_array()
+            .map_or(0, |c| c.iter().filter_map(|c| c["dropped"].as_u64()).sum())
+            + run.json["live"]["handoff_dropped"].as_u64().unwrap_or(0),
+    });
     Ok(RealtimeRun {
         command: run.command.clone(),
         timing: run.timing.clone(),
         controller_drops: run.controller_drops,
         plant_drops: run.plant_drops()?,
         wall_s: run.wall_s,
+        live,
     })
 }
+
+/// Clients watching the live view in section 5 (the issue's "recording + live view with 2
+/// clients").
+const LIVE_CLIENTS: usize = 2;
 
 /// Runs the benchmark (see the module docs); progress goes to `tracing` at info.
 pub fn run_bench(opts: &BenchOptions) -> Result<BenchReport, BenchError> {
@@ -335,6 +405,7 @@ pub fn run_bench(opts: &BenchOptions) -> Result<BenchReport, BenchError> {
         fast,
         record,
         rss_interval: None,
+        live_clients: 0,
     };
     tracing::info!("4/7 speed: halc launch --fast");
     let fast_run = runs::launch_run(&spec("fast", config.clone(), true, true))?;
@@ -356,18 +427,39 @@ pub fn run_bench(opts: &BenchOptions) -> Result<BenchReport, BenchError> {
         fast_drops: (fast_run.controller_drops, fast_run.plant_drops()?),
     };
 
-    // 5. Real time with recording on, then off (realtime plant clock: both processes periodic).
+    // 5. Real time: recording off, on, and on with the live view watched (realtime plant
+    // clock: both processes periodic), in rounds of rotating order.
     let rt_config = runs::bench_config(&robot, scale.realtime_duration_s, PlantClock::Realtime);
-    tracing::info!(
-        duration_s = scale.realtime_duration_s,
-        "5/7 real time: recording on"
-    );
-    let on = runs::launch_run(&spec("rt-rec", rt_config.clone(), false, true))?;
-    tracing::info!("5/7 real time: recording off");
-    let off = runs::launch_run(&spec("rt-norec", rt_config, false, false))?;
+    let mut rounds = Vec::with_capacity(scale.recording_rounds);
+    for round in 0..scale.recording_rounds {
+        let mut runs: [Option<RealtimeRun>; 3] = [None, None, None];
+        for i in 0..3 {
+            let variant = (round + i) % 3;
+            let (name, record, clients) = match variant {
+                0 => ("off", false, 0),
+                1 => ("on", true, 0),
+                _ => ("live", true, LIVE_CLIENTS),
+            };
+            tracing::info!(
+                round,
+                duration_s = scale.realtime_duration_s,
+                "5/7 real time: recording {name}"
+            );
+            let mut s = spec(
+                &format!("rt-{name}-{round}"),
+                rt_config.clone(),
+                false,
+                record,
+            );
+            s.live_clients = clients;
+            runs[variant] = Some(realtime_run(&runs::launch_run(&s)?)?);
+        }
+        let [off, on, live] = runs.map(|r| r.expect("each variant ran once"));
+        rounds.push(RecordingRound { off, on, live });
+    }
     let recording = RecordingSection {
-        on: realtime_run(&on)?,
-        off: realtime_run(&off)?,
+        rounds,
+        live_clients: LIVE_CLIENTS,
     };
 
     // 6. Soak.

@@ -19,6 +19,7 @@ use serde::Serialize;
 use thiserror::Error;
 
 use super::dist::Distribution;
+use super::live_client::{spawn_client, ClientFigures, LiveClientError};
 
 /// Why a benchmark run failed.
 #[derive(Debug, Error)]
@@ -72,6 +73,17 @@ pub enum RunError {
     /// A log of the run could not be read.
     #[error("{0}")]
     Log(#[from] RecordReadError),
+    /// A live-view client of the run failed.
+    #[error("`{command}`: {source}")]
+    LiveClient {
+        /// The command line.
+        command: String,
+        /// What failed.
+        source: LiveClientError,
+    },
+    /// No two consecutive loopback ports were free for the live view.
+    #[error("no two consecutive free loopback ports for the live view")]
+    NoFreePorts,
 }
 
 /// The benchmark's experiment: the paper default with a robot name of its own (so it never meets
@@ -132,6 +144,9 @@ pub struct LaunchSpec {
     pub record: bool,
     /// Sample the resident memory of both processes this often (`None`: do not sample).
     pub rss_interval: Option<Duration>,
+    /// Serve the live view and watch it with this many clients, each subscribed to every
+    /// channel (0: no live view).
+    pub live_clients: usize,
 }
 
 /// One resident-memory sample of both processes.
@@ -164,6 +179,8 @@ pub struct LaunchRun {
     pub plant_log: Option<PathBuf>,
     /// Resident-memory samples, if asked for.
     pub rss: Vec<RssSample>,
+    /// What each live-view client received (empty: no live view).
+    pub live_clients: Vec<ClientFigures>,
 }
 
 impl LaunchRun {
@@ -255,7 +272,16 @@ pub fn launch_run(spec: &LaunchSpec) -> Result<LaunchRun, RunError> {
     };
     std::fs::create_dir_all(&spec.dir).map_err(io(&spec.dir))?;
     let config_path = spec.dir.join(format!("{}-bench.toml", spec.stem));
-    std::fs::write(&config_path, spec.config.to_toml_string()?).map_err(io(&config_path))?;
+    let mut config = spec.config.clone();
+    let live_port = if spec.live_clients > 0 {
+        let port = free_port_pair().ok_or(RunError::NoFreePorts)?;
+        config.live.enabled = true;
+        config.live.address = std::net::SocketAddr::from(([127, 0, 0, 1], port));
+        Some(port)
+    } else {
+        None
+    };
+    std::fs::write(&config_path, config.to_toml_string()?).map_err(io(&config_path))?;
     let mut cmd = Command::new(&spec.halc);
     cmd.arg("launch")
         .arg("--json")
@@ -295,10 +321,18 @@ pub fn launch_run(spec: &LaunchSpec) -> Result<LaunchRun, RunError> {
         exe: spec.halc.clone(),
         source,
     })?;
+    let clients: Vec<_> = live_port
+        .map(|port| (0..spec.live_clients).map(|_| spawn_client(port)).collect())
+        .unwrap_or_default();
     let mut rss = Vec::new();
     let status =
         wait_sampling(&mut child, started, spec.rss_interval, &mut rss).map_err(io(&spec.halc))?;
     let wall_s = started.elapsed().as_secs_f64();
+    // Joined before judging the run: they end when its server closes their connection.
+    let client_results: Vec<_> = clients
+        .into_iter()
+        .map(|c| c.join().expect("a live client thread does not panic"))
+        .collect();
     let out = std::fs::read_to_string(&stdout_path).map_err(io(&stdout_path))?;
     let tail = || {
         let err = std::fs::read_to_string(&stderr_path).unwrap_or_default();
@@ -324,6 +358,13 @@ pub fn launch_run(spec: &LaunchSpec) -> Result<LaunchRun, RunError> {
             detail: format!("stop: {}", json["stop"]),
         });
     }
+    let live_clients = client_results
+        .into_iter()
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|source| RunError::LiveClient {
+            command: command.clone(),
+            source,
+        })?;
     let timing: TimingSummary =
         serde_json::from_value(json["timing"].clone()).map_err(|source| RunError::Json {
             command: command.clone(),
@@ -339,6 +380,17 @@ pub fn launch_run(spec: &LaunchSpec) -> Result<LaunchRun, RunError> {
         timing,
         json,
         rss,
+        live_clients,
+    })
+}
+
+/// A loopback port whose next port is free too (the controller's live view and the plant's).
+fn free_port_pair() -> Option<u16> {
+    use std::net::TcpListener;
+    (0..200).find_map(|_| {
+        let first = TcpListener::bind("127.0.0.1:0").ok()?;
+        let port = first.local_addr().ok()?.port();
+        (port < u16::MAX && TcpListener::bind(("127.0.0.1", port + 1)).is_ok()).then_some(port)
     })
 }
 
