@@ -27,8 +27,8 @@ pub use prepare::{
 };
 pub use record::ChangeRecordError;
 pub use request::{
-    parse_assignment, parse_value, ChangeEdit, ChangeParseError, ChangeRequest, ChangeSource,
-    CHANGEABLE_KEYS,
+    current_values, parse_assignment, parse_value, ChangeEdit, ChangeParseError, ChangeRequest,
+    ChangeSource, CHANGEABLE_KEYS, RUNTIME_KEYS,
 };
 pub use schedule::{ChangeSchedule, ScheduleError, ScheduledChange};
 

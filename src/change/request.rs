@@ -4,7 +4,7 @@
 
 use thiserror::Error;
 
-use crate::config::ConfigEdit;
+use crate::config::{Config, ConfigEdit};
 use crate::trajectory::SwitchTime;
 
 /// Where a change came from (recorded with it).
@@ -150,6 +150,48 @@ pub(crate) enum Target {
 pub const CHANGEABLE_KEYS: &str = "controller.{alpha, k, k_l, k_a, beta, torque_limit_nm, \
      error_limit_rad}, safety.{q_limit_rad, q_min_rad, q_max_rad, qd_limit_rad_s, \
      torque_rate_limit_nm_s, saturation_limit_s, theta_norm_limit}, trajectory.joint[J].segment";
+
+/// The keys of the law and the safety monitors that change at run time, in the order `halc ctl
+/// status` and the live view's parameter panel list them (then one
+/// `trajectory.joint[J].segment` per joint, see [`current_values`]).
+pub const RUNTIME_KEYS: [&str; 14] = [
+    "controller.alpha",
+    "controller.k",
+    "controller.k_l",
+    "controller.k_a",
+    "controller.beta",
+    "controller.torque_limit_nm",
+    "controller.error_limit_rad",
+    "safety.q_limit_rad",
+    "safety.q_min_rad",
+    "safety.q_max_rad",
+    "safety.qd_limit_rad_s",
+    "safety.torque_rate_limit_nm_s",
+    "safety.saturation_limit_s",
+    "safety.theta_norm_limit",
+];
+
+/// Every key of `config` that changes at run time and is set, with its value: the
+/// [`RUNTIME_KEYS`] (a position limit in the form the config uses), then each joint's
+/// `trajectory.joint[J].segment`.
+pub fn current_values(config: &Config) -> Vec<(String, toml::Value)> {
+    let Some(doc) = config
+        .to_toml_string()
+        .ok()
+        .and_then(|t| toml::from_str::<toml::Table>(&t).ok())
+    else {
+        return Vec::new();
+    };
+    let doc = toml::Value::Table(doc);
+    let mut keys: Vec<String> = RUNTIME_KEYS.iter().map(|k| (*k).to_owned()).collect();
+    keys.extend((0..config.dof()).map(|j| format!("trajectory.joint[{j}].segment")));
+    keys.into_iter()
+        .filter_map(|key| {
+            let value = Config::value_in(&doc, &key)?;
+            Some((key, value))
+        })
+        .collect()
+}
 
 /// Why a key cannot change at run time.
 #[derive(Debug, Clone, PartialEq, Eq)]

@@ -125,14 +125,20 @@ impl Config {
     /// writes it), if it has one: the old value of an edit.
     pub fn value_at(&self, key: &str) -> Option<toml::Value> {
         let doc: toml::Table = toml::from_str(&self.to_toml_string().ok()?).ok()?;
-        let mut value = toml::Value::Table(doc);
+        Self::value_in(&toml::Value::Table(doc), key)
+    }
+
+    /// The value at `key` in `doc`, a resolved config as a TOML document (for reading many
+    /// keys of one config: [`Self::value_at`] serializes it for each).
+    pub fn value_in(doc: &toml::Value, key: &str) -> Option<toml::Value> {
+        let mut value = doc;
         for step in parse_path(key)? {
-            value = value.as_table()?.get(step.name)?.clone();
+            value = value.as_table()?.get(step.name)?;
             if let Some(i) = step.index {
-                value = value.as_array()?.get(i)?.clone();
+                value = value.as_array()?.get(i)?;
             }
         }
-        Some(value)
+        Some(value.clone())
     }
 }
 

@@ -31,12 +31,15 @@
 //!
 //! # Parameters
 //! [`ParameterStore`] is the seam for Foxglove's parameter panel: with a store the server
-//! advertises the `parameters` capability and answers `getParameters` / `setParameters`
-//! through it; without one (today) it advertises no such capability and answers those
-//! requests with an error status.
+//! advertises the `parameters` and `parametersSubscribe` capabilities, answers `getParameters`
+//! and `setParameters` through it, and sends `parameterValues` to the clients subscribed to a
+//! parameter whenever [`ParameterStore::changed`] reports new values; without one it advertises
+//! neither and answers those requests with an error status. [`parameter_json`] converts between
+//! config values and the protocol's typed JSON values.
 
 mod client_queue;
 mod feed;
+pub mod parameter_json;
 pub mod protocol;
 mod server;
 
@@ -100,15 +103,32 @@ pub struct ParameterValue {
     pub name: String,
     /// The value.
     pub value: serde_json::Value,
+    /// The protocol's `type` (`float64`, `float64_array`, `byte_array`), if any.
+    pub type_hint: Option<String>,
+}
+
+/// What a `setParameters` did.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ParameterSet {
+    /// The values now in effect of the names set (the new ones if applied, the old ones if
+    /// refused).
+    pub values: Vec<ParameterValue>,
+    /// Why the whole set was refused (names the key), if it was.
+    pub refused: Option<String>,
 }
 
 /// The seam for Foxglove's parameter panel (online changes): called on the server thread.
 pub trait ParameterStore: Send {
-    /// The current values of `names` (empty: all of them).
+    /// The current values of `names` (empty: all of them); unknown names are left out.
     fn get(&mut self, names: &[String]) -> Vec<ParameterValue>;
     /// Applies `values` as one change, or refuses all of it with a reason naming the key.
-    /// Returns the values now in effect.
-    fn set(&mut self, values: Vec<ParameterValue>) -> Result<Vec<ParameterValue>, String>;
+    fn set(&mut self, values: Vec<ParameterValue>) -> ParameterSet;
+    /// Called every server turn: the current values of every parameter if any changed (from
+    /// any source) since the last call that returned some, else `None`. Must be cheap when
+    /// nothing changed.
+    fn changed(&mut self) -> Option<Vec<ParameterValue>> {
+        None
+    }
 }
 
 /// One client's figures.
@@ -307,10 +327,14 @@ mod tests {
             vec![ParameterValue {
                 name: "controller.beta".into(),
                 value: json!(0.5),
+                type_hint: Some("float64".into()),
             }]
         }
-        fn set(&mut self, values: Vec<ParameterValue>) -> Result<Vec<ParameterValue>, String> {
-            Err(format!("{}: read-only in this test", values[0].name))
+        fn set(&mut self, values: Vec<ParameterValue>) -> ParameterSet {
+            ParameterSet {
+                values: self.get(&[]),
+                refused: Some(format!("{}: read-only in this test", values[0].name)),
+            }
         }
     }
 
@@ -371,7 +395,10 @@ mod tests {
         }
         let info = next_json(&mut ws);
         assert_eq!(info["op"], "serverInfo");
-        assert_eq!(info["capabilities"], json!(["parameters"]));
+        assert_eq!(
+            info["capabilities"],
+            json!(["parameters", "parametersSubscribe"])
+        );
         assert_eq!(next_json(&mut ws)["op"], "advertise");
 
         // Bad requests: each gets an error status, the connection stays.
@@ -428,14 +455,34 @@ mod tests {
         assert_eq!(v["id"], "q1");
         assert_eq!(
             v["parameters"][0],
-            json!({"name": "controller.beta", "value": 0.5})
+            json!({"name": "controller.beta", "value": 0.5, "type": "float64"})
         );
         send(
             &mut ws,
-            json!({"op": "setParameters", "parameters": [{"name": "controller.beta", "value": 2}]}),
+            json!({"op": "setParameters", "parameters": [{"name": "controller.beta", "value": 2}], "id": "s1"}),
         );
         let v = next_json(&mut ws);
+        assert_eq!(
+            (v["op"].as_str(), v["id"].as_str()),
+            (Some("parameterValues"), Some("s1"))
+        );
+        assert_eq!(v["parameters"][0]["value"], 0.5, "the unchanged value");
+        let v = next_json(&mut ws);
+        assert_eq!(v["level"], 2);
         assert!(v["message"].as_str().unwrap().contains("read-only"), "{v}");
+        send(
+            &mut ws,
+            json!({"op": "getParameters", "parameterNames": ["controller.beta", "nosuch"]}),
+        );
+        assert_eq!(next_json(&mut ws)["op"], "parameterValues");
+        let v = next_json(&mut ws);
+        assert!(
+            v["message"]
+                .as_str()
+                .unwrap()
+                .contains("no parameter \"nosuch\""),
+            "{v}"
+        );
 
         send(
             &mut ws,

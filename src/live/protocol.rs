@@ -6,7 +6,8 @@
 //!   parameter store);
 //! - server to client, binary: *Message Data*, opcode `0x01`, then the subscription id (`u32`
 //!   LE), the log time (`u64` LE, ns) and the message payload (CDR here);
-//! - client to server, JSON text: `subscribe`, `unsubscribe`, `getParameters`, `setParameters`.
+//! - client to server, JSON text: `subscribe`, `unsubscribe`, `getParameters`, `setParameters`,
+//!   `subscribeParameterUpdates`, `unsubscribeParameterUpdates`.
 //!
 //! Every client frame is parsed into a [`ClientOp`] or a [`ProtocolError`] naming what is
 //! wrong; nothing a client sends can panic the server.
@@ -94,7 +95,13 @@ pub fn status(level: StatusLevel, message: &str) -> String {
 pub fn parameter_values(values: &[ParameterValue], id: Option<&str>) -> String {
     let list: Vec<Value> = values
         .iter()
-        .map(|p| json!({ "name": p.name, "value": p.value }))
+        .map(|p| {
+            let mut v = json!({ "name": p.name, "value": p.value });
+            if let Some(t) = &p.type_hint {
+                v["type"] = Value::from(t.as_str());
+            }
+            v
+        })
         .collect();
     let mut msg = json!({ "op": "parameterValues", "parameters": list });
     if let Some(id) = id {
@@ -162,6 +169,10 @@ pub enum ClientOp {
         /// Request id, echoed in the answer.
         id: Option<String>,
     },
+    /// `subscribeParameterUpdates` (names; empty: every parameter).
+    SubscribeParameterUpdates(Vec<String>),
+    /// `unsubscribeParameterUpdates` (names; empty: every parameter).
+    UnsubscribeParameterUpdates(Vec<String>),
     /// A well-formed operation this server does not implement (named).
     Unsupported(String),
 }
@@ -209,6 +220,13 @@ struct GetParametersMsg {
 }
 
 #[derive(Deserialize)]
+#[serde(rename_all = "camelCase")]
+struct ParameterNamesMsg {
+    #[serde(default)]
+    parameter_names: Vec<String>,
+}
+
+#[derive(Deserialize)]
 struct SetParametersMsg {
     parameters: Vec<ParameterArg>,
     #[serde(default)]
@@ -246,6 +264,12 @@ pub fn parse_client_text(text: &str) -> Result<ClientOp, ProtocolError> {
                 id: m.id,
             }
         }
+        "subscribeParameterUpdates" => ClientOp::SubscribeParameterUpdates(
+            fields::<ParameterNamesMsg>(value, "subscribeParameterUpdates")?.parameter_names,
+        ),
+        "unsubscribeParameterUpdates" => ClientOp::UnsubscribeParameterUpdates(
+            fields::<ParameterNamesMsg>(value, "unsubscribeParameterUpdates")?.parameter_names,
+        ),
         _ => ClientOp::Unsupported(op),
     })
 }
@@ -295,6 +319,15 @@ mod tests {
             ClientOp::Unsubscribe(vec![7])
         );
         assert_eq!(
+            parse_client_text(r#"{"op":"subscribeParameterUpdates","parameterNames":["a"]}"#)
+                .unwrap(),
+            ClientOp::SubscribeParameterUpdates(vec!["a".into()])
+        );
+        assert_eq!(
+            parse_client_text(r#"{"op":"unsubscribeParameterUpdates"}"#).unwrap(),
+            ClientOp::UnsubscribeParameterUpdates(vec![])
+        );
+        assert_eq!(
             parse_client_text(r#"{"op":"advertise","channels":[]}"#).unwrap(),
             ClientOp::Unsupported("advertise".into())
         );
@@ -316,6 +349,7 @@ mod tests {
             r#"{"op":"subscribe","subscriptions":[{"id":1,"channelId":1e99}]}"#,
             r#"{"op":"unsubscribe","subscriptionIds":"x"}"#,
             r#"{"op":"setParameters","parameters":[{"value":1}]}"#,
+            r#"{"op":"subscribeParameterUpdates","parameterNames":"controller.k"}"#,
         ] {
             let e = parse_client_text(bad).unwrap_err();
             assert!(matches!(e, ProtocolError::Malformed { .. }), "{bad}: {e}");
@@ -335,6 +369,6 @@ mod tests {
         assert_eq!(first["schemaEncoding"], "ros2msg");
         assert_eq!(first["schemaName"], "halc_msgs/msg/JointStateSample");
         assert_eq!(first["schema"], channels[0].schema_text.as_str());
-        assert_eq!(v["channels"].as_array().unwrap().len(), 5);
+        assert_eq!(v["channels"].as_array().unwrap().len(), 6);
     }
 }

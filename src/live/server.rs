@@ -8,7 +8,7 @@
 //! error that ends that client only.
 
 use std::cell::Cell;
-use std::collections::{BTreeMap, VecDeque};
+use std::collections::{BTreeMap, BTreeSet, VecDeque};
 use std::io::ErrorKind;
 use std::net::{SocketAddr, TcpListener, TcpStream};
 use std::rc::Rc;
@@ -112,6 +112,8 @@ struct Client {
     queue: ClientQueue<(u32, Arc<Outgoing>)>,
     control: VecDeque<String>,
     flush_pending: bool,
+    /// Parameters whose updates it subscribed to.
+    parameter_subs: BTreeSet<String>,
 }
 
 /// Why a client is dropped.
@@ -226,6 +228,7 @@ impl ServerThread {
             self.advance_handshakes();
         }
         self.fan_out();
+        self.parameter_updates();
         let mut i = 0;
         while i < self.clients.len() {
             let result = serve_client(&mut self.clients[i], &mut self.ctx);
@@ -331,7 +334,7 @@ impl ServerThread {
         self.next_id += 1;
         let subprotocol = subprotocol.unwrap_or(protocol::SUBPROTOCOL_SDK);
         let capabilities: &[&str] = if self.ctx.parameters.is_some() {
-            &["parameters"]
+            &["parameters", "parametersSubscribe"]
         } else {
             &[]
         };
@@ -357,6 +360,7 @@ impl ServerThread {
             queue: ClientQueue::new(self.queue_len),
             control,
             flush_pending: false,
+            parameter_subs: BTreeSet::new(),
         });
     }
 
@@ -400,6 +404,23 @@ impl ServerThread {
         self.shared
             .clients
             .store(self.clients.len() as u64, Ordering::Relaxed);
+    }
+
+    /// Changed parameters to the clients subscribed to them.
+    fn parameter_updates(&mut self) {
+        let Some(values) = self.ctx.parameters.as_mut().and_then(|p| p.changed()) else {
+            return;
+        };
+        for c in &mut self.clients {
+            let mine: Vec<ParameterValue> = values
+                .iter()
+                .filter(|v| c.parameter_subs.contains(&v.name))
+                .cloned()
+                .collect();
+            if !mine.is_empty() && c.control.len() < MAX_CONTROL_QUEUE / 2 {
+                c.control.push_back(protocol::parameter_values(&mine, None));
+            }
+        }
     }
 
     fn update_mask(&self) {
@@ -586,6 +607,7 @@ fn handle_text(c: &mut Client, ctx: &mut Context, text: &str) -> bool {
                 Some(store) => {
                     let values = store.get(&names);
                     reply(c, protocol::parameter_values(&values, id.as_deref()));
+                    warn_unknown(c, "getParameters", &names, &values);
                 }
                 None => no_parameters(c),
             }
@@ -599,20 +621,43 @@ fn handle_text(c: &mut Client, ctx: &mut Context, text: &str) -> bool {
                         .map(|p| ParameterValue {
                             name: p.name,
                             value: p.value,
+                            type_hint: p.type_hint,
                         })
                         .collect();
-                    match store.set(values) {
-                        Ok(now) => reply(c, protocol::parameter_values(&now, id.as_deref())),
-                        Err(why) => reply(
+                    let set = store.set(values);
+                    reply(c, protocol::parameter_values(&set.values, id.as_deref()));
+                    if let Some(why) = set.refused {
+                        reply(
                             c,
                             protocol::status(
                                 StatusLevel::Error,
                                 &format!("setParameters refused: {why}"),
                             ),
-                        ),
+                        );
                     }
                 }
                 None => no_parameters(c),
+            }
+            false
+        }
+        ClientOp::SubscribeParameterUpdates(names) => {
+            match ctx.parameters.as_mut() {
+                Some(store) => {
+                    let known = store.get(&names);
+                    warn_unknown(c, "subscribeParameterUpdates", &names, &known);
+                    c.parameter_subs.extend(known.into_iter().map(|v| v.name));
+                }
+                None => no_parameters(c),
+            }
+            false
+        }
+        ClientOp::UnsubscribeParameterUpdates(names) => {
+            if names.is_empty() {
+                c.parameter_subs.clear();
+            } else {
+                for n in &names {
+                    c.parameter_subs.remove(n);
+                }
             }
             false
         }
@@ -626,6 +671,20 @@ fn handle_text(c: &mut Client, ctx: &mut Context, text: &str) -> bool {
             );
             false
         }
+    }
+}
+
+/// A warning naming the `names` asked for that are not among the store's `values`.
+fn warn_unknown(c: &mut Client, op: &str, names: &[String], values: &[ParameterValue]) {
+    let unknown: Vec<&String> = names
+        .iter()
+        .filter(|n| !values.iter().any(|v| &v.name == *n))
+        .collect();
+    for n in unknown {
+        reply(
+            c,
+            protocol::status(StatusLevel::Warning, &format!("{op}: no parameter {n:?}")),
+        );
     }
 }
 

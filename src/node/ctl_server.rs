@@ -1,6 +1,7 @@
 //! The controller daemon's `halc ctl` server: a normal-priority thread that answers requests on
-//! `halc/<robot>/ctl`, validates and prepares changes off the loop thread, hands them to the
-//! loop ([`super::change_inbox`]) and replies once the loop has applied them; `status` reads
+//! `halc/<robot>/ctl`, hands changes to the run's [`super::change_desk`] (which validates and
+//! prepares them off the loop thread and hands them to the loop) and replies once the loop has
+//! applied them; `status` reads
 //! the loop's [`StatusCounters`] (atomics: reading them does not disturb the loop).
 
 use std::fmt::Write as _;
@@ -9,8 +10,8 @@ use std::sync::{mpsc, Arc};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
-use super::change_inbox::ChangeSender;
-use crate::change::{ChangeBuilder, ChangeRequest, ChangeSource, NO_SWITCH};
+use super::change_desk::{ChangeDesk, DeskError};
+use crate::change::{current_values, ChangeRequest, ChangeSource, NO_SWITCH};
 use crate::contract::{
     CtlCommand, CtlOutcome, CtlRequest, CtlResponse, CtlServerPort, CtlServiceError, CtlSource,
 };
@@ -18,9 +19,6 @@ use crate::experiment::Experiment;
 use crate::record::DropCounter;
 use crate::rt::StatusCounters;
 use crate::trajectory::SwitchTime;
-
-/// How long a request waits for the loop to apply its change.
-const APPLY_TIMEOUT: Duration = Duration::from_secs(2);
 
 /// How often the server looks for requests.
 const POLL: Duration = Duration::from_millis(1);
@@ -42,7 +40,8 @@ impl CtlServer {
 /// What the server reads to answer.
 pub(super) struct CtlContext {
     pub(super) experiment: Experiment,
-    pub(super) sender: ChangeSender,
+    /// The run's change path, shared with the live view's parameter panel.
+    pub(super) desk: ChangeDesk,
     pub(super) counters: StatusCounters,
     pub(super) drops: Option<DropCounter>,
     /// Whether the run writes a log (the recorder may also feed only the live view).
@@ -106,27 +105,17 @@ pub(super) fn spawn_ctl_server(
 }
 
 struct ServerState {
-    builder: ChangeBuilder,
     context: CtlContext,
-    applied: u64,
 }
 
 impl ServerState {
     fn new(context: CtlContext) -> Self {
-        Self {
-            builder: ChangeBuilder::new(&context.experiment),
-            context,
-            applied: 0,
-        }
+        Self { context }
     }
 
     /// Changes the loop handed back: a late ack commits its change; the boxes drop here.
     fn collect_returns(&mut self) {
-        while let Some(returned) = self.context.sender.try_returned() {
-            if self.builder.commit(&returned.ack) {
-                self.applied += 1;
-            }
-        }
+        self.context.desk.collect_returns();
     }
 
     fn answer(&mut self, request: &CtlRequest) -> CtlResponse {
@@ -146,32 +135,22 @@ impl ServerState {
     }
 
     fn set(&mut self, source: ChangeSource, switch_at_s: Option<f64>, text: &str) -> CtlResponse {
-        let refused = |message: String| CtlResponse::new(CtlOutcome::Refused, &message);
         let lines: Vec<&str> = text.lines().filter(|l| !l.trim().is_empty()).collect();
         let switch = switch_at_s.map_or(SwitchTime::NextPeriodBoundary, SwitchTime::At);
         let request = match ChangeRequest::from_assignments(source, &lines, switch) {
             Ok(request) => request,
-            Err(e) => return refused(e.to_string()),
+            Err(e) => return CtlResponse::new(CtlOutcome::Refused, &e.to_string()),
         };
-        self.collect_returns();
-        let change = match self.builder.prepare(&request) {
-            Ok(change) => change,
-            Err(e) => return refused(e.to_string()),
-        };
-        let id = change.id();
-        if let Err((e, _change)) = self.context.sender.send(change) {
-            self.builder.abandon();
-            return CtlResponse::new(CtlOutcome::NotApplied, &e.to_string());
-        }
-        let ack = match self.context.sender.wait_ack(id, APPLY_TIMEOUT) {
+        let ack = match self.context.desk.set(&request) {
             Ok(ack) => ack,
-            // Still pending: a later ack commits it (collect_returns).
-            Err(e) => {
-                return CtlResponse::new(CtlOutcome::NotApplied, &format!("change {id}: {e}"))
+            Err(e @ DeskError::Refused(_)) => {
+                return CtlResponse::new(CtlOutcome::Refused, &e.to_string())
+            }
+            Err(e @ DeskError::NotApplied { .. }) => {
+                return CtlResponse::new(CtlOutcome::NotApplied, &e.to_string())
             }
         };
-        self.builder.commit(&ack);
-        self.applied += 1;
+        let id = ack.id;
         let mut text = format!(
             "applied change {id} at cycle {} (t = {:.3} s)",
             ack.cycle, ack.t_s
@@ -192,9 +171,15 @@ impl ServerState {
     /// The loop's state: counters, the parameters in use, the changes applied.
     fn status(&self) -> String {
         let s = self.context.counters.snapshot();
-        let config = self.builder.config();
         let mut out = String::new();
-        let _ = writeln!(out, "robot {}: running", config.robot.name);
+        let (robot, kind, values) = self.context.desk.with_config(|c| {
+            (
+                c.robot.name.clone(),
+                c.controller.kind.to_string(),
+                current_values(c),
+            )
+        });
+        let _ = writeln!(out, "robot {robot}: running");
         let _ = writeln!(
             out,
             "cycle {} | skipped {} | deadline misses {} | stale {} | lateness last {:.1} us, \
@@ -219,32 +204,10 @@ impl ServerState {
                 _ => "on",
             }
         );
-        let _ = writeln!(out, "changes applied: {}", self.applied);
-        let _ = writeln!(out, "controller.kind = \"{}\"", config.controller.kind);
-        let mut keys: Vec<String> = [
-            "controller.alpha",
-            "controller.k",
-            "controller.k_l",
-            "controller.k_a",
-            "controller.beta",
-            "controller.torque_limit_nm",
-            "controller.error_limit_rad",
-            "safety.q_limit_rad",
-            "safety.q_min_rad",
-            "safety.q_max_rad",
-            "safety.qd_limit_rad_s",
-            "safety.torque_rate_limit_nm_s",
-            "safety.saturation_limit_s",
-            "safety.theta_norm_limit",
-        ]
-        .iter()
-        .map(|k| (*k).to_owned())
-        .collect();
-        keys.extend((0..config.dof()).map(|j| format!("trajectory.joint[{j}].segment")));
-        for key in keys {
-            if let Some(v) = config.value_at(&key) {
-                let _ = writeln!(out, "{key} = {v}");
-            }
+        let _ = writeln!(out, "changes applied: {}", self.context.desk.applied());
+        let _ = writeln!(out, "controller.kind = \"{kind}\"");
+        for (key, value) in values {
+            let _ = writeln!(out, "{key} = {value}");
         }
         out
     }

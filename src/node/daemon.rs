@@ -38,11 +38,13 @@ use std::time::Duration;
 use serde::Serialize;
 use thiserror::Error;
 
+use super::change_desk::ChangeDesk;
 use super::change_inbox::{change_channel, ChangeInbox};
 use super::control_loop::{LoopParts, LoopRun};
 use super::ctl_server::{spawn_ctl_server, CtlContext};
 use super::cycle::ControlCycle;
 use super::drive_check::{check_drive, DriveMismatch};
+use super::live_parameters::LiveParameters;
 use super::stop::StopCause;
 use crate::contract::{
     cleanup_dead_nodes, ContractOpenError, ContractReceiveError, ContractSendError,
@@ -51,7 +53,7 @@ use crate::contract::{
 };
 use crate::control::LawConfigError;
 use crate::experiment::{plant_clock, recorder_options, rt_settings, Experiment};
-use crate::live::{LiveError, LiveHandle, LiveOptions, LiveServer, LiveStats};
+use crate::live::{LiveError, LiveHandle, LiveOptions, LiveServer, LiveStats, ParameterStore};
 use crate::record::{
     tap_channels, ControllerCycleRecord, EventCode, EventRecord, LogLayout, RecordStats,
     RecordWriteError, RecordWriter, Recorder, RunMetadata, Severity,
@@ -251,8 +253,20 @@ pub fn run_controller_with_changes(
         drive = %description,
         "drive announced its description and first state"
     );
+    // The run's change path (unless the caller hands changes in itself): `halc ctl` and the
+    // live view's parameter panel both go through it.
+    let (mut changes, desk) = match changes.take() {
+        Some(inbox) => (Some(inbox), None),
+        None => {
+            let (sender, inbox) = change_channel();
+            (Some(inbox), Some(ChangeDesk::new(experiment, sender)))
+        }
+    };
     let (mut recorder, writer, live) = if opts.log_path.is_some() || live.is_some() {
-        let (rec, handle, live) = spawn_recorder(opts, experiment, &description, live)?;
+        let parameters = desk
+            .clone()
+            .map(|d| Box::new(LiveParameters::new(d)) as Box<dyn ParameterStore>);
+        let (rec, handle, live) = spawn_recorder(opts, experiment, &description, live, parameters)?;
         (Some(rec), Some(handle), live)
     } else {
         (None, None, None)
@@ -271,28 +285,20 @@ pub fn run_controller_with_changes(
     };
 
     let counters = StatusCounters::with_user_label("max_abs_error_last_1s_rad");
-    // The `halc ctl` server, unless the caller hands changes in itself: spawned before the
-    // loop thread takes its RT class, so it keeps the normal one.
-    let (mut changes, ctl_server) = match changes.take() {
-        Some(inbox) => (Some(inbox), None),
-        None => {
-            let (sender, inbox) = change_channel();
-            let context = CtlContext {
-                experiment: experiment.clone(),
-                sender,
-                counters: counters.clone(),
-                drops: recorder.as_ref().map(Recorder::drop_counter),
-                recording: opts.log_path.is_some(),
-            };
-            match spawn_ctl_server(robot, context) {
-                Ok(server) => (Some(inbox), Some(server)),
-                Err(e) => {
-                    tracing::warn!(robot, "no `halc ctl` service for this run: {e}");
-                    (None, None)
-                }
-            }
-        }
-    };
+    // The `halc ctl` server on the run's change path: spawned before the loop thread takes its
+    // RT class, so it keeps the normal one. Without it the live view's panel still changes.
+    let ctl_server = desk.and_then(|desk| {
+        let context = CtlContext {
+            experiment: experiment.clone(),
+            desk,
+            counters: counters.clone(),
+            drops: recorder.as_ref().map(Recorder::drop_counter),
+            recording: opts.log_path.is_some(),
+        };
+        spawn_ctl_server(robot, context)
+            .map_err(|e| tracing::warn!(robot, "no `halc ctl` service for this run: {e}"))
+            .ok()
+    });
 
     let rt = apply_rt_settings(&rt_settings(&config.rt))?;
     prefault_stack(DEFAULT_PREFAULT_STACK_BYTES);
@@ -518,6 +524,7 @@ fn spawn_recorder(
     experiment: &Experiment,
     description: &DriveDescription,
     live: Option<LiveServer>,
+    parameters: Option<Box<dyn ParameterStore>>,
 ) -> Result<
     (
         Recorder<ControllerCycleRecord>,
@@ -567,7 +574,7 @@ fn spawn_recorder(
             ];
             let (tap, handle) = server.start(
                 tap_channels::<ControllerCycleRecord>(layout),
-                None,
+                parameters,
                 info.into_iter()
                     .map(|(k, v)| (k.to_owned(), v.to_owned()))
                     .collect(),

@@ -4,16 +4,21 @@
 //! - [`change_inbox`]: the wait-free hand-off of prepared changes into the loop and back;
 //! - [`daemon`]: the process around it: set-up, contract, recorder, safe stop;
 //! - `control_loop`: the real-time loop the daemon runs, slot by slot;
-//! - `ctl_server`: the `halc ctl` server thread (validates and prepares changes, status);
+//! - `change_desk`: the run's one change path (validate, prepare, hand to the loop, commit),
+//!   shared by `halc ctl` and the live view's parameter panel;
+//! - `ctl_server`: the `halc ctl` server thread (changes through the desk, status);
+//! - `live_parameters`: the live view's parameter store (Foxglove's parameter panel);
 //! - `stop`: how a run ended ([`StopCause`]) and the event that records it;
 //! - [`drive_check`]: the drive's description against the config, before the first command.
 
+mod change_desk;
 pub mod change_inbox;
 mod control_loop;
 mod ctl_server;
 pub mod cycle;
 pub mod daemon;
 pub mod drive_check;
+mod live_parameters;
 pub mod monitor;
 mod stop;
 

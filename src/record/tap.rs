@@ -8,8 +8,8 @@
 use super::records::EventRecord;
 use super::schema::Channel as _;
 use super::schema::{
-    cycle_schema_text, event_schema_text, schema_names, CycleRecord, LogLayout, MESSAGE_ENCODING,
-    SCHEMA_ENCODING,
+    change_schema_text, cycle_schema_text, event_schema_text, schema_names, CycleRecord, LogLayout,
+    MESSAGE_ENCODING, SCHEMA_ENCODING,
 };
 
 /// One channel as the tap sees it: index `i` of [`tap_channels`] is the `channel` argument of
@@ -29,7 +29,8 @@ pub struct TapChannel {
 }
 
 /// The channels of a log of record type `R` and `layout`, in the writer's order: the per-cycle
-/// channels of `R::CHANNELS`, then the events channel (index `R::CHANNELS.len()`).
+/// channels of `R::CHANNELS`, then the events channel (index `R::CHANNELS.len()`), then, for a
+/// record type with `R::CHANGES_TOPIC`, the changes channel (index `R::CHANNELS.len() + 1`).
 pub fn tap_channels<R: CycleRecord>(layout: LogLayout) -> Vec<TapChannel> {
     let mut channels: Vec<TapChannel> = R::CHANNELS
         .iter()
@@ -51,6 +52,15 @@ pub fn tap_channels<R: CycleRecord>(layout: LogLayout) -> Vec<TapChannel> {
         message_encoding: MESSAGE_ENCODING,
         schema_encoding: SCHEMA_ENCODING,
     });
+    if let Some(topic) = R::CHANGES_TOPIC {
+        channels.push(TapChannel {
+            topic,
+            schema_name: schema_names::CHANGE,
+            schema_text: change_schema_text(),
+            message_encoding: MESSAGE_ENCODING,
+            schema_encoding: SCHEMA_ENCODING,
+        });
+    }
     channels
 }
 
@@ -87,7 +97,8 @@ mod tests {
                 topics::CONTROLLER_TORQUE_COMMAND,
                 topics::CONTROLLER_STATE,
                 topics::CONTROLLER_LOOP_TIMING,
-                topics::CONTROLLER_EVENTS
+                topics::CONTROLLER_EVENTS,
+                topics::CONTROLLER_CHANGES
             ]
         );
         assert!(
@@ -99,7 +110,8 @@ mod tests {
             .iter()
             .all(|c| c.message_encoding == "cdr" && c.schema_encoding == "ros2msg"));
         let p = tap_channels::<PlantCycleRecord>(LogLayout::new(7, 0).unwrap());
-        assert_eq!(p.len(), 3);
+        assert_eq!(c[5].schema_name, "halc_msgs/msg/ParameterChange");
+        assert_eq!(p.len(), 3, "the plant has no changes channel");
         assert_eq!(p[2].topic, topics::PLANT_EVENTS);
     }
 }

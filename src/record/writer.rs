@@ -747,11 +747,17 @@ impl<R: CycleRecord> WriterThread<R> {
             return Ok(());
         };
         self.changes_written += 1;
-        // A tap-only writer (recording off, live view on) has no file: the event below is what
-        // the live view shows.
-        if let Some(seg) = self.segment.as_mut() {
+        let c = R::CHANNELS.len() + 1;
+        let tapped = self
+            .tap
+            .as_mut()
+            .is_some_and(|tap| tap.wants(c, rec.stamp_ns));
+        if self.segment.is_some() || tapped {
+            // The one encoding of a change: the same bytes go to the file and the tap.
             encode_change(rec, &mut self.buf)
                 .map_err(|source| RecordWriteError::Encode { topic, source })?;
+        }
+        if let Some(seg) = self.segment.as_mut() {
             let header = MessageHeader {
                 channel_id: seg
                     .change_channel
@@ -764,6 +770,9 @@ impl<R: CycleRecord> WriterThread<R> {
                 .write_to_known_channel(&header, &self.buf)
                 .map_err(|e| seg.mcap_err(e))?;
             self.unflushed_bytes += self.buf.len() as u64 + 31;
+        }
+        if let (true, Some(tap)) = (tapped, self.tap.as_mut()) {
+            tap.offer(c, rec.stamp_ns, &self.buf);
         }
         let text = format!(
             "change {} ({}): {} = {}",
