@@ -36,12 +36,13 @@ use crate::support::*;
 pub(crate) const WS_V1: &str = "foxglove.websocket.v1";
 const SDK_V1: &str = "foxglove.sdk.v1";
 
-const CONTROLLER_TOPICS: [&str; 5] = [
+const CONTROLLER_TOPICS: [&str; 6] = [
     "/controller/joint_state",
     "/controller/torque_command",
     "/controller/state",
     "/controller/loop_timing",
     "/controller/events",
+    "/controller/changes",
 ];
 const PLANT_TOPICS: [&str; 3] = ["/plant/state", "/plant/timing", "/plant/events"];
 
@@ -59,7 +60,12 @@ pub(crate) fn free_port_pair() -> u16 {
 
 /// The paper's arm at 1 kHz in real time, tolerant of host stalls up to 400 ms, with the live
 /// view on at `port` (the plant on `port + 1`).
-fn live_config(dir: &Path, robot: &str, port: u16, duration_s: f64) -> std::path::PathBuf {
+pub(crate) fn live_config(
+    dir: &Path,
+    robot: &str,
+    port: u16,
+    duration_s: f64,
+) -> std::path::PathBuf {
     write_config(dir, "cfg", robot, |c: &mut Config| {
         c.run.duration_s = duration_s;
         c.control_loop.max_consecutive_misses = 400;
@@ -72,8 +78,8 @@ fn live_config(dir: &Path, robot: &str, port: u16, duration_s: f64) -> std::path
 
 /// One advertised channel.
 #[derive(Debug, Clone)]
-struct Advertised {
-    id: u32,
+pub(crate) struct Advertised {
+    pub(crate) id: u32,
     topic: String,
     encoding: String,
     schema_name: String,
@@ -84,17 +90,19 @@ struct Advertised {
 /// One Message Data frame.
 #[derive(Debug, Clone)]
 pub(crate) struct Data {
-    subscription: u32,
-    log_time_ns: u64,
-    payload: Vec<u8>,
+    pub(crate) subscription: u32,
+    pub(crate) log_time_ns: u64,
+    pub(crate) payload: Vec<u8>,
 }
 
 /// A protocol client.
 pub(crate) struct Client {
     ws: WebSocket<MaybeTlsStream<TcpStream>>,
-    server_info: Value,
+    pub(crate) server_info: Value,
     channels: Vec<Advertised>,
-    statuses: Vec<Value>,
+    pub(crate) statuses: Vec<Value>,
+    /// `parameterValues` messages, in order.
+    pub(crate) parameter_values: Vec<Value>,
     /// Channels unadvertised (when the run ended).
     unadvertised: usize,
 }
@@ -143,6 +151,7 @@ impl Client {
             server_info: Value::Null,
             channels: Vec::new(),
             statuses: Vec::new(),
+            parameter_values: Vec::new(),
             unadvertised: 0,
         };
         let deadline = Instant::now() + Duration::from_secs(10);
@@ -177,6 +186,7 @@ impl Client {
                 }
             }
             "status" => self.statuses.push(v),
+            "parameterValues" => self.parameter_values.push(v),
             "unadvertise" => self.unadvertised = v["channelIds"].as_array().unwrap().len(),
             other => panic!("unexpected op {other}: {text}"),
         }
@@ -192,15 +202,30 @@ impl Client {
         self.send(json!({ "op": "subscribe", "subscriptions": subs }));
     }
 
-    fn send(&mut self, v: Value) {
+    pub(crate) fn send(&mut self, v: Value) {
         self.ws.send(Message::Text(v.to_string().into())).unwrap();
     }
 
     /// Reads for `wall` (or until the server closes the connection).
     pub(crate) fn read_for(&mut self, wall: Duration) -> Vec<Data> {
-        let end = Instant::now() + wall;
         let mut out = Vec::new();
+        self.read_until(wall, &mut out, |_| false);
+        out
+    }
+
+    /// Reads (the binary frames into `out`) until `done` says so, the server closes the
+    /// connection or `wall` has passed; returns whether `done` said so.
+    pub(crate) fn read_until(
+        &mut self,
+        wall: Duration,
+        out: &mut Vec<Data>,
+        done: impl Fn(&Client) -> bool,
+    ) -> bool {
+        let end = Instant::now() + wall;
         while Instant::now() < end {
+            if done(self) {
+                return true;
+            }
             match self.ws.read() {
                 Ok(Message::Binary(b)) => {
                     assert_eq!(b[0], 0x01, "Message Data opcode");
@@ -216,17 +241,17 @@ impl Client {
                 Err(_) => break, // closed at the end of the run
             }
         }
-        out
+        done(self)
     }
 
-    fn channel(&self, topic: &str) -> &Advertised {
+    pub(crate) fn channel(&self, topic: &str) -> &Advertised {
         self.channels
             .iter()
             .find(|c| c.topic == topic)
             .unwrap_or_else(|| panic!("{topic} not advertised: {:?}", self.channels))
     }
 
-    fn of(&self, data: &[Data], topic: &str) -> Vec<Data> {
+    pub(crate) fn of(&self, data: &[Data], topic: &str) -> Vec<Data> {
         let sub = self.channel(topic).id + 100;
         data.iter()
             .filter(|d| d.subscription == sub)
@@ -263,7 +288,7 @@ fn missing_in_sequence(records: &[ControllerCycleRecord]) -> u64 {
     missing
 }
 
-fn spawn_halc(args: &[&str], cfg: &Path, out_dir: &Path) -> Child {
+pub(crate) fn spawn_halc(args: &[&str], cfg: &Path, out_dir: &Path) -> Child {
     let mut cmd = halc();
     cmd.args(args)
         .arg("--config")
@@ -318,7 +343,7 @@ fn assert_complete_accounting(json: &Value, log: &Path) {
 
 /// Every live message of `topic` is a message of the log, byte for byte (same log time), and
 /// the advertised schema is the log's.
-fn assert_same_bytes_as_the_log(log: &Path, advertised: &Advertised, live: &[Data]) {
+pub(crate) fn assert_same_bytes_as_the_log(log: &Path, advertised: &Advertised, live: &[Data]) {
     let bytes = std::fs::read(log).unwrap();
     let mut by_time: HashMap<u64, Vec<u8>> = HashMap::new();
     let mut schema_checked = false;
@@ -384,8 +409,8 @@ fn clients_of_both_subprotocols_watch_a_real_time_launch_with_the_logs_channels_
             && c.schema_name.starts_with("halc_msgs/msg/")));
         assert_eq!(
             c.server_info["capabilities"],
-            json!([]),
-            "no parameters yet"
+            json!(["parameters", "parametersSubscribe"]),
+            "the controller's parameter panel"
         );
     }
     let plant_topics: Vec<&str> = plant.channels.iter().map(|c| c.topic.as_str()).collect();
@@ -446,7 +471,7 @@ fn clients_of_both_subprotocols_watch_a_real_time_launch_with_the_logs_channels_
             missing <= dropped,
             "{name}: {missing} loop timings missing but only {dropped} drops counted"
         );
-        assert_eq!(stats[0]["subscriptions"], 5);
+        assert_eq!(stats[0]["subscriptions"], 6);
         assert!(stats[0]["sent"].as_u64().unwrap() >= data.len() as u64);
         for topic in &CONTROLLER_TOPICS[..4] {
             let of_topic = client.of(data, topic);
@@ -608,7 +633,7 @@ fn the_live_view_works_with_recording_off() {
         "no events"
     );
     assert_eq!(
-        client.unadvertised, 5,
+        client.unadvertised, 6,
         "the channels are unadvertised at the end"
     );
     // ... and each event came as a status notification too.

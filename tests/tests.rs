@@ -47,6 +47,7 @@ mod faults_restart;
 mod faults_signals;
 mod faults_startup;
 mod law_no_alloc;
+mod live_parameters;
 mod live_view;
 mod lockstep_equivalence;
 mod loop_jitter;
