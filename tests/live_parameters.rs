@@ -206,6 +206,7 @@ fn foxglove_parameter_changes_are_applied_recorded_pushed_refused_whole_and_repl
         json!(c.k_l)
     );
     let why = refusal(&mut panel, &mut data, before);
+    println!("refused: {why}");
     assert!(
         why.contains("controller.k_l") && why.contains("(26)"),
         "{why}"

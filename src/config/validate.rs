@@ -968,7 +968,7 @@ fn two_link_plant(check: &Check, p: &RawTwoLinkPlant) -> Result<TwoLinkPlant, Co
 }
 
 /// Every topic of both logs (the keys `live.max_rate_hz` accepts).
-const LIVE_TOPICS: [&str; 8] = {
+const LIVE_TOPICS: [&str; 9] = {
     use crate::record::topics as t;
     [
         t::CONTROLLER_JOINT_STATE,
@@ -976,6 +976,7 @@ const LIVE_TOPICS: [&str; 8] = {
         t::CONTROLLER_STATE,
         t::CONTROLLER_LOOP_TIMING,
         t::CONTROLLER_EVENTS,
+        t::CONTROLLER_CHANGES,
         t::PLANT_STATE,
         t::PLANT_TIMING,
         t::PLANT_EVENTS,

@@ -73,7 +73,7 @@ impl ParameterStore for LiveParameters {
     }
 
     fn changed(&mut self) -> Option<Vec<ParameterValue>> {
-        self.desk.collect_returns();
+        // Lock-free until something changed (late acks are the ctl server's to collect).
         let applied = self.desk.applied();
         if applied == self.seen {
             return None;
