@@ -105,6 +105,9 @@ fn foxglove_parameter_changes_are_applied_recorded_pushed_refused_whole_and_repl
         json!(["parameters", "parametersSubscribe"])
     );
     watcher.send(json!({ "op": "subscribeParameterUpdates", "parameterNames": [] }));
+    // A round trip: the subscription is in place before any change.
+    watcher.send(json!({ "op": "getParameters", "parameterNames": [], "id": "w" }));
+    answer(&mut watcher, &mut Vec::new(), "w");
     let changes_channel = panel.channel("/controller/changes").id;
     panel.send(json!({
         "op": "subscribe",

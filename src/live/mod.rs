@@ -319,8 +319,11 @@ mod tests {
     use tungstenite::client::IntoClientRequest as _;
     use tungstenite::Message;
 
-    /// A parameter store that knows `controller.beta` and refuses every change.
-    struct Store;
+    /// A parameter store that knows `controller.beta`, refuses every change and reports a
+    /// change (from elsewhere) when `changed` is set.
+    struct Store {
+        changed: Arc<AtomicBool>,
+    }
 
     impl ParameterStore for Store {
         fn get(&mut self, _names: &[String]) -> Vec<ParameterValue> {
@@ -335,6 +338,11 @@ mod tests {
                 values: self.get(&[]),
                 refused: Some(format!("{}: read-only in this test", values[0].name)),
             }
+        }
+        fn changed(&mut self) -> Option<Vec<ParameterValue>> {
+            self.changed
+                .swap(false, Ordering::Relaxed)
+                .then(|| self.get(&[]))
         }
     }
 
@@ -379,8 +387,15 @@ mod tests {
         .unwrap();
         let port = server.local_addr().port();
         let channels = tap_channels::<ControllerCycleRecord>(LogLayout::new(2, 5).unwrap());
+        let changed = Arc::new(AtomicBool::new(false));
         let (mut tap, handle) = server
-            .start(channels, Some(Box::new(Store)), BTreeMap::new())
+            .start(
+                channels,
+                Some(Box::new(Store {
+                    changed: changed.clone(),
+                })),
+                BTreeMap::new(),
+            )
             .unwrap();
         let mut request = format!("ws://127.0.0.1:{port}")
             .into_client_request()
@@ -483,6 +498,40 @@ mod tests {
                 .contains("no parameter \"nosuch\""),
             "{v}"
         );
+
+        // A subscriber hears of a change made elsewhere, without an id.
+        send(
+            &mut ws,
+            json!({"op": "subscribeParameterUpdates", "parameterNames": ["controller.beta"]}),
+        );
+        // A round trip: the subscription is in place before the change.
+        send(
+            &mut ws,
+            json!({"op": "getParameters", "parameterNames": [], "id": "q1"}),
+        );
+        assert_eq!(next_json(&mut ws)["id"], "q1");
+        changed.store(true, Ordering::Relaxed);
+        let v = next_json(&mut ws);
+        assert_eq!(v["op"], "parameterValues", "{v}");
+        assert!(v.get("id").is_none(), "{v}");
+        assert_eq!(v["parameters"][0]["name"], "controller.beta");
+        send(
+            &mut ws,
+            json!({"op": "unsubscribeParameterUpdates", "parameterNames": []}),
+        );
+        send(
+            &mut ws,
+            json!({"op": "getParameters", "parameterNames": [], "id": "q2"}),
+        );
+        let v = next_json(&mut ws);
+        assert_eq!(v["id"], "q2", "{v}");
+        changed.store(true, Ordering::Relaxed);
+        send(
+            &mut ws,
+            json!({"op": "getParameters", "parameterNames": [], "id": "q3"}),
+        );
+        let v = next_json(&mut ws);
+        assert_eq!(v["id"], "q3", "unsubscribed: no update: {v}");
 
         send(
             &mut ws,
