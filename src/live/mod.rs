@@ -31,12 +31,15 @@
 //!
 //! # Parameters
 //! [`ParameterStore`] is the seam for Foxglove's parameter panel: with a store the server
-//! advertises the `parameters` capability and answers `getParameters` / `setParameters`
-//! through it; without one (today) it advertises no such capability and answers those
-//! requests with an error status.
+//! advertises the `parameters` and `parametersSubscribe` capabilities, answers `getParameters`
+//! and `setParameters` through it, and sends `parameterValues` to the clients subscribed to a
+//! parameter whenever [`ParameterStore::changed`] reports new values; without one it advertises
+//! neither and answers those requests with an error status. [`parameter_json`] converts between
+//! config values and the protocol's typed JSON values.
 
 mod client_queue;
 mod feed;
+pub mod parameter_json;
 pub mod protocol;
 mod server;
 
@@ -100,15 +103,32 @@ pub struct ParameterValue {
     pub name: String,
     /// The value.
     pub value: serde_json::Value,
+    /// The protocol's `type` (`float64`, `float64_array`, `byte_array`), if any.
+    pub type_hint: Option<String>,
+}
+
+/// What a `setParameters` did.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ParameterSet {
+    /// The values now in effect of the names set (the new ones if applied, the old ones if
+    /// refused).
+    pub values: Vec<ParameterValue>,
+    /// Why the whole set was refused (names the key), if it was.
+    pub refused: Option<String>,
 }
 
 /// The seam for Foxglove's parameter panel (online changes): called on the server thread.
 pub trait ParameterStore: Send {
-    /// The current values of `names` (empty: all of them).
+    /// The current values of `names` (empty: all of them); unknown names are left out.
     fn get(&mut self, names: &[String]) -> Vec<ParameterValue>;
     /// Applies `values` as one change, or refuses all of it with a reason naming the key.
-    /// Returns the values now in effect.
-    fn set(&mut self, values: Vec<ParameterValue>) -> Result<Vec<ParameterValue>, String>;
+    fn set(&mut self, values: Vec<ParameterValue>) -> ParameterSet;
+    /// Called every server turn: the current values of every parameter if any changed (from
+    /// any source) since the last call that returned some, else `None`. Must be cheap when
+    /// nothing changed.
+    fn changed(&mut self) -> Option<Vec<ParameterValue>> {
+        None
+    }
 }
 
 /// One client's figures.
@@ -299,18 +319,30 @@ mod tests {
     use tungstenite::client::IntoClientRequest as _;
     use tungstenite::Message;
 
-    /// A parameter store that knows `controller.beta` and refuses every change.
-    struct Store;
+    /// A parameter store that knows `controller.beta`, refuses every change and reports a
+    /// change (from elsewhere) when `changed` is set.
+    struct Store {
+        changed: Arc<AtomicBool>,
+    }
 
     impl ParameterStore for Store {
         fn get(&mut self, _names: &[String]) -> Vec<ParameterValue> {
             vec![ParameterValue {
                 name: "controller.beta".into(),
                 value: json!(0.5),
+                type_hint: Some("float64".into()),
             }]
         }
-        fn set(&mut self, values: Vec<ParameterValue>) -> Result<Vec<ParameterValue>, String> {
-            Err(format!("{}: read-only in this test", values[0].name))
+        fn set(&mut self, values: Vec<ParameterValue>) -> ParameterSet {
+            ParameterSet {
+                values: self.get(&[]),
+                refused: Some(format!("{}: read-only in this test", values[0].name)),
+            }
+        }
+        fn changed(&mut self) -> Option<Vec<ParameterValue>> {
+            self.changed
+                .swap(false, Ordering::Relaxed)
+                .then(|| self.get(&[]))
         }
     }
 
@@ -355,8 +387,15 @@ mod tests {
         .unwrap();
         let port = server.local_addr().port();
         let channels = tap_channels::<ControllerCycleRecord>(LogLayout::new(2, 5).unwrap());
+        let changed = Arc::new(AtomicBool::new(false));
         let (mut tap, handle) = server
-            .start(channels, Some(Box::new(Store)), BTreeMap::new())
+            .start(
+                channels,
+                Some(Box::new(Store {
+                    changed: changed.clone(),
+                })),
+                BTreeMap::new(),
+            )
             .unwrap();
         let mut request = format!("ws://127.0.0.1:{port}")
             .into_client_request()
@@ -371,7 +410,10 @@ mod tests {
         }
         let info = next_json(&mut ws);
         assert_eq!(info["op"], "serverInfo");
-        assert_eq!(info["capabilities"], json!(["parameters"]));
+        assert_eq!(
+            info["capabilities"],
+            json!(["parameters", "parametersSubscribe"])
+        );
         assert_eq!(next_json(&mut ws)["op"], "advertise");
 
         // Bad requests: each gets an error status, the connection stays.
@@ -428,14 +470,68 @@ mod tests {
         assert_eq!(v["id"], "q1");
         assert_eq!(
             v["parameters"][0],
-            json!({"name": "controller.beta", "value": 0.5})
+            json!({"name": "controller.beta", "value": 0.5, "type": "float64"})
         );
         send(
             &mut ws,
-            json!({"op": "setParameters", "parameters": [{"name": "controller.beta", "value": 2}]}),
+            json!({"op": "setParameters", "parameters": [{"name": "controller.beta", "value": 2}], "id": "s1"}),
         );
         let v = next_json(&mut ws);
+        assert_eq!(
+            (v["op"].as_str(), v["id"].as_str()),
+            (Some("parameterValues"), Some("s1"))
+        );
+        assert_eq!(v["parameters"][0]["value"], 0.5, "the unchanged value");
+        let v = next_json(&mut ws);
+        assert_eq!(v["level"], 2);
         assert!(v["message"].as_str().unwrap().contains("read-only"), "{v}");
+        send(
+            &mut ws,
+            json!({"op": "getParameters", "parameterNames": ["controller.beta", "nosuch"]}),
+        );
+        assert_eq!(next_json(&mut ws)["op"], "parameterValues");
+        let v = next_json(&mut ws);
+        assert!(
+            v["message"]
+                .as_str()
+                .unwrap()
+                .contains("no parameter \"nosuch\""),
+            "{v}"
+        );
+
+        // A subscriber hears of a change made elsewhere, without an id.
+        send(
+            &mut ws,
+            json!({"op": "subscribeParameterUpdates", "parameterNames": ["controller.beta"]}),
+        );
+        // A round trip: the subscription is in place before the change.
+        send(
+            &mut ws,
+            json!({"op": "getParameters", "parameterNames": [], "id": "q1"}),
+        );
+        assert_eq!(next_json(&mut ws)["id"], "q1");
+        changed.store(true, Ordering::Relaxed);
+        let v = next_json(&mut ws);
+        assert_eq!(v["op"], "parameterValues", "{v}");
+        assert!(v.get("id").is_none(), "{v}");
+        assert_eq!(v["parameters"][0]["name"], "controller.beta");
+        send(
+            &mut ws,
+            json!({"op": "unsubscribeParameterUpdates", "parameterNames": []}),
+        );
+        send(
+            &mut ws,
+            json!({"op": "getParameters", "parameterNames": [], "id": "q2"}),
+        );
+        let v = next_json(&mut ws);
+        assert_eq!(v["id"], "q2", "{v}");
+        changed.store(true, Ordering::Relaxed);
+        send(
+            &mut ws,
+            json!({"op": "getParameters", "parameterNames": [], "id": "q3"}),
+        );
+        let v = next_json(&mut ws);
+        assert_eq!(v["id"], "q3", "unsubscribed: no update: {v}");
 
         send(
             &mut ws,
