@@ -1,9 +1,11 @@
 //! Per-period run metrics: the one computation behind the `halc sim` JSON, the controller daemon's
 //! summary and `halc report` (from logs).
 //!
-//! A [`SummaryBuilder`] is created from each joint's period windows (see
-//! [`crate::trajectory::Trajectory::period_windows`]) and fed one [`CycleSample`] per control cycle.
-//! Accumulators are preallocated, so feeding a sample never allocates. [`RunSummary`] is the JSON shape:
+//! A [`SummaryBuilder`] is created from a trajectory (or fixed period window lists) and fed one
+//! [`CycleSample`] per control cycle. It follows each joint's period windows (see
+//! [`crate::trajectory::Trajectory::period_window`]) one at a time as the run reaches them, so a
+//! cycle and a trajectory switch cost the same at the start of a run as after ten hours; room for
+//! the finished windows is reserved before the run, so feeding a sample never allocates. [`RunSummary`] is the JSON shape:
 //!
 //! ```json
 //! {"controller": "hybrid", "period_s": 0.001, "duration_s": 120.0, "cycles": 120000,
@@ -18,7 +20,7 @@ use thiserror::Error;
 
 use crate::control::ControllerKind;
 use crate::fault::FaultKind;
-use crate::trajectory::{PeriodWindow, Trajectory};
+use crate::trajectory::{PeriodWindow, Trajectory, TrajectorySwitch, WindowIndex};
 
 /// The run summary (`halc sim --json`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -165,40 +167,95 @@ impl WindowAcc {
     }
 }
 
-/// Buffers for [`SummaryBuilder::switch_windows`], allocated off the loop thread; after the
-/// switch they hold the old windows, to be dropped off the loop thread.
+/// The number of `joint`'s period windows over `[0, duration_s)` (set-up work, before a run).
+fn window_count(trajectory: &Trajectory, joint: usize, duration_s: f64) -> usize {
+    let mut n = 0;
+    let mut next = trajectory.first_window_from(joint, 0, duration_s);
+    while let Some((at, _)) = next {
+        n += 1;
+        next = trajectory.next_window(joint, at, duration_s);
+    }
+    n
+}
+
+/// Where a joint's windows come from: fixed lists (for tools that cut windows themselves) or a
+/// trajectory, followed one window at a time.
+#[derive(Debug, Clone)]
+enum WindowSource {
+    Lists(Vec<Vec<PeriodWindow>>),
+    Trajectory(Trajectory),
+}
+
+/// The position of a joint's current window in its source: an index in its list, or a
+/// segment and period of the trajectory.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Cursor {
+    List(usize),
+    Trajectory(WindowIndex),
+}
+
+/// The windows a joint has finished (those that received samples), in time order; a switch adds
+/// a part (allocated off the loop thread) in front of the older ones, so that no finished window
+/// is copied in the cycle.
 #[derive(Debug, Clone, Default)]
+pub struct DonePart {
+    windows: Vec<WindowAcc>,
+    older: Option<Box<DonePart>>,
+}
+
+/// What [`SummaryBuilder::switch_windows`] needs, allocated off the loop thread: the switched
+/// trajectory (as the cycle's own, anchored at the same cycle) and, per switched joint, room for
+/// the windows it finishes after the switch. After the switch it holds the builder's old
+/// trajectory, to be dropped off the loop thread.
+#[derive(Debug, Clone)]
 pub struct WindowSpare {
-    windows: Vec<PeriodWindow>,
-    accs: Vec<WindowAcc>,
+    switch: TrajectorySwitch,
+    parts: Vec<(usize, Option<Box<DonePart>>)>,
 }
 
 impl WindowSpare {
-    /// Room for `capacity` windows of one joint.
-    pub fn with_capacity(capacity: usize) -> Self {
-        Self {
-            windows: Vec::with_capacity(capacity),
-            accs: Vec::with_capacity(capacity),
-        }
+    /// For `switch` (a copy of the cycle's), with room for `capacity` finished windows per
+    /// switched joint `(joint, capacity)`.
+    pub fn new(switch: TrajectorySwitch, joints: &[(usize, usize)]) -> Self {
+        let parts = joints
+            .iter()
+            .map(|&(joint, capacity)| {
+                (
+                    joint,
+                    Some(Box::new(DonePart {
+                        windows: Vec::with_capacity(capacity),
+                        older: None,
+                    })),
+                )
+            })
+            .collect();
+        Self { switch, parts }
     }
 }
 
 #[derive(Debug, Clone)]
 struct JointAcc {
     name: String,
-    windows: Vec<WindowAcc>,
-    cursor: usize,
+    /// The window being filled (`None` past the last window).
+    current: Option<(Cursor, WindowAcc)>,
+    done: Box<DonePart>,
 }
 
 /// Accumulates per-period metrics from per-cycle samples; see the module docs.
+///
+/// It holds one window per joint (the one being filled) and the finished ones: the next window
+/// is computed from the trajectory when a sample passes the current one's end, so neither a
+/// cycle nor a switch does work that grows with the run's length.
 #[derive(Debug, Clone)]
 pub struct SummaryBuilder {
     controller: ControllerKind,
     period_s: f64,
     duration_s: f64,
+    source: WindowSource,
     joints: Vec<JointAcc>,
     cycles: u64,
     fault: Option<FaultSummary>,
+    windows_computed: u64,
 }
 
 impl SummaryBuilder {
@@ -212,25 +269,16 @@ impl SummaryBuilder {
         duration_s: f64,
         joints: Vec<(String, Vec<PeriodWindow>)>,
     ) -> Self {
-        let joints = joints
-            .into_iter()
-            .map(|(name, windows)| JointAcc {
-                name,
-                windows: windows
-                    .into_iter()
-                    .map(|window| WindowAcc::empty(window, period_s))
-                    .collect(),
-                cursor: 0,
-            })
-            .collect();
-        Self {
+        let (names, lists): (Vec<String>, Vec<Vec<PeriodWindow>>) = joints.into_iter().unzip();
+        let capacities: Vec<usize> = lists.iter().map(Vec::len).collect();
+        Self::with_source(
             controller,
             period_s,
             duration_s,
-            joints,
-            cycles: 0,
-            fault: None,
-        }
+            names,
+            &capacities,
+            WindowSource::Lists(lists),
+        )
     }
 
     /// A builder over `trajectory`'s own per-joint period windows for a run of `duration_s` [s].
@@ -241,48 +289,136 @@ impl SummaryBuilder {
         duration_s: f64,
     ) -> Self {
         debug_assert_eq!(trajectory.dof(), joint_names.len());
-        let joints = (0..trajectory.dof())
-            .map(|j| {
-                (
-                    joint_names[j].clone(),
-                    trajectory.period_windows(j, duration_s),
-                )
-            })
+        // Room for every window of the run, counted here, before the run.
+        let capacities: Vec<usize> = (0..trajectory.dof())
+            .map(|j| window_count(trajectory, j, duration_s))
             .collect();
-        Self::new(controller, trajectory.dt_s(), duration_s, joints)
+        Self::with_source(
+            controller,
+            trajectory.dt_s(),
+            duration_s,
+            joint_names.to_vec(),
+            &capacities,
+            WindowSource::Trajectory(trajectory.clone()),
+        )
     }
 
-    /// Replaces `joint`'s period windows by those of `trajectory` (a switched one) from the
-    /// windows in `spare.windows`, keeping what the windows that start as before have
-    /// accumulated (samples so far all lie before the switch, whose windows start as before). The
-    /// old windows go to `spare`. Allocation-free while `spare` has the capacity
-    /// ([`WindowSpare::with_capacity`]). It regenerates the joint's windows over the whole run:
-    /// measured 7 us for the paper's 120 s run, 1.3 ms for a 24 h run of 3-4 s periods (release,
-    /// this VM), so in a run of many thousand periods the cycle that applies a switch can miss
-    /// its deadline.
-    pub fn switch_windows(
-        &mut self,
-        joint: usize,
-        trajectory: &Trajectory,
-        spare: &mut WindowSpare,
-    ) {
-        let period_s = self.period_s;
-        trajectory.period_windows_into(joint, self.duration_s, &mut spare.windows);
-        let acc = &mut self.joints[joint];
-        spare.accs.clear();
-        for (i, &window) in spare.windows.iter().enumerate() {
-            let mut w = WindowAcc::empty(window, period_s);
-            if let Some(old) = acc.windows.get(i).filter(|old| old.start_k == w.start_k) {
-                w = WindowAcc {
-                    window,
-                    end_k: w.end_k,
-                    ..*old
-                };
-            }
-            spare.accs.push(w);
+    fn with_source(
+        controller: ControllerKind,
+        period_s: f64,
+        duration_s: f64,
+        names: Vec<String>,
+        capacities: &[usize],
+        source: WindowSource,
+    ) -> Self {
+        let mut builder = Self {
+            controller,
+            period_s,
+            duration_s,
+            source,
+            joints: Vec::with_capacity(names.len()),
+            cycles: 0,
+            fault: None,
+            windows_computed: 0,
+        };
+        for (joint, name) in names.into_iter().enumerate() {
+            let current = builder.first_window(joint, 0);
+            builder.joints.push(JointAcc {
+                name,
+                current,
+                done: Box::new(DonePart {
+                    windows: Vec::with_capacity(capacities[joint]),
+                    older: None,
+                }),
+            });
         }
-        std::mem::swap(&mut acc.windows, &mut spare.accs);
-        acc.cursor = acc.cursor.min(acc.windows.len().saturating_sub(1));
+        builder
+    }
+
+    /// The first window of `joint` from segment `segment` on (list: from index `segment`).
+    fn first_window(&mut self, joint: usize, segment: usize) -> Option<(Cursor, WindowAcc)> {
+        self.windows_computed += 1;
+        let period_s = self.period_s;
+        match &self.source {
+            WindowSource::Lists(lists) => lists[joint]
+                .get(segment)
+                .map(|&w| (Cursor::List(segment), WindowAcc::empty(w, period_s))),
+            WindowSource::Trajectory(t) => t
+                .first_window_from(joint, segment, self.duration_s)
+                .map(|(at, w)| (Cursor::Trajectory(at), WindowAcc::empty(w, period_s))),
+        }
+    }
+
+    /// The window of `joint` after the one at `at`.
+    fn next_window(&mut self, joint: usize, at: Cursor) -> Option<(Cursor, WindowAcc)> {
+        self.windows_computed += 1;
+        let period_s = self.period_s;
+        match (&self.source, at) {
+            (WindowSource::Lists(lists), Cursor::List(i)) => lists[joint]
+                .get(i + 1)
+                .map(|&w| (Cursor::List(i + 1), WindowAcc::empty(w, period_s))),
+            (WindowSource::Trajectory(t), Cursor::Trajectory(at)) => t
+                .next_window(joint, at, self.duration_s)
+                .map(|(at, w)| (Cursor::Trajectory(at), WindowAcc::empty(w, period_s))),
+            _ => None,
+        }
+    }
+
+    /// How many windows the builder has computed so far (one per window the run reaches, plus
+    /// one per switched joint and switch): a work counter for tests; it does not grow with the
+    /// run's length at a switch.
+    pub fn windows_computed(&self) -> u64 {
+        self.windows_computed
+    }
+
+    /// Follows the switched trajectory of `spare` (a copy of the cycle's switch, anchored here
+    /// with the same `k_now` and `tracking` as the cycle's, see [`TrajectorySwitch::anchor`]):
+    /// each switched joint's current window is recomputed (kept with what it has accumulated if
+    /// it starts as before, cut at the switch if the switch falls inside it) and its later
+    /// windows come from the new trajectory as the run reaches them. Work per switched joint is
+    /// bounded by its segment count, independent of the run's length; allocation-free (the
+    /// builder's old trajectory goes to `spare`, to be dropped off the loop thread). A builder of
+    /// fixed window lists ignores switches.
+    pub fn switch_windows(&mut self, spare: &mut WindowSpare, k_now: u64, tracking: bool) {
+        let WindowSource::Trajectory(current) = &mut self.source else {
+            return;
+        };
+        spare.switch.anchor(k_now, tracking);
+        spare.switch.swap_with(current);
+        let period_s = self.period_s;
+        for (joint, part) in &mut spare.parts {
+            let joint = *joint;
+            let WindowSource::Trajectory(t) = &self.source else {
+                return;
+            };
+            let acc = &mut self.joints[joint];
+            if let Some(mut part) = part.take() {
+                std::mem::swap(&mut acc.done, &mut part);
+                acc.done.older = Some(part);
+            }
+            let Some((Cursor::Trajectory(at), old)) = acc.current else {
+                continue;
+            };
+            self.windows_computed += 1;
+            acc.current = match t.period_window(joint, at, self.duration_s) {
+                Some(window) if WindowAcc::empty(window, period_s).start_k == old.start_k => {
+                    let fresh = WindowAcc::empty(window, period_s);
+                    Some((
+                        Cursor::Trajectory(at),
+                        WindowAcc {
+                            window,
+                            end_k: fresh.end_k,
+                            ..old
+                        },
+                    ))
+                }
+                // Not reached (the window being filled starts before the switch, whose
+                // segments stay); a fresh window from the same segment on.
+                _ => t
+                    .first_window_from(joint, at.segment, self.duration_s)
+                    .map(|(at, w)| (Cursor::Trajectory(at), WindowAcc::empty(w, period_s))),
+            };
+        }
     }
 
     /// Samples added so far.
@@ -308,24 +444,31 @@ impl SummaryBuilder {
             }
         }
         let k = sample.k;
-        // Locate every joint's window first, so a refused sample changes nothing.
-        for (joint, acc) in self.joints.iter().enumerate() {
-            let mut c = acc.cursor;
-            while c < acc.windows.len() && k >= acc.windows[c].end_k {
-                c += 1;
+        // Locate every joint's window first (on copies), so a refused sample changes nothing.
+        for joint in 0..self.joints.len() {
+            let mut current = self.joints[joint].current;
+            while let Some((at, _)) = current.filter(|(_, w)| k >= w.end_k) {
+                current = self.next_window(joint, at);
             }
-            if c == acc.windows.len() {
-                return Err(SummaryError::PastEnd { joint, k });
-            }
-            if k < acc.windows[c].start_k {
-                return Err(SummaryError::OutOfOrder { joint, k });
+            match current {
+                None => return Err(SummaryError::PastEnd { joint, k }),
+                Some((_, w)) if k < w.start_k => {
+                    return Err(SummaryError::OutOfOrder { joint, k });
+                }
+                Some(_) => {}
             }
         }
-        for (j, acc) in self.joints.iter_mut().enumerate() {
-            while k >= acc.windows[acc.cursor].end_k {
-                acc.cursor += 1;
+        for j in 0..self.joints.len() {
+            while let Some((at, w)) = self.joints[j].current.filter(|(_, w)| k >= w.end_k) {
+                if w.n > 0 {
+                    // Within the capacity reserved for the run (or by the switch's part).
+                    self.joints[j].done.windows.push(w);
+                }
+                self.joints[j].current = self.next_window(j, at);
             }
-            let w = &mut acc.windows[acc.cursor];
+            let Some((_, w)) = self.joints[j].current.as_mut() else {
+                unreachable!("checked above");
+            };
             let e = sample.error[j];
             w.n += 1;
             w.max_abs = w.max_abs.max(e.abs());
@@ -357,11 +500,19 @@ impl SummaryBuilder {
         let joints = self
             .joints
             .into_iter()
-            .map(|acc| JointSummary {
-                name: acc.name,
-                periods: acc
-                    .windows
-                    .iter()
+            .map(|acc| {
+                let mut parts = Vec::new();
+                let mut part = Some(acc.done);
+                while let Some(p) = part {
+                    let DonePart { windows, older } = *p;
+                    parts.push(windows);
+                    part = older;
+                }
+                let periods = parts
+                    .into_iter()
+                    .rev()
+                    .flatten()
+                    .chain(acc.current.map(|(_, w)| w))
                     .filter(|w| w.n > 0)
                     .map(|w| {
                         let n = w.n as f64;
@@ -375,7 +526,11 @@ impl SummaryBuilder {
                             rms_u_pd: (w.sum_upd2 / n).sqrt(),
                         }
                     })
-                    .collect(),
+                    .collect();
+                JointSummary {
+                    name: acc.name,
+                    periods,
+                }
             })
             .collect();
         RunSummary {

@@ -201,7 +201,7 @@ pub struct PreparedChange {
     pub(crate) law: Option<LawConfig>,
     pub(crate) limits: Option<StateLimits>,
     pub(crate) switch: Option<TrajectorySwitch>,
-    pub(crate) windows: Vec<(usize, WindowSpare)>,
+    pub(crate) windows: Option<WindowSpare>,
     pub(crate) entries: Vec<ChangeEntry>,
     pub(crate) applied: Option<AppliedAt>,
 }
@@ -414,10 +414,10 @@ impl ChangeBuilder {
             }
         }
         let (switch, windows) = if switches.is_empty() {
-            (None, Vec::new())
+            (None, None)
         } else {
             let (switch, windows) = self.prepare_switch(&request.edits, &targets, &switches)?;
-            (Some(switch), windows)
+            (Some(switch), Some(windows))
         };
 
         let mut entries = Vec::with_capacity(edits.len());
@@ -463,7 +463,7 @@ impl ChangeBuilder {
         edits: &[ChangeEdit],
         targets: &[Target],
         switches: &[(usize, Vec<SegmentSpec>, SwitchTime)],
-    ) -> Result<(TrajectorySwitch, Vec<(usize, WindowSpare)>), ChangeError> {
+    ) -> Result<(TrajectorySwitch, WindowSpare), ChangeError> {
         let key_of = |joint: usize| {
             edits
                 .iter()
@@ -502,14 +502,16 @@ impl ChangeBuilder {
                     });
                 }
             }
-            // The windows before the switch (one of them cut), then the new segments' windows
-            // over at most the whole run.
+            // Room for the windows the joint finishes after the switch: the old ones up to it (a
+            // stated time may lie ahead), one cut, then the new segments' over at most the whole
+            // run. Counted here, off the loop thread.
             let capacity = self.trajectory.period_windows(joint, duration_s).len()
                 + alone.period_windows(0, duration_s).len()
                 + 2;
-            windows.push((joint, WindowSpare::with_capacity(capacity)));
+            windows.push((joint, capacity));
         }
-        Ok((switch, windows))
+        let spare = WindowSpare::new(switch.clone(), &windows);
+        Ok((switch, spare))
     }
 
     /// Brings the current parameters to after the recorded `change` (validated and prepared as

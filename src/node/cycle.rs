@@ -356,8 +356,8 @@ impl ControlCycle {
         if let Some(switch) = change.switch.as_mut() {
             switch.anchor(k_now, tracking);
             switch.swap_with(&mut self.trajectory);
-            for (joint, spare) in &mut change.windows {
-                summary.switch_windows(*joint, &self.trajectory, spare);
+            if let Some(spare) = change.windows.as_mut() {
+                summary.switch_windows(spare, k_now, tracking);
             }
             for entry in &mut change.entries {
                 if let Some(joint) = entry.joint {

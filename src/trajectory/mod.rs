@@ -16,6 +16,7 @@ use thiserror::Error;
 mod switch;
 pub use switch::{switched_segments, SwitchTime, TrajectorySwitch};
 
+
 /// The shape of one periodic segment, as written in config (`shape = "..."` selects the variant).
 ///
 /// Segment-local time `tau = t - start_s` is used, so a segment always starts at phase 0.
@@ -616,34 +617,88 @@ impl Trajectory {
     /// If `joint >= dof`.
     pub fn period_windows_into(&self, joint: usize, duration_s: f64, out: &mut Vec<PeriodWindow>) {
         out.clear();
+        let mut next = self.first_window_from(joint, 0, duration_s);
+        while let Some((at, window)) = next {
+            out.push(window);
+            next = self.next_window(joint, at, duration_s);
+        }
+    }
+
+    /// Window `at.period` of segment `at.segment` of `joint` over `[0, duration_s)` [s], if the run
+    /// has it: the one rule behind [`Self::period_windows`], evaluated for one window in time
+    /// independent of the run's length (for a summary that follows the run window by window).
+    ///
+    /// # Panics
+    /// If `joint >= dof`.
+    pub fn period_window(
+        &self,
+        joint: usize,
+        at: WindowIndex,
+        duration_s: f64,
+    ) -> Option<PeriodWindow> {
         // Decisions are taken on cycle indices (robust to rounding); the reported bounds are
         // `start + j T` so that whole-second windows print as whole seconds.
         let dt = self.dt_s;
         let to_k = |t: f64| (t / dt).round().max(0.0) as u64;
         let run_end_k = to_k(duration_s);
         let segs = &self.joints[joint];
-        for (i, seg) in segs.iter().enumerate() {
-            let (seg_end_s, seg_end_k) = match segs.get(i + 1) {
-                Some(next) if to_k(next.start_s) < run_end_k => (next.start_s, to_k(next.start_s)),
-                _ => (duration_s, run_end_k),
-            };
-            let mut j = 0u64;
-            loop {
-                let start_s = seg.start_s + j as f64 * seg.period_s;
-                if to_k(start_s) >= seg_end_k {
-                    break;
-                }
-                let full_end_s = start_s + seg.period_s;
-                let end_s = if to_k(full_end_s) >= seg_end_k {
-                    seg_end_s
-                } else {
-                    full_end_s
-                };
-                out.push(PeriodWindow { start_s, end_s });
-                j += 1;
-            }
+        let seg = segs.get(at.segment)?;
+        let (seg_end_s, seg_end_k) = match segs.get(at.segment + 1) {
+            Some(next) if to_k(next.start_s) < run_end_k => (next.start_s, to_k(next.start_s)),
+            _ => (duration_s, run_end_k),
+        };
+        let start_s = seg.start_s + at.period as f64 * seg.period_s;
+        if to_k(start_s) >= seg_end_k {
+            return None;
         }
+        let full_end_s = start_s + seg.period_s;
+        let end_s = if to_k(full_end_s) >= seg_end_k {
+            seg_end_s
+        } else {
+            full_end_s
+        };
+        Some(PeriodWindow { start_s, end_s })
     }
+
+    /// The first window of `joint` in segment `segment` or a later one (work bounded by the
+    /// number of segments, not the run's length).
+    pub fn first_window_from(
+        &self,
+        joint: usize,
+        segment: usize,
+        duration_s: f64,
+    ) -> Option<(WindowIndex, PeriodWindow)> {
+        (segment..self.joints[joint].len()).find_map(|segment| {
+            let at = WindowIndex { segment, period: 0 };
+            self.period_window(joint, at, duration_s).map(|w| (at, w))
+        })
+    }
+
+    /// The window of `joint` after the one at `at`: the segment's next period, or the first
+    /// window of a later segment.
+    pub fn next_window(
+        &self,
+        joint: usize,
+        at: WindowIndex,
+        duration_s: f64,
+    ) -> Option<(WindowIndex, PeriodWindow)> {
+        let next = WindowIndex {
+            period: at.period + 1,
+            ..at
+        };
+        self.period_window(joint, next, duration_s)
+            .map(|w| (next, w))
+            .or_else(|| self.first_window_from(joint, at.segment + 1, duration_s))
+    }
+}
+
+/// Where a period window lies in a joint's segment list: its segment and the period in it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct WindowIndex {
+    /// Segment index in the joint's list.
+    pub segment: usize,
+    /// Period index from the segment's start.
+    pub period: u64,
 }
 
 #[cfg(test)]
