@@ -138,6 +138,9 @@ pub fn run_sim(
 /// [`run_sim`] applying `schedule`'s changes, each before the cycle at its trajectory time
 /// (one at 0 s before the first cycle), through the same [`ControlCycle::apply_change`] as the
 /// daemon.
+///
+/// The whole schedule is validated and prepared first ([`check_schedule`]): a bad entry is an
+/// error before the first cycle runs.
 pub fn run_sim_with_changes(
     experiment: &Experiment,
     schedule: &ChangeSchedule,
@@ -172,6 +175,7 @@ pub fn run_sim_with_changes(
     let mut tracking_cycles = 0;
     let mut fault = None;
     let mut k = 0u64;
+    check_schedule(&lockstep, schedule)?;
     let mut changes = ChangeBuilder::new(&lockstep);
     let mut scheduled = schedule.changes.iter().peekable();
     let mut applied = Vec::with_capacity(schedule.changes.len());
@@ -179,6 +183,7 @@ pub fn run_sim_with_changes(
         while let Some(next) = scheduled
             .next_if(|c| c.at_k == 0 || cycle.next_tracking_cycle(k).is_some_and(|kt| kt >= c.at_k))
         {
+            changes.set_trajectory_time(next.at_s);
             let mut change = changes
                 .prepare(&next.request)
                 .map_err(|source| SimError::Change {
@@ -326,4 +331,24 @@ mod tests {
             Err(SimError::InvalidDuration { .. })
         ));
     }
+}
+
+/// Validates and prepares every entry of `schedule` in order, each on top of the ones before it
+/// (their switches anchored at their entry's time, as the run applies them), without running a
+/// cycle: the first refused entry is [`SimError::Change`], naming the entry and the key.
+pub fn check_schedule(experiment: &Experiment, schedule: &ChangeSchedule) -> Result<(), SimError> {
+    let mut changes = ChangeBuilder::new(experiment);
+    let dt_s = experiment.dt_s();
+    for next in &schedule.changes {
+        changes.set_trajectory_time(next.at_s);
+        let mut change = changes
+            .prepare(&next.request)
+            .map_err(|source| SimError::Change {
+                index: next.index,
+                at_s: next.at_s,
+                message: source.to_string(),
+            })?;
+        changes.commit(&change.rehearse(next.at_k, next.at_k > 0, dt_s));
+    }
+    Ok(())
 }

@@ -696,4 +696,97 @@ mod tests {
         );
         assert_eq!(b.cycles(), 1);
     }
+
+    fn paper_builder(duration_s: f64) -> (Trajectory, SummaryBuilder) {
+        let t = Trajectory::new(&Trajectory::paper_segments(), 1e-3).unwrap();
+        let names = vec!["joint1".to_owned(), "joint2".to_owned()];
+        let b = SummaryBuilder::for_trajectory(&t, &names, ControllerKind::Hybrid, duration_s);
+        (t, b)
+    }
+
+    fn feed(b: &mut SummaryBuilder, ks: std::ops::Range<u64>) {
+        for k in ks {
+            let e = [(k as f64 * 1e-3).sin(), (k as f64 * 2e-3).cos()];
+            b.push(&CycleSample {
+                k,
+                t_s: k as f64 * 1e-3,
+                error: &e,
+                u_a: &[e[1], 1.0],
+                u_l: &[0.5, e[0]],
+                u_pd: &[e[0] * e[1], 2.0],
+            })
+            .unwrap();
+        }
+    }
+
+    /// A switch at 10.5 s (joint 2 to a 4 s q3 at its next period boundary).
+    fn switch(t: &Trajectory, duration_s: f64) -> (TrajectorySwitch, WindowSpare) {
+        let q3 = vec![crate::trajectory::SegmentSpec::new(
+            0.0,
+            4.0,
+            crate::trajectory::ShapeSpec::PaperQ3,
+        )];
+        let sw = t
+            .prepare_switch(&[(1, q3, crate::trajectory::SwitchTime::NextPeriodBoundary)])
+            .unwrap();
+        let n = t.period_windows(1, duration_s).len() + (duration_s / 4.0) as usize + 2;
+        let spare = WindowSpare::new(sw.clone(), &[(1, n)]);
+        (sw, spare)
+    }
+
+    #[test]
+    fn a_switch_computes_one_window_per_switched_joint_however_long_the_run() {
+        const WEEK_S: f64 = 7.0 * 24.0 * 3600.0;
+        let mut touched = Vec::new();
+        for duration_s in [120.0, WEEK_S] {
+            let (t, mut b) = paper_builder(duration_s);
+            feed(&mut b, 0..10_500);
+            let (_, mut spare) = switch(&t, duration_s);
+            let before = b.windows_computed();
+            b.switch_windows(&mut spare, 10_500, true);
+            touched.push(b.windows_computed() - before);
+        }
+        // The old builder regenerated every window of the run (about 200 000 for a week).
+        assert_eq!(touched, [1, 1]);
+    }
+
+    #[test]
+    fn a_switched_summary_equals_one_built_for_the_switched_trajectory() {
+        let (t, mut b) = paper_builder(120.0);
+        feed(&mut b, 0..10_500);
+        let (mut sw, mut spare) = switch(&t, 120.0);
+        b.switch_windows(&mut spare, 10_500, true);
+        feed(&mut b, 10_500..120_000);
+        sw.anchor(10_500, true);
+        let names = vec!["joint1".to_owned(), "joint2".to_owned()];
+        let mut whole =
+            SummaryBuilder::for_trajectory(sw.trajectory(), &names, ControllerKind::Hybrid, 120.0);
+        feed(&mut whole, 0..120_000);
+        let (got, expected) = (b.finish(&[], &[]), whole.finish(&[], &[]));
+        assert_eq!(got, expected);
+        // 10.5 s is inside joint 2's fourth 3 s window; it switches at 12 s, then 4 s periods.
+        assert_eq!(got.joints[1].periods[4].start_s, 12.0);
+        assert_eq!(got.joints[1].periods[4].end_s, 16.0);
+    }
+
+    #[test]
+    fn following_the_trajectory_gives_its_period_windows() {
+        let (t, b) = paper_builder(121.5);
+        let mut b = b;
+        feed(&mut b, 0..121_500);
+        let s = b.finish(&[], &[]);
+        for j in 0..2 {
+            let w: Vec<(f64, f64)> = s.joints[j]
+                .periods
+                .iter()
+                .map(|p| (p.start_s, p.end_s))
+                .collect();
+            let expected: Vec<(f64, f64)> = t
+                .period_windows(j, 121.5)
+                .iter()
+                .map(|w| (w.start_s, w.end_s))
+                .collect();
+            assert_eq!(w, expected);
+        }
+    }
 }

@@ -23,7 +23,7 @@ mod schedule;
 
 pub use prepare::{
     AppliedAt, AppliedChange, ChangeAck, ChangeBuilder, ChangeEntry, ChangeError,
-    ChangeReplayError, PreparedChange, CHANGE_ORIGIN, NO_SWITCH,
+    ChangeReplayError, PreparedChange, CHANGE_ORIGIN, NO_SWITCH, SWITCH_MARGIN_S,
 };
 pub use record::ChangeRecordError;
 pub use request::{

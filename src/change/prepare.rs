@@ -100,7 +100,47 @@ pub enum ChangeError {
         /// The pending change.
         id: u64,
     },
+    /// A stated switch time too close to (or before) the run's current time: it could pass
+    /// before the change reaches the loop.
+    #[error(
+        "{key}: switch time {at_s} s is before {earliest_s} s, the run's current time plus \
+         {margin_s} s for the change to reach the loop"
+    )]
+    SwitchTooSoon {
+        /// The key.
+        key: String,
+        /// The time given [s].
+        at_s: f64,
+        /// The earliest time accepted now [s].
+        earliest_s: f64,
+        /// The margin [s] ([`SWITCH_MARGIN_S`]).
+        margin_s: f64,
+    },
+    /// The switch would make a joint's desired position jump.
+    #[error(
+        "{key}: the desired position of joint {joint} would jump by {jump_rad:+.6} rad at the \
+         switch ({at_s} s), more than safety.start_tolerance_rad = {tolerance_rad} rad; switch \
+         where the new segment starts at the old one's position (e.g. at the next period \
+         boundary), or set safety.allow_trajectory_jump = true"
+    )]
+    Jump {
+        /// The key.
+        key: String,
+        /// Joint index.
+        joint: usize,
+        /// New minus old `q_d` at the switch [rad].
+        jump_rad: f64,
+        /// The switch time the check assumed [s].
+        at_s: f64,
+        /// `safety.start_tolerance_rad` [rad].
+        tolerance_rad: f64,
+    },
 }
+
+/// How far ahead of the run's current time a stated switch time must lie [s]: the change is
+/// prepared, handed to the loop and taken at a cycle boundary; 100 ms covers that on a loaded
+/// machine. A change that still arrives late switches at the joint's next period boundary.
+pub const SWITCH_MARGIN_S: f64 = 0.1;
 
 /// One key of an applied change, as the log records it.
 #[derive(Debug, Clone, PartialEq)]
@@ -114,8 +154,13 @@ pub struct ChangeEntry {
     pub new: String,
     /// For a trajectory key: the joint.
     pub joint: Option<usize>,
-    /// For a trajectory key, once applied: the switch's trajectory time [s].
+    /// For a trajectory key, once applied: the switch's trajectory time [s] (the time it took
+    /// effect: a stated time that had passed when the change was applied becomes the joint's
+    /// next period boundary).
     pub switch_at_s: Option<f64>,
+    /// For a trajectory key, once applied: the desired-position jump at the switch, new minus
+    /// old `q_d` at the switch instant [rad] (not in the log's record; `None` when read back).
+    pub jump_rad: Option<f64>,
 }
 
 /// An applied change as the log records it and `halc replay` re-applies it.
@@ -237,13 +282,31 @@ impl PreparedChange {
         })
     }
 
+    /// Takes the change as applied before trajectory cycle `k_track` without a loop (its switches
+    /// anchored as [`crate::node::ControlCycle::apply_change`] anchors them), for checking a
+    /// schedule before a run.
+    pub fn rehearse(&mut self, k_track: u64, tracking: bool, dt_s: f64) -> ChangeAck {
+        if let Some(switch) = self.switch.as_mut() {
+            switch.anchor(k_track, tracking);
+        }
+        self.applied = Some(AppliedAt {
+            cycle: k_track,
+            t_s: k_track as f64 * dt_s,
+        });
+        self.ack().expect("the change was just applied")
+    }
+
     /// The loop's acknowledgement, once applied (a `Copy` summary for the requester).
     pub fn ack(&self) -> Option<ChangeAck> {
         let applied = self.applied?;
         let mut switch_k = [NO_SWITCH; MAX_DOF];
+        let mut jump_rad = [0.0; MAX_DOF];
         if let Some(switch) = &self.switch {
             for (joint, k) in switch.switches() {
                 switch_k[joint] = k.unwrap_or(NO_SWITCH);
+            }
+            for (joint, jump) in switch.jumps() {
+                jump_rad[joint] = jump;
             }
         }
         Some(ChangeAck {
@@ -251,6 +314,7 @@ impl PreparedChange {
             cycle: applied.cycle,
             t_s: applied.t_s,
             switch_k,
+            jump_rad,
         })
     }
 }
@@ -269,6 +333,8 @@ pub struct ChangeAck {
     pub t_s: f64,
     /// Per joint, the trajectory cycle of its switch ([`NO_SWITCH`]: none).
     pub switch_k: [u64; MAX_DOF],
+    /// Per switched joint, new minus old desired position at the switch [rad] (0 otherwise).
+    pub jump_rad: [f64; MAX_DOF],
 }
 
 /// The prepared state of the change on its way to the loop.
@@ -290,6 +356,7 @@ pub struct ChangeBuilder {
     trajectory: Trajectory,
     next_id: u64,
     pending: Option<Pending>,
+    now_s: Option<f64>,
 }
 
 impl ChangeBuilder {
@@ -302,7 +369,15 @@ impl ChangeBuilder {
             trajectory: experiment.trajectory.clone(),
             next_id: 1,
             pending: None,
+            now_s: None,
         }
+    }
+
+    /// Tells the builder the run's current trajectory time [s] (or a time never behind it): a
+    /// stated switch time must lie [`SWITCH_MARGIN_S`] after it, and the jump check assumes a
+    /// change applied now. Unset (a log's recorded changes): no margin, applied at their times.
+    pub fn set_trajectory_time(&mut self, now_s: f64) {
+        self.now_s = Some(now_s);
     }
 
     /// The run's current config (every committed change applied).
@@ -357,6 +432,14 @@ impl ChangeBuilder {
                     return Err(ChangeError::SwitchTime {
                         key: key.clone(),
                         at_s,
+                    });
+                }
+                if let Some(now_s) = self.now_s.filter(|&now| at_s < now + SWITCH_MARGIN_S) {
+                    return Err(ChangeError::SwitchTooSoon {
+                        key: key.clone(),
+                        at_s,
+                        earliest_s: now_s + SWITCH_MARGIN_S,
+                        margin_s: SWITCH_MARGIN_S,
                     });
                 }
             }
@@ -435,6 +518,7 @@ impl ChangeBuilder {
                     _ => None,
                 },
                 switch_at_s: None,
+                jump_rad: None,
             });
         }
 
@@ -510,6 +594,25 @@ impl ChangeBuilder {
                 + 2;
             windows.push((joint, capacity));
         }
+        // The jump if the change were applied now (at a period boundary of a periodic segment
+        // the old position is the same at every boundary, so a later application agrees).
+        let safety = &self.config.safety;
+        if !safety.allow_trajectory_jump {
+            let k_now = self.now_s.map_or(0, |t| (t / dt_s).round().max(0.0) as u64);
+            let mut probe = switch.clone();
+            probe.anchor(k_now, k_now > 0);
+            for ((joint, jump_rad), (_, k)) in probe.jumps().zip(probe.switches()) {
+                if jump_rad.abs() > safety.start_tolerance_rad {
+                    return Err(ChangeError::Jump {
+                        key: key_of(joint),
+                        joint,
+                        jump_rad,
+                        at_s: k.unwrap_or(0) as f64 * dt_s,
+                        tolerance_rad: safety.start_tolerance_rad,
+                    });
+                }
+            }
+        }
         let spare = WindowSpare::new(switch.clone(), &windows);
         Ok((switch, spare))
     }
@@ -531,6 +634,7 @@ impl ChangeBuilder {
             cycle: change.applied.cycle,
             t_s: change.applied.t_s,
             switch_k,
+            jump_rad: [0.0; MAX_DOF],
         });
         Ok(())
     }

@@ -62,6 +62,7 @@ impl AppliedChange {
                 new: r.new_value.clone(),
                 joint,
                 switch_at_s: (!r.switch_at_s.is_nan()).then_some(r.switch_at_s),
+                jump_rad: None,
             });
         }
         let mut changes: Vec<AppliedChange> = by_id.into_values().collect();
@@ -107,6 +108,7 @@ mod tests {
                     new: "[3.5, 3.5]".into(),
                     joint: None,
                     switch_at_s: None,
+                    jump_rad: None,
                 },
                 ChangeEntry {
                     key: "trajectory.joint[1].segment".into(),
@@ -114,6 +116,7 @@ mod tests {
                     new: "[]".into(),
                     joint: Some(1),
                     switch_at_s: Some(15.0),
+                    jump_rad: None,
                 },
             ],
         };

@@ -276,3 +276,94 @@ fn a_recorded_change_replays_as_the_same_request() {
     assert_eq!(builder.config().trajectory.joints[1].segments[1], expected);
     assert_eq!(builder.trajectory(), cycle.trajectory());
 }
+
+#[test]
+fn a_bad_schedule_entry_is_refused_before_the_first_cycle() {
+    // The bad entry comes late in the run, after a good one it builds on.
+    let changes = schedule(
+        r#"
+[[change]]
+at_s = 1.0
+set = { "controller.beta" = 0.6 }
+
+[[change]]
+at_s = 9.0
+set = { "controller.k_l" = [3.7, 3.7] }
+"#,
+    );
+    let mut cycles = 0u64;
+    let err = run_sim_with_changes(&paper(10.0), &changes, &mut |_: &SimCycle<'_>| {
+        cycles += 1;
+    })
+    .unwrap_err();
+    assert!(
+        matches!(err, crate::sim::SimError::Change { index: 1, .. }),
+        "{err}"
+    );
+    assert!(err.to_string().contains("controller.k_l"), "{err}");
+    assert_eq!(cycles, 0, "no cycle ran before the schedule was checked");
+    assert!(crate::sim::check_schedule(&paper(10.0), &schedule("")).is_ok());
+}
+
+fn switch_request(joint: usize, at: SwitchTime) -> ChangeRequest {
+    let text = format!(
+        "trajectory.joint[{joint}].segment=[{{start_s = 0.0, period_s = 4.0, shape = \"paper-q3\"}}]"
+    );
+    ChangeRequest::from_assignments(ChangeSource::Ctl, &[text.as_str()], at).unwrap()
+}
+
+#[test]
+fn a_stated_switch_time_must_lie_a_margin_ahead_of_the_run() {
+    let mut builder = ChangeBuilder::new(&paper(20.0));
+    builder.set_trajectory_time(4.0);
+    for at_s in [3.0, 4.0, 4.0 + SWITCH_MARGIN_S - 0.001] {
+        let err = builder
+            .prepare(&switch_request(0, SwitchTime::At(at_s)))
+            .unwrap_err();
+        assert!(
+            matches!(&err, ChangeError::SwitchTooSoon { key, .. } if key == "trajectory.joint[0].segment"),
+            "{at_s}: {err}"
+        );
+        assert_eq!(builder.pending(), None);
+    }
+    // 8 s is joint 1's period boundary (q1 at 0): accepted.
+    assert!(builder
+        .prepare(&switch_request(0, SwitchTime::At(8.0)))
+        .is_ok());
+}
+
+#[test]
+fn a_switch_that_makes_the_desired_position_jump_is_refused_unless_allowed() {
+    let experiment = paper(20.0);
+    let mut builder = ChangeBuilder::new(&experiment);
+    // Mid-period of joint 1's q1 (4 s): q_d would jump from q1(5 s) to q3(0) = 0.
+    let err = builder
+        .prepare(&switch_request(0, SwitchTime::At(5.0)))
+        .unwrap_err();
+    let ChangeError::Jump {
+        key,
+        joint,
+        jump_rad,
+        ..
+    } = &err
+    else {
+        panic!("{err}");
+    };
+    assert_eq!((key.as_str(), *joint), ("trajectory.joint[0].segment", 0));
+    let old = experiment.trajectory.sample(5.0).q[0];
+    assert_eq!(*jump_rad, 0.0 - old);
+    assert!(
+        err.to_string().contains("safety.allow_trajectory_jump"),
+        "{err}"
+    );
+    // At the next period boundary it does not jump; nor with the jump allowed.
+    assert!(builder
+        .prepare(&switch_request(0, SwitchTime::NextPeriodBoundary))
+        .is_ok());
+    let mut config = experiment.config.clone();
+    config.safety.allow_trajectory_jump = true;
+    let mut allowed = ChangeBuilder::new(&Experiment::new(&config).unwrap());
+    assert!(allowed
+        .prepare(&switch_request(0, SwitchTime::At(5.0)))
+        .is_ok());
+}

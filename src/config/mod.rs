@@ -313,6 +313,9 @@ pub struct SafetyConfig {
     pub saturation_limit_s: f64,
     /// `|theta_hat|` (Euclidean) above this stops the controller; `None`: no bound.
     pub theta_norm_limit: Option<f64>,
+    /// Accept an online trajectory switch whose desired position jumps by more than
+    /// `start_tolerance_rad` at the switch (default: refused; see docs/contract.md).
+    pub allow_trajectory_jump: bool,
 }
 
 /// `[trajectory]`: one entry per joint, in joint order.

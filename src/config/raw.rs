@@ -376,6 +376,10 @@ pub struct RawSafety {
     /// Bound on `|theta_hat|`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub theta_norm_limit: Option<f64>,
+    /// Accept online trajectory switches whose desired position jumps by more than
+    /// `start_tolerance_rad`.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub allow_trajectory_jump: bool,
 }
 
 /// The default torque-rate limit of a joint, per Nm of its `controller.torque_limit_nm` [1/s]:
@@ -395,6 +399,7 @@ impl Default for RawSafety {
             torque_rate_limit_nm_s: None,
             saturation_limit_s: 0.5,
             theta_norm_limit: None,
+            allow_trajectory_jump: false,
         }
     }
 }
@@ -750,6 +755,7 @@ impl From<&Config> for RawConfig {
                 torque_rate_limit_nm_s: Some(c.safety.torque_rate_limit_nm_s.clone()),
                 saturation_limit_s: c.safety.saturation_limit_s,
                 theta_norm_limit: c.safety.theta_norm_limit,
+                allow_trajectory_jump: c.safety.allow_trajectory_jump,
             },
             trajectory: RawTrajectory {
                 joint: c

@@ -661,6 +661,7 @@ fn safety(
             .theta_norm_limit
             .map(|v| check.positive("safety.theta_norm_limit", v))
             .transpose()?,
+        allow_trajectory_jump: s.allow_trajectory_jump,
     })
 }
 

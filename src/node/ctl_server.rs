@@ -154,6 +154,9 @@ impl ServerState {
             Err(e) => return refused(e.to_string()),
         };
         self.collect_returns();
+        // The loop's cycle count: never behind its trajectory time.
+        let now_s = self.context.counters.snapshot().cycles as f64 * self.context.experiment.dt_s();
+        self.builder.set_trajectory_time(now_s);
         let change = match self.builder.prepare(&request) {
             Ok(change) => change,
             Err(e) => return refused(e.to_string()),
@@ -179,7 +182,12 @@ impl ServerState {
         let dt_s = self.context.experiment.dt_s();
         for (joint, &k) in ack.switch_k.iter().enumerate() {
             if k != NO_SWITCH {
-                let _ = write!(text, "; joint {joint} switches at {:.3} s", k as f64 * dt_s);
+                let _ = write!(
+                    text,
+                    "; joint {joint} switches at {:.3} s (q_d jump {:+.6} rad)",
+                    k as f64 * dt_s,
+                    ack.jump_rad[joint]
+                );
             }
         }
         let mut reply = CtlResponse::new(CtlOutcome::Ok, &text);

@@ -366,6 +366,10 @@ impl ControlCycle {
                         .find(|(j, _)| *j == joint)
                         .and_then(|(_, k)| k)
                         .map(|k| k as f64 * self.dt_s);
+                    entry.jump_rad = switch
+                        .jumps()
+                        .find(|(j, _)| *j == joint)
+                        .map(|(_, jump)| jump);
                 }
             }
         }

@@ -16,7 +16,6 @@ use thiserror::Error;
 mod switch;
 pub use switch::{switched_segments, SwitchTime, TrajectorySwitch};
 
-
 /// The shape of one periodic segment, as written in config (`shape = "..."` selects the variant).
 ///
 /// Segment-local time `tau = t - start_s` is used, so a segment always starts at phase 0.

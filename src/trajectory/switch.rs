@@ -18,7 +18,9 @@ use super::{Segment, SegmentSpec, Trajectory, TrajectoryError};
 /// When a joint switches to its new segments.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum SwitchTime {
-    /// At this trajectory time [s]; the cycle that applies the switch if it has passed.
+    /// At this trajectory time [s]. If it has passed when the switch is applied (the change
+    /// queued too long), the switch waits for the joint's next period boundary instead, as
+    /// [`SwitchTime::NextPeriodBoundary`], so that the desired trajectory does not jump mid-period.
     At(f64),
     /// At the joint's next period boundary at or after the cycle that applies the switch (or at
     /// the start of its next segment, if that comes first).
@@ -43,6 +45,32 @@ struct JointSwitch {
     retired: Vec<Segment>,
     /// The switch's trajectory cycle, once anchored.
     switch_k: Option<u64>,
+    /// New minus old desired position at the switch [rad], once anchored.
+    jump_rad: f64,
+}
+
+/// The next period boundary of a joint's segments `old` at or after trajectory cycle `min_k`
+/// (or the start of its next segment, if that comes first).
+fn next_boundary_k(old: &[Segment], min_k: u64, dt_s: f64) -> u64 {
+    let i = old
+        .iter()
+        .rposition(|s| to_k(s.start_s, dt_s) <= min_k)
+        .unwrap_or(0);
+    let start_k = to_k(old[i].start_s, dt_s);
+    let n = old[i].period_samples.max(1) as u64;
+    let boundary = start_k + (min_k - start_k.min(min_k)).div_ceil(n) * n;
+    old.get(i + 1)
+        .map_or(boundary, |next| boundary.min(to_k(next.start_s, dt_s)))
+}
+
+/// The desired position of segments `segs` at trajectory cycle `k` (the one active then).
+fn q_at(segs: &[Segment], k: u64, dt_s: f64) -> f64 {
+    let seg = segs
+        .iter()
+        .rev()
+        .find(|s| to_k(s.start_s, dt_s) <= k)
+        .unwrap_or(&segs[0]);
+    seg.shape.eval(k as f64 * dt_s - seg.start_s).0
 }
 
 fn to_k(t_s: f64, dt_s: f64) -> u64 {
@@ -105,6 +133,7 @@ impl Trajectory {
                 at: *at,
                 retired: Vec::with_capacity(first_new),
                 switch_k: None,
+                jump_rad: 0.0,
             });
         }
         Ok(TrajectorySwitch { trajectory, joints })
@@ -125,19 +154,13 @@ impl TrajectorySwitch {
             let segs = &mut self.trajectory.joints[js.joint];
             let old = &segs[..js.first_new];
             let switch_k = match js.at {
-                SwitchTime::At(t_s) => to_k(t_s, dt_s).max(min_k),
-                SwitchTime::NextPeriodBoundary => {
-                    let i = old
-                        .iter()
-                        .rposition(|s| to_k(s.start_s, dt_s) <= min_k)
-                        .unwrap_or(0);
-                    let start_k = to_k(old[i].start_s, dt_s);
-                    let n = old[i].period_samples.max(1) as u64;
-                    let boundary = start_k + (min_k - start_k.min(min_k)).div_ceil(n) * n;
-                    old.get(i + 1)
-                        .map_or(boundary, |next| boundary.min(to_k(next.start_s, dt_s)))
+                SwitchTime::At(t_s) if to_k(t_s, dt_s) >= k_now => to_k(t_s, dt_s).max(min_k),
+                SwitchTime::At(_) | SwitchTime::NextPeriodBoundary => {
+                    next_boundary_k(old, min_k, dt_s)
                 }
             };
+            // The new list's first segment starts at the switch, at phase 0.
+            js.jump_rad = segs[js.first_new].shape.eval(0.0).0 - q_at(old, switch_k, dt_s);
             let keep = old
                 .iter()
                 .position(|s| to_k(s.start_s, dt_s) >= switch_k)
@@ -154,6 +177,12 @@ impl TrajectorySwitch {
     /// The switched joints and their switch cycles in trajectory time (`None` until anchored).
     pub fn switches(&self) -> impl Iterator<Item = (usize, Option<u64>)> + '_ {
         self.joints.iter().map(|js| (js.joint, js.switch_k))
+    }
+
+    /// The switched joints and their desired-position jumps at the switch, new minus old `q_d`
+    /// [rad] (0 until anchored).
+    pub fn jumps(&self) -> impl Iterator<Item = (usize, f64)> + '_ {
+        self.joints.iter().map(|js| (js.joint, js.jump_rad))
     }
 
     /// The switched trajectory (anchored or not).
@@ -230,7 +259,7 @@ mod tests {
     }
 
     #[test]
-    fn a_stated_time_is_kept_unless_it_has_passed() {
+    fn a_stated_time_is_kept_unless_it_has_passed_then_the_next_boundary_is_taken() {
         let mut sw = paper()
             .prepare_switch(&[(0, q3(), SwitchTime::At(30.0))])
             .unwrap();
@@ -240,12 +269,32 @@ mod tests {
             .prepare_switch(&[(0, q3(), SwitchTime::At(30.0))])
             .unwrap();
         late.anchor(31_234, true);
-        assert_eq!(late.switches().next(), Some((0, Some(31_234))));
+        // Queued past its time: at joint 1's next 4 s boundary, not mid-period.
+        assert_eq!(late.switches().next(), Some((0, Some(32_000))));
         let mut before_tracking = paper()
             .prepare_switch(&[(0, q3(), SwitchTime::At(0.0))])
             .unwrap();
         before_tracking.anchor(0, false);
         assert_eq!(before_tracking.switches().next(), Some((0, Some(1))));
+    }
+
+    #[test]
+    fn the_jump_is_new_minus_old_desired_position_at_the_switch() {
+        // The paper's own switch at 60 s (q2 -> q3 at phase 0) does not jump.
+        let mut sw = paper()
+            .prepare_switch(&[(1, q3(), SwitchTime::NextPeriodBoundary)])
+            .unwrap();
+        sw.anchor(58_500, true);
+        assert_eq!(sw.jumps().next(), Some((1, 0.0)));
+        // q3 on joint 1 at 1 s (mid-period of its q1): the jump is -q1(1 s).
+        let mut mid = paper()
+            .prepare_switch(&[(0, q3(), SwitchTime::At(1.0))])
+            .unwrap();
+        mid.anchor(500, true);
+        let old_q = paper().sample(1.0).q[0];
+        let new_q = mid.trajectory().sample(1.0).q[0];
+        assert!(old_q.abs() > 0.1, "the test switches mid-period");
+        assert_eq!(mid.jumps().next(), Some((0, new_q - old_q)));
     }
 
     #[test]

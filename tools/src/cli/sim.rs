@@ -83,8 +83,10 @@ pub fn run(config: &Config, args: &SimArgs) -> anyhow::Result<ExitCode> {
                     change.applied.t_s,
                     e.key,
                     e.new,
-                    e.switch_at_s
-                        .map_or_else(String::new, |t| format!(" (switch at {t:.3} s)"))
+                    e.switch_at_s.map_or_else(String::new, |t| format!(
+                        " (switch at {t:.3} s, q_d jump {:+.6} rad)",
+                        e.jump_rad.unwrap_or(0.0)
+                    ))
                 )
                 .context("cannot write the summary table")?;
             }
