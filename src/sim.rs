@@ -250,6 +250,26 @@ pub fn paper_experiment(
     Experiment::new(&config)
 }
 
+/// Validates and prepares every entry of `schedule` in order, each on top of the ones before it
+/// (their switches anchored at their entry's time, as the run applies them), without running a
+/// cycle: the first refused entry is [`SimError::Change`], naming the entry and the key.
+pub fn check_schedule(experiment: &Experiment, schedule: &ChangeSchedule) -> Result<(), SimError> {
+    let mut changes = ChangeBuilder::new(experiment);
+    let dt_s = experiment.dt_s();
+    for next in &schedule.changes {
+        changes.set_trajectory_time(next.at_s);
+        let mut change = changes
+            .prepare(&next.request)
+            .map_err(|source| SimError::Change {
+                index: next.index,
+                at_s: next.at_s,
+                message: source.to_string(),
+            })?;
+        changes.commit(&change.rehearse(next.at_k, next.at_k > 0, dt_s));
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -331,24 +351,4 @@ mod tests {
             Err(SimError::InvalidDuration { .. })
         ));
     }
-}
-
-/// Validates and prepares every entry of `schedule` in order, each on top of the ones before it
-/// (their switches anchored at their entry's time, as the run applies them), without running a
-/// cycle: the first refused entry is [`SimError::Change`], naming the entry and the key.
-pub fn check_schedule(experiment: &Experiment, schedule: &ChangeSchedule) -> Result<(), SimError> {
-    let mut changes = ChangeBuilder::new(experiment);
-    let dt_s = experiment.dt_s();
-    for next in &schedule.changes {
-        changes.set_trajectory_time(next.at_s);
-        let mut change = changes
-            .prepare(&next.request)
-            .map_err(|source| SimError::Change {
-                index: next.index,
-                at_s: next.at_s,
-                message: source.to_string(),
-            })?;
-        changes.commit(&change.rehearse(next.at_k, next.at_k > 0, dt_s));
-    }
-    Ok(())
 }

@@ -789,4 +789,24 @@ mod tests {
             assert_eq!(w, expected);
         }
     }
+
+    /// The apply cost of a switch in a 120 s and a 24 h run (`cargo test --release --lib --
+    /// --ignored apply_cost --nocapture`); timing only, so not part of the normal run.
+    #[test]
+    #[ignore = "a measurement; run in release"]
+    fn apply_cost() {
+        for duration_s in [120.0, 24.0 * 3600.0] {
+            let (t, mut b) = paper_builder(duration_s);
+            feed(&mut b, 0..10_500);
+            let mut spares: Vec<WindowSpare> = (0..200).map(|_| switch(&t, duration_s).1).collect();
+            let mut best = std::time::Duration::MAX;
+            for spare in &mut spares {
+                let mut b = b.clone();
+                let started = std::time::Instant::now();
+                b.switch_windows(spare, 10_500, true);
+                best = best.min(started.elapsed());
+            }
+            println!("apply cost, {duration_s} s run: {best:?} (best of 200)");
+        }
+    }
 }
