@@ -11,8 +11,8 @@
 //! set = { "trajectory.joint[1].segment" = [{ start_s = 0.0, period_s = 4.0, shape = "paper-q3" }] }
 //! ```
 //!
-//! The file's form is checked when it is read (errors name the entry, `change[1]`); each
-//! request is validated like any change when it is applied.
+//! The file's form is checked when it is read (errors name the entry, `change[1]`); the whole
+//! schedule is validated and prepared, in order, before a run starts ([`crate::sim::check_schedule`]).
 
 use std::path::Path;
 
