@@ -18,6 +18,7 @@ use super::change_inbox::ChangeSender;
 use crate::change::{ChangeAck, ChangeBuilder, ChangeError, ChangeRequest};
 use crate::config::Config;
 use crate::experiment::Experiment;
+use crate::rt::StatusCounters;
 
 /// How long a request waits for the loop to apply its change.
 const APPLY_TIMEOUT: Duration = Duration::from_secs(2);
@@ -42,6 +43,9 @@ pub enum DeskError {
 struct DeskState {
     builder: ChangeBuilder,
     sender: ChangeSender,
+    /// The loop's counters: the run's time for stated switch times.
+    counters: StatusCounters,
+    dt_s: f64,
 }
 
 /// The shared change path of one controller run (cheap to clone: a handle).
@@ -53,11 +57,17 @@ pub(crate) struct ChangeDesk {
 
 impl ChangeDesk {
     /// A desk for a run of `experiment` whose loop takes changes from `sender`'s inbox.
-    pub(crate) fn new(experiment: &Experiment, sender: ChangeSender) -> Self {
+    pub(crate) fn new(
+        experiment: &Experiment,
+        sender: ChangeSender,
+        counters: StatusCounters,
+    ) -> Self {
         Self {
             state: Arc::new(Mutex::new(DeskState {
                 builder: ChangeBuilder::new(experiment),
                 sender,
+                counters,
+                dt_s: experiment.dt_s(),
             })),
             applied: Arc::new(AtomicU64::new(0)),
         }
@@ -99,6 +109,10 @@ impl ChangeDesk {
     pub(crate) fn set(&self, request: &ChangeRequest) -> Result<ChangeAck, DeskError> {
         let mut state = self.lock();
         self.collect(&mut state);
+        // The loop's cycle count: never behind its trajectory time (during the move to the
+        // start it is ahead, so a stated time is judged conservatively).
+        let now_s = state.counters.snapshot().cycles as f64 * state.dt_s;
+        state.builder.set_trajectory_time(now_s);
         let change = state.builder.prepare(request)?;
         let id = change.id();
         if state.sender.loop_gone() {

@@ -158,7 +158,12 @@ impl ServerState {
         let dt_s = self.context.experiment.dt_s();
         for (joint, &k) in ack.switch_k.iter().enumerate() {
             if k != NO_SWITCH {
-                let _ = write!(text, "; joint {joint} switches at {:.3} s", k as f64 * dt_s);
+                let _ = write!(
+                    text,
+                    "; joint {joint} switches at {:.3} s (q_d jump {:+.6} rad)",
+                    k as f64 * dt_s,
+                    ack.jump_rad[joint]
+                );
             }
         }
         let mut reply = CtlResponse::new(CtlOutcome::Ok, &text);

@@ -253,13 +253,15 @@ pub fn run_controller_with_changes(
         drive = %description,
         "drive announced its description and first state"
     );
+    let counters = StatusCounters::with_user_label("max_abs_error_last_1s_rad");
     // The run's change path (unless the caller hands changes in itself): `halc ctl` and the
     // live view's parameter panel both go through it.
     let (mut changes, desk) = match changes.take() {
         Some(inbox) => (Some(inbox), None),
         None => {
             let (sender, inbox) = change_channel();
-            (Some(inbox), Some(ChangeDesk::new(experiment, sender)))
+            let desk = ChangeDesk::new(experiment, sender, counters.clone());
+            (Some(inbox), Some(desk))
         }
     };
     let (mut recorder, writer, live) = if opts.log_path.is_some() || live.is_some() {
@@ -284,7 +286,6 @@ pub fn run_controller_with_changes(
         first
     };
 
-    let counters = StatusCounters::with_user_label("max_abs_error_last_1s_rad");
     // The `halc ctl` server on the run's change path: spawned before the loop thread takes its
     // RT class, so it keeps the normal one. Without it the live view's panel still changes.
     let ctl_server = desk.and_then(|desk| {
