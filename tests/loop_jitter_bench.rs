@@ -70,7 +70,7 @@ fn a_quick_bench_writes_a_markdown_file_with_every_section_and_its_figures() {
         let clients = round["live"]["live"]["clients"].as_array().unwrap();
         assert_eq!(clients.len(), 2, "{round}");
         for c in clients {
-            assert_eq!(c["channels"], 5, "every controller channel: {c}");
+            assert_eq!(c["channels"], 6, "every controller channel: {c}");
             assert!(c["messages"].as_u64().unwrap() > 0, "{c}");
         }
     }
