@@ -112,11 +112,8 @@ impl Config {
             table.insert(last.name.to_owned(), edit.value.clone());
         }
         let text = toml::to_string(&doc)?;
-        Ok(Config::from_stored_toml(
-            &text,
-            origin,
-            UrdfSource::of(self.urdf_files()),
-        )?)
+        Config::from_stored_toml(&text, origin, UrdfSource::of(self.urdf_files()))
+            .map_err(|e| ConfigEditError::Invalid(e.without_line()))
     }
 }
 
@@ -210,8 +207,9 @@ mod tests {
         let err = edited(&[edit("controller.k", "\"fast\"")])
             .unwrap_err()
             .to_string();
+        // No line number: the edited text is halc's own, not the user's.
         assert!(
-            err.contains("controller.k") && err.contains("wrong type"),
+            err.starts_with("change request: controller.k: wrong type"),
             "{err}"
         );
         let err = edited(&[edit("controller.gain", "1.0")])

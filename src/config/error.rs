@@ -221,6 +221,20 @@ fn one_line(message: &str) -> String {
 }
 
 impl ConfigError {
+    /// The same error without a line number: for a text halc generated itself (a change
+    /// request's edited config), whose lines mean nothing to the user.
+    pub(super) fn without_line(mut self) -> Self {
+        match &mut self {
+            ConfigError::UnknownKey { line, .. }
+            | ConfigError::MissingKey { line, .. }
+            | ConfigError::WrongType { line, .. }
+            | ConfigError::UnknownVariant { line, .. }
+            | ConfigError::BadValue { line, .. } => *line = None,
+            _ => {}
+        }
+        self
+    }
+
     /// A TOML syntax error at the parser's span.
     pub(super) fn syntax(origin: &str, text: &str, err: &toml::de::Error) -> Self {
         let (line, column) = line_column(text, err.span().map_or(0, |span| span.start));
