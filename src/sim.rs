@@ -11,7 +11,9 @@
 use nalgebra::DVector;
 use thiserror::Error;
 
-use crate::change::{AppliedChange, ChangeBuilder, ChangeSchedule};
+use crate::change::{
+    AppliedChange, ChangeBuilder, ChangeSchedule, PreparedChange, ScheduledChange,
+};
 use crate::config::{Config, PlantClock};
 use crate::contract::DescriptionError;
 use crate::control::{ControllerKind, LawConfigError, LearningFilter};
@@ -183,14 +185,7 @@ pub fn run_sim_with_changes(
         while let Some(next) = scheduled
             .next_if(|c| c.at_k == 0 || cycle.next_tracking_cycle(k).is_some_and(|kt| kt >= c.at_k))
         {
-            changes.set_trajectory_time(next.at_s);
-            let mut change = changes
-                .prepare(&next.request)
-                .map_err(|source| SimError::Change {
-                    index: next.index,
-                    at_s: next.at_s,
-                    message: source.to_string(),
-                })?;
+            let mut change = prepare_entry(&mut changes, next)?;
             let ack = cycle.apply_change(k, &mut change, &mut summary);
             changes.commit(&ack);
             applied.extend(change.applied_change());
@@ -257,17 +252,25 @@ pub fn check_schedule(experiment: &Experiment, schedule: &ChangeSchedule) -> Res
     let mut changes = ChangeBuilder::new(experiment);
     let dt_s = experiment.dt_s();
     for next in &schedule.changes {
-        changes.set_trajectory_time(next.at_s);
-        let mut change = changes
-            .prepare(&next.request)
-            .map_err(|source| SimError::Change {
-                index: next.index,
-                at_s: next.at_s,
-                message: source.to_string(),
-            })?;
+        let mut change = prepare_entry(&mut changes, next)?;
         changes.commit(&change.rehearse(next.at_k, next.at_k > 0, dt_s));
     }
     Ok(())
+}
+
+/// Prepares schedule entry `next` at its own trajectory time; a refusal names the entry.
+fn prepare_entry(
+    changes: &mut ChangeBuilder,
+    next: &ScheduledChange,
+) -> Result<Box<PreparedChange>, SimError> {
+    changes.set_trajectory_time(next.at_s);
+    changes
+        .prepare(&next.request)
+        .map_err(|source| SimError::Change {
+            index: next.index,
+            at_s: next.at_s,
+            message: source.to_string(),
+        })
 }
 
 #[cfg(test)]

@@ -38,6 +38,24 @@ fn schedule_of(changes: &[AppliedChange]) -> String {
     text
 }
 
+/// `halc sim --json --config config --changes <the schedule of changes>` (written in `dir`).
+pub(crate) fn sim_of_schedule(
+    dir: &std::path::Path,
+    config: &std::path::Path,
+    changes: &[AppliedChange],
+) -> serde_json::Value {
+    let schedule = dir.join("changes.toml");
+    std::fs::write(&schedule, schedule_of(changes)).unwrap();
+    let mut cmd = halc();
+    cmd.args(["sim", "--json", "--config"])
+        .arg(config)
+        .arg("--changes")
+        .arg(&schedule);
+    let out = output_within(cmd, Duration::from_secs(120));
+    assert_exit(&out, 0);
+    json_stdout(&out)
+}
+
 #[test]
 fn a_run_with_changes_is_logged_replays_bit_for_bit_and_equals_the_sim_of_its_schedule() {
     let _timing = timing_lock();
@@ -155,16 +173,7 @@ fn a_run_with_changes_is_logged_replays_bit_for_bit_and_equals_the_sim_of_its_sc
     assert_eq!(replayed, changes);
 
     // The per-period summary equals `halc sim --changes` with the logged schedule.
-    let schedule = dir.path().join("changes.toml");
-    std::fs::write(&schedule, schedule_of(&changes)).unwrap();
-    let mut cmd = halc();
-    cmd.args(["sim", "--json", "--config"])
-        .arg(&config_path)
-        .arg("--changes")
-        .arg(&schedule);
-    let out = output_within(cmd, Duration::from_secs(120));
-    assert_exit(&out, 0);
-    let sim = json_stdout(&out);
+    let sim = sim_of_schedule(dir.path(), &config_path, &changes);
     let mut cmd = halc();
     cmd.args(["report", "--json"]).arg(&log_path);
     let out = output_within(cmd, Duration::from_secs(120));

@@ -8,6 +8,7 @@ use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
+use crate::changes_replay::sim_of_schedule;
 use crate::support::*;
 use halc::change::{AppliedChange, ChangeSource};
 use halc::contract::{ctl_call, CtlCommand, CtlOutcome, CtlRequest, CtlSource};
@@ -54,21 +55,6 @@ fn wait_for_status(robot: &str) -> String {
 fn cycle_of(status: &str) -> u64 {
     let line = status.lines().find(|l| l.starts_with("cycle ")).unwrap();
     line.split_whitespace().nth(1).unwrap().parse().unwrap()
-}
-
-fn schedule_of(changes: &[AppliedChange]) -> String {
-    let mut text = String::new();
-    for c in changes {
-        text.push_str(&format!("[[change]]\nat_s = {:?}\n", c.applied.t_s));
-        if let Some(t) = c.entries.iter().find_map(|e| e.switch_at_s) {
-            text.push_str(&format!("switch_at_s = {t:?}\n"));
-        }
-        text.push_str("[change.set]\n");
-        for e in &c.entries {
-            text.push_str(&format!("\"{}\" = {}\n", e.key, e.new));
-        }
-    }
-    text
 }
 
 #[test]
@@ -163,16 +149,7 @@ fn gain_and_trajectory_changes_through_ctl_are_logged_replayed_and_equal_the_sim
     assert_eq!(replay["cycles"], replay["identical"], "{replay}");
 
     // The per-period summary equals `halc sim --changes` with the logged schedule.
-    let schedule = dir.path().join("changes.toml");
-    std::fs::write(&schedule, schedule_of(&changes)).unwrap();
-    let mut cmd = halc();
-    cmd.args(["sim", "--json", "--config"])
-        .arg(&config)
-        .arg("--changes")
-        .arg(&schedule);
-    let out = output_within(cmd, Duration::from_secs(120));
-    assert_exit(&out, 0);
-    let sim = json_stdout(&out);
+    let sim = sim_of_schedule(dir.path(), &config, &changes);
     assert_eq!(sim["joints"], launched["joints"]);
     assert_eq!(sim["theta_hat"], launched["theta_hat"]);
 }
