@@ -121,14 +121,15 @@ impl ChangeSender {
 }
 
 impl ChangeInbox {
-    /// At the start of cycle `k` (stamped `stamp_ns`): applies the next change, if one is
-    /// waiting, and hands it on (to `recorder` for the log, else back to the sender).
+    /// At the start of cycle `k`: applies the next change, if one is waiting (its record stamped
+    /// `stamp_ns()`, called only then), and hands it on (to `recorder` for the log, else back to the
+    /// sender).
     /// Wait-free and allocation-free (`wait`, for runs that are not real time: the recorder may
     /// wait for room, see [`Recorder::push_change`]). Returns the ack of the change applied.
     pub fn apply_next<R: Copy + Send + 'static>(
         &mut self,
         k: u64,
-        stamp_ns: u64,
+        stamp_ns: impl FnOnce() -> u64,
         cycle: &mut ControlCycle,
         summary: &mut SummaryBuilder,
         recorder: Option<&mut Recorder<R>>,
@@ -143,7 +144,7 @@ impl ChangeInbox {
         let mut change = self.incoming.pop().ok()?;
         let ack = cycle.apply_change(k, &mut change, summary);
         let change = match recorder {
-            Some(rec) => rec.push_change(stamp_ns, change, wait).err(),
+            Some(rec) => rec.push_change(stamp_ns(), change, wait).err(),
             None => Some(change),
         };
         if let Err(rtrb::PushError::Full(back)) = self.outgoing.push(ReturnedChange { ack, change })

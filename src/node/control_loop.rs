@@ -139,9 +139,10 @@ impl LoopRun<'_> {
         let tick = lp.next_tick();
         parts.cycle.skipped(tick.skipped_before);
         if let Some(inbox) = parts.changes.as_deref_mut() {
+            // The clock is read only when a change is applied (its record's stamp).
             inbox.apply_next(
                 tick.k,
-                lp.now_ns(),
+                || lp.now_ns(),
                 parts.cycle,
                 parts.summary,
                 parts.recorder.as_mut(),
