@@ -18,6 +18,7 @@ pub mod runner;
 mod server;
 pub mod sim_arm;
 
+pub use crate::record::FieldbusCycle;
 pub use runner::{
     install_stop_signals, run_drive, DriveLog, RunnerError, RunnerOptions, RunnerReport,
     RunnerSummary, StopReason,
@@ -86,5 +87,18 @@ pub trait Drive {
     /// Called on a `FAULT_RESET` command while a fault is latched. An error keeps the fault.
     fn fault_reset(&mut self) -> Result<(), DriveFault> {
         Ok(())
+    }
+
+    /// A fieldbus drive's raw words of the last exchange, recorded with every period on
+    /// `/plant/fieldbus`; `None` (the default) for a drive without one.
+    fn fieldbus(&self) -> Option<&FieldbusCycle> {
+        None
+    }
+
+    /// Writes what fault `code` (a [`DriveFault::code`] this drive returned) means, for the
+    /// fault event and the log, e.g. which joint and which error code. Called on the serving
+    /// thread: must not allocate (`out` is a fixed buffer). The default names the code.
+    fn describe_fault(&self, code: u32, out: &mut dyn core::fmt::Write) -> core::fmt::Result {
+        write!(out, "drive fault {code:#06x}")
     }
 }

@@ -55,9 +55,9 @@ use crate::contract::{
 };
 use crate::live::{LiveError, LiveHandle, LiveOptions, LiveServer, LiveStats};
 use crate::record::{
-    clock_mode, tap_channels, EventCode, EventRecord, LogFileError, LogLayout, PlantCycleRecord,
-    RecordStats, RecordWriteError, RecordWriter, Recorder, RecorderOptions, RunMetadata, Severity,
-    WriterHandle, EVENT_TEXT_CAPACITY,
+    clock_mode, tap_channels, EventCode, EventRecord, FieldbusCycle, LogFileError, LogLayout,
+    PlantCycleRecord, RecordStats, RecordWriteError, RecordWriter, Recorder, RecorderOptions,
+    RunMetadata, Severity, WriterHandle, EVENT_TEXT_CAPACITY,
 };
 use crate::rt::{
     apply_rt_settings, prefault_stack, spawn_status_reporter, CycleTiming, LoopSettings,
@@ -733,7 +733,7 @@ impl<D: Drive> Serving<D> {
         if state.status.intersects(StatusWord::DRIVE_FAULT)
             && !prev_status.intersects(StatusWord::DRIVE_FAULT)
         {
-            let text = fault_text(s.last_drive_fault_code);
+            let text = fault_text(self.server.drive(), s.last_drive_fault_code);
             self.event(stamp, EventCode::PlantFault, Severity::Fault, text.as_str());
         }
     }
@@ -743,6 +743,7 @@ impl<D: Drive> Serving<D> {
         let state = *self.server.last_state();
         let lockstep = self.clock_mode == clock_mode::LOCKSTEP;
         if let Some(recorder) = self.recorder.as_mut() {
+            let bus = self.server.drive().fieldbus();
             let record = PlantCycleRecord {
                 seq: state.seq,
                 dof: state.dof as u8,
@@ -756,6 +757,8 @@ impl<D: Drive> Serving<D> {
                 status: state.status,
                 wake_ns,
                 lateness_ns,
+                has_fieldbus: bus.is_some(),
+                fieldbus: bus.copied().unwrap_or(FieldbusCycle::ZERO),
             };
             if lockstep {
                 // Lockstep is not real time: the log must be complete, so wait for the writer
@@ -907,16 +910,14 @@ impl core::fmt::Write for EventText {
 }
 
 /// `drive fault 0x1004: torque off until FAULT_RESET`.
-fn fault_text(code: u32) -> EventText {
+fn fault_text(drive: &impl Drive, code: u32) -> EventText {
     use core::fmt::Write as _;
     let mut text = EventText {
         buf: [0; EVENT_TEXT_CAPACITY],
         len: 0,
     };
-    let _ = write!(
-        text,
-        "drive fault {code:#06x}: torque off until FAULT_RESET"
-    );
+    let _ = drive.describe_fault(code, &mut text);
+    let _ = text.write_str(": torque off until FAULT_RESET");
     text
 }
 
@@ -1006,13 +1007,55 @@ mod tests {
     }
 
     #[test]
-    fn fault_texts_carry_the_code_and_fit_an_event() {
+    fn fault_texts_carry_the_drives_description_and_fit_an_event() {
+        let sim = crate::drive::SimArm::from_config(&crate::config::Config::paper_default())
+            .expect("paper arm");
         assert_eq!(
-            fault_text(0x1004).as_str(),
+            fault_text(&sim, 0x1004).as_str(),
             "drive fault 0x1004: torque off until FAULT_RESET"
         );
-        assert!(fault_text(u32::MAX)
+        assert!(fault_text(&sim, u32::MAX)
             .as_str()
             .starts_with("drive fault 0xffffffff"));
+
+        /// A drive whose description is longer than an event's text.
+        struct Wordy(crate::drive::SimArm);
+        impl Drive for Wordy {
+            fn dof(&self) -> usize {
+                self.0.dof()
+            }
+            fn read(
+                &mut self,
+                t: &super::super::CycleTime,
+                q: &mut [f64],
+                qd: &mut [f64],
+            ) -> Result<(), super::super::DriveFault> {
+                self.0.read(t, q, qd)
+            }
+            fn write(
+                &mut self,
+                t: &super::super::CycleTime,
+                tau: &[f64],
+            ) -> Result<(), super::super::DriveFault> {
+                self.0.write(t, tau)
+            }
+            fn describe_fault(
+                &self,
+                code: u32,
+                out: &mut dyn core::fmt::Write,
+            ) -> core::fmt::Result {
+                for _ in 0..100 {
+                    write!(out, "joint fault {code:#x}, ")?;
+                }
+                Ok(())
+            }
+        }
+        let text = fault_text(&Wordy(sim), 7);
+        assert!(text.as_str().starts_with("joint fault 0x7, joint fault"));
+        assert_eq!(
+            text.as_str().len(),
+            EVENT_TEXT_CAPACITY,
+            "cut to the event's capacity"
+        );
     }
 }

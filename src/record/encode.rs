@@ -73,12 +73,13 @@ impl FieldVisitor for Encoder<'_> {
         v.serialize(&mut self.ser)
     }
     fn f64s(&mut self, _: &'static str, v: &mut [f64]) -> Result<(), Self::Error> {
-        use serde::ser::{SerializeTuple, Serializer};
-        let mut t = (&mut self.ser).serialize_tuple(v.len())?;
-        for x in v.iter() {
-            t.serialize_element(x)?;
-        }
-        t.end()
+        self.put_array(v)
+    }
+    fn u16s(&mut self, _: &'static str, v: &mut [u16]) -> Result<(), Self::Error> {
+        self.put_array(v)
+    }
+    fn i32s(&mut self, _: &'static str, v: &mut [i32]) -> Result<(), Self::Error> {
+        self.put_array(v)
     }
     fn text(
         &mut self,
@@ -99,6 +100,16 @@ type Reader<'r, 'b> = &'r mut &'b [u8];
 impl Encoder<'_> {
     fn put_string(&mut self, s: &str) -> Result<(), cdr::Error> {
         s.serialize(&mut self.ser)
+    }
+
+    /// A fixed-size array: its elements, no length (CDR arrays, unlike sequences).
+    fn put_array<T: Serialize>(&mut self, v: &[T]) -> Result<(), cdr::Error> {
+        use serde::ser::{SerializeTuple, Serializer};
+        let mut t = (&mut self.ser).serialize_tuple(v.len())?;
+        for x in v {
+            t.serialize_element(x)?;
+        }
+        t.end()
     }
 }
 
@@ -151,6 +162,18 @@ impl FieldVisitor for Decoder<'_, '_> {
         Ok(())
     }
     fn f64s(&mut self, _: &'static str, v: &mut [f64]) -> Result<(), Self::Error> {
+        for x in v.iter_mut() {
+            *x = self.get()?;
+        }
+        Ok(())
+    }
+    fn u16s(&mut self, _: &'static str, v: &mut [u16]) -> Result<(), Self::Error> {
+        for x in v.iter_mut() {
+            *x = self.get()?;
+        }
+        Ok(())
+    }
+    fn i32s(&mut self, _: &'static str, v: &mut [i32]) -> Result<(), Self::Error> {
         for x in v.iter_mut() {
             *x = self.get()?;
         }

@@ -76,6 +76,7 @@
 //! memory stays bounded whatever the log's length; what is not a regular file is refused.
 
 mod encode;
+mod fieldbus;
 mod files;
 mod reader;
 mod records;
@@ -89,6 +90,7 @@ mod writer;
 pub use encode::{
     decode_change, decode_cycle, decode_event, encode_change, encode_cycle, encode_event, CdrError,
 };
+pub use fieldbus::FieldbusCycle;
 pub use files::{
     check_log_name, group_id, LogAccess, LogFileError, LogNameError, MAX_LOG_NAME_LEN,
 };

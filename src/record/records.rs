@@ -4,6 +4,7 @@
 //! [`MAX_DOF`] joints and [`MAX_PARAMS`] parameters; the `dof` / `n_params` fields say how many
 //! entries are used. Entries beyond them are not recorded.
 
+use super::fieldbus::FieldbusCycle;
 use crate::contract::StatusWord;
 
 /// Joint capacity of every record (the same as `contract::MAX_DOF`).
@@ -342,6 +343,10 @@ pub struct PlantCycleRecord {
     pub wake_ns: u64,
     /// Lateness of the step against its slot (0 in lockstep) [ns].
     pub lateness_ns: i64,
+    /// The drive is on a fieldbus: [`Self::fieldbus`] holds its words (`/plant/fieldbus`).
+    pub has_fieldbus: bool,
+    /// A fieldbus drive's raw words of the period (zero without a fieldbus).
+    pub fieldbus: FieldbusCycle,
 }
 
 impl PlantCycleRecord {
@@ -362,6 +367,8 @@ impl PlantCycleRecord {
             status: StatusWord::EMPTY,
             wake_ns: 0,
             lateness_ns: 0,
+            has_fieldbus: false,
+            fieldbus: FieldbusCycle::ZERO,
         }
     }
 }

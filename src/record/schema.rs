@@ -26,6 +26,8 @@ pub mod topics {
     pub const PLANT_STATE: &str = "/plant/state";
     /// Plant: the step timing and command freshness.
     pub const PLANT_TIMING: &str = "/plant/timing";
+    /// Plant (fieldbus drives only): working counter and raw drive words of the period.
+    pub const PLANT_FIELDBUS: &str = "/plant/fieldbus";
     /// Plant: rare events (watchdog trips, rejected commands).
     pub const PLANT_EVENTS: &str = "/plant/events";
 }
@@ -44,6 +46,8 @@ pub mod schema_names {
     pub const PLANT_STATE: &str = "halc_msgs/msg/PlantState";
     /// Schema of [`super::topics::PLANT_TIMING`].
     pub const PLANT_TIMING: &str = "halc_msgs/msg/PlantTiming";
+    /// Schema of [`super::topics::PLANT_FIELDBUS`].
+    pub const FIELDBUS_CYCLE: &str = "halc_msgs/msg/FieldbusCycle";
     /// Schema of both events topics.
     pub const EVENT: &str = "halc_msgs/msg/Event";
     /// Schema of [`super::topics::CONTROLLER_CHANGES`].
@@ -149,6 +153,9 @@ pub enum PlantChannel {
     State,
     /// `/plant/timing`: the period's timing and command freshness.
     Timing,
+    /// `/plant/fieldbus`: a fieldbus drive's working counter and raw drive words (only the
+    /// periods of a drive that has them).
+    Fieldbus,
 }
 
 impl Channel for PlantChannel {
@@ -156,6 +163,7 @@ impl Channel for PlantChannel {
         let (topic, schema_name) = match self {
             Self::State => (topics::PLANT_STATE, schema_names::PLANT_STATE),
             Self::Timing => (topics::PLANT_TIMING, schema_names::PLANT_TIMING),
+            Self::Fieldbus => (topics::PLANT_FIELDBUS, schema_names::FIELDBUS_CYCLE),
         };
         ChannelSpec { topic, schema_name }
     }
@@ -205,6 +213,10 @@ pub trait FieldVisitor {
     fn bool(&mut self, name: &'static str, v: &mut bool) -> Result<(), Self::Error>;
     /// A fixed-size `float64[v.len()]` field.
     fn f64s(&mut self, name: &'static str, v: &mut [f64]) -> Result<(), Self::Error>;
+    /// A fixed-size `uint16[v.len()]` field.
+    fn u16s(&mut self, name: &'static str, v: &mut [u16]) -> Result<(), Self::Error>;
+    /// A fixed-size `int32[v.len()]` field.
+    fn i32s(&mut self, name: &'static str, v: &mut [i32]) -> Result<(), Self::Error>;
     /// A `string` field of at most [`EVENT_TEXT_CAPACITY`] bytes stored in `buf[..len]`.
     fn text(
         &mut self,
@@ -429,7 +441,11 @@ impl CycleRecord for PlantCycleRecord {
     const ROLE: Role = Role::Plant;
     const EVENTS_TOPIC: &'static str = topics::PLANT_EVENTS;
     type Channel = PlantChannel;
-    const CHANNELS: &'static [PlantChannel] = &[PlantChannel::State, PlantChannel::Timing];
+    const CHANNELS: &'static [PlantChannel] = &[
+        PlantChannel::State,
+        PlantChannel::Timing,
+        PlantChannel::Fieldbus,
+    ];
 
     fn blank(layout: LogLayout) -> Self {
         PlantCycleRecord::zeroed(layout.dof)
@@ -446,11 +462,28 @@ impl CycleRecord for PlantCycleRecord {
         self.seq
     }
 
-    /// Both channels: logged at the state's stamp; timing is published at the wake time.
+    /// A drive without a fieldbus writes no `/plant/fieldbus` message.
+    fn writes(&self, channel: PlantChannel) -> bool {
+        channel != PlantChannel::Fieldbus || self.has_fieldbus
+    }
+
+    /// State and timing make a cycle; the timing's `fieldbus` flag says whether its fieldbus
+    /// message belongs to it too.
+    fn assembled(&self, mask: u8) -> Assembled {
+        let needed = if self.has_fieldbus { 0b111 } else { 0b011 };
+        if mask & needed == needed {
+            Assembled::Cycle
+        } else {
+            Assembled::Incomplete
+        }
+    }
+
+    /// Every channel is logged at the state's stamp; timing and fieldbus are published at the
+    /// wake time.
     fn message_times(&self, channel: PlantChannel) -> MessageTimes {
         let publish = match channel {
             PlantChannel::State => self.stamp_ns,
-            PlantChannel::Timing => self.wake_ns,
+            PlantChannel::Timing | PlantChannel::Fieldbus => self.wake_ns,
         };
         MessageTimes {
             log_time_ns: self.stamp_ns,
@@ -483,7 +516,24 @@ impl CycleRecord for PlantCycleRecord {
                 v.i64("lateness_ns", &mut self.lateness_ns)?;
                 v.bool("fresh_command", &mut self.fresh_command)?;
                 v.u8("clock_mode", &mut self.clock_mode)?;
-                v.derived_f64("lateness_us", self.lateness_ns as f64 / 1e3)
+                v.derived_f64("lateness_us", self.lateness_ns as f64 / 1e3)?;
+                v.bool("fieldbus", &mut self.has_fieldbus)
+            }
+            PlantChannel::Fieldbus => {
+                let f = &mut self.fieldbus;
+                v.derived_time("stamp", self.stamp_ns)?;
+                v.u64("seq", &mut self.seq)?;
+                v.u32("working_counter", &mut f.working_counter)?;
+                v.u32("expected_working_counter", &mut f.expected_working_counter)?;
+                v.u64("round_trip_ns", &mut f.round_trip_ns)?;
+                v.u16s("controlword", &mut f.controlword[..n])?;
+                v.i32s("target_torque", &mut f.target_torque[..n])?;
+                v.u16s("statusword", &mut f.statusword[..n])?;
+                v.u16s("error_code", &mut f.error_code[..n])?;
+                v.i32s("position_counts", &mut f.position_counts[..n])?;
+                v.i32s("velocity_counts_s", &mut f.velocity_counts_s[..n])?;
+                v.i32s("torque_actual", &mut f.torque_actual[..n])?;
+                v.u16s("al_status", &mut f.al_status[..n])
             }
         }
     }
@@ -593,6 +643,14 @@ impl FieldVisitor for SchemaText {
         self.line(&format!("float64[{}]", v.len()), name);
         Ok(())
     }
+    fn u16s(&mut self, name: &'static str, v: &mut [u16]) -> Result<(), Self::Error> {
+        self.line(&format!("uint16[{}]", v.len()), name);
+        Ok(())
+    }
+    fn i32s(&mut self, name: &'static str, v: &mut [i32]) -> Result<(), Self::Error> {
+        self.line(&format!("int32[{}]", v.len()), name);
+        Ok(())
+    }
     fn text(
         &mut self,
         name: &'static str,
@@ -680,6 +738,18 @@ impl FieldVisitor for FieldBits {
     fn f64s(&mut self, name: &'static str, v: &mut [f64]) -> Result<(), Self::Error> {
         for (i, x) in v.iter().enumerate() {
             self.0.push((name, i, x.to_bits()));
+        }
+        Ok(())
+    }
+    fn u16s(&mut self, name: &'static str, v: &mut [u16]) -> Result<(), Self::Error> {
+        for (i, x) in v.iter().enumerate() {
+            self.0.push((name, i, u64::from(*x)));
+        }
+        Ok(())
+    }
+    fn i32s(&mut self, name: &'static str, v: &mut [i32]) -> Result<(), Self::Error> {
+        for (i, x) in v.iter().enumerate() {
+            self.0.push((name, i, *x as u64));
         }
         Ok(())
     }

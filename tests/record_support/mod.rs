@@ -102,6 +102,25 @@ pub fn plant_record(rng: &mut impl Rng, k: u64, dof: usize, t0_ns: u64) -> Plant
     fill(rng, &mut r.q[..dof]);
     fill(rng, &mut r.qd[..dof]);
     fill(rng, &mut r.tau_applied[..dof]);
+    // A fieldbus drive's words on some periods (a log has them on every period or none; the
+    // codec and the reader handle each period alike).
+    r.has_fieldbus = rng.gen();
+    if r.has_fieldbus {
+        let f = &mut r.fieldbus;
+        f.working_counter = rng.gen_range(0..=3 * dof as u32);
+        f.expected_working_counter = 3 * dof as u32;
+        f.round_trip_ns = rng.gen_range(0..1_000_000);
+        for i in 0..dof {
+            f.controlword[i] = rng.gen();
+            f.target_torque[i] = rng.gen_range(-3000..=3000);
+            f.statusword[i] = rng.gen();
+            f.error_code[i] = rng.gen();
+            f.position_counts[i] = rng.gen();
+            f.velocity_counts_s[i] = rng.gen();
+            f.torque_actual[i] = rng.gen_range(-3000..=3000);
+            f.al_status[i] = rng.gen_range(1..=8);
+        }
+    }
     r
 }
 
