@@ -111,7 +111,9 @@ mod tests {
             .all(|c| c.message_encoding == "cdr" && c.schema_encoding == "ros2msg"));
         let p = tap_channels::<PlantCycleRecord>(LogLayout::new(7, 0).unwrap());
         assert_eq!(c[5].schema_name, "halc_msgs/msg/ParameterChange");
-        assert_eq!(p.len(), 3, "the plant has no changes channel");
-        assert_eq!(p[2].topic, topics::PLANT_EVENTS);
+        assert_eq!(p.len(), 4, "the plant has no changes channel");
+        assert_eq!(p[2].topic, topics::PLANT_FIELDBUS);
+        assert!(p[2].schema_text.contains("uint16[7] statusword"));
+        assert_eq!(p[3].topic, topics::PLANT_EVENTS);
     }
 }
