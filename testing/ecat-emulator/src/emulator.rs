@@ -4,7 +4,8 @@
 use crate::control::ControlCommand;
 use crate::drive::{Drive, DriveConfig, DriveConfigError};
 use crate::esc::Esc;
-use crate::joint::{IndependentJoints, JointParamsError};
+use crate::halc_arm::{HalcArm, HalcArmError};
+use crate::joint::{ArmModel, IndependentJoints, JointParamsError};
 use crate::ring::{Ring, RingArmError, RingCounters};
 use crate::sii::{self, SiiIdentity, SiiImage};
 use crate::socket::{RawSocket, SocketIoError, SocketOpenError};
@@ -14,6 +15,17 @@ use std::time::{Duration, Instant};
 
 /// Idle tick of the loop: joints and watchdogs advance at least this often.
 pub const TICK: Duration = Duration::from_millis(1);
+
+/// The arm the drives move.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub enum ArmChoice {
+    /// [`IndependentJoints`] with [`EmulatorConfig::inertia_kg_m2`] and
+    /// [`EmulatorConfig::damping_nm_s_rad`], one joint per SubDevice.
+    #[default]
+    Independent,
+    /// halc's simulated arm of this config ([`HalcArm`]), `config.dof()` joints.
+    Halc(Box<halc::config::Config>),
+}
 
 /// What the emulator emulates.
 #[derive(Debug, Clone, PartialEq)]
@@ -28,6 +40,8 @@ pub struct EmulatorConfig {
     pub inertia_kg_m2: f64,
     /// Joint viscous friction [Nm s/rad].
     pub damping_nm_s_rad: f64,
+    /// The arm.
+    pub arm: ArmChoice,
 }
 
 impl Default for EmulatorConfig {
@@ -38,6 +52,7 @@ impl Default for EmulatorConfig {
             drive: DriveConfig::default(),
             inertia_kg_m2: 0.05,
             damping_nm_s_rad: 0.1,
+            arm: ArmChoice::Independent,
         }
     }
 }
@@ -54,12 +69,15 @@ pub enum BuildRingError {
     /// Bad joint parameters.
     #[error("bad joint parameters")]
     Joint(#[from] JointParamsError),
+    /// halc's arm could not be built.
+    #[error("cannot build halc's arm")]
+    HalcArm(#[from] HalcArmError),
     /// The arm has fewer joints than the ring has drives.
     #[error("the arm does not fit the ring")]
     Arm(#[from] RingArmError),
 }
 
-/// Builds the ring of emulated drives (serial number = position + 1) on independent joints.
+/// Builds the ring of emulated drives (serial number = position + 1) on the chosen arm.
 pub fn build_ring(config: &EmulatorConfig) -> Result<Ring, BuildRingError> {
     if config.subdevices == 0 {
         return Err(BuildRingError::NoSubDevices);
@@ -82,8 +100,15 @@ pub fn build_ring(config: &EmulatorConfig) -> Result<Ring, BuildRingError> {
             SiiImage::servo_drive(identity, 0),
         ));
     }
-    let arm = IndependentJoints::new(devices.len(), config.inertia_kg_m2, config.damping_nm_s_rad)?;
-    Ok(Ring::new(devices, Box::new(arm))?)
+    let arm: Box<dyn ArmModel> = match &config.arm {
+        ArmChoice::Independent => Box::new(IndependentJoints::new(
+            devices.len(),
+            config.inertia_kg_m2,
+            config.damping_nm_s_rad,
+        )?),
+        ArmChoice::Halc(halc_config) => Box::new(HalcArm::from_config(halc_config)?),
+    };
+    Ok(Ring::new(devices, arm)?)
 }
 
 /// The emulator stopped with an error.

@@ -1,9 +1,9 @@
 //! The mechanics behind the drives: the arm whose joints the drives move through their gears.
 //!
 //! The seam is the whole arm ([`ArmModel`]), not one joint, because an arm's dynamics couple
-//! its joints (`M(q) qdd + C(q, qd) qd + g(q) = tau`): a later session plugs halc's arm dynamics
-//! in here. The default, [`IndependentJoints`], is one rigid joint with viscous friction per drive,
-//! `J qdd = tau - b qd`, integrated semi-implicitly. Joint `i` belongs to the drive at ring
+//! its joints (`M(q) qdd + C(q, qd) qd + g(q) = tau`); [`crate::halc_arm::HalcArm`] is halc's
+//! arm. The default, [`IndependentJoints`], is one rigid joint with viscous friction per drive,
+//! `J qdd = tau - b qd`, integrated semi-implicitly (no brake). Joint `i` belongs to the drive at ring
 //! position `i`; a joint without a drive (a SubDevice missing from the ring) gets no torque.
 
 /// The arm the drives move. Torques and states are on the joint (output) side of the gears.
@@ -12,6 +12,9 @@ pub trait ArmModel: Send {
     fn dof(&self) -> usize;
     /// Advances the arm by `dt_s` [s] under the joint torques `tau_nm` [Nm] (`dof()` of them).
     fn step(&mut self, tau_nm: &[f64], dt_s: f64);
+    /// Which joints' drives are in CiA 402 Operation enabled (`dof()` entries; a joint without a
+    /// drive is `false`), set before the `step` calls it holds for. The default ignores it.
+    fn set_drives_enabled(&mut self, _enabled: &[bool]) {}
     /// Position of joint `joint` [rad].
     fn position_rad(&self, joint: usize) -> f64;
     /// Velocity of joint `joint` [rad/s].

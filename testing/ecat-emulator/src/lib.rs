@@ -9,8 +9,8 @@
 //! The path of a frame: [`socket`] receives it, [`frame`] validates it, [`ring`] passes each
 //! datagram through every [`esc::Esc`], which uses [`fmmu`], [`sii`] and [`coe`]; behind each
 //! ESC sits a [`drive::Drive`] with its [`od`] (object dictionary) and [`cia402`] state machine;
-//! the ring owns the arm ([`joint::ArmModel`]) the drives move. [`emulator`] is the process
-//! loop, [`control`] its command channel.
+//! the ring owns the arm ([`joint::ArmModel`]) the drives move, halc's own in [`halc_arm`].
+//! [`emulator`] is the process loop, [`control`] its command channel.
 
 pub mod cia402;
 pub mod coe;
@@ -20,6 +20,7 @@ pub mod emulator;
 pub mod esc;
 pub mod fmmu;
 pub mod frame;
+pub mod halc_arm;
 pub mod joint;
 pub mod od;
 pub mod ring;

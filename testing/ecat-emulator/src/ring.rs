@@ -9,8 +9,11 @@
 //! monotonic clock of the emulator process) before every frame and at every idle tick of the
 //! emulator loop (about 1 ms), in sub-steps of at most [`MAX_STEP_NS`], with the torques the
 //! drives apply since their last process-data exchange (one exchange of latency, as in a real
-//! drive).
+//! drive). In DC synchronous operation a SYNC0 pulse handled late is integrated up to at its
+//! nominal time with the old torques, the new ones from there (a zero-order hold on the SYNC0
+//! grid). Before each interval the arm is told which joints' drives are in Operation enabled.
 
+use crate::cia402::PowerState;
 use crate::esc::{Esc, Logical};
 use crate::frame::{self, Command, FrameError, DATAGRAM_HEADER_LEN};
 use crate::joint::ArmModel;
@@ -19,6 +22,12 @@ use crate::joint::ArmModel;
 pub const MAX_STEP_NS: u64 = 1_000_000;
 /// Longest interval integrated at once [ns]; a longer gap (the emulator was stopped) is cut.
 pub const MAX_GAP_NS: u64 = 100_000_000;
+
+/// The `dt` [s] of an integration step of `ns` [ns]: the expression of halc's `SimArm`
+/// (`period_ns as f64 / 1e9`), so that a 1 ms step is bit-identical there and here.
+pub fn step_s(ns: u64) -> f64 {
+    ns as f64 / 1e9
+}
 
 /// The arm does not fit the ring.
 #[derive(Debug, thiserror::Error, Clone, Copy, PartialEq, Eq)]
@@ -46,6 +55,8 @@ pub struct Ring {
     devices: Vec<Esc>,
     arm: Box<dyn ArmModel>,
     torques_nm: Vec<f64>,
+    /// Per joint: its drive is in Operation enabled.
+    enabled: Vec<bool>,
     last_advance_ns: Option<u64>,
     /// How many SubDevices the frames reach (all, unless the cable is cut).
     reachable: usize,
@@ -78,6 +89,7 @@ impl Ring {
             devices,
             arm,
             torques_nm: vec![0.0; dof],
+            enabled: vec![false; dof],
             last_advance_ns: None,
             reachable: 0,
             counters: RingCounters::default(),
@@ -87,8 +99,29 @@ impl Ring {
         Ok(ring)
     }
 
+    /// Time passes up to `now_ns`: SYNC0 pulses due in DC synchronous operation fire at their
+    /// nominal times (the arm integrated up to there first), then the arm and every SubDevice
+    /// advance to `now_ns`.
+    fn run_until(&mut self, now_ns: u64) {
+        let mut due: Vec<(u64, usize)> = (self.devices.iter().enumerate())
+            .filter_map(|(i, d)| d.sync0_due_at(now_ns).map(|at| (at, i)))
+            .collect();
+        due.sort_unstable();
+        for (at, i) in due {
+            self.advance(at);
+            self.devices[i].tick(now_ns);
+        }
+        self.advance(now_ns);
+        for d in &mut self.devices {
+            d.tick(now_ns);
+        }
+    }
+
     /// Integrates the arm up to `now_ns` with the torques the drives apply now.
     fn advance(&mut self, now_ns: u64) {
+        if self.last_advance_ns.is_some_and(|last| now_ns < last) {
+            return;
+        }
         let Some(last) = self.last_advance_ns.replace(now_ns) else {
             return;
         };
@@ -99,9 +132,16 @@ impl Ring {
         for (tau, d) in self.torques_nm.iter_mut().zip(&self.devices) {
             *tau = d.drive().joint_torque_nm();
         }
+        for (i, enabled) in self.enabled.iter_mut().enumerate() {
+            *enabled = self
+                .devices
+                .get(i)
+                .is_some_and(|d| d.drive().power_state() == PowerState::OperationEnabled);
+        }
+        self.arm.set_drives_enabled(&self.enabled);
         while remaining > 0 {
             let step = remaining.min(MAX_STEP_NS);
-            self.arm.step(&self.torques_nm, step as f64 * 1e-9);
+            self.arm.step(&self.torques_nm, step_s(step));
             remaining -= step;
         }
         self.publish_joint_states();
@@ -155,10 +195,7 @@ impl Ring {
 
     /// Time passes without frames.
     pub fn tick(&mut self, now_ns: u64) {
-        self.advance(now_ns);
-        for d in &mut self.devices {
-            d.tick(now_ns);
-        }
+        self.run_until(now_ns);
     }
 
     /// Processes a frame in place; on success it is the frame to send back. A malformed frame
@@ -171,10 +208,7 @@ impl Ring {
                 return Err(e);
             }
         };
-        self.advance(now_ns);
-        for d in &mut self.devices {
-            d.tick(now_ns);
-        }
+        self.run_until(now_ns);
         let reachable = self.reachable;
         for d in &mut self.devices[..reachable] {
             d.begin_frame(now_ns);

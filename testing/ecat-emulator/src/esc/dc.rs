@@ -100,6 +100,19 @@ impl Esc {
         Some(next.saturating_sub(self.system_time(now_ns)))
     }
 
+    /// In DC synchronous operation, the emulator time [ns] of the latest SYNC0 pulse due by
+    /// `now_ns` that has not fired yet (its nominal time, not when it is handled).
+    pub fn sync0_due_at(&self, now_ns: u64) -> Option<u64> {
+        let next = self.sync0_next.filter(|_| self.dc_synchronous())?;
+        let now = self.system_time(now_ns);
+        if now < next {
+            return None;
+        }
+        let cycle = u64::from(get_u32(&self.mem, reg::DC_SYNC0_CYCLE)).max(1);
+        let late = (now - next) % cycle;
+        Some(now_ns.saturating_sub(late))
+    }
+
     /// Fires the SYNC0 pulse if its time has come. Returns whether it fired.
     pub(super) fn check_sync0(&mut self, now_ns: u64) -> bool {
         let Some(next) = self.sync0_next else {

@@ -377,6 +377,8 @@ type Steps = std::sync::Arc<std::sync::Mutex<Vec<(Vec<f64>, f64)>>>;
 struct RecordingArm {
     dof: usize,
     torques: Steps,
+    /// The last `set_drives_enabled`.
+    enabled: std::sync::Arc<std::sync::Mutex<Vec<bool>>>,
 }
 
 impl crate::joint::ArmModel for RecordingArm {
@@ -385,6 +387,9 @@ impl crate::joint::ArmModel for RecordingArm {
     }
     fn step(&mut self, tau_nm: &[f64], dt_s: f64) {
         self.torques.lock().unwrap().push((tau_nm.to_vec(), dt_s));
+    }
+    fn set_drives_enabled(&mut self, enabled: &[bool]) {
+        *self.enabled.lock().unwrap() = enabled.to_vec();
     }
     fn position_rad(&self, joint: usize) -> f64 {
         joint as f64
@@ -415,9 +420,11 @@ fn the_ring_integrates_the_whole_arm_with_every_drives_torque_and_leaves_extra_j
             )
         })
         .collect();
+    let enabled = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
     let arm = RecordingArm {
         dof: 3,
         torques: torques.clone(),
+        enabled: enabled.clone(),
     };
     let mut r = Ring::new(devices, Box::new(arm)).unwrap();
     assert_eq!(
@@ -456,6 +463,7 @@ fn the_ring_integrates_the_whole_arm_with_every_drives_torque_and_leaves_extra_j
     );
     // 300 and -500 per mille of 10 Nm; the third joint has no drive.
     assert_eq!(steps[0].0, [3.0, -5.0, 0.0]);
+    assert_eq!(*enabled.lock().unwrap(), [true, true, false]);
     let too_few = vec![Esc::new(
         0,
         1,
@@ -470,7 +478,11 @@ fn the_ring_integrates_the_whole_arm_with_every_drives_torque_and_leaves_extra_j
             0,
         ),
     )];
-    let small = RecordingArm { dof: 0, torques };
+    let small = RecordingArm {
+        dof: 0,
+        torques,
+        enabled,
+    };
     assert!(Ring::new(too_few, Box::new(small)).is_err());
 }
 
@@ -492,12 +504,12 @@ fn a_cut_ring_answers_only_up_to_the_cut_and_the_cut_off_subdevices_keep_running
     assert_ne!(dl(&mut r, 0x1000) & 0x0020, 0);
 }
 
-#[test]
-fn in_dc_synchronous_mode_outputs_take_effect_and_inputs_are_sampled_at_sync0() {
+/// One SubDevice at 0x1000 to OP in DC synchronous operation, SYNC0 every 1 ms from system
+/// time + 10 ms.
+fn to_op_dc_synchronous(r: &mut Ring) {
     use crate::od::WriteSource;
-    let mut r = ring(1);
-    assign_addresses(&mut r, 1);
-    to_pre_op(&mut r, 0x1000);
+    assign_addresses(r, 1);
+    to_pre_op(r, 0x1000);
     let pre_op = WriteSource::Sdo { pre_op: true };
     let drive = r.device_mut(0).unwrap().drive_mut();
     drive
@@ -505,42 +517,42 @@ fn in_dc_synchronous_mode_outputs_take_effect_and_inputs_are_sampled_at_sync0() 
         .unwrap();
     // Sync mode 2 without SYNC0 running: SAFE-OP is refused.
     one(
-        &mut r,
+        r,
         0,
         FPWR,
         fp(0x1000, 0x0810),
         sm_config(sii::PD_OUT_START, 5, 0x64, true),
     );
     one(
-        &mut r,
+        r,
         0,
         FPWR,
         fp(0x1000, 0x0818),
         sm_config(sii::PD_IN_START, 14, 0x20, true),
     );
-    request_state(&mut r, 0x1000, 4);
-    let (code, _) = one(&mut r, 0, FPRD, fp(0x1000, 0x0134), vec![0; 2]);
+    request_state(r, 0x1000, 4);
+    let (code, _) = one(r, 0, FPRD, fp(0x1000, 0x0134), vec![0; 2]);
     assert_eq!(u16::from_le_bytes([code[0], code[1]]), 0x0030);
-    request_state(&mut r, 0x1000, 0x12);
+    request_state(r, 0x1000, 0x12);
     // SYNC0 every 1 ms from system time + 10 ms.
-    let (st, _) = one(&mut r, 0, FPRD, fp(0x1000, 0x0910), vec![0; 8]);
+    let (st, _) = one(r, 0, FPRD, fp(0x1000, 0x0910), vec![0; 8]);
     let start = u64::from_le_bytes(st.try_into().unwrap()) + 10_000_000;
+    one(r, 0, FPWR, fp(0x1000, 0x0990), start.to_le_bytes().to_vec());
     one(
-        &mut r,
-        0,
-        FPWR,
-        fp(0x1000, 0x0990),
-        start.to_le_bytes().to_vec(),
-    );
-    one(
-        &mut r,
+        r,
         0,
         FPWR,
         fp(0x1000, 0x09a0),
         1_000_000u32.to_le_bytes().to_vec(),
     );
-    one(&mut r, 0, FPWR, fp(0x1000, 0x0981), vec![0x03]);
-    to_op(&mut r, 0x1000, 0, 14, 0);
+    one(r, 0, FPWR, fp(0x1000, 0x0981), vec![0x03]);
+    to_op(r, 0x1000, 0, 14, 0);
+}
+
+#[test]
+fn in_dc_synchronous_mode_outputs_take_effect_and_inputs_are_sampled_at_sync0() {
+    let mut r = ring(1);
+    to_op_dc_synchronous(&mut r);
     assert!(r.next_sync0_in(0).unwrap() > 9_000_000);
     // Outputs in one frame just after a pulse; the drive takes them at the next pulse.
     let frame = |r: &mut Ring, t: u64, cw: u16| {
@@ -574,6 +586,63 @@ fn in_dc_synchronous_mode_outputs_take_effect_and_inputs_are_sampled_at_sync0() 
         crate::cia402::PowerState::SwitchedOn
     );
     assert!(r.devices()[0].status().sync0_events >= 4);
+}
+
+#[test]
+fn a_sync0_pulse_handled_late_applies_the_new_torque_from_its_nominal_time() {
+    use crate::drive::{Drive, DriveConfig};
+    use crate::sii::{SiiIdentity, SiiImage};
+    let torques: Steps = Default::default();
+    let arm = RecordingArm {
+        dof: 1,
+        torques: torques.clone(),
+        enabled: Default::default(),
+    };
+    let id = SiiIdentity {
+        vendor_id: 1,
+        product_code: 2,
+        revision: 3,
+        serial: 1,
+    };
+    let device = Esc::new(
+        0,
+        1,
+        Drive::new(DriveConfig::default(), 1),
+        SiiImage::servo_drive(id, 0),
+    );
+    let mut r = Ring::new(vec![device], Box::new(arm)).unwrap();
+    to_op_dc_synchronous(&mut r);
+    let frame = |r: &mut Ring, t: u64, cw: u16, torque: i16| {
+        let mut pdi = vec![0u8; 19];
+        pdi[14..16].copy_from_slice(&cw.to_le_bytes());
+        pdi[16..18].copy_from_slice(&torque.to_le_bytes());
+        pdi[18] = 10;
+        one(r, t, LRW, 0, pdi);
+    };
+    // Enabled with 100 per mille (1 Nm), every pulse handled 100 us late.
+    let mut t = 10_100_000;
+    for cw in [0x00u16, 0x06, 0x07, 0x0f] {
+        frame(&mut r, t, cw, 100);
+        t += 1_000_000;
+        r.tick(t);
+    }
+    assert_eq!(r.devices()[0].drive().torque_actual_permille(), 100);
+    let pulse = t + r.next_sync0_in(t).unwrap();
+    frame(&mut r, pulse - 500_000, 0x0f, 500);
+    torques.lock().unwrap().clear();
+    // The pulse handled 400 us late: 5 Nm from the pulse on, not from its handling.
+    r.tick(pulse + 400_000);
+    let steps = torques.lock().unwrap().clone();
+    let at = |tau: f64| -> f64 {
+        steps
+            .iter()
+            .filter(|(t, _)| t[0] == tau)
+            .map(|(_, dt)| dt)
+            .sum()
+    };
+    assert!((at(1.0) - 0.5e-3).abs() < 1e-12, "{steps:?}");
+    assert!((at(5.0) - 0.4e-3).abs() < 1e-12, "{steps:?}");
+    assert_eq!(steps.last().unwrap().0, [5.0]);
 }
 
 #[test]
