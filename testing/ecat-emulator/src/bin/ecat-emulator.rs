@@ -3,12 +3,15 @@
 //! ```text
 //! ecat-emulator --interface IF [--subdevices N] [--counts-per-rev C] [--gear-ratio G]
 //!               [--rated-torque-mnm T] [--max-torque-permille M] [--inertia J] [--damping B]
+//!               [--config FILE]
 //! ```
+//! `--config FILE` (a halc config) moves halc's simulated arm; `--subdevices` then defaults to
+//! its dof and may be smaller, not larger.
 //! Logs go to stderr (`RUST_LOG`, default `info`); stdout carries `ready ...` and the answers
 //! of the control channel on stdin (see the `control` module). Exit codes: 0 stopped
 //! (SIGINT/SIGTERM/`quit`), 1 runtime error, 2 bad arguments.
 
-use halc_ecat_emulator::emulator::{self, ControlSource, EmulatorConfig};
+use halc_ecat_emulator::emulator::{self, ArmChoice, ControlSource, EmulatorConfig};
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -29,10 +32,16 @@ enum ArgsError {
     BadValue { flag: String, value: String },
     #[error("--interface is required")]
     NoInterface,
+    #[error("{0}")]
+    Config(String),
+    #[error("--subdevices {subdevices} is more than the config's {dof} joints")]
+    TooManySubDevices { subdevices: u16, dof: usize },
 }
 
 fn parse_args(args: impl Iterator<Item = String>) -> Result<EmulatorConfig, ArgsError> {
     let mut config = EmulatorConfig::default();
+    let mut subdevices = None;
+    let mut halc_config = None;
     let mut args = args.peekable();
     while let Some(flag) = args.next() {
         let mut value = || {
@@ -47,7 +56,8 @@ fn parse_args(args: impl Iterator<Item = String>) -> Result<EmulatorConfig, Args
         }
         match flag.as_str() {
             "--interface" => config.interface = value()?,
-            "--subdevices" => config.subdevices = parse(&flag, value()?)?,
+            "--subdevices" => subdevices = Some(parse(&flag, value()?)?),
+            "--config" => halc_config = Some(value()?),
             "--counts-per-rev" => config.drive.counts_per_rev = parse(&flag, value()?)?,
             "--gear-ratio" => config.drive.gear_ratio = parse(&flag, value()?)?,
             "--rated-torque-mnm" => config.drive.rated_torque_mnm = parse(&flag, value()?)?,
@@ -59,6 +69,19 @@ fn parse_args(args: impl Iterator<Item = String>) -> Result<EmulatorConfig, Args
     }
     if config.interface.is_empty() {
         return Err(ArgsError::NoInterface);
+    }
+    if let Some(path) = halc_config {
+        let halc = halc::config::Config::load(std::path::Path::new(&path))
+            .map_err(|e| ArgsError::Config(halc::error_text::error_chain_text(&e)))?;
+        let dof = halc.dof();
+        let n = subdevices.unwrap_or(u16::try_from(dof).unwrap_or(u16::MAX));
+        if usize::from(n) > dof {
+            return Err(ArgsError::TooManySubDevices { subdevices: n, dof });
+        }
+        config.subdevices = n;
+        config.arm = ArmChoice::Halc(Box::new(halc));
+    } else if let Some(n) = subdevices {
+        config.subdevices = n;
     }
     Ok(config)
 }
@@ -102,5 +125,44 @@ fn main() -> ExitCode {
             eprintln!("{msg}");
             ExitCode::from(1)
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn args(a: &[&str]) -> Result<EmulatorConfig, ArgsError> {
+        parse_args(a.iter().map(|s| s.to_string()))
+    }
+
+    const UR5: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../config/ur5.toml");
+
+    #[test]
+    fn a_halc_config_selects_halc_s_arm_with_its_dof_as_default() {
+        let c = args(&["--interface", "x", "--config", UR5]).unwrap();
+        assert_eq!(c.subdevices, 6);
+        assert!(matches!(&c.arm, ArmChoice::Halc(h) if h.dof() == 6));
+        let c = args(&["--interface", "x", "--subdevices", "5", "--config", UR5]).unwrap();
+        assert_eq!(c.subdevices, 5, "a SubDevice missing");
+        assert!(matches!(
+            args(&["--interface", "x", "--config", UR5, "--subdevices", "7"]),
+            Err(ArgsError::TooManySubDevices {
+                subdevices: 7,
+                dof: 6
+            })
+        ));
+        let c = args(&["--interface", "x", "--subdevices", "3"]).unwrap();
+        assert_eq!((c.subdevices, &c.arm), (3, &ArmChoice::Independent));
+    }
+
+    #[test]
+    fn a_config_that_does_not_load_is_an_argument_error_with_halc_s_text() {
+        let Err(ArgsError::Config(text)) =
+            args(&["--interface", "x", "--config", "/nonexistent/halc.toml"])
+        else {
+            panic!("expected a config error");
+        };
+        assert!(text.contains("/nonexistent/halc.toml"), "{text}");
     }
 }
