@@ -1,7 +1,9 @@
 //! ethercrab against the emulated ring.
 
 use crate::maindevice;
-use crate::support::{bring_up, can_run, cycle, enable_all, Emulator, Netns};
+use crate::support::{
+    bring_up, can_run, cycle, enable_all, towards_enabled, Emulator, Inputs, Netns,
+};
 use std::time::Duration;
 
 fn torque_of(i: usize) -> i16 {
@@ -251,6 +253,76 @@ fn the_emulator_refuses_bad_arguments_and_a_missing_interface() {
     let out = run(&["--interface", "lo", "--subdevices", "0"]);
     assert_eq!(out.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&out.stderr).contains("at least one SubDevice"));
+    let out = run(&["--interface", "lo", "--config", "/no/such/halc.toml"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("/no/such/halc.toml"));
+    let out = run(&["--interface", "lo", "--config", PAPER, "--subdevices", "3"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("more than the config's 2 joints"),
+        "{out:?}"
+    );
+}
+
+const PAPER: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../config/paper.toml");
+
+#[test]
+fn with_a_halc_config_the_drives_move_halc_s_arm_braked_until_every_drive_is_enabled() {
+    if !can_run("with_a_halc_config_the_drives_move_halc_s_arm_braked_until_every_drive_is_enabled")
+    {
+        return;
+    }
+    // The paper's arm starting off its resting position, so that gravity would move it.
+    let text = std::fs::read_to_string(PAPER).expect("config/paper.toml");
+    assert!(text.contains("q0_rad = [0.0, 0.0]"));
+    let path = std::env::temp_dir().join(format!("ecat-emulator-{}.toml", std::process::id()));
+    std::fs::write(
+        &path,
+        text.replace("q0_rad = [0.0, 0.0]", "q0_rad = [0.3, 0.2]"),
+    )
+    .unwrap();
+    let ns = Netns::create("halcarm");
+    let emulator = Emulator::start_with(&ns, &["--config", path.to_str().unwrap()]);
+    let _ = std::fs::remove_file(&path);
+    let md = maindevice!(&ns);
+    let counts = |q: f64| (q / std::f64::consts::TAU * 131072.0).floor() as i32;
+    futures_lite::future::block_on(async {
+        let group = bring_up(&md, 2)
+            .await
+            .expect("bring-up: 2 drives from the config's dof");
+        // Only drive 0 enabled: the whole arm stays braked at q0.
+        let mut last = vec![Inputs::default(); 2];
+        for _ in 0..60 {
+            last = cycle(&group, &md, &last, |i, s| {
+                (
+                    if i == 0 {
+                        towards_enabled(s.statusword)
+                    } else {
+                        0
+                    },
+                    0,
+                )
+            })
+            .await
+            .1;
+        }
+        assert!(last[0].operation_enabled() && !last[1].operation_enabled());
+        assert_eq!(
+            [last[0].position_counts, last[1].position_counts],
+            [counts(0.3), counts(0.2)]
+        );
+        assert_eq!(
+            [last[0].velocity_counts_s, last[1].velocity_counts_s],
+            [0, 0]
+        );
+        // Both enabled with zero torque: the brake is off and the arm falls.
+        let mut last = enable_all(&group, &md, |_| 0).await;
+        for _ in 0..200 {
+            last = cycle(&group, &md, &last, |_, _| (0x0f, 0)).await.1;
+        }
+        assert!(last[0].position_counts < counts(0.3) - 100, "{last:?}");
+    });
+    drop(emulator);
 }
 
 #[test]

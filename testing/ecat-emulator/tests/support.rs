@@ -154,6 +154,11 @@ pub struct Emulator {
 
 impl Emulator {
     pub fn start(ns: &Netns, subdevices: u16) -> Self {
+        Self::start_with(ns, &["--subdevices", &subdevices.to_string()])
+    }
+
+    /// The emulator on `ecs0` with these further arguments.
+    pub fn start_with(ns: &Netns, args: &[&str]) -> Self {
         let mut child = Command::new("ip")
             .args([
                 "netns",
@@ -161,12 +166,8 @@ impl Emulator {
                 &ns.name,
                 env!("CARGO_BIN_EXE_ecat-emulator"),
             ])
-            .args([
-                "--interface",
-                SUB_IF,
-                "--subdevices",
-                &subdevices.to_string(),
-            ])
+            .args(["--interface", SUB_IF])
+            .args(args)
             // The emulator logs to the inherited stderr: errors only, unless asked for.
             .env(
                 "RUST_LOG",
