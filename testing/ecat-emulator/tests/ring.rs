@@ -2,7 +2,7 @@
 
 use crate::maindevice;
 use crate::support::{
-    bring_up, can_run, cycle, enable_all, towards_enabled, Emulator, Inputs, Netns,
+    bring_up, can_run, cycle, emulator_binary, enable_all, towards_enabled, Emulator, Inputs, Netns,
 };
 use std::time::Duration;
 
@@ -79,7 +79,7 @@ fn discover_configure_and_drive(
 fn ethercrab_discovers_configures_and_drives_two_emulated_drives() {
     if can_run("ethercrab_discovers_configures_and_drives_two_emulated_drives") {
         let ns = Netns::create("two");
-        let emulator = Emulator::start(&ns, 2);
+        let emulator = Emulator::start(emulator_binary(), &ns, 2);
         let md = maindevice!(&ns);
         discover_configure_and_drive(&ns, emulator, md, 2);
     }
@@ -89,7 +89,7 @@ fn ethercrab_discovers_configures_and_drives_two_emulated_drives() {
 fn ethercrab_discovers_configures_and_drives_seven_emulated_drives() {
     if can_run("ethercrab_discovers_configures_and_drives_seven_emulated_drives") {
         let ns = Netns::create("seven");
-        let emulator = Emulator::start(&ns, 7);
+        let emulator = Emulator::start(emulator_binary(), &ns, 7);
         let md = maindevice!(&ns);
         discover_configure_and_drive(&ns, emulator, md, 7);
     }
@@ -101,7 +101,7 @@ fn a_missing_subdevice_is_seen_at_its_position() {
         return;
     }
     let ns = Netns::create("missing");
-    let _emulator = Emulator::start(&ns, 1);
+    let _emulator = Emulator::start(emulator_binary(), &ns, 1);
     let md = maindevice!(&ns);
     let error = futures_lite::future::block_on(bring_up(&md, 2))
         .err()
@@ -115,7 +115,7 @@ fn the_process_data_watchdog_turns_torque_off_when_the_maindevice_stops() {
         return;
     }
     let ns = Netns::create("watchdog");
-    let mut emulator = Emulator::start(&ns, 2);
+    let mut emulator = Emulator::start(emulator_binary(), &ns, 2);
     let md = maindevice!(&ns);
     futures_lite::future::block_on(async {
         let group = bring_up(&md, 2).await.expect("bring-up");
@@ -164,7 +164,7 @@ fn a_triggered_fault_shows_in_the_statusword_and_a_fault_reset_clears_it() {
         return;
     }
     let ns = Netns::create("fault");
-    let mut emulator = Emulator::start(&ns, 2);
+    let mut emulator = Emulator::start(emulator_binary(), &ns, 2);
     let md = maindevice!(&ns);
     futures_lite::future::block_on(async {
         let group = bring_up(&md, 2).await.expect("bring-up");
@@ -216,7 +216,7 @@ fn a_bad_control_command_is_answered_with_an_error() {
         return;
     }
     let ns = Netns::create("control");
-    let mut emulator = Emulator::start(&ns, 1);
+    let mut emulator = Emulator::start(emulator_binary(), &ns, 1);
     let answer = emulator.command("fault 5");
     assert_eq!(answer, ["error no SubDevice at position 5"]);
     let answer = emulator.command("jump");
@@ -282,7 +282,11 @@ fn with_a_halc_config_the_drives_move_halc_s_arm_braked_until_every_drive_is_ena
     )
     .unwrap();
     let ns = Netns::create("halcarm");
-    let emulator = Emulator::start_with(&ns, &["--config", path.to_str().unwrap()]);
+    let emulator = Emulator::start_with(
+        emulator_binary(),
+        &ns,
+        &["--config", path.to_str().unwrap()],
+    );
     let _ = std::fs::remove_file(&path);
     let md = maindevice!(&ns);
     let counts = |q: f64| (q / std::f64::consts::TAU * 131072.0).floor() as i32;
@@ -331,7 +335,7 @@ fn a_malformed_frame_is_counted_and_the_emulator_answers_on() {
         return;
     }
     let ns = Netns::create("malformed");
-    let mut emulator = Emulator::start(&ns, 1);
+    let mut emulator = Emulator::start(emulator_binary(), &ns, 1);
     // An EtherCAT frame whose datagram claims 200 bytes in a 14-byte payload.
     let mut frame = vec![0xff; 6];
     frame.extend_from_slice(&[0x10; 6]);
@@ -368,7 +372,7 @@ fn a_link_down_leaves_the_emulator_running_its_watchdog_stops_torque_and_the_rin
         return;
     }
     let ns = Netns::create("linkdown");
-    let mut emulator = Emulator::start(&ns, 2);
+    let mut emulator = Emulator::start(emulator_binary(), &ns, 2);
     let md = maindevice!(&ns);
     futures_lite::future::block_on(async {
         let group = bring_up(&md, 2).await.expect("bring-up");
@@ -432,7 +436,7 @@ fn a_cut_cable_drops_the_working_counter_and_the_ring_recovers_after_reconnect()
         return;
     }
     let ns = Netns::create("cut");
-    let mut emulator = Emulator::start(&ns, 3);
+    let mut emulator = Emulator::start(emulator_binary(), &ns, 3);
     let md = maindevice!(&ns);
     futures_lite::future::block_on(async {
         let group = bring_up(&md, 3).await.expect("bring-up");
@@ -476,7 +480,7 @@ fn ethercrab_runs_the_drives_dc_synchronous_on_sync0() {
         return;
     }
     let ns = Netns::create("dc");
-    let mut emulator = Emulator::start(&ns, 2);
+    let mut emulator = Emulator::start(emulator_binary(), &ns, 2);
     let md = maindevice!(&ns);
     futures_lite::future::block_on(async {
         let mut group = md
