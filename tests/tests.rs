@@ -36,6 +36,7 @@ mod ctl;
 mod cycle_no_alloc;
 mod docs_only_drive;
 mod drive_description;
+mod ethercat_bridge;
 mod faults_bad_command;
 mod faults_bad_state;
 mod faults_event_codes;

@@ -216,17 +216,17 @@ impl EthercatDrive {
                 return Err(self.latch(fault_code::NOT_OP | j as u32));
             }
         }
-        for j in 0..self.dof {
-            let i = self.inputs[j];
-            if PowerState::of(i.statusword).is_fault() {
-                self.detail.statusword = i.statusword;
-                // Reported while the drive reports it; not latched here (the server latches).
-                return Err(DriveFault {
-                    code: fault_code::drive(j, i.error_code),
-                });
-            }
-        }
         Ok(true)
+    }
+
+    /// The first joint whose drive is in CiA 402 Fault (or its reaction), as a fault code.
+    /// Reported while the drive reports it; not latched here (the server latches).
+    fn drive_fault(&mut self) -> Option<DriveFault> {
+        let j = (0..self.dof).find(|&j| PowerState::of(self.inputs[j].statusword).is_fault())?;
+        self.detail.statusword = self.inputs[j].statusword;
+        Some(DriveFault {
+            code: fault_code::drive(j, self.inputs[j].error_code),
+        })
     }
 
     fn latch(&mut self, code: u32) -> DriveFault {
@@ -424,7 +424,11 @@ impl Drive for EthercatDrive {
             let _ = self.exchange(&[0.0; MAX_DOF]);
             return Err(DriveFault { code });
         }
-        self.exchange(tau).map(drop)
+        self.exchange(tau)?;
+        match self.drive_fault() {
+            Some(fault) => Err(fault),
+            None => Ok(()),
+        }
     }
 
     fn enable(&mut self) -> Result<(), DriveFault> {
@@ -492,8 +496,8 @@ impl Drive for EthercatDrive {
             c if c & 0xff00_0000 == fault_code::DRIVE => {
                 let j = ((c >> 16) & 0xff) as usize;
                 let error = (c & 0xffff) as u16;
-                let (n, pos, addr) = joint_of(j);
-                write!(out, "joint {n} (SubDevice {pos}, {addr:#06x}): CiA 402 fault, error code {error:#06x}")?;
+                let (n, pos, _) = joint_of(j);
+                write!(out, "joint {n} (SubDevice {pos}): error {error:#06x}")?;
                 if let Some(name) = error_code_name(error) {
                     write!(out, " ({name})")?;
                 }

@@ -1,0 +1,437 @@
+//! The EtherCAT bridge (`halc-ethercat`) against emulated CiA 402 drives (`ecat-emulator` with
+//! halc's paper arm behind them) on a veth pair in a network namespace: conformance, the
+//! paper's experiment against `halc sim`, and the faults (a drive fault and its reset, link
+//! down, the bridge killed, a SubDevice missing). Needs root; without it each test prints
+//! `SKIP ...` and passes.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use halc::config::Config;
+use halc::record::{EventCode, LogReader};
+use halc_ecat_emulator::rig::{can_run, Emulator, Netns, MAIN_IF};
+
+use crate::support::{
+    assert_exit, halc, json_stdout, output_within, signal, timing_lock, unique_robot, wait_status,
+    write_config,
+};
+
+/// `ecat-emulator` and `halc-ethercat`, next to `halc`.
+fn bin(name: &str) -> PathBuf {
+    crate::support::halc_path().with_file_name(name)
+}
+
+fn bus_config() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("config/ethercat-emulated.toml")
+}
+
+/// A namespace, the emulated drives (`emulator_args` added) and a config for a unique robot.
+struct Rig {
+    ns: Netns,
+    emulator: Emulator,
+    dir: tempfile::TempDir,
+    robot: String,
+    config: PathBuf,
+}
+
+fn rig(tag: &str, emulator_args: &[&str], edit: impl FnOnce(&mut Config)) -> Rig {
+    let dir = tempfile::tempdir().unwrap();
+    let robot = unique_robot(tag);
+    let config = write_config(dir.path(), "cfg", &robot, edit);
+    let ns = Netns::create(tag);
+    let mut args = vec![
+        "--config",
+        config.to_str().unwrap(),
+        "--max-torque-permille",
+        "5000",
+    ];
+    args.extend_from_slice(emulator_args);
+    let emulator = Emulator::start_with(&bin("ecat-emulator"), &ns, &args);
+    Rig {
+        ns,
+        emulator,
+        dir,
+        robot,
+        config,
+    }
+}
+
+impl Rig {
+    /// The bridge in the namespace, logging to `<dir>/bridge-ethercat.mcap`, stderr to a file.
+    fn bridge(&self) -> Child {
+        let err = std::fs::File::create(self.dir.path().join("bridge.err")).unwrap();
+        Command::new("ip")
+            .args(["netns", "exec", &self.ns.name])
+            .arg(bin("halc-ethercat"))
+            .arg("--config")
+            .arg(&self.config)
+            .arg("--bus")
+            .arg(bus_config())
+            .arg("--out-dir")
+            .arg(self.dir.path())
+            .args(["--log-name", "bridge"])
+            .env("RUST_LOG", "info,ethercrab=warn,ethercrab::pdu_loop=off")
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(err)
+            .spawn()
+            .expect("start halc-ethercat")
+    }
+
+    fn bridge_stderr(&self) -> String {
+        std::fs::read_to_string(self.dir.path().join("bridge.err")).unwrap_or_default()
+    }
+
+    /// Starts the bridge and waits until it serves.
+    fn serving_bridge(&self) -> Child {
+        let mut child = self.bridge();
+        let deadline = Instant::now() + Duration::from_secs(30);
+        while !self.bridge_stderr().contains("serving") {
+            if let Ok(Some(status)) = child.try_wait() {
+                panic!("the bridge exited ({status}):\n{}", self.bridge_stderr());
+            }
+            assert!(
+                Instant::now() < deadline,
+                "bridge not serving:\n{}",
+                self.bridge_stderr()
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        child
+    }
+
+    /// `halc run` against the bridge.
+    fn controller(&self, extra: &[&str]) -> Command {
+        let mut cmd = halc();
+        cmd.arg("run")
+            .arg("--config")
+            .arg(&self.config)
+            .arg("--out-dir")
+            .arg(self.dir.path())
+            .args(extra);
+        cmd
+    }
+
+    /// Stops the bridge in order; its exit status must be 0 within 10 s.
+    fn stop_bridge(&self, mut bridge: Child) {
+        signal(&bridge, libc::SIGINT);
+        let status = wait_status(&mut bridge, Duration::from_secs(10));
+        assert_eq!(
+            status.and_then(|s| s.code()),
+            Some(0),
+            "bridge did not stop in order:\n{}",
+            self.bridge_stderr()
+        );
+    }
+
+    fn bridge_log(&self) -> LogReader {
+        LogReader::open(self.dir.path().join("bridge-ethercat.mcap")).expect("bridge log")
+    }
+
+    /// The emulator's `status` of drive `i` once `done` holds for it (within `within`).
+    fn drive_status_when(
+        &mut self,
+        i: usize,
+        within: Duration,
+        done: impl Fn(&std::collections::HashMap<String, String>) -> bool,
+    ) -> std::collections::HashMap<String, String> {
+        let deadline = Instant::now() + within;
+        loop {
+            let s = self.emulator.status().swap_remove(i);
+            if done(&s) || Instant::now() > deadline {
+                return s;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+}
+
+fn num(s: &std::collections::HashMap<String, String>, key: &str) -> i64 {
+    let v = &s[key];
+    v.strip_prefix("0x")
+        .map(|h| i64::from_str_radix(h, 16).unwrap())
+        .unwrap_or_else(|| v.parse().unwrap())
+}
+
+fn stderr(out: &std::process::Output) -> String {
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+#[test]
+fn a_subdevice_missing_at_start_up_is_named_and_the_bridge_exits_1() {
+    if !can_run("a_subdevice_missing_at_start_up_is_named_and_the_bridge_exits_1") {
+        return;
+    }
+    let rig = rig("ecmiss", &["--subdevices", "1"], |_| {});
+    let mut bridge = rig.bridge();
+    let status = wait_status(&mut bridge, Duration::from_secs(30)).expect("the bridge exits");
+    assert_eq!(status.code(), Some(1), "{}", rig.bridge_stderr());
+    let err = rig.bridge_stderr();
+    assert!(
+        err.contains(&format!(
+            "SubDevice missing: joint 2 is driven by the SubDevice at position 1, but the ring on {MAIN_IF} has 1 SubDevice(s)"
+        )),
+        "{err}"
+    );
+}
+
+#[test]
+fn conformance_passes_through_the_bridge_and_its_log_has_every_periods_fieldbus_words() {
+    if !can_run(
+        "conformance_passes_through_the_bridge_and_its_log_has_every_periods_fieldbus_words",
+    ) {
+        return;
+    }
+    let _timing = timing_lock();
+    let rig = rig("ecconf", &[], |_| {});
+    let bridge = rig.serving_bridge();
+    let mut cmd = halc();
+    cmd.args(["conformance", "--robot", &rig.robot]);
+    let out = output_within(cmd, Duration::from_secs(120));
+    assert_exit(&out, 0);
+    let report = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        report.contains("PASS: 10 passed, 0 failed, 0 skipped"),
+        "{report}"
+    );
+    assert!(report.contains("drive 'ethercat'"), "{report}");
+    rig.stop_bridge(bridge);
+
+    let log = rig.bridge_log();
+    let cycles = log.plant_cycles().unwrap();
+    assert!(
+        cycles.len() > 1000,
+        "{} periods: {:?}",
+        cycles.len(),
+        log.report()
+    );
+    assert!(cycles.iter().all(|c| c.has_fieldbus));
+    let answered = cycles
+        .iter()
+        .filter(|c| c.fieldbus.working_counter == 6)
+        .count();
+    assert!(
+        cycles
+            .iter()
+            .all(|c| c.fieldbus.expected_working_counter == 6
+                && matches!(c.fieldbus.working_counter, 0 | 6)),
+        "3 per drive (LRW read + write) or a lost exchange"
+    );
+    assert!(
+        answered * 100 > cycles.len() * 95,
+        "{answered} of {} answered",
+        cycles.len()
+    );
+    // The conformance's enabled phases: both drives in Operation enabled (0x6041 & 0x6f =
+    // 0x27), in OP, with the torque sent in per mille of the rated 10 Nm.
+    let enabled: Vec<_> = cycles
+        .iter()
+        .filter(|c| c.fieldbus.statusword[..2].iter().all(|&s| s & 0x6f == 0x27))
+        .collect();
+    assert!(enabled.len() > 100, "{} periods enabled", enabled.len());
+    assert!(enabled.iter().all(|c| c.fieldbus.al_status[..2] == [8, 8]));
+    assert!(enabled
+        .iter()
+        .any(|c| c.fieldbus.target_torque[0] == 10 && c.fieldbus.controlword[0] == 0x0f));
+    let clamped = enabled
+        .iter()
+        .any(|c| c.fieldbus.target_torque[..2] == [5000, -5000]);
+    assert!(clamped, "the clamp check's 50 Nm as 5000 per mille");
+}
+
+/// The paper's per-period figures through controller -> iceoryx2 -> bridge -> veth -> emulated
+/// drives against `halc sim` of the same config (`config/paper-ethercat.toml`'s gains).
+#[test]
+fn the_paper_experiment_through_the_bridge_agrees_with_halc_sim() {
+    if !can_run("the_paper_experiment_through_the_bridge_agrees_with_halc_sim") {
+        return;
+    }
+    let _timing = timing_lock();
+    let rig = rig("ecpaper", &[], |c| {
+        c.controller.k = vec![1.0, 1.0];
+        c.controller.k_l = vec![0.9, 0.9];
+        c.run.duration_s = 8.0;
+    });
+    let bridge = rig.serving_bridge();
+    let out = output_within(
+        rig.controller(&["--json", "--no-record"]),
+        Duration::from_secs(60),
+    );
+    rig.stop_bridge(bridge);
+    assert_exit(&out, 0);
+    let through = json_stdout(&out);
+    let mut cmd = halc();
+    cmd.arg("sim")
+        .arg("--config")
+        .arg(&rig.config)
+        .arg("--json");
+    let sim = json_stdout(&output_within(cmd, Duration::from_secs(60)));
+    for j in 0..2 {
+        let periods = |v: &serde_json::Value| -> Vec<f64> {
+            v["joints"][j]["periods"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|p| p["max_abs_error"].as_f64().unwrap())
+                .collect()
+        };
+        let (a, b) = (periods(&through), periods(&sim));
+        assert_eq!(a.len(), b.len());
+        // The whole periods (the first three): within 5 % of halc sim. The quantisation (2 pi /
+        // 131072 rad, 0.01 Nm) and one period of fieldbus delay explain differences of ~1 %.
+        for (k, (x, y)) in a.iter().zip(&b).take(3).enumerate() {
+            if k == 2 && j == 0 {
+                continue; // joint 1's third period [8, 12) s is not whole in an 8 s run
+            }
+            assert!(
+                (x - y).abs() <= 0.05 * y,
+                "joint {} period {k}: {x} through the bridge, {y} in halc sim",
+                j + 1
+            );
+        }
+    }
+}
+
+#[test]
+fn a_drive_fault_stops_the_controller_naming_the_error_code_and_a_new_run_resets_and_re_enables() {
+    if !can_run("a_drive_fault_stops_the_controller_naming_the_error_code_and_a_new_run_resets_and_re_enables") {
+        return;
+    }
+    let _timing = timing_lock();
+    let mut rig = rig("ecfault", &[], |c| {
+        c.controller.k = vec![1.0, 1.0];
+        c.controller.k_l = vec![0.9, 0.9];
+        c.run.duration_s = 30.0;
+    });
+    let bridge = rig.serving_bridge();
+    let mut run = rig.controller(&["--no-record"]);
+    run.stdout(Stdio::piped()).stderr(Stdio::piped());
+    let controller = run.spawn().unwrap();
+    std::thread::sleep(Duration::from_secs(2));
+    assert_eq!(rig.emulator.command("fault 1 0x2310").last().unwrap(), "ok");
+    let out = crate::support::wait_output(controller, Duration::from_secs(10));
+    assert_exit(&out, 1);
+    assert!(stderr(&out).contains("DRIVE_FAULT"), "{}", stderr(&out));
+    let s = rig.drive_status_when(1, Duration::ZERO, |_| true);
+    assert_eq!(num(&s, "error_code"), 0x2310);
+    assert_eq!(num(&s, "torque_permille"), 0);
+
+    // A new controller run resets the fault (FAULT_RESET: the bridge's fault reset edge) and
+    // enables again.
+    let out = output_within(
+        rig.controller(&["--no-record", "--duration", "2"]),
+        Duration::from_secs(60),
+    );
+    assert_exit(&out, 0);
+    rig.stop_bridge(bridge);
+    let log = rig.bridge_log();
+    let fault = log
+        .events()
+        .iter()
+        .find(|e| e.code() == Some(EventCode::PlantFault))
+        .expect("a drive fault event");
+    assert_eq!(
+        fault.text(),
+        "joint 2 (SubDevice 1): error 0x2310 (continuous over-current): torque off until FAULT_RESET"
+    );
+    assert!(log
+        .events()
+        .iter()
+        .any(|e| e.code() == Some(EventCode::FaultReset)));
+}
+
+#[test]
+fn link_down_mid_run_is_reported_within_a_few_cycles_and_the_drives_watchdog_turns_torque_off() {
+    if !can_run("link_down_mid_run_is_reported_within_a_few_cycles_and_the_drives_watchdog_turns_torque_off") {
+        return;
+    }
+    let _timing = timing_lock();
+    let mut rig = rig("eclink", &[], |c| {
+        c.controller.k = vec![1.0, 1.0];
+        c.controller.k_l = vec![0.9, 0.9];
+        c.run.duration_s = 30.0;
+    });
+    let bridge = rig.serving_bridge();
+    let mut run = rig.controller(&["--no-record"]);
+    run.stdout(Stdio::piped()).stderr(Stdio::piped());
+    let controller = run.spawn().unwrap();
+    std::thread::sleep(Duration::from_secs(2));
+    let before = rig.drive_status_when(0, Duration::ZERO, |_| true);
+    assert_ne!(
+        num(&before, "torque_permille"),
+        0,
+        "the controller drives joint 1"
+    );
+    let down_ns = halc::contract::monotonic_now_ns();
+    let ip = Command::new("ip")
+        .args(["-n", &rig.ns.name, "link", "set", MAIN_IF, "down"])
+        .status()
+        .unwrap();
+    assert!(ip.success());
+    let out = crate::support::wait_output(controller, Duration::from_secs(10));
+    assert_exit(&out, 1);
+    assert!(stderr(&out).contains("DRIVE_FAULT"), "{}", stderr(&out));
+    // The drives see no frames: their process data watchdog (100 ms) turns torque off.
+    for i in 0..2 {
+        let s = rig.drive_status_when(i, Duration::from_secs(2), |s| {
+            num(s, "watchdog_expirations") >= 1 && num(s, "torque_permille") == 0
+        });
+        assert!(num(&s, "watchdog_expirations") >= 1, "{s:?}");
+        assert_eq!(num(&s, "torque_permille"), 0, "{s:?}");
+    }
+    // Nothing hangs: the bridge stops in order with the link still down.
+    rig.stop_bridge(bridge);
+    let log = rig.bridge_log();
+    let fault = log
+        .events()
+        .iter()
+        .find(|e| e.code() == Some(EventCode::PlantFault))
+        .expect("a fault event");
+    assert!(
+        fault.text().starts_with("EtherCAT: link down"),
+        "{}",
+        fault.text()
+    );
+    let after_ms = (fault.stamp_ns.saturating_sub(down_ns)) as f64 / 1e6;
+    assert!(
+        after_ms < 100.0,
+        "reported {after_ms} ms after the link went down"
+    );
+}
+
+#[test]
+fn a_killed_bridge_leaves_the_drives_torque_off_by_their_own_watchdog() {
+    if !can_run("a_killed_bridge_leaves_the_drives_torque_off_by_their_own_watchdog") {
+        return;
+    }
+    let _timing = timing_lock();
+    let mut rig = rig("eckill", &[], |c| {
+        c.controller.k = vec![1.0, 1.0];
+        c.controller.k_l = vec![0.9, 0.9];
+        c.run.duration_s = 30.0;
+    });
+    let mut bridge = rig.serving_bridge();
+    let mut run = rig.controller(&["--no-record"]);
+    run.stdout(Stdio::piped()).stderr(Stdio::piped());
+    let controller = run.spawn().unwrap();
+    std::thread::sleep(Duration::from_secs(2));
+    let before = rig.drive_status_when(0, Duration::ZERO, |_| true);
+    assert_ne!(
+        num(&before, "torque_permille"),
+        0,
+        "the controller drives joint 1"
+    );
+    // `ip netns exec` execs the bridge: the child is the bridge itself.
+    signal(&bridge, libc::SIGKILL);
+    let _ = bridge.wait();
+    for i in 0..2 {
+        let s = rig.drive_status_when(i, Duration::from_secs(2), |s| {
+            num(s, "watchdog_expirations") >= 1 && num(s, "torque_permille") == 0
+        });
+        assert!(num(&s, "watchdog_expirations") >= 1, "{s:?}");
+        assert_eq!(num(&s, "torque_permille"), 0, "{s:?}");
+    }
+    let out = crate::support::wait_output(controller, Duration::from_secs(10));
+    assert_exit(&out, 1);
+}
