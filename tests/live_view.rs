@@ -44,7 +44,13 @@ const CONTROLLER_TOPICS: [&str; 6] = [
     "/controller/events",
     "/controller/changes",
 ];
-const PLANT_TOPICS: [&str; 3] = ["/plant/state", "/plant/timing", "/plant/events"];
+// `/plant/fieldbus` is advertised by every drive (messages only from a fieldbus drive).
+const PLANT_TOPICS: [&str; 4] = [
+    "/plant/state",
+    "/plant/timing",
+    "/plant/fieldbus",
+    "/plant/events",
+];
 
 /// A loopback port whose next port is free too (the controller's and the plant's).
 pub(crate) fn free_port_pair() -> u16 {

@@ -2,7 +2,8 @@
 
 use crate::maindevice;
 use crate::support::{
-    bring_up, can_run, cycle, emulator_binary, enable_all, towards_enabled, Emulator, Inputs, Netns,
+    bring_up, can_run, cycle, emulator_binary, enable_all, towards_enabled, Emulator, Inputs,
+    Netns, PowerStates,
 };
 use std::time::Duration;
 
@@ -55,7 +56,7 @@ fn discover_configure_and_drive(
         );
         for (i, s) in last.iter().enumerate() {
             assert!(s.operation_enabled(), "drive {i}: {s:?}");
-            assert_eq!(s.torque_permille, torque_of(i), "drive {i} torque actual");
+            assert_eq!(s.torque_actual, torque_of(i), "drive {i} torque actual");
             let moved = s.position_counts - start[i];
             if torque_of(i) > 0 {
                 assert!(
@@ -125,7 +126,7 @@ fn the_process_data_watchdog_turns_torque_off_when_the_maindevice_stops() {
                 .await
                 .1;
         }
-        assert!(last.iter().all(|s| s.torque_permille != 0));
+        assert!(last.iter().all(|s| s.torque_actual != 0));
         // The MainDevice sets a 30 ms process data watchdog (300 x 100 us), as the bridge will,
         // then stops sending for 60 ms: the 100 ms default would not have expired yet.
         for sd in group.iter(&md) {
@@ -153,7 +154,7 @@ fn the_process_data_watchdog_turns_torque_off_when_the_maindevice_stops() {
         for s in &now {
             assert!(s.fault(), "{s:?}");
             assert_eq!(s.error_code, 0x8130);
-            assert_eq!(s.torque_permille, 0);
+            assert_eq!(s.torque_actual, 0);
         }
     });
 }
@@ -180,13 +181,13 @@ fn a_triggered_fault_shows_in_the_statusword_and_a_fault_reset_clears_it() {
         }
         assert!(seen, "fault not seen: {last:?}");
         assert_eq!(last[1].error_code, 0x2310);
-        assert_eq!(last[1].torque_permille, 0);
+        assert_eq!(last[1].torque_actual, 0);
         assert!(
             last[0].operation_enabled(),
             "the other drive runs on: {:?}",
             last[0]
         );
-        assert_eq!(last[0].torque_permille, 100);
+        assert_eq!(last[0].torque_actual, 100);
         // Enable operation does not clear a fault; the rising edge of bit 7 does.
         last = cycle(&group, &md, &last, |_, _| (0x0f, 100)).await.1;
         assert!(last[1].fault());
@@ -206,7 +207,7 @@ fn a_triggered_fault_shows_in_the_statusword_and_a_fault_reset_clears_it() {
         );
         assert_eq!(last[1].error_code, 0);
         let last = enable_all(&group, &md, |_| 100).await;
-        assert_eq!(last[1].torque_permille, 100, "re-enabled");
+        assert_eq!(last[1].torque_actual, 100, "re-enabled");
     });
 }
 
@@ -537,7 +538,7 @@ fn ethercrab_runs_the_drives_dc_synchronous_on_sync0() {
         let (enabled_at, first) = start.expect("drives enabled");
         assert!(enabled_at < 100, "enabled after {enabled_at} cycles");
         for (i, s) in last.iter().enumerate() {
-            assert_eq!(s.torque_permille, torque_of(i));
+            assert_eq!(s.torque_actual, torque_of(i));
             let moved = s.position_counts - first[i].position_counts;
             assert_eq!(
                 moved.signum(),

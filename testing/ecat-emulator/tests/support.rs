@@ -7,6 +7,7 @@ use ethercrab::{
     DefaultLock, MainDevice, MainDeviceConfig, PduRx, PduTx, SubDeviceGroup, Timeouts,
 };
 pub use halc_ecat_emulator::rig::{wait_until_up, Emulator, Netns, MAIN_IF, SUB_IF};
+use halc_ethercat::cia402::{next_controlword, PowerState, Target};
 use std::os::fd::AsRawFd;
 use std::time::Duration;
 
@@ -96,44 +97,28 @@ macro_rules! maindevice {
     }};
 }
 
-/// Inputs of one drive (default TxPDO).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub struct Inputs {
-    pub statusword: u16,
-    pub position_counts: i32,
-    pub velocity_counts_s: i32,
-    pub torque_permille: i16,
-    pub error_code: u16,
+/// Inputs of one drive (the bridge's TxPDO and its decoding).
+pub use halc_ethercat::pdo::Inputs;
+
+/// The CiA 402 states the tests look for, from the bridge's decoding of the statusword.
+pub trait PowerStates {
+    fn operation_enabled(&self) -> bool;
+    fn fault(&self) -> bool;
 }
 
-impl Inputs {
-    pub fn decode(b: &[u8]) -> Self {
-        Self {
-            statusword: u16::from_le_bytes([b[0], b[1]]),
-            position_counts: i32::from_le_bytes([b[2], b[3], b[4], b[5]]),
-            velocity_counts_s: i32::from_le_bytes([b[6], b[7], b[8], b[9]]),
-            torque_permille: i16::from_le_bytes([b[10], b[11]]),
-            error_code: u16::from_le_bytes([b[12], b[13]]),
-        }
+impl PowerStates for Inputs {
+    fn operation_enabled(&self) -> bool {
+        PowerState::of(self.statusword) == PowerState::OperationEnabled
     }
 
-    pub fn operation_enabled(&self) -> bool {
-        self.statusword & 0x6f == 0x27
-    }
-
-    pub fn fault(&self) -> bool {
-        self.statusword & 0x4f == 0x08
+    fn fault(&self) -> bool {
+        PowerState::of(self.statusword) == PowerState::Fault
     }
 }
 
-/// The controlword that moves a drive one step towards Operation enabled (no fault reset).
+/// The controlword that moves a drive one step towards Operation enabled (the bridge's).
 pub fn towards_enabled(statusword: u16) -> u16 {
-    match statusword {
-        s if s & 0x4f == 0x40 => 0x06,
-        s if s & 0x6f == 0x21 => 0x07,
-        s if s & 0x6f == 0x23 || s & 0x6f == 0x27 => 0x0f,
-        _ => 0x00,
-    }
+    next_controlword(statusword, Target::Enabled, 0)
 }
 
 /// Process data watchdog the tests run with unless they test it: 500 ms (5000 x 100 us), long
@@ -275,7 +260,7 @@ pub async fn enable_all(
         .await;
         assert_eq!(wkc as usize, 3 * group.len(), "working counter");
         last = now;
-        if last.iter().all(Inputs::operation_enabled) {
+        if last.iter().all(PowerStates::operation_enabled) {
             return last;
         }
     }
