@@ -26,6 +26,16 @@ fn bus_config() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("config/ethercat-emulated.toml")
 }
 
+/// The bridge process; killed on drop, so a failed test leaves no bridge behind.
+struct Bridge(Child);
+
+impl Drop for Bridge {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
 /// A namespace, the emulated drives (`emulator_args` added) and a config for a unique robot.
 struct Rig {
     ns: Netns,
@@ -59,7 +69,7 @@ fn rig(tag: &str, emulator_args: &[&str], edit: impl FnOnce(&mut Config)) -> Rig
 
 impl Rig {
     /// The bridge in the namespace, logging to `<dir>/bridge-ethercat.mcap`, stderr to a file.
-    fn bridge(&self) -> Child {
+    fn bridge(&self) -> Bridge {
         let err = std::fs::File::create(self.dir.path().join("bridge.err")).unwrap();
         Command::new("ip")
             .args(["netns", "exec", &self.ns.name])
@@ -76,6 +86,7 @@ impl Rig {
             .stdout(Stdio::null())
             .stderr(err)
             .spawn()
+            .map(Bridge)
             .expect("start halc-ethercat")
     }
 
@@ -84,11 +95,11 @@ impl Rig {
     }
 
     /// Starts the bridge and waits until it serves.
-    fn serving_bridge(&self) -> Child {
-        let mut child = self.bridge();
+    fn serving_bridge(&self) -> Bridge {
+        let mut bridge = self.bridge();
         let deadline = Instant::now() + Duration::from_secs(30);
         while !self.bridge_stderr().contains("serving") {
-            if let Ok(Some(status)) = child.try_wait() {
+            if let Ok(Some(status)) = bridge.0.try_wait() {
                 panic!("the bridge exited ({status}):\n{}", self.bridge_stderr());
             }
             assert!(
@@ -98,7 +109,7 @@ impl Rig {
             );
             std::thread::sleep(Duration::from_millis(20));
         }
-        child
+        bridge
     }
 
     /// `halc run` against the bridge.
@@ -114,9 +125,9 @@ impl Rig {
     }
 
     /// Stops the bridge in order; its exit status must be 0 within 10 s.
-    fn stop_bridge(&self, mut bridge: Child) {
-        signal(&bridge, libc::SIGINT);
-        let status = wait_status(&mut bridge, Duration::from_secs(10));
+    fn stop_bridge(&self, mut bridge: Bridge) {
+        signal(&bridge.0, libc::SIGINT);
+        let status = wait_status(&mut bridge.0, Duration::from_secs(10));
         assert_eq!(
             status.and_then(|s| s.code()),
             Some(0),
@@ -148,7 +159,7 @@ impl Rig {
 }
 
 /// A rig with the bridge serving and `halc run` (paper-ethercat gains, 30 s) 2 s into its run.
-fn running(tag: &str) -> (Rig, Child, Child) {
+fn running(tag: &str) -> (Rig, Bridge, Child) {
     let rig = rig(tag, &[], |c| {
         c.controller.k = vec![1.0, 1.0];
         c.controller.k_l = vec![0.9, 0.9];
@@ -180,7 +191,7 @@ fn a_subdevice_missing_at_start_up_is_named_and_the_bridge_exits_1() {
     }
     let rig = rig("ecmiss", &["--subdevices", "1"], |_| {});
     let mut bridge = rig.bridge();
-    let status = wait_status(&mut bridge, Duration::from_secs(30)).expect("the bridge exits");
+    let status = wait_status(&mut bridge.0, Duration::from_secs(30)).expect("the bridge exits");
     assert_eq!(status.code(), Some(1), "{}", rig.bridge_stderr());
     let err = rig.bridge_stderr();
     assert!(
@@ -307,8 +318,8 @@ fn the_paper_experiment_through_the_bridge_agrees_with_halc_sim() {
 }
 
 #[test]
-fn a_drive_fault_stops_the_controller_and_the_log_names_the_joint_and_error_code() {
-    if !can_run("a_drive_fault_stops_the_controller_and_the_log_names_the_joint_and_error_code") {
+fn a_drive_fault_stops_the_controller_naming_the_error_code_and_a_new_run_resets_and_re_enables() {
+    if !can_run("a_drive_fault_stops_the_controller_naming_the_error_code_and_a_new_run_resets_and_re_enables") {
         return;
     }
     let _timing = timing_lock();
@@ -321,9 +332,29 @@ fn a_drive_fault_stops_the_controller_and_the_log_names_the_joint_and_error_code
     assert_eq!(num(&s, "error_code"), 0x2310);
     assert_eq!(num(&s, "torque_permille"), 0);
 
-    // Not checked yet: a new controller run resetting the fault and enabling again (the bridge's
-    // fault reset edge). It passed once and then failed: the reset left DRIVE_FAULT latched;
-    // under investigation (docs/drive-ethercat.md, issue 16).
+    // A new controller run resets the fault (FAULT_RESET: the bridge's fault reset edge) and
+    // enables again.
+    let out = output_within(
+        rig.controller(&["--no-record", "--duration", "2"]),
+        Duration::from_secs(60),
+    );
+    if out.status.code() != Some(0) {
+        let status = rig.emulator.status();
+        rig.stop_bridge(bridge);
+        let events: Vec<String> = rig
+            .bridge_log()
+            .events()
+            .iter()
+            .map(|e| format!("{} {:?} {}", e.cycle, e.code(), e.text()))
+            .collect();
+        panic!(
+            "reset run failed:\n{}\nbridge events:\n{}\ndrives: {status:?}",
+            stderr(&out),
+            events.join("\n")
+        );
+    }
+    let s = rig.drive_status_when(1, Duration::ZERO, |_| true);
+    assert_eq!(num(&s, "error_code"), 0, "the fault was reset");
     rig.stop_bridge(bridge);
     let log = rig.bridge_log();
     let fault = log
@@ -335,6 +366,10 @@ fn a_drive_fault_stops_the_controller_and_the_log_names_the_joint_and_error_code
         fault.text(),
         "joint 2 (SubDevice 1): error 0x2310 (continuous over-current): torque off until FAULT_RESET"
     );
+    assert!(log
+        .events()
+        .iter()
+        .any(|e| e.code() == Some(EventCode::FaultReset)));
 }
 
 #[test]
@@ -401,8 +436,8 @@ fn a_killed_bridge_leaves_the_drives_torque_off_by_their_own_watchdog() {
         "the controller drives joint 1"
     );
     // `ip netns exec` execs the bridge: the child is the bridge itself.
-    signal(&bridge, libc::SIGKILL);
-    let _ = bridge.wait();
+    signal(&bridge.0, libc::SIGKILL);
+    let _ = bridge.0.wait();
     for i in 0..2 {
         let s = rig.drive_status_when(i, Duration::from_secs(2), |s| {
             num(s, "watchdog_expirations") >= 1 && num(s, "torque_permille") == 0

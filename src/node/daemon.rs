@@ -33,7 +33,7 @@
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use serde::Serialize;
 use thiserror::Error;
@@ -456,12 +456,23 @@ fn reset_latched_faults(
     let mut reset = cycle.fault_reset(first.seq);
     reset.stamp_ns = crate::rt::monotonic_now_ns();
     endpoint.publish_command(&reset)?;
-    let next = endpoint
-        .wait_for_state(timeout)?
-        .ok_or_else(|| ControllerError::NoFirstState {
-            robot: robot.to_owned(),
-            waited_ms: timeout.as_millis(),
-        })?;
+    // The state that answers the reset: a free-running drive may publish one or more states
+    // from ticks that had not received it yet (their `last_command_seq` is an earlier
+    // command's, possibly an earlier run's, whose numbers may be higher).
+    let deadline = Instant::now() + timeout;
+    let next = loop {
+        let left = deadline.saturating_duration_since(Instant::now());
+        let state =
+            endpoint
+                .wait_for_state(left)?
+                .ok_or_else(|| ControllerError::NoFirstState {
+                    robot: robot.to_owned(),
+                    waited_ms: timeout.as_millis(),
+                })?;
+        if state.last_command_seq == reset.seq || left.is_zero() {
+            break state;
+        }
+    };
     if next.status.intersects(StatusWord::FAULT_MASK) {
         let torque_off = cycle.torque_off(next.seq);
         let _ = endpoint.publish_command(&torque_off);
