@@ -448,3 +448,64 @@ fn a_killed_bridge_leaves_the_drives_torque_off_by_their_own_watchdog() {
     let out = crate::support::wait_output(controller, Duration::from_secs(10));
     assert_exit(&out, 1);
 }
+
+/// The bridge's cycle (`Drive::write` + `Drive::read`: one exchange) and its enable and
+/// disable allocate and free nothing, run in this process on the emulated ring.
+#[test]
+fn the_bridges_exchange_enable_and_disable_allocate_nothing() {
+    use halc::drive::{CycleTime, Drive};
+    if !can_run("the_bridges_exchange_enable_and_disable_allocate_nothing") {
+        return;
+    }
+    let rig = rig("ecalloc", &[], |_| {});
+    let ns = rig.ns.name.clone();
+    let counted = std::thread::spawn(move || {
+        halc_ecat_emulator::rig::enter_namespace(&ns);
+        let period = Duration::from_millis(1);
+        let bus = halc_ethercat::BusConfig::load(&bus_config()).expect("bus config");
+        let ring = halc_ethercat::bring_up(&bus, period).expect("ring up");
+        let mut drive =
+            halc_ethercat::EthercatDrive::new(ring, &bus, period).expect("first exchange");
+        let time = CycleTime {
+            now_ns: 0,
+            period_ns: 1_000_000,
+        };
+        let (mut q, mut qd) = ([0.0; 2], [0.0; 2]);
+        let mut cycle = |drive: &mut halc_ethercat::EthercatDrive, tau: [f64; 2]| {
+            drive.write(&time, &tau).expect("exchange");
+            drive.read(&time, &mut q, &mut qd).expect("state");
+            std::thread::sleep(period);
+        };
+        // Warm-up: every path once (lazy statics, the timers' reactor).
+        for _ in 0..50 {
+            cycle(&mut drive, [0.0, 0.0]);
+        }
+        drive.enable().expect("enable");
+        for _ in 0..50 {
+            cycle(&mut drive, [0.1, -0.1]);
+        }
+        drive.disable().expect("disable");
+        let (allocs, frees, ()) = crate::alloc_support::count(|| {
+            for _ in 0..200 {
+                cycle(&mut drive, [0.0, 0.0]);
+            }
+            drive.enable().expect("enable");
+            for _ in 0..500 {
+                cycle(&mut drive, [0.2, -0.2]);
+            }
+            drive.disable().expect("disable");
+            for _ in 0..100 {
+                cycle(&mut drive, [0.0, 0.0]);
+            }
+        });
+        let counters = drive.counters();
+        (allocs, frees, counters)
+    });
+    let (allocs, frees, counters) = counted.join().expect("the counting thread");
+    assert!(counters.link.received > 800, "{counters:?}");
+    assert_eq!(
+        (allocs, frees),
+        (0, 0),
+        "allocations and frees in 800 periods, an enable and two disables"
+    );
+}

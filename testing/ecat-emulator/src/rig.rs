@@ -5,6 +5,7 @@
 
 use std::collections::HashMap;
 use std::io::{BufRead, BufReader, Write};
+use std::os::fd::AsRawFd;
 use std::path::Path;
 use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
 use std::time::Duration;
@@ -210,4 +211,12 @@ impl Drop for Emulator {
         let _ = self.child.kill();
         let _ = self.child.wait();
     }
+}
+
+/// Moves the calling thread (only it) into the network namespace `name`.
+pub fn enter_namespace(name: &str) {
+    let file = std::fs::File::open(format!("/var/run/netns/{name}")).expect("open the namespace");
+    // SAFETY: `file` is an open namespace descriptor; setns only moves this thread.
+    let rc = unsafe { libc::setns(file.as_raw_fd(), libc::CLONE_NEWNET) };
+    assert_eq!(rc, 0, "setns: {}", std::io::Error::last_os_error());
 }

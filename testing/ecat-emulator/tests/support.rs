@@ -6,9 +6,10 @@ use ethercrab::subdevice_group::Op;
 use ethercrab::{
     DefaultLock, MainDevice, MainDeviceConfig, PduRx, PduTx, SubDeviceGroup, Timeouts,
 };
-pub use halc_ecat_emulator::rig::{wait_until_up, Emulator, Netns, MAIN_IF, SUB_IF};
+pub use halc_ecat_emulator::rig::{
+    enter_namespace, wait_until_up, Emulator, Netns, MAIN_IF, SUB_IF,
+};
 use halc_ethercat::cia402::{next_controlword, PowerState, Target};
-use std::os::fd::AsRawFd;
 use std::time::Duration;
 
 /// The emulator binary of this crate.
@@ -51,14 +52,6 @@ pub fn spawn_tx_rx(ns: &Netns, tx: PduTx<'static>, rx: PduRx<'static>) {
         let task = tx_rx_task(MAIN_IF, tx, rx).expect("open ecm0");
         let _ = futures_lite::future::block_on(task);
     });
-}
-
-/// Moves the calling thread (only it) into the network namespace `name`.
-pub fn enter_namespace(name: &str) {
-    let file = std::fs::File::open(format!("/var/run/netns/{name}")).expect("open the namespace");
-    // SAFETY: `file` is an open namespace descriptor; setns only moves this thread.
-    let rc = unsafe { libc::setns(file.as_raw_fd(), libc::CLONE_NEWNET) };
-    assert_eq!(rc, 0, "setns: {}", std::io::Error::last_os_error());
 }
 
 /// Timeouts generous enough for a loaded 2-core machine.

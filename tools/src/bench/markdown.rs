@@ -11,7 +11,7 @@ use super::runs::RssSample;
 use super::{BenchReport, RealtimeRun};
 
 /// The section headings every `BENCHMARKS.md` has, in order.
-pub const SECTION_HEADINGS: [&str; 11] = [
+pub const SECTION_HEADINGS: [&str; 12] = [
     "## Machine",
     "## Summary",
     "## 1. Loop wake-up lateness: halc vs cyclictest",
@@ -21,6 +21,7 @@ pub const SECTION_HEADINGS: [&str; 11] = [
     "## 5. Recording and live view: off, on, on + live",
     "## 6. Resident memory over a real-time run",
     "## 7. Arm size: 2, 6 and 7 joints",
+    "## 8. Drives: plant-sim vs the EtherCAT bridge on emulated drives",
     "## What limits these figures on this machine",
     "## Reproducing",
 ];
@@ -326,6 +327,7 @@ pub fn render_markdown(r: &BenchReport) -> String {
         }
     );
     arm_summary(&mut o, r);
+    drives_summary_row(&mut o, &r.drives);
     match &r.soak {
         Some(soak) => {
             let growth = |f: fn(&RssSample) -> u64| {
@@ -674,8 +676,10 @@ pub fn render_markdown(r: &BenchReport) -> String {
 
     arm_section(&mut o, r);
 
+    drives_section(&mut o, r);
+
     // Limits.
-    let _ = writeln!(o, "{}\n", SECTION_HEADINGS[9]);
+    let _ = writeln!(o, "{}\n", SECTION_HEADINGS[10]);
     let mut limits = Vec::new();
     limits.push(format!(
         "**{} CPUs, shared.** The controller, plant-sim, their recorder threads, the status \
@@ -727,7 +731,7 @@ pub fn render_markdown(r: &BenchReport) -> String {
     );
 
     // Reproducing.
-    let _ = writeln!(o, "{}\n", SECTION_HEADINGS[10]);
+    let _ = writeln!(o, "{}\n", SECTION_HEADINGS[11]);
     let _ =
         writeln!(
         o,
@@ -875,4 +879,124 @@ fn arm_summary(o: &mut String, r: &BenchReport) {
             ratio((largest.sim.wall_s > 0.0).then(|| f.speed.wall_s / largest.sim.wall_s))
         );
     }
+}
+
+/// Medians over the rounds of section 8: (plant-sim, bridge) of `f`.
+fn drive_medians(
+    rounds: &[super::drives::DriveRound],
+    f: impl Fn(&super::drives::DriveFigures) -> f64,
+) -> (f64, f64) {
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+    };
+    (
+        median(rounds.iter().map(|r| f(&r.plant_sim)).collect()),
+        median(rounds.iter().map(|r| f(&r.bridge)).collect()),
+    )
+}
+
+fn drives_summary_row(o: &mut String, d: &super::drives::DriveSection) {
+    match &d.rounds {
+        Ok(rounds) if !rounds.is_empty() => {
+            let (ps, ec) = drive_medians(rounds, |f| f.cycle_us[0]);
+            let (ps99, ec99) = drive_medians(rounds, |f| f.cycle_us[1]);
+            let _ = writeln!(
+                o,
+                "| 8. drive cycle p50 / p99 [us] | EtherCAT bridge: {} / {} | plant-sim: {} / {} | {} / {} |",
+                us(ec),
+                us(ec99),
+                us(ps),
+                us(ps99),
+                ratio((ps > 0.0).then(|| ec / ps)),
+                ratio((ps99 > 0.0).then(|| ec99 / ps99)),
+            );
+            let (ps, ec) = drive_medians(rounds, |f| f.state_to_torque.p50_us);
+            let (ps99, ec99) = drive_medians(rounds, |f| f.state_to_torque.p99_us);
+            let _ = writeln!(
+                o,
+                "| 8. state stamp to the drive tick applying its torque p50 / p99 [us] | EtherCAT bridge: {} / {} | plant-sim: {} / {} | {} / {} |",
+                us(ec),
+                us(ec99),
+                us(ps),
+                us(ps99),
+                ratio((ps > 0.0).then(|| ec / ps)),
+                ratio((ps99 > 0.0).then(|| ec99 / ps99)),
+            );
+        }
+        Ok(_) => {}
+        Err(why) => {
+            let _ = writeln!(
+                o,
+                "| 8. drives: plant-sim vs the EtherCAT bridge | skipped: {why} | | |"
+            );
+        }
+    }
+}
+
+fn drives_section(o: &mut String, r: &BenchReport) {
+    let d = &r.drives;
+    let _ = writeln!(o, "{}\n", SECTION_HEADINGS[9]);
+    let rounds = match &d.rounds {
+        Ok(rounds) => rounds,
+        Err(why) => {
+            let _ = writeln!(o, "Skipped: {why}.\n");
+            return;
+        }
+    };
+    let _ = writeln!(
+        o,
+        "The same controller (`halc run`, {} s, the paper arm with `config/paper-ethercat.toml`'s \
+         gains) against plant-sim on its realtime clock and against `halc-ethercat` with two \
+         emulated CiA 402 drives (`ecat-emulator`, halc's arm behind them) on a veth pair in a \
+         network namespace; rounds: {}, each running plant-sim then the bridge. Drive cycle: \
+         the drive's tick from wake-up to the state published (its runner's compute time). State \
+         to torque: from a state's stamp to the drive tick that applies the command answering it \
+         (the bridge sends it in that tick's exchange). Exchange: the bridge's process-data round \
+         trip over the veth pair to the emulator (not a real-time process).\n",
+        d.duration_s,
+        rounds.len()
+    );
+    let _ = writeln!(
+        o,
+        "| round | drive | periods | drive cycle p50 / p99 / max [us] | state to torque p50 / p99 / p99.9 / max [us] | exchange p50 / p99 / p99.9 / max [us] | lost exchanges |\n|---:|---|---:|---|---|---|---:|"
+    );
+    for (i, round) in rounds.iter().enumerate() {
+        for (name, f) in [
+            ("plant-sim", &round.plant_sim),
+            ("EtherCAT bridge", &round.bridge),
+        ] {
+            let _ = writeln!(
+                o,
+                "| {} | {name} | {} | {} / {} / {} | {} | {} | {} |",
+                i + 1,
+                f.periods,
+                us(f.cycle_us[0]),
+                us(f.cycle_us[1]),
+                us(f.cycle_us[2]),
+                four(&f.state_to_torque),
+                f.exchange.as_ref().map_or_else(|| "-".into(), four),
+                if f.exchange.is_some() {
+                    f.lost_exchanges.to_string()
+                } else {
+                    "-".into()
+                },
+            );
+        }
+    }
+    let (ps, ec) = drive_medians(rounds, |f| f.cycle_us[0]);
+    let (pl, el) = drive_medians(rounds, |f| f.state_to_torque.p50_us);
+    let _ = writeln!(
+        o,
+        "\nMedian over the rounds: drive cycle p50 {} us (bridge) vs {} us (plant-sim), {}; state \
+         to torque p50 {} us vs {} us, {}. The bridge's cycle is its exchange; plant-sim's is one \
+         RK4 step. State to torque is about one period for both: the controller answers a state \
+         within its slot and the drive applies the answer at its next tick.\n",
+        us(ec),
+        us(ps),
+        ratio((ps > 0.0).then(|| ec / ps)),
+        us(el),
+        us(pl),
+        ratio((pl > 0.0).then(|| el / pl)),
+    );
 }

@@ -23,6 +23,7 @@
 pub mod arms;
 pub mod compute;
 pub mod dist;
+pub mod drives;
 pub mod lateness;
 pub mod live_client;
 pub mod machine;
@@ -84,6 +85,10 @@ pub struct BenchScale {
     pub realtime_duration_s: f64,
     /// Rounds of section 5 (each runs recording off, on, and on with the live view).
     pub recording_rounds: usize,
+    /// Trajectory time of each run of section 8 [s].
+    pub drive_duration_s: f64,
+    /// Rounds of section 8 (plant-sim, then the EtherCAT bridge).
+    pub drive_rounds: usize,
 }
 
 impl BenchScale {
@@ -99,6 +104,8 @@ impl BenchScale {
                 speed_duration_s: 2.0,
                 realtime_duration_s: 1.0,
                 recording_rounds: 1,
+                drive_duration_s: 1.0,
+                drive_rounds: 1,
             }
         } else {
             Self {
@@ -109,6 +116,8 @@ impl BenchScale {
                 speed_duration_s: 120.0,
                 realtime_duration_s: 15.0,
                 recording_rounds: 3,
+                drive_duration_s: 10.0,
+                drive_rounds: 2,
             }
         }
     }
@@ -274,6 +283,8 @@ pub struct BenchReport {
     pub soak: Option<SoakSection>,
     /// 7. arm size.
     pub arms: arms::ArmSection,
+    /// 8. drives: plant-sim vs the EtherCAT bridge.
+    pub drives: drives::DriveSection,
 }
 
 /// Why the benchmark failed.
@@ -358,7 +369,7 @@ pub fn run_bench(opts: &BenchOptions) -> Result<BenchReport, BenchError> {
         priority: i32::from(config.rt.priority),
         cpu,
     };
-    tracing::info!(?setup, "1/7 loop lateness: halc");
+    tracing::info!(?setup, "1/8 loop lateness: halc");
     let halc = lateness::run_halc_loop(&setup)?;
     let (cyclictest, cyclictest_tuned) = match lateness::find_cyclictest() {
         None => {
@@ -366,10 +377,10 @@ pub fn run_bench(opts: &BenchOptions) -> Result<BenchReport, BenchError> {
             (Err(note.to_owned()), None)
         }
         Some(exe) => {
-            tracing::info!("1/7 loop lateness: cyclictest");
+            tracing::info!("1/8 loop lateness: cyclictest");
             let plain = lateness::run_cyclictest(&exe, &setup, false);
             let tuned = scale.tuned_cyclictest.then(|| {
-                tracing::info!("1/7 loop lateness: cyclictest with its system tuning");
+                tracing::info!("1/8 loop lateness: cyclictest with its system tuning");
                 lateness::run_cyclictest(&exe, &setup, true)
             });
             (plain, tuned)
@@ -385,17 +396,17 @@ pub fn run_bench(opts: &BenchOptions) -> Result<BenchReport, BenchError> {
     };
 
     // 2. Round trip: product harness, then bare ping-pong.
-    tracing::info!(round_trips = scale.round_trips, "2/7 round trip: product");
+    tracing::info!(round_trips = scale.round_trips, "2/8 round trip: product");
     let product = roundtrip::product_round_trip(&experiment, scale.round_trips)?;
-    tracing::info!("2/7 round trip: bare iceoryx2");
+    tracing::info!("2/8 round trip: bare iceoryx2");
     let bare = roundtrip::bare_ping_pong(scale.round_trips)?;
 
     // 3. Compute.
-    tracing::info!(cycles = scale.compute_cycles, "3/7 compute");
+    tracing::info!(cycles = scale.compute_cycles, "3/8 compute");
     let compute = compute::measure_compute(&experiment, scale.compute_cycles)?;
 
     // 4. Speed: in-process, then two-process lockstep with and without recording.
-    tracing::info!(duration_s = scale.speed_duration_s, "4/7 speed: halc sim");
+    tracing::info!(duration_s = scale.speed_duration_s, "4/8 speed: halc sim");
     let sim = runs::sim_speed(&config)?;
     let spec = |stem: &str, config, fast, record| LaunchSpec {
         halc: opts.halc_exe.clone(),
@@ -407,10 +418,10 @@ pub fn run_bench(opts: &BenchOptions) -> Result<BenchReport, BenchError> {
         rss_interval: None,
         live_clients: 0,
     };
-    tracing::info!("4/7 speed: halc launch --fast");
+    tracing::info!("4/8 speed: halc launch --fast");
     let fast_run = runs::launch_run(&spec("fast", config.clone(), true, true))?;
     let cross_process = runs::cross_process_cycle(&fast_run)?;
-    tracing::info!("4/7 speed: halc launch --fast --no-record");
+    tracing::info!("4/8 speed: halc launch --fast --no-record");
     let fast_bare = runs::launch_run(&spec("fast-norec", config.clone(), true, false))?;
     let fast_speed = |run: &LaunchRun| Speed {
         simulated_s: run.timing.cycles as f64 * period_ns as f64 / 1e9,
@@ -443,7 +454,7 @@ pub fn run_bench(opts: &BenchOptions) -> Result<BenchReport, BenchError> {
             tracing::info!(
                 round,
                 duration_s = scale.realtime_duration_s,
-                "5/7 real time: recording {name}"
+                "5/8 real time: recording {name}"
             );
             let mut s = spec(
                 &format!("rt-{name}-{round}"),
@@ -466,7 +477,7 @@ pub fn run_bench(opts: &BenchOptions) -> Result<BenchReport, BenchError> {
     let soak = match opts.soak_minutes {
         None => None,
         Some(minutes) => {
-            tracing::info!(minutes, "6/7 soak: resident memory of both processes");
+            tracing::info!(minutes, "6/8 soak: resident memory of both processes");
             let duration_s = minutes * 60.0;
             let interval = Duration::from_secs_f64((duration_s / 600.0).max(1.0));
             let mut s = spec(
@@ -495,6 +506,19 @@ pub fn run_bench(opts: &BenchOptions) -> Result<BenchReport, BenchError> {
         |stem, config| spec(stem, config, true, true),
     )?;
 
+    // 8. Drives.
+    tracing::info!(
+        rounds = scale.drive_rounds,
+        "8/8 drives: plant-sim vs the EtherCAT bridge"
+    );
+    let drives = drives::measure_drives(
+        &opts.halc_exe,
+        &opts.work_dir,
+        &robot,
+        scale.drive_duration_s,
+        scale.drive_rounds,
+    )?;
+
     if !opts.keep_runs {
         let _ = std::fs::remove_dir_all(&opts.work_dir);
     }
@@ -516,5 +540,6 @@ pub fn run_bench(opts: &BenchOptions) -> Result<BenchReport, BenchError> {
         recording,
         soak,
         arms,
+        drives,
     })
 }
