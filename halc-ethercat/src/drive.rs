@@ -20,6 +20,17 @@ use crate::cia402::{error_code_name, next_controlword, PowerState, Target};
 use crate::link::LinkError;
 use crate::pdo::{Inputs, Outputs};
 
+/// `$body` with `$g` bound to the ring's group, with or without distributed clocks (two
+/// types: ethercrab's DC typestate).
+macro_rules! with_group {
+    ($group:expr, $g:ident => $body:expr) => {
+        match $group {
+            OpGroup::Free($g) => $body,
+            OpGroup::Dc($g) => $body,
+        }
+    };
+}
+
 /// [`DriveFault::code`]s of the bridge.
 pub mod fault_code {
     /// A drive in CiA 402 Fault: `DRIVE | joint index << 16 | error code 0x603F`.
@@ -243,14 +254,9 @@ impl EthercatDrive {
         for j in 0..self.dof {
             let index = self.position[j];
             let o = self.outputs[j];
-            let sd = match &self.ring.group {
-                OpGroup::Free(g) => g
-                    .subdevice(md, index)
-                    .map(|sd| o.encode(&mut sd.outputs_raw_mut())),
-                OpGroup::Dc(g) => g
-                    .subdevice(md, index)
-                    .map(|sd| o.encode(&mut sd.outputs_raw_mut())),
-            };
+            let sd = with_group!(&self.ring.group, g => g
+                .subdevice(md, index)
+                .map(|sd| o.encode(&mut sd.outputs_raw_mut())));
             debug_assert!(sd.is_ok(), "the joint's SubDevice was found at bring-up");
         }
     }
@@ -259,14 +265,9 @@ impl EthercatDrive {
         let md = self.ring.maindevice;
         for j in 0..self.dof {
             let index = self.position[j];
-            let decoded = match &self.ring.group {
-                OpGroup::Free(g) => g
-                    .subdevice(md, index)
-                    .map(|sd| Inputs::decode(&sd.inputs_raw())),
-                OpGroup::Dc(g) => g
-                    .subdevice(md, index)
-                    .map(|sd| Inputs::decode(&sd.inputs_raw())),
-            };
+            let decoded = with_group!(&self.ring.group, g => g
+                .subdevice(md, index)
+                .map(|sd| Inputs::decode(&sd.inputs_raw())));
             if let Ok(i) = decoded {
                 self.inputs[j] = i;
                 self.bus.statusword[j] = i.statusword;
@@ -298,72 +299,45 @@ impl EthercatDrive {
         (0..self.dof).all(|j| PowerState::of(self.inputs[j].statusword) == state)
     }
 
-    /// Writes the configured process data watchdog to every joint's SubDevice.
-    fn arm_watchdog(&mut self) -> Result<(), DriveFault> {
+    /// Writes `value` to `register` of the SubDevice at ring position `index` (one exchange).
+    fn register_write(
+        &mut self,
+        index: usize,
+        register: u16,
+        value: u16,
+    ) -> Result<(), DriveFault> {
         let md = self.ring.maindevice;
-        let value = self.ring.watchdog_value;
+        let timeout = self.enable_timeout;
+        let written = with_group!(&self.ring.group, g => match g.subdevice(md, index) {
+            Ok(sd) => self.ring.link.run(sd.register_write(register, value), timeout).map(|r| r.is_ok()),
+            Err(_) => Ok(false),
+        });
+        let code = match written {
+            Ok(true) => return Ok(()),
+            Ok(false) => fault_code::EXCHANGE,
+            Err(_) => fault_code::LINK_DOWN,
+        };
+        Err(DriveFault { code })
+    }
+
+    /// Writes the configured process data watchdog (0x0420) to every joint's SubDevice.
+    fn arm_watchdog(&mut self) -> Result<(), DriveFault> {
         for j in 0..self.dof {
-            let index = self.position[j];
-            let done = match &self.ring.group {
-                OpGroup::Free(g) => match g.subdevice(md, index) {
-                    Ok(sd) => self
-                        .ring
-                        .link
-                        .run(sd.register_write(0x0420u16, value), self.enable_timeout)
-                        .map(|r| r.is_ok()),
-                    Err(_) => Ok(false),
-                },
-                OpGroup::Dc(g) => match g.subdevice(md, index) {
-                    Ok(sd) => self
-                        .ring
-                        .link
-                        .run(sd.register_write(0x0420u16, value), self.enable_timeout)
-                        .map(|r| r.is_ok()),
-                    Err(_) => Ok(false),
-                },
-            };
-            match done {
-                Ok(true) => {}
-                Ok(false) => return Err(self.latch(fault_code::EXCHANGE)),
-                Err(_) => return Err(self.latch(fault_code::LINK_DOWN)),
+            let value = self.ring.watchdog_value;
+            if let Err(f) = self.register_write(self.position[j], 0x0420, value) {
+                return Err(self.latch(f.code));
             }
         }
         self.watchdog_armed = true;
         Ok(())
     }
 
-    /// Acknowledges an AL error and requests OP on every joint's SubDevice not in OP.
+    /// Acknowledges an AL error and requests OP (AL control 0x0120 = 0x18) on every joint's
+    /// SubDevice not in OP.
     fn recover_op(&mut self) -> Result<(), DriveFault> {
-        let md = self.ring.maindevice;
         for j in 0..self.dof {
-            if self.bus.al_status[j] == 8 {
-                continue;
-            }
-            let index = self.position[j];
-            let r = match &self.ring.group {
-                OpGroup::Free(g) => g.subdevice(md, index).ok().map(|sd| {
-                    self.ring
-                        .link
-                        .run(sd.register_write(0x0120u16, 0x0018u16), self.enable_timeout)
-                }),
-                OpGroup::Dc(g) => g.subdevice(md, index).ok().map(|sd| {
-                    self.ring
-                        .link
-                        .run(sd.register_write(0x0120u16, 0x0018u16), self.enable_timeout)
-                }),
-            };
-            match r {
-                Some(Ok(Ok(_))) => {}
-                Some(Err(_)) => {
-                    return Err(DriveFault {
-                        code: fault_code::LINK_DOWN,
-                    })
-                }
-                _ => {
-                    return Err(DriveFault {
-                        code: fault_code::EXCHANGE,
-                    })
-                }
+            if self.bus.al_status[j] != 8 {
+                self.register_write(self.position[j], 0x0120, 0x0018)?;
             }
         }
         Ok(())
@@ -531,9 +505,6 @@ impl Drop for EthercatDrive {
     /// watchdog that follows the bridge's end finds nothing to stop.
     fn drop(&mut self) {
         self.target = Target::Disabled;
-        for j in 0..self.dof {
-            self.inputs[j].statusword = 0x0040; // next_controlword(Switch on disabled) = shutdown
-        }
         for _ in 0..3 {
             for j in 0..self.dof {
                 self.outputs[j] = Outputs {
