@@ -70,6 +70,11 @@ fn rig(tag: &str, emulator_args: &[&str], edit: impl FnOnce(&mut Config)) -> Rig
 impl Rig {
     /// The bridge in the namespace, logging to `<dir>/bridge-ethercat.mcap`, stderr to a file.
     fn bridge(&self) -> Bridge {
+        self.bridge_on(&bus_config())
+    }
+
+    /// [`Self::bridge`] with the bus config `bus`.
+    fn bridge_on(&self, bus: &Path) -> Bridge {
         let err = std::fs::File::create(self.dir.path().join("bridge.err")).unwrap();
         Command::new("ip")
             .args(["netns", "exec", &self.ns.name])
@@ -77,7 +82,7 @@ impl Rig {
             .arg("--config")
             .arg(&self.config)
             .arg("--bus")
-            .arg(bus_config())
+            .arg(bus)
             .arg("--out-dir")
             .arg(self.dir.path())
             .args(["--log-name", "bridge"])
@@ -96,7 +101,12 @@ impl Rig {
 
     /// Starts the bridge and waits until it serves.
     fn serving_bridge(&self) -> Bridge {
-        let mut bridge = self.bridge();
+        self.serving_bridge_on(&bus_config())
+    }
+
+    /// [`Self::serving_bridge`] with the bus config `bus`.
+    fn serving_bridge_on(&self, bus: &Path) -> Bridge {
+        let mut bridge = self.bridge_on(bus);
         let deadline = Instant::now() + Duration::from_secs(30);
         while !self.bridge_stderr().contains("serving") {
             if let Ok(Some(status)) = bridge.0.try_wait() {
@@ -264,6 +274,44 @@ fn conformance_passes_through_the_bridge_and_its_log_has_every_periods_fieldbus_
         .iter()
         .any(|c| c.fieldbus.target_torque[..2] == [5000, -5000]);
     assert!(clamped, "the clamp check's 50 Nm as 5000 per mille");
+}
+
+#[test]
+fn with_dc_sync0_the_drives_take_their_outputs_on_sync0_and_conformance_passes() {
+    if !can_run("with_dc_sync0_the_drives_take_their_outputs_on_sync0_and_conformance_passes") {
+        return;
+    }
+    let _timing = timing_lock();
+    let mut rig = rig("ecdc", &[], |_| {});
+    let text = std::fs::read_to_string(bus_config()).unwrap();
+    assert!(text.contains("sync = \"free-run\""));
+    let bus = rig.dir.path().join("bus-dc.toml");
+    std::fs::write(
+        &bus,
+        text.replace("sync = \"free-run\"", "sync = \"dc-sync0\""),
+    )
+    .unwrap();
+    let bridge = rig.serving_bridge_on(&bus);
+    let mut cmd = halc();
+    cmd.args(["conformance", "--robot", &rig.robot]);
+    let out = output_within(cmd, Duration::from_secs(120));
+    assert_exit(&out, 0);
+    let report = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        report.contains("PASS: 10 passed, 0 failed, 0 skipped"),
+        "{report}"
+    );
+    for i in 0..2 {
+        let s = rig.drive_status_when(i, Duration::ZERO, |_| true);
+        // SYNC0 at the 1 ms period since OP: the drives took their outputs on the pulses.
+        assert!(num(&s, "sync0_events") > 1000, "{s:?}");
+    }
+    rig.stop_bridge(bridge);
+    assert!(
+        rig.bridge_stderr().contains("sync=DcSync0"),
+        "{}",
+        rig.bridge_stderr()
+    );
 }
 
 /// The paper's per-period figures through controller -> iceoryx2 -> bridge -> veth -> emulated
