@@ -55,6 +55,8 @@ fn rig(tag: &str, emulator_args: &[&str], edit: impl FnOnce(&mut Config)) -> Rig
         config.to_str().unwrap(),
         "--max-torque-permille",
         "5000",
+        "--rt-priority",
+        "70",
     ];
     args.extend_from_slice(emulator_args);
     let emulator = Emulator::start_with(&bin("ecat-emulator"), &ns, &args);
@@ -172,7 +174,7 @@ impl Rig {
 fn running(tag: &str) -> (Rig, Bridge, Child) {
     let rig = rig(tag, &[], |c| {
         c.controller.k = vec![1.0, 1.0];
-        c.controller.k_l = vec![0.9, 0.9];
+        c.controller.k_l = vec![0.5, 0.5];
         c.run.duration_s = 30.0;
     });
     let bridge = rig.serving_bridge();
@@ -324,7 +326,7 @@ fn the_paper_experiment_through_the_bridge_agrees_with_halc_sim() {
     let _timing = timing_lock();
     let rig = rig("ecpaper", &[], |c| {
         c.controller.k = vec![1.0, 1.0];
-        c.controller.k_l = vec![0.9, 0.9];
+        c.controller.k_l = vec![0.5, 0.5];
         c.run.duration_s = 8.0;
     });
     let bridge = rig.serving_bridge();

@@ -30,7 +30,7 @@ interface = "ecm0"
 sync = "free-run"
 pdo_watchdog_ms = 100
 exchange_timeout_us = 800
-link_loss_ms = 50
+link_loss_ms = 90
 enable_timeout_ms = 2000
 [[ethercat.joint]]
 position = 0
@@ -171,7 +171,7 @@ fn run(
     let mut config: Config = bench_config(robot, duration_s, PlantClock::Realtime);
     // The gains that are stable with a fieldbus's one period of delay (config/paper-ethercat.toml).
     config.controller.k = vec![1.0, 1.0];
-    config.controller.k_l = vec![0.9, 0.9];
+    config.controller.k_l = vec![0.5, 0.5];
     let cfg = dir.join(format!("{robot}.toml"));
     std::fs::write(&cfg, config.to_toml_string()?).map_err(io(&cfg))?;
     let mut _ring = None;
@@ -196,6 +196,8 @@ fn run(
                     cfg.to_str().unwrap_or_default(),
                     "--max-torque-permille",
                     "5000",
+                    "--rt-priority",
+                    "70",
                 ],
             );
             let mut cmd = Command::new("ip");

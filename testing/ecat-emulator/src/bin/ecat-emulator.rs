@@ -3,8 +3,10 @@
 //! ```text
 //! ecat-emulator --interface IF [--subdevices N] [--counts-per-rev C] [--gear-ratio G]
 //!               [--rated-torque-mnm T] [--max-torque-permille M] [--inertia J] [--damping B]
-//!               [--config FILE]
+//!               [--config FILE] [--rt-priority P]
 //! ```
+//! `--rt-priority P` runs the emulator at SCHED_FIFO priority P (1-99), as a real drive's
+//! firmware is never descheduled for tens of milliseconds; refused by the system: a warning.
 //! `--config FILE` (a halc config) moves halc's simulated arm; `--subdevices` then defaults to
 //! its dof and may be smaller, not larger.
 //! Logs go to stderr (`RUST_LOG`, default `info`); stdout carries `ready ...` and the answers
@@ -38,8 +40,15 @@ enum ArgsError {
     TooManySubDevices { subdevices: u16, dof: usize },
 }
 
-fn parse_args(args: impl Iterator<Item = String>) -> Result<EmulatorConfig, ArgsError> {
+/// What the command line asks for.
+struct Args {
+    config: EmulatorConfig,
+    rt_priority: Option<i32>,
+}
+
+fn parse_args(args: impl Iterator<Item = String>) -> Result<Args, ArgsError> {
     let mut config = EmulatorConfig::default();
+    let mut rt_priority = None;
     let mut subdevices = None;
     let mut halc_config = None;
     let mut args = args.peekable();
@@ -64,6 +73,13 @@ fn parse_args(args: impl Iterator<Item = String>) -> Result<EmulatorConfig, Args
             "--max-torque-permille" => config.drive.max_torque_permille = parse(&flag, value()?)?,
             "--inertia" => config.inertia_kg_m2 = parse(&flag, value()?)?,
             "--damping" => config.damping_nm_s_rad = parse(&flag, value()?)?,
+            "--rt-priority" => {
+                let v = value()?;
+                match v.parse::<i32>() {
+                    Ok(p) if (1..=99).contains(&p) => rt_priority = Some(p),
+                    _ => return Err(ArgsError::BadValue { flag, value: v }),
+                }
+            }
             _ => return Err(ArgsError::Unknown(flag)),
         }
     }
@@ -83,7 +99,10 @@ fn parse_args(args: impl Iterator<Item = String>) -> Result<EmulatorConfig, Args
     } else if let Some(n) = subdevices {
         config.subdevices = n;
     }
-    Ok(config)
+    Ok(Args {
+        config,
+        rt_priority,
+    })
 }
 
 fn main() -> ExitCode {
@@ -94,8 +113,11 @@ fn main() -> ExitCode {
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
         )
         .init();
-    let config = match parse_args(std::env::args().skip(1)) {
-        Ok(c) => c,
+    let Args {
+        config,
+        rt_priority,
+    } = match parse_args(std::env::args().skip(1)) {
+        Ok(a) => a,
         Err(e) => {
             eprintln!("ecat-emulator: {e}");
             return ExitCode::from(2);
@@ -105,6 +127,22 @@ fn main() -> ExitCode {
         let handler: extern "C" fn(libc::c_int) = on_signal;
         // SAFETY: the handler only stores to an atomic, which is async-signal-safe.
         unsafe { libc::signal(signal, handler as libc::sighandler_t) };
+    }
+    if let Some(priority) = rt_priority {
+        let settings = halc::rt::RtSettings {
+            scheduler: halc::rt::SchedPolicy::Fifo,
+            priority,
+            require_scheduler: false,
+            lock_memory: false,
+            require_lock_memory: false,
+            cpu: None,
+            require_cpu: false,
+            timer_slack_ns: None,
+        };
+        match halc::rt::apply_rt_settings(&settings) {
+            Ok(obtained) => tracing::info!(?obtained, "real-time settings"),
+            Err(e) => tracing::warn!(error = %e, "real-time settings refused"),
+        }
     }
     match emulator::run(&config, &STOP, ControlSource::Stdin) {
         Ok(counters) => {
@@ -133,7 +171,21 @@ mod tests {
     use super::*;
 
     fn args(a: &[&str]) -> Result<EmulatorConfig, ArgsError> {
-        parse_args(a.iter().map(|s| s.to_string()))
+        parse_args(a.iter().map(|s| s.to_string())).map(|a| a.config)
+    }
+
+    #[test]
+    fn the_rt_priority_is_1_to_99() {
+        let p = |v: &str| {
+            parse_args(
+                ["--interface", "x", "--rt-priority", v]
+                    .map(String::from)
+                    .into_iter(),
+            )
+        };
+        assert_eq!(p("70").unwrap().rt_priority, Some(70));
+        assert!(matches!(p("0"), Err(ArgsError::BadValue { .. })));
+        assert!(matches!(p("100"), Err(ArgsError::BadValue { .. })));
     }
 
     const UR5: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../config/ur5.toml");
