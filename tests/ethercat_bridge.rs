@@ -192,6 +192,14 @@ fn num(s: &std::collections::HashMap<String, String>, key: &str) -> i64 {
         .unwrap_or_else(|| v.parse().unwrap())
 }
 
+/// The log's first drive fault event.
+fn fault_event(log: &LogReader) -> &halc::record::EventRecord {
+    log.events()
+        .iter()
+        .find(|e| e.code() == Some(EventCode::PlantFault))
+        .expect("a drive fault event")
+}
+
 fn stderr(out: &std::process::Output) -> String {
     String::from_utf8_lossy(&out.stderr).into_owned()
 }
@@ -407,11 +415,7 @@ fn a_drive_fault_stops_the_controller_naming_the_error_code_and_a_new_run_resets
     assert_eq!(num(&s, "error_code"), 0, "the fault was reset");
     rig.stop_bridge(bridge);
     let log = rig.bridge_log();
-    let fault = log
-        .events()
-        .iter()
-        .find(|e| e.code() == Some(EventCode::PlantFault))
-        .expect("a drive fault event");
+    let fault = fault_event(&log);
     assert_eq!(
         fault.text(),
         "joint 2 (SubDevice 1): error 0x2310 (continuous over-current): torque off until FAULT_RESET"
@@ -455,11 +459,7 @@ fn link_down_mid_run_is_reported_within_a_few_cycles_and_the_drives_watchdog_tur
     // Nothing hangs: the bridge stops in order with the link still down.
     rig.stop_bridge(bridge);
     let log = rig.bridge_log();
-    let fault = log
-        .events()
-        .iter()
-        .find(|e| e.code() == Some(EventCode::PlantFault))
-        .expect("a fault event");
+    let fault = fault_event(&log);
     assert!(
         fault.text().starts_with("EtherCAT: link down"),
         "{}",
