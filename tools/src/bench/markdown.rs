@@ -990,8 +990,11 @@ fn drives_section(o: &mut String, r: &BenchReport) {
         o,
         "\nMedian over the rounds: drive cycle p50 {} us (bridge) vs {} us (plant-sim), {}; state \
          to torque p50 {} us vs {} us, {}. The bridge's cycle is its exchange; plant-sim's is one \
-         RK4 step. State to torque is about one period for both: the controller answers a state \
-         within its slot and the drive applies the answer at its next tick.\n",
+         RK4 step. State to torque is one or two periods, by the phase between the controller's \
+         slots and the drive's ticks, which each run pick at random: a state published after the \
+         controller's slot has started waits for the next slot, and the bridge publishes its \
+         state one exchange (~0.1 ms) after its wake-up where plant-sim takes microseconds, so \
+         more of its phases fall there.\n",
         us(ec),
         us(ps),
         ratio((ps > 0.0).then(|| ec / ps)),
