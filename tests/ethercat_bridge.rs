@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 
 use halc::config::Config;
 use halc::record::{EventCode, LogReader};
-use halc_ecat_emulator::rig::{can_run, Emulator, Netns, MAIN_IF};
+use halc_ecat_rig::{can_run, Emulator, Netns, MAIN_IF};
 
 use crate::support::{
     assert_exit, halc, json_stdout, output_within, signal, timing_lock, unique_robot, wait_status,
@@ -510,7 +510,7 @@ fn the_bridges_exchange_enable_and_disable_allocate_nothing() {
     let rig = rig("ecalloc", &[], |_| {});
     let ns = rig.ns.name.clone();
     let counted = std::thread::spawn(move || {
-        halc_ecat_emulator::rig::enter_namespace(&ns);
+        halc_ecat_rig::enter_namespace(&ns);
         let period = Duration::from_millis(1);
         let bus = halc_ethercat::BusConfig::load(&bus_config()).expect("bus config");
         let ring = halc_ethercat::bring_up(&bus, period).expect("ring up");

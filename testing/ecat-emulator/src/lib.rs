@@ -23,7 +23,7 @@ pub mod frame;
 pub mod halc_arm;
 pub mod joint;
 pub mod od;
-pub mod rig;
+pub use halc_ecat_rig as rig;
 pub mod ring;
 pub mod sii;
 pub mod socket;

@@ -18,7 +18,7 @@ use std::time::{Duration, Instant};
 
 use halc::config::{Config, PlantClock};
 use halc::record::{cycle_flags, LogReader};
-use halc_ecat_emulator::rig::{Emulator, Netns};
+use halc_ecat_rig::{Emulator, Netns};
 use serde::Serialize;
 
 use super::dist::Distribution;

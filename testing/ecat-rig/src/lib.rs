@@ -1,7 +1,8 @@
-//! The test rig around the emulator, for the tests of this crate and of the bridge: a network
-//! namespace with a veth pair (`ecm0` for the MainDevice, `ecs0` for the drives), the emulator
-//! process in it with its control channel, and the root check. Needs root (`ip netns`, veth,
-//! AF_PACKET); [`can_run`] says why a test is skipped.
+//! The test rig of the emulated EtherCAT drives (testing/ecat-emulator), for its tests, the
+//! bridge's tests and `halc bench`: a network namespace with a veth pair (`ecm0` for the
+//! MainDevice, `ecs0` for the drives), the emulator process in it with its control channel,
+//! moving a thread into the namespace, and the root check. Needs root (`ip netns`, veth,
+//! AF_PACKET); [`can_run`] says why a test is skipped. std and libc only.
 
 use std::collections::HashMap;
 use std::io::{BufRead, BufReader, Write};
