@@ -34,26 +34,9 @@ pub const CW_ENABLE_OPERATION: u16 = 1 << 3;
 /// Controlword bit: fault reset (acts on the rising edge).
 pub const CW_FAULT_RESET: u16 = 1 << 7;
 
-/// The states of the power drive system.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum PowerState {
-    /// Initialising; left on the first evaluation.
-    NotReadyToSwitchOn,
-    /// Power stage off, waiting for Shutdown.
-    SwitchOnDisabled,
-    /// Ready; high voltage may be applied.
-    ReadyToSwitchOn,
-    /// Power stage on, no torque.
-    SwitchedOn,
-    /// Torque follows the target.
-    OperationEnabled,
-    /// Quick stop: no torque, power stage on.
-    QuickStopActive,
-    /// A fault was detected; the fault reaction (torque off) runs.
-    FaultReactionActive,
-    /// Faulted; waits for a fault reset.
-    Fault,
-}
+/// The states of the power drive system: the bridge's (one definition of CiA 402's states;
+/// the emulator is the device side of the same machine).
+pub use halc_ethercat::cia402::PowerState;
 
 /// What the controlword asks for (CiA 402 Table "command coding"), bit 7 handled apart.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
