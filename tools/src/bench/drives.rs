@@ -22,23 +22,10 @@ use halc_ecat_rig::{Emulator, Netns};
 use serde::Serialize;
 
 use super::dist::Distribution;
-use super::runs::{bench_config, RunError};
+use super::runs::{bench_config, io, RunError};
 
-/// The bus config of the emulated ring (two drives, as `config/ethercat-emulated.toml`).
-const BUS_CONFIG: &str = r#"[ethercat]
-interface = "ecm0"
-sync = "free-run"
-pdo_watchdog_ms = 100
-exchange_timeout_us = 800
-link_loss_ms = 90
-enable_timeout_ms = 2000
-[[ethercat.joint]]
-position = 0
-counts_per_rev = 131072
-[[ethercat.joint]]
-position = 1
-counts_per_rev = 131072
-"#;
+/// The bus config of the emulated ring, the one the tests and `scripts/ethercat-paper` use.
+const BUS_CONFIG: &str = include_str!("../../../config/ethercat-emulated.toml");
 
 /// One run's figures.
 #[derive(Debug, Clone, Serialize)]
@@ -150,13 +137,6 @@ impl Drop for DriveProcess {
         }
         let _ = self.0.kill();
         let _ = self.0.wait();
-    }
-}
-
-fn io(path: &Path) -> impl FnOnce(std::io::Error) -> RunError + '_ {
-    move |source| RunError::Io {
-        path: path.to_owned(),
-        source,
     }
 }
 

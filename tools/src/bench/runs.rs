@@ -264,12 +264,14 @@ fn wait_sampling(
     }
 }
 
+/// The [`RunError::Io`] of an I/O error on `path`.
+pub(super) fn io(path: &Path) -> impl FnOnce(std::io::Error) -> RunError {
+    let path = path.to_path_buf();
+    move |source| RunError::Io { path, source }
+}
+
 /// Runs `halc launch --json` as a child process and returns its summary.
 pub fn launch_run(spec: &LaunchSpec) -> Result<LaunchRun, RunError> {
-    let io = |path: &Path| {
-        let path = path.to_path_buf();
-        move |source| RunError::Io { path, source }
-    };
     std::fs::create_dir_all(&spec.dir).map_err(io(&spec.dir))?;
     let config_path = spec.dir.join(format!("{}-bench.toml", spec.stem));
     let mut config = spec.config.clone();
