@@ -44,6 +44,18 @@ pub enum OpGroup {
     ),
 }
 
+/// `$body` with `$g` bound to the ring's group, with or without distributed clocks (two
+/// types: ethercrab's DC typestate).
+macro_rules! with_group {
+    ($group:expr, $g:ident => $body:expr) => {
+        match $group {
+            OpGroup::Free($g) => $body,
+            OpGroup::Dc($g) => $body,
+        }
+    };
+}
+pub(crate) use with_group;
+
 /// One joint's drive as found on the ring.
 #[derive(Debug, Clone, Copy)]
 pub struct JointIo {
@@ -313,7 +325,7 @@ pub fn bring_up(config: &BusConfig, period: Duration) -> Result<Ring, BringUpErr
     };
 
     let mut expected = 0u16;
-    for (i, (inputs, outputs)) in group.io_sizes(md).enumerate() {
+    for (i, (inputs, outputs)) in group.io_sizes(md).into_iter().enumerate() {
         if let Some(j) = joints.iter().position(|j| j.index == i) {
             if inputs != TX_BYTES || outputs != RX_BYTES {
                 return Err(BringUpError::Ring(format!(
@@ -349,34 +361,11 @@ pub fn watchdog_value(ms: u32, divider: u16) -> Result<u16, String> {
 
 impl OpGroup {
     /// Input and output bytes of every SubDevice, in ring order.
-    pub fn io_sizes<'a>(
-        &'a self,
-        md: &'a MainDevice<'a>,
-    ) -> impl Iterator<Item = (usize, usize)> + 'a {
-        let v: Vec<(usize, usize)> = match self {
-            Self::Free(g) => g
-                .iter(md)
-                .map(|sd| (sd.io_raw().inputs().len(), sd.io_raw().outputs().len()))
-                .collect(),
-            Self::Dc(g) => g
-                .iter(md)
-                .map(|sd| (sd.io_raw().inputs().len(), sd.io_raw().outputs().len()))
-                .collect(),
-        };
-        v.into_iter()
-    }
-
-    /// SubDevices in the group.
-    pub fn len(&self) -> usize {
-        match self {
-            Self::Free(g) => g.len(),
-            Self::Dc(g) => g.len(),
-        }
-    }
-
-    /// Whether the group is empty.
-    pub fn is_empty(&self) -> bool {
-        self.len() == 0
+    pub fn io_sizes(&self, md: &MainDevice<'_>) -> Vec<(usize, usize)> {
+        with_group!(self, g => g
+            .iter(md)
+            .map(|sd| (sd.io_raw().inputs().len(), sd.io_raw().outputs().len()))
+            .collect())
     }
 }
 

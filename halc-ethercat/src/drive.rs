@@ -14,22 +14,11 @@ use ethercrab::SubDeviceState;
 use halc::contract::MAX_DOF;
 use halc::drive::{CycleTime, Drive, DriveFault, FieldbusCycle};
 
-use crate::bring_up::{OpGroup, Ring};
+use crate::bring_up::{with_group, OpGroup, Ring};
 use crate::bus_config::BusConfig;
 use crate::cia402::{error_code_name, next_controlword, PowerState, Target};
 use crate::link::LinkError;
 use crate::pdo::{Inputs, Outputs};
-
-/// `$body` with `$g` bound to the ring's group, with or without distributed clocks (two
-/// types: ethercrab's DC typestate).
-macro_rules! with_group {
-    ($group:expr, $g:ident => $body:expr) => {
-        match $group {
-            OpGroup::Free($g) => $body,
-            OpGroup::Dc($g) => $body,
-        }
-    };
-}
 
 /// [`DriveFault::code`]s of the bridge.
 pub mod fault_code {
