@@ -192,6 +192,20 @@ fn num(s: &std::collections::HashMap<String, String>, key: &str) -> i64 {
         .unwrap_or_else(|| v.parse().unwrap())
 }
 
+/// `halc conformance` against the rig's robot passes every check; its report.
+fn conformance_passes(rig: &Rig) -> String {
+    let mut cmd = halc();
+    cmd.args(["conformance", "--robot", &rig.robot]);
+    let out = output_within(cmd, Duration::from_secs(120));
+    assert_exit(&out, 0);
+    let report = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(
+        report.contains("PASS: 10 passed, 0 failed, 0 skipped"),
+        "{report}"
+    );
+    report
+}
+
 /// The log's first drive fault event.
 fn fault_event(log: &LogReader) -> &halc::record::EventRecord {
     log.events()
@@ -232,15 +246,7 @@ fn conformance_passes_through_the_bridge_and_its_log_has_every_periods_fieldbus_
     let _timing = timing_lock();
     let rig = rig("ecconf", &[], |_| {});
     let bridge = rig.serving_bridge();
-    let mut cmd = halc();
-    cmd.args(["conformance", "--robot", &rig.robot]);
-    let out = output_within(cmd, Duration::from_secs(120));
-    assert_exit(&out, 0);
-    let report = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        report.contains("PASS: 10 passed, 0 failed, 0 skipped"),
-        "{report}"
-    );
+    let report = conformance_passes(&rig);
     assert!(report.contains("drive 'ethercat'"), "{report}");
     rig.stop_bridge(bridge);
 
@@ -302,15 +308,7 @@ fn with_dc_sync0_the_drives_take_their_outputs_on_sync0_and_conformance_passes()
     )
     .unwrap();
     let bridge = rig.serving_bridge_on(&bus);
-    let mut cmd = halc();
-    cmd.args(["conformance", "--robot", &rig.robot]);
-    let out = output_within(cmd, Duration::from_secs(120));
-    assert_exit(&out, 0);
-    let report = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        report.contains("PASS: 10 passed, 0 failed, 0 skipped"),
-        "{report}"
-    );
+    conformance_passes(&rig);
     for i in 0..2 {
         let s = rig.drive_status_when(i, Duration::ZERO, |_| true);
         // SYNC0 at the 1 ms period since OP: the drives took their outputs on the pulses.
