@@ -50,7 +50,6 @@ pub mod fault_code {
 struct FaultDetail {
     working_counter: u16,
     al_state: u8,
-    statusword: u16,
 }
 
 /// The drives of one ring as a [`Drive`].
@@ -71,8 +70,6 @@ pub struct EthercatDrive {
     detail: FaultDetail,
     watchdog_armed: bool,
     lost_exchanges: u64,
-    station: [u16; MAX_DOF],
-    position: [usize; MAX_DOF],
 }
 
 /// Counters of the bridge's exchanges, for its status line and tests.
@@ -89,12 +86,6 @@ impl EthercatDrive {
     /// exchange so that the first state is the drives' own.
     pub fn new(ring: Ring, config: &BusConfig, period: Duration) -> Result<Self, DriveFault> {
         let dof = ring.joints.len();
-        let mut station = [0; MAX_DOF];
-        let mut position = [0; MAX_DOF];
-        for (j, io) in ring.joints.iter().enumerate() {
-            station[j] = io.station_address;
-            position[j] = io.index;
-        }
         let mut drive = Self {
             ring,
             dof,
@@ -111,8 +102,6 @@ impl EthercatDrive {
             detail: FaultDetail::default(),
             watchdog_armed: false,
             lost_exchanges: 0,
-            station,
-            position,
         };
         drive.bus.expected_working_counter = u32::from(drive.ring.expected_working_counter);
         // A first answer within the start-up link loss allowance.
@@ -138,11 +127,6 @@ impl EthercatDrive {
             lost: self.lost_exchanges,
             link: self.ring.link.counters(),
         }
-    }
-
-    /// The inputs of joint index `j` from the last good exchange.
-    pub fn inputs(&self, j: usize) -> Inputs {
-        self.inputs[j]
     }
 
     /// One exchange with `tau` [Nm] (applied only to drives in Operation enabled while the
@@ -210,7 +194,7 @@ impl EthercatDrive {
             return Err(self.latch(fault_code::WORKING_COUNTER));
         }
         for j in 0..self.dof {
-            let state = al.0[self.position[j]];
+            let state = al.0[self.ring.joints[j].index];
             if state != 8 {
                 self.detail.al_state = state;
                 return Err(self.latch(fault_code::NOT_OP | j as u32));
@@ -221,9 +205,8 @@ impl EthercatDrive {
 
     /// The first joint whose drive is in CiA 402 Fault (or its reaction), as a fault code.
     /// Reported while the drive reports it; not latched here (the server latches).
-    fn drive_fault(&mut self) -> Option<DriveFault> {
+    fn drive_fault(&self) -> Option<DriveFault> {
         let j = (0..self.dof).find(|&j| PowerState::of(self.inputs[j].statusword).is_fault())?;
-        self.detail.statusword = self.inputs[j].statusword;
         Some(DriveFault {
             code: fault_code::drive(j, self.inputs[j].error_code),
         })
@@ -241,7 +224,7 @@ impl EthercatDrive {
     fn write_outputs(&mut self) {
         let md = self.ring.maindevice;
         for j in 0..self.dof {
-            let index = self.position[j];
+            let index = self.ring.joints[j].index;
             let o = self.outputs[j];
             let sd = with_group!(&self.ring.group, g => g
                 .subdevice(md, index)
@@ -253,7 +236,7 @@ impl EthercatDrive {
     fn read_inputs(&mut self, al: &AlStates) {
         let md = self.ring.maindevice;
         for j in 0..self.dof {
-            let index = self.position[j];
+            let index = self.ring.joints[j].index;
             let decoded = with_group!(&self.ring.group, g => g
                 .subdevice(md, index)
                 .map(|sd| Inputs::decode(&sd.inputs_raw())));
@@ -313,7 +296,7 @@ impl EthercatDrive {
     fn arm_watchdog(&mut self) -> Result<(), DriveFault> {
         for j in 0..self.dof {
             let value = self.ring.watchdog_value;
-            if let Err(f) = self.register_write(self.position[j], 0x0420, value) {
+            if let Err(f) = self.register_write(self.ring.joints[j].index, 0x0420, value) {
                 return Err(self.latch(f.code));
             }
         }
@@ -326,7 +309,7 @@ impl EthercatDrive {
     fn recover_op(&mut self) -> Result<(), DriveFault> {
         for j in 0..self.dof {
             if self.bus.al_status[j] != 8 {
-                self.register_write(self.position[j], 0x0120, 0x0018)?;
+                self.register_write(self.ring.joints[j].index, 0x0120, 0x0018)?;
             }
         }
         Ok(())
@@ -451,8 +434,8 @@ impl Drive for EthercatDrive {
         let joint_of = |j: usize| {
             (
                 j + 1,
-                self.position.get(j).copied().unwrap_or(0),
-                self.station.get(j).copied().unwrap_or(0),
+                self.ring.joints.get(j).map_or(0, |io| io.index),
+                self.ring.joints.get(j).map_or(0, |io| io.station_address),
             )
         };
         match code {

@@ -115,16 +115,6 @@ impl Scaling {
         // `as` saturates (and maps NaN to 0; the server never passes one).
         v as i16
     }
-
-    /// Torque resolution at the joint [Nm].
-    pub fn torque_step_nm(&self) -> f64 {
-        self.nm_per_permille.abs()
-    }
-
-    /// Position resolution at the joint [rad].
-    pub fn position_step_rad(&self) -> f64 {
-        self.rad_per_count.abs()
-    }
 }
 
 #[cfg(test)]
